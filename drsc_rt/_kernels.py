@@ -1,0 +1,351 @@
+"""Real-time kernels of the DRSC controller (private; see controller.py).
+
+Every function here is RT-safe: it allocates nothing, never raises, and takes
+every array it touches as an argument. The public entry point is ``step``.
+
+Array arguments (numpy structured arrays, see drsc_rt.layout):
+    params  CTRL_PARAMS[1]      ap  AXIS_PARAMS[N]    seg  SEGMENT[n_segments]
+    state   CTRL_STATE[1]       ax  AXIS_STATE[N]
+    x_meas  float64[N]  measured positions, mm      (input)
+    y_cmd   float64[N]  valve commands, V            (output)
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+
+from drsc_rt._jit import rt_jit
+from drsc_rt.faults import (
+    FAULT_NONFINITE_INTERNAL,
+    FAULT_NONFINITE_MEASUREMENT,
+    FAULT_OUT_OF_STROKE,
+    FAULT_SYNC_ERROR,
+)
+from drsc_rt.layout import (
+    AXIS_PARAMS,
+    AXIS_STATE,
+    CTRL_PARAMS,
+    CTRL_STATE,
+    MODE_DRSC,
+    MODE_MASTER_SLAVE,
+    SEGMENT,
+)
+
+_CP = numba.from_dtype(CTRL_PARAMS)[::1]
+_AP = numba.from_dtype(AXIS_PARAMS)[::1]
+_SG = numba.from_dtype(SEGMENT)[::1]
+_CS = numba.from_dtype(CTRL_STATE)[::1]
+_AS = numba.from_dtype(AXIS_STATE)[::1]
+_F8 = numba.float64[::1]
+
+STEP_SIGNATURE = numba.int64(_CP, _AP, _SG, _CS, _AS, _F8, _F8)
+RESET_SIGNATURE = numba.void(_CP, _AP, _SG, _CS, _AS, _F8, _F8)
+
+
+@rt_jit
+def _clip(v, lo, hi):
+    return lo if v < lo else (hi if v > hi else v)
+
+
+@rt_jit
+def path_eval(seg, n_segments, idx, l_s):
+    """Return (segment index, x_ref(l), dx_ref/dl, d2x_ref/dl2) of the path ``seg``.
+
+    ``idx`` is where to start looking: l never decreases, so the search only
+    moves forward (O(1) per sample). Before the first segment the reference
+    is the path's start, after the last its end; position and velocity are
+    continuous everywhere (rest-to-rest moves, symmetric constant
+    acceleration and deceleration).
+    """
+    while idx < n_segments - 1 and l_s >= seg[idx].l1_s:
+        idx += 1
+    s = seg[idx]
+    if l_s <= s.l0_s:
+        return idx, s.x0_mm, 0.0, 0.0
+    if l_s >= s.l1_s:
+        return idx, s.x1_mm, 0.0, 0.0
+    u = l_s - s.l0_s
+    T = s.l1_s - s.l0_s
+    if u < s.ta_s:  # accelerating
+        return idx, s.x0_mm + 0.5 * s.acc_mm_s2 * u * u, s.acc_mm_s2 * u, s.acc_mm_s2
+    if u <= T - s.ta_s:  # cruising
+        x = s.x0_mm + 0.5 * s.acc_mm_s2 * s.ta_s * s.ta_s + s.v_peak_mm_s * (u - s.ta_s)
+        return idx, x, s.v_peak_mm_s, 0.0
+    r = T - u  # decelerating, written from the end so x(l1) = x1 exactly
+    return idx, s.x1_mm - 0.5 * s.acc_mm_s2 * r * r, s.acc_mm_s2 * r, -s.acc_mm_s2
+
+
+@rt_jit
+def _schedule(p, x_mm):
+    """omega_p(x) / omega_p(0) from the nominal hydraulics (eq. 11, with V_A, V_B separate)."""
+    s = x_mm + 0.5 * p.stroke_mm  # distance from the retracted end
+    va = p.dead_vol_a_mm3 + p.area_a_mm2 * _clip(s, 0.0, p.stroke_mm)
+    vb = p.dead_vol_b_mm3 + p.area_b_mm2 * (p.stroke_mm - _clip(s, 0.0, p.stroke_mm))
+    w2 = p.area_a_mm2 * p.area_a_mm2 / va + p.area_b_mm2 * p.area_b_mm2 / vb
+    return _clip(math.sqrt(w2 / p.omega2_mid), 0.5, 2.0)
+
+
+@rt_jit
+def _kvy(p, y_v):
+    """Nominal valve gain k_vy for the sign of the command (ratioed gains), mm/s per V."""
+    return p.kvy_ext_mm_s_per_v if y_v >= 0.0 else p.kvy_ret_mm_s_per_v
+
+
+@rt_jit
+def _latch(state, bit, axis):
+    if state[0].fault == 0:
+        state[0].fault_axis = axis
+        state[0].fault_tick = state[0].tick
+    state[0].fault |= bit
+
+
+@rt_jit(RESET_SIGNATURE)
+def reset(params, ap, seg, state, ax, x_meas, y0):
+    """Initialise the state for a start at rest at positions ``x_meas`` (mm).
+
+    ``y0`` (V) is the command that holds the axes there (bumpless start): the
+    integral action is preset so that the first command equals it. Not RT-safe
+    in spirit (call it before the loop), though it allocates nothing.
+    """
+    cs = state[0]
+    cs.tick = 0
+    cs.t_s = 0.0
+    cs.tau_s = 0.0
+    cs.l_s = 0.0
+    cs.chi = 0.0
+    cs.chi_raw = 0.0
+    cs.seg_idx = 0
+    cs.sync_error_mm = 0.0
+    cs.fault = 0
+    cs.fault_axis = -1
+    cs.fault_tick = -1
+    for i in range(params[0].n_axes):
+        p = ap[i]
+        a = ax[i]
+        a.x_mm = x_meas[i]
+        a.x_ref_mm = x_meas[i]
+        a.v_ref_mm_s = 0.0
+        a.a_ref_mm_s2 = 0.0
+        a.e_mm = 0.0
+        a.v_hat_mm_s = 0.0
+        a.a_hat_mm_s2 = 0.0
+        a.filt_z1 = x_meas[i]
+        a.filt_z2 = 0.0
+        a.integral_mm_s = _clip(_kvy(p, y0[i]) * y0[i], -p.integral_limit_mm_s, p.integral_limit_mm_s)
+        a.y_hat_v = y0[i]
+        a.ydot_hat_v_s = 0.0
+        a.delta_x_mm = 0.0
+        a.y_cmd_v = y0[i]
+        a.saturated = 0
+
+
+@rt_jit
+def reset_fault(state):
+    """Clear the latched fault. The caller should reset() before resuming motion."""
+    state[0].fault = 0
+    state[0].fault_axis = -1
+    state[0].fault_tick = -1
+
+
+@rt_jit(STEP_SIGNATURE)
+def step(params, ap, seg, state, ax, x_meas, y_cmd):
+    """One sample period of the DRSC controller. RT-safe. Returns the fault bits.
+
+    Order of operations at sample k (t_k = k dt), all lengths in mm:
+
+    1. Check every x_i: finite and inside [x_min_mm, x_max_mm], else latch a
+       fault. A latched fault writes safe_command_v to every axis and returns.
+    2. Per axis, estimators driven by x_i and by the command sent at k-1:
+       * state-variable filter (2nd order, omega_f, zeta_f, exact ZOH):
+         v_hat, a_hat are the filtered first and second derivatives of x;
+       * servovalve model (eq. 8, exact ZOH, then rate and position limits):
+         y_hat advanced over [t_{k-1}, t_k] with the held command;
+       * disturbance estimate (eq. 24), a leaky integral:
+         delta_x = d delta_x + k_vy(y) y_hat dt - (x_k - x_{k-1}),
+         trapezoidal in y_hat, d = exp(-dt / delta_x_forget_s) (d = 1: the
+         paper's pure integral). A steady velocity deficit v_d (leakage
+         under a held load) then settles at delta_x = v_d delta_x_forget_s
+         instead of growing without bound, while a stall (v_d = the full
+         valve velocity) still gives a large delta_x. While the planned path
+         is at rest (dx_ref/dl = d2x_ref/dl2 = 0: a dwell or the end)
+         delta_x is reset to 0, and it is always clamped to
+         +/- delta_x_limit_mm.
+    3. Outer loop, by mode:
+       * DRSC: e_i = x_ref(l_k) - x_i; e~_i with the dead-band of eq. 28;
+         chi = k sum_i delta_x_i e~_i (eq. 26); the rate dtau/dt is chi
+         limited to [0, 1], so 0 <= dl/dt <= 1: l never runs backwards nor
+         ahead of time. tau_{k+1} = tau_k + chi dt (explicit Euler of eq. 20).
+         The feed-forward uses the time derivatives x_ref'(l) dl/dt and
+         x_ref''(l) (dl/dt)^2 (the d2l/dt2 term is dropped: it is the
+         derivative of a switching signal).
+       * independent: l = t, every axis tracks x_ref(t).
+       * master/slave: the master tracks x_ref(t); every other axis tracks
+         the master's measured x, with the planned x_ref'(t), x_ref''(t) as
+         feed-forward (no differentiation of the master's signal).
+    4. Inner loop per axis (eq. 29), in demanded velocity u [mm/s]:
+       u = kp(x) e + ka(x) (a_ref - a_hat) + I + kffv v_ref + kffa a_ref,
+       I += ki e dt (not while the command is saturated in the direction
+       of e; |I| <= integral_limit_mm_s). kp, ka are scheduled with
+       omega_p(x) / omega_p(0) (kp times, ka divided). The command is
+       y = u / k_vy(sign u) (ratioed gains), saturated at +/- y_max_v.
+    5. Sync check: max_ij |x_i - x_j| > sync_error_limit_mm latches a fault.
+    """
+    cp = params[0]
+    cs = state[0]
+    n = cp.n_axes
+    dt = cp.dt_s
+    cs.t_s = cs.tick * dt
+
+    # 1. measurement checks
+    if cs.fault == 0:
+        for i in range(n):
+            x = x_meas[i]
+            if not math.isfinite(x):
+                _latch(state, FAULT_NONFINITE_MEASUREMENT, i)
+            elif x < ap[i].x_min_mm or x > ap[i].x_max_mm:
+                _latch(state, FAULT_OUT_OF_STROKE, i)
+
+    # 2. estimators (these run in a fault too, so the valve model stays true)
+    for i in range(n):
+        p = ap[i]
+        a = ax[i]
+        x = x_meas[i]
+        if not math.isfinite(x):
+            x = a.x_mm  # hold the last good value for the estimators
+        # servovalve model over the last period with the command held
+        y_prev = a.y_hat_v
+        u = a.y_cmd_v
+        y1 = p.valve_phi11 * a.y_hat_v + p.valve_phi12 * a.ydot_hat_v_s + p.valve_gam1 * u
+        y2 = p.valve_phi21 * a.y_hat_v + p.valve_phi22 * a.ydot_hat_v_s + p.valve_gam2 * u
+        y2 = _clip(y2, -p.valve_rate_max_v_s, p.valve_rate_max_v_s)
+        if y1 > p.y_max_v or y1 < -p.y_max_v:
+            y1 = _clip(y1, -p.y_max_v, p.y_max_v)
+            y2 = 0.0
+        a.y_hat_v = y1
+        a.ydot_hat_v_s = y2
+        # disturbance estimate, eq. 24 (trapezoidal integral of k_vy y_hat)
+        flow = 0.5 * (_kvy(p, y_prev) * y_prev + _kvy(p, y1) * y1)
+        dx = cp.delta_x_decay * a.delta_x_mm + flow * dt - (x - a.x_mm)
+        a.delta_x_mm = _clip(dx, -cp.delta_x_limit_mm, cp.delta_x_limit_mm)
+        # state-variable filter: z1 -> x, z2 = dz1/dt
+        w = p.filt_omega_rad_s
+        z1 = a.filt_z1
+        z2 = a.filt_z2
+        a.filt_z1 = p.filt_phi11 * z1 + p.filt_phi12 * z2 + p.filt_gam1 * x
+        a.filt_z2 = p.filt_phi21 * z1 + p.filt_phi22 * z2 + p.filt_gam2 * x
+        a.v_hat_mm_s = a.filt_z2
+        a.a_hat_mm_s2 = w * w * (x - a.filt_z1) - 2.0 * p.filt_zeta * w * a.filt_z2
+        a.x_mm = x
+
+    if cs.fault != 0:
+        for i in range(n):
+            y_cmd[i] = ap[i].safe_command_v
+            ax[i].y_cmd_v = ap[i].safe_command_v
+            ax[i].saturated = 0
+        cs.chi = 0.0
+        cs.tick += 1
+        return cs.fault
+
+    # 3. outer loop: the reference of every axis
+    l_s = cs.t_s - cs.tau_s if cp.mode == MODE_DRSC else cs.t_s
+    cs.l_s = l_s
+    idx, xr, dxr, ddxr = path_eval(seg, cp.n_segments, cs.seg_idx, l_s)
+    cs.seg_idx = idx
+    path_at_rest = dxr == 0.0 and ddxr == 0.0
+    if path_at_rest:
+        for i in range(n):
+            ax[i].delta_x_mm = 0.0
+
+    dl_dt = 1.0
+    if cp.mode == MODE_DRSC:
+        chi_raw = 0.0
+        for i in range(n):
+            e = xr - ax[i].x_mm
+            if e > cp.deadband_mm:
+                et = e - cp.deadband_mm
+            elif e < -cp.deadband_mm:
+                et = e + cp.deadband_mm
+            else:
+                et = 0.0
+            chi_raw += ax[i].delta_x_mm * et
+        chi_raw *= cp.k_drsc
+        chi_c = _clip(chi_raw, 0.0, 1.0) if math.isfinite(chi_raw) else 1.0
+        chi = cs.chi + cp.chi_filter_gain * (chi_c - cs.chi)
+        cs.chi_raw = chi_raw
+        cs.chi = chi
+        dl_dt = 1.0 - chi
+        cs.tau_s += chi * dt
+    else:
+        cs.chi_raw = 0.0
+        cs.chi = 0.0
+
+    # 4. inner loops; in master/slave the master goes first, because each
+    #    slave tracks the master's measured x with the master's velocity
+    #    demand u_m as its feed-forward (electronic gearing to the master)
+    ms = cp.mode == MODE_MASTER_SLAVE
+    m = cp.master_axis if ms else 0
+    u_master = 0.0
+    for j in range(n):
+        i = (m + j) % n
+        p = ap[i]
+        a = ax[i]
+        if ms and i != m:
+            a.x_ref_mm = ax[m].x_mm
+            a.v_ref_mm_s = u_master
+            a.a_ref_mm_s2 = ax[m].a_ref_mm_s2
+        else:
+            a.x_ref_mm = xr
+            a.v_ref_mm_s = dxr * dl_dt
+            a.a_ref_mm_s2 = ddxr * dl_dt * dl_dt
+        e = a.x_ref_mm - a.x_mm
+        a.e_mm = e
+        g = _schedule(p, a.x_mm) if p.gain_schedule != 0 else 1.0
+        u = (
+            p.kp_per_s * g * e
+            + (p.ka_s / g) * (a.a_ref_mm_s2 - a.a_hat_mm_s2)
+            + a.integral_mm_s
+            + p.kffv * a.v_ref_mm_s
+            + p.kffa_s * a.a_ref_mm_s2
+        )
+        if i == m:
+            u_master = u
+        y = u / _kvy(p, u)
+        sat = 0
+        if y > p.y_max_v:
+            y = p.y_max_v
+            sat = 1
+        elif y < -p.y_max_v:
+            y = -p.y_max_v
+            sat = -1
+        # conditional integration (anti-windup): freeze while pushing into the limit
+        if not ((sat > 0 and e > 0.0) or (sat < 0 and e < 0.0)):
+            a.integral_mm_s = _clip(
+                a.integral_mm_s + p.ki_per_s2 * e * dt, -p.integral_limit_mm_s, p.integral_limit_mm_s
+            )
+        if not math.isfinite(y):
+            _latch(state, FAULT_NONFINITE_INTERNAL, i)
+            y = p.safe_command_v
+        a.y_cmd_v = y
+        a.saturated = 1 if sat != 0 else 0
+        y_cmd[i] = y
+
+    # 5. synchronisation check
+    emax = 0.0
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = abs(ax[i].x_mm - ax[j].x_mm)
+            if d > emax:
+                emax = d
+    cs.sync_error_mm = emax
+    if emax > cp.sync_error_limit_mm:
+        _latch(state, FAULT_SYNC_ERROR, -1)
+    if not math.isfinite(cs.tau_s):
+        _latch(state, FAULT_NONFINITE_INTERNAL, -1)
+    if cs.fault != 0:
+        for i in range(n):
+            y_cmd[i] = ap[i].safe_command_v
+            ax[i].y_cmd_v = ap[i].safe_command_v
+    cs.tick += 1
+    return cs.fault

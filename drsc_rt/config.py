@@ -1,0 +1,202 @@
+"""Controller configuration: the parameter tables, their units and ranges, and the builders.
+
+A controller is configured from two TOML-shaped tables:
+
+* ``[controller]`` with the keys of ``CONTROLLER_FIELDS`` and one sub-table
+  per axis, ``[controller.axis1]`` ... ``[controller.axisN]``, with the keys of
+  ``AXIS_FIELDS`` (inner-loop gains and the nominal model the controller
+  knows: the areas, volumes and valve data a manufacturer would give);
+* ``[path]`` with ``start_mm``, ``start_delay_s`` and ``[[path.move]]`` (see
+  drsc_rt.planner).
+
+Validation happens here, once, with one-line errors naming the field, its
+unit and the allowed range. Nothing here is RT-safe; it runs at configure time.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from drsc_rt.errors import ConfigError
+from drsc_rt.layout import AXIS_PARAMS, CTRL_PARAMS, MODE_NAMES
+from drsc_rt.planner import build_segments
+from plant.model import Field, check_value
+
+__all__ = ["CONTROLLER_FIELDS", "AXIS_FIELDS", "MODES", "resolve_controller", "build_params", "zoh_second_order"]
+
+MODES = {name: code for code, name in MODE_NAMES.items()}
+
+CONTROLLER_FIELDS: dict[str, Field] = {
+    "k": Field(4.0, "1/(mm^2 s)", 0.0, 1e6, "DRSC gain k: chi [s/s] = k sum(delta_x e~) with mm (paper: 0.25, 1, 4)"),
+    "deadband_mm": Field(0.0, "mm", 0.0, 1e3, "dead-band e_w on the tracking error, eq. 28"),
+    "chi_filter_s": Field(0.0, "s", 0.0, 10.0, "time constant smoothing dtau/dt (0 = the paper's law unfiltered)"),
+    "sync_error_limit_mm": Field(20.0, "mm", 0.0, 1e5, "max pairwise |x_i - x_j| before a latched fault", True),
+    "delta_x_limit_mm": Field(100.0, "mm", 0.0, 1e6, "|delta_x| clamp that keeps the estimate bounded", True),
+    "delta_x_forget_s": Field(0.5, "s", 0.0, 1e6, "time constant of the leaky delta_x integral (0 = pure integral)"),
+    "accel_filter_hz": Field(80.0, "Hz", 0.0, 1e5, "bandwidth of the position -> acceleration filter", True),
+    "accel_filter_damping": Field(0.7071, "1", 0.0, 10.0, "damping of that filter", True),
+}
+
+AXIS_FIELDS: dict[str, Field] = {
+    "kp_per_s": Field(40.0, "1/s", 0.0, 1e5, "position gain at mid-stroke (mm/s per mm)"),
+    "ka_s": Field(1e-4, "s", 0.0, 10.0, "acceleration feedback gain at mid-stroke (mm/s per mm/s^2)"),
+    "ki_per_s2": Field(200.0, "1/s^2", 0.0, 1e7, "integral gain (mm/s per mm s)"),
+    "kffv": Field(1.0, "1", 0.0, 10.0, "velocity feed-forward (1 = nominal valve gain)"),
+    "kffa_s": Field(0.003, "s", 0.0, 10.0, "acceleration feed-forward (mm/s per mm/s^2)"),
+    "integral_limit_mm_s": Field(50.0, "mm/s", 0.0, 1e5, "integral-action clamp (anti-windup)"),
+    "gain_schedule": Field(1.0, "0/1", 0.0, 1.0, "1: schedule kp, ka with omega_p(x) (eq. 11)"),
+    "kvy_extend_mm_s_per_v": Field(50.0, "mm/s/V", 0.0, 1e5, "nominal valve gain extending (Table 1: 250 mm/s at 5 V)", True),
+    "kvy_retract_mm_s_per_v": Field(
+        math.nan, "mm/s/V", 0.0, 1e5, "nominal valve gain retracting; default kvy_extend sqrt(A_B/A_A)", True
+    ),
+    "command_max_v": Field(5.0, "V", 0.0, 100.0, "command saturation +/- (Table 1: 5 V)", True),
+    "safe_command_v": Field(0.0, "V", -100.0, 100.0, "command on a fault (0 = valve centred)"),
+    "stroke_margin_mm": Field(5.0, "mm", 0.0, 1e4, "a measurement this far outside the stroke is a fault"),
+    "bore_mm": Field(63.0, "mm", 0.0, 1000.0, "nominal bore (gain schedule)", True),
+    "rod_mm": Field(45.0, "mm", 0.0, 1000.0, "nominal rod diameter (gain schedule)"),
+    "stroke_mm": Field(200.0, "mm", 0.0, 10000.0, "stroke; positions are from mid-stroke", True),
+    "dead_volume_a_cm3": Field(100.0, "cm^3", 0.0, 1e6, "nominal dead volume A (gain schedule)", True),
+    "dead_volume_b_cm3": Field(100.0, "cm^3", 0.0, 1e6, "nominal dead volume B (gain schedule)", True),
+    "valve_bandwidth_hz": Field(185.0, "Hz", 0.0, 1e4, "nominal omega_v/2pi of the y_hat model (eq. 8)", True),
+    "valve_damping": Field(0.8, "1", 0.0, 10.0, "nominal xi_v of the y_hat model", True),
+    "valve_rate_limit_v_per_s": Field(2500.0, "V/s", 0.0, 1e7, "nominal spool rate limit of the y_hat model", True),
+}
+
+
+def _check_table(where: str, given: dict, fields: dict[str, Field], extra: tuple[str, ...] = ()) -> dict:
+    if not isinstance(given, dict):
+        raise ConfigError(f"{where} must be a table, got {type(given).__name__}")
+    unknown = sorted(k for k in given if k not in fields and k not in extra)
+    if unknown:
+        raise ConfigError(f"{where}: unknown parameter {unknown[0]!r}; allowed: {', '.join([*fields, *extra])}")
+    out = {}
+    for name, f in fields.items():
+        v = given.get(name, f.default)
+        if name not in given and isinstance(v, float) and math.isnan(v):
+            out[name] = v  # derived below
+            continue
+        out[name] = check_value(where, name, v, f)
+    return out
+
+
+def resolve_controller(table: dict, n_axes: int) -> dict:
+    """Validated, complete ``[controller]`` table (defaults filled, derived values set)."""
+    where = "controller"
+    axis_keys = tuple(f"axis{i}" for i in range(1, n_axes + 1))
+    given = dict(table)
+    mode = given.pop("mode", "drsc")
+    if mode not in MODES:
+        raise ConfigError(f"controller.mode = {mode!r} is unknown; allowed: {', '.join(MODES)}")
+    master = given.pop("master_axis", n_axes)
+    if isinstance(master, bool) or not isinstance(master, int) or not 1 <= master <= n_axes:
+        raise ConfigError(f"controller.master_axis = {master!r} must be an axis number from 1 to {n_axes}")
+    stray = sorted(k for k in given if k.startswith("axis") and k not in axis_keys)
+    if stray:
+        raise ConfigError(f"controller.{stray[0]} has no matching axis: this scenario has {n_axes} axes (plant.axis1..axis{n_axes})")
+    out = {"mode": mode, "master_axis": master}
+    out.update(_check_table(where, {k: v for k, v in given.items() if k not in axis_keys}, CONTROLLER_FIELDS))
+    for key in axis_keys:
+        ax = _check_table(f"{where}.{key}", given.get(key, {}), AXIS_FIELDS)
+        if ax["rod_mm"] >= ax["bore_mm"]:
+            raise ConfigError(f"{where}.{key}.rod_mm must be smaller than bore_mm")
+        if abs(ax["safe_command_v"]) > ax["command_max_v"]:
+            raise ConfigError(f"{where}.{key}.safe_command_v must lie within +/- command_max_v = {ax['command_max_v']:g} V")
+        if math.isnan(ax["kvy_retract_mm_s_per_v"]):
+            aa = ax["bore_mm"] ** 2
+            ab = aa - ax["rod_mm"] ** 2
+            ax["kvy_retract_mm_s_per_v"] = ax["kvy_extend_mm_s_per_v"] * math.sqrt(ab / aa)
+        out[key] = ax
+    return out
+
+
+def expm(a: np.ndarray) -> np.ndarray:
+    """Matrix exponential by scaling and squaring with a Taylor series (small matrices)."""
+    norm = np.abs(a).sum(axis=1).max()
+    s = max(0, int(math.ceil(math.log2(norm))) + 1) if norm > 0.5 else 0
+    m = a / 2.0**s
+    term = np.eye(len(a))
+    out = np.eye(len(a))
+    for k in range(1, 20):
+        term = term @ m / k
+        out = out + term
+    for _ in range(s):
+        out = out @ out
+    return out
+
+
+def zoh_second_order(omega: float, zeta: float, dt: float) -> tuple[float, float, float, float, float, float]:
+    """Exact zero-order-hold discretisation of z'' = w^2 (u - z) - 2 zeta w z'.
+
+    Returns (phi11, phi12, phi21, phi22, gam1, gam2) with
+    [z, z']_{k+1} = Phi [z, z']_k + Gam u_k.
+    """
+    aug = np.zeros((3, 3))
+    aug[0, 1] = 1.0
+    aug[1, 0] = -omega * omega
+    aug[1, 1] = -2.0 * zeta * omega
+    aug[1, 2] = omega * omega
+    e = expm(aug * dt)
+    return e[0, 0], e[0, 1], e[1, 0], e[1, 1], e[0, 2], e[1, 2]
+
+
+def build_params(ctrl: dict, path: dict, n_axes: int, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(CTRL_PARAMS[1], AXIS_PARAMS[N], SEGMENT[n]) from resolved tables."""
+    if not (isinstance(dt_s, (int, float)) and math.isfinite(dt_s) and 1e-6 <= dt_s <= 1.0):
+        raise ConfigError(f"dt_s = {dt_s!r} s is out of range: allowed 1e-6 to 1 s")
+    if n_axes < 2:
+        raise ConfigError(f"the scenario has {n_axes} axis; DRSC needs at least 2 (plant.axis1, plant.axis2)")
+    segments = build_segments(path["start_mm"], path["start_delay_s"], path["move"])
+    cp = np.zeros(1, CTRL_PARAMS)
+    c = cp[0]
+    c["dt_s"] = dt_s
+    c["n_axes"] = n_axes
+    c["mode"] = MODES[ctrl["mode"]]
+    c["master_axis"] = ctrl["master_axis"] - 1
+    c["k_drsc"] = ctrl["k"]
+    c["deadband_mm"] = ctrl["deadband_mm"]
+    c["chi_filter_gain"] = 1.0 - math.exp(-dt_s / ctrl["chi_filter_s"]) if ctrl["chi_filter_s"] > 0 else 1.0
+    c["sync_error_limit_mm"] = ctrl["sync_error_limit_mm"]
+    c["delta_x_limit_mm"] = ctrl["delta_x_limit_mm"]
+    c["delta_x_decay"] = math.exp(-dt_s / ctrl["delta_x_forget_s"]) if ctrl["delta_x_forget_s"] > 0 else 1.0
+    c["n_segments"] = len(segments)
+    c["path_end_s"] = segments[-1]["l1_s"]
+    c["x_final_mm"] = segments[-1]["x1_mm"]
+    ap = np.zeros(n_axes, AXIS_PARAMS)
+    filt = zoh_second_order(2.0 * math.pi * ctrl["accel_filter_hz"], ctrl["accel_filter_damping"], dt_s)
+    for i in range(n_axes):
+        a = ctrl[f"axis{i + 1}"]
+        r = ap[i]
+        for src, dst in (
+            ("kp_per_s", "kp_per_s"),
+            ("ka_s", "ka_s"),
+            ("ki_per_s2", "ki_per_s2"),
+            ("kffv", "kffv"),
+            ("kffa_s", "kffa_s"),
+            ("integral_limit_mm_s", "integral_limit_mm_s"),
+            ("kvy_extend_mm_s_per_v", "kvy_ext_mm_s_per_v"),
+            ("kvy_retract_mm_s_per_v", "kvy_ret_mm_s_per_v"),
+            ("command_max_v", "y_max_v"),
+            ("safe_command_v", "safe_command_v"),
+            ("stroke_mm", "stroke_mm"),
+            ("valve_rate_limit_v_per_s", "valve_rate_max_v_s"),
+        ):
+            r[dst] = a[src]
+        r["gain_schedule"] = int(a["gain_schedule"] >= 0.5)
+        half = 0.5 * a["stroke_mm"]
+        r["x_min_mm"] = -half - a["stroke_margin_mm"]
+        r["x_max_mm"] = half + a["stroke_margin_mm"]
+        r["area_a_mm2"] = math.pi / 4.0 * a["bore_mm"] ** 2
+        r["area_b_mm2"] = r["area_a_mm2"] - math.pi / 4.0 * a["rod_mm"] ** 2
+        r["dead_vol_a_mm3"] = a["dead_volume_a_cm3"] * 1e3
+        r["dead_vol_b_mm3"] = a["dead_volume_b_cm3"] * 1e3
+        va = r["dead_vol_a_mm3"] + r["area_a_mm2"] * half
+        vb = r["dead_vol_b_mm3"] + r["area_b_mm2"] * half
+        r["omega2_mid"] = r["area_a_mm2"] ** 2 / va + r["area_b_mm2"] ** 2 / vb
+        v = zoh_second_order(2.0 * math.pi * a["valve_bandwidth_hz"], a["valve_damping"], dt_s)
+        r["valve_phi11"], r["valve_phi12"], r["valve_phi21"], r["valve_phi22"], r["valve_gam1"], r["valve_gam2"] = v
+        r["filt_omega_rad_s"] = 2.0 * math.pi * ctrl["accel_filter_hz"]
+        r["filt_zeta"] = ctrl["accel_filter_damping"]
+        r["filt_phi11"], r["filt_phi12"], r["filt_phi21"], r["filt_phi22"], r["filt_gam1"], r["filt_gam2"] = filt
+    return cp, ap, segments

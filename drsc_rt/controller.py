@@ -1,0 +1,102 @@
+"""The controller a user meets: validate once, allocate once, then ``step()`` each period.
+
+>>> ctrl = Controller({"mode": "drsc", "k": 4.0}, {"start_mm": -55.0,
+...                   "move": [{"to_mm": -10.0, "duration_s": 1.0}]}, n_axes=2)
+>>> ctrl.reset([-55.0, -55.0])
+>>> status = ctrl.step(np.array([-55.0, -55.0]))   # returns 0 while healthy
+>>> ctrl.command                                     # valve commands, V
+
+For use from a user's own numba code, ``ctrl.kernel`` is the ``@njit`` step
+function and ``ctrl.arrays`` its first five arguments:
+``kernel(*ctrl.arrays, x_meas_mm, y_cmd_v)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from drsc_rt import _kernels
+from drsc_rt.config import build_params, resolve_controller
+from drsc_rt.errors import ConfigError
+from drsc_rt.faults import fault_message
+from drsc_rt.layout import AXIS_STATE, CTRL_STATE, MODE_NAMES
+from drsc_rt.planner import resolve_path
+
+__all__ = ["Controller"]
+
+
+class Controller:
+    """A DRSC (or independent, or master/slave) controller for N >= 2 axes.
+
+    Parameters
+    ----------
+    controller : dict
+        The ``[controller]`` table (see drsc_rt.config for every key, unit and range).
+    path : dict
+        The ``[path]`` table (see drsc_rt.planner).
+    n_axes : int
+        Number of axes, >= 2.
+    dt_s : float
+        Fixed sample period, s (1 ms by default; any fixed period works).
+
+    Construction validates everything and raises ConfigError with a one-line
+    message; it is not RT-safe. ``step`` is RT-safe.
+    """
+
+    def __init__(self, controller: dict, path: dict, n_axes: int = 2, dt_s: float = 1e-3):
+        if isinstance(n_axes, bool) or not isinstance(n_axes, int) or n_axes < 2:
+            raise ConfigError(f"n_axes = {n_axes!r} must be an integer >= 2")
+        self.config = resolve_controller(controller, n_axes)
+        self.path = resolve_path(path)
+        self.params, self.axis_params, self.segments = build_params(self.config, self.path, n_axes, dt_s)
+        self.state = np.zeros(1, CTRL_STATE)
+        self.axis_state = np.zeros(n_axes, AXIS_STATE)
+        self.command = np.zeros(n_axes)
+        self.n_axes = n_axes
+        self.dt_s = float(dt_s)
+        self.kernel = _kernels.step
+        self.reset(np.full(n_axes, self.path["start_mm"]))
+
+    @property
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """(params, axis_params, segments, state, axis_state): the kernel's first five arguments."""
+        return self.params, self.axis_params, self.segments, self.state, self.axis_state
+
+    @property
+    def mode(self) -> str:
+        return MODE_NAMES[int(self.params[0]["mode"])]
+
+    def reset(self, x0_mm, y0_v=None) -> None:
+        """Start at rest at ``x0_mm`` with the command ``y0_v`` holding the axes (bumpless). Not RT-safe."""
+        x0 = np.ascontiguousarray(x0_mm, dtype=np.float64)
+        y0 = np.zeros(self.n_axes) if y0_v is None else np.ascontiguousarray(y0_v, dtype=np.float64)
+        if x0.shape != (self.n_axes,) or y0.shape != (self.n_axes,):
+            raise ConfigError(f"reset needs {self.n_axes} positions (mm) and {self.n_axes} commands (V)")
+        if not (np.all(np.isfinite(x0)) and np.all(np.isfinite(y0))):
+            raise ConfigError("reset positions and commands must be finite")
+        _kernels.reset(*self.arrays, x0, y0)
+        self.command[:] = y0
+
+    def step(self, x_meas_mm: np.ndarray, y_cmd_v: np.ndarray | None = None) -> int:
+        """One sample period. RT-safe.
+
+        ``x_meas_mm`` (float64[N], contiguous) are the measured positions;
+        the valve commands (V) go to ``y_cmd_v`` if given, else to
+        ``self.command``. Returns the latched fault bits (0 = healthy); see
+        ``fault_message`` for the text.
+        """
+        return self.kernel(*self.arrays, x_meas_mm, self.command if y_cmd_v is None else y_cmd_v)
+
+    @property
+    def fault(self) -> int:
+        return int(self.state[0]["fault"])
+
+    @property
+    def fault_message(self) -> str | None:
+        """One line describing the latched fault, or None."""
+        s = self.state[0]
+        return fault_message(int(s["fault"]), int(s["fault_axis"]), int(s["fault_tick"]), self.dt_s)
+
+    def reset_fault(self) -> None:
+        """Clear a latched fault (the valves stay in their safe state until the next step). Not RT-safe."""
+        _kernels.reset_fault(self.state)

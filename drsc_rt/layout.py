@@ -1,0 +1,155 @@
+"""Memory layout of the controller: parameters, state and path segments.
+
+Each structure is a numpy structured dtype with ``align=True``, so it maps
+one-to-one onto a C struct (``dtype.fields`` gives the offsets) and numba reads
+it by field name. Three kinds of memory are kept apart (acados / LinuxCNC HAL
+style):
+
+* ``CTRL_PARAMS`` (1 record) and ``AXIS_PARAMS`` (one record per axis): set at
+  configure time, read-only in the loop.
+* ``CTRL_STATE`` (1 record) and ``AXIS_STATE`` (one record per axis): carried
+  from one period to the next, written by the step kernel.
+* ``SEGMENT`` (one record per path segment): the pre-planned reference
+  x_ref(l), read-only in the loop.
+
+Units are in the field names: ``_mm``, ``_s``, ``_v`` (volt), ``_per_s`` ...
+The controller works in millimetres and seconds throughout.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "MODE_INDEPENDENT",
+    "MODE_MASTER_SLAVE",
+    "MODE_DRSC",
+    "MODE_NAMES",
+    "CTRL_PARAMS",
+    "AXIS_PARAMS",
+    "CTRL_STATE",
+    "AXIS_STATE",
+    "SEGMENT",
+]
+
+#: Controller modes (``CTRL_PARAMS.mode``); all share the same inner loops.
+MODE_INDEPENDENT = 0  # every axis follows x_ref(t); no outer loop
+MODE_MASTER_SLAVE = 1  # master follows x_ref(t); the others follow the master's x
+MODE_DRSC = 2  # every axis follows x_ref(l), l = t - tau (eq. 18-28)
+MODE_NAMES = {MODE_INDEPENDENT: "independent", MODE_MASTER_SLAVE: "master-slave", MODE_DRSC: "drsc"}
+
+CTRL_PARAMS = np.dtype(
+    [
+        ("dt_s", "f8"),  # sample period
+        ("n_axes", "i8"),
+        ("mode", "i8"),  # MODE_*
+        ("master_axis", "i8"),  # 0-based index of the master (MODE_MASTER_SLAVE)
+        ("k_drsc", "f8"),  # DRSC gain k, 1/(mm^2 s): chi [s/s] = k * sum(delta_x[mm] * e~[mm])
+        ("deadband_mm", "f8"),  # e_w of eq. 28
+        ("chi_filter_gain", "f8"),  # 1 - exp(-dt / chi_filter_s): first-order smoothing of dtau/dt (1 = none)
+        ("sync_error_limit_mm", "f8"),  # max pairwise |x_i - x_j| before a fault
+        ("delta_x_limit_mm", "f8"),  # |delta_x| is clamped to this (keeps it bounded)
+        ("delta_x_decay", "f8"),  # exp(-dt / delta_x_forget_s) per sample (1 = pure integral)
+        ("n_segments", "i8"),
+        ("path_end_s", "f8"),  # l at which the path is finished (derived)
+        ("x_final_mm", "f8"),  # reference after the last segment (derived)
+    ],
+    align=True,
+)
+
+AXIS_PARAMS = np.dtype(
+    [
+        # inner loop, eq. 29, written in velocity units (mm/s of demanded velocity)
+        ("kp_per_s", "f8"),  # position gain at mid-stroke: mm/s per mm of error
+        ("ka_s", "f8"),  # acceleration feedback gain at mid-stroke: mm/s per mm/s^2
+        ("ki_per_s2", "f8"),  # integral gain: mm/s per mm*s of error
+        ("kffv", "f8"),  # velocity feed-forward, 1 = the nominal valve gain
+        ("kffa_s", "f8"),  # acceleration feed-forward: mm/s per mm/s^2
+        ("integral_limit_mm_s", "f8"),  # |integral output| clamp (anti-windup)
+        ("gain_schedule", "i8"),  # 1: scale kp by omega_p(x)/omega_p(0), ka by the inverse
+        # ratioed gains: demanded velocity [mm/s] -> command [V] per direction
+        ("kvy_ext_mm_s_per_v", "f8"),  # extension (positive command)
+        ("kvy_ret_mm_s_per_v", "f8"),  # retraction (negative command)
+        ("y_max_v", "f8"),  # command saturation, +/- (paper: 5 V)
+        ("safe_command_v", "f8"),  # command on a fault (valve centred = 0 V)
+        # measurement validity window (stroke limits plus a margin)
+        ("x_min_mm", "f8"),
+        ("x_max_mm", "f8"),
+        # nominal hydraulics for the gain schedule (eq. 11 up to a constant)
+        ("area_a_mm2", "f8"),
+        ("area_b_mm2", "f8"),
+        ("stroke_mm", "f8"),
+        ("dead_vol_a_mm3", "f8"),
+        ("dead_vol_b_mm3", "f8"),
+        ("omega2_mid", "f8"),  # (A_A^2/V_A + A_B^2/V_B) at x = 0, 1/mm^2... (derived)
+        # servovalve model for y_hat (eq. 8), ZOH-exact over dt (derived)
+        ("valve_phi11", "f8"),
+        ("valve_phi12", "f8"),
+        ("valve_phi21", "f8"),
+        ("valve_phi22", "f8"),
+        ("valve_gam1", "f8"),
+        ("valve_gam2", "f8"),
+        ("valve_rate_max_v_s", "f8"),
+        # acceleration estimator: 2nd-order state-variable filter, ZOH-exact (derived)
+        ("filt_omega_rad_s", "f8"),
+        ("filt_zeta", "f8"),
+        ("filt_phi11", "f8"),
+        ("filt_phi12", "f8"),
+        ("filt_phi21", "f8"),
+        ("filt_phi22", "f8"),
+        ("filt_gam1", "f8"),
+        ("filt_gam2", "f8"),
+    ],
+    align=True,
+)
+
+CTRL_STATE = np.dtype(
+    [
+        ("tick", "i8"),  # samples processed since reset
+        ("t_s", "f8"),  # time of the last processed sample, tick * dt
+        ("tau_s", "f8"),  # time delay tau (eq. 19-20)
+        ("l_s", "f8"),  # action reference parameter l = t - tau
+        ("chi", "f8"),  # dtau/dt used at this sample, in [0, 1]
+        ("chi_raw", "f8"),  # eq. 26 before the [0, 1] limit
+        ("seg_idx", "i8"),  # current path segment (l never decreases)
+        ("sync_error_mm", "f8"),  # max pairwise |x_i - x_j| at this sample
+        ("fault", "i8"),  # latched fault bits (drsc_rt.faults), 0 = none
+        ("fault_axis", "i8"),  # 0-based axis that raised the first fault, -1 = none
+        ("fault_tick", "i8"),  # tick at which the fault latched, -1 = none
+    ],
+    align=True,
+)
+
+AXIS_STATE = np.dtype(
+    [
+        ("x_mm", "f8"),  # measurement used at this sample
+        ("x_ref_mm", "f8"),  # reference the inner loop tracked (delayed in DRSC)
+        ("v_ref_mm_s", "f8"),  # its time derivative (feed-forward)
+        ("a_ref_mm_s2", "f8"),  # its second time derivative (feed-forward)
+        ("e_mm", "f8"),  # tracking error x_ref - x
+        ("v_hat_mm_s", "f8"),  # filtered velocity estimate
+        ("a_hat_mm_s2", "f8"),  # filtered acceleration estimate
+        ("filt_z1", "f8"),  # filter state: filtered position, mm
+        ("filt_z2", "f8"),  # filter state: filtered velocity, mm/s
+        ("integral_mm_s", "f8"),  # integral-action output, mm/s
+        ("y_hat_v", "f8"),  # modelled spool position (eq. 8), V
+        ("ydot_hat_v_s", "f8"),  # modelled spool velocity, V/s
+        ("delta_x_mm", "f8"),  # disturbance estimate (eq. 24-25)
+        ("y_cmd_v", "f8"),  # command sent at this sample (after saturation)
+        ("saturated", "i8"),  # 1 if the command hit +/- y_max this sample
+    ],
+    align=True,
+)
+
+SEGMENT = np.dtype(
+    [
+        ("l0_s", "f8"),  # start of the segment in the l-domain
+        ("l1_s", "f8"),  # end
+        ("x0_mm", "f8"),  # position at l0
+        ("x1_mm", "f8"),  # position at l1
+        ("ta_s", "f8"),  # acceleration (= deceleration) time
+        ("acc_mm_s2", "f8"),  # signed acceleration of the first phase
+        ("v_peak_mm_s", "f8"),  # signed cruise velocity
+    ],
+    align=True,
+)

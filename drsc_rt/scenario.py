@@ -1,0 +1,226 @@
+"""Scenarios: TOML files holding everything one simulation needs, and their runner.
+
+Layout of a scenario file (every key has a unit in its name or its comment):
+
+    [scenario]            name, description, duration_s, dt_s, substeps
+    [controller]          mode, k, deadband_mm, master_axis, ... (drsc_rt.config)
+    [controller.axisN]    inner-loop gains and nominal model of axis N
+    [path]                start_mm, start_delay_s
+    [[path.move]]         to_mm, duration_s, accel_fraction, dwell_s
+    [plant.axisN]         the simulated hardware of axis N (plant.model.AXIS_FIELDS)
+
+The number of axes is the number of ``[plant.axisN]`` tables (N >= 2,
+numbered from 1 without gaps). ``resolve`` fills every default, so
+``dumps(resolve(...))`` is a complete, explicit file that runs unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from drsc_rt.config import AXIS_FIELDS as CTRL_AXIS_FIELDS
+from drsc_rt.config import CONTROLLER_FIELDS, resolve_controller
+from drsc_rt.controller import Controller
+from drsc_rt.errors import ConfigError, ScenarioError
+from drsc_rt.planner import resolve_path
+from drsc_rt.simulation import SimResult, run_closed_loop
+from plant.model import AXIS_FIELDS as PLANT_AXIS_FIELDS
+from plant.model import Plant, axis_params, resolve_axis
+
+__all__ = ["builtin_names", "load", "resolve", "dumps", "build", "simulate", "summary"]
+
+SCENARIO_FIELDS = {
+    "duration_s": (3.0, "s", 0.0, 1e5),
+    "dt_s": (1e-3, "s", 1e-6, 1.0),
+    "substeps": (10, "1", 1, 10000),
+}
+
+
+def builtin_names() -> list[str]:
+    """Names of the scenarios shipped with the package."""
+    return sorted(p.name[:-5] for p in resources.files("drsc_rt.scenarios").iterdir() if p.name.endswith(".toml"))
+
+
+def load(name_or_path: str) -> dict:
+    """Read a built-in scenario by name, or a TOML file by path; raise ScenarioError."""
+    if name_or_path in builtin_names():
+        text = resources.files("drsc_rt.scenarios").joinpath(f"{name_or_path}.toml").read_text()
+        source = f"built-in scenario {name_or_path!r}"
+    else:
+        path = Path(name_or_path)
+        if not path.is_file():
+            raise ScenarioError(
+                f"unknown scenario {name_or_path!r}: not a built-in ({', '.join(builtin_names())}) and no such file"
+            )
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise ScenarioError(f"cannot read {path}: {exc.strerror}") from None
+        source = str(path)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{source} is not valid TOML: {exc}") from None
+    data.setdefault("scenario", {}).setdefault("name", Path(name_or_path).stem)
+    return data
+
+
+def _axis_count(data: dict) -> int:
+    plant = data.get("plant")
+    if not isinstance(plant, dict) or not plant:
+        raise ConfigError("the scenario needs [plant.axis1], [plant.axis2], ... (one table per axis)")
+    n = len(plant)
+    expected = {f"axis{i}" for i in range(1, n + 1)}
+    if set(plant) != expected:
+        bad = sorted(set(plant) - expected)
+        raise ConfigError(f"plant.{bad[0]}: axis tables must be named axis1 .. axis{n} without gaps")
+    if n < 2:
+        raise ConfigError("the scenario has 1 axis; DRSC needs at least 2 ([plant.axis1], [plant.axis2])")
+    return n
+
+
+def _scenario_table(table: dict) -> dict:
+    unknown = sorted(set(table) - set(SCENARIO_FIELDS) - {"name", "description"})
+    if unknown:
+        raise ConfigError(f"scenario: unknown key {unknown[0]!r}; allowed: name, description, {', '.join(SCENARIO_FIELDS)}")
+    out = {"name": str(table.get("name", "scenario")), "description": str(table.get("description", ""))}
+    for key, (default, unit, lo, hi) in SCENARIO_FIELDS.items():
+        v = table.get(key, default)
+        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and lo <= v <= hi
+        if key == "substeps":
+            ok = ok and isinstance(v, int)
+        if key == "duration_s":
+            ok = ok and v > 0
+        if not ok:
+            raise ConfigError(f"scenario.{key} = {v!r} {unit} is out of range: allowed {lo:g} to {hi:g} {unit}")
+        out[key] = v
+    return out
+
+
+def resolve(data: dict) -> dict:
+    """Validate a scenario and return it complete (every default explicit)."""
+    unknown = sorted(set(data) - {"scenario", "controller", "path", "plant"})
+    if unknown:
+        raise ConfigError(f"unknown table [{unknown[0]}]; allowed: scenario, controller, path, plant")
+    n = _axis_count(data)
+    return {
+        "scenario": _scenario_table(data.get("scenario", {})),
+        "controller": resolve_controller(data.get("controller", {}), n),
+        "path": resolve_path(data.get("path", {})),
+        "plant": {f"axis{i}": resolve_axis(f"plant.axis{i}", data["plant"][f"axis{i}"]) for i in range(1, n + 1)},
+    }
+
+
+def _fmt(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        r = repr(v)
+        return r if ("." in r or "e" in r or "inf" in r or "nan" in r) else r + ".0"
+    return '"' + str(v).replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _table(lines: list[str], header: str, values: dict, docs: dict | None = None) -> None:
+    lines.append(f"[{header}]")
+    for key, v in values.items():
+        if isinstance(v, (dict, list)):
+            continue
+        f = (docs or {}).get(key)
+        note = f"  # {f.unit}: {f.doc}" if f is not None else ""
+        lines.append(f"{key} = {_fmt(v)}{note}")
+    lines.append("")
+
+
+def dumps(resolved: dict) -> str:
+    """A complete scenario as TOML text, one parameter per line with its unit."""
+    lines = ["# drsc_rt scenario: every parameter explicit; runs with `drsc simulate FILE`", ""]
+    _table(lines, "scenario", resolved["scenario"])
+    ctrl = resolved["controller"]
+    _table(lines, "controller", ctrl, CONTROLLER_FIELDS)
+    for key in sorted((k for k in ctrl if k.startswith("axis")), key=lambda k: int(k[4:])):
+        _table(lines, f"controller.{key}", ctrl[key], CTRL_AXIS_FIELDS)
+    path = resolved["path"]
+    _table(lines, "path", path)
+    for mv in path["move"]:
+        lines.append("[[path.move]]")
+        lines.extend(f"{k} = {_fmt(v)}" for k, v in mv.items())
+        lines.append("")
+    for key in sorted(resolved["plant"], key=lambda k: int(k[4:])):
+        _table(lines, f"plant.{key}", resolved["plant"][key], PLANT_AXIS_FIELDS)
+    return "\n".join(lines)
+
+
+def build(resolved: dict) -> tuple[Controller, Plant]:
+    """Controller and plant of a resolved scenario, both reset to the same rest state."""
+    n = len(resolved["plant"])
+    sc = resolved["scenario"]
+    ctrl = Controller(resolved["controller"], resolved["path"], n_axes=n, dt_s=sc["dt_s"])
+    params = [axis_params(f"plant.axis{i}", resolved["plant"][f"axis{i}"]) for i in range(1, n + 1)]
+    x0 = np.full(n, resolved["path"]["start_mm"])
+    plant = Plant(params, x0, substeps=sc["substeps"])
+    ctrl.reset(x0, plant.y_rest)
+    return ctrl, plant
+
+
+def apply_overrides(data: dict, **overrides) -> dict:
+    """Return a copy of raw scenario data with CLI-style overrides applied (None = keep)."""
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
+    ctrl = dict(out.get("controller", {}))
+    sc = dict(out.get("scenario", {}))
+    for key, target, name in (
+        ("controller", ctrl, "mode"),
+        ("k", ctrl, "k"),
+        ("deadband_mm", ctrl, "deadband_mm"),
+        ("master", ctrl, "master_axis"),
+        ("duration_s", sc, "duration_s"),
+    ):
+        if overrides.get(key) is not None:
+            target[name] = overrides[key]
+    out["controller"] = ctrl
+    out["scenario"] = sc
+    return out
+
+
+def simulate(resolved: dict) -> SimResult:
+    """Run a resolved scenario; ``result.meta`` holds the resolved scenario."""
+    ctrl, plant = build(resolved)
+    sc = resolved["scenario"]
+    result = run_closed_loop(ctrl, plant, sc["duration_s"], sc["substeps"])
+    result.meta = resolved
+    return result
+
+
+def summary(result: SimResult) -> dict:
+    """The summary keys of ``drsc simulate --json`` for one run."""
+    resolved = result.meta
+    ctrl = result.controller
+    n_tail = max(1, int(round(0.1 / ctrl.dt_s)))  # last 100 ms
+    tau = result.tau_s
+    if len(tau) > n_tail:
+        rate = float((tau[-1] - tau[-1 - n_tail]) / (n_tail * ctrl.dt_s))
+    else:
+        rate = 0.0
+    mode = resolved["controller"]["mode"]
+    return {
+        "scenario": resolved["scenario"]["name"],
+        "controller": mode,
+        "k": resolved["controller"]["k"] if mode == "drsc" else None,
+        "master_axis": resolved["controller"]["master_axis"] if mode == "master-slave" else None,
+        "deadband_mm": resolved["controller"]["deadband_mm"],
+        "duration_s": resolved["scenario"]["duration_s"],
+        "max_sync_error_mm": float(result.sync_error_mm.max()),
+        "final_sync_error_mm": float(result.sync_error_mm[-1]),
+        "final_delay_s": float(tau[-1]),
+        "final_delay_rate": rate,
+        "final_positions_mm": [float(v) for v in result.x_mm[-1]],
+        "target_mm": float(ctrl.params[0]["x_final_mm"]),
+        "max_abs_command_v": float(np.abs(result.command_v).max()),
+        "fault": ctrl.fault_message,
+    }
