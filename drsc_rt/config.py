@@ -45,7 +45,7 @@ AXIS_FIELDS: dict[str, Field] = {
     "ki_per_s2": Field(200.0, "1/s^2", 0.0, 1e7, "integral gain (mm/s per mm s)"),
     "kffv": Field(1.0, "1", 0.0, 10.0, "velocity feed-forward (1 = nominal valve gain)"),
     "kffa_s": Field(0.003, "s", 0.0, 10.0, "acceleration feed-forward (mm/s per mm/s^2)"),
-    "integral_limit_mm_s": Field(50.0, "mm/s", 0.0, 1e5, "integral-action clamp (anti-windup)"),
+    "integral_limit_mm_s": Field(250.0, "mm/s", 0.0, 1e5, "integral-action clamp (anti-windup); 250 = full command"),
     "gain_schedule": Field(1.0, "0/1", 0.0, 1.0, "1: schedule kp, ka with omega_p(x) (eq. 11)"),
     "kvy_extend_mm_s_per_v": Field(50.0, "mm/s/V", 0.0, 1e5, "nominal valve gain extending (Table 1: 250 mm/s at 5 V)", True),
     "kvy_retract_mm_s_per_v": Field(
