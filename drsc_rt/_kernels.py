@@ -174,16 +174,24 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
          +/- delta_x_limit_mm.
     3. Outer loop, by mode:
        * DRSC: e_i = x_ref(l_k) - x_i; e~_i with the dead-band of eq. 28;
-         chi = k sum_i delta_x_i e~_i (eq. 26); the rate dtau/dt is chi
-         limited to [0, 1], so 0 <= dl/dt <= 1: l never runs backwards nor
-         ahead of time. tau_{k+1} = tau_k + chi dt (explicit Euler of eq. 20).
+         chi_raw = k sum_i delta_x_i e~_i (eq. 26). The rate dtau/dt is
+         chi_raw limited to [0, 1], so 0 <= dl/dt <= 1: l never runs
+         backwards nor ahead of time; then, if chi_filter_s > 0, smoothed
+         by a first-order lag, chi_k = chi_{k-1} + g (clip(chi_raw) - chi_{k-1}),
+         g = 1 - exp(-dt / chi_filter_s) (g = 1: the paper's law). The limit
+         turns the outer loop into a relay when k delta_x e is large; the
+         lag keeps the reference from stop-and-go chatter (see
+         docs/calibration.md). tau_{k+1} = tau_k + chi_k dt (explicit Euler
+         of eq. 20); a convex combination keeps chi_k in [0, 1].
          The feed-forward uses the time derivatives x_ref'(l) dl/dt and
          x_ref''(l) (dl/dt)^2 (the d2l/dt2 term is dropped: it is the
          derivative of a switching signal).
        * independent: l = t, every axis tracks x_ref(t).
        * master/slave: the master tracks x_ref(t); every other axis tracks
-         the master's measured x, with the planned x_ref'(t), x_ref''(t) as
-         feed-forward (no differentiation of the master's signal).
+         the master's measured x, with the master's velocity demand u_m of
+         this sample as its velocity feed-forward and the master's
+         x_ref''(t) as acceleration feed-forward (electronic gearing to the
+         master; no differentiation of a measured signal).
     4. Inner loop per axis (eq. 29), in demanded velocity u [mm/s]:
        u = kp(x) e + ka(x) (a_ref - a_hat) + I + kffv v_ref + kffa a_ref,
        I += ki e dt (not while the command is saturated in the direction

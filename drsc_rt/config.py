@@ -47,7 +47,9 @@ AXIS_FIELDS: dict[str, Field] = {
     "kffa_s": Field(0.003, "s", 0.0, 10.0, "acceleration feed-forward (mm/s per mm/s^2)"),
     "integral_limit_mm_s": Field(250.0, "mm/s", 0.0, 1e5, "integral-action clamp (anti-windup); 250 = full command"),
     "gain_schedule": Field(1.0, "0/1", 0.0, 1.0, "1: schedule kp, ka with omega_p(x) (eq. 11)"),
-    "kvy_extend_mm_s_per_v": Field(50.0, "mm/s/V", 0.0, 1e5, "nominal valve gain extending (Table 1: 250 mm/s at 5 V)", True),
+    "kvy_extend_mm_s_per_v": Field(
+        50.0, "mm/s/V", 0.0, 1e5, "nominal valve gain extending (Table 1: 250 mm/s at 5 V)", True
+    ),
     "kvy_retract_mm_s_per_v": Field(
         math.nan, "mm/s/V", 0.0, 1e5, "nominal valve gain retracting; default kvy_extend sqrt(A_B/A_A)", True
     ),
@@ -94,7 +96,9 @@ def resolve_controller(table: dict, n_axes: int) -> dict:
         raise ConfigError(f"controller.master_axis = {master!r} must be an axis number from 1 to {n_axes}")
     stray = sorted(k for k in given if k.startswith("axis") and k not in axis_keys)
     if stray:
-        raise ConfigError(f"controller.{stray[0]} has no matching axis: this scenario has {n_axes} axes (plant.axis1..axis{n_axes})")
+        raise ConfigError(
+            f"controller.{stray[0]} has no matching axis: this scenario has {n_axes} axes (plant.axis1..axis{n_axes})"
+        )
     out = {"mode": mode, "master_axis": master}
     out.update(_check_table(where, {k: v for k, v in given.items() if k not in axis_keys}, CONTROLLER_FIELDS))
     for key in axis_keys:
@@ -102,7 +106,9 @@ def resolve_controller(table: dict, n_axes: int) -> dict:
         if ax["rod_mm"] >= ax["bore_mm"]:
             raise ConfigError(f"{where}.{key}.rod_mm must be smaller than bore_mm")
         if abs(ax["safe_command_v"]) > ax["command_max_v"]:
-            raise ConfigError(f"{where}.{key}.safe_command_v must lie within +/- command_max_v = {ax['command_max_v']:g} V")
+            raise ConfigError(
+                f"{where}.{key}.safe_command_v must lie within +/- command_max_v = {ax['command_max_v']:g} V"
+            )
         if math.isnan(ax["kvy_retract_mm_s_per_v"]):
             aa = ax["bore_mm"] ** 2
             ab = aa - ax["rod_mm"] ** 2

@@ -87,7 +87,9 @@ def _axis_count(data: dict) -> int:
 def _scenario_table(table: dict) -> dict:
     unknown = sorted(set(table) - set(SCENARIO_FIELDS) - {"name", "description"})
     if unknown:
-        raise ConfigError(f"scenario: unknown key {unknown[0]!r}; allowed: name, description, {', '.join(SCENARIO_FIELDS)}")
+        raise ConfigError(
+            f"scenario: unknown key {unknown[0]!r}; allowed: name, description, {', '.join(SCENARIO_FIELDS)}"
+        )
     out = {"name": str(table.get("name", "scenario")), "description": str(table.get("description", ""))}
     for key, (default, unit, lo, hi) in SCENARIO_FIELDS.items():
         v = table.get(key, default)

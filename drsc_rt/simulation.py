@@ -22,7 +22,29 @@ __all__ = ["SimResult", "run_closed_loop", "simulate_loop"]
 
 
 @rt_jit
-def simulate_loop(cp, ap, seg, cs, ax, pp, ps, n_sub, x_meas, y_cmd, log_x, log_ref, log_ref_t, log_y, log_pa, log_pb, log_dx, log_tau, log_l, log_sync, log_fault):
+def simulate_loop(
+    cp,
+    ap,
+    seg,
+    cs,
+    ax,
+    pp,
+    ps,
+    n_sub,
+    x_meas,
+    y_cmd,
+    log_x,
+    log_ref,
+    log_ref_t,
+    log_y,
+    log_pa,
+    log_pb,
+    log_dx,
+    log_tau,
+    log_l,
+    log_sync,
+    log_fault,
+):
     """Run len(log_tau) periods; fill the logs in place. Returns the number of samples run."""
     n = cp[0].n_axes
     dt = cp[0].dt_s

@@ -50,12 +50,19 @@ AXIS_FIELDS: dict[str, Field] = {
     "polytropic_exponent": Field(1.4, "1", 1.0, 1.67, "beta_g = n p for the air (paper: 1.4)"),
     "supply_pressure_bar": Field(100.0, "bar gauge", 0.0, 1000.0, "supply pressure p_s", True),
     "tank_pressure_bar": Field(0.0, "bar gauge", 0.0, 100.0, "return pressure p_R (must be < supply)"),
-    "max_velocity_mm_s": Field(250.0, "mm/s", 0.0, 1e5, "no-load extension velocity at command_max_v (sets c_a = c_b)", True),
+    "max_velocity_mm_s": Field(
+        250.0, "mm/s", 0.0, 1e5, "no-load extension velocity at command_max_v (sets c_a = c_b)", True
+    ),
+    "max_velocity_supply_bar": Field(
+        100.0, "bar gauge", 0.0, 1000.0, "supply pressure at which max_velocity_mm_s holds (sizes the valve)", True
+    ),
     "command_max_v": Field(5.0, "V", 0.0, 100.0, "full valve command and spool travel y_max, Table 1", True),
     "valve_bandwidth_hz": Field(185.0, "Hz", 0.0, 1e4, "servovalve natural frequency omega_v/2pi, Table 1", True),
     "valve_damping": Field(0.8, "1", 0.0, 10.0, "servovalve damping ratio xi_v (paper: > 0.7)", True),
     "valve_rate_limit_v_per_s": Field(2500.0, "V/s", 0.0, 1e7, "spool rate limit ydot_max (2 ms full travel)", True),
-    "orifice_transition_bar": Field(0.5, "bar", 0.0, 100.0, "orifice flow regularisation near zero pressure drop", True),
+    "orifice_transition_bar": Field(
+        0.5, "bar", 0.0, 100.0, "orifice flow regularisation near zero pressure drop", True
+    ),
     "internal_leakage_lpm_per_bar": Field(0.002, "L/min/bar", 0.0, 100.0, "cross-port leakage C_L^AB"),
     "external_leakage_a_lpm_per_bar": Field(0.0002, "L/min/bar", 0.0, 100.0, "external leakage of chamber A"),
     "external_leakage_b_lpm_per_bar": Field(0.0002, "L/min/bar", 0.0, 100.0, "external leakage of chamber B"),
@@ -76,7 +83,9 @@ def check_value(table: str, name: str, value, field: Field) -> float:
     low_bad = v <= field.lo if field.lo_open else v < field.lo
     if not math.isfinite(v) or low_bad or v > field.hi:
         lo = f"> {field.lo:g}" if field.lo_open else f">= {field.lo:g}"
-        raise ConfigError(f"{where} = {value!r} {field.unit} is out of range: allowed {lo} and <= {field.hi:g} {field.unit}")
+        raise ConfigError(
+            f"{where} = {value!r} {field.unit} is out of range: allowed {lo} and <= {field.hi:g} {field.unit}"
+        )
     return v
 
 
@@ -129,7 +138,7 @@ def axis_params(table: str, given: dict) -> np.void:
     rec["valve_c"] = no_load_c(
         area_a,
         area_b,
-        rec["supply_pa"] - rec["tank_pa"],
+        (a["max_velocity_supply_bar"] - a["tank_pressure_bar"]) * BAR,
         rec["viscous_n_s_m"],
         a["max_velocity_mm_s"] * 1e-3,
         a["command_max_v"],
@@ -190,7 +199,7 @@ def equilibrium(p: np.void, x_m: float) -> tuple[float, float, float]:
     # stiffness-free rest state, not the pressurised one wanted here
     grid = np.linspace(pt, ps, 402)[1:-1]
     ok = [(pb, residual(pb)) for pb in grid if pt < solve_y(pb)[0] < ps]
-    bracket = next(((a, b) for (a, ra), (b, rb) in zip(ok, ok[1:]) if ra * rb < 0.0), None)
+    bracket = next(((a, b) for (a, ra), (b, rb) in zip(ok, ok[1:], strict=False) if ra * rb < 0.0), None)
     if bracket is None:
         raise ConfigError(
             f"no rest equilibrium at x = {x_m * 1e3:g} mm: the environment force {f_ext / 1e3:.1f} kN "
