@@ -86,10 +86,12 @@ def _check_table(where: str, given: dict, fields: dict[str, Field], extra: tuple
 def resolve_controller(table: dict, n_axes: int) -> dict:
     """Validated, complete ``[controller]`` table (defaults filled, derived values set)."""
     where = "controller"
+    if not isinstance(table, dict):
+        raise ConfigError(f"[controller] must be a table, got {type(table).__name__}")
     axis_keys = tuple(f"axis{i}" for i in range(1, n_axes + 1))
     given = dict(table)
     mode = given.pop("mode", "drsc")
-    if mode not in MODES:
+    if not isinstance(mode, str) or mode not in MODES:
         raise ConfigError(f"controller.mode = {mode!r} is unknown; allowed: {', '.join(MODES)}")
     master = given.pop("master_axis", n_axes)
     if isinstance(master, bool) or not isinstance(master, int) or not 1 <= master <= n_axes:

@@ -16,7 +16,7 @@ numbered from 1 without gaps). ``resolve`` fills every default, so
 
 from __future__ import annotations
 
-import math
+import copy
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -30,14 +30,14 @@ from drsc_rt.errors import ConfigError, ScenarioError
 from drsc_rt.planner import resolve_path
 from drsc_rt.simulation import SimResult, run_closed_loop
 from plant.model import AXIS_FIELDS as PLANT_AXIS_FIELDS
-from plant.model import Plant, axis_params, resolve_axis
+from plant.model import Field, Plant, axis_params, check_value, resolve_axis
 
 __all__ = ["builtin_names", "load", "resolve", "dumps", "build", "simulate", "summary"]
 
 SCENARIO_FIELDS = {
-    "duration_s": (3.0, "s", 0.0, 1e5),
-    "dt_s": (1e-3, "s", 1e-6, 1.0),
-    "substeps": (10, "1", 1, 10000),
+    "duration_s": Field(3.0, "s", 0.0, 1e5, "simulated time (at least two samples)", True),
+    "dt_s": Field(1e-3, "s", 1e-6, 1.0, "control period"),
+    "substeps": Field(10, "1", 1, 10000, "RK4 sub-steps of the plant per control period (an integer)"),
 }
 
 
@@ -49,7 +49,7 @@ def builtin_names() -> list[str]:
 def load(name_or_path: str) -> dict:
     """Read a built-in scenario by name, or a TOML file by path; raise ScenarioError."""
     if name_or_path in builtin_names():
-        text = resources.files("drsc_rt.scenarios").joinpath(f"{name_or_path}.toml").read_text()
+        text = resources.files("drsc_rt.scenarios").joinpath(f"{name_or_path}.toml").read_text(encoding="utf-8")
         source = f"built-in scenario {name_or_path!r}"
     else:
         path = Path(name_or_path)
@@ -58,9 +58,11 @@ def load(name_or_path: str) -> dict:
                 f"unknown scenario {name_or_path!r}: not a built-in ({', '.join(builtin_names())}) and no such file"
             )
         try:
-            text = path.read_text()
+            text = path.read_text(encoding="utf-8")
         except OSError as exc:
             raise ScenarioError(f"cannot read {path}: {exc.strerror}") from None
+        except UnicodeDecodeError:
+            raise ScenarioError(f"{path} is not a UTF-8 text file (a scenario is TOML text)") from None
         source = str(path)
     try:
         data = tomllib.loads(text)
@@ -72,7 +74,7 @@ def load(name_or_path: str) -> dict:
 
 def _axis_count(data: dict) -> int:
     plant = data.get("plant")
-    if not isinstance(plant, dict) or not plant:
+    if not isinstance(plant, dict) or not plant or not all(isinstance(k, str) for k in plant):
         raise ConfigError("the scenario needs [plant.axis1], [plant.axis2], ... (one table per axis)")
     n = len(plant)
     expected = {f"axis{i}" for i in range(1, n + 1)}
@@ -84,23 +86,32 @@ def _axis_count(data: dict) -> int:
     return n
 
 
+def _table_of(data: dict, key: str) -> dict:
+    value = data.get(key, {})
+    if not isinstance(value, dict):
+        raise ConfigError(f"[{key}] must be a table, got {type(value).__name__}")
+    return value
+
+
 def _scenario_table(table: dict) -> dict:
     unknown = sorted(set(table) - set(SCENARIO_FIELDS) - {"name", "description"})
     if unknown:
         raise ConfigError(
             f"scenario: unknown key {unknown[0]!r}; allowed: name, description, {', '.join(SCENARIO_FIELDS)}"
         )
-    out = {"name": str(table.get("name", "scenario")), "description": str(table.get("description", ""))}
-    for key, (default, unit, lo, hi) in SCENARIO_FIELDS.items():
-        v = table.get(key, default)
-        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and lo <= v <= hi
-        if key == "substeps":
-            ok = ok and isinstance(v, int)
-        if key == "duration_s":
-            ok = ok and v > 0
-        if not ok:
-            raise ConfigError(f"scenario.{key} = {v!r} {unit} is out of range: allowed {lo:g} to {hi:g} {unit}")
-        out[key] = v
+    out = {}
+    for key in ("name", "description"):
+        value = table.get(key, "scenario" if key == "name" else "")
+        if not isinstance(value, str):
+            raise ConfigError(f"scenario.{key} must be a string, got {value!r}")
+        out[key] = value
+    for key, f in SCENARIO_FIELDS.items():
+        out[key] = check_value("scenario", key, table.get(key, f.default), f)
+    if not float(out["substeps"]).is_integer():
+        raise ConfigError(f"scenario.substeps = {out['substeps']!r} must be an integer from 1 to 10000")
+    out["substeps"] = int(out["substeps"])
+    if out["duration_s"] < 2 * out["dt_s"]:
+        raise ConfigError(f"scenario.duration_s = {out['duration_s']:g} s must cover at least two periods of dt_s")
     return out
 
 
@@ -110,12 +121,32 @@ def resolve(data: dict) -> dict:
     if unknown:
         raise ConfigError(f"unknown table [{unknown[0]}]; allowed: scenario, controller, path, plant")
     n = _axis_count(data)
-    return {
-        "scenario": _scenario_table(data.get("scenario", {})),
-        "controller": resolve_controller(data.get("controller", {}), n),
-        "path": resolve_path(data.get("path", {})),
-        "plant": {f"axis{i}": resolve_axis(f"plant.axis{i}", data["plant"][f"axis{i}"]) for i in range(1, n + 1)},
+    plant = {}
+    for i in range(1, n + 1):
+        table = data["plant"][f"axis{i}"]
+        if not isinstance(table, dict):
+            raise ConfigError(f"[plant.axis{i}] must be a table, got {type(table).__name__}")
+        plant[f"axis{i}"] = resolve_axis(f"plant.axis{i}", table)
+    out = {
+        "scenario": _scenario_table(_table_of(data, "scenario")),
+        "controller": resolve_controller(_table_of(data, "controller"), n),
+        "path": resolve_path(_table_of(data, "path")),
+        "plant": plant,
     }
+    _check_path_in_stroke(out)
+    return out
+
+
+def _check_path_in_stroke(resolved: dict) -> None:
+    """Every point of the path must lie inside every axis's stroke (plant and controller)."""
+    points = [resolved["path"]["start_mm"]] + [m["to_mm"] for m in resolved["path"]["move"]]
+    for key, table in resolved["plant"].items():
+        half = 0.5 * min(table["stroke_mm"], resolved["controller"][key]["stroke_mm"])
+        for x in points:
+            if not -half <= x <= half:
+                raise ConfigError(
+                    f"path position {x:g} mm lies outside the stroke of {key} (allowed -{half:g} to +{half:g} mm)"
+                )
 
 
 def _fmt(v) -> str:
@@ -173,7 +204,7 @@ def build(resolved: dict) -> tuple[Controller, Plant]:
 
 def apply_overrides(data: dict, **overrides) -> dict:
     """Return a copy of raw scenario data with CLI-style overrides applied (None = keep)."""
-    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
+    out = copy.deepcopy(data)
     ctrl = dict(out.get("controller", {}))
     sc = dict(out.get("scenario", {}))
     for key, target, name in (
@@ -181,6 +212,7 @@ def apply_overrides(data: dict, **overrides) -> dict:
         ("k", ctrl, "k"),
         ("deadband_mm", ctrl, "deadband_mm"),
         ("master", ctrl, "master_axis"),
+        ("chi_filter_s", ctrl, "chi_filter_s"),
         ("duration_s", sc, "duration_s"),
     ):
         if overrides.get(key) is not None:
@@ -205,17 +237,15 @@ def summary(result: SimResult) -> dict:
     ctrl = result.controller
     n_tail = max(1, int(round(0.1 / ctrl.dt_s)))  # last 100 ms
     tau = result.tau_s
-    if len(tau) > n_tail:
-        rate = float((tau[-1] - tau[-1 - n_tail]) / (n_tail * ctrl.dt_s))
-    else:
-        rate = 0.0
+    n_tail = min(n_tail, len(tau) - 1)  # shorter runs: over the whole run
+    rate = float((tau[-1] - tau[-1 - n_tail]) / (n_tail * ctrl.dt_s))
     mode = resolved["controller"]["mode"]
     return {
         "scenario": resolved["scenario"]["name"],
         "controller": mode,
         "k": resolved["controller"]["k"] if mode == "drsc" else None,
         "master_axis": resolved["controller"]["master_axis"] if mode == "master-slave" else None,
-        "deadband_mm": resolved["controller"]["deadband_mm"],
+        "deadband_mm": resolved["controller"]["deadband_mm"] if mode == "drsc" else None,
         "duration_s": resolved["scenario"]["duration_s"],
         "max_sync_error_mm": float(result.sync_error_mm.max()),
         "final_sync_error_mm": float(result.sync_error_mm[-1]),
