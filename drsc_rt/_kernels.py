@@ -18,6 +18,7 @@ import numba
 
 from drsc_rt._jit import rt_jit
 from drsc_rt.faults import (
+    FAULT_BAD_ARGUMENT,
     FAULT_NONFINITE_INTERNAL,
     FAULT_NONFINITE_MEASUREMENT,
     FAULT_OUT_OF_STROKE,
@@ -155,11 +156,15 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
 
     Order of operations at sample k (t_k = k dt), all lengths in mm:
 
+    0. Arrays shorter than n_axes: FAULT_BAD_ARGUMENT, nothing else is done
+       (the caller's arrays are not touched; bounds checking is off).
     1. Check every x_i: finite and inside [x_min_mm, x_max_mm], else latch a
        fault. A latched fault writes safe_command_v to every axis and returns.
     2. Per axis, estimators driven by x_i and by the command sent at k-1:
-       * state-variable filter (2nd order, omega_f, zeta_f, exact ZOH):
-         v_hat, a_hat are the filtered first and second derivatives of x;
+       * state-variable filter (2nd order low-pass, omega_f, zeta_f, exact
+         ZOH with x_k held over the period): v_hat = z', the filtered
+         velocity; a_hat = (z'_k - z'_{k-1}) / dt, the filtered acceleration
+         (a backward difference: no bias on a ramp, half a sample of lag);
        * servovalve model (eq. 8, exact ZOH, then rate and position limits):
          y_hat advanced over [t_{k-1}, t_k] with the held command;
        * disturbance estimate (eq. 24), a leaky integral:
@@ -189,7 +194,9 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
        * independent: l = t, every axis tracks x_ref(t).
        * master/slave: the master tracks x_ref(t); every other axis tracks
          the master's measured x, with the master's velocity demand u_m of
-         this sample as its velocity feed-forward and the master's
+         this sample as its velocity feed-forward (at rest that includes the
+         master's leakage trim: the slave then sits a few um off, until its
+         own integral takes over) and the master's
          x_ref''(t) as acceleration feed-forward (electronic gearing to the
          master; no differentiation of a measured signal).
     4. Inner loop per axis (eq. 29), in demanded velocity u [mm/s]:
@@ -204,6 +211,10 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
     cs = state[0]
     n = cp.n_axes
     dt = cp.dt_s
+    if x_meas.shape[0] < n or y_cmd.shape[0] < n or ap.shape[0] < n or ax.shape[0] < n:
+        # arrays too short to touch safely: nothing is read or written
+        cs.fault |= FAULT_BAD_ARGUMENT
+        return cs.fault
     cs.t_s = cs.tick * dt
 
     # 1. measurement checks
@@ -237,14 +248,14 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
         flow = 0.5 * (_kvy(p, y_prev) * y_prev + _kvy(p, y1) * y1)
         dx = cp.delta_x_decay * a.delta_x_mm + flow * dt - (x - a.x_mm)
         a.delta_x_mm = _clip(dx, -cp.delta_x_limit_mm, cp.delta_x_limit_mm)
-        # state-variable filter: z1 -> x, z2 = dz1/dt
-        w = p.filt_omega_rad_s
+        # state-variable filter: z1 -> x, z2 = dz1/dt; a_hat is the backward
+        # difference of z2 (unbiased on ramps, half a sample late)
         z1 = a.filt_z1
         z2 = a.filt_z2
         a.filt_z1 = p.filt_phi11 * z1 + p.filt_phi12 * z2 + p.filt_gam1 * x
         a.filt_z2 = p.filt_phi21 * z1 + p.filt_phi22 * z2 + p.filt_gam2 * x
         a.v_hat_mm_s = a.filt_z2
-        a.a_hat_mm_s2 = w * w * (x - a.filt_z1) - 2.0 * p.filt_zeta * w * a.filt_z2
+        a.a_hat_mm_s2 = (a.filt_z2 - z2) / dt
         a.x_mm = x
 
     if cs.fault != 0:

@@ -38,6 +38,7 @@ SCENARIO_FIELDS = {
     "duration_s": Field(3.0, "s", 0.0, 1e5, "simulated time (at least two samples)", True),
     "dt_s": Field(1e-3, "s", 1e-6, 1.0, "control period"),
     "substeps": Field(10, "1", 1, 10000, "RK4 sub-steps of the plant per control period (an integer)"),
+    "seed": Field(0, "1", 0, 2**31 - 1, "seed of the sensor-noise generator (an integer)"),
 }
 
 
@@ -107,9 +108,10 @@ def _scenario_table(table: dict) -> dict:
         out[key] = value
     for key, f in SCENARIO_FIELDS.items():
         out[key] = check_value("scenario", key, table.get(key, f.default), f)
-    if not float(out["substeps"]).is_integer():
-        raise ConfigError(f"scenario.substeps = {out['substeps']!r} must be an integer from 1 to 10000")
-    out["substeps"] = int(out["substeps"])
+    for key in ("substeps", "seed"):
+        if not float(out[key]).is_integer():
+            raise ConfigError(f"scenario.{key} = {out[key]!r} must be an integer")
+        out[key] = int(out[key])
     if out["duration_s"] < 2 * out["dt_s"]:
         raise ConfigError(f"scenario.duration_s = {out['duration_s']:g} s must cover at least two periods of dt_s")
     return out
@@ -197,7 +199,7 @@ def build(resolved: dict) -> tuple[Controller, Plant]:
     ctrl = Controller(resolved["controller"], resolved["path"], n_axes=n, dt_s=sc["dt_s"])
     params = [axis_params(f"plant.axis{i}", resolved["plant"][f"axis{i}"]) for i in range(1, n + 1)]
     x0 = np.full(n, resolved["path"]["start_mm"])
-    plant = Plant(params, x0, substeps=sc["substeps"])
+    plant = Plant(params, x0, substeps=sc["substeps"], seed=sc["seed"])
     ctrl.reset(x0, plant.y_rest)
     return ctrl, plant
 

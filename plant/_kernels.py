@@ -163,6 +163,12 @@ def advance(pp, ps, u, period_s, n_sub):
 
 
 @rt_jit
+def seed(value):
+    """Seed numba's random generator (process-wide) used by the sensor noise. Not RT-safe."""
+    np.random.seed(value)
+
+
+@rt_jit
 def measure(pp, ps, x_out_mm):
     """Sensor model: positions in mm, quantised and with white noise where configured."""
     for i in range(ps.shape[0]):

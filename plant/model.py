@@ -239,7 +239,7 @@ class Plant:
     >>> plant.advance(np.zeros(2), 1e-3, 10)
     """
 
-    def __init__(self, params: list[np.void], x0_mm, substeps: int = 10):
+    def __init__(self, params: list[np.void], x0_mm, substeps: int = 10, seed: int = 0):
         self.params = np.array(params, dtype=PLANT_PARAMS)
         self.state = np.zeros(len(params), dtype=PLANT_STATE)
         self.y_rest = np.zeros(len(params))
@@ -249,6 +249,7 @@ class Plant:
             self.state[i] = (x, 0.0, pa, pb, y, 0.0)
             self.y_rest[i] = y
         self.substeps = substeps
+        _kernels.seed(seed)  # sensor noise is reproducible (numba's generator is process-wide)
 
     def advance(self, command_v: np.ndarray, period_s: float, substeps: int | None = None) -> None:
         """Advance by one control period with the command held. RT-safe."""

@@ -1,0 +1,594 @@
+"""Outputs of ``drsc simulate --out`` and ``drsc reproduce``: CSV, JSON, PNG figures and report.md.
+
+Nothing here is RT-safe; it runs after (or around) the simulations.
+
+``timeseries.csv`` has one row per control sample, a header row, comma
+separators, no index column and 12 significant digits. Columns, in order (N axes, numbered from 1):
+
+    t_s                  s        sample time
+    then for i = 1 .. N, grouped per axis:
+    x{i}_mm              mm       measured position of axis i (mid-stroke = 0)
+    x_ref{i}_mm          mm       reference axis i's inner loop tracked: x_ref(l), delayed in DRSC
+    command{i}_v         V        valve command of axis i
+    pa{i}_bar            bar abs  chamber A pressure of axis i (absolute, Pa / 1e5)
+    pb{i}_bar            bar abs  chamber B pressure of axis i (absolute, Pa / 1e5)
+    delta_x{i}_mm        mm       DRSC tracking-difference estimate delta_x of axis i
+    then
+    x_ref_undelayed_mm   mm       the planned reference x_ref(t), without delay
+    tau_s                s        delay tau after the sample's update
+    l_s                  s        action reference parameter l used at the sample
+    sync_error_mm        mm       max pairwise |x_i - x_j|
+    fault                1        latched fault bits returned by step (0 = healthy; see drsc_rt.faults)
+
+``summary.json`` holds the dict of ``drsc_rt.scenario.summary`` (for
+``reproduce``, a list of them, each with an extra ``label``). Non-finite
+numbers are written as ``null`` so the file is strict JSON.
+
+The figures are drawn on ``matplotlib.figure.Figure`` objects with an
+explicit Agg canvas rather than through pyplot after ``matplotlib.use("Agg")``:
+the result is the same headless PNG rendering, but importing this module
+never switches the backend of a user's own pyplot session, and no figure is
+left open in pyplot's global registry.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from itertools import pairwise
+from pathlib import Path
+
+import numpy as np
+
+from drsc_rt import scenario
+from drsc_rt.errors import ConfigError, OutputError
+from drsc_rt.simulation import SimResult
+
+__all__ = [
+    "csv_columns",
+    "write_timeseries",
+    "write_json",
+    "prepare_output_dir",
+    "resolve_case",
+    "run_case",
+    "format_summary",
+    "write_run",
+    "Case",
+    "CASES",
+    "PAPER_LAW",
+    "run_reproduction",
+    "reproduction_figures",
+    "report_markdown",
+    "reproduce",
+]
+
+PA_PER_BAR = 1e5
+PAPER_LAW = " (paper law, unfiltered)"  # label suffix of the runs with chi_filter_s = 0 and deadband_mm = 0
+
+
+# --------------------------------------------------------------------------- files
+
+
+def csv_columns(n_axes: int) -> list[str]:
+    """Header of timeseries.csv for ``n_axes`` axes (see the module docstring)."""
+    cols = ["t_s"]
+    for i in range(1, n_axes + 1):
+        cols += [f"x{i}_mm", f"x_ref{i}_mm", f"command{i}_v", f"pa{i}_bar", f"pb{i}_bar", f"delta_x{i}_mm"]
+    return cols + ["x_ref_undelayed_mm", "tau_s", "l_s", "sync_error_mm", "fault"]
+
+
+def write_timeseries(result: SimResult, path: Path) -> Path:
+    """Write the run's samples as timeseries.csv (columns: ``csv_columns``)."""
+    n_axes = result.x_mm.shape[1]
+    cols = [result.t_s]
+    for i in range(n_axes):
+        cols += [
+            result.x_mm[:, i],
+            result.x_ref_mm[:, i],
+            result.command_v[:, i],
+            result.pa_pa[:, i] / PA_PER_BAR,
+            result.pb_pa[:, i] / PA_PER_BAR,
+            result.delta_x_mm[:, i],
+        ]
+    cols += [result.x_ref_undelayed_mm, result.tau_s, result.l_s, result.sync_error_mm, result.fault]
+    fmt = ["%.12g"] * (len(cols) - 1) + ["%d"]  # 12 significant digits: 1e-10 mm at 100 mm
+    try:
+        np.savetxt(
+            path, np.column_stack(cols), fmt=fmt, delimiter=",", header=",".join(csv_columns(n_axes)), comments=""
+        )
+    except OSError as exc:
+        raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
+    return path
+
+
+def _strict_json(obj):
+    """``obj`` with every non-finite float replaced by None (JSON has no NaN or inf)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_strict_json(v) for v in obj]
+    return obj
+
+
+def to_json(obj) -> str:
+    """Strict JSON text of a summary (or a list of them), indented."""
+    return json.dumps(_strict_json(obj), indent=2, allow_nan=False)
+
+
+def write_json(obj, path: Path) -> Path:
+    _write_text(path, to_json(obj) + "\n")
+    return path
+
+
+def _write_text(path: Path, text: str) -> None:
+    try:
+        path.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
+
+
+def prepare_output_dir(path: str | Path) -> Path:
+    """Create the output folder (parents too) and prove it is writable; raise OutputError naming it."""
+    folder = Path(path)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        # os.access is not enough: it says yes to root and knows nothing of read-only mounts.
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        raise OutputError(f"output folder {str(folder)!r} is not writable: {exc.strerror or exc}") from None
+    return folder
+
+
+# --------------------------------------------------------------------------- running
+
+
+def resolve_case(data: dict, *, paper_law: bool = False, **overrides) -> dict:
+    """Apply CLI-style overrides (see ``scenario.apply_overrides``) to raw scenario data and resolve it.
+
+    ``paper_law=True`` also sets ``controller.chi_filter_s = 0`` and
+    ``controller.deadband_mm = 0``: the paper's DRSC law without the
+    package's smoothing of dtau/dt and without the dead-band.
+    """
+    try:
+        data = scenario.apply_overrides(data, **overrides)
+        if paper_law:
+            data["controller"]["chi_filter_s"] = 0.0
+            data["controller"]["deadband_mm"] = 0.0
+        return scenario.resolve(data)
+    except TypeError as exc:
+        # scenario.resolve assumes the right TOML types where it expects a table (e.g. `controller = 5`
+        # or `mode = [1]` raise TypeError); report that as the input error it is, not as a crash.
+        raise ConfigError(
+            f"the scenario has a value of the wrong type (a number where a table belongs?): {exc}"
+        ) from None
+
+
+def run_case(resolved: dict) -> tuple[SimResult, dict]:
+    """Simulate a resolved scenario; return the result and its summary dict."""
+    sc = resolved["scenario"]
+    if int(round(sc["duration_s"] / sc["dt_s"])) < 1:
+        raise ConfigError(
+            f"scenario.duration_s = {sc['duration_s']!r} s is shorter than one sample period dt_s = {sc['dt_s']!r} s"
+        )
+    result = scenario.simulate(resolved)
+    return result, scenario.summary(result)
+
+
+def _num(v, unit: str = "", digits: int = 3) -> str:
+    if v is None:
+        return "-"
+    if not math.isfinite(v):
+        return f"{v}"
+    text = f"{v:.{digits}g}"
+    return f"{text} {unit}" if unit else text
+
+
+def format_summary(s: dict) -> str:
+    """A few human-readable lines for one summary dict."""
+    mode = s["controller"]
+    if mode == "drsc":
+        mode += f" (k = {s['k']:g} 1/(mm^2 s), dead-band {s['deadband_mm']:g} mm)"
+    elif mode == "master-slave":
+        mode += f" (master axis {s['master_axis']})"
+    positions = ", ".join(f"{v:.3f}" for v in s["final_positions_mm"])
+    return "\n".join(
+        [
+            f"scenario {s['scenario']}: {mode}, {s['duration_s']:g} s",
+            f"  max sync error     {_num(s['max_sync_error_mm'], 'mm', 4)}",
+            f"  final sync error   {_num(s['final_sync_error_mm'], 'mm', 4)}",
+            f"  final delay tau    {_num(s['final_delay_s'], 's', 4)} (dtau/dt = {_num(s['final_delay_rate'])})",
+            f"  final positions    {positions} mm (target {s['target_mm']:.3f} mm)",
+            f"  max |command|      {_num(s['max_abs_command_v'], 'V')}",
+            f"  fault              {s['fault'] or 'none'}",
+        ]
+    )
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def _figure(nrows: int = 1, height_in: float = 3.0):
+    """A headless figure with ``nrows`` stacked axes sharing the time axis."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(8.0, 1.0 + height_in * nrows), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, 1, sharex=True, squeeze=False)[:, 0]
+    return fig, list(axes)
+
+
+def _save(fig, path: Path) -> Path:
+    for ax in fig.axes:
+        ax.grid(True, alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize="small")
+    fig.axes[-1].set_xlabel("t (s)")
+    try:
+        fig.savefig(path, dpi=110)
+    except OSError as exc:
+        raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
+    return path
+
+
+def _positions(ax, r: SimResult, title: str) -> None:
+    for i in range(r.x_mm.shape[1]):
+        ax.plot(r.t_s, r.x_mm[:, i], label=f"x{i + 1}")
+    ax.plot(r.t_s, r.x_ref_undelayed_mm, "k:", label="x_ref(t)")
+    ax.set(ylabel="position (mm)", title=title)
+
+
+def _references(ax, r: SimResult, title: str) -> None:
+    ax.plot(r.t_s, r.x_ref_undelayed_mm, "k:", label="x_ref(t), undelayed")
+    for i in range(r.x_ref_mm.shape[1]):
+        ax.plot(r.t_s, r.x_ref_mm[:, i], label=f"x_ref{i + 1}, delayed (used)")
+    ax.set(ylabel="reference (mm)", title=title)
+
+
+def _commands(ax, r: SimResult, title: str) -> None:
+    for i in range(r.command_v.shape[1]):
+        ax.plot(r.t_s, r.command_v[:, i], label=f"y{i + 1}")
+    ax.set(ylabel="command (V)", title=title)
+
+
+def write_run(result: SimResult, summary: dict, out_dir: Path) -> list[Path]:
+    """timeseries.csv, summary.json and the six plots of one run; returns the paths written."""
+    out_dir = Path(out_dir)
+    r = result
+    name = f"{summary['scenario']} {summary['controller']}"
+    if summary["controller"] == "drsc":
+        name += f" k={summary['k']:g}"
+    paths = [write_timeseries(r, out_dir / "timeseries.csv"), write_json(summary, out_dir / "summary.json")]
+
+    fig, (ax,) = _figure()
+    _positions(ax, r, f"{name}: positions")
+    paths.append(_save(fig, out_dir / "positions.png"))
+
+    fig, (ax,) = _figure()
+    ax.plot(r.t_s, r.sync_error_mm, label="max |x_i - x_j|")
+    ax.set(ylabel="sync error (mm)", title=f"{name}: synchronisation error")
+    paths.append(_save(fig, out_dir / "sync_error.png"))
+
+    fig, (ax,) = _figure()
+    _references(ax, r, f"{name}: references")
+    paths.append(_save(fig, out_dir / "references.png"))
+
+    fig, (ax,) = _figure()
+    _commands(ax, r, f"{name}: valve commands")
+    paths.append(_save(fig, out_dir / "commands.png"))
+
+    fig, (ax_tau, ax_l) = _figure(2)
+    ax_tau.plot(r.t_s, r.tau_s, label="tau")
+    ax_tau.set(ylabel="delay tau (s)", title=f"{name}: delay and action reference parameter")
+    ax_l.plot(r.t_s, r.l_s, label="l")
+    ax_l.plot(r.t_s, r.t_s, "k:", label="l = t (no delay)")
+    ax_l.set(ylabel="l (s)")
+    paths.append(_save(fig, out_dir / "tau_l.png"))
+
+    fig, (ax,) = _figure()
+    for i in range(r.delta_x_mm.shape[1]):
+        ax.plot(r.t_s, r.delta_x_mm[:, i], label=f"delta_x{i + 1}")
+    ax.set(ylabel="delta_x (mm)", title=f"{name}: tracking-difference estimates delta_x")
+    paths.append(_save(fig, out_dir / "delta_x.png"))
+    return paths
+
+
+# --------------------------------------------------------------------------- reproduction
+
+
+@dataclass(frozen=True)
+class Case:
+    """One run of the reproduction: a built-in scenario with CLI-style overrides."""
+
+    scenario: str
+    controller: str
+    k: float | None = None
+    master: int | None = None
+    paper_law: bool = False  # chi_filter_s = 0 and deadband_mm = 0: the paper's raw law
+
+    @property
+    def label(self) -> str:
+        if self.controller != "drsc":
+            return self.controller
+        return f"drsc k={self.k:g}" + (PAPER_LAW if self.paper_law else "")
+
+
+PATH1_K = (0.25, 1.0, 4.0)  # 1/(mm^2 s): the gains of the paper's Figs. 7-10
+
+CASES: tuple[Case, ...] = (
+    Case("path1", "independent"),
+    Case("path1", "master-slave", master=2),
+    *(Case("path1", "drsc", k=k) for k in PATH1_K),
+    *(Case("path1", "drsc", k=k, paper_law=True) for k in PATH1_K),
+    Case("path2", "independent"),
+    Case("path2", "master-slave", master=2),
+    Case("path2", "drsc", k=4.0),
+    Case("path2", "drsc", k=4.0, paper_law=True),
+)
+
+Runs = dict[tuple[str, str], SimResult]  # (scenario, label) -> result
+
+
+def run_reproduction(
+    duration_s: float | None = None, progress: Callable[[int, int, str, float], None] | None = None
+) -> tuple[Runs, list[dict]]:
+    """Run every case of ``CASES``; returns the results by (scenario, label) and the summaries.
+
+    ``duration_s`` overrides every scenario's duration (None = the scenario's
+    own). ``progress(index, total, name, elapsed_s)`` is called after each run.
+    """
+    runs: Runs = {}
+    summaries = []
+    for index, case in enumerate(CASES, start=1):
+        start = time.perf_counter()
+        resolved = resolve_case(
+            scenario.load(case.scenario),
+            paper_law=case.paper_law,
+            controller=case.controller,
+            k=case.k,
+            master=case.master,
+            duration_s=duration_s,
+        )
+        result, summary = run_case(resolved)
+        runs[(case.scenario, case.label)] = result
+        summaries.append({"label": case.label, **summary})
+        if progress is not None:
+            progress(index, len(CASES), f"{case.scenario} {case.label}", time.perf_counter() - start)
+    return runs, summaries
+
+
+def _variants(ax, runs: Runs, path: str, labels: list[str], field: str, ylabel: str) -> None:
+    """Plot ``field`` of each labelled run; DRSC runs also in their paper-law variant (dashed, same colour)."""
+    for label in labels:
+        r = runs[(path, label)]
+        (line,) = ax.plot(r.t_s, getattr(r, field), label=label)
+        paper = runs.get((path, label + PAPER_LAW))
+        if paper is not None:
+            ax.plot(paper.t_s, getattr(paper, field), "--", color=line.get_color(), label=label + PAPER_LAW)
+    ax.set(ylabel=ylabel)
+
+
+# The files reproduction_figures writes, in the paper's order (tests/test_cli.py checks they agree).
+FIGURES = (
+    "fig03_positions.png",
+    "fig04_sync_error.png",
+    "fig05_references.png",
+    "fig06_tau_l.png",
+    "fig07_sync_error_k.png",
+    "fig08_references_k.png",
+    "fig09_tau_k.png",
+    "fig10_l_k.png",
+    "fig11_path2_positions.png",
+    "fig12_path2_sync_error.png",
+    "fig13_path2_commands.png",
+    "fig14_path2_references.png",
+    "fig15_path2_tau_l.png",
+)
+
+
+def reproduction_figures(runs: Runs, out_dir: Path) -> list[Path]:
+    """The counterparts of the paper's Figs. 3-15 (package default solid, paper law dashed where shown)."""
+    out_dir = Path(out_dir)
+    k_labels = [f"drsc k={k:g}" for k in PATH1_K]
+    p1, p2 = "path1", "path2"
+    paths = []
+
+    fig, (a, b) = _figure(2)
+    _positions(a, runs[(p1, "independent")], "Fig. 3 (paper): path1 positions, independent control")
+    _positions(b, runs[(p1, "drsc k=4")], "path1 positions, DRSC k=4")
+    paths.append(_save(fig, out_dir / "fig03_positions.png"))
+
+    fig, (ax,) = _figure()
+    _variants(ax, runs, p1, ["independent", "master-slave", "drsc k=4"], "sync_error_mm", "sync error (mm)")
+    ax.set_title("Fig. 4 (paper): path1 synchronisation error, independent / master-slave / DRSC k=4")
+    paths.append(_save(fig, out_dir / "fig04_sync_error.png"))
+
+    fig, (ax,) = _figure()
+    _references(ax, runs[(p1, "drsc k=4")], "Fig. 5 (paper): path1 delayed vs undelayed reference, DRSC k=4")
+    paths.append(_save(fig, out_dir / "fig05_references.png"))
+
+    fig, (a, b) = _figure(2)
+    _variants(a, runs, p1, ["drsc k=4"], "tau_s", "delay tau (s)")
+    a.set_title("Fig. 6 (paper): path1 delay tau and action reference parameter l, DRSC k=4")
+    _variants(b, runs, p1, ["drsc k=4"], "l_s", "l (s)")
+    paths.append(_save(fig, out_dir / "fig06_tau_l.png"))
+
+    fig, (ax,) = _figure()
+    _variants(ax, runs, p1, k_labels, "sync_error_mm", "sync error (mm)")
+    ax.set_title("Fig. 7 (paper): path1 synchronisation error for k = 0.25, 1, 4")
+    paths.append(_save(fig, out_dir / "fig07_sync_error_k.png"))
+
+    fig, (ax,) = _figure()
+    ax.plot(runs[(p1, "drsc k=4")].t_s, runs[(p1, "drsc k=4")].x_ref_undelayed_mm, "k:", label="x_ref(t), undelayed")
+    for label in k_labels:  # every axis tracks the same x_ref(l): show axis 1's
+        r = runs[(p1, label)]
+        ax.plot(r.t_s, r.x_ref_mm[:, 0], label=f"{label}: x_ref(l)")
+    ax.set(ylabel="reference (mm)", title="Fig. 8 (paper): path1 delayed references for k = 0.25, 1, 4")
+    paths.append(_save(fig, out_dir / "fig08_references_k.png"))
+
+    fig, (ax,) = _figure()
+    _variants(ax, runs, p1, k_labels, "tau_s", "delay tau (s)")
+    ax.set_title("Fig. 9 (paper): path1 delay tau for k = 0.25, 1, 4")
+    paths.append(_save(fig, out_dir / "fig09_tau_k.png"))
+
+    fig, (ax,) = _figure()
+    _variants(ax, runs, p1, k_labels, "l_s", "l (s)")
+    ax.set_title("Fig. 10 (paper): path1 action reference parameter l for k = 0.25, 1, 4")
+    paths.append(_save(fig, out_dir / "fig10_l_k.png"))
+
+    fig, (a, b) = _figure(2)
+    _positions(a, runs[(p2, "independent")], "Fig. 11 (paper): path2 positions, independent control")
+    _positions(b, runs[(p2, "drsc k=4")], "path2 positions, DRSC k=4")
+    paths.append(_save(fig, out_dir / "fig11_path2_positions.png"))
+
+    fig, (ax,) = _figure()
+    _variants(ax, runs, p2, ["independent", "master-slave", "drsc k=4"], "sync_error_mm", "sync error (mm)")
+    ax.set_title("Fig. 12 (paper): path2 synchronisation error, independent / master-slave / DRSC k=4")
+    paths.append(_save(fig, out_dir / "fig12_path2_sync_error.png"))
+
+    fig, (a, b) = _figure(2)
+    _commands(a, runs[(p2, "independent")], "Fig. 13 (paper): path2 valve commands, independent control")
+    _commands(b, runs[(p2, "drsc k=4")], "path2 valve commands, DRSC k=4")
+    paths.append(_save(fig, out_dir / "fig13_path2_commands.png"))
+
+    fig, (ax,) = _figure()
+    _references(ax, runs[(p2, "drsc k=4")], "Fig. 14 (paper): path2 delayed vs undelayed reference, DRSC k=4")
+    paths.append(_save(fig, out_dir / "fig14_path2_references.png"))
+
+    fig, (a, b) = _figure(2)
+    _variants(a, runs, p2, ["drsc k=4"], "tau_s", "delay tau (s)")
+    a.set_title("Fig. 15 (paper): path2 delay tau and action reference parameter l, DRSC k=4")
+    _variants(b, runs, p2, ["drsc k=4"], "l_s", "l (s)")
+    paths.append(_save(fig, out_dir / "fig15_path2_tau_l.png"))
+    return paths
+
+
+# (case, paper value, scenario, label, summary key, unit): the numbers the paper reports
+PAPER_ROWS = (
+    ("Path1 independent: max sync error", "1.26 mm", "path1", "independent", "max_sync_error_mm", "mm"),
+    ("Path1 master/slave: max sync error", "0.75 mm", "path1", "master-slave", "max_sync_error_mm", "mm"),
+    ("Path1 DRSC k=4: max sync error", "0.06 mm", "path1", "drsc k=4", "max_sync_error_mm", "mm"),
+    ("Path1 DRSC k=0.25: max sync error", "0.31 mm", "path1", "drsc k=0.25", "max_sync_error_mm", "mm"),
+    ("Path1 DRSC k=0.25: final delay tau", "0.105 s", "path1", "drsc k=0.25", "final_delay_s", "s"),
+    ("Path2 independent: steady sync error", "6.55 mm", "path2", "independent", "final_sync_error_mm", "mm"),
+    ("Path2 DRSC k=4: max sync error", "0.12 mm", "path2", "drsc k=4", "max_sync_error_mm", "mm"),
+    ("Path2 DRSC k=4: final dtau/dt", "1", "path2", "drsc k=4", "final_delay_rate", ""),
+)
+
+
+def _lookup(summaries: list[dict]) -> dict[tuple[str, str], dict]:
+    return {(s["scenario"], s["label"]): s for s in summaries}
+
+
+def targets(summaries: list[dict], paper_law: bool = False) -> list[tuple[str, str, bool | None]]:
+    """The ratio targets as (target, value text, passed); passed is None for a value only reported.
+
+    ``paper_law`` picks the DRSC runs with the paper's unfiltered law; the
+    independent and master/slave runs are the same in both variants.
+    """
+    by = _lookup(summaries)
+
+    def get(path: str, label: str, key: str) -> float:
+        if label.startswith("drsc") and paper_law:
+            label += PAPER_LAW
+        v = by[(path, label)][key]
+        return math.nan if v is None else v
+
+    out = []
+    ind = get("path1", "independent", "max_sync_error_mm")
+    ms = get("path1", "master-slave", "max_sync_error_mm")
+    out.append(("Path1: master/slave max error < independent", f"{_num(ms)} vs {_num(ind, 'mm')}", ms < ind))
+    e025 = get("path1", "drsc k=0.25", "max_sync_error_mm")
+    out.append(("Path1: DRSC k=0.25 max error <= 0.4 x independent", f"{_num(e025 / ind)} x", e025 <= 0.4 * ind))
+    tau025 = get("path1", "drsc k=0.25", "final_delay_s")
+    out.append(("Path1: final delay at k=0.25 in 0.03 - 0.3 s", _num(tau025, "s"), 0.03 <= tau025 <= 0.3))
+    e4 = get("path1", "drsc k=4", "max_sync_error_mm")
+    out.append(("Path1: DRSC k=4 max error <= 0.1 x independent", f"{_num(e4 / ind)} x", e4 <= 0.1 * ind))
+    errs = [get("path1", f"drsc k={k:g}", "max_sync_error_mm") for k in PATH1_K]
+    taus = [get("path1", f"drsc k={k:g}", "final_delay_s") for k in PATH1_K]
+    monotonic = all(a > b for a, b in pairwise(errs)) and all(a < b for a, b in pairwise(taus))
+    text = f"errors {', '.join(_num(e) for e in errs)} mm; delays {', '.join(_num(t) for t in taus)} s"
+    out.append(("Path1: error falls and delay grows as k rises (0.25, 1, 4)", text, monotonic))
+    steady = get("path2", "independent", "final_sync_error_mm")
+    out.append(("Path2: independent steady error several mm (>= 2 mm)", _num(steady, "mm"), steady >= 2.0))
+    e2 = get("path2", "drsc k=4", "max_sync_error_mm")
+    out.append(("Path2: DRSC k=4 max error (paper: 0.12 mm)", _num(e2, "mm"), None))
+    rate = get("path2", "drsc k=4", "final_delay_rate")
+    out.append(("Path2: DRSC k=4 final dtau/dt within 0.05 of 1", _num(rate), abs(rate - 1.0) <= 0.05))
+    return out
+
+
+def _verdict(passed: bool | None) -> str:
+    return "reported" if passed is None else ("PASS" if passed else "FAIL")
+
+
+def report_markdown(summaries: list[dict]) -> str:
+    """report.md of a reproduction from its summaries (each with ``scenario`` and ``label``)."""
+    by = _lookup(summaries)
+    durations = sorted({s["duration_s"] for s in summaries})
+    lines = [
+        "# DRSC reproduction: paper vs this package",
+        "",
+        "Generated by `drsc reproduce`. Every number below is computed from the runs in `summary.json`;",
+        f"simulated time per run: {', '.join(f'{d:g}' for d in durations)} s.",
+        '"Default" is the package\'s scenario as shipped (dtau/dt smoothed by `chi_filter_s`, dead-band',
+        '`deadband_mm`); "paper law" is the same DRSC run with `chi_filter_s = 0` and `deadband_mm = 0`',
+        "(every other setting, e.g. the leaky delta_x of `delta_x_forget_s`, as in the scenario).",
+        "Independent and master/slave runs do not use either setting, so they have one column.",
+        "",
+        "## Paper vs this package",
+        "",
+        "| case | paper | this package (default) | this package (paper law) |",
+        "|---|---|---|---|",
+    ]
+    for case, paper, path, label, key, unit in PAPER_ROWS:
+        default = _num(by[(path, label)][key], unit)
+        law = by.get((path, label + PAPER_LAW))
+        law_text = _num(law[key], unit) if law is not None else "- (not a DRSC run)"
+        lines.append(f"| {case} | {paper} | {default} | {law_text} |")
+    lines += [
+        "",
+        "## Targets",
+        "",
+        "| target | default | | paper law | |",
+        "|---|---|---|---|---|",
+    ]
+    for (name, v_def, ok_def), (_, v_law, ok_law) in zip(
+        targets(summaries), targets(summaries, paper_law=True), strict=True
+    ):
+        lines.append(f"| {name} | {v_def} | {_verdict(ok_def)} | {v_law} | {_verdict(ok_law)} |")
+    lines += [
+        "",
+        "## All runs",
+        "",
+        "| scenario | run | max sync error (mm) | final sync error (mm) | final tau (s) | final dtau/dt "
+        "| max abs command (V) | fault |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for s in summaries:
+        values = [s[k] for k in ("max_sync_error_mm", "final_sync_error_mm", "final_delay_s", "final_delay_rate")]
+        cells = " | ".join(_num(v, digits=4) for v in [*values, s["max_abs_command_v"]])
+        lines.append(f"| {s['scenario']} | {s['label']} | {cells} | {s['fault'] or 'none'} |")
+    lines += ["", "## Figures", ""]
+    lines += [f"- ![{name}]({name})" for name in FIGURES]
+    lines += ["", "## Why the numbers differ", "", "See docs/calibration.md.", ""]
+    return "\n".join(lines)
+
+
+def reproduce(
+    out_dir: str | Path, duration_s: float | None = None, progress: Callable[[int, int, str, float], None] | None = None
+) -> list[dict]:
+    """Run the reproduction and write figures, summary.json and report.md to ``out_dir``; return the summaries."""
+    folder = prepare_output_dir(out_dir)  # fail before minutes of work, not after
+    runs, summaries = run_reproduction(duration_s, progress)
+    reproduction_figures(runs, folder)
+    write_json(summaries, folder / "summary.json")
+    _write_text(folder / "report.md", report_markdown(summaries))
+    return summaries
