@@ -163,7 +163,14 @@ def test_scenario_show_runs_unchanged(name, tmp_path, capsys):
     _, from_file = run_json(capsys, str(path), *SHORT)
     _, builtin = run_json(capsys, name, *SHORT)
     assert from_file["max_sync_error_mm"] == pytest.approx(builtin["max_sync_error_mm"], abs=1e-12)
-    assert from_file == pytest.approx(builtin, abs=1e-12)
+    assert from_file.keys() == builtin.keys()
+    for key, value in builtin.items():
+        if isinstance(value, list):
+            assert from_file[key] == pytest.approx(value, abs=1e-12), key
+        elif isinstance(value, float):
+            assert from_file[key] == pytest.approx(value, abs=1e-12), key
+        else:
+            assert from_file[key] == value, key
 
 
 # --------------------------------------------------------------------------- bad input
