@@ -45,12 +45,12 @@ STEP_SIGNATURE = numba.int64(_CP, _AP, _SG, _CS, _AS, _F8, _F8)
 RESET_SIGNATURE = numba.void(_CP, _AP, _SG, _CS, _AS, _F8, _F8)
 
 
-@rt_jit
+@rt_jit(inline="always")
 def _clip(v, lo, hi):
     return lo if v < lo else (hi if v > hi else v)
 
 
-@rt_jit
+@rt_jit(inline="always")
 def path_eval(seg, n_segments, idx, l_s):
     """Return (segment index, x_ref(l), dx_ref/dl, d2x_ref/dl2) of the path ``seg``.
 
@@ -78,7 +78,7 @@ def path_eval(seg, n_segments, idx, l_s):
     return idx, s.x1_mm - 0.5 * s.acc_mm_s2 * r * r, s.acc_mm_s2 * r, -s.acc_mm_s2
 
 
-@rt_jit
+@rt_jit(inline="always")
 def _schedule(p, x_mm):
     """omega_p(x) / omega_p(0) from the nominal hydraulics (eq. 11, with V_A, V_B separate)."""
     s = x_mm + 0.5 * p.stroke_mm  # distance from the retracted end
@@ -88,13 +88,13 @@ def _schedule(p, x_mm):
     return _clip(math.sqrt(w2 / p.omega2_mid), 0.5, 2.0)
 
 
-@rt_jit
+@rt_jit(inline="always")
 def _kvy(p, y_v):
     """Nominal valve gain k_vy for the sign of the command (ratioed gains), mm/s per V."""
     return p.kvy_ext_mm_s_per_v if y_v >= 0.0 else p.kvy_ret_mm_s_per_v
 
 
-@rt_jit
+@rt_jit(inline="always")
 def _latch(state, bit, axis):
     if state[0].fault == 0:
         state[0].fault_axis = axis
@@ -351,12 +351,13 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
         y_cmd[i] = y
 
     # 5. synchronisation check
-    emax = 0.0
-    for i in range(n):
-        for j in range(i + 1, n):
-            d = abs(ax[i].x_mm - ax[j].x_mm)
-            if d > emax:
-                emax = d
+    # the largest pairwise |x_i - x_j| is max(x) - min(x): O(N), same value
+    x_hi = ax[0].x_mm
+    x_lo = ax[0].x_mm
+    for i in range(1, n):
+        x_hi = max(x_hi, ax[i].x_mm)
+        x_lo = min(x_lo, ax[i].x_mm)
+    emax = x_hi - x_lo
     cs.sync_error_mm = emax
     if emax > cp.sync_error_limit_mm:
         _latch(state, FAULT_SYNC_ERROR, -1)

@@ -87,6 +87,40 @@ class Controller:
         """
         return self.kernel(*self.arrays, x_meas_mm, self.command if y_cmd_v is None else y_cmd_v)
 
+    def bind(self, x_meas_mm: np.ndarray, y_cmd_v: np.ndarray):
+        """Return a no-argument ``step`` bound to these two arrays: the fastest embedding path.
+
+        >>> step = ctrl.bind(x, y)      # once, before the loop (not RT-safe: compiles the @cfunc)
+        >>> status = step()             # each period: reads x, writes y; RT-safe
+
+        It calls the kernel's ``@cfunc`` (drsc_rt._cfunc) through cffi with
+        every pointer cast once, which halves the Python-side call cost of
+        ``step(x, y)`` (see docs/benchmarks.md, figure 2). Keep ``x_meas_mm``
+        and ``y_cmd_v`` alive and in place: refill them, do not rebind the names.
+        """
+        import functools
+
+        import cffi
+
+        from drsc_rt._cfunc import step_cfunc
+
+        arrays = []
+        for name, arr in (("x_meas_mm", x_meas_mm), ("y_cmd_v", y_cmd_v)):
+            if not (isinstance(arr, np.ndarray) and arr.dtype == np.float64 and arr.flags.c_contiguous):
+                raise ConfigError(f"bind: {name} must be a C-contiguous float64 numpy array")
+            if arr.shape != (self.n_axes,):
+                raise ConfigError(f"bind: {name} must have shape ({self.n_axes},), got {arr.shape}")
+            arrays.append(arr)
+        ffi = cffi.FFI()
+        structs = "void*, void*, int64_t, void*, int64_t, void*, void*, int64_t"  # params .. axis_state
+        fn = ffi.cast(f"int64_t(*)({structs}, double*, int64_t, double*, int64_t)", step_cfunc.address)
+        p = [ffi.cast("void*", a.ctypes.data) for a in self.arrays]
+        x, y = (ffi.cast("double*", a.ctypes.data) for a in arrays)
+        n, n_seg = self.n_axes, len(self.segments)
+        bound = functools.partial(fn, p[0], p[1], n, p[2], n_seg, p[3], p[4], n, x, n, y, n)
+        bound.keepalive = (self, *arrays)  # the pointers stay valid while the callable lives
+        return bound
+
     @property
     def fault(self) -> int:
         return int(self.state[0]["fault"])

@@ -1,0 +1,255 @@
+"""The DRSC controller step in plain Python: floats, dicts and lists, ``math`` only, one sample per call.
+
+This is the version a user writes first, before reaching for numpy or
+numba: the parameters and the state of each axis are dicts keyed by the
+field names of drsc_rt.layout, and ``step`` takes a list of measured
+positions (mm) and returns the fault bits, writing the commands (V) into a
+list. It follows the kernel's docstring (drsc_rt/_kernels.py::step) with the
+same formulas in the same order, so it reproduces the golden trace to the
+last bit (tests/test_export.py); it is the "plain Python" alternative of
+benchmark figure 2. No numpy inside the step; ``from_arrays`` only converts
+a configured Controller's arrays to Python floats once.
+"""
+
+from __future__ import annotations
+
+import math
+
+# the constants of drsc_rt.layout / drsc_rt.faults, repeated so the step needs nothing but math
+MODE_MASTER_SLAVE = 1
+MODE_DRSC = 2
+FAULT_NONFINITE_MEASUREMENT = 1
+FAULT_OUT_OF_STROKE = 2
+FAULT_SYNC_ERROR = 4
+FAULT_NONFINITE_INTERNAL = 8
+FAULT_BAD_ARGUMENT = 16
+
+
+def _record(rec) -> dict:
+    """One numpy structured record -> {field: Python float or int}."""
+    return {name: rec[name].item() for name in rec.dtype.names}
+
+
+def clip(v, lo, hi):
+    return lo if v < lo else (hi if v > hi else v)
+
+
+class PlainController:
+    """params / axis params / segments / state / axis states as dicts of floats."""
+
+    def __init__(self, params: dict, axis_params: list[dict], segments: list[dict], state: dict, axes: list[dict]):
+        self.params = params
+        self.axis_params = axis_params
+        self.segments = segments
+        self.state = state
+        self.axes = axes
+
+    @classmethod
+    def from_arrays(cls, params, axis_params, segments, state, axis_state) -> PlainController:
+        """Copy a configured controller's structured arrays (``Controller.arrays``) into dicts."""
+        return cls(
+            _record(params[0]),
+            [_record(r) for r in axis_params],
+            [_record(r) for r in segments],
+            _record(state[0]),
+            [_record(r) for r in axis_state],
+        )
+
+    # ------------------------------------------------------------------ helpers
+
+    def kvy(self, p, y):
+        return p["kvy_ext_mm_s_per_v"] if y >= 0.0 else p["kvy_ret_mm_s_per_v"]
+
+    def schedule(self, p, x_mm):
+        s = x_mm + 0.5 * p["stroke_mm"]
+        va = p["dead_vol_a_mm3"] + p["area_a_mm2"] * clip(s, 0.0, p["stroke_mm"])
+        vb = p["dead_vol_b_mm3"] + p["area_b_mm2"] * (p["stroke_mm"] - clip(s, 0.0, p["stroke_mm"]))
+        w2 = p["area_a_mm2"] * p["area_a_mm2"] / va + p["area_b_mm2"] * p["area_b_mm2"] / vb
+        return clip(math.sqrt(w2 / p["omega2_mid"]), 0.5, 2.0)
+
+    def reference(self, l_s):
+        """(x_ref, dx_ref/dl, d2x_ref/dl2) at l; moves the segment index forward."""
+        seg = self.segments
+        idx = self.state["seg_idx"]
+        while idx < self.params["n_segments"] - 1 and l_s >= seg[idx]["l1_s"]:
+            idx += 1
+        self.state["seg_idx"] = idx
+        s = seg[idx]
+        if l_s <= s["l0_s"]:
+            return s["x0_mm"], 0.0, 0.0
+        if l_s >= s["l1_s"]:
+            return s["x1_mm"], 0.0, 0.0
+        u = l_s - s["l0_s"]
+        T = s["l1_s"] - s["l0_s"]
+        acc = s["acc_mm_s2"]
+        ta = s["ta_s"]
+        if u < ta:
+            return s["x0_mm"] + 0.5 * acc * u * u, acc * u, acc
+        if u <= T - ta:
+            return s["x0_mm"] + 0.5 * acc * ta * ta + s["v_peak_mm_s"] * (u - ta), s["v_peak_mm_s"], 0.0
+        r = T - u
+        return s["x1_mm"] - 0.5 * acc * r * r, acc * r, -acc
+
+    def latch(self, bit, axis):
+        st = self.state
+        if st["fault"] == 0:
+            st["fault_axis"] = axis
+            st["fault_tick"] = st["tick"]
+        st["fault"] |= bit
+
+    def safe_outputs(self, y_cmd):
+        for p, a, i in zip(self.axis_params, self.axes, range(len(self.axes)), strict=False):
+            y_cmd[i] = p["safe_command_v"]
+            a["y_cmd_v"] = p["safe_command_v"]
+
+    # --------------------------------------------------------------------- step
+
+    def step(self, x_meas: list[float], y_cmd: list[float]) -> int:
+        """One sample period; writes y_cmd (V), returns the fault bits (see _kernels.step)."""
+        cp = self.params
+        st = self.state
+        n = cp["n_axes"]
+        dt = cp["dt_s"]
+        if len(x_meas) < n or len(y_cmd) < n or len(self.axis_params) < n or len(self.axes) < n:
+            st["fault"] |= FAULT_BAD_ARGUMENT
+            return st["fault"]
+        st["t_s"] = st["tick"] * dt
+
+        # 1. measurement checks
+        if st["fault"] == 0:
+            for i in range(n):
+                x = x_meas[i]
+                if not math.isfinite(x):
+                    self.latch(FAULT_NONFINITE_MEASUREMENT, i)
+                elif x < self.axis_params[i]["x_min_mm"] or x > self.axis_params[i]["x_max_mm"]:
+                    self.latch(FAULT_OUT_OF_STROKE, i)
+
+        # 2. estimators: valve model, disturbance estimate, state-variable filter
+        for i in range(n):
+            p = self.axis_params[i]
+            a = self.axes[i]
+            x = x_meas[i]
+            if not math.isfinite(x):
+                x = a["x_mm"]
+            y_prev = a["y_hat_v"]
+            u = a["y_cmd_v"]
+            y1 = p["valve_phi11"] * a["y_hat_v"] + p["valve_phi12"] * a["ydot_hat_v_s"] + p["valve_gam1"] * u
+            y2 = p["valve_phi21"] * a["y_hat_v"] + p["valve_phi22"] * a["ydot_hat_v_s"] + p["valve_gam2"] * u
+            y2 = clip(y2, -p["valve_rate_max_v_s"], p["valve_rate_max_v_s"])
+            if y1 > p["y_max_v"] or y1 < -p["y_max_v"]:
+                y1 = clip(y1, -p["y_max_v"], p["y_max_v"])
+                y2 = 0.0
+            a["y_hat_v"] = y1
+            a["ydot_hat_v_s"] = y2
+            flow = 0.5 * (self.kvy(p, y_prev) * y_prev + self.kvy(p, y1) * y1)
+            dx = cp["delta_x_decay"] * a["delta_x_mm"] + flow * dt - (x - a["x_mm"])
+            a["delta_x_mm"] = clip(dx, -cp["delta_x_limit_mm"], cp["delta_x_limit_mm"])
+            z1 = a["filt_z1"]
+            z2 = a["filt_z2"]
+            a["filt_z1"] = p["filt_phi11"] * z1 + p["filt_phi12"] * z2 + p["filt_gam1"] * x
+            a["filt_z2"] = p["filt_phi21"] * z1 + p["filt_phi22"] * z2 + p["filt_gam2"] * x
+            a["v_hat_mm_s"] = a["filt_z2"]
+            a["a_hat_mm_s2"] = (a["filt_z2"] - z2) / dt
+            a["x_mm"] = x
+
+        if st["fault"] != 0:
+            self.safe_outputs(y_cmd)
+            for a in self.axes:
+                a["saturated"] = 0
+            st["chi"] = 0.0
+            st["tick"] += 1
+            return st["fault"]
+
+        # 3. outer loop
+        l_s = st["t_s"] - st["tau_s"] if cp["mode"] == MODE_DRSC else st["t_s"]
+        st["l_s"] = l_s
+        xr, dxr, ddxr = self.reference(l_s)
+        if dxr == 0.0 and ddxr == 0.0:
+            for a in self.axes:
+                a["delta_x_mm"] = 0.0
+        dl_dt = 1.0
+        if cp["mode"] == MODE_DRSC:
+            chi_raw = 0.0
+            for a in self.axes[:n]:
+                e = xr - a["x_mm"]
+                if e > cp["deadband_mm"]:
+                    et = e - cp["deadband_mm"]
+                elif e < -cp["deadband_mm"]:
+                    et = e + cp["deadband_mm"]
+                else:
+                    et = 0.0
+                chi_raw += a["delta_x_mm"] * et
+            chi_raw *= cp["k_drsc"]
+            chi_c = clip(chi_raw, 0.0, 1.0) if math.isfinite(chi_raw) else 1.0
+            chi = st["chi"] + cp["chi_filter_gain"] * (chi_c - st["chi"])
+            st["chi_raw"] = chi_raw
+            st["chi"] = chi
+            dl_dt = 1.0 - chi
+            st["tau_s"] += chi * dt
+        else:
+            st["chi_raw"] = 0.0
+            st["chi"] = 0.0
+
+        # 4. inner loops (master first in master/slave)
+        ms = cp["mode"] == MODE_MASTER_SLAVE
+        m = cp["master_axis"] if ms else 0
+        u_master = 0.0
+        for j in range(n):
+            i = (m + j) % n
+            p = self.axis_params[i]
+            a = self.axes[i]
+            if ms and i != m:
+                a["x_ref_mm"] = self.axes[m]["x_mm"]
+                a["v_ref_mm_s"] = u_master
+                a["a_ref_mm_s2"] = self.axes[m]["a_ref_mm_s2"]
+            else:
+                a["x_ref_mm"] = xr
+                a["v_ref_mm_s"] = dxr * dl_dt
+                a["a_ref_mm_s2"] = ddxr * dl_dt * dl_dt
+            e = a["x_ref_mm"] - a["x_mm"]
+            a["e_mm"] = e
+            g = self.schedule(p, a["x_mm"]) if p["gain_schedule"] != 0 else 1.0
+            u = (
+                p["kp_per_s"] * g * e
+                + (p["ka_s"] / g) * (a["a_ref_mm_s2"] - a["a_hat_mm_s2"])
+                + a["integral_mm_s"]
+                + p["kffv"] * a["v_ref_mm_s"]
+                + p["kffa_s"] * a["a_ref_mm_s2"]
+            )
+            if i == m:
+                u_master = u
+            y = u / self.kvy(p, u)  # k_vy > 0 is checked at configure time
+            sat = 0
+            if y > p["y_max_v"]:
+                y = p["y_max_v"]
+                sat = 1
+            elif y < -p["y_max_v"]:
+                y = -p["y_max_v"]
+                sat = -1
+            if not ((sat > 0 and e > 0.0) or (sat < 0 and e < 0.0)):
+                a["integral_mm_s"] = clip(
+                    a["integral_mm_s"] + p["ki_per_s2"] * e * dt, -p["integral_limit_mm_s"], p["integral_limit_mm_s"]
+                )
+            if not math.isfinite(y):
+                self.latch(FAULT_NONFINITE_INTERNAL, i)
+                y = p["safe_command_v"]
+            a["y_cmd_v"] = y
+            a["saturated"] = 1 if sat != 0 else 0
+            y_cmd[i] = y
+
+        # 5. synchronisation check
+        emax = 0.0
+        for i in range(n):
+            for j in range(i + 1, n):
+                d = abs(self.axes[i]["x_mm"] - self.axes[j]["x_mm"])
+                if d > emax:
+                    emax = d
+        st["sync_error_mm"] = emax
+        if emax > cp["sync_error_limit_mm"]:
+            self.latch(FAULT_SYNC_ERROR, -1)
+        if not math.isfinite(st["tau_s"]):
+            self.latch(FAULT_NONFINITE_INTERNAL, -1)
+        if st["fault"] != 0:
+            self.safe_outputs(y_cmd)
+        st["tick"] += 1
+        return st["fault"]

@@ -1,0 +1,172 @@
+"""Compile drsc_step.c with the machine's C compiler and load it through ctypes. Not RT-safe.
+
+    lib = load()                       # compiles once into a cache folder, then loads
+    status = step_ctypes(lib, ctrl.arrays, x, y)
+
+The library is built with ``-O2 -std=c99 -fno-fast-math`` (no FMA
+contraction without -mfma on x86-64: the C reference must round exactly as
+the numba kernel does) into ``DRSC_EXPORT_CACHE`` or a per-user folder under
+the system temp dir, named by a hash of the sources, the compiler and the
+flags, so an edit of the C file or the header rebuilds it.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from drsc_rt.errors import DrscError
+
+__all__ = [
+    "CFLAGS",
+    "SOURCE_PATH",
+    "STEP_PROTOTYPE",
+    "ExportBuildError",
+    "find_compiler",
+    "build",
+    "load",
+    "step_args",
+    "step_ctypes",
+    "run_ctypes",
+    "reset_ctypes",
+]
+
+SOURCE_PATH = Path(__file__).with_name("drsc_step.c")
+HEADER_PATH = Path(__file__).with_name("drsc_layout.h")
+CFLAGS = ("-O2", "-std=c99", "-fno-fast-math", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror")
+
+
+class ExportBuildError(DrscError):
+    """The C reference could not be compiled (no compiler, or it rejected the source)."""
+
+
+def find_compiler() -> str | None:
+    """The C compiler to use: ``$CC``, else cc, gcc or clang on PATH; None if there is none."""
+    for name in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if name and shutil.which(name):
+            return shutil.which(name)
+    return None
+
+
+def _cache_dir() -> Path:
+    d = os.environ.get("DRSC_EXPORT_CACHE")
+    if d:
+        return Path(d)
+    uid = os.getuid() if hasattr(os, "getuid") else 0
+    return Path(tempfile.gettempdir()) / f"drsc_export_{uid}"
+
+
+def build(cache_dir: str | os.PathLike | None = None) -> Path:
+    """Path of the compiled shared library (compiled now if not cached). Raises ExportBuildError."""
+    cc = find_compiler()
+    if cc is None:
+        raise ExportBuildError("no C compiler found (set CC or install gcc/clang) to build drsc_step.c")
+    digest = hashlib.sha256()
+    for part in (SOURCE_PATH.read_bytes(), HEADER_PATH.read_bytes(), cc.encode(), " ".join(CFLAGS).encode()):
+        digest.update(part)
+    out_dir = Path(cache_dir) if cache_dir is not None else _cache_dir()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    suffix = ".dll" if sys.platform == "win32" else (".dylib" if sys.platform == "darwin" else ".so")
+    lib = out_dir / f"libdrsc_step_{digest.hexdigest()[:16]}{suffix}"
+    if lib.exists():
+        return lib
+    tmp = lib.with_name(f"{lib.stem}.{os.getpid()}.tmp{suffix}")
+    cmd = [cc, *CFLAGS, "-I", str(HEADER_PATH.parent), str(SOURCE_PATH), "-o", str(tmp), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise ExportBuildError(f"{' '.join(cmd)} failed:\n{proc.stderr.strip()}")
+    os.replace(tmp, lib)  # atomic: a concurrent build never loads a half-written file
+    return lib
+
+
+_P = ctypes.c_void_p
+_I = ctypes.c_int64
+_STEP_ARGTYPES = [_P, _P, _I, _P, _I, _P, _P, _I, _P, _I, _P, _I]
+
+#: ctypes prototype of the shared step signature (C reference and numba @cfunc):
+#: ``STEP_PROTOTYPE(address)`` is a callable taking the integers of ``step_args``
+STEP_PROTOTYPE = ctypes.CFUNCTYPE(_I, *_STEP_ARGTYPES)
+
+
+def load(cache_dir: str | os.PathLike | None = None) -> ctypes.CDLL:
+    """The compiled C reference with its argument types set."""
+    lib = ctypes.CDLL(str(build(cache_dir)))
+    lib.drsc_step.argtypes = _STEP_ARGTYPES
+    lib.drsc_step.restype = _I
+    lib.drsc_run.argtypes = [_P, _P, _I, _P, _I, _P, _P, _I, _P, _P, _I, _I]
+    lib.drsc_run.restype = _I
+    lib.drsc_reset.argtypes = [_P, _P, _P, _P, _P, _P]
+    lib.drsc_reset.restype = None
+    lib.drsc_layout_offsets.argtypes = [_P]
+    lib.drsc_layout_offsets.restype = _I
+    return lib
+
+
+def _check(arrays) -> None:
+    for a in arrays:
+        if not (isinstance(a, np.ndarray) and a.flags.c_contiguous):
+            raise TypeError("the C reference needs C-contiguous numpy arrays")
+
+
+def step_args(arrays, x_meas: np.ndarray, y_cmd: np.ndarray) -> tuple:
+    """The C argument tuple of ``drsc_step`` (and of the numba @cfunc) for the kernel's arrays."""
+    params, ap, seg, state, ax = arrays
+    _check((*arrays, x_meas, y_cmd))
+    return (
+        params.ctypes.data,
+        ap.ctypes.data,
+        ap.shape[0],
+        seg.ctypes.data,
+        seg.shape[0],
+        state.ctypes.data,
+        ax.ctypes.data,
+        ax.shape[0],
+        x_meas.ctypes.data,
+        x_meas.shape[0],
+        y_cmd.ctypes.data,
+        y_cmd.shape[0],
+    )
+
+
+def step_ctypes(lib: ctypes.CDLL, arrays, x_meas: np.ndarray, y_cmd: np.ndarray) -> int:
+    """One ``drsc_step`` through ctypes on the kernel's arrays (same meaning as ``_kernels.step``)."""
+    return lib.drsc_step(*step_args(arrays, x_meas, y_cmd))
+
+
+def run_ctypes(lib: ctypes.CDLL, arrays, x_series: np.ndarray, y_series: np.ndarray) -> int:
+    """``drsc_run``: every row of x_series (n_ticks, N) through the C step, in C."""
+    params, ap, seg, state, ax = arrays
+    _check((*arrays, x_series, y_series))
+    if x_series.shape != y_series.shape or x_series.ndim != 2:
+        raise ValueError("x_series and y_series must both be (n_ticks, n_axes)")
+    return lib.drsc_run(
+        params.ctypes.data,
+        ap.ctypes.data,
+        ap.shape[0],
+        seg.ctypes.data,
+        seg.shape[0],
+        state.ctypes.data,
+        ax.ctypes.data,
+        ax.shape[0],
+        x_series.ctypes.data,
+        y_series.ctypes.data,
+        x_series.shape[0],
+        x_series.shape[1],
+    )
+
+
+def reset_ctypes(lib: ctypes.CDLL, arrays, x0: np.ndarray, y0: np.ndarray) -> None:
+    """``drsc_reset`` (same meaning as ``_kernels.reset``)."""
+    params, ap, seg, state, ax = arrays
+    _check((*arrays, x0, y0))
+    lib.drsc_reset(
+        params.ctypes.data, ap.ctypes.data, state.ctypes.data, ax.ctypes.data, x0.ctypes.data, y0.ctypes.data
+    )

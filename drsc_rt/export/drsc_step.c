@@ -1,0 +1,340 @@
+/* drsc_step.c: C99 reference of the DRSC controller step (drsc_rt/_kernels.py::step).
+ *
+ * This is a line-by-line transcription of the numba kernel: the same order of
+ * operations, the same floating-point expressions evaluated in the same
+ * order (C's left-to-right associativity matches Python's), so with IEEE
+ * double, no -ffast-math and no FMA contraction (gcc -O2 -std=c99
+ * -fno-fast-math on x86-64 without -mfma) it gives the kernel's results to
+ * the last bit. The specification is the kernel's docstring; it is not
+ * repeated here, only the step numbers 0-5 are kept as comments.
+ *
+ * RT-safe: no allocation, no I/O, no libc beyond <math.h> (sqrt, fabs,
+ * isfinite). The structs are drsc_layout.h, generated from the numpy dtypes
+ * (drsc_rt.layout), so a numpy structured array's buffer is an array of these
+ * structs.
+ *
+ * Build (what drsc_rt.export.build does):
+ *     cc -O2 -std=c99 -fno-fast-math -fPIC -shared drsc_step.c -o libdrsc_step.so -lm
+ */
+#include <math.h>
+#include <stdint.h>
+
+#include "drsc_layout.h"
+
+#if defined(_WIN32)
+#define DRSC_API __declspec(dllexport)
+#else
+#define DRSC_API __attribute__((visibility("default")))
+#endif
+
+static double clip(double v, double lo, double hi)
+{
+    return v < lo ? lo : (v > hi ? hi : v); /* NaN passes through, as in _kernels._clip */
+}
+
+/* nominal valve gain for the sign of the command (ratioed gains), mm/s per V */
+static double kvy(const drsc_axis_params *p, double y_v)
+{
+    return y_v >= 0.0 ? p->kvy_ext_mm_s_per_v : p->kvy_ret_mm_s_per_v;
+}
+
+/* omega_p(x) / omega_p(0) from the nominal hydraulics (eq. 11) */
+static double schedule(const drsc_axis_params *p, double x_mm)
+{
+    double s = x_mm + 0.5 * p->stroke_mm;
+    double va = p->dead_vol_a_mm3 + p->area_a_mm2 * clip(s, 0.0, p->stroke_mm);
+    double vb = p->dead_vol_b_mm3 + p->area_b_mm2 * (p->stroke_mm - clip(s, 0.0, p->stroke_mm));
+    double w2 = p->area_a_mm2 * p->area_a_mm2 / va + p->area_b_mm2 * p->area_b_mm2 / vb;
+    return clip(sqrt(w2 / p->omega2_mid), 0.5, 2.0);
+}
+
+static void latch(drsc_ctrl_state *cs, int64_t bit, int64_t axis)
+{
+    if (cs->fault == 0) {
+        cs->fault_axis = axis;
+        cs->fault_tick = cs->tick;
+    }
+    cs->fault |= bit;
+}
+
+/* x_ref(l) and its l-derivatives; returns the segment index (see _kernels.path_eval) */
+static int64_t path_eval(const drsc_segment *seg, int64_t n_segments, int64_t idx, double l_s, double *x,
+                         double *dx, double *ddx)
+{
+    while (idx < n_segments - 1 && l_s >= seg[idx].l1_s)
+        idx += 1;
+    const drsc_segment *s = &seg[idx];
+    if (l_s <= s->l0_s) {
+        *x = s->x0_mm;
+        *dx = 0.0;
+        *ddx = 0.0;
+        return idx;
+    }
+    if (l_s >= s->l1_s) {
+        *x = s->x1_mm;
+        *dx = 0.0;
+        *ddx = 0.0;
+        return idx;
+    }
+    double u = l_s - s->l0_s;
+    double T = s->l1_s - s->l0_s;
+    if (u < s->ta_s) { /* accelerating */
+        *x = s->x0_mm + 0.5 * s->acc_mm_s2 * u * u;
+        *dx = s->acc_mm_s2 * u;
+        *ddx = s->acc_mm_s2;
+        return idx;
+    }
+    if (u <= T - s->ta_s) { /* cruising */
+        *x = s->x0_mm + 0.5 * s->acc_mm_s2 * s->ta_s * s->ta_s + s->v_peak_mm_s * (u - s->ta_s);
+        *dx = s->v_peak_mm_s;
+        *ddx = 0.0;
+        return idx;
+    }
+    double r = T - u; /* decelerating, from the end */
+    *x = s->x1_mm - 0.5 * s->acc_mm_s2 * r * r;
+    *dx = s->acc_mm_s2 * r;
+    *ddx = -s->acc_mm_s2;
+    return idx;
+}
+
+/* drsc_rt._kernels.reset: start at rest at x_meas with the holding command y0 (bumpless). */
+DRSC_API void drsc_reset(const drsc_ctrl_params *params, const drsc_axis_params *ap, drsc_ctrl_state *state,
+                         drsc_axis_state *ax, const double *x_meas, const double *y0)
+{
+    drsc_ctrl_state *cs = state;
+    cs->tick = 0;
+    cs->t_s = 0.0;
+    cs->tau_s = 0.0;
+    cs->l_s = 0.0;
+    cs->chi = 0.0;
+    cs->chi_raw = 0.0;
+    cs->seg_idx = 0;
+    cs->sync_error_mm = 0.0;
+    cs->fault = 0;
+    cs->fault_axis = -1;
+    cs->fault_tick = -1;
+    for (int64_t i = 0; i < params->n_axes; i++) {
+        const drsc_axis_params *p = &ap[i];
+        drsc_axis_state *a = &ax[i];
+        a->x_mm = x_meas[i];
+        a->x_ref_mm = x_meas[i];
+        a->v_ref_mm_s = 0.0;
+        a->a_ref_mm_s2 = 0.0;
+        a->e_mm = 0.0;
+        a->v_hat_mm_s = 0.0;
+        a->a_hat_mm_s2 = 0.0;
+        a->filt_z1 = x_meas[i];
+        a->filt_z2 = 0.0;
+        a->integral_mm_s = clip(kvy(p, y0[i]) * y0[i], -p->integral_limit_mm_s, p->integral_limit_mm_s);
+        a->y_hat_v = y0[i];
+        a->ydot_hat_v_s = 0.0;
+        a->delta_x_mm = 0.0;
+        a->y_cmd_v = y0[i];
+        a->saturated = 0;
+    }
+}
+
+/* drsc_rt._kernels.step: one sample period. RT-safe. Returns the latched fault bits.
+ *
+ * n_ap, n_ax, n_x, n_y are the lengths of ap, ax, x_meas, y_cmd (the numpy
+ * arrays' shape[0]); n_seg is that of seg, passed for symmetry with the
+ * numba @cfunc (the kernel, like this function, reads params->n_segments). */
+DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_params *ap, int64_t n_ap,
+                           const drsc_segment *seg, int64_t n_seg, drsc_ctrl_state *state, drsc_axis_state *ax,
+                           int64_t n_ax, const double *x_meas, int64_t n_x, double *y_cmd, int64_t n_y)
+{
+    const drsc_ctrl_params *cp = params;
+    drsc_ctrl_state *cs = state;
+    int64_t n = cp->n_axes;
+    double dt = cp->dt_s;
+    (void)n_seg;
+    /* 0. arrays too short to touch safely: nothing is read or written */
+    if (n_x < n || n_y < n || n_ap < n || n_ax < n) {
+        cs->fault |= DRSC_FAULT_BAD_ARGUMENT;
+        return cs->fault;
+    }
+    cs->t_s = (double)cs->tick * dt;
+
+    /* 1. measurement checks */
+    if (cs->fault == 0) {
+        for (int64_t i = 0; i < n; i++) {
+            double x = x_meas[i];
+            if (!isfinite(x))
+                latch(cs, DRSC_FAULT_NONFINITE_MEASUREMENT, i);
+            else if (x < ap[i].x_min_mm || x > ap[i].x_max_mm)
+                latch(cs, DRSC_FAULT_OUT_OF_STROKE, i);
+        }
+    }
+
+    /* 2. estimators (also in a fault, so the valve model stays true) */
+    for (int64_t i = 0; i < n; i++) {
+        const drsc_axis_params *p = &ap[i];
+        drsc_axis_state *a = &ax[i];
+        double x = x_meas[i];
+        if (!isfinite(x))
+            x = a->x_mm;
+        /* servovalve model over the last period with the command held */
+        double y_prev = a->y_hat_v;
+        double u = a->y_cmd_v;
+        double y1 = p->valve_phi11 * a->y_hat_v + p->valve_phi12 * a->ydot_hat_v_s + p->valve_gam1 * u;
+        double y2 = p->valve_phi21 * a->y_hat_v + p->valve_phi22 * a->ydot_hat_v_s + p->valve_gam2 * u;
+        y2 = clip(y2, -p->valve_rate_max_v_s, p->valve_rate_max_v_s);
+        if (y1 > p->y_max_v || y1 < -p->y_max_v) {
+            y1 = clip(y1, -p->y_max_v, p->y_max_v);
+            y2 = 0.0;
+        }
+        a->y_hat_v = y1;
+        a->ydot_hat_v_s = y2;
+        /* disturbance estimate, eq. 24 (trapezoidal integral of k_vy y_hat) */
+        double flow = 0.5 * (kvy(p, y_prev) * y_prev + kvy(p, y1) * y1);
+        double dx = cp->delta_x_decay * a->delta_x_mm + flow * dt - (x - a->x_mm);
+        a->delta_x_mm = clip(dx, -cp->delta_x_limit_mm, cp->delta_x_limit_mm);
+        /* state-variable filter */
+        double z1 = a->filt_z1;
+        double z2 = a->filt_z2;
+        a->filt_z1 = p->filt_phi11 * z1 + p->filt_phi12 * z2 + p->filt_gam1 * x;
+        a->filt_z2 = p->filt_phi21 * z1 + p->filt_phi22 * z2 + p->filt_gam2 * x;
+        a->v_hat_mm_s = a->filt_z2;
+        a->a_hat_mm_s2 = (a->filt_z2 - z2) / dt;
+        a->x_mm = x;
+    }
+
+    if (cs->fault != 0) {
+        for (int64_t i = 0; i < n; i++) {
+            y_cmd[i] = ap[i].safe_command_v;
+            ax[i].y_cmd_v = ap[i].safe_command_v;
+            ax[i].saturated = 0;
+        }
+        cs->chi = 0.0;
+        cs->tick += 1;
+        return cs->fault;
+    }
+
+    /* 3. outer loop: the reference of every axis */
+    double l_s = cp->mode == DRSC_MODE_DRSC ? cs->t_s - cs->tau_s : cs->t_s;
+    cs->l_s = l_s;
+    double xr, dxr, ddxr;
+    cs->seg_idx = path_eval(seg, cp->n_segments, cs->seg_idx, l_s, &xr, &dxr, &ddxr);
+    if (dxr == 0.0 && ddxr == 0.0) { /* path at rest */
+        for (int64_t i = 0; i < n; i++)
+            ax[i].delta_x_mm = 0.0;
+    }
+
+    double dl_dt = 1.0;
+    if (cp->mode == DRSC_MODE_DRSC) {
+        double chi_raw = 0.0;
+        for (int64_t i = 0; i < n; i++) {
+            double e = xr - ax[i].x_mm;
+            double et;
+            if (e > cp->deadband_mm)
+                et = e - cp->deadband_mm;
+            else if (e < -cp->deadband_mm)
+                et = e + cp->deadband_mm;
+            else
+                et = 0.0;
+            chi_raw += ax[i].delta_x_mm * et;
+        }
+        chi_raw *= cp->k_drsc;
+        double chi_c = isfinite(chi_raw) ? clip(chi_raw, 0.0, 1.0) : 1.0;
+        double chi = cs->chi + cp->chi_filter_gain * (chi_c - cs->chi);
+        cs->chi_raw = chi_raw;
+        cs->chi = chi;
+        dl_dt = 1.0 - chi;
+        cs->tau_s += chi * dt;
+    } else {
+        cs->chi_raw = 0.0;
+        cs->chi = 0.0;
+    }
+
+    /* 4. inner loops; in master/slave the master goes first */
+    int ms = cp->mode == DRSC_MODE_MASTER_SLAVE;
+    int64_t m = ms ? cp->master_axis : 0;
+    double u_master = 0.0;
+    for (int64_t j = 0; j < n; j++) {
+        int64_t i = (m + j) % n;
+        const drsc_axis_params *p = &ap[i];
+        drsc_axis_state *a = &ax[i];
+        if (ms && i != m) {
+            a->x_ref_mm = ax[m].x_mm;
+            a->v_ref_mm_s = u_master;
+            a->a_ref_mm_s2 = ax[m].a_ref_mm_s2;
+        } else {
+            a->x_ref_mm = xr;
+            a->v_ref_mm_s = dxr * dl_dt;
+            a->a_ref_mm_s2 = ddxr * dl_dt * dl_dt;
+        }
+        double e = a->x_ref_mm - a->x_mm;
+        a->e_mm = e;
+        double g = p->gain_schedule != 0 ? schedule(p, a->x_mm) : 1.0;
+        double u = p->kp_per_s * g * e + (p->ka_s / g) * (a->a_ref_mm_s2 - a->a_hat_mm_s2) + a->integral_mm_s +
+                   p->kffv * a->v_ref_mm_s + p->kffa_s * a->a_ref_mm_s2;
+        if (i == m)
+            u_master = u;
+        double y = u / kvy(p, u);
+        int sat = 0;
+        if (y > p->y_max_v) {
+            y = p->y_max_v;
+            sat = 1;
+        } else if (y < -p->y_max_v) {
+            y = -p->y_max_v;
+            sat = -1;
+        }
+        /* conditional integration (anti-windup) */
+        if (!((sat > 0 && e > 0.0) || (sat < 0 && e < 0.0)))
+            a->integral_mm_s =
+                clip(a->integral_mm_s + p->ki_per_s2 * e * dt, -p->integral_limit_mm_s, p->integral_limit_mm_s);
+        if (!isfinite(y)) {
+            latch(cs, DRSC_FAULT_NONFINITE_INTERNAL, i);
+            y = p->safe_command_v;
+        }
+        a->y_cmd_v = y;
+        a->saturated = sat != 0 ? 1 : 0;
+        y_cmd[i] = y;
+    }
+
+    /* 5. synchronisation check */
+    /* the largest pairwise |x_i - x_j| is max(x) - min(x): O(N), same value */
+    double x_hi = ax[0].x_mm;
+    double x_lo = ax[0].x_mm;
+    for (int64_t i = 1; i < n; i++) {
+        if (ax[i].x_mm > x_hi)
+            x_hi = ax[i].x_mm;
+        if (ax[i].x_mm < x_lo)
+            x_lo = ax[i].x_mm;
+    }
+    double emax = x_hi - x_lo;
+    cs->sync_error_mm = emax;
+    if (emax > cp->sync_error_limit_mm)
+        latch(cs, DRSC_FAULT_SYNC_ERROR, -1);
+    if (!isfinite(cs->tau_s))
+        latch(cs, DRSC_FAULT_NONFINITE_INTERNAL, -1);
+    if (cs->fault != 0) {
+        for (int64_t i = 0; i < n; i++) {
+            y_cmd[i] = ap[i].safe_command_v;
+            ax[i].y_cmd_v = ap[i].safe_command_v;
+        }
+    }
+    cs->tick += 1;
+    return cs->fault;
+}
+
+/* n_ticks steps in a row: row k of x_series (n_ticks x n_axes, C order) in,
+ * row k of y_series out. Returns the OR of the fault bits. The speed anchor
+ * of the benchmarks (the loop runs in C, no call overhead per sample). */
+DRSC_API int64_t drsc_run(const drsc_ctrl_params *params, const drsc_axis_params *ap, int64_t n_ap,
+                          const drsc_segment *seg, int64_t n_seg, drsc_ctrl_state *state, drsc_axis_state *ax,
+                          int64_t n_ax, const double *x_series, double *y_series, int64_t n_ticks, int64_t stride)
+{
+    int64_t status = 0;
+    for (int64_t k = 0; k < n_ticks; k++)
+        status |= drsc_step(params, ap, n_ap, seg, n_seg, state, ax, n_ax, x_series + k * stride, stride,
+                            y_series + k * stride, stride);
+    return status;
+}
+
+/* sizeof and offsetof of every struct field (see drsc_layout.h); returns how many were written */
+DRSC_API int64_t drsc_layout_offsets(int64_t *out)
+{
+    drsc_layout_offsets_fill(out);
+    return DRSC_LAYOUT_N_OFFSETS;
+}

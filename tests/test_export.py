@@ -1,0 +1,295 @@
+"""The C reference, the @cfunc and the plain-Python step against the numba kernel's golden trace.
+
+* drsc_rt/export/drsc_step.c (compiled here with the machine's C compiler,
+  -O2 -std=c99 -fno-fast-math, into a temporary folder) called through ctypes;
+* drsc_rt._cfunc.step_cfunc (the numba kernel behind a C function pointer)
+  called through ctypes with the arrays' buffers;
+* benchmarks/plain_python.py (floats, dicts, math), the benchmarks'
+  plain-Python alternative;
+
+each replays the stored inputs of tests/data/golden_path1.npz and must give
+every output on every tick within 1e-12 relative (in practice: bit for bit),
+and the same fault bits. The struct layout of the C header is checked
+against the numpy dtypes both as text (it is generated from them) and as
+compiled (offsetof read back from the library). No timing here: that is
+benchmarks/ (``python3 -m benchmarks``).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drsc_rt import _kernels as K
+from drsc_rt.export import build, header
+from drsc_rt.faults import (
+    FAULT_BAD_ARGUMENT,
+    FAULT_NONFINITE_MEASUREMENT,
+    FAULT_OUT_OF_STROKE,
+    FAULT_SYNC_ERROR,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = Path(__file__).parent / "data"
+RTOL = 1e-12
+
+
+def _load(name: str, path: Path):
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+make_golden = _load("make_golden", DATA / "make_golden.py")
+plain_python = _load("plain_python", ROOT / "benchmarks" / "plain_python.py")
+
+
+@pytest.fixture(scope="module")
+def golden():
+    with np.load(make_golden.GOLDEN, allow_pickle=False) as f:
+        return {k: f[k] for k in f.files}
+
+
+def golden_case(golden, mode):
+    g = {name: golden[make_golden.key(mode, name)] for name in ("x0", "y0", "x_meas", *make_golden.OUTPUTS)}
+    g["resolved"] = make_golden.load_resolved(str(golden[make_golden.key(mode, "scenario")]))
+    return g
+
+
+def assert_matches_golden(out, g, mode, who):
+    np.testing.assert_array_equal(out["fault"], g["fault"], err_msg=f"{who} {mode}: fault")
+    for name in make_golden.OUTPUTS:
+        np.testing.assert_allclose(out[name], g[name], rtol=RTOL, atol=0.0, err_msg=f"{who} {mode}: {name}")
+
+
+@pytest.fixture(scope="module")
+def clib(tmp_path_factory):
+    if build.find_compiler() is None:
+        pytest.skip("no C compiler found (set CC or install gcc/clang): the C reference cannot be built")
+    return build.load(tmp_path_factory.mktemp("drsc_export"))
+
+
+def c_step(lib):
+    def step(params, ap, seg, state, ax, x, y):
+        return build.step_ctypes(lib, (params, ap, seg, state, ax), x, y)
+
+    return step
+
+
+def cfunc_step():
+    from drsc_rt._cfunc import step_cfunc
+
+    fn = build.STEP_PROTOTYPE(step_cfunc.address)  # a C host's view: a bare function pointer
+
+    def step(params, ap, seg, state, ax, x, y):
+        return fn(*build.step_args((params, ap, seg, state, ax), x, y))
+
+    return step
+
+
+def plain_step_factory():
+    """A step(*arrays, x, y) that runs the plain-Python controller and mirrors its state into the arrays."""
+    holder = {}
+
+    def step(params, ap, seg, state, ax, x, y):
+        pc = holder.get("pc")
+        if pc is None:
+            pc = holder["pc"] = plain_python.PlainController.from_arrays(params, ap, seg, state, ax)
+        ylist = [0.0] * len(y)
+        fault = pc.step(x.tolist(), ylist)
+        y[:] = ylist
+        for name in state.dtype.names:
+            state[0][name] = pc.state[name]
+        for i, a in enumerate(pc.axes):
+            for name in ax.dtype.names:
+                ax[i][name] = a[name]
+        return fault
+
+    return step
+
+
+# ---------------------------------------------------------------- layout
+
+
+def test_header_is_generated_from_the_dtypes():
+    # regenerate with `python3 -m drsc_rt.export.header` after changing drsc_rt/layout.py
+    assert header.HEADER_PATH.read_text(encoding="utf-8") == header.generate_header()
+
+
+def test_compiled_layout_matches_the_dtypes(clib):
+    out = np.zeros(512, dtype=np.int64)
+    n = clib.drsc_layout_offsets(out.ctypes.data)
+    assert list(out[:n]) == header.layout_offsets()
+
+
+def test_compile_flags_keep_ieee_rounding():
+    assert "-fno-fast-math" in build.CFLAGS and "-O2" in build.CFLAGS and "-std=c99" in build.CFLAGS
+    assert not any(f.startswith(("-ffast-math", "-mfma", "-Ofast", "-march")) for f in build.CFLAGS)
+
+
+# ---------------------------------------------------------------- golden traces
+
+
+@pytest.mark.parametrize("mode", make_golden.MODES)
+def test_c_reference_matches_the_golden_trace(golden, clib, mode):
+    g = golden_case(golden, mode)
+    ctrl = make_golden.controller(g["resolved"], g["x0"], g["y0"])
+    out = make_golden.replay(ctrl.arrays, g["x_meas"], c_step(clib))
+    assert_matches_golden(out, g, mode, "C")
+    # and every state field ends where the numba kernel's does
+    ref = make_golden.controller(g["resolved"], g["x0"], g["y0"])
+    make_golden.replay(ref.arrays, g["x_meas"], K.step)
+    np.testing.assert_array_equal(ctrl.state, ref.state)
+    np.testing.assert_array_equal(ctrl.axis_state, ref.axis_state)
+
+
+@pytest.mark.parametrize("mode", make_golden.MODES)
+def test_cfunc_matches_the_golden_trace(golden, mode):
+    g = golden_case(golden, mode)
+    ctrl = make_golden.controller(g["resolved"], g["x0"], g["y0"])
+    out = make_golden.replay(ctrl.arrays, g["x_meas"], cfunc_step())
+    assert_matches_golden(out, g, mode, "cfunc")
+
+
+@pytest.mark.parametrize("mode", make_golden.MODES)
+def test_plain_python_matches_the_golden_trace(golden, mode):
+    g = golden_case(golden, mode)
+    ctrl = make_golden.controller(g["resolved"], g["x0"], g["y0"])
+    out = make_golden.replay(ctrl.arrays, g["x_meas"], plain_step_factory())
+    assert_matches_golden(out, g, mode, "plain Python")
+
+
+def test_c_run_loop_equals_step_by_step(golden, clib):
+    g = golden_case(golden, "drsc")
+    a = make_golden.controller(g["resolved"], g["x0"], g["y0"])
+    b = make_golden.controller(g["resolved"], g["x0"], g["y0"])
+    xs = np.ascontiguousarray(g["x_meas"])
+    ys = np.zeros_like(xs)
+    assert build.run_ctypes(clib, a.arrays, xs, ys) == 0
+    out = make_golden.replay(b.arrays, xs, K.step)
+    np.testing.assert_array_equal(ys, out["y_cmd"])
+    np.testing.assert_array_equal(a.state, b.state)
+
+
+def test_c_reset_matches_the_kernel_reset(golden, clib):
+    g = golden_case(golden, "drsc")
+    a = make_golden.controller(g["resolved"], g["x0"], g["y0"])
+    b = make_golden.controller(g["resolved"], g["x0"], g["y0"])
+    for ctrl in (a, b):  # move away from the reset state first
+        make_golden.replay(ctrl.arrays, g["x_meas"][:300], K.step)
+    x0 = np.array([-50.0, -51.0])
+    y0 = np.array([0.3, -0.2])
+    build.reset_ctypes(clib, a.arrays, x0, y0)
+    K.reset(*b.arrays, x0, y0)
+    np.testing.assert_array_equal(a.state, b.state)
+    np.testing.assert_array_equal(a.axis_state, b.axis_state)
+
+
+# ---------------------------------------------------------------- faults agree
+
+
+def _fault_inputs():
+    healthy = [-55.0, -55.0]
+    return (
+        [healthy] * 5 + [[math.nan, -55.0], healthy, healthy],
+        [healthy] * 5 + [[-55.0, 120.0], healthy],
+        [healthy] * 3 + [[-55.0, -20.0], healthy],
+    )
+
+
+@pytest.mark.parametrize("case", range(3), ids=["nan", "out_of_stroke", "sync_error"])
+def test_fault_paths_agree(golden, clib, case):
+    # the kernel's fault handling (latch, safe commands, estimators still running) in all three versions
+    g = golden_case(golden, "drsc")
+    xs = np.array(_fault_inputs()[case], dtype=np.float64)
+    outs = {}
+    for who, step in (("numba", K.step), ("C", c_step(clib)), ("cfunc", cfunc_step()), ("plain", plain_step_factory())):
+        ctrl = make_golden.controller(g["resolved"], g["x0"], g["y0"])
+        out = make_golden.replay(ctrl.arrays, xs, step)
+        outs[who] = (out, ctrl.state.copy(), ctrl.axis_state.copy())
+    expected = {0: FAULT_NONFINITE_MEASUREMENT, 1: FAULT_OUT_OF_STROKE, 2: FAULT_SYNC_ERROR}[case]
+    ref, ref_state, ref_axes = outs["numba"]
+    assert ref["fault"][-1] == expected
+    for who in ("C", "cfunc", "plain"):
+        out, state, axes = outs[who]
+        for name in make_golden.OUTPUTS:
+            np.testing.assert_array_equal(out[name], ref[name], err_msg=f"{who}: {name}")
+        np.testing.assert_array_equal(state, ref_state, err_msg=who)
+        np.testing.assert_array_equal(axes, ref_axes, err_msg=who)
+
+
+def test_short_arrays_are_a_bad_argument_fault(golden, clib):
+    g = golden_case(golden, "drsc")
+    for step in (K.step, c_step(clib), cfunc_step()):
+        ctrl = make_golden.controller(g["resolved"], g["x0"], g["y0"])
+        before = ctrl.axis_state.copy()
+        y = np.full(1, 7.0)
+        assert step(*ctrl.arrays, np.full(1, -55.0), y) == FAULT_BAD_ARGUMENT
+        assert y[0] == 7.0  # nothing written
+        np.testing.assert_array_equal(ctrl.axis_state, before)
+
+
+# ---------------------------------------------------------------- scipy's plant
+
+
+def test_numpy_rhs_of_the_benchmarks_is_the_plant_rhs(scenarios):
+    # benchmarks/scipy_plant.py rewrites plant._kernels.rhs in NumPy for solve_ivp: same model, same numbers
+    pytest.importorskip("scipy")
+    scipy_plant = _load("scipy_plant", ROOT / "benchmarks" / "scipy_plant.py")
+    from plant import _kernels as PK
+
+    _, plant, _ = scenarios.build("path1", plant_axis={"coulomb_friction_n": 50.0})
+    model = scipy_plant.NumpyPlant(plant.params)
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        z = np.concatenate(
+            [
+                rng.uniform(-0.09, 0.09, 2),  # x, m (both sides of the contact at -30 mm)
+                rng.uniform(-0.3, 0.3, 2),  # v, m/s
+                rng.uniform(1e3, 1.1e7, 2),  # p_A, Pa abs (also below the floor's neighbourhood)
+                rng.uniform(1e3, 1.1e7, 2),  # p_B
+                rng.uniform(-5.0, 5.0, 2),  # y, V
+                rng.uniform(-2e3, 2e3, 2),  # dy/dt, V/s
+            ]
+        )
+        model.u = rng.uniform(-5.0, 5.0, 2)
+        d = model.rhs(0.0, z)
+        for i in range(2):
+            expected = PK.rhs(plant.params[i], *z[i::2], model.u[i])
+            np.testing.assert_allclose(d[i::2], expected, rtol=1e-13, atol=0.0)
+
+
+def test_bound_step_matches_the_kernel():
+    # Controller.bind: the @cfunc through cffi, pointers cast once
+    from drsc_rt import Controller
+
+    path = {"start_mm": -55.0, "move": [{"to_mm": -10.0, "duration_s": 0.4}]}
+    a = Controller({"mode": "drsc", "k": 4.0}, path)
+    b = Controller({"mode": "drsc", "k": 4.0}, path)
+    xb, yb = np.zeros(2), np.zeros(2)
+    step = b.bind(xb, yb)
+    ya = np.zeros(2)
+    for k in range(600):
+        x = np.array([-55.0 + 0.05 * k, -55.0 + 0.049 * k])
+        xb[:] = x
+        assert a.step(x, ya) == step()
+        assert np.array_equal(ya, yb)
+    assert a.state.tobytes() == b.state.tobytes()
+    assert a.axis_state.tobytes() == b.axis_state.tobytes()
+    assert b.state[0]["tau_s"] > 0.0  # the outer loop acted
+
+
+def test_bind_rejects_wrong_arrays():
+    from drsc_rt import Controller
+    from drsc_rt.errors import ConfigError
+
+    ctrl = Controller({}, {"start_mm": -55.0, "move": [{"to_mm": -10.0, "duration_s": 0.4}]})
+    with pytest.raises(ConfigError, match="shape"):
+        ctrl.bind(np.zeros(3), np.zeros(2))
+    with pytest.raises(ConfigError, match="float64"):
+        ctrl.bind(np.zeros(2, dtype=np.float32), np.zeros(2))

@@ -1,0 +1,231 @@
+"""The central test: a lockstep HIL run over CAN equals the simulation with the frames' rounding, on every sample.
+
+The reference (hil.simulate_reference) is drsc_rt's step and the plant's
+kernels, unchanged, with the TPDO's 0.1 um position counts and the RPDO's
+integer setpoint applied between them (hil/_reference.py); the sensor
+resolution is the frame's (0.0001 mm) in both runs.
+"""
+
+from __future__ import annotations
+
+import json
+
+import can
+import numpy as np
+import pytest
+
+from drsc_rt import cli
+from drsc_rt import scenario as S
+from hil import codec as C
+from hil.run import hil_summary, prepare, run_hil, simulate_reference
+from hil.testing import no_bus_leak  # noqa: F401  (autouse)
+
+
+@pytest.mark.parametrize("name", ["path1", "path2"])
+def test_lockstep_hil_equals_simulation_on_every_sample(name):
+    resolved = prepare(S.resolve(S.load(name)))
+    assert all(t["sensor_resolution_mm"] == C.POSITION_LSB_MM for t in resolved["plant"].values())
+    hil = run_hil(resolved)
+    ref = simulate_reference(resolved)
+    assert hil.fault is None
+    assert hil.sim.x_mm.shape == ref.x_mm.shape == (3000, 2)
+    np.testing.assert_allclose(hil.sim.x_mm, ref.x_mm, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(hil.sim.command_v, ref.command_v, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(hil.sim.tau_s, ref.tau_s, rtol=0, atol=1e-12)
+    c = hil.log.counters
+    assert c["tpdo_fresh"] == 6000 and c["tpdo_missing"] == c["tpdo_stale"] == c["tpdo_bad"] == 0
+    # and the run is the core's simulation up to the command's 0.5 mV steps: microns, not more
+    plain = S.simulate(resolved)
+    assert np.abs(plain.x_mm - hil.sim.x_mm).max() < 0.01
+    s, p = hil_summary(hil), S.summary(plain)
+    assert set(p) <= set(s)
+    assert s["max_sync_error_mm"] == pytest.approx(p["max_sync_error_mm"], abs=0.01)
+
+
+def test_the_command_rounding_is_modelled(scenarios):
+    # the reference differs from the plain simulation only by the setpoint's 0.5 mV steps (positions are on
+    # the 0.1 um grid in both): it must make a difference, or the reference would not model it
+    r = prepare(scenarios.resolved("path1", duration_s=0.5))
+    ref = simulate_reference(r)
+    plain = S.simulate(r)
+    assert 0 < np.abs(ref.x_mm - plain.x_mm).max() < 0.01
+
+
+def test_hil_summary_keys_and_bus_load():
+    r = prepare(S.resolve(S.apply_overrides(S.load("path1"), duration_s=0.2)))
+    s = hil_summary(run_hil(r))
+    for key in (
+        "cycles",
+        "frames_tx",
+        "frames_rx",
+        "frames_lost",
+        "deadline_misses",
+        "lateness_us",
+        "bus_load_percent",
+        "max_sync_error_mm",
+        "final_positions_mm",
+        "fault",
+        "hil_fault",
+    ):
+        assert key in s
+    assert s["cycles"] == 200 and s["frames_lost"] == 0 and s["fault"] is None
+    # per cycle: SYNC 1 + 2 RPDO sent, 2 TPDO received (+ heartbeats, configuration)
+    assert s["frames_tx"] >= 600 and s["frames_rx"] >= 400
+    assert s["bus_load_percent"] == pytest.approx(43.5, abs=2.0)
+
+
+def test_cli_hil_run_json_check_and_capture(tmp_path, capsys):
+    log = tmp_path / "capture.asc"
+    code = cli.main(["hil", "run", "path1", "--duration", "0.3", "--json", "--check", "--log", str(log)])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0
+    assert out["max_deviation_mm"] == 0.0 and out["cycles"] == 300 and out["mode"] == "lockstep"
+    frames = list(can.LogReader(str(log)))
+    syncs = [m for m in frames if m.arbitration_id == C.COB_SYNC]
+    assert len(syncs) == 300 and bytes(syncs[0].data) == b"\x01"
+    tpdos = [m for m in frames if m.arbitration_id == C.COB_TPDO1 + 1]
+    assert len(tpdos) == 300 and C.decode_tpdo1(tpdos[0].data)[0] == -550000
+
+
+def test_cli_realtime_short_run(capsys):
+    code = cli.main(["hil", "run", "path1", "--duration", "0.05", "--mode", "realtime", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0 and out["cycles"] == 50
+    assert set(out["lateness_us"]) >= {"p50", "p99", "p99.9", "max"}
+
+
+def test_cli_errors_are_one_line(capsys):
+    assert cli.main(["hil", "run", "path1", "--bus", "nosuchinterface:x", "--duration", "0.1"]) == 2
+    assert "cannot open CAN bus" in capsys.readouterr().err
+    assert cli.main(["hil", "drive", "path1", "--bus", "virtual"]) == 2
+    assert "inside one process" in capsys.readouterr().err
+    assert cli.main(["hil", "run", "path1", "--node-ids", "1,1"]) == 2
+    assert "distinct" in capsys.readouterr().err
+    assert cli.main(["hil", "run", "path1", "--inject", "3:stop=1"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("drsc: error:") and err.count("\n") == 1
+
+
+def test_busload_command(capsys):
+    assert cli.main(["hil", "busload"]) == 0
+    assert "435 bits" in capsys.readouterr().out
+
+
+def test_controller_and_drive_halves_on_a_shared_bus():
+    """run_controller and serve_drives, the halves of `drsc hil controller` / `drsc hil drive`, in two threads."""
+    import threading
+
+    from hil.bus import close_bus, open_bus, parse_bus_spec
+
+    r = prepare(S.resolve(S.apply_overrides(S.load("path1"), duration_s=0.3)))
+    spec = parse_bus_spec("virtual")
+    cbus, dbus = open_bus(spec), open_bus(spec)
+    done = {}
+
+    def drives():
+        from hil.run import serve_drives
+
+        done["drives"] = serve_drives(dbus, r, [0, 1], idle_timeout_s=10.0)
+
+    t = threading.Thread(target=drives, name="drives")
+    t.start()
+    try:
+        from hil.run import run_controller
+
+        res = run_controller(cbus, r, wait_nodes_s=10.0)
+    finally:
+        t.join(timeout=20.0)
+        close_bus(cbus)
+        close_bus(dbus)
+    assert res.fault is None and [d.cycles for d in done["drives"]] == [300, 300]
+    np.testing.assert_allclose(res.sim.x_mm, simulate_reference(r).x_mm, rtol=0, atol=1e-9)
+
+
+def test_bus_from_python_can_configuration(monkeypatch):
+    """--bus config: interface and channel from python-can's own configuration (here CAN_INTERFACE / CAN_CHANNEL)."""
+    monkeypatch.setenv("CAN_INTERFACE", "virtual")
+    monkeypatch.setenv("CAN_CHANNEL", "drsc-hil-config-test")
+    monkeypatch.setenv("CAN_CONFIG", "{}")
+    r = prepare(S.resolve(S.apply_overrides(S.load("path1"), duration_s=0.05)))
+    res = run_hil(r, "config")
+    assert res.fault is None and len(res.sim.x_mm) == 50
+    np.testing.assert_allclose(res.sim.x_mm, simulate_reference(r).x_mm, rtol=0, atol=1e-9)
+
+
+def test_rt_priority_is_checked_with_a_clear_error(capsys):
+    from hil.errors import RealtimeError
+    from hil.rt import RealtimeScope
+
+    with pytest.raises(RealtimeError, match="outside SCHED_FIFO's range"):
+        with RealtimeScope(1000):
+            pass
+    assert cli.main(["hil", "run", "path1", "--duration", "0.05", "--mode", "realtime", "--rt-priority", "1000"]) == 2
+    assert "SCHED_FIFO" in capsys.readouterr().err
+
+
+def test_bus_spec_parsing():
+    from hil.bus import parse_bus_spec
+    from hil.errors import BusError
+
+    assert parse_bus_spec("socketcan:vcan0") == {"interface": "socketcan", "channel": "vcan0"}
+    assert parse_bus_spec("pcan:PCAN_USBBUS1,bitrate=500000,fd=false") == {
+        "interface": "pcan",
+        "channel": "PCAN_USBBUS1",
+        "bitrate": 500000,
+        "fd": False,
+    }
+    assert parse_bus_spec("config") == {}
+    a, b = parse_bus_spec("virtual"), parse_bus_spec("virtual")
+    assert a["interface"] == "virtual" and a["channel"] != b["channel"]  # a private channel per run
+    with pytest.raises(BusError):
+        parse_bus_spec("socketcan:vcan0,bitrate")
+
+
+def test_a_canopen_master_reads_the_drive_over_sdo():
+    """canopen's own RemoteNode (SDO client, EDS) talks to the emulated drive (canopen LocalNode inside)."""
+    import threading
+
+    import canopen
+
+    from hil.bus import close_bus, open_bus, parse_bus_spec
+    from hil.drive import eds_path
+    from hil.run import make_drives
+
+    r = prepare(S.resolve(S.load("path1")))
+    spec = parse_bus_spec("virtual")
+    dbus = open_bus(spec)
+    (drive,) = make_drives(dbus, r, [1, 2], [1])
+    stop = threading.Event()
+
+    def serve():
+        while not stop.is_set():
+            drive.poll(0.01)
+
+    t = threading.Thread(target=serve, name="drive-sdo")
+    t.start()
+    net = canopen.Network()
+    try:
+        net.connect(interface="virtual", channel=spec["channel"])
+        node = net.add_node(2, eds_path())
+        assert node.sdo[0x1000].raw & 0xFFFF == 408
+        assert node.sdo[0x6601].raw == C.position_counts(-55.0)
+        assert node.sdo[0x2100].raw == 5000
+        node.sdo[0x1017].raw = 250
+        assert drive.heartbeat_ms == 250
+        node.sdo[0x6314].raw = 120
+        assert drive.hold_setpoint == 120
+        with pytest.raises(canopen.SdoAbortedError):
+            node.sdo[0x6314].raw = 20000  # beyond +/-100 %
+        with pytest.raises(canopen.SdoAbortedError):
+            node.sdo[0x1006].raw = 2000  # the plant's period is the scenario's
+        assert node.sdo[0x6041].raw == 0  # disabled until the controller enables it
+    finally:
+        net.disconnect()
+        stop.set()
+        t.join(timeout=5.0)
+        close_bus(dbus)
+
+
+def test_controller_without_drives_says_what_to_run(capsys):
+    assert cli.main(["hil", "controller", "path1", "--bus", "virtual", "--wait-nodes", "0.2"]) == 2
+    assert "no heartbeat from node(s) 1, 2" in capsys.readouterr().err
