@@ -91,6 +91,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rep.add_argument("--out", metavar="DIR", default="results", help="output folder (default: results)")
     rep.set_defaults(func=_reproduce)
+
+    from hil.cli import register  # `drsc hil run|drive|controller|busload` (hil/cli.py)
+
+    register(sub)
     return parser
 
 

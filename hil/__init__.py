@@ -1,0 +1,15 @@
+"""Soft hardware-in-the-loop over CAN: emulated CiA 408-style axis drives and the DRSC controller as CANopen nodes.
+
+    hil.codec        pure frame encode/decode, scaling, bus-load arithmetic (no bus)
+    hil.drive        DriveNode: one axis of the numba plant behind a CANopen node
+    hil.controller   ControllerNode: SYNC producer, TPDO collection, drsc_rt step, RPDOs
+    hil.run          run_hil (one process), run_controller / serve_drives (separate processes),
+                     simulate_reference (the simulation a lockstep run equals), hil_summary
+    hil.bus          --bus specs, fault injection on send, capture logs
+    hil.rt           absolute-deadline waits, SCHED_FIFO + mlockall
+    hil.cli          the `drsc hil ...` subcommands
+    drsc_drive.dbc   frame layout (cantools, SavvyCAN)
+    drsc_drive.eds   the drive's object dictionary (canopen, CANopen tools)
+
+Submodules are imported lazily (``import hil`` stays cheap).
+"""

@@ -1,0 +1,108 @@
+"""Real-time helpers: absolute-deadline waits, SCHED_FIFO + mlockall, lateness statistics.
+
+``wait_until`` sleeps to ``spin_s`` before the deadline and spins the rest:
+bounded spinning (tens of us per period), never a pure spin, which under
+SCHED_FIFO would hit the kernel's RT throttling (stalls of 50 ms each second).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+import time
+
+import numpy as np
+
+from hil.errors import RealtimeError
+
+__all__ = ["wait_until", "RealtimeScope", "lateness_stats"]
+
+MCL_CURRENT = 1
+MCL_FUTURE = 2
+
+
+def wait_until(t_target: float, spin_s: float = 100e-6, clock=time.perf_counter) -> float:
+    """Wait until ``clock() >= t_target`` (sleep, then a short spin); return the time reached. RT-safe."""
+    remaining = t_target - clock() - spin_s
+    if remaining > 0.0:
+        time.sleep(remaining)
+    now = clock()
+    while now < t_target:
+        now = clock()
+    return now
+
+
+class RealtimeScope:
+    """``with RealtimeScope(priority):`` runs the block under SCHED_FIFO ``priority`` with mlockall; restores after.
+
+    ``priority`` None or 0: does nothing. Raises RealtimeError with what to do
+    when the system does not permit it. Not RT-safe.
+    """
+
+    def __init__(self, priority: int | None):
+        self.priority = priority or 0
+        self._old = None
+        self._locked = False
+
+    def __enter__(self):
+        if not self.priority:
+            return self
+        if not hasattr(os, "sched_setscheduler"):
+            raise RealtimeError("--rt-priority needs Linux (os.sched_setscheduler is missing)")
+        lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
+        if not lo <= self.priority <= hi:
+            raise RealtimeError(f"--rt-priority {self.priority} is outside SCHED_FIFO's range {lo}..{hi}")
+        libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
+        if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+            err = ctypes.get_errno()
+            raise RealtimeError(
+                f"mlockall failed ({os.strerror(err)}): run as root, or raise the memlock limit "
+                "(ulimit -l unlimited / limits.conf 'memlock')"
+            )
+        self._locked = True
+        self._libc = libc
+        self._old = (os.sched_getscheduler(0), os.sched_getparam(0))
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.priority))
+        except PermissionError:
+            self._unlock()
+            raise RealtimeError(
+                f"SCHED_FIFO priority {self.priority} is not permitted: run as root, grant CAP_SYS_NICE "
+                "(setcap cap_sys_nice+ep on the python binary) or set 'rtprio' in /etc/security/limits.conf"
+            ) from None
+        except OSError as exc:
+            self._unlock()
+            raise RealtimeError(f"SCHED_FIFO priority {self.priority} failed: {exc.strerror}") from None
+        return self
+
+    def _unlock(self):
+        if self._locked:
+            self._libc.munlockall()
+            self._locked = False
+
+    def __exit__(self, *exc):
+        if self._old is not None:
+            policy, param = self._old
+            try:
+                os.sched_setscheduler(0, policy, param)
+            except OSError:
+                pass
+            self._old = None
+        self._unlock()
+        return False
+
+
+def lateness_stats(lateness_s: np.ndarray) -> dict | None:
+    """p50, p99, p99.9 and max of the per-cycle lateness, in us; None for no data."""
+    if lateness_s is None or len(lateness_s) == 0:
+        return None
+    us = np.asarray(lateness_s) * 1e6
+    p50, p99, p999 = np.percentile(us, [50.0, 99.0, 99.9])
+    return {
+        "p50": float(p50),
+        "p99": float(p99),
+        "p99.9": float(p999),
+        "max": float(us.max()),
+        "over_1ms": int(np.count_nonzero(us > 1000.0)),
+    }
