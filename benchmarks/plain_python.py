@@ -110,7 +110,8 @@ class PlainController:
         st = self.state
         n = cp["n_axes"]
         dt = cp["dt_s"]
-        if len(x_meas) < n or len(y_cmd) < n or len(self.axis_params) < n or len(self.axes) < n:
+        short = len(x_meas) < n or len(y_cmd) < n or len(self.axis_params) < n or len(self.axes) < n
+        if short or cp["n_segments"] < 1 or len(self.segments) < cp["n_segments"]:
             st["fault"] |= FAULT_BAD_ARGUMENT
             return st["fault"]
         st["t_s"] = st["tick"] * dt

@@ -156,7 +156,7 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
 
     Order of operations at sample k (t_k = k dt), all lengths in mm:
 
-    0. Arrays shorter than n_axes: FAULT_BAD_ARGUMENT, nothing else is done
+    0. Arrays shorter than n_axes (or than n_segments): FAULT_BAD_ARGUMENT, nothing else is done
        (the caller's arrays are not touched; bounds checking is off).
     1. Check every x_i: finite and inside [x_min_mm, x_max_mm], else latch a
        fault. A latched fault writes safe_command_v to every axis and returns.
@@ -211,7 +211,8 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
     cs = state[0]
     n = cp.n_axes
     dt = cp.dt_s
-    if x_meas.shape[0] < n or y_cmd.shape[0] < n or ap.shape[0] < n or ax.shape[0] < n:
+    short = x_meas.shape[0] < n or y_cmd.shape[0] < n or ap.shape[0] < n or ax.shape[0] < n
+    if short or cp.n_segments < 1 or seg.shape[0] < cp.n_segments:
         # arrays too short to touch safely: nothing is read or written
         cs.fault |= FAULT_BAD_ARGUMENT
         return cs.fault

@@ -55,12 +55,13 @@ class Controller:
         self.n_axes = n_axes
         self.dt_s = float(dt_s)
         self.kernel = _kernels.step
+        self._arrays = (self.params, self.axis_params, self.segments, self.state, self.axis_state)
         self.reset(np.full(n_axes, self.path["start_mm"]))
 
     @property
     def arrays(self) -> tuple[np.ndarray, ...]:
         """(params, axis_params, segments, state, axis_state): the kernel's first five arguments."""
-        return self.params, self.axis_params, self.segments, self.state, self.axis_state
+        return self._arrays
 
     @property
     def mode(self) -> str:

@@ -24,14 +24,14 @@ FAULT_NONFINITE_MEASUREMENT = 1  # a measured position is NaN or inf
 FAULT_OUT_OF_STROKE = 2  # a measured position is outside [x_min_mm, x_max_mm]
 FAULT_SYNC_ERROR = 4  # max pairwise |x_i - x_j| above sync_error_limit_mm
 FAULT_NONFINITE_INTERNAL = 8  # a command or the delay came out non-finite
-FAULT_BAD_ARGUMENT = 16  # step() was given arrays shorter than n_axes
+FAULT_BAD_ARGUMENT = 16  # step() was given arrays shorter than n_axes (or segments than n_segments)
 
 _TEXT = {
     FAULT_NONFINITE_MEASUREMENT: "measured position is not finite (NaN or inf)",
     FAULT_OUT_OF_STROKE: "measured position is outside the stroke window",
     FAULT_SYNC_ERROR: "synchronisation error exceeded sync_error_limit_mm",
     FAULT_NONFINITE_INTERNAL: "controller computed a non-finite value",
-    FAULT_BAD_ARGUMENT: "step() was called with arrays shorter than the number of axes",
+    FAULT_BAD_ARGUMENT: "step() was called with arrays shorter than the number of axes or of path segments",
 }
 
 

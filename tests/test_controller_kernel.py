@@ -565,3 +565,18 @@ def test_reset_validation():
     y = np.zeros(2)
     assert ctrl.step(np.array([-55.0, -55.0]), y) == 0
     np.testing.assert_allclose(y, [0.1, -0.1], rtol=1e-9)  # bumpless start: the first command is y0
+
+
+def test_segments_shorter_than_n_segments_are_a_bad_argument():
+    # bounds checking is off: the kernel must not trust params.n_segments
+    from drsc_rt import Controller
+    from drsc_rt.faults import FAULT_BAD_ARGUMENT
+
+    path = {"start_mm": -55.0, "move": [{"to_mm": -10.0, "duration_s": 0.4, "dwell_s": 1.0}]}
+    ctrl = Controller({}, path)
+    params, ap, seg, state, ax = ctrl.arrays
+    y = np.full(2, 123.0)
+    status = ctrl.kernel(params, ap, seg[:1].copy(), state, ax, np.full(2, -55.0), y)
+    assert status & FAULT_BAD_ARGUMENT
+    assert np.all(y == 123.0)  # nothing written
+    assert ctrl.fault_message is not None and "shorter" in ctrl.fault_message

@@ -137,8 +137,7 @@ DRSC_API void drsc_reset(const drsc_ctrl_params *params, const drsc_axis_params 
 /* drsc_rt._kernels.step: one sample period. RT-safe. Returns the latched fault bits.
  *
  * n_ap, n_ax, n_x, n_y are the lengths of ap, ax, x_meas, y_cmd (the numpy
- * arrays' shape[0]); n_seg is that of seg, passed for symmetry with the
- * numba @cfunc (the kernel, like this function, reads params->n_segments). */
+ * arrays' shape[0]); n_seg is that of seg (at least params->n_segments). */
 DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_params *ap, int64_t n_ap,
                            const drsc_segment *seg, int64_t n_seg, drsc_ctrl_state *state, drsc_axis_state *ax,
                            int64_t n_ax, const double *x_meas, int64_t n_x, double *y_cmd, int64_t n_y)
@@ -147,9 +146,8 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     drsc_ctrl_state *cs = state;
     int64_t n = cp->n_axes;
     double dt = cp->dt_s;
-    (void)n_seg;
     /* 0. arrays too short to touch safely: nothing is read or written */
-    if (n_x < n || n_y < n || n_ap < n || n_ax < n) {
+    if (n_x < n || n_y < n || n_ap < n || n_ax < n || cp->n_segments < 1 || n_seg < cp->n_segments) {
         cs->fault |= DRSC_FAULT_BAD_ARGUMENT;
         return cs->fault;
     }
