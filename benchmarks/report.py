@@ -159,6 +159,14 @@ def figures(bench_json: dict) -> dict:
             f["scipy"]["best"] = best
             f["scipy_speedup_best"] = ms[best]["ratio_to_numba"]
 
+    # 5: HIL real-time loop (one run each; lateness percentiles in us)
+    hil = {impl: b["extra_info"] for (fig, impl, _), b in ix.items() if fig == "hil_realtime"}
+    if hil:
+        f["hil_realtime"] = {
+            impl: {k: e[k] for k in ("duration_s", "cycles", "deadline_misses", "frames_lost", "lateness_us")}
+            for impl, e in hil.items()
+        }
+
     # 6 and 7: start-up and compile (medians: each round is a whole process)
     cli = {impl: _t(b, "median") for (fig, impl, _), b in ix.items() if fig == "cli"}
     if cli:
@@ -320,7 +328,25 @@ def rows(f: dict) -> list[tuple[str, str, str, str, str, str]]:
                     goal,
                 )
             )
-    out.append(("5", "HIL real-time loop at 1 kHz", "pending issue 3", "", "", "skipped"))
+    hil = f.get("hil_realtime", {})
+    if not hil:
+        out.append(("5", "HIL real-time loop at 1 kHz", "not run", "", "", ""))
+    base = hil.get("sleep+spin")
+    for impl, r in hil.items():
+        lat = r["lateness_us"]
+        other = (
+            "" if impl == "sleep+spin" or base is None else f"sleep+spin: max {_fmt(base['lateness_us']['max'], ' us')}"
+        )
+        out.append(
+            (
+                "5",
+                f"HIL loop 1 kHz {r['duration_s']:g} s, virtual bus, {impl}: lateness p50/p99/p99.9",
+                f"{_fmt(lat['p50'])}/{_fmt(lat['p99'])}/{_fmt(lat['p99.9'])} us",
+                other,
+                f"max {_fmt(lat['max'], ' us')}, {r['deadline_misses']} misses",
+                f"max < 50 us (LinuxCNC): {'met' if lat['max'] < 50.0 else 'NOT met'}",
+            )
+        )
     cli = f.get("cli_s")
     if cli:
         warm = cli.get("warm")
