@@ -54,14 +54,11 @@ def recarrays(arrays):
 
 @pytest.fixture(scope="module")
 def golden():
-    with np.load(make_golden.GOLDEN, allow_pickle=False) as f:
-        return {k: f[k] for k in f.files}
+    return make_golden.read()
 
 
 def golden_case(golden, mode):
-    g = {name: golden[make_golden.key(mode, name)] for name in ("x0", "y0", "x_meas", *make_golden.OUTPUTS)}
-    g["resolved"] = make_golden.load_resolved(str(golden[make_golden.key(mode, "scenario")]))
-    return g
+    return make_golden.case(golden, mode)
 
 
 @pytest.mark.parametrize("mode", make_golden.MODES)

@@ -116,10 +116,9 @@ def _check(arrays) -> None:
             raise TypeError("the C reference needs C-contiguous numpy arrays")
 
 
-def step_args(arrays, x_meas: np.ndarray, y_cmd: np.ndarray) -> tuple:
-    """The C argument tuple of ``drsc_step`` (and of the numba @cfunc) for the kernel's arrays."""
+def _struct_args(arrays) -> tuple:
+    """The leading C arguments shared by ``drsc_step`` and ``drsc_run``: struct pointers and lengths."""
     params, ap, seg, state, ax = arrays
-    _check((*arrays, x_meas, y_cmd))
     return (
         params.ctypes.data,
         ap.ctypes.data,
@@ -129,6 +128,14 @@ def step_args(arrays, x_meas: np.ndarray, y_cmd: np.ndarray) -> tuple:
         state.ctypes.data,
         ax.ctypes.data,
         ax.shape[0],
+    )
+
+
+def step_args(arrays, x_meas: np.ndarray, y_cmd: np.ndarray) -> tuple:
+    """The C argument tuple of ``drsc_step`` (and of the numba @cfunc) for the kernel's arrays."""
+    _check((*arrays, x_meas, y_cmd))
+    return (
+        *_struct_args(arrays),
         x_meas.ctypes.data,
         x_meas.shape[0],
         y_cmd.ctypes.data,
@@ -143,19 +150,11 @@ def step_ctypes(lib: ctypes.CDLL, arrays, x_meas: np.ndarray, y_cmd: np.ndarray)
 
 def run_ctypes(lib: ctypes.CDLL, arrays, x_series: np.ndarray, y_series: np.ndarray) -> int:
     """``drsc_run``: every row of x_series (n_ticks, N) through the C step, in C."""
-    params, ap, seg, state, ax = arrays
     _check((*arrays, x_series, y_series))
     if x_series.shape != y_series.shape or x_series.ndim != 2:
         raise ValueError("x_series and y_series must both be (n_ticks, n_axes)")
     return lib.drsc_run(
-        params.ctypes.data,
-        ap.ctypes.data,
-        ap.shape[0],
-        seg.ctypes.data,
-        seg.shape[0],
-        state.ctypes.data,
-        ax.ctypes.data,
-        ax.shape[0],
+        *_struct_args(arrays),
         x_series.ctypes.data,
         y_series.ctypes.data,
         x_series.shape[0],

@@ -85,6 +85,19 @@ def load_resolved(text: str) -> dict:
     return S.resolve(tomllib.loads(text))
 
 
+def read() -> dict[str, np.ndarray]:
+    """Every array of the golden file, by its key."""
+    with np.load(GOLDEN, allow_pickle=False) as f:
+        return {k: f[k] for k in f.files}
+
+
+def case(golden: dict[str, np.ndarray], mode: str) -> dict:
+    """One mode's inputs, stored outputs and resolved scenario, from ``read()``."""
+    g = {name: golden[key(mode, name)] for name in ("x0", "y0", "x_meas", *OUTPUTS)}
+    g["resolved"] = load_resolved(str(golden[key(mode, "scenario")]))
+    return g
+
+
 def main() -> int:
     from drsc_rt import _kernels
 
