@@ -16,7 +16,9 @@ drsc_rt.layout). The body wraps each pointer in an array view
 (``numba.carray``, no copy, no allocation) and calls ``_kernels.step``, so
 the machine code is the kernel's. RT-safe once compiled. Importing this
 module compiles it (eagerly, explicit signature, cached in NUMBA_CACHE_DIR
-like the kernels); the package does not import it by itself.
+like the kernels); the package does not import it by itself. The wrapper keeps
+numba's runtime (``numba.carray`` needs it); its views have no meminfo, and
+the step it calls is compiled without NRT (drsc_rt/_jit.py).
 """
 
 from __future__ import annotations

@@ -1,0 +1,53 @@
+"""The jit policy (drsc_rt/_jit.py): no NRT in the real-time kernels, so no refcounting and no allocation.
+
+``_nrt=False`` is a numba developer option; these tests are what tells us if
+a numba release stops honouring it. Each compiles a fresh, uncached copy of
+the kernel so the LLVM IR is there to read (a cache hit has only machine code).
+"""
+
+from __future__ import annotations
+
+import re
+
+import numba
+import numpy as np
+import pytest
+
+from drsc_rt import _kernels
+from drsc_rt._jit import rt_jit
+from plant import _kernels as plant_kernels
+
+
+def _body_of(ir: str, name: str) -> str:
+    """The LLVM IR text of the nopython function whose mangled name contains ``name``."""
+    for m in re.finditer(r"^define [^\n]*@(\S+?)\(.*?^}$", ir, re.S | re.M):
+        mangled = m.group(1)
+        if name in mangled and "cpython" not in mangled and "cfunc" not in mangled:
+            return m.group(0)
+    raise AssertionError(f"no function named like {name!r} in the IR")
+
+
+@pytest.mark.parametrize(
+    ("kernel", "signature", "name"),
+    [
+        (_kernels.step, _kernels.STEP_SIGNATURE, "4step"),
+        (plant_kernels.advance, plant_kernels.ADVANCE_SIGNATURE, "7advance"),
+    ],
+    ids=["controller.step", "plant.advance"],
+)
+def test_rt_kernels_have_no_refcounting(kernel, signature, name):
+    fresh = rt_jit(signature, cache=False)(kernel.py_func)
+    body = _body_of(fresh.inspect_llvm(signature.args), name)
+    assert "NRT_" not in body, "an RT kernel calls the numba runtime (refcount atomics per call)"
+    # the same source compiled with NRT does call it: the check above can fail
+    with_nrt = numba.njit(signature, cache=False, error_model="numpy")(kernel.py_func)
+    assert "@NRT_incref" in _body_of(with_nrt.inspect_llvm(signature.args), name)
+
+
+def test_allocation_in_an_rt_kernel_is_a_compile_error():
+    def allocates(n):
+        return np.zeros(n).sum()
+
+    with pytest.raises(numba.core.errors.TypingError):
+        rt_jit(cache=False)(allocates)(3)
+    assert numba.njit(allocates)(3) == 0.0  # it is the policy that refuses it
