@@ -13,6 +13,8 @@ function and ``ctrl.arrays`` its first five arguments:
 
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
 
 from drsc_rt import _kernels
@@ -21,6 +23,11 @@ from drsc_rt.errors import ConfigError
 from drsc_rt.faults import fault_message
 from drsc_rt.layout import AXIS_STATE, CTRL_STATE, MODE_NAMES
 from drsc_rt.planner import resolve_path
+
+try:  # the C extension behind Controller.bind (built at install when a C compiler is there)
+    from drsc_rt import _bound
+except ImportError:  # pragma: no cover - depends on the install
+    _bound = None
 
 __all__ = ["Controller"]
 
@@ -89,38 +96,38 @@ class Controller:
         return self.kernel(*self.arrays, x_meas_mm, self.command if y_cmd_v is None else y_cmd_v)
 
     def bind(self, x_meas_mm: np.ndarray, y_cmd_v: np.ndarray):
-        """Return a no-argument ``step`` bound to these two arrays: the fastest embedding path.
+        """Return ``step`` bound to these two arrays: the fastest way to call the controller from Python.
 
         >>> step = ctrl.bind(x, y)      # once, before the loop (not RT-safe: compiles the @cfunc)
-        >>> status = step()             # each period: reads x, writes y; RT-safe
+        >>> status = step()             # each period: reads x, writes y, returns the fault bits
+        >>> status = step(x1, x2)       # the same, after writing the N positions (floats) into x
 
-        It calls the kernel's ``@cfunc`` (drsc_rt._cfunc) through cffi with
-        every pointer cast once, which halves the Python-side call cost of
-        ``step(x, y)`` (see docs/benchmarks.md, figure 2). Keep ``x_meas_mm``
-        and ``y_cmd_v`` alive and in place: refill them, do not rebind the names.
+        It calls the kernel's ``@cfunc`` (drsc_rt._cfunc) with every argument
+        converted once: through the C extension drsc_rt._bound (one vectorcall,
+        about 0.1 us on top of the step), or, where that was not built (no C
+        compiler at install), through cffi (about 0.5 us more). See
+        docs/benchmarks.md, figure 2. Keep ``x_meas_mm`` and ``y_cmd_v`` in
+        place: refill them, do not rebind the names (the callable keeps them alive).
         """
-        import functools
-
-        import cffi
-
         from drsc_rt._cfunc import step_cfunc
 
         arrays = []
         for name, arr in (("x_meas_mm", x_meas_mm), ("y_cmd_v", y_cmd_v)):
             if not (isinstance(arr, np.ndarray) and arr.dtype == np.float64 and arr.flags.c_contiguous):
                 raise ConfigError(f"bind: {name} must be a C-contiguous float64 numpy array")
+            if not arr.flags.writeable:
+                raise ConfigError(f"bind: {name} must be writeable")
             if arr.shape != (self.n_axes,):
                 raise ConfigError(f"bind: {name} must have shape ({self.n_axes},), got {arr.shape}")
             arrays.append(arr)
-        ffi = cffi.FFI()
-        structs = "void*, void*, int64_t, void*, int64_t, void*, void*, int64_t"  # params .. axis_state
-        fn = ffi.cast(f"int64_t(*)({structs}, double*, int64_t, double*, int64_t)", step_cfunc.address)
-        p = [ffi.cast("void*", a.ctypes.data) for a in self.arrays]
-        x, y = (ffi.cast("double*", a.ctypes.data) for a in arrays)
+        x, y = arrays
         n, n_seg = self.n_axes, len(self.segments)
-        bound = functools.partial(fn, p[0], p[1], n, p[2], n_seg, p[3], p[4], n, x, n, y, n)
-        bound.keepalive = (self, *arrays)  # the pointers stay valid while the callable lives
-        return bound
+        p = [a.ctypes.data for a in self.arrays]
+        args = (p[0], p[1], n, p[2], n_seg, p[3], p[4], n, x.ctypes.data, n, y.ctypes.data, n)
+        keepalive = (self, x, y)  # the pointers stay valid while the callable lives
+        if _bound is not None:
+            return _bound.BoundStep(step_cfunc.address, args, keepalive)
+        return _cffi_bound(step_cfunc.address, args, x, keepalive)
 
     @property
     def fault(self) -> int:
@@ -135,3 +142,32 @@ class Controller:
     def reset_fault(self) -> None:
         """Clear a latched fault (the valves stay in their safe state until the next step). Not RT-safe."""
         _kernels.reset_fault(self.state)
+
+
+def _cffi_bound(address: int, args: tuple, x: np.ndarray, keepalive: tuple):
+    """``Controller.bind`` without drsc_rt._bound: the same contract, through cffi (slower per call)."""
+    import functools
+
+    import cffi
+
+    ffi = cffi.FFI()
+    types = ("void*", "void*", None, "void*", None, "void*", "void*", None, "double*", None, "double*", None)
+    fn = ffi.cast(f"int64_t(*)({', '.join(t or 'int64_t' for t in types)})", address)
+    call = functools.partial(fn, *(a if t is None else ffi.cast(t, a) for t, a in zip(types, args, strict=True)))
+    n = x.shape[0]
+
+    def step(*positions):
+        if positions:
+            if len(positions) != n:
+                got = len(positions)
+                raise TypeError(f"bound step() takes no arguments or the {n} positions (mm) as floats; got {got}")
+            values = []
+            for i, v in enumerate(positions):  # every one converted before anything is written
+                if not isinstance(v, numbers.Real):
+                    raise TypeError(f"bound step(): position {i} must be a real number, got {type(v).__name__}")
+                values.append(float(v))
+            x[:] = values
+        return call()
+
+    step.keepalive = keepalive
+    return step

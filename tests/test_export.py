@@ -261,24 +261,75 @@ def test_numpy_rhs_of_the_benchmarks_is_the_plant_rhs(scenarios):
             np.testing.assert_allclose(d[i::2], expected, rtol=1e-13, atol=0.0)
 
 
-def test_bound_step_matches_the_kernel():
-    # Controller.bind: the @cfunc through cffi, pointers cast once
+@pytest.fixture(params=["extension", "cffi"])
+def bind_backend(request, monkeypatch):
+    """Controller.bind through drsc_rt._bound, and through the cffi fallback used where it was not built."""
+    from drsc_rt import controller
+
+    if request.param == "cffi":
+        monkeypatch.setattr(controller, "_bound", None)
+    elif controller._bound is None:
+        pytest.skip("drsc_rt._bound was not built (no C compiler at install)")
+    return request.param
+
+
+def test_fast_bind_is_built_where_there_is_a_compiler():
+    # the extension is optional at install; where a compiler is, a silent build failure is a defect
+    from drsc_rt import controller
+
+    if build.find_compiler() is None:
+        pytest.skip("no C compiler here")
+    assert controller._bound is not None, "drsc_rt._bound did not build: pip install -e . -v shows why"
+
+
+def _two_controllers():
     from drsc_rt import Controller
 
     path = {"start_mm": -55.0, "move": [{"to_mm": -10.0, "duration_s": 0.4}]}
-    a = Controller({"mode": "drsc", "k": 4.0}, path)
-    b = Controller({"mode": "drsc", "k": 4.0}, path)
+    return Controller({"mode": "drsc", "k": 4.0}, path), Controller({"mode": "drsc", "k": 4.0}, path)
+
+
+def test_bound_step_matches_the_kernel(bind_backend):
+    a, b = _two_controllers()
     xb, yb = np.zeros(2), np.zeros(2)
     step = b.bind(xb, yb)
     ya = np.zeros(2)
     for k in range(600):
         x = np.array([-55.0 + 0.05 * k, -55.0 + 0.049 * k])
-        xb[:] = x
-        assert a.step(x, ya) == step()
+        if k % 2:
+            xb[:] = x
+            status = step()
+        else:
+            status = step(float(x[0]), float(x[1]))  # the positions as arguments
+            assert np.array_equal(xb, x)
+        assert a.step(x, ya) == status
         assert np.array_equal(ya, yb)
     assert a.state.tobytes() == b.state.tobytes()
     assert a.axis_state.tobytes() == b.axis_state.tobytes()
     assert b.state[0]["tau_s"] > 0.0  # the outer loop acted
+
+
+def test_bound_step_reports_faults_and_refuses_bad_positions(bind_backend):
+    import gc
+
+    from drsc_rt.faults import FAULT_NONFINITE_MEASUREMENT
+
+    _, ctrl = _two_controllers()
+    xb, yb = np.full(2, -55.0), np.zeros(2)
+    step = ctrl.bind(xb, yb)
+    del ctrl, xb  # the callable keeps the controller and the arrays alive
+    gc.collect()
+    assert step() == 0
+    x_before = step.keepalive[1].copy()
+    with pytest.raises(TypeError, match="no arguments or the 2 positions"):
+        step(1.0)
+    with pytest.raises(TypeError):
+        step(-50.0, "a")
+    assert np.array_equal(step.keepalive[1], x_before), "a refused call wrote into x"
+    status = step(-55.0, float("nan"))
+    assert status & FAULT_NONFINITE_MEASUREMENT
+    assert np.array_equal(yb, np.zeros(2))  # the valves' safe state (0 V by default)
+    assert step(-55.0, -55.0) == status  # latched
 
 
 def test_bind_rejects_wrong_arrays():
