@@ -1,8 +1,8 @@
 """Figures 1-3: the controller step in an njit loop vs C, per call from Python vs plain Python, scaling with N.
 
 Figure 1 is the N = 2 case of the loop benchmarks of figure 3 (same code):
-``run_loop`` (numba, 1e5 samples in one njit loop) against ``drsc_run``
-(the C reference looping the same 1e5 samples in C).
+``run_loop`` (a user's njit loop over 1e5 samples, see benchmarks/workloads.py)
+against ``drsc_run`` (the C reference looping the same 1e5 samples in C).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from benchmarks.plain_python import PlainController
-from benchmarks.workloads import AXES, N_LOOP, Workload, rounds, run_loop
+from benchmarks.workloads import AXES, N_LOOP, Workload, rounds, run_loop, run_loop_views
 from drsc_rt.export import build
 
 # ------------------------------------------------------------ figures 1 and 3
@@ -116,6 +116,21 @@ def test_call_raw_kernel(benchmark, per_call):
     benchmark.extra_info.update(figure="per_call", impl="kernel(*arrays, x, y)", n_calls=len(xs))
 
 
+def _bound_args_loop(step, xt):
+    for a, b in xt:
+        step(a, b)
+
+
+def test_call_bound_step(benchmark, per_call):
+    # the embedding path: step = ctrl.bind(x, y) once, then step(x1, x2) per sample
+    w, xs, _ = per_call
+    bound = w.ctrl.bind(np.zeros(2), np.zeros(2))
+    xt = [(float(x[0]), float(x[1])) for x in xs]
+    benchmark.pedantic(_bound_args_loop, args=(bound, xt), setup=w.rewind, rounds=rounds(30, 8), warmup_rounds=1)
+    assert w.ctrl.fault == 0
+    benchmark.extra_info.update(figure="per_call", impl="Controller.bind step(x1, x2)", n_calls=len(xs))
+
+
 def _plain_loop(pc, xs, y):
     for x in xs:
         pc.step(x, y)
@@ -187,22 +202,29 @@ def _paired(runs, setup, n_rounds):
 
 def test_paired_loop_numba_vs_c(benchmark, clib):
     w = Workload(2)
-    run_loop(*w.arrays, w.x_series[:10], w.y_series[:10])
+    for loop in (run_loop, run_loop_views):
+        loop(*w.arrays, w.x_series[:10], w.y_series[:10])
 
     def numba_run():
         run_loop(*w.arrays, w.x_series, w.y_series)
 
+    def views_run():
+        run_loop_views(*w.arrays, w.x_series, w.y_series)
+
     def c_run():
         build.run_ctypes(clib, w.arrays, w.x_series, w.y_series)
 
-    t_nb, t_c = benchmark.pedantic(_paired, args=((numba_run, c_run), w.rewind, rounds(21, 15)), rounds=1)
+    runs = (numba_run, views_run, c_run)
+    t_nb, t_views, t_c = benchmark.pedantic(_paired, args=(runs, w.rewind, rounds(21, 15)), rounds=1)
     benchmark.extra_info.update(
         figure="paired_loop",
         impl="numba vs C",
         n_axes=2,
         numba_ns_per_step=t_nb / w.n_ticks * 1e9,
+        views_ns_per_step=t_views / w.n_ticks * 1e9,
         c_ns_per_step=t_c / w.n_ticks * 1e9,
         ratio=t_nb / t_c,
+        ratio_views=t_views / t_c,
     )
 
 
@@ -226,27 +248,49 @@ def test_paired_call_controller_vs_plain(benchmark, per_call):
     def plain_run():
         _plain_loop(holder["pc"], xl, y_list)
 
-    # Controller.bind: the @cfunc through cffi, pointers cast once; the loop
-    # refills the bound input array per sample (as a user's I/O would)
+    # Controller.bind: the @cfunc through drsc_rt._bound (or cffi where that is not built), every
+    # argument converted once; the positions passed per call (the embedding path), or written into
+    # the bound input array first (two numpy item assignments per sample, in the timing)
+    from drsc_rt import controller as controller_module
+
     xb = np.zeros(2)
     yb = np.zeros(2)
     bound = ctrl.bind(xb, yb)
+    fast = controller_module._bound
+    controller_module._bound = None
+    try:
+        bound_cffi = ctrl.bind(np.zeros(2), np.zeros(2))
+    finally:
+        controller_module._bound = fast
     xt = [(float(x[0]), float(x[1])) for x in xs]
 
     def bound_run():
+        _bound_args_loop(bound, xt)
+
+    def bound_fill_run():
         _bound_loop(bound, xb, xt)
 
-    t_ctrl, t_kernel, t_plain, t_bound = benchmark.pedantic(
-        _paired, args=((controller_run, kernel_run, plain_run, bound_run), setup, rounds(15, 10)), rounds=1
+    def cffi_run():
+        _bound_args_loop(bound_cffi, xt)
+
+    runs = (controller_run, kernel_run, plain_run, bound_run, bound_fill_run, cffi_run)
+    t_ctrl, t_kernel, t_plain, t_bound, t_fill, t_cffi = benchmark.pedantic(
+        _paired, args=(runs, setup, rounds(15, 10)), rounds=1
     )
+    n = len(xs)
     benchmark.extra_info.update(
         figure="paired_call",
-        impl="Controller.step and kernel vs plain Python",
-        controller_step_us=t_ctrl / len(xs) * 1e6,
-        raw_kernel_us=t_kernel / len(xs) * 1e6,
-        plain_python_us=t_plain / len(xl) * 1e6,
+        impl="Controller.step, kernel, bind vs plain Python",
+        bound_backend="drsc_rt._bound" if fast is not None else "cffi",
+        controller_step_us=t_ctrl / n * 1e6,
+        raw_kernel_us=t_kernel / n * 1e6,
+        plain_python_us=t_plain / n * 1e6,
         speedup=t_plain / t_ctrl,
         speedup_raw_kernel=t_plain / t_kernel,
-        bound_step_us=t_bound / len(xs) * 1e6,
+        bound_step_us=t_bound / n * 1e6,
         speedup_bound=t_plain / t_bound,
+        bound_fill_us=t_fill / n * 1e6,
+        speedup_bound_fill=t_plain / t_fill,
+        bound_cffi_us=t_cffi / n * 1e6,
+        speedup_bound_cffi=t_plain / t_cffi,
     )

@@ -1,6 +1,6 @@
 """Workloads shared by the benchmark files: controllers of N axes, input series, the njit loop.
 
-Not RT-safe (configure-time helpers); only ``run_loop`` is a kernel.
+Not RT-safe (configure-time helpers); ``run_loop`` and ``run_loop_views`` are a user's njit loops.
 """
 
 from __future__ import annotations
@@ -11,11 +11,11 @@ import os
 
 os.environ.setdefault("NUMBA_CACHE_DIR", "/tmp/nbcache_bench")
 
+import numba  # noqa: E402
 import numpy as np  # noqa: E402
 
 from drsc_rt import _kernels  # noqa: E402
 from drsc_rt import scenario as S  # noqa: E402
-from drsc_rt._jit import rt_jit  # noqa: E402
 from drsc_rt.simulation import run_closed_loop  # noqa: E402
 
 #: samples per njit / C loop of figures 1 and 3 (the issue's 1e5)
@@ -35,9 +35,33 @@ def rounds(full: int, short: int) -> int:
     return short if short_mode() else full
 
 
-@rt_jit
+@numba.njit(cache=True)
 def run_loop(cp, ap, seg, cs, ax, x_series, y_series):
-    """``step`` on every row of x_series (n_ticks, N), inside one njit loop. Returns the OR of the faults."""
+    """``step`` on every row of x_series (n_ticks, N) inside one njit loop. Returns the OR of the faults.
+
+    Figures 1 and 3. Written the way a user's own ``@njit`` loop is (NRT on,
+    numba's defaults), with the I/O of an embedded loop: each sample's
+    positions are copied into one x buffer, the step writes one y buffer, and y
+    is copied out (as drsc_rt.simulation.simulate_loop does). That is more
+    memory work than the C loop, which passes pointers into the series.
+    """
+    n = x_series.shape[1]
+    x = np.empty(n)  # once per call, outside the loop
+    y = np.empty(n)
+    status = 0
+    for k in range(x_series.shape[0]):
+        for i in range(n):
+            x[i] = x_series[k, i]
+        status |= _kernels.step(cp, ap, seg, cs, ax, x, y)
+        for i in range(n):
+            y_series[k, i] = y[i]
+    return status
+
+
+@numba.njit(cache=True)
+def run_loop_views(cp, ap, seg, cs, ax, x_series, y_series):
+    """As run_loop, but passing a row view per sample (``x_series[k]``): each view costs the caller an
+    NRT incref/decref pair (atomic), about 20 ns per sample here. Figure 1, second row."""
     status = 0
     for k in range(x_series.shape[0]):
         status |= _kernels.step(cp, ap, seg, cs, ax, x_series[k], y_series[k])

@@ -161,12 +161,11 @@ def _cffi_bound(address: int, args: tuple, x: np.ndarray, keepalive: tuple):
             if len(positions) != n:
                 got = len(positions)
                 raise TypeError(f"bound step() takes no arguments or the {n} positions (mm) as floats; got {got}")
-            values = []
-            for i, v in enumerate(positions):  # every one converted before anything is written
-                if not isinstance(v, numbers.Real):
+            for i, v in enumerate(positions):  # every one checked before anything is written
+                if type(v) is not float and not isinstance(v, numbers.Real):
                     raise TypeError(f"bound step(): position {i} must be a real number, got {type(v).__name__}")
-                values.append(float(v))
-            x[:] = values
+            for i, v in enumerate(positions):
+                x[i] = v
         return call()
 
     step.keepalive = keepalive
