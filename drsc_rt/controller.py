@@ -104,8 +104,8 @@ class Controller:
 
         It calls the kernel's ``@cfunc`` (drsc_rt._cfunc) with every argument
         converted once: through the C extension drsc_rt._bound (one vectorcall,
-        about 0.1 us on top of the step), or, where that was not built (no C
-        compiler at install), through cffi (about 0.5 us more). See
+        about 0.1 us per call with the step), or, where that was not built (no C
+        compiler at install), through cffi (about 1 us per call). See
         docs/benchmarks.md, figure 2. Keep ``x_meas_mm`` and ``y_cmd_v`` in
         place: refill them, do not rebind the names (the callable keeps them alive).
         """
