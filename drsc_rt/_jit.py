@@ -18,6 +18,11 @@ Every real-time kernel is compiled with:
   compiler. ``_nrt`` is a numba developer option (numba's own tests and issue
   #2350 use it); tests/test_jit_policy.py checks that it still does this.
 
+numba's cache does not key on these options, nor on edits to a callee's
+module: a cache filled before a change here (or in a kernel's callees) keeps
+serving the old machine code. Clear ``NUMBA_CACHE_DIR`` after such a change;
+the README says so too. (Editing a kernel's own file does invalidate its entry.)
+
 ``boundscheck`` stays off: indices are validated when a controller is
 configured, never inside the loop. Callers compiled with NRT (a user's plain
 ``@njit`` loop) can call these kernels; they pass arrays as borrowed

@@ -1,5 +1,7 @@
 """Real-time kernels of the DRSC controller (private; see controller.py).
 
+Compiled with drsc_rt._jit.rt_jit: cached, no numba runtime (NRT), so nothing here may allocate.
+
 Every function here is RT-safe: it allocates nothing, never raises, and takes
 every array it touches as an argument. The public entry point is ``step``.
 

@@ -13,7 +13,7 @@ function and ``ctrl.arrays`` its first five arguments:
 
 from __future__ import annotations
 
-import numbers
+import operator
 
 import numpy as np
 
@@ -121,13 +121,15 @@ class Controller:
                 raise ConfigError(f"bind: {name} must have shape ({self.n_axes},), got {arr.shape}")
             arrays.append(arr)
         x, y = arrays
+        if np.shares_memory(x, y):
+            raise ConfigError("bind: x_meas_mm and y_cmd_v must be separate arrays (they share memory)")
         n, n_seg = self.n_axes, len(self.segments)
         p = [a.ctypes.data for a in self.arrays]
         args = (p[0], p[1], n, p[2], n_seg, p[3], p[4], n, x.ctypes.data, n, y.ctypes.data, n)
-        keepalive = (self, x, y)  # the pointers stay valid while the callable lives
+        keepalive = (self, *self.arrays, x, y)  # every array a pointer points into lives as long as the callable
         if _bound is not None:
             return _bound.BoundStep(step_cfunc.address, args, keepalive)
-        return _cffi_bound(step_cfunc.address, args, x, keepalive)
+        return _CffiBoundStep(step_cfunc.address, args, x, keepalive)
 
     @property
     def fault(self) -> int:
@@ -144,29 +146,58 @@ class Controller:
         _kernels.reset_fault(self.state)
 
 
-def _cffi_bound(address: int, args: tuple, x: np.ndarray, keepalive: tuple):
-    """``Controller.bind`` without drsc_rt._bound: the same contract, through cffi (slower per call)."""
-    import functools
+def _position(i: int, v) -> float:
+    """Position i as a float, by PyFloat_AsDouble's rule (what drsc_rt._bound takes): a float, or
+    anything with __float__ or __index__. A TypeError names the position; other errors pass through."""
+    if type(v) is float:
+        return v
+    if hasattr(type(v), "__float__"):
+        return float(v)
+    if hasattr(type(v), "__index__"):
+        return float(operator.index(v))
+    raise TypeError(f"bound step(): position {i} must be a real number, got {type(v).__name__}")
 
-    import cffi
 
-    ffi = cffi.FFI()
-    types = ("void*", "void*", None, "void*", None, "void*", "void*", None, "double*", None, "double*", None)
-    fn = ffi.cast(f"int64_t(*)({', '.join(t or 'int64_t' for t in types)})", address)
-    call = functools.partial(fn, *(a if t is None else ffi.cast(t, a) for t, a in zip(types, args, strict=True)))
-    n = x.shape[0]
+class _CffiBoundStep:
+    """``Controller.bind`` where drsc_rt._bound was not built: the contract of drsc_rt/_bound.c, through cffi.
 
-    def step(*positions):
+    About 1 us per call (cffi converts the 12 arguments on every call), against 0.1 us for the extension.
+    """
+
+    __slots__ = ("_call", "_x", "_keepalive", "_busy")
+
+    def __init__(self, address: int, args: tuple, x: np.ndarray, keepalive: tuple):
+        import functools
+
+        import cffi
+
+        ffi = cffi.FFI()
+        types = ("void*", "void*", None, "void*", None, "void*", "void*", None, "double*", None, "double*", None)
+        fn = ffi.cast(f"int64_t(*)({', '.join(t or 'int64_t' for t in types)})", address)
+        casts = (a if t is None else ffi.cast(t, a) for t, a in zip(types, args, strict=True))
+        self._call = functools.partial(fn, *casts)
+        self._x = x
+        self._keepalive = keepalive
+        self._busy = False
+
+    @property
+    def keepalive(self) -> tuple:
+        """The objects the bound pointers point into (read-only)."""
+        return self._keepalive
+
+    def __call__(self, *positions, **keywords) -> int:
+        if self._busy:
+            raise RuntimeError("bound step(): called again while converting its positions")
+        n = self._x.shape[0]
+        if keywords or (positions and len(positions) != n):
+            got = f"{len(positions)}{' and keywords' if keywords else ''}"
+            raise TypeError(f"bound step() takes no arguments or the {n} positions (mm) as floats; got {got}")
         if positions:
-            if len(positions) != n:
-                got = len(positions)
-                raise TypeError(f"bound step() takes no arguments or the {n} positions (mm) as floats; got {got}")
-            for i, v in enumerate(positions):  # every one checked before anything is written
-                if type(v) is not float and not isinstance(v, numbers.Real):
-                    raise TypeError(f"bound step(): position {i} must be a real number, got {type(v).__name__}")
-            for i, v in enumerate(positions):
-                x[i] = v
-        return call()
-
-    step.keepalive = keepalive
-    return step
+            self._busy = True
+            try:  # every one converted before anything is written
+                values = [_position(i, v) for i, v in enumerate(positions)]
+            finally:
+                self._busy = False
+            for i, v in enumerate(values):
+                self._x[i] = v
+        return self._call()

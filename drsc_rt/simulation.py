@@ -1,5 +1,7 @@
 """Closed-loop simulation: the controller kernel against the numba plant, at a fixed period.
 
+Compiled with drsc_rt._jit.rt_jit: cached, no numba runtime (NRT), so nothing here may allocate.
+
 Each control period k: the plant's sensor gives x_k (mm), ``step`` computes
 the commands y_k (V), the logs record sample k, and the plant advances one
 period with y_k held (``substeps`` RK4 sub-steps). The whole loop is one

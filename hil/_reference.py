@@ -1,5 +1,7 @@
 """The simulation the HIL run must equal: drsc_rt's step and the plant, with the frames' rounding between.
 
+Compiled with drsc_rt._jit.rt_jit: cached, no numba runtime (NRT), so nothing here may allocate.
+
 A thin numba loop (private) around the unchanged core kernels
 (``drsc_rt._kernels.step``, ``plant._kernels.measure`` / ``advance``): per
 period the measured position goes through the TPDO's 0.1 um counts and the

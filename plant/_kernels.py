@@ -1,5 +1,7 @@
 """Numba kernels of the nonlinear electrohydraulic plant (private; see plant.model).
 
+Compiled with drsc_rt._jit.rt_jit: cached, no numba runtime (NRT), so nothing here may allocate.
+
 Per axis, six states: x, v, p_A, p_B, y, dy/dt (plant.layout.PLANT_STATE).
 The axes are mechanically independent (each has its own cylinder, valve and
 environment spring), so each is integrated on its own with classic RK4 on

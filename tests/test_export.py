@@ -270,6 +270,9 @@ def bind_backend(request, monkeypatch):
         monkeypatch.setattr(controller, "_bound", None)
     elif controller._bound is None:
         pytest.skip("drsc_rt._bound was not built (no C compiler at install)")
+    _, ctrl = _two_controllers()
+    made = type(ctrl.bind(np.zeros(2), np.zeros(2))).__name__
+    assert made == ("BoundStep" if request.param == "extension" else "_CffiBoundStep")
     return request.param
 
 
@@ -311,25 +314,111 @@ def test_bound_step_matches_the_kernel(bind_backend):
 
 def test_bound_step_reports_faults_and_refuses_bad_positions(bind_backend):
     import gc
+    import weakref
 
     from drsc_rt.faults import FAULT_NONFINITE_MEASUREMENT
 
     _, ctrl = _two_controllers()
     xb, yb = np.full(2, -55.0), np.zeros(2)
     step = ctrl.bind(xb, yb)
-    del ctrl, xb  # the callable keeps the controller and the arrays alive
+    alive = weakref.ref(ctrl)
+    del ctrl, xb
     gc.collect()
+    assert alive() is not None, "the bound step must keep its controller (its state arrays) alive"
     assert step() == 0
-    x_before = step.keepalive[1].copy()
+    x = step.keepalive[-2]
+    x_before = x.copy()
     with pytest.raises(TypeError, match="no arguments or the 2 positions"):
         step(1.0)
-    with pytest.raises(TypeError):
+    with pytest.raises(TypeError, match="position 1 must be a real number, got str"):
         step(-50.0, "a")
-    assert np.array_equal(step.keepalive[1], x_before), "a refused call wrote into x"
+    with pytest.raises(OverflowError):  # not rewritten as a TypeError
+        step(-50.0, 10**400)
+    assert np.array_equal(x, x_before), "a refused call wrote into x"
     status = step(-55.0, float("nan"))
     assert status & FAULT_NONFINITE_MEASUREMENT
     assert np.array_equal(yb, np.zeros(2))  # the valves' safe state (0 V by default)
     assert step(-55.0, -55.0) == status  # latched
+
+
+class _Reenters:
+    """A position whose conversion calls the bound step again."""
+
+    step = None
+
+    def __float__(self):
+        self.step(-40.0, -40.0)
+        return -50.0
+
+
+class _Interrupts:
+    def __float__(self):
+        raise KeyboardInterrupt
+
+
+# what a position may be: the same outcome (value or exception type and message) on both backends
+_POSITIONS = {
+    "float": -50.0,
+    "int": -50,
+    "numpy float64": np.float64(-50.0),
+    "numpy float32": np.float32(-50.0),
+    "numpy int64": np.int64(-50),
+    "numpy bool": np.True_,
+    "bool": True,
+    "0-d array": np.array(-50.0),
+    "huge int": 10**400,
+    "str": "-50",
+    "None": None,
+    "complex": 1j,
+    "list": [-50.0],
+    "interrupt": _Interrupts(),
+    "reenters": _Reenters(),
+}
+
+
+def _outcome(step, value):
+    """(x after the call, the exception's type and message or None) of step(-55.0, value)."""
+    x = step.keepalive[-2]
+    x[:] = -55.0
+    if isinstance(value, _Reenters):
+        value.step = step
+    try:
+        step(-55.0, value)
+        err = None
+    except BaseException as e:  # noqa: BLE001 - KeyboardInterrupt is one of the outcomes compared
+        err = (type(e).__name__, str(e))
+    return x.tolist(), err
+
+
+@pytest.mark.parametrize("name", list(_POSITIONS))
+def test_both_bind_backends_take_the_same_positions(name, monkeypatch):
+    from drsc_rt import controller
+
+    if controller._bound is None:
+        pytest.skip("drsc_rt._bound was not built (no C compiler at install)")
+    value = _POSITIONS[name]
+    _, ctrl = _two_controllers()
+    fast = _outcome(ctrl.bind(np.zeros(2), np.zeros(2)), value)
+    monkeypatch.setattr(controller, "_bound", None)
+    slow = _outcome(ctrl.bind(np.zeros(2), np.zeros(2)), value)
+    assert fast == slow
+    x, err = fast
+    if err is None:
+        assert x == [-55.0, float(value)]
+    else:
+        assert x == [-55.0, -55.0], "a refused call wrote into x"
+    expected = {"interrupt": "KeyboardInterrupt", "huge int": "OverflowError", "reenters": "RuntimeError"}
+    if name in expected:
+        assert err is not None and err[0] == expected[name]
+    if name in ("str", "None", "list", "complex"):
+        assert err is not None and err[0] == "TypeError" and "position 1 must be a real number" in err[1]
+
+
+def test_bound_step_refuses_keywords(bind_backend):
+    _, ctrl = _two_controllers()
+    step = ctrl.bind(np.zeros(2), np.zeros(2))
+    with pytest.raises(TypeError, match="got 0 and keywords"):
+        step(x=1.0)
 
 
 def test_bind_rejects_wrong_arrays():
@@ -341,3 +430,6 @@ def test_bind_rejects_wrong_arrays():
         ctrl.bind(np.zeros(3), np.zeros(2))
     with pytest.raises(ConfigError, match="float64"):
         ctrl.bind(np.zeros(2, dtype=np.float32), np.zeros(2))
+    xy = np.zeros(2)
+    with pytest.raises(ConfigError, match="share memory"):
+        ctrl.bind(xy, xy)

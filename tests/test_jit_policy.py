@@ -13,9 +13,13 @@ import numba
 import numpy as np
 import pytest
 
-from drsc_rt import _kernels
+from drsc_rt import _kernels, simulation
 from drsc_rt._jit import rt_jit
+from hil import _reference
 from plant import _kernels as plant_kernels
+
+#: the modules whose numba functions all run inside the real-time loop
+RT_MODULES = (_kernels, plant_kernels, simulation, _reference)
 
 
 def _body_of(ir: str, name: str) -> str:
@@ -51,3 +55,16 @@ def test_allocation_in_an_rt_kernel_is_a_compile_error():
     with pytest.raises(numba.core.errors.TypingError):
         rt_jit(cache=False)(allocates)(3)
     assert numba.njit(allocates)(3) == 0.0  # it is the policy that refuses it
+
+
+def test_every_rt_kernel_is_compiled_with_the_policy():
+    # the IR test above checks what rt_jit does; this one that every kernel is an rt_jit one
+    found = []
+    for module in RT_MODULES:
+        for name, obj in vars(module).items():
+            if isinstance(obj, numba.core.registry.CPUDispatcher) and obj.py_func.__module__ == module.__name__:
+                found.append(f"{module.__name__}.{name}")
+                options = obj.targetoptions
+                assert options.get("_nrt") is False, f"{module.__name__}.{name} is compiled with NRT"
+                assert options.get("error_model") == "numpy", f"{module.__name__}.{name}: not the numpy error model"
+    assert "drsc_rt._kernels.step" in found and "hil._reference.reference_loop" in found, found
