@@ -105,7 +105,7 @@ class Controller:
         It calls the kernel's ``@cfunc`` (drsc_rt._cfunc) with every argument
         converted once: through the C extension drsc_rt._bound (one vectorcall,
         about 0.1 us per call with the step), or, where that was not built (no C
-        compiler at install), through cffi (about 1 us per call). See
+        compiler at install), through cffi (about 1.4 us per call). See
         docs/benchmarks.md, figure 2. Keep ``x_meas_mm`` and ``y_cmd_v`` in
         place: refill them, do not rebind the names (the callable keeps them alive).
         """
@@ -161,7 +161,7 @@ def _position(i: int, v) -> float:
 class _CffiBoundStep:
     """``Controller.bind`` where drsc_rt._bound was not built: the contract of drsc_rt/_bound.c, through cffi.
 
-    About 1 us per call (cffi converts the 12 arguments on every call), against 0.1 us for the extension.
+    About 1.4 us per call (cffi converts the 12 arguments on every call), against 0.1 us for the extension.
     """
 
     __slots__ = ("_call", "_x", "_keepalive", "_busy")
