@@ -421,6 +421,16 @@ def format_table(f: dict, markdown: bool = False) -> str:
     return "\n".join([fmt.format(*head), fmt.format(*("-" * w for w in widths))] + [fmt.format(*r) for r in body])
 
 
+def _log_axes(ax, ticks, xlabel: str, ylabel: str, title: str, base: int = 10) -> None:
+    """Log-log axes with a tick at each measured x, labels, legend and grid."""
+    ax.set_xscale("log", base=base)
+    ax.set_yscale("log")
+    ax.set_xticks(ticks, [str(t) for t in ticks])
+    ax.set(xlabel=xlabel, ylabel=ylabel, title=title)
+    ax.legend(fontsize=8)
+    ax.grid(True, which="both", alpha=0.3)
+
+
 def plot(f: dict, path: Path) -> None:
     """PNG: ns per step and per axis against N (numba, C), and cost per period against sub-steps."""
     import matplotlib
@@ -436,26 +446,13 @@ def plot(f: dict, path: Path) -> None:
         per_axis = [sl[str(n)][f"{impl}_ns_per_axis"] for n in ns]
         ax1.plot(ns, per_step, "o-", color=color, label=f"{name}: ns per step")
         ax1.plot(ns, per_axis, "s--", color=color, alpha=0.6, label=f"{name}: ns per axis")
-    ax1.set_xscale("log", base=2)
-    ax1.set_yscale("log")
-    ax1.set_xticks(ns, [str(n) for n in ns])
-    ax1.set_xlabel("number of axes N")
-    ax1.set_ylabel("time, ns")
-    ax1.set_title("controller step in a loop of 1e5 samples")
-    ax1.legend(fontsize=8)
-    ax1.grid(True, which="both", alpha=0.3)
+    _log_axes(ax1, ns, "number of axes N", "time, ns", "controller step in a loop of 1e5 samples", base=2)
     sim = f.get("simulate", {})
     subs = [int(n) for n in sim]
     ax2.plot(subs, [sim[str(n)]["us_per_period"] for n in subs], "o-", label="numba simulate_loop, path1")
     ax2.axhline(1000.0, color="k", lw=0.8, ls=":", label="real time (1 ms period)")
-    ax2.set_xscale("log")
-    ax2.set_yscale("log")
-    ax2.set_xticks(subs, [str(n) for n in subs])
-    ax2.set_xlabel("RK4 sub-steps per 1 ms period")
-    ax2.set_ylabel("wall time per control period, us")
-    ax2.set_title("closed loop (controller + 2-axis plant)")
-    ax2.legend(fontsize=8)
-    ax2.grid(True, which="both", alpha=0.3)
+    title = "closed loop (controller + 2-axis plant)"
+    _log_axes(ax2, subs, "RK4 sub-steps per 1 ms period", "wall time per control period, us", title)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

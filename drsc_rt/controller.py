@@ -110,8 +110,8 @@ class Controller:
         place: refill them, do not rebind the names (the callable keeps them alive).
         """
         from drsc_rt._cfunc import step_cfunc
+        from drsc_rt.export.build import step_args
 
-        arrays = []
         for name, arr in (("x_meas_mm", x_meas_mm), ("y_cmd_v", y_cmd_v)):
             if not (isinstance(arr, np.ndarray) and arr.dtype == np.float64 and arr.flags.c_contiguous):
                 raise ConfigError(f"bind: {name} must be a C-contiguous float64 numpy array")
@@ -119,13 +119,10 @@ class Controller:
                 raise ConfigError(f"bind: {name} must be writeable")
             if arr.shape != (self.n_axes,):
                 raise ConfigError(f"bind: {name} must have shape ({self.n_axes},), got {arr.shape}")
-            arrays.append(arr)
-        x, y = arrays
+        x, y = x_meas_mm, y_cmd_v
         if np.shares_memory(x, y):
             raise ConfigError("bind: x_meas_mm and y_cmd_v must be separate arrays (they share memory)")
-        n, n_seg = self.n_axes, len(self.segments)
-        p = [a.ctypes.data for a in self.arrays]
-        args = (p[0], p[1], n, p[2], n_seg, p[3], p[4], n, x.ctypes.data, n, y.ctypes.data, n)
+        args = step_args(self.arrays, x, y)
         keepalive = (self, *self.arrays, x, y)  # every array a pointer points into lives as long as the callable
         if _bound is not None:
             return _bound.BoundStep(step_cfunc.address, args, keepalive)

@@ -393,29 +393,81 @@ class ControllerNode:
         if realtime:  # no collector pauses inside the loop (its garbage is small ints and received frames)
             gc.collect()
             gc.disable()
-        try:
-            k = self._loop(
-                n_cycles,
-                log,
-                N,
-                ctrl,
-                kernel,
-                arrays,
-                ax,
-                cs,
-                x,
-                y,
-                fresh,
-                misses,
-                clock,
-                c,
-                realtime,
-                dt,
-                sync,
-                rpdos,
-                lsb,
-                cw_run,
-            )
+        try:  # the cyclic part: RT-safe
+            t0 = clock() + dt
+            k = 0
+            for k in range(n_cycles):
+                self.cycle = k
+                t_start = clock()
+                if realtime:
+                    t_k = t0 + k * dt
+                    now = wait_until(t_k, self.spin_s, clock)
+                    log.lateness_s[k] = now - t_k
+                    t_start = now  # cycle time: the work after the deadline, not the wait
+                self.counter = C.next_sync_counter(self.counter)
+                C.encode_sync(sync.data, self.counter)
+                for i in range(N):
+                    fresh[i] = False
+                self._send(sync)
+                deadline = clock() + self.tpdo_timeout_s  # from the SYNC as sent (its lateness is logged above)
+                # collect the TPDOs
+                got = 0
+                while got < N and self.fault is None:
+                    remaining = deadline - clock()
+                    if remaining <= 0.0:
+                        break
+                    if self._recv(remaining) is not None:
+                        got = sum(fresh)
+                # ride-through policy and node monitoring
+                if got < N and self.fault is None:
+                    c["deadline_misses"] += 1
+                    for i in range(N):
+                        if not fresh[i]:
+                            c["tpdo_missing"] += 1
+                            misses[i] += 1
+                            log.held[k, i] = True
+                            if misses[i] > self.max_misses:
+                                self._latch("tpdo-timeout", i, f"no valid TPDO for {misses[i]} consecutive cycles")
+                for i in range(N):
+                    if fresh[i]:
+                        misses[i] = 0
+                now = clock()
+                for i in range(N):
+                    if now - self._last_hb[i] > self.heartbeat_timeout_s:
+                        self._latch("heartbeat-lost", i, f"no heartbeat for {now - self._last_hb[i]:.3f} s")
+                    elif self._hb_state[i] is not None and self._hb_state[i] != C.STATE_OPERATIONAL:
+                        self._latch(
+                            "nmt-state", i, f"heartbeat reports NMT state 0x{self._hb_state[i]:02X}, not operational"
+                        )
+                if self.fault is not None:
+                    break
+                status = kernel(*arrays, x, y)
+                for i in range(N):
+                    log.x_mm[k, i] = x[i]
+                    log.command_v[k, i] = y[i]
+                    log.x_ref_mm[k, i] = ax[i]["x_ref_mm"]
+                    log.delta_x_mm[k, i] = ax[i]["delta_x_mm"]
+                log.tau_s[k] = cs[0]["tau_s"]
+                log.l_s[k] = cs[0]["l_s"]
+                log.sync_error_mm[k] = cs[0]["sync_error_mm"]
+                log.fault[k] = status
+                if status:
+                    axis = int(cs[0]["fault_axis"])
+                    message = ctrl.fault_message or "controller fault"
+                    self._latch("controller-fault", axis if axis >= 0 else None, message)
+                    k += 1
+                    break
+                for i in range(N):
+                    m = rpdos[i]
+                    C.encode_rpdo1(m.data, cw_run, C.setpoint_counts(y[i], lsb[i]), self.counter)
+                    if self.bad_rpdo_at is not None and self.bad_rpdo_at[0] == k and i == 0:
+                        self._send_bad_rpdo(m, self.bad_rpdo_at[1])
+                        continue
+                    self._send(m)
+                log.cycle_time_s[k] = clock() - t_start
+                k += 1
+            else:
+                k = n_cycles
         finally:
             if gc_enabled:
                 gc.enable()
@@ -437,105 +489,6 @@ class ControllerNode:
             log.lateness_s = log.lateness_s[:k]
         log.counters = dict(self.counters)
         return log
-
-    def _loop(
-        self,
-        n_cycles,
-        log,
-        N,
-        ctrl,
-        kernel,
-        arrays,
-        ax,
-        cs,
-        x,
-        y,
-        fresh,
-        misses,
-        clock,
-        c,
-        realtime,
-        dt,
-        sync,
-        rpdos,
-        lsb,
-        cw_run,
-    ) -> int:
-        """The cyclic part of ``run`` (its locals passed in); returns the number of samples logged. RT-safe."""
-        t0 = clock() + dt
-        k = 0
-        for k in range(n_cycles):
-            self.cycle = k
-            t_start = clock()
-            if realtime:
-                t_k = t0 + k * dt
-                now = wait_until(t_k, self.spin_s, clock)
-                log.lateness_s[k] = now - t_k
-                t_start = now  # cycle time: the work after the deadline, not the wait
-            self.counter = C.next_sync_counter(self.counter)
-            C.encode_sync(sync.data, self.counter)
-            for i in range(N):
-                fresh[i] = False
-            self._send(sync)
-            deadline = clock() + self.tpdo_timeout_s  # from the SYNC as sent (its lateness is logged above)
-            # collect the TPDOs
-            got = 0
-            while got < N and self.fault is None:
-                remaining = deadline - clock()
-                if remaining <= 0.0:
-                    break
-                if self._recv(remaining) is not None:
-                    got = sum(fresh)
-            # ride-through policy and node monitoring
-            if got < N and self.fault is None:
-                c["deadline_misses"] += 1
-                for i in range(N):
-                    if not fresh[i]:
-                        c["tpdo_missing"] += 1
-                        misses[i] += 1
-                        log.held[k, i] = True
-                        if misses[i] > self.max_misses:
-                            self._latch("tpdo-timeout", i, f"no valid TPDO for {misses[i]} consecutive cycles")
-            for i in range(N):
-                if fresh[i]:
-                    misses[i] = 0
-            now = clock()
-            for i in range(N):
-                if now - self._last_hb[i] > self.heartbeat_timeout_s:
-                    self._latch("heartbeat-lost", i, f"no heartbeat for {now - self._last_hb[i]:.3f} s")
-                elif self._hb_state[i] is not None and self._hb_state[i] != C.STATE_OPERATIONAL:
-                    self._latch(
-                        "nmt-state", i, f"heartbeat reports NMT state 0x{self._hb_state[i]:02X}, not operational"
-                    )
-            if self.fault is not None:
-                break
-            status = kernel(*arrays, x, y)
-            for i in range(N):
-                log.x_mm[k, i] = x[i]
-                log.command_v[k, i] = y[i]
-                log.x_ref_mm[k, i] = ax[i]["x_ref_mm"]
-                log.delta_x_mm[k, i] = ax[i]["delta_x_mm"]
-            log.tau_s[k] = cs[0]["tau_s"]
-            log.l_s[k] = cs[0]["l_s"]
-            log.sync_error_mm[k] = cs[0]["sync_error_mm"]
-            log.fault[k] = status
-            if status:
-                axis = int(cs[0]["fault_axis"])
-                self._latch("controller-fault", axis if axis >= 0 else None, ctrl.fault_message or "controller fault")
-                k += 1
-                break
-            for i in range(N):
-                m = rpdos[i]
-                C.encode_rpdo1(m.data, cw_run, C.setpoint_counts(y[i], lsb[i]), self.counter)
-                if self.bad_rpdo_at is not None and self.bad_rpdo_at[0] == k and i == 0:
-                    self._send_bad_rpdo(m, self.bad_rpdo_at[1])
-                    continue
-                self._send(m)
-            log.cycle_time_s[k] = clock() - t_start
-            k += 1
-        else:
-            k = n_cycles
-        return k
 
     def _send_bad_rpdo(self, template, kind: str) -> None:
         if kind == "range":  # a setpoint beyond +/-100 %

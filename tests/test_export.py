@@ -146,19 +146,12 @@ def test_c_reference_matches_the_golden_trace(golden, clib, mode):
 
 
 @pytest.mark.parametrize("mode", make_golden.MODES)
-def test_cfunc_matches_the_golden_trace(golden, mode):
+@pytest.mark.parametrize(("impl", "make_step"), [("cfunc", cfunc_step), ("plain Python", plain_step_factory)])
+def test_implementation_matches_the_golden_trace(golden, mode, impl, make_step):
     g = golden_case(golden, mode)
     ctrl = make_golden.controller(g["resolved"], g["x0"], g["y0"])
-    out = make_golden.replay(ctrl.arrays, g["x_meas"], cfunc_step())
-    assert_matches_golden(out, g, mode, "cfunc")
-
-
-@pytest.mark.parametrize("mode", make_golden.MODES)
-def test_plain_python_matches_the_golden_trace(golden, mode):
-    g = golden_case(golden, mode)
-    ctrl = make_golden.controller(g["resolved"], g["x0"], g["y0"])
-    out = make_golden.replay(ctrl.arrays, g["x_meas"], plain_step_factory())
-    assert_matches_golden(out, g, mode, "plain Python")
+    out = make_golden.replay(ctrl.arrays, g["x_meas"], make_step())
+    assert_matches_golden(out, g, mode, impl)
 
 
 def test_c_run_loop_equals_step_by_step(golden, clib):
