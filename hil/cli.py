@@ -130,6 +130,19 @@ def register(sub) -> None:
     bl.add_argument("--bitrate", type=float, default=1e6, metavar="BIT_S")
     bl.set_defaults(func=_busload)
 
+    files = hsub.add_parser("files", help="write the drive's EDS and the bus's DBC (hil/files.py) into a folder")
+    files.add_argument("--node-ids", default="1,2", metavar="LIST", help="drive node ids in the DBC (default 1,2)")
+    files.add_argument("--out", required=True, metavar="DIR", help="folder to write drsc_drive.eds and .dbc into")
+    files.set_defaults(func=_files)
+
+
+def _files(args) -> int:
+    from hil.files import parse_node_ids, write_files
+
+    for path in write_files(parse_node_ids(args.node_ids), args.out):
+        print(path)
+    return EXIT_OK
+
 
 def _resolved(args) -> dict:
     from drsc_rt.cli import _load
