@@ -1,47 +1,47 @@
-"""CANopen frames of the emulated hydraulic axis drive: pure encode/decode, no bus.
+"""CANopen frames of the emulated hydraulic axis drive (CiA 301 + CiA 408): pure encode/decode, no bus.
 
-The layout follows CANopen (CiA 301) with the CiA 408 fluid-power profile as
-the model. Node ids n = 1..127; one drive node per axis.
+Node ids n = 1..127; one drive node per axis; the controller is a node too
+(``MASTER_NODE_ID`` by default) and produces SYNC and its heartbeat.
 
 ====================  =========  ===  ==========================================================
 frame                 COB-ID     DLC  payload (little endian)
 ====================  =========  ===  ==========================================================
 NMT                   0x000      2    u8 command (0x01 start, 0x02 stop, 0x80 pre-op,
                                       0x81 reset node, 0x82 reset comm.), u8 node id (0 = all)
-SYNC                  0x080      1    u8 SYNC counter 1..240 (CiA 301 0x1019 = 240), from the
-                                      controller each period
-EMCY                  0x080+n    8    u16 error code (0x1000 generic, 0x8210 PDO length,
-                                      0x6320 setpoint out of range, 0x8130 heartbeat/life guard),
-                                      u8 error register (0x1001), u8 SYNC counter, 4 bytes zero
-TPDO1 drive -> ctrl   0x180+n    7    i32 axis position actual (0x6601), 1 count = 0.1 um;
-                                      u16 status word (0x6041); u8 SYNC counter this answers
-RPDO1 ctrl -> drive   0x200+n    5    u16 control word (0x6040); i16 spool setpoint (0x6300),
-                                      1 count = 0.01 % of the valve's full command, range
-                                      -10000..+10000 (= -100..+100 % = -5..+5 V for the
-                                      Table 1 valve, 0.5 mV per count); u8 SYNC counter
-SDO tx / rx           0x580+n /  8    CiA 301 expedited SDO (served by canopen's LocalNode)
+SYNC                  0x080      1    u8 SYNC counter 1..240 (CiA 301: the producer's 0x1019 =
+                                      240 puts it in the frame); DLC 0 without counter
+EMCY                  0x080+n    8    u16 error code, u8 error register (0x1001), 5 bytes zero
+TPDO1 drive -> ctrl   0x180+n    8    u16 status word 0x6041, i32 axis position actual 0x6601:01
+                                      (0.1 um), i16 spool position actual 0x6301:01
+RPDO1 ctrl -> drive   0x200+n    4    u16 control word 0x6040, i16 spool setpoint 0x6300:01
+SDO tx / rx           0x580+n /  8    CiA 301 SDO (served by canopen's LocalNode)
                       0x600+n
 heartbeat             0x700+n    1    u8 NMT state (0x00 boot-up, 0x04 stopped,
                                       0x05 operational, 0x7F pre-operational)
 ====================  =========  ===  ==========================================================
 
-Control word (0x6040), in the spirit of CiA 408's device control bits:
-bit 0 ENABLE (leave DISABLED for HOLD), bit 1 ACTIVE (HOLD -> ACTIVE: the
-setpoint drives the spool), bit 3 FAULT_RESET (FAULT_HOLD -> HOLD on a rising
-edge). Status word (0x6041): bit 0 ENABLED, bit 1 ACTIVE, bit 3 FAULT,
-bit 8 COMMAND_REJECTED (the last RPDO was refused), bit 11 the CiA 408
-"control deviation" bit (position out of the stroke window).
+PDOs carry no counter of their own: a TPDO belongs to the cycle of the SYNC
+it follows (CiA 301 synchronous transmission type 1), and the controller
+takes it only until its deadline; an RPDO received between SYNC k and
+SYNC k+1 acts from SYNC k+1 on.
 
-Drive states (CiA 408 spirit): DISABLED (spool centred) -> HOLD (hold
-setpoint 0x6314, spool centred by default) -> ACTIVE (spool follows 0x6300)
-and FAULT_HOLD (hold setpoint; entered with an EMCY; left by FAULT_RESET).
+Control word 0x6040 (CiA 408 device control, low bits R M H D): bit 0 D
+(disable), bit 1 H (hold), bit 2 M (device mode active), bit 3 R (reset
+fault, rising edge). 0x1 DISABLED, 0x3 HOLD, 0x7 ACTIVE; 0xB = HOLD with
+the reset bit.
+
+Status word 0x6041, bits 0-3 R M H D (bit 3 R = ready, i.e. no fault):
+NOT_READY 0000, INIT 1000, DISABLED 1001, HOLD 1011, ACTIVE 1111,
+FAULT_DISABLED 0001, FAULT_HOLD 0011, FAULT_REACTION 0111; bit 10 limit
+touched (a setpoint beyond 100 % was limited), bit 11 control deviation.
 
 Scaling and rounding (the same functions run in the drive, the controller
 and the reference simulation, so the HIL run and the simulation see the
 same numbers): ``position_counts(x_mm) = floor(x_mm / 1e-4 + 0.5)`` and back
 ``counts * 1e-4`` mm; ``setpoint_counts(y_v, lsb_v) = floor(y_v / lsb_v + 0.5)``
-clamped to +/-10000, and back ``counts * lsb_v`` V with
-``lsb_v = full_scale_v / 10000``.
+clamped to +/-16384 (CiA 408: 16384 = 100 %), and back ``counts * lsb_v`` V
+with ``lsb_v = full_scale_v / 16384``: the scenario's ``command_max_v`` is
+the valve's 100 %.
 
 Every encoder writes into a caller-owned, preallocated ``bytearray`` with
 ``struct.pack_into`` (RT-safe: no allocation besides Python's small ints);
@@ -76,13 +76,16 @@ COB_NMT = 0x000
 COB_SYNC = 0x080
 COB_EMCY = 0x080  # + node id
 COB_TPDO1 = 0x180  # + node id
+COB_TPDO2 = 0x280  # + node id
 COB_RPDO1 = 0x200  # + node id
+COB_RPDO2 = 0x300  # + node id
 COB_SDO_TX = 0x580  # + node id (server -> client)
 COB_SDO_RX = 0x600  # + node id (client -> server)
 COB_HEARTBEAT = 0x700  # + node id
 
 FUNCTION_MASK = 0x780  # COB-ID = function code | node id
 NODE_MASK = 0x07F
+MASTER_NODE_ID = 127  # the controller's own node id (heartbeat 0x77F), by default
 
 # ----------------------------------------------------------------- NMT
 NMT_START = 0x01
@@ -95,47 +98,73 @@ STATE_BOOTUP = 0x00
 STATE_STOPPED = 0x04
 STATE_OPERATIONAL = 0x05
 STATE_PRE_OPERATIONAL = 0x7F
-
-# ----------------------------------------------------------------- CiA 408-style words
-CW_ENABLE = 0x0001
-CW_ACTIVE = 0x0002
-CW_FAULT_RESET = 0x0008
-
-SW_ENABLED = 0x0001
-SW_ACTIVE = 0x0002
-SW_FAULT = 0x0008
-SW_COMMAND_REJECTED = 0x0100
-SW_CONTROL_DEVIATION = 0x0800
-
-DRIVE_DISABLED = 0
-DRIVE_HOLD = 1
-DRIVE_ACTIVE = 2
-DRIVE_FAULT_HOLD = 3
-DRIVE_STATE_NAMES = {
-    DRIVE_DISABLED: "disabled",
-    DRIVE_HOLD: "hold",
-    DRIVE_ACTIVE: "active",
-    DRIVE_FAULT_HOLD: "fault-hold",
+NMT_STATE_NAMES = {
+    STATE_BOOTUP: "boot-up",
+    STATE_STOPPED: "stopped",
+    STATE_OPERATIONAL: "operational",
+    STATE_PRE_OPERATIONAL: "pre-operational",
 }
+
+# ----------------------------------------------------------------- CiA 408 device control
+CW_D = 0x0001  # disable (leave INIT)
+CW_H = 0x0002  # hold
+CW_M = 0x0004  # device mode active
+CW_R = 0x0008  # reset fault, rising edge
+CW_DISABLED = CW_D
+CW_HOLD = CW_D | CW_H
+CW_ACTIVE = CW_D | CW_H | CW_M
+CW_RESET_HOLD = CW_R | CW_HOLD
+
+SW_STATE_MASK = 0x000F
+SW_LIMIT_TOUCHED = 0x0400  # bit 10
+SW_CONTROL_DEVIATION = 0x0800  # bit 11
+
+# device states: the status word's low bits R M H D
+NOT_READY = 0b0000
+INIT = 0b1000
+DISABLED = 0b1001
+HOLD = 0b1011
+ACTIVE = 0b1111
+FAULT_DISABLED = 0b0001
+FAULT_HOLD = 0b0011
+FAULT_REACTION = 0b0111
+DEVICE_STATE_NAMES = {
+    NOT_READY: "NOT_READY",
+    INIT: "INIT",
+    DISABLED: "DISABLED",
+    HOLD: "HOLD",
+    ACTIVE: "ACTIVE",
+    FAULT_DISABLED: "FAULT_DISABLED",
+    FAULT_HOLD: "FAULT_HOLD",
+    FAULT_REACTION: "FAULT_REACTION",
+}
+
+
+def device_state_name(status_word: int) -> str:
+    """The CiA 408 state the status word's bits 0-3 name ("0x5?" for a combination the profile has not)."""
+    s = status_word & SW_STATE_MASK
+    return DEVICE_STATE_NAMES.get(s, f"unknown 0x{s:X}")
+
 
 # ----------------------------------------------------------------- EMCY error codes (CiA 301 / 408)
 EMCY_NO_ERROR = 0x0000
 EMCY_GENERIC = 0x1000
-EMCY_SETPOINT_RANGE = 0x6320  # software: parameter (setpoint) out of range
 EMCY_HEARTBEAT = 0x8130  # life guard / heartbeat error
 EMCY_PDO_LENGTH = 0x8210  # PDO not processed due to length error
+EMCY_RPDO_TIMEOUT = 0x8250  # RPDO timeout
 EMCY_TEXT = {
     EMCY_NO_ERROR: "error reset / no error",
     EMCY_GENERIC: "generic error",
-    EMCY_SETPOINT_RANGE: "spool setpoint out of range",
     EMCY_HEARTBEAT: "heartbeat / life guard error",
-    EMCY_PDO_LENGTH: "RPDO not processed: length error",
+    EMCY_PDO_LENGTH: "PDO not processed due to length error",
+    EMCY_RPDO_TIMEOUT: "RPDO timeout",
 }
 ERROR_REGISTER_GENERIC = 0x01
+ERROR_REGISTER_COMMUNICATION = 0x10
 
 # ----------------------------------------------------------------- scaling
-POSITION_LSB_MM = 1e-4  # one position count, mm (0.1 um)
-SETPOINT_FULL_SCALE = 10000  # setpoint counts for 100 % of the valve's full command
+POSITION_LSB_MM = 1e-4  # one position increment of 0x6601, mm (0.1 um)
+SETPOINT_FULL_SCALE = 16384  # CiA 408: INT16 counts for 100 % of the valve's opening
 SYNC_COUNTER_MAX = 240  # SYNC counter runs 1..240 (CiA 301 synchronous counter overflow value)
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 
@@ -144,15 +173,15 @@ SYNC_DLC = 1
 NMT_DLC = 2
 HEARTBEAT_DLC = 1
 EMCY_DLC = 8
-TPDO1_DLC = 7
-RPDO1_DLC = 5
+TPDO1_DLC = 8
+RPDO1_DLC = 4
 
 _SYNC = struct.Struct("<B")
 _NMT = struct.Struct("<BB")
 _HEARTBEAT = struct.Struct("<B")
-_EMCY = struct.Struct("<HBB4x")
-_TPDO1 = struct.Struct("<iHB")
-_RPDO1 = struct.Struct("<HhB")
+_EMCY = struct.Struct("<HB5x")
+_TPDO1 = struct.Struct("<Hih")
+_RPDO1 = struct.Struct("<Hh")
 assert _TPDO1.size == TPDO1_DLC and _RPDO1.size == RPDO1_DLC and _EMCY.size == EMCY_DLC
 
 
@@ -186,7 +215,7 @@ def setpoint_lsb_v(full_scale_v: float) -> float:
 
 
 def setpoint_counts(y_v: float, lsb_v: float) -> int:
-    """Valve command (V) -> RPDO counts, rounded half up, clamped to +/-10000. RT-safe.
+    """Valve command (V) -> RPDO counts, rounded half up, clamped to +/-16384 (100 %). RT-safe.
 
     A non-finite command becomes 0 (spool centred): the controller's kernel
     never outputs one, this is the codec's own guard.
@@ -215,16 +244,16 @@ def encode_heartbeat(buf: bytearray, state: int) -> None:
     _HEARTBEAT.pack_into(buf, 0, state)
 
 
-def encode_emcy(buf: bytearray, error_code: int, error_register: int, sync_counter: int) -> None:
-    _EMCY.pack_into(buf, 0, error_code, error_register, sync_counter)
+def encode_emcy(buf: bytearray, error_code: int, error_register: int) -> None:
+    _EMCY.pack_into(buf, 0, error_code, error_register)
 
 
-def encode_tpdo1(buf: bytearray, position_counts_: int, status_word: int, sync_counter: int) -> None:
-    _TPDO1.pack_into(buf, 0, position_counts_, status_word, sync_counter)
+def encode_tpdo1(buf: bytearray, status_word: int, position_counts_: int, spool_actual: int) -> None:
+    _TPDO1.pack_into(buf, 0, status_word, position_counts_, spool_actual)
 
 
-def encode_rpdo1(buf: bytearray, control_word: int, setpoint_counts_: int, sync_counter: int) -> None:
-    _RPDO1.pack_into(buf, 0, control_word, setpoint_counts_, sync_counter)
+def encode_rpdo1(buf: bytearray, control_word: int, setpoint_counts_: int) -> None:
+    _RPDO1.pack_into(buf, 0, control_word, setpoint_counts_)
 
 
 # ----------------------------------------------------------------- decoders
@@ -241,18 +270,18 @@ def decode_heartbeat(data) -> int:
     return _HEARTBEAT.unpack_from(data, 0)[0]
 
 
-def decode_emcy(data) -> tuple[int, int, int]:
-    """(error code, error register, SYNC counter)."""
+def decode_emcy(data) -> tuple[int, int]:
+    """(error code, error register)."""
     return _EMCY.unpack_from(data, 0)
 
 
 def decode_tpdo1(data) -> tuple[int, int, int]:
-    """(position counts, status word, SYNC counter)."""
+    """(status word, position counts, spool actual counts)."""
     return _TPDO1.unpack_from(data, 0)
 
 
-def decode_rpdo1(data) -> tuple[int, int, int]:
-    """(control word, setpoint counts, SYNC counter)."""
+def decode_rpdo1(data) -> tuple[int, int]:
+    """(control word, setpoint counts)."""
     return _RPDO1.unpack_from(data, 0)
 
 

@@ -1,36 +1,61 @@
-"""The controller node: SYNC producer, TPDO collector, drsc_rt's step, RPDO sender.
+"""The controller node: CANopen master of the CiA 408 drives, SYNC producer, drsc_rt's step.
+
+Before the run, ``configure`` sets every drive up through SDO with CiA 301 /
+CiA 408 objects only, as it would a real valve (Moog, Bosch Rexroth,
+Parker): it waits for the node to answer (0x1000 device type = 408), sends
+it to NMT pre-operational, resets a latched fault (0x6040: 0x3 then 0xB),
+selects DISABLED, device mode 0x6042 = 1 (setpoint via bus) and control mode
+0x6043 = 2 (spool position), writes and reads back the hold setpoint
+0x6314:01 = 0, maps RPDO1 (0x6040, 0x6300:01) and TPDO1 (0x6041,
+0x6601:01, 0x6301:01) the CiA 301 way (disable, sub 0 = 0, entries,
+sub 0 = n, enable), both synchronous (type 1), sets the RPDO1 event timer
+0x1400:05 (the drive's receive deadline), the SYNC COB-ID 0x1005 and
+period 0x1006, the drive's heartbeat 0x1017, its consumer heartbeat 0x1016
+for this node, and 0x1029 (communication error: pre-operational); then
+HOLD (0x6040 = 0x3, status word checked), reads the axis position 0x6601:01
+and starts the nodes (NMT start). The master produces its own heartbeat
+(0x700 + ``master_node_id``) from then on.
 
 Per control period k (one thread does all of it: CAN I/O and the tick):
 
 1. realtime mode: wait for the absolute deadline t_k = t_0 + k dt (sleep,
-   then a short spin); lockstep: go at once;
-2. SYNC with counter c_k (1..240);
-3. collect TPDO1 of every drive until all are in or the TPDO deadline
+   then a short spin); lockstep: go at once. A pending stop request
+   (SIGINT/SIGTERM) ends the run here, at a cycle boundary;
+2. frames left from the previous period are taken in (a TPDO among them
+   arrived after its deadline: stale);
+3. SYNC with counter c_k (1..240), first on the bus at t_k; the master's
+   heartbeat follows it when due;
+4. collect TPDO1 of every drive until all are in or the TPDO deadline
    passes: ``tpdo_timeout_s`` of wall time after the SYNC went out (1 s by
-   default in lockstep, dt/2 in realtime). A TPDO counts for cycle k only if its counter is
-   c_k; another valid counter is a stale (late) frame, a second c_k a
-   duplicate, a wrong length or a counter outside 1..240 a bad frame; all
-   three are ignored;
-4. ride-through policy: a drive whose TPDO is missing keeps its last
-   position (held estimate) for up to ``max_misses`` (3) consecutive
-   cycles; one more miss latches a fault. A heartbeat older than
+   default in lockstep, dt/2 in realtime). A TPDO belongs to the cycle of
+   the SYNC it follows (CiA 301 synchronous PDOs carry no counter); a
+   second one in the same cycle is a duplicate and a wrong length a bad
+   frame: both are ignored;
+5. supervision: a drive whose TPDO is missing keeps its last position
+   (held estimate) for up to ``max_misses`` (3) consecutive cycles; one more
+   miss latches a fault. A status word not in ACTIVE (from cycle 1 on;
+   HOLD or ACTIVE at cycle 0), a heartbeat older than
    ``heartbeat_timeout_s``, a heartbeat reporting a state other than
    OPERATIONAL, or an EMCY with an error code latch a fault at once;
-5. ``drsc_rt`` step (the core kernel, unchanged) on the decoded positions;
+6. ``drsc_rt`` step (the core kernel, unchanged) on the decoded positions;
    a fault it latches (out of stroke, sync error, ...) is a fault here too;
-6. RPDO1 per drive: the command rounded to the frame's integer setpoint
-   (hil.codec.setpoint_counts), control word ENABLE|ACTIVE, counter c_k.
+7. RPDO1 per drive: control word 0x7 (ACTIVE) and the command rounded to
+   the frame's integer setpoint (hil.codec.setpoint_counts, 16384 = 100 %).
 
-On a fault: every drive gets an RPDO with control word ENABLE only (HOLD:
-valve on its hold setpoint, centred) and setpoint 0, then NMT stop (all
-nodes); the run ends and ``fault`` says which node, when (cycle, t) and why.
-At the end of a healthy run the same hold + NMT stop is sent.
+Safe stop, on a fault, a stop request, an internal error and at the end of
+a healthy run alike: every drive gets RPDO1 with control word 0x3 (HOLD:
+spool on the hold setpoint written at configure) and setpoint 0, one more
+SYNC so the synchronous RPDO takes effect, then NMT pre-operational to all
+nodes; ``fault`` says which node, when (cycle, t) and why.
 
-Before the run, ``configure`` waits for every drive's heartbeat, checks
-and sets objects over SDO (expedited transfers, our own few lines so the
-single thread keeps control: 0x1000 device type, 0x2100 full command,
-0x1017 heartbeat time, 0x1006 period, 0x6601 position) and starts the
-nodes (NMT start).
+Clocks: ``clock`` (wall, perf_counter) times deadlines, lateness and the
+TPDO wait; ``node_clock`` times heartbeats (the master's and the drives')
+and is the drives' clock too in a one-process lockstep run, where it is the
+simulated bus time (``BusClock``: k dt in cycle k), so every watchdog
+detection there is an exact number of cycles. Captures carry one channel
+name and monotonic timestamps in bus order; in lockstep the timestamp is
+the simulated bus time (SYNC k at k dt after the capture's origin, the
+frames of a cycle after it by their bit times at ``bitrate_bit_s``).
 """
 
 from __future__ import annotations
@@ -45,25 +70,43 @@ import numpy as np
 
 from drsc_rt.controller import Controller
 from hil import codec as C
+from hil import od as OD
 from hil.errors import NodeError
 from hil.rt import wait_until
 
-__all__ = ["ControllerNode", "HilFault", "HilLog"]
+__all__ = ["ControllerNode", "ControllerFaults", "HilFault", "HilLog", "BusClock"]
 
 SDO_ABORT_TEXT = {
     0x05040000: "SDO protocol timed out",
     0x06010002: "attempt to write a read-only object",
     0x06020000: "object does not exist",
+    0x06040041: "object cannot be mapped to the PDO",
+    0x06040042: "the mapped objects would exceed the PDO length",
+    0x06070010: "data type does not match",
+    0x06090011: "sub-index does not exist",
     0x06090030: "value range exceeded",
     0x060A0023: "resource not available",
+    0x08000022: "not possible in the present device state",
 }
+
+FAULT_KINDS = (
+    "tpdo-timeout",
+    "heartbeat-lost",
+    "nmt-state",
+    "drive-state",
+    "emcy",
+    "controller-fault",
+    "sigint",
+    "sigterm",
+    "internal-error",
+)
 
 
 @dataclass
 class HilFault:
-    """A latched HIL fault: which node (and axis, 1-based), when, why."""
+    """A latched HIL fault: which node (and axis, 1-based), when, why. ``kind`` is one of FAULT_KINDS."""
 
-    kind: str  # tpdo-timeout | heartbeat-lost | nmt-state | emcy | controller-fault
+    kind: str
     node: int | None
     axis: int | None
     cycle: int
@@ -82,9 +125,7 @@ class HilFault:
 
     def message(self) -> str:
         who = f"node {self.node} (axis {self.axis})" if self.node is not None else "controller"
-        return (
-            f"{who}: {self.reason} at cycle {self.cycle} (t = {self.t_s:.3f} s); drives commanded to hold and stopped"
-        )
+        return f"{who}: {self.reason} at cycle {self.cycle} (t = {self.t_s:.3f} s); drives commanded to hold"
 
 
 @dataclass
@@ -100,9 +141,36 @@ class HilLog:
     sync_error_mm: np.ndarray
     fault: np.ndarray
     held: np.ndarray  # (n, N) bool: the position was a held estimate (TPDO missing)
+    status_word: np.ndarray  # (n, N) the drives' status words as received (0 where missing)
     lateness_s: np.ndarray  # realtime: SYNC sent after its deadline by this much; lockstep: empty
-    cycle_time_s: np.ndarray  # wall time of each cycle
+    cycle_time_s: np.ndarray  # wall time of each cycle's work
     counters: dict = field(default_factory=dict)
+
+
+@dataclass
+class ControllerFaults:
+    """Misbehaviour of the master, to test the drives' watchdogs (cycle numbers, 0-based).
+
+    ``mute_heartbeat_at``: from that cycle on the master sends no heartbeat.
+    ``mute_rpdo_at``: from that cycle on the master sends no RPDO (SYNC goes on).
+    """
+
+    mute_heartbeat_at: int | None = None
+    mute_rpdo_at: int | None = None
+
+
+class BusClock:
+    """Simulated bus time of a lockstep run, s: ``k * dt`` during cycle k (set by the master). RT-safe."""
+
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+class StopRequested(Exception):
+    """Raised inside ``configure`` when a stop was requested before the run began."""
 
 
 class ControllerNode:
@@ -120,16 +188,26 @@ class ControllerNode:
         max_misses: int = 3,
         heartbeat_ms: int = 100,
         heartbeat_timeout_s: float | None = None,
+        consumer_heartbeat_ms: int | None = None,
+        rpdo_timeout_ms: int = 100,
+        master_node_id: int = C.MASTER_NODE_ID,
         capture=None,
         local_drives=(),
         spin_s: float = 100e-6,
-        bad_rpdo_at: tuple[int, str] | None = None,
+        bad_rpdo_at: int | None = None,
+        faults: ControllerFaults | None = None,
+        bitrate_bit_s: float = 1e6,
+        progress=None,
+        progress_every_s: float = 1.0,
         clock=time.perf_counter,
+        node_clock=None,
     ):
         if mode not in ("lockstep", "realtime"):
             raise ValueError(f"mode {mode!r}: lockstep or realtime")
         if len(node_ids) != ctrl.n_axes or len(set(node_ids)) != len(node_ids):
             raise NodeError(f"need {ctrl.n_axes} distinct node ids (one per axis), got {node_ids}")
+        if master_node_id in node_ids or not 1 <= master_node_id <= 127:
+            raise NodeError(f"the master's node id {master_node_id} must be 1..127 and not a drive's")
         self.bus = bus
         self.ctrl = ctrl
         self.node_ids = list(node_ids)
@@ -146,16 +224,32 @@ class ControllerNode:
         self.heartbeat_timeout_s = (
             heartbeat_timeout_s if heartbeat_timeout_s is not None else max(0.5, 5e-3 * heartbeat_ms)
         )
+        self.consumer_heartbeat_ms = int(
+            consumer_heartbeat_ms if consumer_heartbeat_ms is not None else 3 * heartbeat_ms
+        )
+        self.rpdo_timeout_ms = int(rpdo_timeout_ms)
+        self.master_node_id = int(master_node_id)
         self.capture = capture
         self.local_drives = list(local_drives)
         self.spin_s = spin_s
         self.bad_rpdo_at = bad_rpdo_at
+        self.faults = faults or ControllerFaults()
+        self.bitrate_bit_s = float(bitrate_bit_s)
+        self.progress = progress
+        self.progress_every_s = progress_every_s
         self.clock = clock
+        self.node_clock = node_clock or clock
         self.fault: HilFault | None = None
+        self.stop_request: str | None = None  # "sigint" | "sigterm": set from a signal handler
+        self.stop_request_cycle: int | None = None  # the cycle running when it was set
+        self.drive_info: dict = {}
         self._axis_of_tpdo = {C.COB_TPDO1 + nid: i for i, nid in enumerate(node_ids)}
         self._axis_of_emcy = {C.COB_EMCY + nid: i for i, nid in enumerate(node_ids)}
         self._axis_of_hb = {C.COB_HEARTBEAT + nid: i for i, nid in enumerate(node_ids)}
         self._sdo_reply = {C.COB_SDO_TX + nid: nid for nid in node_ids}
+        # frames this node sends: on a bus that echoes them (udp_multicast) they are not news
+        self._own = {C.COB_NMT, C.COB_SYNC, C.COB_HEARTBEAT + master_node_id}
+        self._own |= {C.COB_RPDO1 + nid for nid in node_ids} | {C.COB_SDO_RX + nid for nid in node_ids}
         self._sdo_waiting: int | None = None
         self._sdo_data = None
         # preallocated frames and buffers
@@ -164,14 +258,31 @@ class ControllerNode:
             can.Message(arbitration_id=C.COB_RPDO1 + nid, data=bytearray(C.RPDO1_DLC), is_extended_id=False)
             for nid in node_ids
         ]
+        self._hb = can.Message(
+            arbitration_id=C.COB_HEARTBEAT + self.master_node_id, data=bytearray(1), is_extended_id=False
+        )
+        C.encode_heartbeat(self._hb.data, C.STATE_OPERATIONAL)
+        self._nmt = can.Message(arbitration_id=C.COB_NMT, data=bytearray(C.NMT_DLC), is_extended_id=False)
         self._x = np.array(ctrl.axis_state["x_mm"], dtype=np.float64)
         self._y = np.zeros(self.n)
         self._fresh = [False] * self.n
+        self._status = [0] * self.n
         self._misses = [0] * self.n
         self._last_hb = [None] * self.n
         self._hb_state = [None] * self.n
+        self._next_master_hb: float | None = None  # None: the master's heartbeat is not produced yet
+        self._collecting = False  # between SYNC and the TPDO deadline
+        self._stopping = False  # in the safe stop: TPDOs only tell the drives' final state
+        self.final_status: dict[int, int] = {}  # node -> status word of its TPDO after the hold
         self.counter = 0
         self.cycle = 0
+        # capture timestamps: origin (epoch s), lockstep cycle start (bus s) and bits sent in the cycle so far
+        self._t_origin = float(int(time.time()))
+        self._wall0 = (time.time(), clock())
+        self._cycle_t = 0.0
+        self._cycle_bits = 0
+        self._last_stamp = 0.0
+        self._pre_run: list | None = [] if mode == "lockstep" else None  # configure's frames, stamped at run start
         self.counters = dict.fromkeys(
             (
                 "frames_tx",
@@ -191,22 +302,66 @@ class ControllerNode:
         )
 
     # ------------------------------------------------------------ frames
+    def _account(self, msg, is_rx: bool) -> None:
+        c = self.counters
+        dlc = len(msg.data)
+        bits = C.frame_bits(dlc, extended_id=msg.is_extended_id)
+        c["bits"] += bits
+        c["bits_worst"] += C.frame_bits(dlc, True, msg.is_extended_id)
+        cap = self.capture
+        if cap is None:
+            return
+        if self._pre_run is not None:  # lockstep, before cycle 0: stamped when the run starts
+            self._pre_run.append((can.Message(**_fields(msg)), is_rx, bits))
+            return
+        if self.mode == "lockstep":
+            t = self._t_origin + self._cycle_t + self._cycle_bits / self.bitrate_bit_s
+            self._cycle_bits += bits
+        else:
+            t = self._wall0[0] + (self.clock() - self._wall0[1])
+        if t < self._last_stamp:
+            t = self._last_stamp
+        self._last_stamp = t
+        cap.write(msg, t, is_rx)
+
+    def _flush_pre_run(self) -> None:
+        """Lockstep: configure's frames go before SYNC 0, spaced by their bit times, ending at t = 0."""
+        pending, self._pre_run = self._pre_run, None
+        if pending is None or self.capture is None:
+            return
+        total = sum(b for _, _, b in pending)
+        t = self._t_origin - total / self.bitrate_bit_s
+        for msg, is_rx, bits in pending:
+            self.capture.write(msg, t, is_rx)
+            t += bits / self.bitrate_bit_s
+        self._last_stamp = self._t_origin
+
     def _send(self, msg) -> None:
         self.bus.send(msg)
-        c = self.counters
-        c["frames_tx"] += 1
-        dlc = len(msg.data)
-        c["bits"] += 47 + 8 * dlc
-        c["bits_worst"] += 47 + 8 * dlc + (33 + 8 * dlc) // 4
-        if self.capture is not None:
-            self.capture.tx(msg, time.time())
+        self.counters["frames_tx"] += 1
+        self._account(msg, False)
 
     def _service_local(self) -> None:
         for d in self.local_drives:
             d.poll(0.0)
 
+    def _master_heartbeat(self) -> None:
+        nxt = self._next_master_hb
+        if nxt is None or self.heartbeat_ms <= 0:
+            return
+        f = self.faults.mute_heartbeat_at
+        if f is not None and self.cycle >= f and self._pre_run is None:
+            return
+        now = self.node_clock()
+        if now >= nxt:
+            self._send(self._hb)
+            period = self.heartbeat_ms * 1e-3
+            nxt += period
+            self._next_master_hb = nxt if nxt > now else now + period
+
     def _recv(self, timeout: float):
         """One frame (or None): local drives run first; with local drives the wait is cut into short slices."""
+        self._master_heartbeat()
         if self.local_drives:
             self._service_local()
             msg = self.bus.recv(0.0)
@@ -219,30 +374,30 @@ class ControllerNode:
         return msg
 
     def _on_frame(self, msg) -> None:
+        if msg.arbitration_id in self._own and not msg.is_extended_id:
+            return
         c = self.counters
         c["frames_rx"] += 1
-        dlc = len(msg.data)
-        c["bits"] += 47 + 8 * dlc
-        c["bits_worst"] += 47 + 8 * dlc + (33 + 8 * dlc) // 4
-        if self.capture is not None:
-            self.capture.rx(msg)
-        if msg.is_error_frame or msg.is_remote_frame:
+        self._account(msg, True)
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             return
         cob = msg.arbitration_id
+        dlc = len(msg.data)
         i = self._axis_of_tpdo.get(cob)
         if i is not None:
-            if dlc != C.TPDO1_DLC:
+            if self._stopping:
+                if dlc == C.TPDO1_DLC:
+                    self.final_status[self.node_ids[i]] = C.decode_tpdo1(msg.data)[0]
+            elif dlc != C.TPDO1_DLC:
                 c["tpdo_bad"] += 1
-                return
-            pos, _status, counter = C.decode_tpdo1(msg.data)
-            if not 1 <= counter <= C.SYNC_COUNTER_MAX:
-                c["tpdo_bad"] += 1
-            elif counter != self.counter:
-                c["tpdo_stale"] += 1
+            elif not self._collecting:
+                c["tpdo_stale"] += 1  # after its deadline (or before any SYNC)
             elif self._fresh[i]:
                 c["tpdo_duplicate"] += 1
             else:
+                status, pos, _spool = C.decode_tpdo1(msg.data)
                 self._fresh[i] = True
+                self._status[i] = status
                 self._x[i] = C.position_mm(pos)
                 c["tpdo_fresh"] += 1
             return
@@ -250,14 +405,14 @@ class ControllerNode:
         if i is not None:
             if dlc >= 1:
                 c["heartbeats"] += 1
-                self._last_hb[i] = self.clock()
+                self._last_hb[i] = self.node_clock()
                 self._hb_state[i] = C.decode_heartbeat(msg.data)
             return
         i = self._axis_of_emcy.get(cob)
         if i is not None:
             c["emcy"] += 1
             if dlc >= 3:
-                code, register, _ = C.decode_emcy(msg.data)
+                code, register = C.decode_emcy(msg.data)
             else:
                 code, register = C.EMCY_GENERIC, 0
             if code != C.EMCY_NO_ERROR:
@@ -286,6 +441,8 @@ class ControllerNode:
         self._send(msg)
         end = self.clock() + timeout_s
         while self._sdo_data is None:
+            if self.stop_request is not None:
+                raise StopRequested(self.stop_request)
             remaining = end - self.clock()
             if remaining <= 0:
                 self._sdo_waiting = None
@@ -299,67 +456,130 @@ class ControllerNode:
             raise NodeError(f"node {node_id}: SDO {what} aborted with 0x{abort:08X} ({text})")
         return reply
 
-    def sdo_read(self, node_id: int, index: int, sub: int = 0, timeout_s: float = 2.0) -> int:
+    def sdo_read(self, node_id: int, index: int, sub: int = 0, timeout_s: float = 2.0, signed: bool = False) -> int:
         """Expedited SDO upload of an integer object (little endian, size from the reply). Not RT-safe."""
         reply = self._sdo(node_id, struct.pack("<BHB4x", 0x40, index, sub), f"read 0x{index:04X}:{sub}", timeout_s)
         if reply[0] & 0xE0 != 0x40 or not reply[0] & 0x02:
-            raise NodeError(f"node {node_id}: SDO read 0x{index:04X}: not an expedited answer")
+            raise NodeError(f"node {node_id}: SDO read 0x{index:04X}:{sub}: not an expedited answer")
         size = 4 - ((reply[0] >> 2) & 0x3) if reply[0] & 0x01 else 4
-        return int.from_bytes(reply[4 : 4 + size], "little", signed=False)
+        return int.from_bytes(reply[4 : 4 + size], "little", signed=signed)
 
     def sdo_write(self, node_id: int, index: int, sub: int, value: int, size: int, timeout_s: float = 2.0) -> None:
         """Expedited SDO download of ``size`` bytes. Not RT-safe."""
         cmd = 0x23 | ((4 - size) << 2)
         data = struct.pack("<BHB", cmd, index, sub) + value.to_bytes(size, "little", signed=value < 0).ljust(4, b"\0")
-        reply = self._sdo(node_id, data, f"write 0x{index:04X}:{sub}", timeout_s)
+        reply = self._sdo(node_id, data, f"write 0x{index:04X}:{sub} = 0x{value & 0xFFFFFFFF:X}", timeout_s)
         if reply[0] != 0x60:
-            raise NodeError(f"node {node_id}: SDO write 0x{index:04X}: unexpected answer 0x{reply[0]:02X}")
+            raise NodeError(f"node {node_id}: SDO write 0x{index:04X}:{sub}: unexpected answer 0x{reply[0]:02X}")
+
+    def _nmt_command(self, command: int, node_id: int = 0) -> None:
+        C.encode_nmt(self._nmt.data, command, node_id)
+        self._send(self._nmt)
+
+    def _wait_for_node(self, nid: int, end: float) -> int:
+        """Device type 0x1000 of ``nid``, asked until it answers or ``end`` (clock) passes."""
+        while True:
+            try:
+                return self.sdo_read(nid, 0x1000, timeout_s=max(0.05, min(0.5, end - self.clock())))
+            except NodeError:
+                if self.clock() >= end:
+                    raise NodeError(
+                        f"node {nid} did not answer (SDO 0x1000) in time: is `drsc hil drive` running on the "
+                        "same bus with that node id?"
+                    ) from None
+
+    def _set_state(self, nid: int, control_word: int, want: int) -> int:
+        self.sdo_write(nid, 0x6040, 0, control_word, 2)
+        status = self.sdo_read(nid, 0x6041)
+        if status & C.SW_STATE_MASK != want:
+            raise NodeError(
+                f"node {nid}: control word 0x{control_word:X} left the drive in {C.device_state_name(status)} "
+                f"(status word 0x{status:04X}), not {C.DEVICE_STATE_NAMES[want]}"
+            )
+        return status
+
+    def _map_pdo(self, nid: int, comm: int, mapping: int, cob_id: int, entries, event_timer_ms: int | None) -> None:
+        """CiA 301 PDO (re)mapping: disable, sub 0 = 0, entries, sub 0 = n, transmission type, enable."""
+        self.sdo_write(nid, comm, 1, OD.PDO_DISABLED | cob_id, 4)
+        self.sdo_write(nid, mapping, 0, 0, 1)
+        for k, raw in enumerate(entries, start=1):
+            self.sdo_write(nid, mapping, k, raw, 4)
+        self.sdo_write(nid, mapping, 0, len(entries), 1)
+        self.sdo_write(nid, comm, 2, 1, 1)  # synchronous, every SYNC
+        if event_timer_ms is not None:
+            self.sdo_write(nid, comm, 5, event_timer_ms, 2)
+        self.sdo_write(nid, comm, 1, cob_id, 4)
 
     def configure(self, timeout_s: float = 10.0) -> dict:
-        """Wait for every drive, check and set its objects over SDO, NMT start. Returns what was read. Not RT-safe."""
+        """Set every drive up over SDO with standard objects (module docstring), NMT start. Not RT-safe.
+
+        Returns what was read per node (device type, status word, axis position).
+        """
         end = self.clock() + timeout_s
-        while any(t is None for t in self._last_hb):
-            remaining = end - self.clock()
-            if remaining <= 0:
-                missing = [self.node_ids[i] for i, t in enumerate(self._last_hb) if t is None]
-                raise NodeError(
-                    f"no heartbeat from node(s) {', '.join(map(str, missing))} within {timeout_s:g} s: "
-                    "is `drsc hil drive` running on the same bus with those --node ids?"
-                )
-            self._recv(min(remaining, 0.05))
         info = {}
+        self._next_master_hb = self.node_clock()
         for i, nid in enumerate(self.node_ids):
-            device_type = self.sdo_read(nid, 0x1000)
+            device_type = self._wait_for_node(nid, end)
             if device_type & 0xFFFF != 408:
-                raise NodeError(f"node {nid}: device type 0x{device_type:08X} is not a CiA 408 drive")
-            full_mv = self.sdo_read(nid, 0x2100)
-            if full_mv != int(round(self.full_scale_v[i] * 1000.0)):
-                raise NodeError(
-                    f"node {nid}: the valve's full command is {full_mv} mV, the scenario says "
-                    f"{self.full_scale_v[i] * 1000.0:g} mV (axis {i + 1}): same scenario on both sides?"
-                )
-            self.sdo_write(nid, 0x1017, 0, self.heartbeat_ms, 2)
+                raise NodeError(f"node {nid}: device type 0x{device_type:08X} is not a CiA 408 device")
+            self._nmt_command(C.NMT_PRE_OPERATIONAL, nid)
+            status = self.sdo_read(nid, 0x6041)
+            state = status & C.SW_STATE_MASK
+            if state in (C.FAULT_HOLD, C.FAULT_REACTION):
+                self.sdo_write(nid, 0x6040, 0, C.CW_HOLD, 2)
+                self._set_state(nid, C.CW_RESET_HOLD, C.HOLD)
+            elif state == C.FAULT_DISABLED:
+                self.sdo_write(nid, 0x6040, 0, C.CW_DISABLED, 2)
+                self._set_state(nid, C.CW_R | C.CW_DISABLED, C.DISABLED)
+            self._set_state(nid, C.CW_DISABLED, C.DISABLED)
+            self.sdo_write(nid, 0x6042, 0, 1, 1)  # device mode: setpoint via bus
+            self.sdo_write(nid, 0x6043, 0, 2, 1)  # control mode: spool position closed loop
+            self.sdo_write(nid, 0x6314, 1, 0, 2)  # hold setpoint: spool centred
+            if self.sdo_read(nid, 0x6314, 1, signed=True) != 0:
+                raise NodeError(f"node {nid}: the hold setpoint 0x6314:01 does not read back as 0")
+            self._map_pdo(nid, 0x1400, 0x1600, C.COB_RPDO1 + nid, OD.DEFAULT_RPDO1_MAP, self.rpdo_timeout_ms)
+            self._map_pdo(nid, 0x1800, 0x1A00, C.COB_TPDO1 + nid, OD.DEFAULT_TPDO1_MAP, None)
+            for comm, cob in ((0x1401, C.COB_RPDO2), (0x1801, C.COB_TPDO2)):
+                self.sdo_write(nid, comm, 1, OD.PDO_DISABLED | (cob + nid), 4)
+            self.sdo_write(nid, 0x1005, 0, C.COB_SYNC, 4)
             self.sdo_write(nid, 0x1006, 0, int(round(self.dt_s * 1e6)), 4)
-            pos = self.sdo_read(nid, 0x6601)
-            pos = pos - (1 << 32) if pos >= 1 << 31 else pos
-            info[nid] = {"device_type": device_type, "full_command_mv": full_mv, "position_mm": C.position_mm(pos)}
-        nmt = can.Message(arbitration_id=C.COB_NMT, data=bytearray(C.NMT_DLC), is_extended_id=False)
-        C.encode_nmt(nmt.data, C.NMT_START, 0)
+            self.sdo_write(nid, 0x1017, 0, self.heartbeat_ms, 2)
+            self.sdo_write(nid, 0x1016, 1, (self.master_node_id << 16) | self.consumer_heartbeat_ms, 4)
+            self.sdo_write(nid, 0x1029, 1, 0, 1)  # communication error: to pre-operational
+            status = self._set_state(nid, C.CW_HOLD, C.HOLD)
+            pos = self.sdo_read(nid, 0x6601, 1, signed=True)
+            info[nid] = {"device_type": device_type, "status_word": status, "position_mm": C.position_mm(pos)}
         self._hb_state = [None] * self.n
-        self._send(nmt)
+        self._nmt_command(C.NMT_START, 0)
         while any(st != C.STATE_OPERATIONAL for st in self._hb_state):
+            if self.stop_request is not None:
+                raise StopRequested(self.stop_request)
             remaining = end - self.clock()
             if remaining <= 0:
                 late = [self.node_ids[i] for i, st in enumerate(self._hb_state) if st != C.STATE_OPERATIONAL]
                 raise NodeError(f"node(s) {', '.join(map(str, late))} did not report OPERATIONAL after NMT start")
             self._recv(min(remaining, 0.05))
-        now = self.clock()
+        now = self.node_clock()
         self._last_hb = [now] * self.n  # monitoring starts now
+        self.fault = None  # an EMCY from before the reset above is history: every drive is in HOLD now
+        self.drive_info = info
         return info
+
+    def abandon(self) -> None:
+        """After a failed or interrupted configure: NMT pre-operational to all nodes (PDOs off). Not RT-safe."""
+        self._flush_pre_run()
+        self._nmt_command(C.NMT_PRE_OPERATIONAL, 0)
+        self._service_local()
+        while self._recv(0.0) is not None:
+            pass
 
     # ------------------------------------------------------------ the cyclic run
     def run(self, n_cycles: int) -> HilLog:
-        """Run ``n_cycles`` control periods (fewer if a fault latches). RT-safe inside the loop."""
+        """Run ``n_cycles`` control periods (fewer if a fault latches or a stop is requested). RT-safe inside the loop.
+
+        Always ends with the safe stop (module docstring); an exception inside
+        the loop becomes an ``internal-error`` fault, never an escape.
+        """
         N = self.n
         log = HilLog(
             x_mm=np.zeros((n_cycles, N)),
@@ -371,107 +591,26 @@ class ControllerNode:
             sync_error_mm=np.zeros(n_cycles),
             fault=np.zeros(n_cycles, dtype=np.int64),
             held=np.zeros((n_cycles, N), dtype=bool),
+            status_word=np.zeros((n_cycles, N), dtype=np.int64),
             lateness_s=np.zeros(n_cycles if self.mode == "realtime" else 0),
             cycle_time_s=np.zeros(n_cycles),
         )
-        ctrl = self.ctrl
-        kernel = ctrl.kernel
-        arrays = ctrl.arrays
-        ax = ctrl.axis_state
-        cs = ctrl.state
-        x, y = self._x, self._y
-        fresh, misses = self._fresh, self._misses
-        clock = self.clock
-        c = self.counters
-        realtime = self.mode == "realtime"
-        dt = self.dt_s
-        sync = self._sync
-        rpdos = self._rpdo
-        lsb = self.lsb_v
-        cw_run = C.CW_ENABLE | C.CW_ACTIVE
+        self._flush_pre_run()
+        self.counters["bits"] = self.counters["bits_worst"] = 0  # the bus load is the cyclic traffic's
+        k = 0
         gc_enabled = gc.isenabled()
-        if realtime:  # no collector pauses inside the loop (its garbage is small ints and received frames)
+        if self.mode == "realtime":  # no collector pauses inside the loop (its garbage is small ints and frames)
             gc.collect()
             gc.disable()
-        try:  # the cyclic part: RT-safe
-            t0 = clock() + dt
-            k = 0
-            for k in range(n_cycles):
-                self.cycle = k
-                t_start = clock()
-                if realtime:
-                    t_k = t0 + k * dt
-                    now = wait_until(t_k, self.spin_s, clock)
-                    log.lateness_s[k] = now - t_k
-                    t_start = now  # cycle time: the work after the deadline, not the wait
-                self.counter = C.next_sync_counter(self.counter)
-                C.encode_sync(sync.data, self.counter)
-                for i in range(N):
-                    fresh[i] = False
-                self._send(sync)
-                deadline = clock() + self.tpdo_timeout_s  # from the SYNC as sent (its lateness is logged above)
-                # collect the TPDOs
-                got = 0
-                while got < N and self.fault is None:
-                    remaining = deadline - clock()
-                    if remaining <= 0.0:
-                        break
-                    if self._recv(remaining) is not None:
-                        got = sum(fresh)
-                # ride-through policy and node monitoring
-                if got < N and self.fault is None:
-                    c["deadline_misses"] += 1
-                    for i in range(N):
-                        if not fresh[i]:
-                            c["tpdo_missing"] += 1
-                            misses[i] += 1
-                            log.held[k, i] = True
-                            if misses[i] > self.max_misses:
-                                self._latch("tpdo-timeout", i, f"no valid TPDO for {misses[i]} consecutive cycles")
-                for i in range(N):
-                    if fresh[i]:
-                        misses[i] = 0
-                now = clock()
-                for i in range(N):
-                    if now - self._last_hb[i] > self.heartbeat_timeout_s:
-                        self._latch("heartbeat-lost", i, f"no heartbeat for {now - self._last_hb[i]:.3f} s")
-                    elif self._hb_state[i] is not None and self._hb_state[i] != C.STATE_OPERATIONAL:
-                        self._latch(
-                            "nmt-state", i, f"heartbeat reports NMT state 0x{self._hb_state[i]:02X}, not operational"
-                        )
-                if self.fault is not None:
-                    break
-                status = kernel(*arrays, x, y)
-                for i in range(N):
-                    log.x_mm[k, i] = x[i]
-                    log.command_v[k, i] = y[i]
-                    log.x_ref_mm[k, i] = ax[i]["x_ref_mm"]
-                    log.delta_x_mm[k, i] = ax[i]["delta_x_mm"]
-                log.tau_s[k] = cs[0]["tau_s"]
-                log.l_s[k] = cs[0]["l_s"]
-                log.sync_error_mm[k] = cs[0]["sync_error_mm"]
-                log.fault[k] = status
-                if status:
-                    axis = int(cs[0]["fault_axis"])
-                    message = ctrl.fault_message or "controller fault"
-                    self._latch("controller-fault", axis if axis >= 0 else None, message)
-                    k += 1
-                    break
-                for i in range(N):
-                    m = rpdos[i]
-                    C.encode_rpdo1(m.data, cw_run, C.setpoint_counts(y[i], lsb[i]), self.counter)
-                    if self.bad_rpdo_at is not None and self.bad_rpdo_at[0] == k and i == 0:
-                        self._send_bad_rpdo(m, self.bad_rpdo_at[1])
-                        continue
-                    self._send(m)
-                log.cycle_time_s[k] = clock() - t_start
-                k += 1
-            else:
-                k = n_cycles
+        try:
+            k = self._loop(log, n_cycles)
+        except Exception as exc:  # never escape the loop with the valves moving: latch, then the safe stop
+            self._latch("internal-error", None, f"internal error in the cyclic loop: {type(exc).__name__}: {exc}")
+            k = self.cycle
         finally:
             if gc_enabled:
                 gc.enable()
-        self._stop_drives()
+            self._safe_stop()
         for name in (
             "x_mm",
             "command_v",
@@ -482,31 +621,175 @@ class ControllerNode:
             "sync_error_mm",
             "fault",
             "held",
+            "status_word",
             "cycle_time_s",
         ):
             setattr(log, name, getattr(log, name)[:k])
-        if realtime:
+        if self.mode == "realtime":
             log.lateness_s = log.lateness_s[:k]
         log.counters = dict(self.counters)
         return log
 
-    def _send_bad_rpdo(self, template, kind: str) -> None:
-        if kind == "range":  # a setpoint beyond +/-100 %
-            data = bytearray(template.data)
-            struct.pack_into("<h", data, 2, 20000)
-        else:  # "length": one byte short
-            data = bytearray(template.data[:-1])
-        self._send(can.Message(arbitration_id=template.arbitration_id, data=data, is_extended_id=False))
+    def _loop(self, log: HilLog, n_cycles: int) -> int:
+        """The cyclic part; returns the number of cycles whose samples were logged. RT-safe."""
+        N = self.n
+        ctrl = self.ctrl
+        kernel = ctrl.kernel
+        arrays = ctrl.arrays
+        ax = ctrl.axis_state
+        cs = ctrl.state
+        x, y = self._x, self._y
+        fresh, misses, status = self._fresh, self._misses, self._status
+        clock = self.clock
+        bus_clock = self.node_clock if isinstance(self.node_clock, BusClock) else None
+        c = self.counters
+        realtime = self.mode == "realtime"
+        dt = self.dt_s
+        sync = self._sync
+        rpdos = self._rpdo
+        lsb = self.lsb_v
+        mute_rpdo = self.faults.mute_rpdo_at
+        progress = self.progress
+        t_wall0 = clock()
+        next_progress = t_wall0 + self.progress_every_s
+        worst_late = 0.0
+        t0 = t_wall0 + dt
+        k = 0
+        for k in range(n_cycles):
+            self.cycle = k
+            if self.stop_request is not None:
+                name = "SIGINT" if self.stop_request == "sigint" else "SIGTERM"
+                self._latch(self.stop_request, None, f"stopped by {name} (received in cycle {self.stop_request_cycle})")
+                return k
+            t_start = clock()
+            if realtime:
+                t_k = t0 + k * dt
+                now = wait_until(t_k, self.spin_s, clock)
+                late = now - t_k
+                log.lateness_s[k] = late
+                if late > worst_late:
+                    worst_late = late
+                t_start = now  # cycle time: the work after the deadline, not the wait
+            # frames of the previous period that came after its deadline
+            self._collecting = False
+            while self._recv(0.0) is not None:
+                pass
+            if self.fault is not None:
+                return k
+            if bus_clock is not None:
+                bus_clock.t = k * dt
+            self._cycle_t = k * dt
+            self._cycle_bits = 0
+            self.counter = C.next_sync_counter(self.counter)
+            C.encode_sync(sync.data, self.counter)
+            for i in range(N):
+                fresh[i] = False
+            self._collecting = True
+            self._send(sync)
+            deadline = clock() + self.tpdo_timeout_s  # from the SYNC as sent (its lateness is logged above)
+            got = 0
+            while got < N and self.fault is None:
+                remaining = deadline - clock()
+                if remaining <= 0.0:
+                    break
+                if self._recv(remaining) is not None:
+                    got = sum(fresh)
+            self._collecting = False
+            # supervision
+            if got < N and self.fault is None:
+                c["deadline_misses"] += 1
+                for i in range(N):
+                    if not fresh[i]:
+                        c["tpdo_missing"] += 1
+                        misses[i] += 1
+                        log.held[k, i] = True
+                        if misses[i] > self.max_misses:
+                            self._latch("tpdo-timeout", i, f"no valid TPDO for {misses[i]} consecutive cycles")
+            want_hold = k == 0
+            for i in range(N):
+                if fresh[i]:
+                    misses[i] = 0
+                    log.status_word[k, i] = status[i]
+                    state = status[i] & C.SW_STATE_MASK
+                    if state != C.ACTIVE and not (want_hold and state == C.HOLD):
+                        self._latch(
+                            "drive-state",
+                            i,
+                            f"status word 0x{status[i]:04X}: the drive is in {C.device_state_name(status[i])}, "
+                            "not ACTIVE",
+                        )
+            now = self.node_clock()
+            for i in range(N):
+                if now - self._last_hb[i] > self.heartbeat_timeout_s:
+                    self._latch("heartbeat-lost", i, f"no heartbeat for {now - self._last_hb[i]:.3f} s")
+                elif self._hb_state[i] is not None and self._hb_state[i] != C.STATE_OPERATIONAL:
+                    self._latch(
+                        "nmt-state", i, f"heartbeat reports NMT state 0x{self._hb_state[i]:02X}, not operational"
+                    )
+            if self.fault is not None:
+                return k
+            code = kernel(*arrays, x, y)
+            for i in range(N):
+                log.x_mm[k, i] = x[i]
+                log.command_v[k, i] = y[i]
+                log.x_ref_mm[k, i] = ax[i]["x_ref_mm"]
+                log.delta_x_mm[k, i] = ax[i]["delta_x_mm"]
+            log.tau_s[k] = cs[0]["tau_s"]
+            log.l_s[k] = cs[0]["l_s"]
+            log.sync_error_mm[k] = cs[0]["sync_error_mm"]
+            log.fault[k] = code
+            if code:
+                axis = int(cs[0]["fault_axis"])
+                self._latch("controller-fault", axis if axis >= 0 else None, ctrl.fault_message or "controller fault")
+                return k + 1
+            if mute_rpdo is None or k < mute_rpdo:
+                for i in range(N):
+                    m = rpdos[i]
+                    C.encode_rpdo1(m.data, C.CW_ACTIVE, C.setpoint_counts(y[i], lsb[i]))
+                    if self.bad_rpdo_at == k and i == 0:  # one byte short: the drive must refuse it
+                        self._send(can.Message(arbitration_id=m.arbitration_id, data=m.data[:-1], is_extended_id=False))
+                        continue
+                    self._send(m)
+            t_end = clock()
+            log.cycle_time_s[k] = t_end - t_start
+            if progress is not None and t_end >= next_progress:
+                next_progress = t_end + self.progress_every_s
+                progress(
+                    {
+                        "elapsed_s": t_end - t_wall0,
+                        "cycles": k + 1,
+                        "n_cycles": n_cycles,
+                        "deadline_misses": c["deadline_misses"],
+                        "worst_lateness_us": worst_late * 1e6,
+                    }
+                )
+        return n_cycles
 
-    def _stop_drives(self) -> None:
-        """Hold (valve centred) to every drive, then NMT stop to all nodes. Not RT-safe."""
+    def _safe_stop(self) -> None:
+        """HOLD to every drive (RPDO + one SYNC to apply it), then NMT pre-operational to all. Not RT-safe."""
+        self._collecting = False
+        self._stopping = True
         for m in self._rpdo:
-            C.encode_rpdo1(m.data, C.CW_ENABLE, 0, self.counter)
+            C.encode_rpdo1(m.data, C.CW_HOLD, 0)
             self._send(m)
-        nmt = can.Message(arbitration_id=C.COB_NMT, data=bytearray(C.NMT_DLC), is_extended_id=False)
-        C.encode_nmt(nmt.data, C.NMT_STOP, 0)
-        self._send(nmt)
+        self.counter = C.next_sync_counter(self.counter)
+        C.encode_sync(self._sync.data, self.counter)
+        self._send(self._sync)
         self._service_local()
-        # take in what the drives still had to say (EMCY, last heartbeats): it goes to the capture
-        while self._recv(0.0) is not None:
+        self._nmt_command(C.NMT_PRE_OPERATIONAL, 0)
+        self._service_local()
+        # take in what the drives still had to say (EMCY, last TPDOs, heartbeats): it goes to the capture
+        end = self.clock() + (0.0 if self.local_drives else 0.02)
+        while self._recv(0.0) is not None or self.clock() < end:
             pass
+
+
+def _fields(msg) -> dict:
+    return {
+        "arbitration_id": msg.arbitration_id,
+        "data": bytes(msg.data),
+        "is_extended_id": msg.is_extended_id,
+        "is_remote_frame": msg.is_remote_frame,
+        "is_error_frame": msg.is_error_frame,
+        "dlc": msg.dlc,
+    }

@@ -1,27 +1,76 @@
-"""The emulated hydraulic axis drive: one CANopen node owning one axis of the numba plant.
+"""The emulated hydraulic axis drive: one CiA 408 valve + cylinder axis of the numba plant behind a CANopen node.
 
-Per SYNC (only in NMT OPERATIONAL), in this order:
+What a master sees is what CiA 301 and CiA 408 specify, with the object
+dictionary of hil/od.py (the EDS is generated from it):
 
-1. the plant advances by one control period per SYNC period that has passed
-   since the previous SYNC (1 normally; a gap in the SYNC counter means lost
-   SYNCs, and the plant advances over them too, so its time stays right;
-   no advance on the first SYNC after NMT start: that is t = 0), with the
-   valve command held: the last accepted RPDO setpoint in ACTIVE, the hold
-   setpoint 0x6314 (spool centred by default) in HOLD / FAULT_HOLD, 0 in
-   DISABLED. RPDOs are synchronous (CiA 301 transmission type 1): one that
-   arrives between SYNC k and SYNC k+1 acts from SYNC k+1 on;
-2. the sensor (plant.measure: quantised to sensor_resolution_mm) gives x_k,
-   rounded to the frame's 0.1 um (hil.codec.position_counts);
-3. TPDO1 goes out with x_k, the status word and the SYNC's counter.
+**CiA 408 device state machine** (control word 0x6040, status word 0x6041,
+bits 0-3 R M H D; the Moog ACV manual's table). Every transition between
+the actual and the requested state is processed in one go:
 
-An RPDO of the wrong length, or with a setpoint outside +/-10000 counts, is
-refused: EMCY (0x8210 / 0x6320), FAULT_HOLD, status bit COMMAND_REJECTED.
-SDO requests are served by canopen's LocalNode from hil/drsc_drive.eds;
-live objects (0x6601, 0x6041, 0x6300, 0x6301, 0x6040, 0x2102) come from a
-read callback, so the cyclic path never touches canopen. Heartbeats
-(0x700+n) go out every 0x1017 ms of wall-clock time from ``poll``.
+======  ==========================  =============================================
+TR      from -> to                  condition (control word)
+======  ==========================  =============================================
+TR1     NOT_READY -> INIT           initialisation done (at boot)
+TR2     INIT -> DISABLED            D = 1
+TR3     DISABLED -> HOLD            H = D = 1
+TR4     HOLD -> ACTIVE              M = H = D = 1
+TR5     ACTIVE -> HOLD              M = 0
+TR6     HOLD -> DISABLED            M = H = 0
+TR7     DISABLED -> INIT            M = H = D = 0
+TR8/9   any -> FAULT_REACTION       a fault (EMCY sent on entering); the reaction is
+        -> FAULT_HOLD               instantaneous here; from INIT/DISABLED/FAULT_DISABLED
+                                    it ends in FAULT_DISABLED instead
+TR15    FAULT_HOLD -> FAULT_DISAB.  H = 0
+TR11    FAULT_HOLD -> HOLD          rising edge of R with M H D = 0 1 1, cause gone
+TR10    FAULT_DISABLED -> DISABLED  rising edge of R with M H D = 0 0 1, cause gone
+======  ==========================  =============================================
 
-One thread calls ``poll``; nothing here starts a thread.
+Any other combination leaves the state as it is, as on a real device.
+Spool demand by state: ACTIVE the bus setpoint 0x6300:01; HOLD and
+FAULT_HOLD the hold setpoint 0x6314:01; NOT_READY, INIT, DISABLED and
+FAULT_DISABLED the hydraulic fail-safe position (spool centred: 0). A
+setpoint beyond +/-16384 (100 %) is limited to it and sets status bit 10
+(limit touched); status bit 11 (control deviation) is set while the spool
+actual has been more than 10 % away from its demand for over 10 SYNCs.
+0x6042 device mode accepts only 1 (setpoint via bus), 0x6043 control mode
+1 or 2 (spool position open / closed loop: the same spool model here); both
+only in NOT_READY, INIT, DISABLED or FAULT_DISABLED (else abort 0x08000022).
+
+**PDOs** (CiA 301): two RPDOs and two TPDOs, mapped and configured through
+SDO with the CiA 301 procedure (COB-ID bit 31 = 1, sub 0 = 0, entries,
+sub 0 = n, COB-ID bit 31 = 0); entries are checked when written and the
+whole map when sub 0 is set; the abort codes are CiA 301's (0x08000022
+while the PDO exists or sub 0 != 0, 0x06020000 no such object, 0x06040041
+not mappable, 0x06040042 longer than 64 bits, 0x06090030 CAN-ID change of
+an existing PDO or an unsupported transmission type). RPDO transmission
+types 0..240 are synchronous (a frame received between SYNC k and k+1 is
+applied at SYNC k+1), 254/255 act at once; TPDO types 1..240 send on every
+n-th SYNC. An RPDO shorter than its mapping: EMCY 0x8210 and a fault.
+
+**Watchdogs**, checked on every SYNC and every ``poll`` against the drive's
+clock: the consumer heartbeat 0x1016:01 (producer node << 16 | ms; armed by
+the first heartbeat from that producer; expiry: EMCY 0x8130) and the RPDO1
+event timer 0x1400:05 (ms; armed by the first RPDO1 in OPERATIONAL;
+expiry: EMCY 0x8250). Either is a fault (FAULT_HOLD, spool on the hold
+setpoint; error register bits 0 and 4) and changes the NMT state per
+0x1029:01 (0 pre-operational, the default; 1 no change; 2 stopped). A
+timeout of T ms is detected at the first check more than T ms after the
+last frame: with SYNC every dt, T / dt + 1 periods after it.
+
+**The plant** advances only on SYNC in OPERATIONAL, one control period per
+SYNC period since the previous SYNC (a gap in the SYNC counter means lost
+SYNCs: the plant advances over them too, so its time stays right; none on
+the first SYNC after NMT start: that is t = 0). At SYNC k+1 the drive first
+applies the synchronous RPDO received in period k, then integrates the
+plant over that period under the resulting spool demand, samples the
+position (plant.measure, rounded to 0.1 um) and sends its TPDOs: the valve
+sees command k over [t_k, t_k+1], the zero-latency hold of the simulation
+(hil/_reference.py), so a lockstep run equals it sample for sample.
+
+SDO requests are served by canopen's LocalNode; every live object comes
+from a read callback and every write goes through a write callback that
+checks and applies it, so the cyclic path never touches canopen. One thread
+calls ``poll`` (or ``handle`` and ``tick``); nothing here starts a thread.
 """
 
 from __future__ import annotations
@@ -29,17 +78,32 @@ from __future__ import annotations
 import math
 import struct
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
 import canopen
 import numpy as np
+from canopen.sdo import SdoAbortedError
 
 from hil import codec as C
+from hil import od as OD
 from plant.model import Plant
 
 __all__ = ["DriveNode", "DriveFaults", "eds_path", "dbc_path"]
+
+ABORT_STATE = 0x08000022  # data cannot be transferred or stored because of the present device state
+ABORT_RANGE = 0x06090030  # value range of parameter exceeded
+ABORT_NO_OBJECT = 0x06020000  # object does not exist in the object dictionary
+ABORT_NOT_MAPPABLE = 0x06040041  # object cannot be mapped to the PDO
+ABORT_PDO_LENGTH = 0x06040042  # number and length of the objects to be mapped would exceed PDO length
+ABORT_READ_ONLY = 0x06010002
+
+_FMT = {"U8": "B", "U16": "H", "U32": "I", "I8": "b", "I16": "h", "I32": "i"}
+SPOOL_DEVIATION_COUNTS = C.SETPOINT_FULL_SCALE // 10  # bit 11: more than 10 % away ...
+SPOOL_DEVIATION_SYNCS = 10  # ... for more than this many SYNCs
+_CONFIGURABLE_STATES = (C.NOT_READY, C.INIT, C.DISABLED, C.FAULT_DISABLED)
+_FAULT_STATES = (C.FAULT_DISABLED, C.FAULT_HOLD, C.FAULT_REACTION)
 
 
 def eds_path() -> str:
@@ -58,8 +122,7 @@ class DriveFaults:
 
     ``stop_at``: from that cycle on the drive is dead (no TPDO, no heartbeat, no SDO).
     ``emcy_at``: at that cycle the drive reports a generic error (EMCY 0x1000) and enters FAULT_HOLD.
-    ``bad_tpdo_at`` with ``bad_tpdo_kind`` "short" (3 bytes) or "garbage" (7 bytes of 0xFF:
-    an invalid SYNC counter 255): that cycle's TPDO is malformed.
+    ``bad_tpdo_at``: that cycle's TPDO1 is 3 bytes long.
     ``offset_at`` / ``offset_mm``: from that cycle on the reported position is off by ``offset_mm``.
     ``mute_at`` / ``mute_cycles``: no TPDO for that many cycles (the plant and heartbeats go on).
     """
@@ -67,15 +130,49 @@ class DriveFaults:
     stop_at: int | None = None
     emcy_at: int | None = None
     bad_tpdo_at: int | None = None
-    bad_tpdo_kind: str = "short"
     offset_at: int | None = None
     offset_mm: float = 0.0
     mute_at: int | None = None
     mute_cycles: int = 0
 
 
+@dataclass
+class _Pdo:
+    """One PDO's communication and mapping parameters, and what they compile to."""
+
+    number: int  # 1-based
+    cob_id: int  # with bit 31 (not valid)
+    trans_type: int
+    event_timer_ms: int = 0
+    inhibit_100us: int = 0
+    sync_start: int = 0
+    entries: list = field(default_factory=lambda: [0] * 8)
+    n_mapped: int = 0
+    # compiled
+    layout: struct.Struct | None = None
+    objects: tuple = ()
+    msg: can.Message | None = None
+    sync_count: int = 0
+    started: bool = False  # the SYNC start value was seen
+    pending: tuple | None = None  # a synchronous RPDO's values, applied at the next SYNC
+
+    @property
+    def valid(self) -> bool:
+        return not self.cob_id & OD.PDO_DISABLED
+
+    @property
+    def can_id(self) -> int:
+        return self.cob_id & 0x7FF
+
+
 class DriveNode:
-    """One emulated axis drive on ``bus`` (injected; the node never opens or closes it). Not RT-safe to construct."""
+    """One emulated axis drive on ``bus`` (injected; the node never opens or closes it). Not RT-safe to construct.
+
+    ``heartbeat_ms`` is the power-on value of 0x1017 (0: only the boot-up
+    message, until a master writes 0x1017). ``clock`` (seconds) times the
+    heartbeats and the watchdogs: the monotonic wall clock by default; a
+    lockstep run in one process passes its simulated bus time.
+    """
 
     def __init__(
         self,
@@ -87,7 +184,7 @@ class DriveNode:
         dt_s: float,
         substeps: int,
         full_scale_v: float,
-        heartbeat_ms: int = 100,
+        heartbeat_ms: int = 0,
         faults: DriveFaults | None = None,
         clock=time.monotonic,
     ):
@@ -103,42 +200,63 @@ class DriveNode:
         self.clock = clock
         self._plant_params = plant_params
         self._x0_mm = float(x0_mm)
-        self.heartbeat_ms = int(heartbeat_ms)
-        # canopen: the object dictionary and SDO server; fed by hand from poll(), no notifier thread
+        self._power_on_heartbeat_ms = int(heartbeat_ms)
+        self._half_stroke_mm = 0.5 * float(plant_params["stroke_m"]) * 1e3
+        # canopen: the object dictionary and SDO server; fed by hand from handle(), no notifier thread
         self.network = canopen.Network(bus)
-        self.local = canopen.LocalNode(node_id, canopen.import_od(eds_path(), node_id))
+        self.local = canopen.LocalNode(node_id, OD.build_od(node_id))
         self.local._write_callbacks.remove(self.local.nmt.on_write)  # its heartbeat would start a thread
         self.local.add_read_callback(self._on_sdo_read)
         self.local.add_write_callback(self._on_sdo_write)
         self.network.add_node(self.local)
-        # preallocated frames (python-can copies on send where it queues; the buffers are reused)
-        self._tpdo = can.Message(
-            arbitration_id=C.COB_TPDO1 + node_id, data=bytearray(C.TPDO1_DLC), is_extended_id=False
-        )
         self._hb = can.Message(arbitration_id=C.COB_HEARTBEAT + node_id, data=bytearray(1), is_extended_id=False)
         self._emcy = can.Message(arbitration_id=C.COB_EMCY + node_id, data=bytearray(C.EMCY_DLC), is_extended_id=False)
         self.exit_requested = False
-        self._reset()
+        self.dead = False
+        self._power_on()
 
     # ------------------------------------------------------------ state
-    def _reset(self) -> None:
+    def _power_on(self) -> None:
+        """Power-on / NMT reset node: defaults of the object dictionary, plant at rest, NOT_READY -> INIT."""
+        self.local.data_store.clear()
         self.plant = Plant([self._plant_params], [self._x0_mm], substeps=self.substeps, seed=0)
-        self._u = np.zeros(1)  # command applied over the current period, V
+        self._u = np.zeros(1)  # spool demand applied over the current period, V
         self._x = np.zeros(1)
         self.nmt_state = C.STATE_PRE_OPERATIONAL
-        self.state = C.DRIVE_DISABLED
+        self.state = C.NOT_READY
         self.control_word = 0
-        self.setpoint = 0  # last accepted RPDO setpoint, counts
-        self.hold_setpoint = 0  # 0x6314, counts
-        self.rejected = False
+        self.setpoint = 0  # 0x6300:01, counts (limited)
+        self.limit_touched = False
+        self.hold_setpoint = 0  # 0x6314:01, counts
+        self.device_mode = 1  # 0x6042
+        self.control_mode = 2  # 0x6043
         self.error_register = 0
-        self.last_sync = 0  # 0: no SYNC yet since NMT start
+        self.causes: set[str] = set()  # faults whose cause persists (a reset is refused while any is set)
+        self.heartbeat_ms = self._power_on_heartbeat_ms  # 0x1017
+        self.comm_error_behavior = 0  # 0x1029:01
+        self.cycle_period_us = 0  # 0x1006
+        self.sync_cob_id = C.COB_SYNC  # 0x1005
+        self.consumer_hb = 0  # 0x1016:01: node << 16 | ms
+        self._hb_seen: float | None = None  # last heartbeat of the monitored producer (None: not armed)
+        self._rpdo_seen: float | None = None  # last RPDO1 in OPERATIONAL (None: not armed)
+        self._deviation_syncs = 0
+        self.last_sync = 0  # SYNC counter of the previous SYNC; 0: none yet since NMT start
         self.cycles = 0  # SYNCs answered
-        self.rpdo_rx = self.rpdo_stale = self.rpdo_bad = 0
+        self.rpdo_rx = self.rpdo_bad = 0
         self.tpdo_tx = 0
-        self.dead = False
+        self.emcy_tx: list[int] = []  # error codes sent, in order
+        self.rpdos = [_Pdo(n, OD.entry(0x1400 + n - 1, 1).default + self.node_id, 1) for n in range(1, OD.N_RPDO + 1)]
+        self.tpdos = [_Pdo(n, OD.entry(0x1800 + n - 1, 1).default + self.node_id, 1) for n in range(1, OD.N_TPDO + 1)]
+        for pdos, map_base in ((self.rpdos, 0x1600), (self.tpdos, 0x1A00)):
+            for p in pdos:
+                n = OD.entry(map_base + p.number - 1, 0).default
+                p.n_mapped = n
+                for i in range(n):
+                    p.entries[i] = OD.entry(map_base + p.number - 1, i + 1).default
+                self._compile(p, p in self.tpdos)
         self._next_hb = self.clock()
         self._update_position()
+        self.state = C.INIT  # TR1: initialisation done
 
     def _update_position(self) -> None:
         self.plant.measure(self._x)
@@ -149,38 +267,155 @@ class DriveNode:
         self.position = C.position_counts(x)
 
     @property
+    def spool_actual(self) -> int:
+        """0x6301:01, counts (16384 = 100 %)."""
+        y = float(self.plant.state[0]["y_v"])
+        c = math.floor(y / self.lsb_v + 0.5) if math.isfinite(y) else 0
+        return -32768 if c < -32768 else (32767 if c > 32767 else c)
+
+    @property
     def status_word(self) -> int:
-        sw = 0
-        if self.state in (C.DRIVE_HOLD, C.DRIVE_ACTIVE, C.DRIVE_FAULT_HOLD):
-            sw |= C.SW_ENABLED
-        if self.state == C.DRIVE_ACTIVE:
-            sw |= C.SW_ACTIVE
-        if self.state == C.DRIVE_FAULT_HOLD:
-            sw |= C.SW_FAULT
-        if self.rejected:
-            sw |= C.SW_COMMAND_REJECTED
-        half = 0.5 * float(self._plant_params["stroke_m"]) * 1e3
-        if abs(C.position_mm(self.position)) > half:
+        sw = self.state
+        if self.limit_touched:
+            sw |= C.SW_LIMIT_TOUCHED
+        if self._deviation_syncs > SPOOL_DEVIATION_SYNCS:
             sw |= C.SW_CONTROL_DEVIATION
         return sw
 
     def valve_counts(self) -> int:
-        """The setpoint (counts) the valve follows in the present state."""
-        if self.state == C.DRIVE_ACTIVE:
+        """The spool demand (counts) of the present state."""
+        s = self.state
+        if s == C.ACTIVE:
             return self.setpoint
-        if self.state in (C.DRIVE_HOLD, C.DRIVE_FAULT_HOLD):
+        if s in (C.HOLD, C.FAULT_HOLD, C.FAULT_REACTION):
             return self.hold_setpoint
+        return 0  # fail-safe position
+
+    # ------------------------------------------------------------ CiA 408 device state machine
+    def _control(self, cw: int) -> None:
+        """Take a new control word: reset on a rising R edge, then every transition it requests."""
+        rising_r = (cw & C.CW_R) and not (self.control_word & C.CW_R)
+        self.control_word = cw
+        d, h, m = cw & C.CW_D, cw & C.CW_H, cw & C.CW_M
+        if rising_r and not self.causes:
+            if self.state == C.FAULT_HOLD and d and h and not m:
+                self._reset_fault(C.HOLD)  # TR11
+            elif self.state == C.FAULT_DISABLED and d and not h and not m:
+                self._reset_fault(C.DISABLED)  # TR10
+        for _ in range(4):
+            s = self.state
+            if s == C.INIT and d:
+                self.state = C.DISABLED  # TR2
+            elif s == C.DISABLED and d and h:
+                self.state = C.HOLD  # TR3
+            elif s == C.HOLD and d and h and m:
+                self.state = C.ACTIVE  # TR4
+            elif s == C.ACTIVE and not m:
+                self.state = C.HOLD  # TR5
+            elif s == C.HOLD and not m and not h:
+                self.state = C.DISABLED  # TR6
+            elif s == C.DISABLED and not (d or h or m):
+                self.state = C.INIT  # TR7
+            elif s == C.FAULT_HOLD and not h:
+                self.state = C.FAULT_DISABLED  # TR15
+            else:
+                break
+
+    def _reset_fault(self, to_state: int) -> None:
+        self.state = to_state
+        self.error_register = 0
+        self._send_emcy(C.EMCY_NO_ERROR)
+
+    def _fault(self, code: int, cause: str | None = None, communication: bool = False) -> None:
+        """TR8 + TR9: FAULT_REACTION (EMCY) then FAULT_HOLD, or FAULT_DISABLED from a disabled state."""
+        if cause:
+            self.causes.add(cause)
+        if self.state not in _FAULT_STATES:
+            disabled = self.state in (C.NOT_READY, C.INIT, C.DISABLED)
+            self.state = C.FAULT_REACTION
+            self.error_register |= C.ERROR_REGISTER_GENERIC | (C.ERROR_REGISTER_COMMUNICATION if communication else 0)
+            self._send_emcy(code)
+            self.state = C.FAULT_DISABLED if disabled else C.FAULT_HOLD
+        else:
+            self.error_register |= C.ERROR_REGISTER_GENERIC | (C.ERROR_REGISTER_COMMUNICATION if communication else 0)
+            self._send_emcy(code)
+        if communication and self.nmt_state == C.STATE_OPERATIONAL:
+            if self.comm_error_behavior == 0:
+                self._nmt_to(C.STATE_PRE_OPERATIONAL)
+            elif self.comm_error_behavior == 2:
+                self._nmt_to(C.STATE_STOPPED)
+
+    def _send_emcy(self, code: int) -> None:
+        C.encode_emcy(self._emcy.data, code, self.error_register)
+        self.emcy_tx.append(code)
+        self.bus.send(self._emcy)
+
+    # ------------------------------------------------------------ PDO mapping
+    def _compile(self, p: _Pdo, tx: bool) -> None:
+        """Compile a PDO's mapping into a struct layout (checked when written: never fails here)."""
+        fmt, objects = "<", []
+        for raw in p.entries[: p.n_mapped]:
+            index, sub, _bits = raw >> 16, (raw >> 8) & 0xFF, raw & 0xFF
+            fmt += _FMT[OD.entry(index, sub).dtype]
+            objects.append((index, sub))
+        p.layout = struct.Struct(fmt)
+        p.objects = tuple(objects)
+        p.pending = None
+        p.sync_count = 0
+        p.started = False
+        if tx:
+            p.msg = can.Message(arbitration_id=p.can_id, data=bytearray(p.layout.size), is_extended_id=False)
+
+    def _check_entry(self, raw: int, tx: bool) -> int:
+        """Bits of a mapping entry, or an SDO abort (CiA 301) if it cannot be mapped."""
+        index, sub, bits = raw >> 16, (raw >> 8) & 0xFF, raw & 0xFF
+        e = OD.entry(index, sub)
+        if e is None:
+            raise SdoAbortedError(ABORT_NO_OBJECT)
+        direction_ok = e.access in ("ro", "rw", "const") if tx else e.access in ("rw", "wo")
+        if not e.pdo or not direction_ok or OD.BITS.get(e.dtype) != bits:
+            raise SdoAbortedError(ABORT_NOT_MAPPABLE)
+        return bits
+
+    def _pdo_value(self, index: int, sub: int) -> int:
+        if index == 0x6041:
+            return self.status_word
+        if index == 0x6601:
+            return self.position
+        if index == 0x6301:
+            return self.spool_actual
+        if index == 0x6040:
+            return self.control_word
+        if index == 0x6300:
+            return self.setpoint
+        if index == 0x1001:
+            return self.error_register
         return 0
+
+    def _set_setpoint(self, counts: int) -> None:
+        lim = C.SETPOINT_FULL_SCALE
+        self.limit_touched = not -lim <= counts <= lim
+        self.setpoint = -lim if counts < -lim else (lim if counts > lim else counts)
+
+    def _apply_rpdo(self, p: _Pdo, values: tuple) -> None:
+        cw = None
+        for (index, _sub), v in zip(p.objects, values):
+            if index == 0x6040:
+                cw = v
+            elif index == 0x6300:
+                self._set_setpoint(v)
+        if cw is not None:
+            self._control(cw)
 
     # ------------------------------------------------------------ bus
     def start(self) -> None:
-        """Announce the node (boot-up heartbeat, state 0x00). Not RT-safe."""
+        """Announce the node (boot-up message, NMT state 0x00). Not RT-safe."""
         self._send_heartbeat(C.STATE_BOOTUP)
 
     def poll(self, timeout: float = 0.0) -> int:
-        """Handle every frame waiting (the first with ``timeout`` s), produce a due heartbeat; return frames handled.
+        """Handle every frame waiting (the first with ``timeout`` s), then the timers; return frames handled.
 
-        RT-safe in the cyclic path (SYNC, RPDO); SDO and NMT are not.
+        RT-safe in the cyclic path (SYNC, PDOs); SDO and NMT are not.
         """
         n = 0
         msg = self.bus.recv(timeout)
@@ -188,33 +423,57 @@ class DriveNode:
             n += 1
             self.handle(msg)
             msg = self.bus.recv(0.0)
-        self._heartbeat_due()
+        self.tick()
         return n
 
+    def tick(self) -> None:
+        """Watchdogs and the heartbeat producer, at the drive's clock. RT-safe."""
+        if self.dead:
+            return
+        now = self.clock()
+        self._watchdogs(now)
+        self._heartbeat_due(now)
+
     def handle(self, msg) -> None:
-        if self.dead or msg.is_error_frame or msg.is_remote_frame:
+        if self.dead or msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             return
         cob = msg.arbitration_id
         nid = self.node_id
-        if cob == C.COB_SYNC:
-            if self.nmt_state == C.STATE_OPERATIONAL:
+        operational = self.nmt_state == C.STATE_OPERATIONAL
+        if cob == self.sync_cob_id:
+            if operational:
                 self._on_sync(C.decode_sync(msg.data))
-        elif cob == C.COB_RPDO1 + nid:
-            if self.nmt_state == C.STATE_OPERATIONAL:
-                self._on_rpdo(msg.data)
-        elif cob == C.COB_NMT:
+            return
+        if operational:
+            for p in self.rpdos:
+                if p.valid and cob == p.can_id:
+                    self._on_rpdo(p, msg.data)
+                    return
+        if cob == C.COB_NMT:
             if len(msg.data) >= C.NMT_DLC:
                 cmd, target = C.decode_nmt(msg.data)
                 if target in (0, nid):
                     self._on_nmt(cmd)
         elif cob == C.COB_SDO_RX + nid:
-            self.network.notify(cob, msg.data, msg.timestamp)
+            if self.nmt_state != C.STATE_STOPPED:
+                self.network.notify(cob, msg.data, msg.timestamp)
+        elif self.consumer_hb and cob == C.COB_HEARTBEAT + (self.consumer_hb >> 16):
+            self._hb_seen = self.clock()
+            self.causes.discard("heartbeat")
 
     def _on_sync(self, counter: int) -> None:
         f = self.faults
         if f.stop_at is not None and self.cycles >= f.stop_at:
             self.dead = True
             return
+        now = self.clock()
+        self._watchdogs(now)
+        if self.nmt_state != C.STATE_OPERATIONAL:
+            return  # a watchdog's reaction (0x1029) took the node out of OPERATIONAL: no PDOs any more
+        for p in self.rpdos:  # synchronous RPDOs of the past period take effect now
+            if p.pending is not None:
+                values, p.pending = p.pending, None
+                self._apply_rpdo(p, values)
         if self.last_sync:
             gap = C.sync_gap(self.last_sync, counter) if counter else 1
             self._u[0] = C.setpoint_v(self.valve_counts(), self.lsb_v)
@@ -222,87 +481,89 @@ class DriveNode:
                 self.plant.advance(self._u, self.dt_s, self.substeps)
         self.last_sync = counter or 1
         self._update_position()
+        if abs(self.valve_counts() - self.spool_actual) > SPOOL_DEVIATION_COUNTS:
+            self._deviation_syncs += 1
+        else:
+            self._deviation_syncs = 0
         if f.emcy_at is not None and self.cycles == f.emcy_at:
             self._fault(C.EMCY_GENERIC)
-        tp = self._tpdo
-        if f.mute_at is not None and f.mute_at <= self.cycles < f.mute_at + f.mute_cycles:
-            pass
-        elif f.bad_tpdo_at is not None and self.cycles == f.bad_tpdo_at:
-            bad = can.Message(
-                arbitration_id=tp.arbitration_id,
-                data=b"\x01\x02\x03" if f.bad_tpdo_kind == "short" else b"\xff" * C.TPDO1_DLC,
-                is_extended_id=False,
-            )
-            self.bus.send(bad)
-        else:
-            C.encode_tpdo1(tp.data, self.position, self.status_word, counter)
-            self.bus.send(tp)
-        self.tpdo_tx += 1
+        muted = f.mute_at is not None and f.mute_at <= self.cycles < f.mute_at + f.mute_cycles
+        for p in self.tpdos:
+            if not p.valid or not p.n_mapped:
+                continue
+            if p.sync_start and not p.started:
+                if counter and counter != p.sync_start:
+                    continue  # CiA 301 SYNC start value: the first transmission waits for this counter
+                p.started = True
+                p.sync_count = p.trans_type
+            else:
+                p.sync_count += 1
+            if p.sync_count < p.trans_type:
+                continue
+            p.sync_count = 0
+            if muted:
+                continue
+            if p.number == 1 and f.bad_tpdo_at is not None and self.cycles == f.bad_tpdo_at:
+                self.bus.send(can.Message(arbitration_id=p.can_id, data=b"\x01\x02\x03", is_extended_id=False))
+                continue
+            p.layout.pack_into(p.msg.data, 0, *[self._pdo_value(i, s) for i, s in p.objects])
+            self.bus.send(p.msg)
+            self.tpdo_tx += 1
         self.cycles += 1
 
-    def _on_rpdo(self, data) -> None:
-        if len(data) != C.RPDO1_DLC:
+    def _on_rpdo(self, p: _Pdo, data) -> None:
+        if len(data) < p.layout.size:
             self.rpdo_bad += 1
-            self._reject(C.EMCY_PDO_LENGTH)
-            return
-        cw, sp, counter = C.decode_rpdo1(data)
-        if not -C.SETPOINT_FULL_SCALE <= sp <= C.SETPOINT_FULL_SCALE:
-            self.rpdo_bad += 1
-            self._reject(C.EMCY_SETPOINT_RANGE)
-            return
-        if counter != self.last_sync:
-            self.rpdo_stale += 1  # a command for an earlier SYNC: keep the one in force
+            self._fault(C.EMCY_PDO_LENGTH, communication=True)
             return
         self.rpdo_rx += 1
-        self.rejected = False
-        reset_edge = (cw & C.CW_FAULT_RESET) and not (self.control_word & C.CW_FAULT_RESET)
-        self.control_word = cw
-        if self.state == C.DRIVE_FAULT_HOLD:
-            if not reset_edge:
-                return
-            self.state = C.DRIVE_HOLD
-            self.error_register = 0
-            self._send_emcy(C.EMCY_NO_ERROR)
-        if not cw & C.CW_ENABLE:
-            self.state = C.DRIVE_DISABLED
-        elif cw & C.CW_ACTIVE:
-            self.state = C.DRIVE_ACTIVE
-            self.setpoint = sp
+        if p.number == 1:
+            self._rpdo_seen = self.clock()
+            self.causes.discard("rpdo-timeout")
+        values = p.layout.unpack_from(data, 0)
+        if p.trans_type <= 240:
+            p.pending = values  # synchronous: the last one before the next SYNC counts
         else:
-            self.state = C.DRIVE_HOLD
+            self._apply_rpdo(p, values)
 
-    def _reject(self, code: int) -> None:
-        self.rejected = True
-        self._fault(code)
+    def _watchdogs(self, now: float) -> None:
+        if self.consumer_hb and self._hb_seen is not None and "heartbeat" not in self.causes:
+            limit_us = (self.consumer_hb & 0xFFFF) * 1000
+            if limit_us and round((now - self._hb_seen) * 1e6) > limit_us:
+                self._hb_seen = None  # re-armed by the next heartbeat
+                self._fault(C.EMCY_HEARTBEAT, "heartbeat", communication=True)
+        timer_ms = self.rpdos[0].event_timer_ms
+        if (
+            timer_ms
+            and self._rpdo_seen is not None
+            and self.nmt_state == C.STATE_OPERATIONAL
+            and round((now - self._rpdo_seen) * 1e6) > timer_ms * 1000
+        ):
+            self._rpdo_seen = None  # re-armed by the next RPDO1
+            self._fault(C.EMCY_RPDO_TIMEOUT, "rpdo-timeout", communication=True)
 
-    def _fault(self, code: int) -> None:
-        self.state = C.DRIVE_FAULT_HOLD
-        self.error_register |= C.ERROR_REGISTER_GENERIC
-        self._send_emcy(code)
-
-    def _send_emcy(self, code: int) -> None:
-        C.encode_emcy(self._emcy.data, code, self.error_register, self.last_sync)
-        self.bus.send(self._emcy)
+    def _nmt_to(self, state: int) -> None:
+        was_running = self.nmt_state == C.STATE_OPERATIONAL
+        self.nmt_state = state
+        if state != C.STATE_OPERATIONAL and was_running:
+            self.exit_requested = True  # `drsc hil drive` ends once a run is over
+        self._send_heartbeat(state)
 
     def _on_nmt(self, cmd: int) -> None:
         if cmd == C.NMT_START:
             if self.nmt_state != C.STATE_OPERATIONAL:
                 self.last_sync = 0
-            self.nmt_state = C.STATE_OPERATIONAL
-            self._send_heartbeat(C.STATE_OPERATIONAL)  # at once: the controller waits for it before SYNC
+                self._rpdo_seen = None
+                self.nmt_state = C.STATE_OPERATIONAL
+            self._send_heartbeat(C.STATE_OPERATIONAL)  # at once: the master waits for it before SYNC
         elif cmd == C.NMT_STOP:
-            was_running = self.nmt_state == C.STATE_OPERATIONAL
-            self.nmt_state = C.STATE_STOPPED
-            if self.state == C.DRIVE_ACTIVE:
-                self.state = C.DRIVE_HOLD  # stopped: the valve goes to its hold setpoint
-            self._send_heartbeat(C.STATE_STOPPED)
-            if was_running:
-                self.exit_requested = True
+            self._nmt_to(C.STATE_STOPPED)
         elif cmd == C.NMT_PRE_OPERATIONAL:
-            self.nmt_state = C.STATE_PRE_OPERATIONAL
-        elif cmd in (C.NMT_RESET_NODE, C.NMT_RESET_COMMUNICATION):
-            if cmd == C.NMT_RESET_NODE:
-                self._reset()
+            self._nmt_to(C.STATE_PRE_OPERATIONAL)
+        elif cmd == C.NMT_RESET_NODE:
+            self._power_on()
+            self._send_heartbeat(C.STATE_BOOTUP)
+        elif cmd == C.NMT_RESET_COMMUNICATION:
             self.nmt_state = C.STATE_PRE_OPERATIONAL
             self._send_heartbeat(C.STATE_BOOTUP)
 
@@ -310,10 +571,9 @@ class DriveNode:
         C.encode_heartbeat(self._hb.data, state)
         self.bus.send(self._hb)
 
-    def _heartbeat_due(self) -> None:
-        if self.dead or self.heartbeat_ms <= 0:
+    def _heartbeat_due(self, now: float) -> None:
+        if self.heartbeat_ms <= 0:
             return
-        now = self.clock()
         if now >= self._next_hb:
             self._send_heartbeat(self.nmt_state)
             period = self.heartbeat_ms * 1e-3
@@ -323,42 +583,133 @@ class DriveNode:
 
     # ------------------------------------------------------------ SDO (canopen LocalNode callbacks)
     def _on_sdo_read(self, index: int, subindex: int, od):
-        if index == 0x6601:
-            return self.position
-        if index == 0x6041:
-            return self.status_word
-        if index == 0x6040:
-            return self.control_word
-        if index == 0x6300:
-            return self.setpoint
-        if index == 0x6301:
-            y = float(self.plant.state[0]["y_v"])
-            return max(-32768, min(32767, math.floor(y / self.lsb_v + 0.5)))
-        if index == 0x6314:
-            return self.hold_setpoint
-        if index == 0x2100:
-            return int(round(self.full_scale_v * 1000.0))
-        if index == 0x2102:
-            return self.state
-        if index == 0x1001:
-            return self.error_register
-        if index == 0x1017:
-            return self.heartbeat_ms
-        if index == 0x1006:
-            return int(round(self.dt_s * 1e6))
+        if 0x1400 <= index < 0x1400 + OD.N_RPDO or 0x1800 <= index < 0x1800 + OD.N_TPDO:
+            p = self.rpdos[index - 0x1400] if index < 0x1800 else self.tpdos[index - 0x1800]
+            return {1: p.cob_id, 2: p.trans_type, 3: p.inhibit_100us, 5: p.event_timer_ms, 6: p.sync_start}.get(
+                subindex
+            )
+        if 0x1600 <= index < 0x1600 + OD.N_RPDO or 0x1A00 <= index < 0x1A00 + OD.N_TPDO:
+            p = self.rpdos[index - 0x1600] if index < 0x1A00 else self.tpdos[index - 0x1A00]
+            return p.n_mapped if subindex == 0 else p.entries[subindex - 1]
+        if subindex == 0 or index in (0x6300, 0x6301, 0x6314, 0x6601, 0x1016, 0x1029):
+            value = {
+                0x6601: self.position,
+                0x6041: self.status_word,
+                0x6040: self.control_word,
+                0x6042: self.device_mode,
+                0x6043: self.control_mode,
+                0x6300: self.setpoint,
+                0x6301: self.spool_actual,
+                0x6314: self.hold_setpoint,
+                0x1001: self.error_register,
+                0x1005: self.sync_cob_id,
+                0x1006: self.cycle_period_us,
+                0x1016: self.consumer_hb,
+                0x1017: self.heartbeat_ms,
+                0x1029: self.comm_error_behavior,
+            }.get(index)
+            if subindex == 0 and index in (0x6300, 0x6301, 0x6314, 0x6601, 0x1016, 0x1029):
+                return None  # highest sub-index: the dictionary's constant
+            return value
         return None
 
     def _on_sdo_write(self, index: int, subindex: int, od, data: bytes):
-        if index == 0x1017:
-            (self.heartbeat_ms,) = struct.unpack_from("<H", data)
-            self._next_hb = self.clock()
+        """Check and apply an SDO write; raise SdoAbortedError (CiA 301 codes) to refuse it."""
+        if od.data_type in (canopen.objectdictionary.VISIBLE_STRING,):
+            raise SdoAbortedError(ABORT_READ_ONLY)
+        value = od.decode_raw(data)
+        if 0x1400 <= index < 0x1400 + OD.N_RPDO or 0x1800 <= index < 0x1800 + OD.N_TPDO:
+            tx = index >= 0x1800
+            p = self.tpdos[index - 0x1800] if tx else self.rpdos[index - 0x1400]
+            self._write_pdo_comm(p, tx, subindex, value)
+        elif 0x1600 <= index < 0x1600 + OD.N_RPDO or 0x1A00 <= index < 0x1A00 + OD.N_TPDO:
+            tx = index >= 0x1A00
+            p = self.tpdos[index - 0x1A00] if tx else self.rpdos[index - 0x1600]
+            self._write_pdo_map(p, tx, subindex, value)
+        elif index == 0x6040:
+            self._control(value)
+        elif index == 0x6300:
+            self._set_setpoint(value)
         elif index == 0x6314:
-            (hold,) = struct.unpack_from("<h", data)
-            if not -C.SETPOINT_FULL_SCALE <= hold <= C.SETPOINT_FULL_SCALE:
-                raise canopen.sdo.SdoAbortedError(0x06090030)  # value range exceeded
-            self.hold_setpoint = hold
+            if not -C.SETPOINT_FULL_SCALE <= value <= C.SETPOINT_FULL_SCALE:
+                raise SdoAbortedError(ABORT_RANGE)
+            self.hold_setpoint = value
+        elif index in (0x6042, 0x6043):
+            if value not in ((1,) if index == 0x6042 else (1, 2)):
+                raise SdoAbortedError(ABORT_RANGE)
+            if self.state not in _CONFIGURABLE_STATES:
+                raise SdoAbortedError(ABORT_STATE)
+            if index == 0x6042:
+                self.device_mode = value
+            else:
+                self.control_mode = value
+        elif index == 0x1017:
+            self.heartbeat_ms = value
+            self._next_hb = self.clock()
+        elif index == 0x1016:
+            self.consumer_hb = value
+            self._hb_seen = None  # armed by the first heartbeat of that producer
+            self.causes.discard("heartbeat")
+        elif index == 0x1029:
+            if value > 2:
+                raise SdoAbortedError(ABORT_RANGE)
+            self.comm_error_behavior = value
         elif index == 0x1006:
-            (period_us,) = struct.unpack_from("<I", data)
-            if period_us != int(round(self.dt_s * 1e6)):
-                # the plant's period is fixed by the scenario; refuse another one
-                raise canopen.sdo.SdoAbortedError(0x06090030)
+            if value not in (0, int(round(self.dt_s * 1e6))):
+                # the plant's period is the scenario's: a SYNC is one period of it
+                raise SdoAbortedError(ABORT_RANGE)
+            self.cycle_period_us = value
+        elif index == 0x1005:
+            if value & 0x40000000 or value & 0x7FF == 0 or value & 0xBFFFF800:
+                raise SdoAbortedError(ABORT_RANGE)  # this device consumes SYNC, it cannot produce it
+            self.sync_cob_id = value & 0x7FF
+
+    def _write_pdo_comm(self, p: _Pdo, tx: bool, sub: int, value: int) -> None:
+        if sub == 1:
+            if p.valid and not value & OD.PDO_DISABLED and (value & 0x7FF) != p.can_id:
+                raise SdoAbortedError(ABORT_RANGE)  # CAN-ID of an existing PDO cannot change
+            if value & 0x3FFFF800 or not 1 <= value & 0x7FF <= 0x7FF:
+                raise SdoAbortedError(ABORT_RANGE)  # 29-bit ids and id 0 are not supported
+            p.cob_id = value & (OD.PDO_DISABLED | 0x7FF)
+            p.pending = None
+            p.sync_count = 0
+            p.started = False
+            if tx and p.msg is not None:
+                p.msg.arbitration_id = p.can_id
+        elif sub == 2:
+            if tx and not 1 <= value <= 240:
+                raise SdoAbortedError(ABORT_RANGE)  # only synchronous cyclic TPDOs here
+            if not tx and 240 < value < 254:
+                raise SdoAbortedError(ABORT_RANGE)
+            p.trans_type = value
+            p.sync_count = 0
+        elif sub == 3:
+            if p.valid:
+                raise SdoAbortedError(ABORT_STATE)
+            p.inhibit_100us = value
+        elif sub == 5:
+            p.event_timer_ms = value
+            if not tx and p.number == 1 and value == 0:
+                self._rpdo_seen = None
+        elif sub == 6:
+            if p.valid:
+                raise SdoAbortedError(ABORT_STATE)
+            p.sync_start = value
+
+    def _write_pdo_map(self, p: _Pdo, tx: bool, sub: int, value: int) -> None:
+        if p.valid:
+            raise SdoAbortedError(ABORT_STATE)  # CiA 301: mapping changes only while the PDO does not exist
+        if sub == 0:
+            if value > 8:
+                raise SdoAbortedError(ABORT_PDO_LENGTH)
+            total = sum(self._check_entry(p.entries[i], tx) for i in range(value))
+            if total > 64:
+                raise SdoAbortedError(ABORT_PDO_LENGTH)
+            p.n_mapped = value
+            self._compile(p, tx)
+        else:
+            if p.n_mapped != 0:
+                raise SdoAbortedError(ABORT_STATE)  # sub 0 must be 0 while entries are written
+            if value:
+                self._check_entry(value, tx)
+            p.entries[sub - 1] = value

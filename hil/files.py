@@ -78,12 +78,12 @@ REGENERATE_COMMAND = "drsc hil files --out hil"  # from the repository root: rew
 
 # ----------------------------------------------------------------- [FileInfo] (CiA 306), bumped by hand
 FILE_VERSION = 2  # Unsigned8; 2: TPDO1/RPDO1 without sync counter, 16384 = 100 %, CiA 408 0x6301/0x6601
-FILE_REVISION = 0  # Unsigned8
+FILE_REVISION = 1  # Unsigned8
 CREATION_DATE, CREATION_TIME = "12-13-2026", "01:30PM"  # CiA 306: mm-dd-yyyy, hh:mm(AM|PM)
-MODIFICATION_DATE, MODIFICATION_TIME = "12-15-2026", "03:15AM"
+MODIFICATION_DATE, MODIFICATION_TIME = "12-15-2026", "03:25AM"
 #: sha256 of the EDS without its [FileInfo] section: a change of the description fails the test
 #: until FILE_REVISION and MODIFICATION_* are bumped and this is updated.
-EDS_BODY_SHA256 = "659a62ae55435320f5602f514acd35f874c1df5e2cfc2f9fe23e730c4315c630"
+EDS_BODY_SHA256 = "b3a369b8faccf1b836df2cd79f0373046c3bd3a786b6b526faf34bef724f0333"
 
 FILE_INFO = {
     "FileName": EDS_NAME,

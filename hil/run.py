@@ -1,18 +1,28 @@
 """Running a scenario as a soft-HIL: drives and controller together, or one side per process.
 
 ``prepare`` adapts a resolved scenario to the frames (position resolution),
-``run_hil`` runs controller and drives in one process and one thread,
+``run_hil`` runs controller and drives in one process and one thread (on
+``bus_config``, keyword arguments of ``can.Bus``; None: a private virtual channel),
 ``run_controller`` / ``serve_drives`` are the two halves for separate
 processes, ``simulate_reference`` is the simulation a lockstep run equals,
 and ``hil_summary`` gives the JSON of ``drsc hil run --json``. Not RT-safe
 (the cyclic loop inside ``ControllerNode.run`` is).
+
+``run_controller`` turns SIGINT and SIGTERM (main thread only) into a stop
+request: the run ends at the next cycle boundary with the safe stop (every
+drive to HOLD, NMT pre-operational), the log is kept and the result's fault
+is ``sigint`` / ``sigterm``; a signal during configure ends it the same way
+with no cycle run.
 """
 
 from __future__ import annotations
 
 import copy
+import signal
+import threading
 import time
-from dataclasses import dataclass
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -22,8 +32,8 @@ from drsc_rt.errors import ConfigError
 from drsc_rt.simulation import SimResult
 from hil import codec as C
 from hil._reference import reference_loop
-from hil.bus import Capture, FaultyTx, TxFaults, close_bus, open_bus
-from hil.controller import ControllerNode, HilFault, HilLog
+from hil.bus import Capture, FaultyTx, TxFaults, close_bus, open_bus, parse_bus_spec
+from hil.controller import BusClock, ControllerFaults, ControllerNode, HilFault, HilLog, StopRequested
 from hil.drive import DriveFaults, DriveNode
 from hil.errors import HilError
 from hil.rt import RealtimeScope, lateness_stats
@@ -58,12 +68,18 @@ def _check_node_ids(resolved: dict, node_ids) -> list[int]:
 
 
 def full_scale_v(resolved: dict) -> list[float]:
-    """The valve's full command (100 % = 10000 setpoint counts) per axis, V: the plant's command_max_v."""
+    """The valve's full command (100 % = 16384 setpoint counts) per axis, V: the plant's command_max_v."""
     return [resolved["plant"][f"axis{i}"]["command_max_v"] for i in range(1, len(resolved["plant"]) + 1)]
 
 
 def make_drives(
-    bus, resolved: dict, node_ids: list[int], axes: list[int], heartbeat_ms: int = 100, faults: dict | None = None
+    bus,
+    resolved: dict,
+    node_ids: list[int],
+    axes: list[int],
+    heartbeat_ms: int = 0,
+    faults: dict | None = None,
+    clock=time.monotonic,
 ) -> list[DriveNode]:
     """Drive nodes of the 0-based ``axes`` on ``bus``; ``faults`` maps axis -> DriveFaults. Not RT-safe."""
     sc = resolved["scenario"]
@@ -81,6 +97,7 @@ def make_drives(
                 full_scale_v=fs[a],
                 heartbeat_ms=heartbeat_ms,
                 faults=(faults or {}).get(a),
+                clock=clock,
             )
         )
     return drives
@@ -94,10 +111,13 @@ class HilResult:
     log: HilLog
     fault: HilFault | None
     mode: str
-    bus: str
+    bus: dict  # {"interface", "channel", "bitrate"} of the bus opened (bitrate None: the interface has none)
     node_ids: list[int]
     wall_time_s: float
     capture: str | None = None
+    drives: dict = field(default_factory=dict)  # what configure read per node
+    drive_nodes: list = field(default_factory=list)  # the DriveNode objects of a one-process run
+    final_status: dict = field(default_factory=dict)  # node -> status word after the safe stop's hold
 
 
 def _sim_result(resolved: dict, ctrl, log: HilLog) -> SimResult:
@@ -131,6 +151,36 @@ def _n_cycles(resolved: dict) -> int:
     return int(round(sc["duration_s"] / sc["dt_s"]))
 
 
+def bus_info(config: dict | None) -> dict:
+    """{"interface", "channel", "bitrate"} of a ``can.Bus`` keyword dict (bitrate None where not given)."""
+    config = config or {}
+    return {
+        "interface": config.get("interface"),
+        "channel": config.get("channel"),
+        "bitrate": config.get("bitrate"),
+    }
+
+
+@contextmanager
+def stop_on_signals(node: ControllerNode):
+    """SIGINT / SIGTERM -> ``node.stop_request`` while the block runs (main thread only; elsewhere: nothing)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, _frame):
+        if node.stop_request is None:
+            node.stop_request = "sigint" if signum == signal.SIGINT else "sigterm"
+            node.stop_request_cycle = node.cycle
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
 def run_controller(
     bus,
     resolved: dict,
@@ -144,15 +194,26 @@ def run_controller(
     max_misses: int = 3,
     heartbeat_ms: int = 100,
     heartbeat_timeout_s: float | None = None,
+    consumer_heartbeat_ms: int | None = None,
+    rpdo_timeout_ms: int = 100,
     wait_nodes_s: float = 10.0,
-    bus_name: str = "",
+    bus_config: dict | None = None,
     tx_faults: TxFaults | None = None,
-    bad_rpdo_at=None,
+    controller_faults: ControllerFaults | None = None,
+    bad_rpdo_at: int | None = None,
+    node_clock=None,
+    progress=None,
 ) -> HilResult:
-    """Configure the drives, run the scenario over CAN from the controller's side, stop the drives. Not RT-safe."""
+    """Configure the drives, run the scenario over CAN from the controller's side, safe stop. Not RT-safe.
+
+    Raises NodeError when a drive cannot be configured (after NMT
+    pre-operational to all); everything during the run is a fault in the
+    result, never an exception.
+    """
     ids = _check_node_ids(resolved, node_ids)
     ctrl, _plant = S.build(resolved)  # the plant only gives the bumpless start command y_rest
-    capture = Capture(capture_path) if capture_path else None
+    info = bus_info(bus_config)
+    capture = Capture(capture_path, channel=info["channel"]) if capture_path else None
     tx = FaultyTx(bus, tx_faults) if tx_faults is not None and tx_faults.active else bus
     node = ControllerNode(
         tx,
@@ -164,15 +225,33 @@ def run_controller(
         max_misses=max_misses,
         heartbeat_ms=heartbeat_ms,
         heartbeat_timeout_s=heartbeat_timeout_s,
+        consumer_heartbeat_ms=consumer_heartbeat_ms,
+        rpdo_timeout_ms=rpdo_timeout_ms,
         capture=capture,
         local_drives=local_drives,
         bad_rpdo_at=bad_rpdo_at,
+        faults=controller_faults,
+        bitrate_bit_s=info["bitrate"] or 1e6,
+        progress=progress,
+        node_clock=node_clock,
     )
     start = time.perf_counter()
+    log = None
     try:
-        node.configure(timeout_s=wait_nodes_s)
-        with RealtimeScope(rt_priority):
-            log = node.run(_n_cycles(resolved))
+        with stop_on_signals(node):
+            try:
+                node.configure(timeout_s=wait_nodes_s)
+            except StopRequested as stop:
+                node.abandon()
+                node.cycle = 0
+                node._latch(str(stop), None, f"stopped by {'SIGINT' if str(stop) == 'sigint' else 'SIGTERM'}")
+                log = node.run(0)
+            except Exception:
+                node.abandon()
+                raise
+            else:
+                with RealtimeScope(rt_priority):
+                    log = node.run(_n_cycles(resolved))
     finally:
         if capture is not None:
             capture.close()
@@ -181,16 +260,19 @@ def run_controller(
         log=log,
         fault=node.fault,
         mode=mode,
-        bus=bus_name,
+        bus=info,
         node_ids=ids,
         wall_time_s=time.perf_counter() - start,
         capture=capture_path,
+        drives=node.drive_info,
+        final_status=node.final_status,
+        drive_nodes=list(local_drives),
     )
 
 
 def run_hil(
     resolved: dict,
-    bus_spec: str = "virtual",
+    bus_config: dict | str | None = None,
     *,
     node_ids=None,
     mode: str = "lockstep",
@@ -199,35 +281,43 @@ def run_hil(
     drive_faults: dict | None = None,
     drive_tx_faults: dict | None = None,
     controller_tx_faults: TxFaults | None = None,
-    bad_rpdo_at=None,
+    controller_faults: ControllerFaults | None = None,
+    bad_rpdo_at: int | None = None,
     tpdo_timeout_s: float | None = None,
     max_misses: int = 3,
     heartbeat_ms: int = 100,
     heartbeat_timeout_s: float | None = None,
+    consumer_heartbeat_ms: int | None = None,
+    rpdo_timeout_ms: int = 100,
+    progress=None,
 ) -> HilResult:
-    """Controller and every drive in this process and thread, each on its own bus handle of ``bus_spec``.
+    """Controller and every drive in this process and thread, each on its own handle of the bus ``bus_config``.
 
-    ``drive_faults`` maps a 0-based axis to DriveFaults, ``drive_tx_faults``
-    a 0-based axis to TxFaults on that drive's sent frames. Not RT-safe.
+    ``bus_config``: keyword arguments of ``can.Bus`` (None: a private
+    virtual channel; a str: a deprecated ``--bus`` spec). ``drive_faults``
+    maps a 0-based axis to DriveFaults, ``drive_tx_faults`` a 0-based axis to
+    TxFaults on that drive's sent frames. In lockstep every node runs on the
+    simulated bus time (``BusClock``), so watchdogs fire after exact numbers
+    of cycles; in realtime on the wall clock. Not RT-safe.
     """
     ids = _check_node_ids(resolved, node_ids)
     n = len(ids)
+    if bus_config is None or bus_config == "virtual":
+        bus_config = parse_bus_spec("virtual")  # one private channel shared by the nodes of this run
+    elif isinstance(bus_config, str):
+        bus_config = parse_bus_spec(bus_config)
+    clock = BusClock() if mode == "lockstep" else time.perf_counter
     buses = []
     try:
-        spec = bus_spec
-        if bus_spec == "virtual":
-            from hil.bus import parse_bus_spec
-
-            spec = parse_bus_spec("virtual")  # one private channel shared by the nodes of this run
-        cbus = open_bus(spec)
+        cbus = open_bus(bus_config)
         buses.append(cbus)
         drives = []
         for a in range(n):
-            dbus = open_bus(spec)
+            dbus = open_bus(bus_config)
             buses.append(dbus)
             f = (drive_tx_faults or {}).get(a)
             tx = FaultyTx(dbus, f) if f is not None and f.active else dbus
-            drives += make_drives(tx, resolved, ids, [a], heartbeat_ms, drive_faults)
+            drives += make_drives(tx, resolved, ids, [a], 0, drive_faults, clock=clock)
         for d in drives:
             d.start()
         return run_controller(
@@ -242,9 +332,14 @@ def run_hil(
             max_misses=max_misses,
             heartbeat_ms=heartbeat_ms,
             heartbeat_timeout_s=heartbeat_timeout_s,
-            bus_name=bus_spec,
+            consumer_heartbeat_ms=consumer_heartbeat_ms,
+            rpdo_timeout_ms=rpdo_timeout_ms,
+            bus_config=bus_config,
             tx_faults=controller_tx_faults,
+            controller_faults=controller_faults,
             bad_rpdo_at=bad_rpdo_at,
+            node_clock=clock,
+            progress=progress,
         )
     finally:
         for b in buses:
@@ -252,10 +347,11 @@ def run_hil(
 
 
 def serve_drives(
-    bus, resolved: dict, axes: list[int], *, node_ids=None, idle_timeout_s: float = 30.0, heartbeat_ms: int = 100
+    bus, resolved: dict, axes: list[int], *, node_ids=None, idle_timeout_s: float = 30.0, heartbeat_ms: int = 0
 ) -> list[DriveNode]:
-    """Run the drives of the 0-based ``axes`` until the controller stops them (NMT stop after a run).
+    """Run the drives of the 0-based ``axes`` until a run is over (a master took them out of OPERATIONAL).
 
+    ``heartbeat_ms`` is the drives' power-on 0x1017 (a master writes its own).
     Raises HilError when nothing arrives for ``idle_timeout_s``. Not RT-safe.
     """
     ids = _check_node_ids(resolved, node_ids)
@@ -264,7 +360,7 @@ def serve_drives(
         d.start()
     last = time.monotonic()
     while not all(d.exit_requested for d in drives):
-        msg = bus.recv(0.02)
+        msg = bus.recv(0.005)
         now = time.monotonic()
         if msg is not None:
             last = now
@@ -273,7 +369,7 @@ def serve_drives(
         elif now - last > idle_timeout_s:
             raise HilError(f"drive(s) idle for {idle_timeout_s:g} s: no frame from a controller on the bus")
         for d in drives:
-            d._heartbeat_due()
+            d.tick()
     return drives
 
 
@@ -330,9 +426,15 @@ def simulate_reference(resolved: dict) -> SimResult:
     )
 
 
-def hil_summary(result: HilResult, bitrate_bit_s: float = 1e6) -> dict:
-    """drsc_rt's summary keys of the run plus the HIL keys (frames, deadlines, lateness, bus load, fault)."""
+def hil_summary(result: HilResult) -> dict:
+    """drsc_rt's summary keys of the run plus the HIL keys (frames, deadlines, lateness, bus load, fault).
+
+    The bus load counts the cyclic frames (configuration before cycle 0 not
+    included) at the bitrate of the bus opened; an interface without one
+    (virtual) is reckoned at a nominal 1 Mbit/s, ``bitrate_nominal`` true.
+    """
     log = result.log
+    bitrate_bit_s = float(result.bus.get("bitrate") or 1e6)
     n = len(log.tau_s)
     if n >= 2:
         out = S.summary(result.sim)
@@ -352,7 +454,8 @@ def hil_summary(result: HilResult, bitrate_bit_s: float = 1e6) -> dict:
     out.update(
         {
             "mode": result.mode,
-            "bus": result.bus,
+            "interface": result.bus.get("interface"),
+            "channel": result.bus.get("channel"),
             "node_ids": result.node_ids,
             "cycles": n,
             "frames_tx": c["frames_tx"],
@@ -367,19 +470,22 @@ def hil_summary(result: HilResult, bitrate_bit_s: float = 1e6) -> dict:
             "lateness_us": lateness_stats(log.lateness_s) if result.mode == "realtime" else None,
             "cycle_time_us": lateness_stats(log.cycle_time_s),
             "bitrate_bit_s": bitrate_bit_s,
+            "bitrate_nominal": not result.bus.get("bitrate"),
             "bus_load_percent": 100.0 * c["bits"] / (bus_time_s * bitrate_bit_s),
             "bus_load_worst_percent": 100.0 * c["bits_worst"] / (bus_time_s * bitrate_bit_s),
             "controller_fault": ctrl_fault,
             "sensor_resolution_mm": [t["sensor_resolution_mm"] for t in result.sim.meta["plant"].values()],
             "wall_time_s": result.wall_time_s,
             "capture": result.capture,
+            "drives": {str(k): v for k, v in result.drives.items()},
+            "drives_after_stop": {str(k): C.device_state_name(v) for k, v in result.final_status.items()},
         }
     )
     return out
 
 
 def drive_fault_spec(text: str) -> DriveFaults:
-    """``stop=N,emcy=N,bad_tpdo=N:short|garbage,offset=N:MM`` -> DriveFaults (for the CLI)."""
+    """``stop=N,emcy=N,bad_tpdo=N,offset=N:MM,mute=N:CYCLES`` -> DriveFaults (for the CLI)."""
     f = DriveFaults()
     for item in filter(None, (text or "").split(",")):
         key, _, value = item.partition("=")
@@ -389,13 +495,17 @@ def drive_fault_spec(text: str) -> DriveFaults:
             elif key == "emcy":
                 f.emcy_at = int(value)
             elif key == "bad_tpdo":
-                at, _, kind = value.partition(":")
-                f.bad_tpdo_at, f.bad_tpdo_kind = int(at), kind or "short"
+                f.bad_tpdo_at = int(value)
             elif key == "offset":
                 at, _, mm = value.partition(":")
                 f.offset_at, f.offset_mm = int(at), float(mm)
+            elif key == "mute":
+                at, _, cycles = value.partition(":")
+                f.mute_at, f.mute_cycles = int(at), int(cycles)
             else:
                 raise ValueError
         except ValueError:
-            raise HilError(f"--inject {item!r}: use stop=N, emcy=N, bad_tpdo=N:short|garbage, offset=N:MM") from None
+            raise HilError(
+                f"--inject {item!r}: use stop=N, emcy=N, bad_tpdo=N, offset=N:MM, mute=N:CYCLES (N = cycle)"
+            ) from None
     return f

@@ -1,10 +1,14 @@
-"""Faults and bad input on the bus, each one a test: detection by counter, ride-through, latch, hold, NMT stop.
+"""Faults and bad input on the bus, each one a test: detection, its time in cycles, ride-through, latch, safe stop.
 
-Policy under test (hil.controller): a missing, stale, duplicated or malformed
-TPDO is ignored and the last position is held for up to 3 consecutive cycles;
-the 4th consecutive miss, a lost heartbeat, a non-operational heartbeat, an
-EMCY or a controller fault latch a fault: hold (valve centred) to every drive,
-NMT stop, and the result names node, cycle and reason.
+Policy under test (hil.controller, hil.drive): a missing, late, duplicated or
+malformed TPDO is ignored and the last position is held for up to 3
+consecutive cycles; the 4th consecutive miss, a lost heartbeat, a status
+word not in ACTIVE, an EMCY or a controller fault latch a fault: HOLD to
+every drive (RPDO + SYNC), NMT pre-operational, and the result names node,
+cycle and reason. The drives watch the master (consumer heartbeat 0x1016,
+RPDO1 event timer 0x1400:05) and go to FAULT_HOLD with an EMCY on expiry.
+In a one-process lockstep run every node runs on the simulated bus time,
+so each detection time below is an exact number of cycles.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import pytest
 from drsc_rt import cli
 from hil import codec as C
 from hil.bus import TxFaults
+from hil.controller import ControllerFaults
 from hil.drive import DriveFaults
 from hil.run import hil_summary, prepare, run_hil, simulate_reference
 from hil.testing import no_bus_leak  # noqa: F401  (autouse)
@@ -39,6 +44,14 @@ def _tpdo_faults(node: int, **kw) -> TxFaults:
     return TxFaults(cob_ids=frozenset({C.COB_TPDO1 + node}), **kw)
 
 
+def _held_after_stop(res) -> None:
+    """The safe stop's hold reached every drive: HOLD (or FAULT_HOLD), spool demand = hold setpoint 0."""
+    for d in res.drive_nodes:
+        assert d.state in (C.HOLD, C.FAULT_HOLD), C.DEVICE_STATE_NAMES.get(d.state)
+        assert d.valve_counts() == d.hold_setpoint == 0
+        assert d.nmt_state == C.STATE_PRE_OPERATIONAL
+
+
 def test_frame_loss_is_detected_and_ridden_through(short, reference):
     res = run_hil(short, drive_tx_faults={0: _tpdo_faults(1, loss_rate=0.05, seed=3)}, **FAST)
     c = res.log.counters
@@ -53,16 +66,19 @@ def test_frame_loss_is_detected_and_ridden_through(short, reference):
 def test_duplicated_frames_change_nothing(short, reference):
     res = run_hil(short, drive_tx_faults={1: _tpdo_faults(2, duplicate_rate=0.2, seed=4)}, **FAST)
     c = res.log.counters
-    # the copy arrives after the controller has its frame: next cycle, stale by its counter
+    # the copy follows the original: a duplicate if it comes before the deadline, else (the master had every
+    # TPDO and moved on) a late frame taken in before the next SYNC; ignored either way
     assert res.fault is None and c["tpdo_duplicate"] + c["tpdo_stale"] > 30 and c["tpdo_missing"] == 0
     np.testing.assert_allclose(res.sim.x_mm, reference.x_mm, rtol=0, atol=1e-9)
 
 
-def test_delayed_frames_are_stale_by_their_counter(short):
+def test_delayed_frames_are_misses_then_duplicates(short):
+    # a frame held back until the drive's next frame goes out after the next SYNC's TPDO: in its own cycle it
+    # is missing (the position is held), in the next one it is a second TPDO (ignored: the first one counts)
     res = run_hil(short, drive_tx_faults={0: _tpdo_faults(1, delay_rate=0.05, delay_frames=1, seed=5)}, **FAST)
     c = res.log.counters
     assert res.fault is None
-    assert c["tpdo_stale"] > 5 and c["tpdo_missing"] >= c["tpdo_stale"]
+    assert c["tpdo_missing"] > 5 and c["tpdo_duplicate"] >= c["tpdo_missing"] - 3
 
 
 @pytest.mark.parametrize("muted, faulted", [(3, False), (4, True)])
@@ -70,7 +86,9 @@ def test_consecutive_misses_ride_through_up_to_three(short, muted, faulted):
     res = run_hil(short, drive_faults={1: DriveFaults(mute_at=100, mute_cycles=muted)}, **FAST)
     assert (res.fault is not None) == faulted
     if faulted:
+        # detection: the 4th consecutive missing TPDO, 4 cycles after the last good one (cycle 99)
         assert res.fault.kind == "tpdo-timeout" and res.fault.node == 2 and res.fault.cycle == 103
+        _held_after_stop(res)
     else:
         assert res.log.held[100:103, 1].all() and res.log.held[:, 1].sum() == 3
 
@@ -87,27 +105,30 @@ def test_a_drive_that_stops(short, tmp_path):
     )
     f = res.fault
     assert f is not None and f.node == 2 and f.axis == 2
-    assert f.kind in ("tpdo-timeout", "heartbeat-lost") and 120 <= f.cycle <= 124
+    assert f.kind == "tpdo-timeout" and f.cycle == 123  # 4th miss (the heartbeat's 50 ms would be cycle 160+)
     assert len(res.sim.x_mm) == f.cycle  # the faulted cycle did not step
     frames = list(can.LogReader(str(log)))
     syncs = [m for m in frames if m.arbitration_id == C.COB_SYNC]
-    assert len(syncs) == f.cycle + 1  # every frame up to the fault is in the capture
-    tail = frames[-6:]
+    assert len(syncs) == f.cycle + 2  # every frame up to the fault, and the safe stop's SYNC
+    tail = frames[-8:]
     holds = [m for m in tail if m.arbitration_id in (0x201, 0x202)]
-    assert len(holds) == 2 and all(C.decode_rpdo1(m.data)[:2] == (C.CW_ENABLE, 0) for m in holds)
+    assert len(holds) == 2 and all(C.decode_rpdo1(m.data) == (C.CW_HOLD, 0) for m in holds)
     nmt = [m for m in tail if m.arbitration_id == C.COB_NMT]
-    assert nmt and bytes(nmt[-1].data) == bytes([C.NMT_STOP, 0])
+    assert nmt and bytes(nmt[-1].data) == bytes([C.NMT_PRE_OPERATIONAL, 0])
+    alive = res.drive_nodes[0]
+    assert alive.state == C.HOLD and alive.valve_counts() == 0 and alive.nmt_state == C.STATE_PRE_OPERATIONAL
 
 
 def test_emcy_from_a_drive(short):
     res = run_hil(short, drive_faults={0: DriveFaults(emcy_at=50)}, **FAST)
     assert res.fault.kind == "emcy" and res.fault.node == 1 and res.fault.cycle == 50
     assert "0x1000" in res.fault.reason
+    assert res.drive_nodes[0].state == C.FAULT_HOLD
+    _held_after_stop(res)
 
 
-@pytest.mark.parametrize("kind", ["short", "garbage"])
-def test_malformed_tpdo_is_ignored(short, kind):
-    res = run_hil(short, drive_faults={0: DriveFaults(bad_tpdo_at=30, bad_tpdo_kind=kind)}, **FAST)
+def test_malformed_tpdo_is_ignored(short):
+    res = run_hil(short, drive_faults={0: DriveFaults(bad_tpdo_at=30)}, **FAST)
     assert res.fault is None
     assert res.log.counters["tpdo_bad"] == 1 and res.log.held[30, 0] and res.log.held.sum() == 1
 
@@ -117,13 +138,88 @@ def test_position_out_of_stroke(short):
     f = res.fault
     assert f.kind == "controller-fault" and f.node == 1 and f.cycle == 40 and "outside the stroke" in f.reason
     assert res.sim.command_v[-1].tolist() == [0.0, 0.0]  # the kernel's safe command
+    _held_after_stop(res)
 
 
-@pytest.mark.parametrize("kind, code", [("range", C.EMCY_SETPOINT_RANGE), ("length", C.EMCY_PDO_LENGTH)])
-def test_a_command_the_drive_cannot_accept(short, kind, code):
-    res = run_hil(short, bad_rpdo_at=(20, kind), **FAST)
+def test_a_command_the_drive_cannot_accept(short):
+    # RPDO1 one byte short of its mapping: EMCY 0x8210 (CiA 301), FAULT_HOLD, seen by the master one cycle on
+    res = run_hil(short, bad_rpdo_at=20, **FAST)
     f = res.fault
-    assert f.kind == "emcy" and f.node == 1 and f"0x{code:04X}" in f.reason and f.cycle == 21
+    assert f.kind == "emcy" and f.node == 1 and "0x8210" in f.reason and f.cycle == 21
+    assert res.drive_nodes[0].state == C.FAULT_HOLD
+
+
+def test_drive_detects_the_master_heartbeat_lost(short):
+    """Consumer heartbeat 0x1016 = 30 ms on a 10 ms master heartbeat: EMCY 0x8130, FAULT_HOLD, 31 cycles on."""
+    res = run_hil(
+        short,
+        heartbeat_ms=10,
+        consumer_heartbeat_ms=30,
+        controller_faults=ControllerFaults(mute_heartbeat_at=100),
+        **FAST,
+    )
+    f = res.fault
+    # the master's last heartbeat went out in cycle 90 (every 10 ms: 90, then 100 was muted); the drives find
+    # it older than 30 ms at the SYNC of cycle 121 = 90 + 30 / dt + 1
+    assert f.kind == "emcy" and "0x8130" in f.reason and f.cycle == 121, f
+    for d in res.drive_nodes:
+        assert d.state == C.FAULT_HOLD and C.EMCY_HEARTBEAT in d.emcy_tx and d.valve_counts() == 0
+        assert d.error_register & C.ERROR_REGISTER_COMMUNICATION
+        assert d.nmt_state == C.STATE_PRE_OPERATIONAL  # 0x1029:01 = 0
+
+
+def test_drive_detects_rpdos_stopping(short):
+    """RPDO1 event timer 0x1400:05 = 10 ms: no RPDO from cycle 200 on -> EMCY 0x8250 and FAULT_HOLD at 210."""
+    res = run_hil(short, rpdo_timeout_ms=10, controller_faults=ControllerFaults(mute_rpdo_at=200), **FAST)
+    f = res.fault
+    # the last RPDO (cycle 199) reached the drives at bus time 199 ms; at the SYNC of cycle 210 it is 11 ms old
+    assert f.kind == "emcy" and "0x8250" in f.reason and f.cycle == 210, f
+    for d in res.drive_nodes:
+        assert d.state == C.FAULT_HOLD and C.EMCY_RPDO_TIMEOUT in d.emcy_tx and d.valve_counts() == 0
+
+
+def test_no_watchdog_fires_in_a_healthy_run(short, reference):
+    res = run_hil(short, heartbeat_ms=10, consumer_heartbeat_ms=15, rpdo_timeout_ms=2, **FAST)
+    assert res.fault is None and all(not d.emcy_tx for d in res.drive_nodes)
+    np.testing.assert_allclose(res.sim.x_mm, reference.x_mm, rtol=0, atol=1e-9)
+    assert hil_summary(res)["drives_after_stop"] == {"1": "HOLD", "2": "HOLD"}
+
+
+def test_a_drive_left_in_fault_is_reset_by_configure(short):
+    """configure resets a latched fault the CiA 408 way (0x3 then 0xB on 0x6040) before it starts the node."""
+    import threading
+
+    from hil.bus import close_bus, open_bus, parse_bus_spec
+    from hil.run import make_drives, run_controller
+
+    spec = parse_bus_spec("virtual")
+    cbus, dbus = open_bus(spec), open_bus(spec)
+    drives = make_drives(dbus, short, [1, 2], [0, 1])
+    for d in drives:
+        d._control(C.CW_HOLD)
+        d._fault(C.EMCY_GENERIC)
+        assert d.state == C.FAULT_HOLD
+    stop = threading.Event()
+
+    def serve():
+        while not stop.is_set():
+            msg = dbus.recv(0.005)
+            for d in drives:
+                if msg is not None:
+                    d.handle(msg)
+                d.tick()
+
+    t = threading.Thread(target=serve, name="drives")
+    t.start()
+    try:
+        res = run_controller(cbus, short, wait_nodes_s=10.0, tpdo_timeout_s=1.0)
+    finally:
+        stop.set()
+        t.join(timeout=10.0)
+        close_bus(cbus)
+        close_bus(dbus)
+    assert res.fault is None and len(res.sim.x_mm) == 400
+    assert all(d.emcy_tx[-1] == C.EMCY_NO_ERROR for d in drives)
 
 
 def test_cli_reports_the_fault_in_json_and_exit_code(capsys):
@@ -132,5 +228,5 @@ def test_cli_reports_the_fault_in_json_and_exit_code(capsys):
     )
     out = json.loads(capsys.readouterr().out)
     assert code == 1
-    assert out["hil_fault"]["node"] == 2 and out["hil_fault"]["cycle"] >= 50
+    assert out["hil_fault"]["node"] == 2 and out["hil_fault"]["cycle"] == 53
     assert out["fault"].startswith("node 2 (axis 2)")

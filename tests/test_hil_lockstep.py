@@ -82,9 +82,28 @@ def test_cli_hil_run_json_check_and_capture(tmp_path, capsys):
     assert out["max_deviation_mm"] == 0.0 and out["cycles"] == 300 and out["mode"] == "lockstep"
     frames = list(can.LogReader(str(log)))
     syncs = [m for m in frames if m.arbitration_id == C.COB_SYNC]
-    assert len(syncs) == 300 and bytes(syncs[0].data) == b"\x01"
+    assert len(syncs) == 301 and bytes(syncs[0].data) == b"\x01"  # 300 cycles and the safe stop's SYNC
     tpdos = [m for m in frames if m.arbitration_id == C.COB_TPDO1 + 1]
-    assert len(tpdos) == 300 and C.decode_tpdo1(tpdos[0].data)[0] == -550000
+    assert len(tpdos) == 301 and C.decode_tpdo1(tpdos[0].data)[1] == -550000
+
+
+@pytest.mark.parametrize("suffix", [".asc", ".log", ".blf", ".trc"])
+def test_a_lockstep_capture_is_the_wire_in_bus_time(tmp_path, suffix):
+    """One channel, Tx and Rx in bus order, monotonic time, SYNC k at k dt: it replays at the simulated speed."""
+    r = prepare(S.resolve(S.apply_overrides(S.load("path1"), duration_s=0.3)))
+    path = tmp_path / f"capture{suffix}"
+    run_hil(r, capture_path=str(path))
+    frames = list(can.LogReader(str(path)))
+    assert len({m.channel for m in frames}) == 1
+    stamps = np.array([m.timestamp for m in frames])
+    assert np.all(np.diff(stamps) >= 0)
+    syncs = [m for m in frames if m.arbitration_id == C.COB_SYNC]
+    t = np.array([m.timestamp for m in syncs]) - syncs[0].timestamp
+    np.testing.assert_allclose(t[:300], np.arange(300) * 1e-3, rtol=0, atol=2e-6)
+    # in each cycle: SYNC (Tx) first, then both TPDOs (Rx), then both RPDOs (Tx)
+    i = frames.index(syncs[10])
+    cycle = [(m.arbitration_id, m.is_rx) for m in frames[i : i + 5]]
+    assert cycle == [(0x80, False), (0x181, True), (0x182, True), (0x201, False), (0x202, False)]
 
 
 def test_cli_realtime_short_run(capsys):
@@ -137,7 +156,8 @@ def test_controller_and_drive_halves_on_a_shared_bus():
         t.join(timeout=20.0)
         close_bus(cbus)
         close_bus(dbus)
-    assert res.fault is None and [d.cycles for d in done["drives"]] == [300, 300]
+    # 300 cycles and the safe stop's SYNC (it makes the final HOLD take effect)
+    assert res.fault is None and [d.cycles for d in done["drives"]] == [301, 301]
     np.testing.assert_allclose(res.sim.x_mm, simulate_reference(r).x_mm, rtol=0, atol=1e-9)
 
 
@@ -182,7 +202,7 @@ def test_bus_spec_parsing():
 
 
 def test_a_canopen_master_reads_the_drive_over_sdo():
-    """canopen's own RemoteNode (SDO client, EDS) talks to the emulated drive (canopen LocalNode inside)."""
+    """canopen's own RemoteNode (SDO client, the shipped EDS) talks to the emulated drive (canopen LocalNode inside)."""
     import threading
 
     import canopen
@@ -208,17 +228,16 @@ def test_a_canopen_master_reads_the_drive_over_sdo():
         net.connect(interface="virtual", channel=spec["channel"])
         node = net.add_node(2, eds_path())
         assert node.sdo[0x1000].raw & 0xFFFF == 408
-        assert node.sdo[0x6601].raw == C.position_counts(-55.0)
-        assert node.sdo[0x2100].raw == 5000
+        assert node.sdo[0x6601][1].raw == C.position_counts(-55.0)
         node.sdo[0x1017].raw = 250
         assert drive.heartbeat_ms == 250
-        node.sdo[0x6314].raw = 120
+        node.sdo[0x6314][1].raw = 120
         assert drive.hold_setpoint == 120
         with pytest.raises(canopen.SdoAbortedError):
-            node.sdo[0x6314].raw = 20000  # beyond +/-100 %
+            node.sdo[0x6314][1].raw = 20000  # beyond +/-100 %
         with pytest.raises(canopen.SdoAbortedError):
             node.sdo[0x1006].raw = 2000  # the plant's period is the scenario's
-        assert node.sdo[0x6041].raw == 0  # disabled until the controller enables it
+        assert node.sdo[0x6041].raw & C.SW_STATE_MASK == C.INIT  # at power-on, until a master enables it
     finally:
         net.disconnect()
         stop.set()
@@ -228,4 +247,4 @@ def test_a_canopen_master_reads_the_drive_over_sdo():
 
 def test_controller_without_drives_says_what_to_run(capsys):
     assert cli.main(["hil", "controller", "path1", "--bus", "virtual", "--wait-nodes", "0.2"]) == 2
-    assert "no heartbeat from node(s) 1, 2" in capsys.readouterr().err
+    assert "node 1 did not answer" in capsys.readouterr().err
