@@ -13,6 +13,12 @@ Bus specs (``--bus``):
 
 With ``INTERFACE:CHANNEL`` python-can still merges its own configuration for
 everything not given (``can.Bus`` calls ``can.util.load_config``). Not RT-safe.
+
+The command line now takes python-can's own bus options
+(``can.cli.add_bus_arguments``: ``-i``, ``-c``, ``-b``, ``--bus-kwargs``, ...);
+``bus_config_from_args`` resolves them (``--bus`` is its deprecated alias),
+``bus_info`` says what the JSON reports, ``check_capture_path`` refuses a
+``--log`` suffix python-can cannot write here.
 """
 
 from __future__ import annotations
@@ -30,7 +36,19 @@ import can
 
 from hil.errors import BusError
 
-__all__ = ["parse_bus_spec", "open_bus", "close_bus", "open_buses", "FaultyTx", "TxFaults", "Capture"]
+__all__ = [
+    "parse_bus_spec",
+    "open_bus",
+    "close_bus",
+    "open_buses",
+    "FaultyTx",
+    "TxFaults",
+    "Capture",
+    "bus_config_from_args",
+    "bus_info",
+    "check_capture_path",
+    "capture_suffixes",
+]
 
 _OPEN: weakref.WeakSet = weakref.WeakSet()
 _VIRTUAL_SEQ = itertools.count(1)
@@ -186,27 +204,215 @@ class FaultyTx:
 
 
 class Capture:
-    """Every frame a node sends and receives, written with python-can's writers (.log, .asc, .blf, .csv, ...).
+    """Every frame a node sends and receives, in bus order, written with python-can's writers (.log, .asc, .blf, ...).
 
-    The writer is chosen by the file's extension (``can.Logger``). Text
+    The writer is chosen by the file's extension (``can.Logger``). Every
+    frame carries the one ``channel`` name of the bus and the timestamp the
+    node gives it (monotonic; in lockstep the simulated bus time). Text
     writers write each frame at once, so the file keeps every frame up to a
     fault; ``close`` flushes and closes (BLF compresses on close).
     """
 
-    def __init__(self, path: str | os.PathLike):
+    def __init__(self, path: str | os.PathLike, channel=None):
         try:
             self._logger = can.Logger(str(path))
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, ImportError) as exc:
             raise BusError(f"cannot write the capture {path}: {exc}") from None
         self.path = str(path)
+        self.channel = channel
 
-    def tx(self, msg, timestamp: float) -> None:
+    def write(self, msg, timestamp: float, is_rx: bool) -> None:
         msg.timestamp = timestamp
-        msg.is_rx = False
-        self._logger.on_message_received(msg)
-
-    def rx(self, msg) -> None:
+        msg.is_rx = is_rx
+        msg.channel = self.channel
         self._logger.on_message_received(msg)
 
     def close(self) -> None:
         self._logger.stop()
+
+
+# ----------------------------------------------------------------- python-can's command-line bus options
+
+#: Namespace keys ``can.cli.add_bus_arguments`` sets (each absent unless given: its default is
+#: ``argparse.SUPPRESS``), in the order ``can.cli.create_bus_from_namespace`` reads them.
+BUS_ARGUMENTS = ("channel", "interface", "bitrate", "fd", "data_bitrate", "can_filters", "timing", "bus_kwargs")
+
+#: Bitrate the bus-load figure assumes when none is configured (the virtual bus has none), bit/s.
+NOMINAL_BITRATE_BIT_S = 1_000_000
+
+_NOT_CONFIGURED = (
+    "no CAN bus configured: give -i INTERFACE -c CHANNEL (e.g. -i socketcan -c vcan0), "
+    "or set CAN_INTERFACE and CAN_CHANNEL, or write them to ~/.canrc (python-can's configuration)"
+)
+
+
+def bus_kwargs_from_namespace(namespace, *, prefix: str | None = None) -> dict:
+    """The ``can.Bus`` keyword arguments of python-can's bus options in ``namespace``, before its configuration.
+
+    This is the argument-to-kwargs step of ``can.cli.create_bus_from_namespace``
+    (python-can 4.5+), copied because that function also opens the bus and
+    ``run_hil`` opens one handle per node on the same channel: it starts from
+    ``single_handle=True`` as python-can's tools do (Kvaser only: one handle
+    with local echo, so the other handles on the channel see its frames), and
+    ``--bus-kwargs`` are merged last, so they override. Not RT-safe.
+    """
+    config: dict = {"single_handle": True}
+    for keyword in BUS_ARGUMENTS:
+        key = f"{prefix}_{keyword}" if prefix else keyword
+        if key in namespace:
+            value = getattr(namespace, key)
+            if keyword == "bus_kwargs":
+                config.update(value)
+            else:
+                config[keyword] = value
+    return config
+
+
+def _configured(given: dict, key: str):
+    """``key`` from ``given``, else from python-can's configuration sources (as ``load_config`` reads them)."""
+    if given.get(key) not in (None, ""):
+        return given[key]
+    for source in (can.rc, can.util.load_environment_config(), can.util.load_file_config()):
+        value = source.get(key)
+        if value in (None, "") and key == "interface":
+            value = source.get("bustype")  # python-can's legacy name, still honoured by load_config
+        if value not in (None, ""):
+            return value
+    return None
+
+
+def bus_config_from_args(namespace, *, allow_virtual_default: bool) -> dict:
+    """The full ``can.Bus`` keyword dict for the command line in ``namespace``, python-can's configuration merged.
+
+    Precedence is python-can's (``can.util.load_config``): the options
+    (``-i``, ``-c``, ``-b``, ``--fd``, ``--data-bitrate``, ``--timing``,
+    ``--bus-kwargs``), then ``CAN_INTERFACE`` / ``CAN_CHANNEL`` /
+    ``CAN_BITRATE`` / ``CAN_CONFIG``, then ``~/can.conf``, ``/etc/can.conf``,
+    ``~/.can``, ``~/.canrc``. ``namespace.bus`` (the deprecated ``--bus
+    SPEC``, see ``parse_bus_spec``) stands in for the options and cannot be
+    combined with them; ``--bus config`` requires a configuration.
+
+    When no interface is configured anywhere: with ``allow_virtual_default``
+    (and no channel either) the in-process virtual bus on a private channel,
+    else BusError. The virtual interface without a channel also gets a
+    private channel. The result always has ``interface`` and ``channel``.
+    Raises BusError for an unknown interface or a bad configuration value.
+    Not RT-safe.
+    """
+    given = bus_kwargs_from_namespace(namespace)
+    spec = getattr(namespace, "bus", None)
+    if spec is not None:
+        options = [k for k in BUS_ARGUMENTS if k in namespace]
+        if options:
+            raise BusError(f"--bus with --{options[0].replace('_', '-')}: give the bus with python-can's options only")
+        parsed = parse_bus_spec(spec)
+        if not parsed:  # `--bus config`: python-can's configuration, which must name a bus
+            allow_virtual_default = False
+        given.update(parsed)
+    if _configured(given, "interface") is None:
+        channel = _configured(given, "channel")
+        if not allow_virtual_default:
+            raise BusError(_NOT_CONFIGURED)
+        if channel is not None:
+            raise BusError(
+                f"CAN channel {channel!r} is configured but no interface: give -i INTERFACE "
+                "(or CAN_INTERFACE / ~/.canrc), or no channel for the in-process virtual bus"
+            )
+        given["interface"] = "virtual"
+        given["channel"] = parse_bus_spec("virtual")["channel"]
+    try:
+        config = dict(can.util.load_config(config=given))
+    except can.CanInterfaceNotImplementedError:
+        interface = _configured(given, "interface")
+        raise BusError(
+            f"cannot open CAN bus: unknown interface {interface!r}; python-can's interfaces: "
+            f"{', '.join(sorted(can.VALID_INTERFACES))}"
+        ) from None
+    except (ValueError, TypeError) as exc:
+        raise BusError(f"cannot open CAN bus: bad configuration: {' '.join(str(exc).split())}") from None
+    if config["interface"] == "virtual" and config.get("channel") in (None, ""):
+        config["channel"] = parse_bus_spec("virtual")["channel"]
+    return config
+
+
+def bus_info(config: dict | None) -> dict:
+    """``{"interface", "channel", "bitrate"}`` of a bus config for the JSON; bitrate (bit/s) None when not configured.
+
+    The bitrate is the configured one (``-b``, ``CAN_BITRATE``, ``~/.canrc``,
+    or the nominal bitrate of ``--timing``), as python-can passes it to the
+    interface: a socketcan device's own bitrate is set with ``ip link`` and
+    is not read back here. ``config`` None (a bus handed in without its
+    configuration) gives all three None.
+    """
+    config = config or {}
+    bitrate = config.get("bitrate")
+    timing = config.get("timing")
+    if bitrate in (None, "") and timing is not None:
+        bitrate = getattr(timing, "nom_bitrate", None) or getattr(timing, "bitrate", None)
+    return {
+        "interface": config.get("interface"),
+        "channel": config.get("channel"),
+        "bitrate": int(bitrate) if bitrate not in (None, "") else None,
+    }
+
+
+# ----------------------------------------------------------------- capture file names
+
+#: Writers that need an optional package (python-can imports them lazily and fails on first use).
+_WRITER_NEEDS = {".mf4": "asammdf"}
+#: Suffixes python-can refuses to gzip (can.io.logger._compress).
+_NO_GZIP = (".blf", ".db")
+
+
+def _missing(module: str) -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec(module) is None
+
+
+def capture_suffixes() -> list[str]:
+    """The ``--log`` suffixes python-can can write in this environment (``can.Logger`` picks the writer by suffix).
+
+    python-can's writers (``can.io.logger.MESSAGE_WRITERS``, plus writer
+    plugins from entry points), less those whose optional package is missing
+    (``.mf4`` needs asammdf), plus the ``.gz`` forms python-can compresses.
+    Not RT-safe.
+    """
+    from can.io import generic, logger
+
+    logger._update_writer_plugins()  # what can.Logger does first; private, but the only way to see plugins
+    out = []
+    for suffix, writer in sorted(logger.MESSAGE_WRITERS.items()):
+        needs = _WRITER_NEEDS.get(suffix)
+        if needs and _missing(needs):
+            continue
+        out.append(suffix)
+        if suffix not in _NO_GZIP and issubclass(writer, (generic.TextIOMessageWriter, generic.BinaryIOMessageWriter)):
+            out.append(suffix + ".gz")
+    return out
+
+
+def check_capture_path(path: str | os.PathLike) -> None:
+    """Raise BusError (one line) unless python-can can write a capture to ``path``; opens nothing. Not RT-safe."""
+    p = Path(path)
+    suffixes = [s.lower() for s in p.suffixes]
+    # can.Logger: the last suffix, or for .gz exactly two (NAME.EXT.gz)
+    suffix = "".join(suffixes[-2:]) if suffixes[-1:] == [".gz"] and len(suffixes) == 2 else p.suffix.lower()
+    usable = capture_suffixes()
+    if suffix not in usable:
+        base = suffix.removesuffix(".gz")
+        if base in _WRITER_NEEDS and _missing(_WRITER_NEEDS[base]):
+            why = (
+                f"python-can cannot write {suffix} here ({base} needs the {_WRITER_NEEDS[base]} package, not installed)"
+            )
+        elif suffix.endswith(".gz") and base in _NO_GZIP:
+            why = f"python-can does not compress {base}"
+        elif suffixes[-1:] == [".gz"]:
+            why = "a compressed capture is NAME.EXT.gz with exactly one EXT"
+        elif not suffix:
+            why = "python-can picks the format by the suffix, and there is none"
+        else:
+            why = f"python-can has no writer for {suffix} here"
+        raise BusError(f"--log {p}: {why}; use one of {', '.join(usable)}")
+    if not p.parent.is_dir():
+        raise BusError(f"--log {p}: folder {str(p.parent)!r} does not exist")

@@ -1,43 +1,140 @@
 """The ``drsc hil`` subcommands (registered into drsc_rt.cli by ``register``).
 
-    drsc hil run SCENARIO [--bus SPEC] [--mode lockstep|realtime] [--controller MODE] [--k K]
-                          [--duration S] [--log FILE] [--json] [--rt-priority N] [--node-ids 1,2]
-                          [--check] [--inject AXIS:SPEC] [--frame-loss RATE]
-    drsc hil drive SCENARIO --bus SPEC [--node N ...]
-    drsc hil controller SCENARIO --bus SPEC [--mode ...] [--log FILE] [--json] [--check]
+    drsc hil run SCENARIO [BUS] [--mode lockstep|realtime] [--controller MODE] [--k K] [--duration S]
+                          [--log FILE] [--out DIR] [--json] [--check] [--rt-priority N] [--node-ids 1,2]
+                          [--inject AXIS:SPEC] [--frame-loss RATE] [timeouts]
+    drsc hil drive SCENARIO [BUS] [--node N ...] [--idle-timeout S]
+    drsc hil controller SCENARIO [BUS] [--mode ...] [--log FILE] [--out DIR] [--json] [--check] [timeouts]
     drsc hil busload [--drives N] [--period S] [--bitrate B]
+    drsc hil files --out DIR [--node-ids 1,2]
 
-Exit status as for ``drsc simulate``: 0 the run completed, 1 a fault latched
-(the JSON's ``hil_fault`` says which node, when, why), 2 bad input or a bus /
-node error, one line on stderr.
+    BUS       python-can's own options (can.cli.add_bus_arguments): -i INTERFACE -c CHANNEL
+              -b BITRATE --fd --data-bitrate B --timing K=V ... --bus-kwargs K=V ...;
+              --bus SPEC is their deprecated alias (hil.bus.parse_bus_spec)
+    timeouts  --heartbeat-ms --rpdo-timeout-ms --tpdo-timeout-ms --max-misses --wait-nodes
+
+The bus and the exit status are described in ``HIL_EPILOG`` (the commands'
+``--help``). Nothing here is RT-safe; the cyclic loop is in hil.controller.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import contextlib
+import functools
+import os
+import signal
 import sys
+import time
 
 from drsc_rt import report
+from drsc_rt.errors import DrscError
 
-__all__ = ["register"]
+__all__ = ["register", "HIL_EPILOG"]
 
-EXIT_OK, EXIT_FAULT = 0, 1
+EXIT_OK = 0
+EXIT_FAULT = 1  # a fault latched (controller or drive)
+EXIT_ERROR = 2  # bad input, a bus or node error before the run (drsc_rt.cli.main turns DrscError into this)
+EXIT_INTERNAL = 3  # an internal error (a bug), after the safe stop when it happened during the run
+EXIT_SIGINT = 128 + signal.SIGINT  # 130, the shell's convention for "killed by signal N"
+EXIT_SIGTERM = 128 + signal.SIGTERM  # 143
+
+#: HilFault.kind -> exit status; every other kind is a latched fault (EXIT_FAULT).
+_FAULT_EXIT = {"sigint": EXIT_SIGINT, "sigterm": EXIT_SIGTERM, "internal-error": EXIT_INTERNAL}
+
+PROGRESS_MIN_RUN_S = 3.0  # realtime runs longer than this show progress on stderr
+PROGRESS_INTERVAL_S = 1.0
+
+_BUS_HELP = """\
+CAN bus: python-can's options and configuration; each setting comes from the first that has it:
+  1. the options -i/--interface, -c/--channel, -b/--bitrate, --fd, --data-bitrate, --timing, --bus-kwargs
+  2. the environment: CAN_INTERFACE, CAN_CHANNEL, CAN_BITRATE, CAN_CONFIG (a JSON object)
+  3. the files ~/can.conf, /etc/can.conf, ~/.can, ~/.canrc (section [default]; python-can's format)
+  {default}
+  The bitrate is only what is configured (a socketcan device's is set with `ip link`); without one
+  the bus-load figure assumes 1 Mbit/s and the JSON says "bitrate_nominal": true.
+  --bus SPEC (virtual, INTERFACE:CHANNEL[,key=value...], config) is a deprecated alias.
+"""
+
+HIL_EPILOG = (
+    _BUS_HELP.format(default="With none of them, `hil run` uses the in-process virtual bus (a private channel).")
+    + """
+exit status:
+  0    the run completed
+  1    a fault latched, controller or drive: the JSON's "hil_fault" says which node, when and why
+  2    bad input, or a bus or node error before the run (unknown scenario, bad option, --log suffix
+       python-can cannot write, no bus configured, a drive that does not answer); one line on stderr
+  3    an internal error: one line on stderr; during the run, after the safe stop, JSON still written
+       (DRSC_TRACEBACK=1 prints the traceback too)
+  130  stopped by SIGINT (Ctrl-C), 143 by SIGTERM: every drive to HOLD, NMT pre-operational, then the
+       JSON, --out and --log are written as for a completed run, with "fault" naming the signal
+       (a signal before the drives are configured or after the run: one line on stderr, no JSON)
+"""
+)
+
+_DRIVE_EPILOG = (
+    _BUS_HELP.format(default="`hil drive` needs one of them (the virtual bus exists inside one process only).")
+    + """
+exit status:
+  0    the controller ran and stopped the drives
+  1    a drive ended in a fault state (e.g. its RPDO timer expired: the controller vanished);
+       each drive's last line on stderr says its state, spool demand, NMT state and EMCYs
+  2    bad input, a bus error, or no frame from a controller for --idle-timeout seconds
+  3    an internal error (one line on stderr; DRSC_TRACEBACK=1 prints the traceback)
+  130  stopped by SIGINT (Ctrl-C), 143 by SIGTERM (the bus is closed first)
+"""
+)
 
 
-def _common(p, bus_default: str | None = "virtual") -> None:
-    p.add_argument("scenario", metavar="SCENARIO", help="built-in scenario name or path of a TOML file")
+class _Terminated(BaseException):
+    """SIGTERM outside a run's own handling (raised by ``_raise_terminated``, so buses are closed on the way out)."""
+
+
+# ----------------------------------------------------------------- arguments
+
+
+def _bus_args(p, *, controller_side: bool) -> None:
+    """python-can's bus options, and ``--bus`` as their deprecated alias."""
+    import can.cli
+
+    default = "else the in-process virtual bus" if controller_side else "which must name a bus"
+    can.cli.add_bus_arguments(
+        p, group_title=f"CAN bus (python-can's options; none given: its configuration, {default})"
+    )
+    _timing_note_to_stderr(p)
     p.add_argument(
         "--bus",
-        default=bus_default,
-        required=bus_default is None,
         metavar="SPEC",
-        help="virtual (default of `hil run`), INTERFACE:CHANNEL[,key=value...] (socketcan:vcan0, pcan:PCAN_USBBUS1), "
-        "or config (python-can's ~/.canrc / CAN_INTERFACE, CAN_CHANNEL)",
+        help="deprecated, use the CAN bus options below: virtual, INTERFACE:CHANNEL[,key=value...] "
+        "(socketcan:vcan0 = -i socketcan -c vcan0) or config (= no bus option)",
     )
-    p.add_argument("--node-ids", metavar="LIST", help="CANopen node id of axis 1, 2, ... (default 1,2,...)")
-    p.add_argument("--duration", type=float, metavar="S", help="run time, s (overrides the scenario)")
-    p.add_argument("--heartbeat-ms", type=int, default=100, metavar="MS", help="drive heartbeat period 0x1017, ms")
+
+
+def _timing_note_to_stderr(p) -> None:
+    """python-can's ``--timing`` action prints the parsed timing on stdout: move that to stderr (for ``--json``)."""
+    action = p._option_string_actions["--timing"]  # argparse has no public lookup of an action by option
+    base = type(action)
+
+    class _TimingToStderr(base):
+        def __call__(self, *args, **kwargs):
+            with contextlib.redirect_stdout(sys.stderr):
+                super().__call__(*args, **kwargs)
+
+    action.__class__ = _TimingToStderr
+
+
+def _common(p, *, controller_side: bool) -> None:
+    p.add_argument("scenario", metavar="SCENARIO", help="built-in scenario name or path of a TOML file")
+    _bus_args(p, controller_side=controller_side)
+    p.add_argument("--node-ids", metavar="LIST", help="CANopen node id of axis 1, 2, ... (default: 1,2,...)")
+    p.add_argument("--duration", type=float, metavar="S", help="run time, s (default: the scenario's)")
+    p.add_argument(
+        "--heartbeat-ms",
+        type=int,
+        default=100,
+        metavar="MS",
+        help="drive heartbeat period 0x1017, ms (default: %(default)s)",
+    )
 
 
 def _controller_args(p) -> None:
@@ -46,13 +143,34 @@ def _controller_args(p) -> None:
         choices=["lockstep", "realtime"],
         default="lockstep",
         help="lockstep: one plant period per SYNC, as fast as possible, deterministic; "
-        "realtime: SYNC on the wall clock at dt_s",
+        "realtime: SYNC on the wall clock at dt_s (default: %(default)s)",
     )
-    p.add_argument("--controller", choices=["independent", "master-slave", "drsc"], help="controller mode")
-    p.add_argument("--k", type=float, metavar="K", help="DRSC gain k, 1/(mm^2 s)")
-    p.add_argument("--log", metavar="FILE", help="capture every frame (.log candump-style, .asc, .blf, .csv)")
-    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument(
+        "--controller", choices=["independent", "master-slave", "drsc"], help="controller mode (default: scenario's)"
+    )
+    p.add_argument("--k", type=float, metavar="K", help="DRSC gain k, 1/(mm^2 s) (default: the scenario's)")
+    p.add_argument(
+        "--log",
+        metavar="FILE",
+        help="capture every frame; python-can picks the format by suffix (.asc, .blf, .csv, .db, .log, .trc, "
+        ".txt, NAME.EXT.gz; .mf4 with asammdf)",
+    )
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        help="write timeseries.csv, summary.json and the plots of `drsc simulate --out` to DIR "
+        "(realtime: also lateness.png, cycle_time.png)",
+    )
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object (and no progress)")
     p.add_argument("--rt-priority", type=int, metavar="N", help="SCHED_FIFO priority N plus mlockall (realtime mode)")
+    p.add_argument(
+        "--rpdo-timeout-ms",
+        type=int,
+        default=100,
+        metavar="MS",
+        help="drive's RPDO event timer 0x1400:05, written at configure: no command for this long -> the drive "
+        "holds and faults, ms (default: %(default)s)",
+    )
     p.add_argument(
         "--tpdo-timeout-ms",
         type=float,
@@ -64,10 +182,15 @@ def _controller_args(p) -> None:
         type=int,
         default=3,
         metavar="N",
-        help="consecutive missing TPDOs ridden through (position held) before a fault (default 3)",
+        help="consecutive missing TPDOs ridden through (position held) before a fault (default: %(default)s)",
     )
-    p.add_argument("--bitrate", type=float, default=1e6, metavar="BIT_S", help="bitrate for bus_load_percent")
-    p.add_argument("--wait-nodes", type=float, default=10.0, metavar="S", help="how long to wait for the drives")
+    p.add_argument(
+        "--wait-nodes",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="how long to wait for the drives' heartbeats, s (default: %(default)s)",
+    )
     p.add_argument(
         "--check",
         action="store_true",
@@ -76,17 +199,20 @@ def _controller_args(p) -> None:
 
 
 def register(sub) -> None:
-    """Add ``drsc hil run|drive|controller|busload`` to the ``drsc`` subparsers ``sub``."""
-    from drsc_rt.cli import EPILOG
-
+    """Add ``drsc hil run|drive|controller|busload|files`` to the ``drsc`` subparsers ``sub``."""
     fmt = argparse.RawDescriptionHelpFormatter
-    hil = sub.add_parser("hil", help="soft hardware-in-the-loop over CAN (CANopen drives + controller)")
+    hil = sub.add_parser(
+        "hil",
+        help="soft hardware-in-the-loop over CAN (CANopen drives + controller)",
+        epilog=HIL_EPILOG,
+        formatter_class=fmt,
+    )
     hsub = hil.add_subparsers(dest="hil_command", required=True, metavar="HIL_COMMAND")
 
     run = hsub.add_parser(
-        "run", help="controller and drives together (one process, one thread)", epilog=EPILOG, formatter_class=fmt
+        "run", help="controller and drives together (one process, one thread)", epilog=HIL_EPILOG, formatter_class=fmt
     )
-    _common(run)
+    _common(run, controller_side=True)
     _controller_args(run)
     run.add_argument(
         "--inject",
@@ -100,40 +226,55 @@ def register(sub) -> None:
         type=float,
         default=0.0,
         metavar="RATE",
-        help="drop this share of every drive's TPDOs (seeded, deterministic)",
+        help="drop this share of every drive's TPDOs (seeded, deterministic; default: %(default)s)",
     )
     run.set_defaults(func=_run)
 
-    drive = hsub.add_parser("drive", help="emulated drive node(s) on a shared bus, until the controller stops them")
-    _common(drive, bus_default=None)
+    drive = hsub.add_parser(
+        "drive",
+        help="emulated drive node(s) on a shared bus, until the controller stops them",
+        epilog=_DRIVE_EPILOG,
+        formatter_class=fmt,
+    )
+    _common(drive, controller_side=False)
     drive.add_argument(
         "--node", type=int, action="append", metavar="N", help="node id to emulate (repeat; default: every axis's node)"
     )
     drive.add_argument(
-        "--idle-timeout", type=float, default=30.0, metavar="S", help="give up after S seconds without any frame"
+        "--idle-timeout",
+        type=float,
+        default=30.0,
+        metavar="S",
+        help="give up after S seconds without any frame (default: %(default)s)",
     )
     drive.set_defaults(func=_drive)
 
     ctl = hsub.add_parser(
         "controller",
         help="the controller node on a shared bus (drives run elsewhere)",
-        epilog=EPILOG,
+        epilog=HIL_EPILOG.replace(
+            "With none of them, `hil run` uses the in-process virtual bus (a private channel).",
+            "`hil controller` needs one of them (the drives run in other processes).",
+        ),
         formatter_class=fmt,
     )
-    _common(ctl, bus_default=None)
+    _common(ctl, controller_side=False)
     _controller_args(ctl)
     ctl.set_defaults(func=_controller)
 
     bl = hsub.add_parser("busload", help="bus load per control period of SYNC + TPDO1 + RPDO1 per drive")
-    bl.add_argument("--drives", type=int, default=2, metavar="N")
-    bl.add_argument("--period", type=float, default=1e-3, metavar="S")
-    bl.add_argument("--bitrate", type=float, default=1e6, metavar="BIT_S")
+    bl.add_argument("--drives", type=int, default=2, metavar="N", help="drives on the bus (default: %(default)s)")
+    bl.add_argument("--period", type=float, default=1e-3, metavar="S", help="control period, s (default: %(default)s)")
+    bl.add_argument("--bitrate", type=float, default=1e6, metavar="BIT_S", help="bit/s (default: %(default)g)")
     bl.set_defaults(func=_busload)
 
     files = hsub.add_parser("files", help="write the drive's EDS and the bus's DBC (hil/files.py) into a folder")
     files.add_argument("--node-ids", default="1,2", metavar="LIST", help="drive node ids in the DBC (default 1,2)")
     files.add_argument("--out", required=True, metavar="DIR", help="folder to write drsc_drive.eds and .dbc into")
     files.set_defaults(func=_files)
+
+    for p in hsub.choices.values():  # no traceback from any `drsc hil` command (see _guarded)
+        p.set_defaults(func=_guarded(p.get_default("func")))
 
 
 def _files(args) -> int:
@@ -142,6 +283,163 @@ def _files(args) -> int:
     for path in write_files(parse_node_ids(args.node_ids), args.out):
         print(path)
     return EXIT_OK
+
+
+# ----------------------------------------------------------------- errors and exit status
+
+
+def _guarded(func):
+    """``func`` with every exception but DrscError (main() reports those, exit 2) turned into one line on stderr.
+
+    KeyboardInterrupt outside the run (the run itself stops safely and
+    returns a result) exits 130, SIGTERM likewise 143, anything else is an
+    internal error, exit 3.
+    """
+
+    @functools.wraps(func)
+    def call(args) -> int:
+        # SIGTERM outside the run (run_controller has its own handlers during it) unwinds like Ctrl-C
+        # does, so a bus is closed and the exit is one line; signal.signal works in the main thread only.
+        previous = signal.signal(signal.SIGTERM, _raise_terminated) if _main_thread() else None
+        try:
+            return func(args)
+        except DrscError:
+            raise
+        except KeyboardInterrupt:
+            print("drsc: interrupted (SIGINT)", file=sys.stderr)
+            return EXIT_SIGINT
+        except _Terminated:
+            print("drsc: terminated (SIGTERM)", file=sys.stderr)
+            return EXIT_SIGTERM
+        except Exception as exc:  # noqa: BLE001 - the one place that turns a bug into exit 3, not a traceback
+            if os.environ.get("DRSC_TRACEBACK"):
+                import traceback
+
+                traceback.print_exc()
+            message = " ".join(str(exc).split()) or "(no message)"
+            print(
+                f"drsc: internal error: {type(exc).__name__}: {message} (DRSC_TRACEBACK=1 shows where)",
+                file=sys.stderr,
+            )
+            return EXIT_INTERNAL
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
+
+    return call
+
+
+def _raise_terminated(signum, frame):
+    raise _Terminated
+
+
+def _exit_status(result, summary: dict) -> int:
+    """The exit status of a finished run (its outputs already written), with its one line on stderr."""
+    kind = result.fault.kind if result.fault is not None else None
+    if kind in ("sigint", "sigterm"):
+        print(f"drsc: stopped by {kind.upper()}: {result.fault.message()}", file=sys.stderr)
+        return _FAULT_EXIT[kind]
+    if kind == "internal-error":
+        print(f"drsc: internal error during the run: {result.fault.message()}", file=sys.stderr)
+        return EXIT_INTERNAL
+    if kind is not None or summary["fault"]:
+        print(f"drsc: fault latched: {summary['fault']}", file=sys.stderr)
+        return EXIT_FAULT
+    return EXIT_OK
+
+
+# ----------------------------------------------------------------- the bus
+
+
+def _bus_config(args, *, allow_virtual_default: bool) -> dict:
+    """hil.bus.bus_config_from_args, with the deprecation note for ``--bus`` on stderr."""
+    from hil.bus import bus_config_from_args
+
+    config = bus_config_from_args(args, allow_virtual_default=allow_virtual_default)
+    if args.bus is not None:  # after the checks, so an error stays the one line on stderr
+        print(f"drsc: warning: --bus is deprecated; use {_bus_replacement(args.bus)}", file=sys.stderr)
+    return config
+
+
+def _bus_replacement(spec: str) -> str:
+    """python-can's options that say what ``--bus spec`` says (for the deprecation note)."""
+    from hil.bus import parse_bus_spec
+
+    head, _, rest = spec.strip().partition(",")
+    interface, _, channel = head.partition(":")
+    if interface in ("", "config"):
+        return "no bus option (python-can's configuration: CAN_INTERFACE, CAN_CHANNEL, ~/.canrc)"
+    parts = [f"-i {interface}"] + ([f"-c {channel}"] if channel else [])
+    try:
+        extra = {k: v for k, v in parse_bus_spec(spec).items() if k not in ("interface", "channel")}
+    except DrscError:
+        extra = {}  # bus_config_from_args reports the malformed spec
+    if "bitrate" in extra:
+        parts.append(f"-b {extra.pop('bitrate')}")
+    if extra:
+        parts.append("--bus-kwargs " + " ".join(f"{k}={v}" for k, v in extra.items()))
+    hint = " (or no bus option: `hil run` defaults to it)" if spec.strip() == "virtual" else ""
+    return " ".join(parts) + hint
+
+
+def _describe_bus(summary: dict) -> tuple[str, str]:
+    """(interface:channel, the bitrate the bus load is given at) for the text summary."""
+    where = f"{summary.get('interface')}:{summary.get('channel')}"
+    bitrate = summary.get("bitrate_bit_s")
+    if summary.get("bitrate_nominal") or not bitrate:
+        return where, "1 Mbit/s nominal (no bitrate configured)"
+    return where, f"{bitrate:g} bit/s"
+
+
+# ----------------------------------------------------------------- progress
+
+
+class _Progress:
+    """The ``progress`` callable of a realtime run: one status line on stderr about once a second.
+
+    On a terminal the line is rewritten in place (``\\r``); otherwise (a
+    pipe, a log file) each update is a line of its own. Called from the
+    controller's loop between cycles, so it only formats and writes.
+    """
+
+    def __init__(self, stream=None, interval_s: float = PROGRESS_INTERVAL_S):
+        self.stream = stream or sys.stderr
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.interval_s = interval_s
+        self._next = 0.0
+        self._width = 0
+
+    def __call__(self, p: dict) -> None:
+        now = time.monotonic()
+        if now < self._next:
+            return
+        self._next = now + 0.5 * self.interval_s  # tolerate a caller running a little early
+        worst = p.get("worst_lateness_us")
+        line = (
+            f"hil {p['elapsed_s']:7.1f} s  {p['cycles']}/{p['n_cycles']} cycles  "
+            f"{p['deadline_misses']} deadline misses  worst lateness "
+            + (f"{worst:.0f} us" if worst is not None else "-")
+        )
+        if self.tty:
+            self.stream.write("\r" + line.ljust(self._width))
+            self._width = len(line)
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.tty and self._width:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _progress(args, resolved: dict):
+    if args.json or args.mode != "realtime" or resolved["scenario"]["duration_s"] <= PROGRESS_MIN_RUN_S:
+        return None
+    return _Progress()
+
+
+# ----------------------------------------------------------------- commands
 
 
 def _resolved(args) -> dict:
@@ -169,10 +467,31 @@ def _node_ids(args):
         raise ConfigError(f"--node-ids {args.node_ids!r}: a comma-separated list of integers") from None
 
 
-def _finish(args, resolved: dict, result) -> int:
+def _before_run(args):
+    """Everything checked before a bus is opened: ``--log``'s suffix, ``--out``'s folder. Returns the folder."""
+    if args.log:
+        from hil.bus import check_capture_path
+
+        check_capture_path(args.log)
+    return report.prepare_output_dir(args.out) if args.out else None
+
+
+def _run_options(args) -> dict:
+    return {
+        "mode": args.mode,
+        "capture_path": args.log,
+        "rt_priority": args.rt_priority,
+        "tpdo_timeout_s": args.tpdo_timeout_ms * 1e-3 if args.tpdo_timeout_ms else None,
+        "max_misses": args.max_misses,
+        "heartbeat_ms": args.heartbeat_ms,
+        "rpdo_timeout_ms": args.rpdo_timeout_ms,
+    }
+
+
+def _finish(args, resolved: dict, result, out_dir) -> int:
     from hil.run import hil_summary, simulate_reference
 
-    summary = hil_summary(result, args.bitrate)
+    summary = hil_summary(result)
     if args.check:
         import numpy as np
 
@@ -180,18 +499,23 @@ def _finish(args, resolved: dict, result) -> int:
         n = min(len(ref.x_mm), len(result.sim.x_mm))
         summary["max_deviation_mm"] = float(np.abs(ref.x_mm[:n] - result.sim.x_mm[:n]).max()) if n else None
         summary["reference_samples"] = len(ref.x_mm)
+    if out_dir is not None:
+        from hil.output import write_hil_run
+
+        write_hil_run(result, summary, out_dir)
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(report.to_json(summary))  # the same text as summary.json
     else:
         if len(result.log.tau_s) >= 2:
             print(report.format_summary(summary))
-        lat = summary["lateness_us"]
+        where, rate = _describe_bus(summary)
         print(
-            f"  hil                {summary['mode']} on {summary['bus']}, {summary['cycles']} cycles, "
+            f"  hil                {summary['mode']} on {where}, {summary['cycles']} cycles, "
             f"{summary['frames_tx']} frames sent, {summary['frames_rx']} received, "
             f"{summary['frames_lost']} lost, {summary['deadline_misses']} deadline misses, "
-            f"bus load {summary['bus_load_percent']:.1f} % at {args.bitrate:g} bit/s"
+            f"bus load {summary['bus_load_percent']:.1f} % at {rate}"
         )
+        lat = summary["lateness_us"]
         if lat:
             print(
                 f"  lateness           p50 {lat['p50']:.1f} us, p99 {lat['p99']:.1f} us, "
@@ -199,10 +523,9 @@ def _finish(args, resolved: dict, result) -> int:
             )
         if "max_deviation_mm" in summary:
             print(f"  vs simulation      max |x_hil - x_sim| = {summary['max_deviation_mm']:.3g} mm")
-    if summary["fault"]:
-        print(f"drsc: fault latched: {summary['fault']}", file=sys.stderr)
-        return EXIT_FAULT
-    return EXIT_OK
+        if out_dir is not None:
+            print(f"  outputs            {out_dir}/")
+    return _exit_status(result, summary)
 
 
 def _run(args) -> int:
@@ -225,20 +548,23 @@ def _run(args) -> int:
         if args.frame_loss
         else None
     )
-    result = run_hil(
-        resolved,
-        args.bus,
-        node_ids=ids,
-        mode=args.mode,
-        capture_path=args.log,
-        rt_priority=args.rt_priority,
-        drive_faults=faults,
-        drive_tx_faults=tx,
-        tpdo_timeout_s=args.tpdo_timeout_ms * 1e-3 if args.tpdo_timeout_ms else None,
-        max_misses=args.max_misses,
-        heartbeat_ms=args.heartbeat_ms,
-    )
-    return _finish(args, resolved, result)
+    out_dir = _before_run(args)
+    config = _bus_config(args, allow_virtual_default=True)
+    progress = _progress(args, resolved)
+    try:
+        result = run_hil(
+            resolved,
+            config,
+            node_ids=ids,
+            drive_faults=faults,
+            drive_tx_faults=tx,
+            progress=progress,
+            **_run_options(args),
+        )
+    finally:
+        if progress is not None:
+            progress.close()
+    return _finish(args, resolved, result, out_dir)
 
 
 def _controller(args) -> int:
@@ -246,24 +572,25 @@ def _controller(args) -> int:
     from hil.run import run_controller
 
     resolved = _resolved(args)
-    bus = open_bus(args.bus)
+    out_dir = _before_run(args)
+    config = _bus_config(args, allow_virtual_default=False)
+    progress = _progress(args, resolved)
+    bus = open_bus(config)
     try:
         result = run_controller(
             bus,
             resolved,
             node_ids=_node_ids(args),
-            mode=args.mode,
-            capture_path=args.log,
-            rt_priority=args.rt_priority,
-            tpdo_timeout_s=args.tpdo_timeout_ms * 1e-3 if args.tpdo_timeout_ms else None,
-            max_misses=args.max_misses,
-            heartbeat_ms=args.heartbeat_ms,
             wait_nodes_s=args.wait_nodes,
-            bus_name=args.bus,
+            bus_config=config,
+            progress=progress,
+            **_run_options(args),
         )
     finally:
         close_bus(bus)
-    return _finish(args, resolved, result)
+        if progress is not None:
+            progress.close()
+    return _finish(args, resolved, result, out_dir)
 
 
 def _drive(args) -> int:
@@ -272,17 +599,19 @@ def _drive(args) -> int:
     from hil.run import _check_node_ids, serve_drives
 
     resolved = _resolved(args)
-    if args.bus.startswith("virtual"):
+    config = _bus_config(args, allow_virtual_default=False)
+    if config["interface"] == "virtual":
         raise HilError(
             "the virtual bus exists inside one process only: use `drsc hil run`, or a shared bus "
-            "(socketcan:vcan0, udp_multicast:239.74.163.2, a real adapter) for separate processes"
+            "(-i socketcan -c vcan0, -i udp_multicast -c 239.74.163.2, a real adapter) for separate processes"
         )
     ids = _check_node_ids(resolved, _node_ids(args))
     wanted = args.node or ids
     unknown = [v for v in wanted if v not in ids]
     if unknown:
         raise HilError(f"--node {unknown[0]}: the scenario's node ids are {ids} (see --node-ids)")
-    bus = open_bus(args.bus)
+
+    bus = open_bus(config)
     try:
         drives = serve_drives(
             bus,
@@ -295,11 +624,14 @@ def _drive(args) -> int:
     finally:
         close_bus(bus)
     for d in drives:
-        print(
-            f"drive node {d.node_id}: {d.cycles} SYNC cycles, {d.rpdo_rx} commands, {d.rpdo_bad} refused",
-            file=sys.stderr,
-        )
-    return EXIT_OK
+        print(d.describe(), file=sys.stderr)
+    return EXIT_FAULT if any(d.faulted for d in drives) else EXIT_OK
+
+
+def _main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()  # signal.signal works there only
 
 
 def _busload(args) -> int:
