@@ -219,6 +219,7 @@ class DriveNode:
     def _power_on(self) -> None:
         """Power-on / NMT reset node: defaults of the object dictionary, plant at rest, NOT_READY -> INIT."""
         self.local.data_store.clear()
+        self._reset_communication()
         self.plant = Plant([self._plant_params], [self._x0_mm], substeps=self.substeps, seed=0)
         self._u = np.zeros(1)  # spool demand applied over the current period, V
         self._x = np.zeros(1)
@@ -232,6 +233,20 @@ class DriveNode:
         self.control_mode = 2  # 0x6043
         self.error_register = 0
         self.causes: set[str] = set()  # faults whose cause persists (a reset is refused while any is set)
+        self._deviation_syncs = 0
+        self.cycles = 0  # SYNCs answered
+        self.rpdo_rx = self.rpdo_bad = 0
+        self.tpdo_tx = 0
+        self.emcy_tx: list[int] = []  # error codes sent, in order
+        self._next_hb = self.clock()
+        self._update_position()
+        self.state = C.INIT  # TR1: initialisation done
+
+    def _reset_communication(self) -> None:
+        """NMT reset communication (and power-on): the communication objects 0x1000-0x1FFF to their defaults."""
+        for index in list(self.local.data_store):
+            if index < 0x2000:
+                del self.local.data_store[index]
         self.heartbeat_ms = self._power_on_heartbeat_ms  # 0x1017
         self.comm_error_behavior = 0  # 0x1029:01
         self.cycle_period_us = 0  # 0x1006
@@ -239,12 +254,7 @@ class DriveNode:
         self.consumer_hb = 0  # 0x1016:01: node << 16 | ms
         self._hb_seen: float | None = None  # last heartbeat of the monitored producer (None: not armed)
         self._rpdo_seen: float | None = None  # last RPDO1 in OPERATIONAL (None: not armed)
-        self._deviation_syncs = 0
         self.last_sync = 0  # SYNC counter of the previous SYNC; 0: none yet since NMT start
-        self.cycles = 0  # SYNCs answered
-        self.rpdo_rx = self.rpdo_bad = 0
-        self.tpdo_tx = 0
-        self.emcy_tx: list[int] = []  # error codes sent, in order
         self.rpdos = [_Pdo(n, OD.entry(0x1400 + n - 1, 1).default + self.node_id, 1) for n in range(1, OD.N_RPDO + 1)]
         self.tpdos = [_Pdo(n, OD.entry(0x1800 + n - 1, 1).default + self.node_id, 1) for n in range(1, OD.N_TPDO + 1)]
         for pdos, map_base in ((self.rpdos, 0x1600), (self.tpdos, 0x1A00)):
@@ -254,9 +264,6 @@ class DriveNode:
                 for i in range(n):
                     p.entries[i] = OD.entry(map_base + p.number - 1, i + 1).default
                 self._compile(p, p in self.tpdos)
-        self._next_hb = self.clock()
-        self._update_position()
-        self.state = C.INIT  # TR1: initialisation done
 
     def _update_position(self) -> None:
         self.plant.measure(self._x)
@@ -281,6 +288,20 @@ class DriveNode:
         if self._deviation_syncs > SPOOL_DEVIATION_SYNCS:
             sw |= C.SW_CONTROL_DEVIATION
         return sw
+
+    @property
+    def faulted(self) -> bool:
+        """True while the device state is FAULT_DISABLED, FAULT_HOLD or FAULT_REACTION."""
+        return self.state in _FAULT_STATES
+
+    def describe(self) -> str:
+        """One line: cycles, commands, state, spool demand, NMT state and the EMCYs sent. Not RT-safe."""
+        emcy = ", ".join(f"EMCY 0x{c:04X} ({C.EMCY_TEXT.get(c, 'manufacturer-specific')})" for c in self.emcy_tx)
+        return (
+            f"drive node {self.node_id}: {self.cycles} SYNC cycles, {self.rpdo_rx} commands, {self.rpdo_bad} refused; "
+            f"{C.DEVICE_STATE_NAMES.get(self.state, hex(self.state))}, spool demand {self.valve_counts()} counts, "
+            f"NMT {C.NMT_STATE_NAMES.get(self.nmt_state, hex(self.nmt_state))}" + (f"; {emcy}" if emcy else "")
+        )
 
     def valve_counts(self) -> int:
         """The spool demand (counts) of the present state."""
@@ -564,6 +585,7 @@ class DriveNode:
             self._power_on()
             self._send_heartbeat(C.STATE_BOOTUP)
         elif cmd == C.NMT_RESET_COMMUNICATION:
+            self._reset_communication()
             self.nmt_state = C.STATE_PRE_OPERATIONAL
             self._send_heartbeat(C.STATE_BOOTUP)
 

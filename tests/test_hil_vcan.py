@@ -37,7 +37,7 @@ TIMEOUT_S = 800 if SLOW else 120
 
 def test_drives_and_controller_as_separate_processes(tmp_path):
     drsc = [sys.executable, "-m", "drsc_rt.cli", "hil"]
-    bus = ["--bus", f"socketcan:{CHANNEL}", "--duration", DURATION_S, "--heartbeat-ms", "500" if SLOW else "100"]
+    bus = ["-i", "socketcan", "-c", CHANNEL, "--duration", DURATION_S, "--heartbeat-ms", "500" if SLOW else "100"]
     # one process emulating both drive nodes (one numba import less in the slow VM), one controller process
     drive = subprocess.Popen(
         [*drsc, "drive", "path1", *bus, "--node", "1", "--node", "2", "--idle-timeout", str(TIMEOUT_S)],
@@ -47,6 +47,7 @@ def test_drives_and_controller_as_separate_processes(tmp_path):
     )
     controller = [*drsc, "controller", "path1", *bus, "--json", "--check", "--wait-nodes", str(TIMEOUT_S)]
     controller += ["--tpdo-timeout-ms", "10000" if SLOW else "1000", "--log", str(tmp_path / "vcan.log")]
+    controller += ["--rpdo-timeout-ms", "20000" if SLOW else "1000"]  # the drives' receive deadline (wall time)
     try:
         ctl = subprocess.run(controller, capture_output=True, text=True, timeout=TIMEOUT_S)
         _, drive_err = drive.communicate(timeout=120)
@@ -61,5 +62,7 @@ def test_drives_and_controller_as_separate_processes(tmp_path):
     # --check: the controller process ran the reference simulation (frames' rounding, no bus) and compared
     # every one of the 200 samples: the largest deviation must be within 1e-9 mm (it is 0 here)
     assert summary["reference_samples"] == 200 and summary["max_deviation_mm"] <= 1e-9
-    assert "drive node 1: 200 SYNC cycles" in drive_err and "drive node 2: 200 SYNC cycles" in drive_err
+    # 200 cycles and the safe stop's SYNC, after which the drives hold
+    assert "drive node 1: 201 SYNC cycles" in drive_err and "drive node 2: 201 SYNC cycles" in drive_err
+    assert summary["drives_after_stop"] == {"1": "HOLD", "2": "HOLD"}
     assert (tmp_path / "vcan.log").stat().st_size > 0
