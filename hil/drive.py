@@ -420,7 +420,7 @@ class DriveNode:
 
     def _apply_rpdo(self, p: _Pdo, values: tuple) -> None:
         cw = None
-        for (index, _sub), v in zip(p.objects, values):
+        for (index, _sub), v in zip(p.objects, values, strict=True):
             if index == 0x6040:
                 cw = v
             elif index == 0x6300:
