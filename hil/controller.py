@@ -518,7 +518,7 @@ class ControllerNode:
         end = self.clock() + timeout_s
         info = {}
         self._next_master_hb = self.node_clock()
-        for i, nid in enumerate(self.node_ids):
+        for nid in self.node_ids:
             device_type = self._wait_for_node(nid, end)
             if device_type & 0xFFFF != 408:
                 raise NodeError(f"node {nid}: device type 0x{device_type:08X} is not a CiA 408 device")

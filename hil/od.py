@@ -1,4 +1,4 @@
-"""The emulated drive's object dictionary: one description; the drive's live dictionary, the EDS and the DBC come from it.
+"""The emulated drive's object dictionary: one description of it, source of the live dictionary, the EDS and the DBC.
 
 Objects are CiA 301 communication objects and CiA 408 (fluid power) device
 objects; nothing a controller needs is manufacturer-specific. Every entry
