@@ -68,7 +68,7 @@ exit status:
        (DRSC_TRACEBACK=1 prints the traceback too)
   130  stopped by SIGINT (Ctrl-C), 143 by SIGTERM: every drive to HOLD, NMT pre-operational, then the
        JSON, --out and --log are written as for a completed run, with "fault" naming the signal
-       (a signal before the drives are configured or after the run: one line on stderr, no JSON)
+       (a signal before the run (loading, compiling, opening the bus) or after it: one line, no JSON)
 """
 )
 
