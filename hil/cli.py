@@ -219,7 +219,7 @@ def register(sub) -> None:
         action="append",
         default=[],
         metavar="AXIS:SPEC",
-        help="drive fault on AXIS (1-based): stop=N,emcy=N,bad_tpdo=N:short|garbage,offset=N:MM (N = cycle)",
+        help="drive fault on AXIS (1-based): stop=N,emcy=N,bad_tpdo=N,offset=N:MM,mute=N:CYCLES (N = cycle)",
     )
     run.add_argument(
         "--frame-loss",

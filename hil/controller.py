@@ -27,7 +27,8 @@ Per control period k (one thread does all of it: CAN I/O and the tick):
    heartbeat follows it when due;
 4. collect TPDO1 of every drive until all are in or the TPDO deadline
    passes: ``tpdo_timeout_s`` of wall time after the SYNC went out (1 s by
-   default in lockstep, dt/2 in realtime). A TPDO belongs to the cycle of
+   default in lockstep, dt/2 in realtime; frames already received by then
+   count, even when the thread was late to look). A TPDO belongs to the cycle of
    the SYNC it follows (CiA 301 synchronous PDOs carry no counter); a
    second one in the same cycle is a duplicate and a wrong length a bad
    frame: both are ignored;
@@ -690,7 +691,9 @@ class ControllerNode:
             got = 0
             while got < N and self.fault is None:
                 remaining = deadline - clock()
-                if remaining <= 0.0:
+                if remaining <= 0.0:  # at the deadline: what is in the receive queue still counts
+                    while got < N and self._recv(0.0) is not None:
+                        got = sum(fresh)
                     break
                 if self._recv(remaining) is not None:
                     got = sum(fresh)

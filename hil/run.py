@@ -32,7 +32,7 @@ from drsc_rt.errors import ConfigError
 from drsc_rt.simulation import SimResult
 from hil import codec as C
 from hil._reference import reference_loop
-from hil.bus import Capture, FaultyTx, TxFaults, close_bus, open_bus, parse_bus_spec
+from hil.bus import Capture, FaultyTx, TxFaults, bus_info, close_bus, open_bus, parse_bus_spec
 from hil.controller import BusClock, ControllerFaults, ControllerNode, HilFault, HilLog, StopRequested
 from hil.drive import DriveFaults, DriveNode
 from hil.errors import HilError
@@ -149,16 +149,6 @@ def _sim_result(resolved: dict, ctrl, log: HilLog) -> SimResult:
 def _n_cycles(resolved: dict) -> int:
     sc = resolved["scenario"]
     return int(round(sc["duration_s"] / sc["dt_s"]))
-
-
-def bus_info(config: dict | None) -> dict:
-    """{"interface", "channel", "bitrate"} of a ``can.Bus`` keyword dict (bitrate None where not given)."""
-    config = config or {}
-    return {
-        "interface": config.get("interface"),
-        "channel": config.get("channel"),
-        "bitrate": config.get("bitrate"),
-    }
 
 
 @contextmanager

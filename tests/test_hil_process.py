@@ -1,0 +1,178 @@
+"""Fail-safe reactions across processes: signals on the controller, SIGKILL of a drive process or of the controller.
+
+Each test runs the real command line (``python -m drsc_rt.cli hil ...``) in
+subprocesses. Between processes on this host the bus is python-can's
+``udp_multicast`` (this kernel has no CAN support; the same runs on vcan0 in
+the VM, tests/test_hil_vcan.py). What is asserted is the reaction and its
+detection time in cycles, never a wall-clock time:
+
+- SIGINT / SIGTERM on ``hil run``: the run stops at the next cycle boundary
+  (at most one cycle after the signal arrived), every drive gets HOLD
+  (RPDO1 control word 0x3, setpoint 0) and a SYNC to apply it, then NMT
+  pre-operational; the JSON is written with ``fault`` naming the signal;
+  exit 130 / 143.
+- a drive process killed with SIGKILL: the controller holds the last
+  position for 3 cycles and latches ``tpdo-timeout`` at the 4th consecutive
+  missing TPDO, then the safe stop.
+- the controller killed with SIGKILL: the drives' RPDO1 event timer
+  (0x1400:05, written at configure) expires: EMCY 0x8250, FAULT_HOLD with
+  the spool on the hold setpoint, NMT pre-operational (0x1029:01 = 0).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+from hil import codec as C
+
+DRSC = [sys.executable, "-m", "drsc_rt.cli", "hil"]
+TIMEOUT_S = 120
+
+
+def _wait_for_syncs(path: Path, n: int, proc: subprocess.Popen, timeout_s: float = TIMEOUT_S) -> None:
+    """Wait until the capture (python-can .log text) holds ``n`` SYNC frames."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if proc.poll() is not None:
+            out, err = proc.communicate()
+            pytest.fail(f"the process ended early (exit {proc.returncode}): {err[-2000:]}")
+        if path.exists() and path.read_text(errors="replace").count(" 080#") >= n:
+            return
+        time.sleep(0.1)
+    pytest.fail(f"no {n} SYNCs in {path} within {timeout_s} s")
+
+
+def _frames(path: Path) -> list:
+    return list(can.LogReader(str(path)))
+
+
+def _group() -> str:
+    return f"239.74.{random.randint(1, 250)}.{random.randint(1, 250)}"  # a private multicast group per test
+
+
+@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_signal_on_hil_run_holds_the_drives_and_writes_the_json(tmp_path, signum, code):
+    cap = tmp_path / "cap.log"
+    proc = subprocess.Popen(
+        [*DRSC, "run", "path1", "--mode", "realtime", "--duration", "60", "--json", "--log", str(cap)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        _wait_for_syncs(cap, 300, proc)
+        proc.send_signal(signum)
+        out, err = proc.communicate(timeout=TIMEOUT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == code, err
+    assert "Traceback" not in err
+    summary = json.loads(out)
+    fault = summary["hil_fault"]
+    name = "SIGINT" if signum == signal.SIGINT else "SIGTERM"
+    assert fault["kind"] == name.lower() and name in summary["fault"]
+    received = int(fault["reason"].split("received in cycle ")[1].rstrip(")"))
+    assert 0 <= fault["cycle"] - received <= 1  # detection: at the next cycle boundary
+    assert summary["cycles"] == fault["cycle"] and summary["cycles"] < 60000
+    frames = _frames(cap)
+    syncs = [m for m in frames if m.arbitration_id == C.COB_SYNC]
+    assert len(syncs) == fault["cycle"] + 1  # every cycle run, and the safe stop's SYNC
+    last_sync = max(i for i, m in enumerate(frames) if m.arbitration_id == C.COB_SYNC)
+    holds = [m for m in frames[last_sync - 2 : last_sync] if m.arbitration_id in (0x201, 0x202)]
+    assert len(holds) == 2 and all(C.decode_rpdo1(m.data) == (C.CW_HOLD, 0) for m in holds)
+    after = frames[last_sync:]
+    assert any(m.arbitration_id == C.COB_NMT and bytes(m.data) == bytes([C.NMT_PRE_OPERATIONAL, 0]) for m in after)
+    # the drives answered the final SYNC in HOLD
+    assert summary["drives_after_stop"] == {"1": "HOLD", "2": "HOLD"}
+
+
+def test_a_drive_process_killed_is_detected_in_four_cycles(tmp_path):
+    group = _group()
+    bus = ["-i", "udp_multicast", "-c", group]
+    cap = tmp_path / "cap.log"
+    drive = subprocess.Popen(
+        [*DRSC, "drive", "path1", *bus, "--idle-timeout", "60"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    ctl = subprocess.Popen(
+        [*DRSC, "controller", "path1", *bus, "--duration", "60", "--json", "--log", str(cap)]
+        + ["--wait-nodes", "60", "--tpdo-timeout-ms", "50"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        _wait_for_syncs(cap, 500, ctl)
+        drive.send_signal(signal.SIGKILL)
+        drive.communicate(timeout=TIMEOUT_S)
+        out, err = ctl.communicate(timeout=TIMEOUT_S)
+    finally:
+        for p in (drive, ctl):
+            if p.poll() is None:
+                p.kill()
+                p.communicate()
+    assert ctl.returncode == 1, err
+    summary = json.loads(out)
+    fault = summary["hil_fault"]
+    assert fault["kind"] == "tpdo-timeout" and fault["node"] in (1, 2)
+    # the cycle of the dead node's last TPDO, from the capture: SYNCs before it, minus one
+    frames = _frames(cap)
+    syncs_seen, last_tpdo_cycle = 0, None
+    for m in frames:
+        if m.arbitration_id == C.COB_SYNC:
+            syncs_seen += 1
+        elif m.arbitration_id == C.COB_TPDO1 + fault["node"] and m.is_rx:
+            last_tpdo_cycle = syncs_seen - 1
+    assert last_tpdo_cycle is not None
+    assert fault["cycle"] == last_tpdo_cycle + 4  # 3 cycles ridden through, the 4th miss latches
+    assert "Traceback" not in err
+
+
+def test_the_controller_killed_leaves_the_drives_holding(tmp_path):
+    group = _group()
+    bus = ["-i", "udp_multicast", "-c", group]
+    cap = tmp_path / "cap.log"
+    drive = subprocess.Popen(
+        [*DRSC, "drive", "path1", *bus, "--idle-timeout", "60"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    ctl = subprocess.Popen(
+        [*DRSC, "controller", "path1", *bus, "--duration", "60", "--json", "--log", str(cap), "--wait-nodes", "60"]
+        + ["--rpdo-timeout-ms", "100"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        _wait_for_syncs(cap, 500, ctl)
+        ctl.send_signal(signal.SIGKILL)
+        ctl.communicate(timeout=TIMEOUT_S)
+        _, drive_err = drive.communicate(timeout=TIMEOUT_S)
+    finally:
+        for p in (drive, ctl):
+            if p.poll() is None:
+                p.kill()
+                p.communicate()
+    # each drive: RPDO1 event timer expired -> EMCY 0x8250, FAULT_HOLD on the hold setpoint, pre-operational
+    for node in (1, 2):
+        line = next((ln for ln in drive_err.splitlines() if ln.startswith(f"drive node {node}:")), "")
+        assert "FAULT_HOLD" in line and "EMCY 0x8250" in line and "spool demand 0" in line, drive_err
+        assert "pre-operational" in line, line
+    assert drive.returncode == 1, drive_err  # the drive process says a fault ended its run
+    assert os.path.getsize(cap) > 0
