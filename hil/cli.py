@@ -635,12 +635,12 @@ def _main_thread() -> bool:
 
 
 def _busload(args) -> int:
-    from hil.codec import bus_load, cycle_frames, frame_bits
+    from hil.codec import RPDO1_DLC, SYNC_DLC, TPDO1_DLC, bus_load, cycle_frames, frame_bits
 
     load = bus_load(cycle_frames(args.drives), args.period, args.bitrate)
     print(
-        f"per period: SYNC ({frame_bits(1)} bits) + {args.drives} x (TPDO1 {frame_bits(7)} + RPDO1 "
-        f"{frame_bits(5)} bits) = {load['bits']} bits, {load['bits_worst']} with worst-case stuffing"
+        f"per period: SYNC ({frame_bits(SYNC_DLC)} bits) + {args.drives} x (TPDO1 {frame_bits(TPDO1_DLC)} + RPDO1 "
+        f"{frame_bits(RPDO1_DLC)} bits) = {load['bits']} bits, {load['bits_worst']} with worst-case stuffing"
     )
     print(
         f"bus load at {args.bitrate:g} bit/s, {args.period * 1e3:g} ms period: {load['percent']:.1f} % "
