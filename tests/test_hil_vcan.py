@@ -66,3 +66,45 @@ def test_drives_and_controller_as_separate_processes(tmp_path):
     assert "drive node 1: 201 SYNC cycles" in drive_err and "drive node 2: 201 SYNC cycles" in drive_err
     assert summary["drives_after_stop"] == {"1": "HOLD", "2": "HOLD"}
     assert (tmp_path / "vcan.log").stat().st_size > 0
+
+
+def _cia408_subset_against_a_drive_process(interface: str, channel: str, tmp_path, slow: bool) -> None:
+    """tests/test_cia408_conformance.py's boot-up, state walk, TPDO remap and RPDO timeout checks, from this process
+    (canopen on ``interface``/``channel``) against `drsc hil drive` in its own process."""
+    # lazily, so collection stays light; test_cia408_conformance imports canopen, not numba (the drive is elsewhere)
+    import can
+    import test_cia408_conformance as K
+
+    node = 1
+    timeout_s = 800 if slow else 120  # boot-up: the drive process imports numba first
+    event_timer_ms, rpdo_period_s = (3000, 0.3) if slow else (300, 0.05)
+    master = K.Master(can.Bus(interface=interface, channel=channel), node_id=node, sdo_timeout_s=30 if slow else 5)
+    cmd = [sys.executable, "-m", "drsc_rt.cli", "hil", "drive", "path1", "-i", interface, "-c", channel]
+    cmd += ["--node", str(node), "--heartbeat-ms", "500" if slow else "100", "--idle-timeout", str(timeout_s)]
+    err_path = tmp_path / "drive.err"
+    drive = None
+    try:
+        with open(err_path, "w") as err_file:  # a file, not a pipe: nothing can block the drive's writes
+            drive = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err_file, text=True)
+        K.check_boot_up(master, timeout_s=timeout_s)
+        K.check_state_walk(master)  # INIT -> DISABLED -> HOLD -> ACTIVE by SDO, pre-operational
+        K.remap_tpdo1_to_position(master)
+        master.nmt(K.NMT_START)
+        # first SYNCs in OPERATIONAL: any slow first plant step happens here, before the RPDO deadline is armed
+        K.check_tpdo1_carries_position_only(master, timeout_s=timeout_s)
+        # the reaction takes the drive out of OPERATIONAL, which ends `hil drive`: no SDO after it
+        K.check_rpdo_timeout(master, event_timer_ms, rpdo_period_s, timeout_s=timeout_s, read_state=False)
+        drive.wait(timeout=timeout_s)
+    finally:
+        if drive is not None and drive.poll() is None:
+            drive.kill()
+            drive.wait()
+        master.close()
+    err = err_path.read_text()
+    assert drive.returncode == 1, err  # exit status 1: a drive ended in a fault state
+    last = err.strip().splitlines()[-1]
+    assert last.startswith(f"drive node {node}:") and "FAULT_HOLD" in last and "0x8250" in last, last
+
+
+def test_cia408_conformance_subset_against_a_drive_process(tmp_path):
+    _cia408_subset_against_a_drive_process("socketcan", CHANNEL, tmp_path, SLOW)
