@@ -273,6 +273,7 @@ class ControllerNode:
         self._hb_state = [None] * self.n
         self._next_master_hb: float | None = None  # None: the master's heartbeat is not produced yet
         self._collecting = False  # between SYNC and the TPDO deadline
+        self._dirty = True  # frames sent since the local drives last ran
         self._stopping = False  # in the safe stop: TPDOs only tell the drives' final state
         self.final_status: dict[int, int] = {}  # node -> status word of its TPDO after the hold
         self.counter = 0
@@ -339,6 +340,7 @@ class ControllerNode:
 
     def _send(self, msg) -> None:
         self.bus.send(msg)
+        self._dirty = True
         self.counters["frames_tx"] += 1
         self._account(msg, False)
 
@@ -361,10 +363,13 @@ class ControllerNode:
             self._next_master_hb = nxt if nxt > now else now + period
 
     def _recv(self, timeout: float):
-        """One frame (or None): local drives run first; with local drives the wait is cut into short slices."""
+        """One frame (or None). Local drives run first when something was sent since they last ran (they answer
+        at once, so their frames are then in the queue); with local drives the wait is cut into short slices."""
         self._master_heartbeat()
         if self.local_drives:
-            self._service_local()
+            if self._dirty:
+                self._dirty = False
+                self._service_local()
             msg = self.bus.recv(0.0)
             if msg is None and timeout > 0.0:
                 msg = self.bus.recv(min(timeout, 2e-4))
