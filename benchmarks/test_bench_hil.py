@@ -1,48 +1,74 @@
-"""Figure 5: the HIL real-time loop at 1 kHz on the virtual bus, with and without SCHED_FIFO.
+"""Figure 5: the HIL real-time loop at 1 kHz on the virtual bus, next to a bare C loop run just before it.
 
 One run each (10 s; 2 s in short mode) of ``hil.run.run_hil`` in real-time
-mode: SYNC lateness (sent minus its absolute deadline) and deadline misses.
-Plain sleep-then-spin is the alternative measured in the same run. Where
-SCHED_FIFO is not permitted the second run is skipped with the reason.
-Timing is the figure, never an assert.
+mode, with and without SCHED_FIFO 80 + mlockall: SYNC lateness (sent minus
+its absolute deadline), deadline misses and the cycle's work time. Right
+before each, ``hil/bare_loop.c`` (compiled here with the system ``cc``) runs
+at the same period, for the same duration, with the same scheduling and the
+same wait (sleep to the deadline minus the HIL's spin, then spin): the
+host's own floor, measured in the same run. On this shared VM the tails are
+the host's; the HIL's are read against the bare loop's, never as absolute
+figures. Where there is no compiler the baseline is missing and says why;
+where SCHED_FIFO is not permitted the second case is skipped with the
+reason. Timing is the figure, never an assert.
 """
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 from benchmarks.workloads import short_mode
-from drsc_rt import scenario as S
-from hil.errors import RealtimeError
-from hil.run import hil_summary, prepare, run_hil
+from hil.bench_realtime import BareLoopUnavailable, build_bare_loop, measure, scenario_at_rate
 
 PRIORITY = 80
 
 
-@pytest.mark.parametrize("rt_priority", [None, PRIORITY], ids=["sleep+spin", f"sched_fifo_{PRIORITY}"])
-def test_hil_realtime_loop(benchmark, rt_priority):
+@pytest.fixture(scope="module")
+def bare_loop(tmp_path_factory):
+    """(executable, None) or (None, why it is missing)."""
+    try:
+        return build_bare_loop(tmp_path_factory.mktemp("bare_loop")), None
+    except BareLoopUnavailable as exc:
+        return None, str(exc)
+
+
+@pytest.mark.parametrize("rt_priority", [0, PRIORITY], ids=["sleep+spin", f"sched_fifo_{PRIORITY}"])
+def test_hil_realtime_loop(benchmark, bare_loop, rt_priority):
     duration = 2.0 if short_mode() else 10.0
-    resolved = prepare(S.resolve(S.apply_overrides(S.load("path1"), duration_s=duration)))
+    resolved = scenario_at_rate("path1", 1.0, duration)
+    exe, bare_missing = bare_loop
     holder = {}
 
     def run():
-        try:
-            holder["summary"] = hil_summary(run_hil(resolved, mode="realtime", rt_priority=rt_priority))
-        except RealtimeError as exc:  # not permitted on this machine: say so, measure the rest
-            holder["error"] = str(exc)
+        holder["row"] = measure(resolved, rt_priority, exe)
 
     benchmark.pedantic(run, rounds=1, iterations=1)
-    if "error" in holder:
-        pytest.skip(f"SCHED_FIFO not permitted here: {holder['error']}")
-    s = holder["summary"]
-    impl = "sleep+spin" if rt_priority is None else f"SCHED_FIFO {PRIORITY} + mlockall"
+    row = holder["row"]
+    if row["hil"] is None:  # SCHED_FIFO not permitted on this machine: say so, the other case still runs
+        pytest.skip(row["hil_error"])
+    s = row["hil"]
+    bare = row["bare"]
+    impl = "sleep+spin" if not rt_priority else f"SCHED_FIFO {PRIORITY} + mlockall"
     benchmark.extra_info.update(
         figure="hil_realtime",
         impl=impl,
         duration_s=duration,
+        rate_khz=row["rate_khz"],
         cycles=s["cycles"],
         deadline_misses=s["deadline_misses"],
         frames_lost=s["frames_lost"],
         lateness_us=s["lateness_us"],
+        cycle_time_us=s["cycle_time_us"],
         bus_load_percent=s["bus_load_percent"],
+        fault=s["fault"],
+        load_average=[row["load_before"], row["load_after"]],
+        steal_ms=row["steal_ms"],
+        bare_loop=(
+            {k: bare[k] for k in ("policy", "sched_fifo", "not_permitted", "spin_us", "cycles", "lateness_us")}
+            if bare is not None
+            else {"missing": row["bare_error"] or bare_missing}
+        ),
+        cpus=os.cpu_count(),
     )
