@@ -174,12 +174,13 @@ def figures(bench_json: dict) -> dict:
             f["scipy"]["best"] = best
             f["scipy_speedup_best"] = ms[best]["ratio_to_numba"]
 
-    # 5: HIL real-time loop (one run each; lateness percentiles in us)
+    # 5: HIL real-time loop (one run each; lateness percentiles in us), with the bare C loop run just before it
     hil = {impl: b["extra_info"] for (fig, impl, _), b in ix.items() if fig == "hil_realtime"}
     if hil:
+        keys = ("duration_s", "cycles", "deadline_misses", "frames_lost", "lateness_us")
+        extra = ("rate_khz", "cycle_time_us", "fault", "load_average", "steal_ms", "bare_loop")
         f["hil_realtime"] = {
-            impl: {k: e[k] for k in ("duration_s", "cycles", "deadline_misses", "frames_lost", "lateness_us")}
-            for impl, e in hil.items()
+            impl: {k: e[k] for k in keys} | {k: e[k] for k in extra if k in e} for impl, e in hil.items()
         }
 
     # 6 and 7: start-up and compile (medians: each round is a whole process)
@@ -361,16 +362,43 @@ def rows(f: dict) -> list[tuple[str, str, str, str, str, str]]:
     base = hil.get("sleep+spin")
     for impl, r in hil.items():
         lat = r["lateness_us"]
-        other = (
-            "" if impl == "sleep+spin" or base is None else f"sleep+spin: max {_fmt(base['lateness_us']['max'], ' us')}"
-        )
+        bare = r.get("bare_loop")
+        bl = bare.get("lateness_us") if bare else None
+        if bare is not None:  # the host's floor, measured right before this HIL run (figure 5's baseline)
+            sched = bare.get("policy", "")
+            if bare.get("not_permitted"):
+                sched += f" ({bare['not_permitted']})"
+            out.append(
+                (
+                    "5",
+                    f"bare C loop 1 kHz {r['duration_s']:g} s, {sched}, same wait: lateness p50/p99/p99.9",
+                    f"{_fmt(bl['p50'])}/{_fmt(bl['p99'])}/{_fmt(bl['p99.9'])} us" if bl else "not run",
+                    "" if bl else bare.get("missing", ""),
+                    f"max {_fmt(bl['max'], ' us')}, {bl['over_1ms']} > 1 ms" if bl else "",
+                    "(the host's floor for the row below"
+                    + (
+                        f"; load {r['load_average'][0]:.2f}-{r['load_average'][1]:.2f})"
+                        if r.get("load_average") and None not in r["load_average"]
+                        else ")"
+                    ),
+                )
+            )
+        if bl:
+            other = f"bare C loop: max {_fmt(bl['max'], ' us')}, {bl['over_1ms']} > 1 ms"
+        elif impl != "sleep+spin" and base is not None:
+            other = f"sleep+spin: max {_fmt(base['lateness_us']['max'], ' us')}"
+        else:
+            other = ""
+        ratio = f"max {_fmt(lat['max'], ' us')}, {lat['over_1ms']} > 1 ms, {r['deadline_misses']} misses"
+        if bl and bl["max"] > 0:
+            ratio += f"; max {_fmt(lat['max'] / bl['max'], 'x')} bare"
         out.append(
             (
                 "5",
                 f"HIL loop 1 kHz {r['duration_s']:g} s, virtual bus, {impl}: lateness p50/p99/p99.9",
                 f"{_fmt(lat['p50'])}/{_fmt(lat['p99'])}/{_fmt(lat['p99.9'])} us",
                 other,
-                f"max {_fmt(lat['max'], ' us')}, {r['deadline_misses']} misses",
+                ratio,
                 f"max < 50 us (LinuxCNC): {'met' if lat['max'] < 50.0 else 'NOT met'}",
             )
         )
