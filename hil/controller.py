@@ -90,6 +90,9 @@ SDO_ABORT_TEXT = {
     0x08000022: "not possible in the present device state",
 }
 
+_BITS = tuple(C.frame_bits(d) for d in range(9))  # classic 11-bit frames by DLC, nominal ...
+_BITS_WORST = tuple(C.frame_bits(d, True) for d in range(9))  # ... and with worst-case bit stuffing
+
 FAULT_KINDS = (
     "tpdo-timeout",
     "heartbeat-lost",
@@ -267,6 +270,7 @@ class ControllerNode:
         self._x = np.array(ctrl.axis_state["x_mm"], dtype=np.float64)
         self._y = np.zeros(self.n)
         self._fresh = [False] * self.n
+        self._n_fresh = 0  # TPDOs fresh in this cycle
         self._status = [0] * self.n
         self._misses = [0] * self.n
         self._last_hb = [None] * self.n
@@ -307,9 +311,12 @@ class ControllerNode:
     def _account(self, msg, is_rx: bool) -> None:
         c = self.counters
         dlc = len(msg.data)
-        bits = C.frame_bits(dlc, extended_id=msg.is_extended_id)
+        if msg.is_extended_id or dlc > 8:
+            bits, worst = C.frame_bits(min(dlc, 8), False, True), C.frame_bits(min(dlc, 8), True, True)
+        else:
+            bits, worst = _BITS[dlc], _BITS_WORST[dlc]
         c["bits"] += bits
-        c["bits_worst"] += C.frame_bits(dlc, True, msg.is_extended_id)
+        c["bits_worst"] += worst
         cap = self.capture
         if cap is None:
             return
@@ -403,6 +410,7 @@ class ControllerNode:
             else:
                 status, pos, _spool = C.decode_tpdo1(msg.data)
                 self._fresh[i] = True
+                self._n_fresh += 1
                 self._status[i] = status
                 self._x[i] = C.position_mm(pos)
                 c["tpdo_fresh"] += 1
@@ -690,18 +698,18 @@ class ControllerNode:
             C.encode_sync(sync.data, self.counter)
             for i in range(N):
                 fresh[i] = False
+            self._n_fresh = 0
             self._collecting = True
             self._send(sync)
             deadline = clock() + self.tpdo_timeout_s  # from the SYNC as sent (its lateness is logged above)
-            got = 0
-            while got < N and self.fault is None:
+            while self._n_fresh < N and self.fault is None:
                 remaining = deadline - clock()
                 if remaining <= 0.0:  # at the deadline: what is in the receive queue still counts
-                    while got < N and self._recv(0.0) is not None:
-                        got = sum(fresh)
+                    while self._n_fresh < N and self._recv(0.0) is not None:
+                        pass
                     break
-                if self._recv(remaining) is not None:
-                    got = sum(fresh)
+                self._recv(remaining)
+            got = self._n_fresh
             self._collecting = False
             # supervision
             if got < N and self.fault is None:

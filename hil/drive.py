@@ -151,6 +151,7 @@ class _Pdo:
     # compiled
     layout: struct.Struct | None = None
     objects: tuple = ()
+    getters: tuple = ()  # TPDO: one callable per mapped object, giving its value
     msg: can.Message | None = None
     sync_count: int = 0
     started: bool = False  # the SYNC start value was seen
@@ -240,6 +241,8 @@ class DriveNode:
         self.emcy_tx: list[int] = []  # error codes sent, in order
         self._next_hb = self.clock()
         self._update_position()
+        self._spool_counts = self.spool_actual
+        self._settled = None  # (control word, state) after the last evaluation of the state machine
         self.state = C.INIT  # TR1: initialisation done
 
     def _reset_communication(self) -> None:
@@ -315,6 +318,8 @@ class DriveNode:
     # ------------------------------------------------------------ CiA 408 device state machine
     def _control(self, cw: int) -> None:
         """Take a new control word: reset on a rising R edge, then every transition it requests."""
+        if (cw, self.state) == self._settled:
+            return  # the same word in the same state: nothing to do (the cyclic case)
         rising_r = (cw & C.CW_R) and not (self.control_word & C.CW_R)
         self.control_word = cw
         d, h, m = cw & C.CW_D, cw & C.CW_H, cw & C.CW_M
@@ -341,6 +346,7 @@ class DriveNode:
                 self.state = C.FAULT_DISABLED  # TR15
             else:
                 break
+        self._settled = (cw, self.state)
 
     def _reset_fault(self, to_state: int) -> None:
         self.state = to_state
@@ -381,6 +387,7 @@ class DriveNode:
             objects.append((index, sub))
         p.layout = struct.Struct(fmt)
         p.objects = tuple(objects)
+        p.getters = tuple(self._getter(index, sub) for index, sub in objects) if tx else ()
         p.pending = None
         p.sync_count = 0
         p.started = False
@@ -397,6 +404,16 @@ class DriveNode:
         if not e.pdo or not direction_ok or OD.BITS.get(e.dtype) != bits:
             raise SdoAbortedError(ABORT_NOT_MAPPABLE)
         return bits
+
+    def _getter(self, index: int, sub: int):
+        """A callable giving the value of a mappable object, for a TPDO (chosen once, when the PDO is mapped)."""
+        if index == 0x6301:
+            return lambda: self._spool_counts  # sampled at this SYNC
+        if index == 0x6601:
+            return lambda: self.position
+        if index == 0x6041:
+            return lambda: self.status_word
+        return lambda: self._pdo_value(index, sub)
 
     def _pdo_value(self, index: int, sub: int) -> int:
         if index == 0x6041:
@@ -502,7 +519,8 @@ class DriveNode:
                 self.plant.advance(self._u, self.dt_s, self.substeps)
         self.last_sync = counter or 1
         self._update_position()
-        if abs(self.valve_counts() - self.spool_actual) > SPOOL_DEVIATION_COUNTS:
+        self._spool_counts = spool = self.spool_actual
+        if abs(self.valve_counts() - spool) > SPOOL_DEVIATION_COUNTS:
             self._deviation_syncs += 1
         else:
             self._deviation_syncs = 0
@@ -527,7 +545,7 @@ class DriveNode:
             if p.number == 1 and f.bad_tpdo_at is not None and self.cycles == f.bad_tpdo_at:
                 self.bus.send(can.Message(arbitration_id=p.can_id, data=b"\x01\x02\x03", is_extended_id=False))
                 continue
-            p.layout.pack_into(p.msg.data, 0, *[self._pdo_value(i, s) for i, s in p.objects])
+            p.layout.pack_into(p.msg.data, 0, *[g() for g in p.getters])
             self.bus.send(p.msg)
             self.tpdo_tx += 1
         self.cycles += 1
