@@ -4,7 +4,10 @@
                            [--master AXIS] [--duration S] [--out DIR] [--json]
     drsc scenario list
     drsc scenario show NAME
-    drsc reproduce [--out DIR]
+    drsc reproduce [--out DIR]          (default DIR: ./drsc-results)
+    drsc hil ...                        (hil/cli.py)
+    drsc --version                      version, bind's fast path, C compiler, extras installed
+    python -m drsc_rt ...               the same as drsc
 
 SCENARIO is a built-in name (``drsc scenario list``) or the path of a TOML
 file; ``drsc scenario show NAME > my.toml`` writes a complete file to edit.
@@ -15,7 +18,10 @@ Exit status: 0 when every run completed; 1 when a run ended with a latched
 controller fault (the summary's ``fault`` names it; the outputs are still
 written); 2 for bad input (unknown scenario, malformed TOML, a parameter
 unknown or out of range, an output folder that cannot be written, a usage
-error), reported as one line ``drsc: error: ...`` on stderr.
+error, an optional dependency not installed), reported as one line
+``drsc: error: ...`` on stderr. The figures need the ``plot`` extra and
+``drsc hil`` the ``hil`` extra (drsc_rt._extras); without it the command
+says which to install before doing anything.
 """
 
 from __future__ import annotations
@@ -23,8 +29,9 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 
-from drsc_rt import __version__, report, scenario
+from drsc_rt import _extras, report, scenario
 from drsc_rt.errors import DrscError, ScenarioError
 
 __all__ = ["main", "build_parser"]
@@ -33,11 +40,29 @@ EXIT_OK = 0
 EXIT_FAULT = 1  # a run ended with a latched controller fault
 EXIT_ERROR = 2  # bad input; same code as argparse's usage errors
 
+#: where ``drsc reproduce`` writes without ``--out``: relative to the current folder, never the installed package
+DEFAULT_REPRODUCE_DIR = "drsc-results"
+
 EPILOG = """\
 exit status:
   0  the run(s) completed
   1  a run ended with a latched controller fault (see the summary's "fault"; outputs are still written)
-  2  bad input: unknown scenario, malformed TOML, bad parameter, unwritable output folder, usage error
+  2  bad input: unknown scenario, malformed TOML, bad parameter, unwritable output folder, usage error,
+     an optional dependency missing (the message names the extra to install)
+"""
+
+SCENARIO_EPILOG = """\
+exit status:
+  0  printed
+  2  bad input: unknown scenario, malformed TOML, unreadable file, usage error
+"""
+
+#: for a subcommand registered without an epilog of its own (hil/cli.py's busload and files)
+OTHER_EPILOG = """\
+exit status:
+  0  done
+  2  bad input (one line on stderr), an optional dependency missing (the message names the extra)
+  3  an internal error (one line on stderr; DRSC_TRACEBACK=1 prints the traceback)
 """
 
 
@@ -52,34 +77,99 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """The epilogs' own line breaks, and every option's default in its help.
+
+    ``(default: X)`` is appended unless the help already says its default;
+    an option without one (None, an empty list) gets ``(default: none)``.
+    Flags and python-can's bus options (default SUPPRESS: python-can's
+    configuration fills them, see the epilog) get nothing.
+    """
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if not action.option_strings or action.nargs == 0 or action.default is argparse.SUPPRESS:
+            return text
+        if "default" in text:  # "(default: the scenario's)", "%(default)s", ...
+            return text
+        if action.default is None or action.default == []:
+            return f"{text} (default: none)"
+        return f"{text} (default: %(default)s)"
+
+
+class _VersionAction(argparse.Action):
+    """``--version``: the version plus what this install has (drsc_rt._extras.version_text), on stdout."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings=option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(_extras.version_text())
+        parser.exit()
+
+
+def _subparsers(parser: argparse.ArgumentParser):
+    """``parser`` and every subcommand parser under it, depth first."""
+    yield parser
+    for action in parser._actions:  # argparse has no public walk over subcommands
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                yield from _subparsers(sub)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    fmt = argparse.RawDescriptionHelpFormatter
+    fmt = HelpFormatter
     parser = _Parser(
         prog="drsc",
         description="Delayed Reference Synchronization Control (DRSC) for electrohydraulic axes.",
         epilog=EPILOG,
         formatter_class=fmt,
     )
-    parser.add_argument("--version", action="version", version=f"drsc {__version__}")
+    parser.add_argument(
+        "--version",
+        action=_VersionAction,
+        help="print the version, Controller.bind's fast path, the C compiler found and the extras installed",
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     sim = sub.add_parser("simulate", help="simulate one scenario", epilog=EPILOG, formatter_class=fmt)
     sim.add_argument("scenario", metavar="SCENARIO", help="built-in scenario name or path of a TOML file")
-    sim.add_argument("--controller", choices=["independent", "master-slave", "drsc"], help="controller mode")
-    sim.add_argument("--k", type=float, metavar="K", help="DRSC gain k, 1/(mm^2 s) (paper: 0.25, 1, 4)")
-    sim.add_argument("--deadband", type=float, metavar="MM", help="dead-band e_w on the tracking error, mm")
-    sim.add_argument("--master", type=int, metavar="AXIS", help="master axis of master-slave, numbered from 1")
-    sim.add_argument("--duration", type=float, metavar="S", help="simulated time, s (> 0)")
-    sim.add_argument("--out", metavar="DIR", help="write timeseries.csv, summary.json and PNG plots to DIR")
+    sim.add_argument(
+        "--controller",
+        choices=["independent", "master-slave", "drsc"],
+        help="controller mode (default: the scenario's)",
+    )
+    sim.add_argument(
+        "--k", type=float, metavar="K", help="DRSC gain k, 1/(mm^2 s) (paper: 0.25, 1, 4; default: the scenario's)"
+    )
+    sim.add_argument(
+        "--deadband", type=float, metavar="MM", help="dead-band e_w on the tracking error, mm (default: the scenario's)"
+    )
+    sim.add_argument(
+        "--master",
+        type=int,
+        metavar="AXIS",
+        help="master axis of master-slave, numbered from 1 (default: the scenario's)",
+    )
+    sim.add_argument("--duration", type=float, metavar="S", help="simulated time, s (> 0; default: the scenario's)")
+    sim.add_argument(
+        "--out",
+        metavar="DIR",
+        help="write timeseries.csv, summary.json and PNG plots to DIR (plots: the plot extra; default: no files)",
+    )
     sim.add_argument("--json", action="store_true", help="print the summary as one JSON object, nothing else")
     sim.set_defaults(func=_simulate)
 
-    scen = sub.add_parser("scenario", help="list or show the built-in scenarios")
-    scen_sub = scen.add_subparsers(dest="action", required=True, metavar="ACTION")
-    scen_sub.add_parser("list", help="one line per built-in scenario: name and description").set_defaults(
-        func=_scenario_list
+    scen = sub.add_parser(
+        "scenario", help="list or show the built-in scenarios", epilog=SCENARIO_EPILOG, formatter_class=fmt
     )
-    show = scen_sub.add_parser("show", help="print a scenario as a complete TOML file (runs with `drsc simulate`)")
+    scen_sub = scen.add_subparsers(dest="action", required=True, metavar="ACTION")
+    scen_sub.add_parser(
+        "list", help="one line per built-in scenario: name and description", epilog=SCENARIO_EPILOG
+    ).set_defaults(func=_scenario_list)
+    show = scen_sub.add_parser(
+        "show", help="print a scenario as a complete TOML file (runs with `drsc simulate`)", epilog=SCENARIO_EPILOG
+    )
     show.add_argument("name", metavar="NAME", help="built-in scenario name or path of a TOML file")
     show.set_defaults(func=_scenario_show)
 
@@ -89,13 +179,51 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=EPILOG,
         formatter_class=fmt,
     )
-    rep.add_argument("--out", metavar="DIR", default="results", help="output folder (default: results)")
+    rep.add_argument(
+        "--out",
+        metavar="DIR",
+        default=DEFAULT_REPRODUCE_DIR,
+        help="output folder, from the current folder (default: ./%(default)s)",
+    )
     rep.set_defaults(func=_reproduce)
 
-    from hil.cli import register  # `drsc hil run|drive|controller|busload` (hil/cli.py)
+    from hil.cli import register  # `drsc hil run|drive|controller|busload|files` (hil/cli.py)
 
     register(sub)
+    for p in _subparsers(parser):  # one help policy for every command, hil's included
+        p.formatter_class = HelpFormatter
+        if p.epilog is None:
+            p.epilog = OTHER_EPILOG
     return parser
+
+
+def _needs(args: argparse.Namespace) -> list[tuple[str, str]]:
+    """The optional modules this command line needs, as ``(module, what needs it)``; checked before any work."""
+    needs = []
+    if args.command == "simulate" and args.out:
+        needs.append(("matplotlib", "drsc simulate --out"))
+    elif args.command == "reproduce":
+        needs.append(("matplotlib", "drsc reproduce"))
+    elif args.command == "hil" and args.hil_command in ("run", "drive", "controller", "files"):
+        what = f"drsc hil {args.hil_command}"
+        needs.append(("canopen", what))  # hil.od, hil.drive: the object dictionary and the SDO server
+        if args.hil_command == "files":
+            needs.append(("cantools", what))  # the DBC
+        elif _interface(args) == "udp_multicast":
+            needs.append(("msgpack", f"{what} on python-can's udp_multicast interface"))
+        if getattr(args, "out", None):
+            needs.append(("matplotlib", f"{what} --out"))
+    return needs
+
+
+def _interface(args: argparse.Namespace) -> str | None:
+    """The python-can interface the hil command will open (options, environment, config files), or None."""
+    from hil.bus import bus_config_from_args
+
+    try:
+        return bus_config_from_args(args, allow_virtual_default=True).get("interface")
+    except DrscError:  # the command itself reports a bad bus configuration
+        return None
 
 
 def _load(name_or_path: str) -> dict:
@@ -142,15 +270,21 @@ def _scenario_show(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def reproduce_dir(out: str | None) -> Path:
+    """The folder ``drsc reproduce --out OUT`` writes to, absolute: OUT (default ./drsc-results) from the cwd."""
+    return Path(DEFAULT_REPRODUCE_DIR if out is None else out).absolute()
+
+
 def _reproduce(args: argparse.Namespace) -> int:
     start = time.perf_counter()
 
     def progress(index: int, total: int, name: str, elapsed_s: float) -> None:
         print(f"[{index:2d}/{total}] {name}: {elapsed_s:.2f} s", file=sys.stderr, flush=True)
 
-    summaries = report.reproduce(args.out, progress=progress)
+    out_dir = reproduce_dir(args.out)
+    summaries = report.reproduce(out_dir, progress=progress)
     print(
-        f"wrote figures, summary.json and report.md to {args.out}/ in {time.perf_counter() - start:.1f} s",
+        f"wrote figures, summary.json and report.md to {out_dir}/ in {time.perf_counter() - start:.1f} s",
         file=sys.stderr,
     )
     faulted = [f"{s['scenario']} {s['label']}" for s in summaries if s["fault"]]
@@ -163,11 +297,20 @@ def _reproduce(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Run the command line ``argv`` (default: sys.argv[1:]); return the exit status."""
     parser = build_parser()
+    args = None
     try:
         args = parser.parse_args(argv)
+        for module, what in _needs(args):
+            _extras.require(module, what)
         return args.func(args)
     except DrscError as exc:
         message = " ".join(str(exc).splitlines())
+        print(f"drsc: error: {message}", file=sys.stderr)
+        return EXIT_ERROR
+    except ImportError as exc:  # an optional module _needs did not foresee: still one line naming the extra
+        message = _extras.missing_extra_message(exc, f"drsc {getattr(args, 'command', '')}".strip())
+        if message is None:
+            raise
         print(f"drsc: error: {message}", file=sys.stderr)
         return EXIT_ERROR
     except SystemExit as exc:  # --help and --version print, then exit 0
