@@ -34,7 +34,7 @@ from pathlib import Path
 from drsc_rt import _extras, report, scenario
 from drsc_rt.errors import DrscError, ScenarioError
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "reproduce_dir", "DEFAULT_REPRODUCE_DIR", "HelpFormatter"]
 
 EXIT_OK = 0
 EXIT_FAULT = 1  # a run ended with a latched controller fault
@@ -82,13 +82,14 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
 
     ``(default: X)`` is appended unless the help already says its default;
     an option without one (None, an empty list) gets ``(default: none)``.
-    Flags and python-can's bus options (default SUPPRESS: python-can's
-    configuration fills them, see the epilog) get nothing.
+    Flags, required options and python-can's bus options (default
+    SUPPRESS: python-can's configuration fills them, see the epilog) get
+    nothing.
     """
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
-        if not action.option_strings or action.nargs == 0 or action.default is argparse.SUPPRESS:
+        if not action.option_strings or action.nargs == 0 or action.default is argparse.SUPPRESS or action.required:
             return text
         if "default" in text:  # "(default: the scenario's)", "%(default)s", ...
             return text
