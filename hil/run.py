@@ -228,7 +228,8 @@ def run_controller(
     start = time.perf_counter()
     log = None
     try:
-        with stop_on_signals(node):
+        # real-time scheduling first: where it is not permitted, nothing has been sent yet
+        with stop_on_signals(node), RealtimeScope(rt_priority):
             try:
                 node.configure(timeout_s=wait_nodes_s)
             except StopRequested as stop:
@@ -237,11 +238,13 @@ def run_controller(
                 node._latch(str(stop), None, f"stopped by {'SIGINT' if str(stop) == 'sigint' else 'SIGTERM'}")
                 log = node.run(0)
             except Exception:
-                node.abandon()
+                try:
+                    node.abandon()
+                except Exception:  # the bus itself failed: the original error is the one to report
+                    pass
                 raise
             else:
-                with RealtimeScope(rt_priority):
-                    log = node.run(_n_cycles(resolved))
+                log = node.run(_n_cycles(resolved))
     finally:
         if capture is not None:
             capture.close()
