@@ -7,7 +7,7 @@
     c_compiler()            the C compiler the export would use (drsc_rt.export.build.find_compiler)
     version_text()          what ``drsc --version`` prints
 
-The core install (numpy, numba, python-can, cffi) runs the controller, the
+The core install (numpy, numba, python-can, cffi, tomlkit) runs the controller, the
 plant and ``drsc simulate`` without ``--out``; the extras add:
 
     plot   matplotlib                   figures: drsc simulate --out, drsc reproduce, drsc hil ... --out
