@@ -156,7 +156,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument(
         "--out",
         metavar="DIR",
-        help="write timeseries.csv, summary.json and PNG plots to DIR (plots: the plot extra; default: no files)",
+        help="write timeseries.csv, summary.json and the plots to DIR (plots need the plot extra; default: no files)",
     )
     sim.add_argument("--json", action="store_true", help="print the summary as one JSON object, nothing else")
     sim.set_defaults(func=_simulate)
