@@ -16,6 +16,7 @@ unit and the allowed range. Nothing here is RT-safe; it runs at configure time.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -24,9 +25,37 @@ from drsc_rt.layout import AXIS_PARAMS, CTRL_PARAMS, MODE_NAMES
 from drsc_rt.planner import build_segments
 from plant.model import Field, check_value
 
-__all__ = ["CONTROLLER_FIELDS", "AXIS_FIELDS", "MODES", "resolve_controller", "build_params", "zoh_second_order"]
+__all__ = [
+    "CONTROLLER_FIELDS",
+    "AXIS_FIELDS",
+    "MODES",
+    "Switch",
+    "check_switch",
+    "resolve_controller",
+    "build_params",
+    "zoh_second_order",
+]
 
 MODES = {name: code for code, name in MODE_NAMES.items()}
+
+
+@dataclass(frozen=True)
+class Switch:
+    """An on/off parameter: ``true``/``false`` in a scenario file; 0 and 1 (int or float) still accepted."""
+
+    default: bool
+    doc: str
+    unit: str = "on/off"
+
+
+def check_switch(table: str, name: str, value) -> bool:
+    """Return ``value`` as bool: true/false, or 0/1 as written by older files; raise ConfigError otherwise."""
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, (int, float)) and value in (0, 1):
+        return bool(value)
+    raise ConfigError(f"{table}.{name} is a switch: true or false (0 or 1 accepted), got {value!r}")
+
 
 CONTROLLER_FIELDS: dict[str, Field] = {
     "k": Field(4.0, "1/(mm^2 s)", 0.0, 1e6, "DRSC gain k: chi [s/s] = k sum(delta_x e~) with mm (paper: 0.25, 1, 4)"),
@@ -39,14 +68,14 @@ CONTROLLER_FIELDS: dict[str, Field] = {
     "accel_filter_damping": Field(0.7071, "1", 0.0, 10.0, "damping of that filter", True),
 }
 
-AXIS_FIELDS: dict[str, Field] = {
+AXIS_FIELDS: dict[str, Field | Switch] = {
     "kp_per_s": Field(40.0, "1/s", 0.0, 1e5, "position gain at mid-stroke (mm/s per mm)"),
     "ka_s": Field(1e-4, "s", 0.0, 10.0, "acceleration feedback gain at mid-stroke (mm/s per mm/s^2)"),
     "ki_per_s2": Field(200.0, "1/s^2", 0.0, 1e7, "integral gain (mm/s per mm s)"),
     "kffv": Field(1.0, "1", 0.0, 10.0, "velocity feed-forward (1 = nominal valve gain)"),
     "kffa_s": Field(0.003, "s", 0.0, 10.0, "acceleration feed-forward (mm/s per mm/s^2)"),
     "integral_limit_mm_s": Field(250.0, "mm/s", 0.0, 1e5, "integral-action clamp (anti-windup); 250 = full command"),
-    "gain_schedule": Field(1.0, "0/1", 0.0, 1.0, "1: schedule kp, ka with omega_p(x) (eq. 11)"),
+    "gain_schedule": Switch(True, "schedule kp, ka with omega_p(x) (eq. 11)"),
     "kvy_extend_mm_s_per_v": Field(
         50.0, "mm/s/V", 0.0, 1e5, "nominal valve gain extending (Table 1: 250 mm/s at 5 V)", True
     ),
@@ -67,7 +96,7 @@ AXIS_FIELDS: dict[str, Field] = {
 }
 
 
-def _check_table(where: str, given: dict, fields: dict[str, Field], extra: tuple[str, ...] = ()) -> dict:
+def _check_table(where: str, given: dict, fields: dict[str, Field | Switch], extra: tuple[str, ...] = ()) -> dict:
     if not isinstance(given, dict):
         raise ConfigError(f"{where} must be a table, got {type(given).__name__}")
     unknown = sorted(k for k in given if k not in fields and k not in extra)
@@ -76,6 +105,9 @@ def _check_table(where: str, given: dict, fields: dict[str, Field], extra: tuple
     out = {}
     for name, f in fields.items():
         v = given.get(name, f.default)
+        if isinstance(f, Switch):
+            out[name] = check_switch(where, name, v)
+            continue
         if name not in given and isinstance(v, float) and math.isnan(v):
             out[name] = v  # derived below
             continue
@@ -191,7 +223,7 @@ def build_params(ctrl: dict, path: dict, n_axes: int, dt_s: float) -> tuple[np.n
             ("valve_rate_limit_v_per_s", "valve_rate_max_v_s"),
         ):
             r[dst] = a[src]
-        r["gain_schedule"] = int(a["gain_schedule"] >= 0.5)
+        r["gain_schedule"] = int(a["gain_schedule"])
         half = 0.5 * a["stroke_mm"]
         r["x_min_mm"] = -half - a["stroke_margin_mm"]
         r["x_max_mm"] = half + a["stroke_margin_mm"]

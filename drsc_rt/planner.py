@@ -17,19 +17,43 @@ import numpy as np
 
 from drsc_rt.errors import ConfigError
 from drsc_rt.layout import SEGMENT
+from plant.model import Field
 
-__all__ = ["build_segments", "resolve_path", "MOVE_KEYS"]
+__all__ = ["build_segments", "resolve_path", "PATH_FIELDS", "MOVE_FIELDS", "MOVE_KEYS"]
 
-MOVE_KEYS = ("to_mm", "duration_s", "accel_fraction", "dwell_s")
+REQUIRED = math.nan  # the default of a key that has none: it must be given
+
+PATH_FIELDS: dict[str, Field] = {
+    "start_mm": Field(REQUIRED, "mm", -1e5, 1e5, "rest position of every axis at t = 0 (mid-stroke = 0), required"),
+    "start_delay_s": Field(0.1, "s", 0.0, 1e6, "time at rest before the first move"),
+}
+
+MOVE_FIELDS: dict[str, Field] = {
+    "to_mm": Field(REQUIRED, "mm", -1e5, 1e5, "end position of the move, required"),
+    "duration_s": Field(REQUIRED, "s", 0.0, 1e6, "duration of the move in l, required", True),
+    "accel_fraction": Field(
+        0.25,
+        "(fraction of duration)",
+        0.0,
+        0.5,
+        "share of duration_s accelerating, as long braking; 0.5 = triangle",
+        True,
+    ),
+    "dwell_s": Field(0.0, "s", 0.0, 1e6, "time at rest after the move"),
+}
+
+MOVE_KEYS = tuple(MOVE_FIELDS)
 
 
-def _num(where: str, value, lo: float, hi: float, unit: str, lo_open: bool = False) -> float:
+def _num(where: str, value, f: Field) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(float(value)):
-        raise ConfigError(f"{where} must be a finite number in {unit}, got {value!r}")
+        raise ConfigError(f"{where} must be a finite number in {f.unit}, got {value!r}")
     v = float(value)
-    if (v <= lo if lo_open else v < lo) or v > hi:
-        rel = ">" if lo_open else ">="
-        raise ConfigError(f"{where} = {value!r} {unit} is out of range: allowed {rel} {lo:g} and <= {hi:g} {unit}")
+    if (v <= f.lo if f.lo_open else v < f.lo) or v > f.hi:
+        rel = ">" if f.lo_open else ">="
+        raise ConfigError(
+            f"{where} = {value!r} {f.unit} is out of range: allowed {rel} {f.lo:g} and <= {f.hi:g} {f.unit}"
+        )
     return v
 
 
@@ -55,10 +79,13 @@ def build_segments(start_mm: float, start_delay_s: float, moves: list[dict]) -> 
             raise ConfigError(f"{where}: unknown key {unknown[0]!r}; allowed: {', '.join(MOVE_KEYS)}")
         if "to_mm" not in mv or "duration_s" not in mv:
             raise ConfigError(f"{where}: to_mm (mm) and duration_s (s) are required")
-        to = _num(f"{where}.to_mm", mv["to_mm"], -1e5, 1e5, "mm")
-        T = _num(f"{where}.duration_s", mv["duration_s"], 0.0, 1e6, "s", lo_open=True)
-        frac = _num(f"{where}.accel_fraction", mv.get("accel_fraction", 0.25), 0.0, 0.5, "(fraction of duration)", True)
-        dwell = _num(f"{where}.dwell_s", mv.get("dwell_s", 0.0), 0.0, 1e6, "s")
+        f = MOVE_FIELDS
+        to = _num(f"{where}.to_mm", mv["to_mm"], f["to_mm"])
+        T = _num(f"{where}.duration_s", mv["duration_s"], f["duration_s"])
+        frac = _num(
+            f"{where}.accel_fraction", mv.get("accel_fraction", f["accel_fraction"].default), f["accel_fraction"]
+        )
+        dwell = _num(f"{where}.dwell_s", mv.get("dwell_s", f["dwell_s"].default), f["dwell_s"])
         ta = frac * T
         dist = to - x
         # distance = a ta^2 + a ta (T - 2 ta) = a ta (T - ta)
@@ -85,18 +112,15 @@ def resolve_path(table: dict) -> dict:
     if not isinstance(moves, list) or not all(isinstance(m, dict) for m in moves):
         raise ConfigError("path.move must be an array of tables ([[path.move]])")
     out = {
-        "start_mm": _num("path.start_mm", table["start_mm"], -1e5, 1e5, "mm"),
-        "start_delay_s": _num("path.start_delay_s", table.get("start_delay_s", 0.1), 0.0, 1e6, "s"),
+        "start_mm": _num("path.start_mm", table["start_mm"], PATH_FIELDS["start_mm"]),
+        "start_delay_s": _num(
+            "path.start_delay_s",
+            table.get("start_delay_s", PATH_FIELDS["start_delay_s"].default),
+            PATH_FIELDS["start_delay_s"],
+        ),
         "move": [],
     }
     build_segments(out["start_mm"], out["start_delay_s"], moves)  # validates every move
     for mv in moves:
-        out["move"].append(
-            {
-                "to_mm": float(mv["to_mm"]),
-                "duration_s": float(mv["duration_s"]),
-                "accel_fraction": float(mv.get("accel_fraction", 0.25)),
-                "dwell_s": float(mv.get("dwell_s", 0.0)),
-            }
-        )
+        out["move"].append({key: float(mv.get(key, f.default)) for key, f in MOVE_FIELDS.items()})
     return out
