@@ -12,6 +12,15 @@ Layout of a scenario file (every key has a unit in its name or its comment):
 The number of axes is the number of ``[plant.axisN]`` tables (N >= 2,
 numbered from 1 without gaps). ``resolve`` fills every default, so
 ``dumps(resolve(...))`` is a complete, explicit file that runs unchanged.
+Switches (``gain_schedule``) are TOML booleans; 0 and 1 are accepted too.
+
+Pressures: a unit ``bar gauge`` is above the ambient 1.01325 bar (supply,
+tank); ``bar abs`` and names ending in ``_abs`` are absolute, as are the
+chamber pressures the simulation records (timeseries.csv ``pa{i}_bar_abs``).
+
+``dumps`` writes through tomlkit, generating the document from the values and
+the parameter tables (``Field``: unit, range, meaning), so every key carries
+its comment and any string (newlines, quotes) is escaped as TOML requires.
 """
 
 from __future__ import annotations
@@ -22,12 +31,13 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
+import tomlkit
 
 from drsc_rt.config import AXIS_FIELDS as CTRL_AXIS_FIELDS
-from drsc_rt.config import CONTROLLER_FIELDS, resolve_controller
+from drsc_rt.config import CONTROLLER_FIELDS, Switch, resolve_controller
 from drsc_rt.controller import Controller
 from drsc_rt.errors import ConfigError, ScenarioError
-from drsc_rt.planner import resolve_path
+from drsc_rt.planner import MOVE_FIELDS, PATH_FIELDS, resolve_path
 from drsc_rt.simulation import SimResult, run_closed_loop
 from plant.model import AXIS_FIELDS as PLANT_AXIS_FIELDS
 from plant.model import Field, Plant, axis_params, check_value, resolve_axis
@@ -39,6 +49,13 @@ SCENARIO_FIELDS = {
     "dt_s": Field(1e-3, "s", 1e-6, 1.0, "control period"),
     "substeps": Field(10, "1", 1, 10000, "RK4 sub-steps of the plant per control period (an integer)"),
     "seed": Field(0, "1", 0, 2**31 - 1, "seed of the sensor-noise generator (an integer)"),
+}
+
+# the comments of the [scenario] keys in ``dumps``: the Fields, and a text for the two strings
+SCENARIO_NOTES: dict[str, Field | str] = {
+    "name": "text: the run's name in summaries and plot titles",
+    "description": "text: what the scenario is (`drsc scenario list` shows it)",
+    **SCENARIO_FIELDS,
 }
 
 
@@ -151,45 +168,106 @@ def _check_path_in_stroke(resolved: dict) -> None:
                 )
 
 
-def _fmt(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        r = repr(v)
-        return r if ("." in r or "e" in r or "inf" in r or "nan" in r) else r + ".0"
-    return '"' + str(v).replace("\\", "\\\\").replace('"', '\\"') + '"'
+def _bound(v: float) -> str:
+    """A range bound as a reader writes it: 100000, 1e6, 2147483647, 1e-6, 0.5."""
+    if float(v).is_integer():
+        text = str(int(v))
+        return f"1e{len(text) - 1}" if len(text) > 6 and text.rstrip("0") == "1" else text
+    return f"{v:g}".replace("e-0", "e-")
 
 
-def _table(lines: list[str], header: str, values: dict, docs: dict | None = None) -> None:
-    lines.append(f"[{header}]")
-    for key, v in values.items():
-        if isinstance(v, (dict, list)):
+def _range(f: Field) -> str:
+    """``[lo, hi]``, with ``(`` where the low bound is excluded."""
+    return f"{'(' if f.lo_open else '['}{_bound(f.lo)}, {_bound(f.hi)}]"
+
+
+def _note(f: Field | Switch | str) -> str:
+    """The comment of one key: unit, allowed range, meaning (or a plain text for keys without a Field)."""
+    if isinstance(f, str):
+        return f
+    if isinstance(f, Switch):
+        return f"{f.unit}: {f.doc}"
+    return f"{f.unit}, {_range(f)}: {f.doc}"
+
+
+def _value(value, note: str):
+    item = tomlkit.item(value)
+    item.comment(note)
+    item.trivia.comment_ws = "  "  # two spaces before the comment, as in Python
+    return item
+
+
+def _toml_table(intro: str, values: dict, notes: dict):
+    """A tomlkit table of the scalar keys of ``values`` (in their order), each with its comment."""
+    table = tomlkit.table()
+    table.add(tomlkit.comment(intro))
+    for key, value in values.items():
+        if isinstance(value, (dict, list)):
             continue
-        f = (docs or {}).get(key)
-        note = f"  # {f.unit}: {f.doc}" if f is not None else ""
-        lines.append(f"{key} = {_fmt(v)}{note}")
-    lines.append("")
+        if key in notes:
+            table.add(key, _value(value, _note(notes[key])))
+        else:  # not a parameter (resolve would refuse it): written as given, without a comment
+            table.add(key, value)
+    return table
+
+
+def _axis_keys(table: dict) -> list[str]:
+    return sorted((k for k in table if k.startswith("axis")), key=lambda k: int(k[4:]))
+
+
+HEADER = (
+    "drsc_rt scenario: every parameter explicit; runs with `drsc simulate FILE`",
+    "Each comment: unit, [allowed range] (a parenthesis excludes that bound): meaning.",
+    "Pressures: `bar gauge` is above the 1.01325 bar ambient, `bar abs` absolute (as the CSV's pa/pb);",
+    "plain `bar` is a pressure difference or a modulus.",
+)
 
 
 def dumps(resolved: dict) -> str:
-    """A complete scenario as TOML text, one parameter per line with its unit."""
-    lines = ["# drsc_rt scenario: every parameter explicit; runs with `drsc simulate FILE`", ""]
-    _table(lines, "scenario", resolved["scenario"])
+    """A resolved scenario as TOML text: one parameter per line, each with its unit, range and meaning.
+
+    Written with tomlkit from the values alone (no comment of the file it was
+    read from survives), so ``dumps(resolve(tomllib.loads(dumps(r)))) == dumps(r)``:
+    showing a shown file changes no byte. Switches are ``true``/``false``,
+    counts and axis numbers integers, every other number a float.
+    """
+    doc = tomlkit.document()
+    for line in HEADER:
+        doc.add(tomlkit.comment(line))
+    doc.add(tomlkit.nl())
+    sc = resolved["scenario"]
+    doc.add("scenario", _toml_table("the run: simulated time, control period, plant integration", sc, SCENARIO_NOTES))
+
     ctrl = resolved["controller"]
-    _table(lines, "controller", ctrl, CONTROLLER_FIELDS)
-    for key in sorted((k for k in ctrl if k.startswith("axis")), key=lambda k: int(k[4:])):
-        _table(lines, f"controller.{key}", ctrl[key], CTRL_AXIS_FIELDS)
+    axes = _axis_keys(ctrl)
+    notes = {
+        "mode": "independent | master-slave | drsc: how the axes are kept together",
+        "master_axis": f"1 to {len(axes)}: the axis the others follow in master-slave",
+        **CONTROLLER_FIELDS,
+    }
+    table = _toml_table("the outer loop, one for all axes (drsc_rt.config)", ctrl, notes)
+    for key in axes:
+        intro = f"{key} as the controller knows it: inner-loop gains and the nominal model"
+        table.add(key, _toml_table(intro, ctrl[key], CTRL_AXIS_FIELDS))
+    doc.add("controller", table)
+
     path = resolved["path"]
-    _table(lines, "path", path)
-    for mv in path["move"]:
-        lines.append("[[path.move]]")
-        lines.extend(f"{k} = {_fmt(v)}" for k, v in mv.items())
-        lines.append("")
-    for key in sorted(resolved["plant"], key=lambda k: int(k[4:])):
-        _table(lines, f"plant.{key}", resolved["plant"][key], PLANT_AXIS_FIELDS)
-    return "\n".join(lines)
+    table = _toml_table(
+        "the reference x_ref(l) every axis tracks: at rest at start_mm, then each move", path, PATH_FIELDS
+    )
+    moves = tomlkit.aot()
+    for n, mv in enumerate(path["move"], start=1):
+        moves.append(_toml_table(f"move {n}: rest to rest, then dwell_s at rest", mv, MOVE_FIELDS))
+    table.add("move", moves)
+    doc.add("path", table)
+
+    plant = tomlkit.table(is_super_table=True)
+    for key in _axis_keys(resolved["plant"]):
+        plant.add(
+            key, _toml_table(f"{key}: the simulated hardware (plant.model)", resolved["plant"][key], PLANT_AXIS_FIELDS)
+        )
+    doc.add("plant", plant)
+    return tomlkit.dumps(doc)
 
 
 def build(resolved: dict) -> tuple[Controller, Plant]:
