@@ -158,6 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="write timeseries.csv, summary.json and the plots to DIR (plots need the plot extra; default: no files)",
     )
+    sim.add_argument("--format", choices=report.FORMATS, default="png", help="file format of the --out figures")
     sim.add_argument("--json", action="store_true", help="print the summary as one JSON object, nothing else")
     sim.set_defaults(func=_simulate)
 
@@ -246,7 +247,7 @@ def _simulate(args: argparse.Namespace) -> int:
     out_dir = report.prepare_output_dir(args.out) if args.out else None  # before the run, not after
     result, summary = report.run_case(resolved)
     if out_dir is not None:
-        report.write_run(result, summary, out_dir)
+        report.write_run(result, summary, out_dir, fmt=args.format)
     if args.json:
         print(report.to_json(summary))
     else:

@@ -1,17 +1,20 @@
-"""Outputs of ``drsc simulate --out`` and ``drsc reproduce``: CSV, JSON, PNG figures and report.md.
+"""Outputs of ``drsc simulate --out`` and ``drsc reproduce``: CSV, JSON, figures and report.md.
 
 Nothing here is RT-safe; it runs after (or around) the simulations.
 
 ``timeseries.csv`` has one row per control sample, a header row, comma
-separators, no index column and 12 significant digits. Columns, in order (N axes, numbered from 1):
+separators, no index column and 12 significant digits; the README's
+"Outputs" documents it too. Columns, in order (N axes, numbered from 1;
+``drsc_rt.simulation.timeseries_columns``, and ``SimResult.to_pandas()``
+gives the same table):
 
     t_s                  s        sample time
     then for i = 1 .. N, grouped per axis:
     x{i}_mm              mm       measured position of axis i (mid-stroke = 0)
     x_ref{i}_mm          mm       reference axis i's inner loop tracked: x_ref(l), delayed in DRSC
     command{i}_v         V        valve command of axis i
-    pa{i}_bar            bar abs  chamber A pressure of axis i (absolute, Pa / 1e5)
-    pb{i}_bar            bar abs  chamber B pressure of axis i (absolute, Pa / 1e5)
+    pa{i}_bar_abs        bar abs  chamber A pressure of axis i, absolute (gauge + 1.01325); nan in a HIL run
+    pb{i}_bar_abs        bar abs  chamber B pressure of axis i, absolute; nan in a HIL run
     delta_x{i}_mm        mm       DRSC tracking-difference estimate delta_x of axis i
     then
     x_ref_undelayed_mm   mm       the planned reference x_ref(t), without delay
@@ -20,13 +23,23 @@ separators, no index column and 12 significant digits. Columns, in order (N axes
     sync_error_mm        mm       max pairwise |x_i - x_j|
     fault                1        latched fault bits returned by step (0 = healthy; see drsc_rt.faults)
 
+The pressures are absolute while a scenario's supply and tank pressures are
+gauge (``bar gauge``): hence the ``_abs`` in their names.
+
+``write_run`` draws the figures the run's mode has (``run_figures``):
+positions, sync_error, commands and delta_x always; references for DRSC and
+master/slave (independent axes all track x_ref(t), already in positions);
+tau_l for DRSC only (the other modes never delay: tau = 0, l = t);
+pressures unless every pressure is NaN (a HIL run). Each as PNG, SVG or PDF
+(``FORMATS``).
+
 ``summary.json`` holds the dict of ``drsc_rt.scenario.summary`` (for
 ``reproduce``, a list of them, each with an extra ``label``). Non-finite
 numbers are written as ``null`` so the file is strict JSON.
 
 The figures are drawn on ``matplotlib.figure.Figure`` objects with an
 explicit Agg canvas rather than through pyplot after ``matplotlib.use("Agg")``:
-the result is the same headless PNG rendering, but importing this module
+the result is the same headless rendering, but importing this module
 never switches the backend of a user's own pyplot session, and no figure is
 left open in pyplot's global registry.
 """
@@ -46,7 +59,8 @@ import numpy as np
 
 from drsc_rt import scenario
 from drsc_rt.errors import ConfigError, OutputError
-from drsc_rt.simulation import SimResult
+from drsc_rt.simulation import PA_PER_BAR, SimResult, timeseries_columns
+from plant.layout import P_AMBIENT_PA
 
 __all__ = [
     "csv_columns",
@@ -57,6 +71,8 @@ __all__ = [
     "run_case",
     "format_summary",
     "write_run",
+    "run_figures",
+    "FORMATS",
     "Case",
     "CASES",
     "PAPER_LAW",
@@ -66,7 +82,7 @@ __all__ = [
     "reproduce",
 ]
 
-PA_PER_BAR = 1e5
+FORMATS = ("png", "svg", "pdf")  # figure formats of write_run (matplotlib writes each without extra packages)
 PAPER_LAW = " (paper law, unfiltered)"  # label suffix of the runs with chi_filter_s = 0 and deadband_mm = 0
 
 
@@ -75,31 +91,16 @@ PAPER_LAW = " (paper law, unfiltered)"  # label suffix of the runs with chi_filt
 
 def csv_columns(n_axes: int) -> list[str]:
     """Header of timeseries.csv for ``n_axes`` axes (see the module docstring)."""
-    cols = ["t_s"]
-    for i in range(1, n_axes + 1):
-        cols += [f"x{i}_mm", f"x_ref{i}_mm", f"command{i}_v", f"pa{i}_bar", f"pb{i}_bar", f"delta_x{i}_mm"]
-    return cols + ["x_ref_undelayed_mm", "tau_s", "l_s", "sync_error_mm", "fault"]
+    return timeseries_columns(n_axes)
 
 
 def write_timeseries(result: SimResult, path: Path) -> Path:
     """Write the run's samples as timeseries.csv (columns: ``csv_columns``)."""
-    n_axes = result.x_mm.shape[1]
-    cols = [result.t_s]
-    for i in range(n_axes):
-        cols += [
-            result.x_mm[:, i],
-            result.x_ref_mm[:, i],
-            result.command_v[:, i],
-            result.pa_pa[:, i] / PA_PER_BAR,
-            result.pb_pa[:, i] / PA_PER_BAR,
-            result.delta_x_mm[:, i],
-        ]
-    cols += [result.x_ref_undelayed_mm, result.tau_s, result.l_s, result.sync_error_mm, result.fault]
+    columns = result.as_columns()
+    cols = list(columns.values())
     fmt = ["%.12g"] * (len(cols) - 1) + ["%d"]  # 12 significant digits: 1e-10 mm at 100 mm
     try:
-        np.savetxt(
-            path, np.column_stack(cols), fmt=fmt, delimiter=",", header=",".join(csv_columns(n_axes)), comments=""
-        )
+        np.savetxt(path, np.column_stack(cols), fmt=fmt, delimiter=",", header=",".join(columns), comments="")
     except OSError as exc:
         raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
     return path
@@ -225,14 +226,25 @@ def _figure(nrows: int = 1, height_in: float = 3.0):
     return fig, list(axes)
 
 
+# savefig metadata without the creation date, and a fixed salt for the SVG's element ids: the same
+# run gives the same SVG or PDF bytes (a figure under version control changes only when the run does)
+_NO_DATE = {"png": None, "svg": {"Date": None}, "pdf": {"CreationDate": None}}
+_SVG_SALT = {"svg.hashsalt": "drsc_rt"}
+
+
 def _save(fig, path: Path) -> Path:
+    """Finish and write ``fig``; the format is the suffix of ``path`` (one of ``FORMATS``)."""
     for ax in fig.axes:
         ax.grid(True, alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize="small")
     fig.axes[-1].set_xlabel("t (s)")
+    fmt = path.suffix[1:]
+    from matplotlib import rc_context
+
     try:
-        fig.savefig(path, dpi=110)
+        with rc_context(_SVG_SALT):
+            fig.savefig(path, format=fmt, dpi=110, metadata=_NO_DATE[fmt])
     except OSError as exc:
         raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
     return path
@@ -258,45 +270,84 @@ def _commands(ax, r: SimResult, title: str) -> None:
     ax.set(ylabel="command (V)", title=title)
 
 
-def write_run(result: SimResult, summary: dict, out_dir: Path) -> list[Path]:
-    """timeseries.csv, summary.json and the six plots of one run; returns the paths written."""
+def _pressures(axes, r: SimResult, name: str) -> None:
+    """One axes per cylinder: both chamber pressures in bar abs, with its supply and tank (absolute) if known."""
+    plant = r.meta.get("plant", {})  # the resolved scenario; a HIL run's result may carry none
+    ambient_bar = P_AMBIENT_PA / PA_PER_BAR
+    for i, ax in enumerate(axes):
+        ax.plot(r.t_s, r.pa_pa[:, i] / PA_PER_BAR, label=f"pa{i + 1}_bar_abs (chamber A)")
+        ax.plot(r.t_s, r.pb_pa[:, i] / PA_PER_BAR, label=f"pb{i + 1}_bar_abs (chamber B)")
+        table = plant.get(f"axis{i + 1}")
+        if table is not None:  # the scenario's pressures are gauge: add the ambient
+            ax.axhline(table["supply_pressure_bar"] + ambient_bar, color="k", ls=":", lw=0.8, label="supply")
+            ax.axhline(table["tank_pressure_bar"] + ambient_bar, color="k", ls="--", lw=0.8, label="tank")
+        ax.set(ylabel=f"axis {i + 1} pressure (bar abs)")
+    axes[0].set_title(f"{name}: chamber pressures, absolute (gauge + {ambient_bar:g} bar)")
+
+
+def run_figures(result: SimResult, mode: str) -> list[str]:
+    """The figures ``write_run`` draws for a run in ``mode`` (names without suffix), in the order written.
+
+    positions, sync_error, commands, delta_x: always. references: DRSC and
+    master/slave (with independent axes every x_ref_i is x_ref(t), already in
+    positions). tau_l: DRSC only (no other mode delays: tau = 0, l = t).
+    pressures: unless every pressure sample is NaN (a HIL run, whose drives
+    keep them).
+    """
+    names = ["positions", "sync_error"]
+    if mode != "independent":
+        names.append("references")
+    names.append("commands")
+    if mode == "drsc":
+        names.append("tau_l")
+    names.append("delta_x")
+    if np.isfinite(result.pa_pa).any() or np.isfinite(result.pb_pa).any():
+        names.append("pressures")
+    return names
+
+
+def write_run(result: SimResult, summary: dict, out_dir: Path, fmt: str = "png") -> list[Path]:
+    """timeseries.csv, summary.json and the figures of ``run_figures`` as ``fmt`` files; returns the paths written."""
+    if fmt not in FORMATS:
+        raise ConfigError(f"figure format {fmt!r} is unknown; allowed: {', '.join(FORMATS)}")
     out_dir = Path(out_dir)
     r = result
-    name = f"{summary['scenario']} {summary['controller']}"
-    if summary["controller"] == "drsc":
+    mode = summary["controller"]
+    name = f"{summary['scenario']} {mode}"
+    if mode == "drsc":
         name += f" k={summary['k']:g}"
     paths = [write_timeseries(r, out_dir / "timeseries.csv"), write_json(summary, out_dir / "summary.json")]
 
-    fig, (ax,) = _figure()
-    _positions(ax, r, f"{name}: positions")
-    paths.append(_save(fig, out_dir / "positions.png"))
-
-    fig, (ax,) = _figure()
-    ax.plot(r.t_s, r.sync_error_mm, label="max |x_i - x_j|")
-    ax.set(ylabel="sync error (mm)", title=f"{name}: synchronisation error")
-    paths.append(_save(fig, out_dir / "sync_error.png"))
-
-    fig, (ax,) = _figure()
-    _references(ax, r, f"{name}: references")
-    paths.append(_save(fig, out_dir / "references.png"))
-
-    fig, (ax,) = _figure()
-    _commands(ax, r, f"{name}: valve commands")
-    paths.append(_save(fig, out_dir / "commands.png"))
-
-    fig, (ax_tau, ax_l) = _figure(2)
-    ax_tau.plot(r.t_s, r.tau_s, label="tau")
-    ax_tau.set(ylabel="delay tau (s)", title=f"{name}: delay and action reference parameter")
-    ax_l.plot(r.t_s, r.l_s, label="l")
-    ax_l.plot(r.t_s, r.t_s, "k:", label="l = t (no delay)")
-    ax_l.set(ylabel="l (s)")
-    paths.append(_save(fig, out_dir / "tau_l.png"))
-
-    fig, (ax,) = _figure()
-    for i in range(r.delta_x_mm.shape[1]):
-        ax.plot(r.t_s, r.delta_x_mm[:, i], label=f"delta_x{i + 1}")
-    ax.set(ylabel="delta_x (mm)", title=f"{name}: tracking-difference estimates delta_x")
-    paths.append(_save(fig, out_dir / "delta_x.png"))
+    for figure in run_figures(r, mode):
+        if figure == "positions":
+            fig, (ax,) = _figure()
+            _positions(ax, r, f"{name}: positions")
+        elif figure == "sync_error":
+            fig, (ax,) = _figure()
+            ax.plot(r.t_s, r.sync_error_mm, label="max |x_i - x_j|")
+            ax.set(ylabel="sync error (mm)", title=f"{name}: synchronisation error")
+        elif figure == "references":
+            fig, (ax,) = _figure()
+            _references(ax, r, f"{name}: references")
+        elif figure == "commands":
+            fig, (ax,) = _figure()
+            _commands(ax, r, f"{name}: valve commands")
+        elif figure == "tau_l":
+            fig, (ax_tau, ax_l) = _figure(2)
+            ax_tau.plot(r.t_s, r.tau_s, label="tau")
+            ax_tau.set(ylabel="delay tau (s)", title=f"{name}: delay and action reference parameter")
+            ax_l.plot(r.t_s, r.l_s, label="l")
+            ax_l.plot(r.t_s, r.t_s, "k:", label="l = t (no delay)")
+            ax_l.set(ylabel="l (s)")
+        elif figure == "delta_x":
+            fig, (ax,) = _figure()
+            for i in range(r.delta_x_mm.shape[1]):
+                ax.plot(r.t_s, r.delta_x_mm[:, i], label=f"delta_x{i + 1}")
+            ax.set(ylabel="delta_x (mm)", title=f"{name}: tracking-difference estimates delta_x")
+        else:  # pressures
+            fig, axes = _figure(r.pa_pa.shape[1], height_in=2.2)
+            _pressures(axes, r, name)
+        paths.append(_save(fig, out_dir / f"{figure}.{fmt}"))
     return paths
 
 

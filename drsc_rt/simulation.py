@@ -6,6 +6,10 @@ Each control period k: the plant's sensor gives x_k (mm), ``step`` computes
 the commands y_k (V), the logs record sample k, and the plant advances one
 period with y_k held (``substeps`` RK4 sub-steps). The whole loop is one
 numba function, so a run costs no Python per sample.
+
+``SimResult.as_columns()`` names every series the way timeseries.csv does
+(``timeseries_columns``; the README's "Outputs" documents each column), and
+``SimResult.to_pandas()`` gives the same table as a pandas DataFrame.
 """
 
 from __future__ import annotations
@@ -20,7 +24,17 @@ from drsc_rt.controller import Controller
 from plant import _kernels as plant_kernels
 from plant.model import Plant
 
-__all__ = ["SimResult", "run_closed_loop", "simulate_loop"]
+__all__ = ["SimResult", "run_closed_loop", "simulate_loop", "timeseries_columns", "PA_PER_BAR"]
+
+PA_PER_BAR = 1e5
+
+
+def timeseries_columns(n_axes: int) -> list[str]:
+    """Column names of ``SimResult.as_columns()`` and timeseries.csv for ``n_axes`` axes (numbered from 1)."""
+    cols = ["t_s"]
+    for i in range(1, n_axes + 1):
+        cols += [f"x{i}_mm", f"x_ref{i}_mm", f"command{i}_v", f"pa{i}_bar_abs", f"pb{i}_bar_abs", f"delta_x{i}_mm"]
+    return cols + ["x_ref_undelayed_mm", "tau_s", "l_s", "sync_error_mm", "fault"]
 
 
 @rt_jit
@@ -73,16 +87,16 @@ def simulate_loop(
 
 @dataclass
 class SimResult:
-    """Time series of one run (one row per sample). Positions in mm, pressures in Pa abs."""
+    """Time series of one run (one row per sample, n samples, N axes). Units in the names; pressures absolute."""
 
-    t_s: np.ndarray
+    t_s: np.ndarray  # sample time, (n,)
     x_mm: np.ndarray  # measured positions, (n, N)
     x_ref_mm: np.ndarray  # reference each inner loop tracked (delayed in DRSC), (n, N)
     x_ref_undelayed_mm: np.ndarray  # x_ref(t), (n,)
-    command_v: np.ndarray  # (n, N)
-    pa_pa: np.ndarray  # (n, N)
-    pb_pa: np.ndarray  # (n, N)
-    delta_x_mm: np.ndarray  # (n, N)
+    command_v: np.ndarray  # valve commands, (n, N)
+    pa_pa: np.ndarray  # chamber A pressures, Pa absolute (NaN where not measured, e.g. a HIL run), (n, N)
+    pb_pa: np.ndarray  # chamber B pressures, Pa absolute, (n, N)
+    delta_x_mm: np.ndarray  # tracking-difference estimates delta_x, (n, N)
     tau_s: np.ndarray  # delay after the sample's update, (n,)
     l_s: np.ndarray  # action reference parameter used at the sample, (n,)
     sync_error_mm: np.ndarray  # max pairwise |x_i - x_j|, (n,)
@@ -90,6 +104,40 @@ class SimResult:
     controller: Controller
     plant: Plant
     meta: dict = field(default_factory=dict)
+
+    def as_columns(self) -> dict[str, np.ndarray]:
+        """Every series as one 1-D column by its timeseries.csv name, in that file's order.
+
+        Pressures are converted to bar absolute (``pa{i}_bar_abs``); the other
+        columns are views of the result's arrays. Not RT-safe.
+        """
+        n_axes = self.x_mm.shape[1]
+        values = [self.t_s]
+        for i in range(n_axes):  # in the order of timeseries_columns
+            values += [
+                self.x_mm[:, i],
+                self.x_ref_mm[:, i],
+                self.command_v[:, i],
+                self.pa_pa[:, i] / PA_PER_BAR,
+                self.pb_pa[:, i] / PA_PER_BAR,
+                self.delta_x_mm[:, i],
+            ]
+        values += [self.x_ref_undelayed_mm, self.tau_s, self.l_s, self.sync_error_mm, self.fault]
+        return dict(zip(timeseries_columns(n_axes), values, strict=True))
+
+    def to_pandas(self):
+        """The run as a pandas DataFrame with the columns of timeseries.csv (``as_columns``), one row per sample.
+
+        pandas is optional (not a dependency of the package); without it this
+        raises ImportError saying so. Not RT-safe.
+        """
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError(
+                "SimResult.to_pandas() needs pandas, which is not installed: pip install pandas"
+            ) from None
+        return pd.DataFrame(self.as_columns())
 
 
 def run_closed_loop(ctrl: Controller, plant: Plant, duration_s: float, substeps: int) -> SimResult:

@@ -40,8 +40,8 @@ SUMMARY_KEYS = {
 # The documented timeseries.csv header for two axes (drsc_rt.report docstring), written out by hand.
 CSV_HEADER_2_AXES = [
     "t_s",
-    *["x1_mm", "x_ref1_mm", "command1_v", "pa1_bar", "pb1_bar", "delta_x1_mm"],
-    *["x2_mm", "x_ref2_mm", "command2_v", "pa2_bar", "pb2_bar", "delta_x2_mm"],
+    *["x1_mm", "x_ref1_mm", "command1_v", "pa1_bar_abs", "pb1_bar_abs", "delta_x1_mm"],
+    *["x2_mm", "x_ref2_mm", "command2_v", "pa2_bar_abs", "pb2_bar_abs", "delta_x2_mm"],
     *["x_ref_undelayed_mm", "tau_s", "l_s", "sync_error_mm", "fault"],
 ]
 
@@ -110,13 +110,13 @@ def test_out_writes_csv_json_and_plots(tmp_path, capsys):
     assert col["x1_mm"][0] == pytest.approx(-55.0)  # path1 starts at rest at -55 mm
     assert col["x_ref_undelayed_mm"][-1] > -55.0  # the move has started
     # pressures are absolute bar: between the floor and supply (100 bar gauge) + 1 bar ambient
-    for name in ("pa1_bar", "pb1_bar", "pa2_bar", "pb2_bar"):
+    for name in ("pa1_bar_abs", "pb1_bar_abs", "pa2_bar_abs", "pb2_bar_abs"):
         assert 0.0 < col[name].min() and col[name].max() < 102.0
     np.testing.assert_allclose(col["sync_error_mm"], np.abs(col["x1_mm"] - col["x2_mm"]), atol=1e-9)  # 12 digits
     assert printed["max_sync_error_mm"] == pytest.approx(col["sync_error_mm"].max(), rel=1e-9)
     assert set(col["fault"]) == {0.0}
 
-    for name in ("positions", "sync_error", "references", "commands", "tau_l", "delta_x"):
+    for name in ("positions", "sync_error", "references", "commands", "tau_l", "delta_x", "pressures"):
         assert (out_dir / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 

@@ -191,7 +191,7 @@ def test_out_writes_what_simulate_writes(capsys, tmp_path):
     assert not (out / "lateness.png").exists()  # lockstep: no wall-clock timing
     assert json.loads((out / "summary.json").read_text()) == s
     data = np.genfromtxt(out / "timeseries.csv", delimiter=",", names=True)
-    assert len(data) == 200 and np.isnan(data["pa1_bar"]).all()  # the pressures stay inside the drives
+    assert len(data) == 200 and np.isnan(data["pa1_bar_abs"]).all()  # the pressures stay inside the drives
     np.testing.assert_allclose(data["x1_mm"][-1], s["final_positions_mm"][0], rtol=0, atol=1e-9)
 
 
