@@ -794,9 +794,15 @@ class ControllerNode:
         self._service_local()
         self._nmt_command(C.NMT_PRE_OPERATIONAL, 0)
         self._service_local()
-        # take in what the drives still had to say (EMCY, last TPDOs, heartbeats): it goes to the capture
-        end = self.clock() + (0.0 if self.local_drives else 0.02)
-        while self._recv(0.0) is not None or self.clock() < end:
+        # take in what the drives still had to say (their TPDO after the hold, EMCY, heartbeats): it goes to the
+        # capture; a drive in another process gets one TPDO deadline (at least 20 ms) to answer the final SYNC
+        end = self.clock() + (0.0 if self.local_drives else max(self.tpdo_timeout_s, 0.02))
+        while len(self.final_status) < self.n:
+            remaining = end - self.clock()
+            if remaining <= 0.0:
+                break
+            self._recv(min(remaining, 0.01))
+        while self._recv(0.0) is not None:
             pass
 
 
