@@ -39,6 +39,7 @@ EXTRAS = {
     "canopen": "hil",
     "cantools": "hil",
     "msgpack": "hil",
+    "pandas": "study",
 }
 
 

@@ -128,15 +128,14 @@ class SimResult:
     def to_pandas(self):
         """The run as a pandas DataFrame with the columns of timeseries.csv (``as_columns``), one row per sample.
 
-        pandas is optional (not a dependency of the package); without it this
-        raises ImportError saying so. Not RT-safe.
+        pandas is optional (the ``study`` extra); without it this raises
+        MissingExtraError (an ImportError) naming the extra. Not RT-safe.
         """
-        try:
-            import pandas as pd
-        except ImportError:
-            raise ImportError(
-                "SimResult.to_pandas() needs pandas, which is not installed: pip install pandas"
-            ) from None
+        from drsc_rt import _extras
+
+        _extras.require("pandas", "SimResult.to_pandas()")
+        import pandas as pd
+
         return pd.DataFrame(self.as_columns())
 
 

@@ -2,12 +2,13 @@
 
 ``write_hil_run`` writes, through drsc_rt.report:
 
-    timeseries.csv     the columns of drsc_rt.report (one row per SYNC cycle). ``pa{i}_bar`` and
-                       ``pb{i}_bar`` are ``nan``: the pressures stay inside the drives (the TPDO
-                       carries position and status only); numpy and pandas read them as NaN.
+    timeseries.csv     the columns of drsc_rt.report (one row per SYNC cycle). ``pa{i}_bar_abs`` and
+                       ``pb{i}_bar_abs`` are ``nan``: the pressures stay inside the drives (the TPDO
+                       carries status, position and spool only); numpy and pandas read them as NaN.
     summary.json       the summary, identical to what ``--json`` prints
-    positions.png, sync_error.png, references.png, commands.png, tau_l.png, delta_x.png
-                       the plots of ``drsc simulate`` (none of them shows a pressure)
+    positions.png, sync_error.png, commands.png, delta_x.png, and by mode references.png
+                       (DRSC, master/slave) and tau_l.png (DRSC): the plots of ``drsc simulate``
+                       (no pressures.png: there are none to plot)
 
 and in realtime mode two more:
 

@@ -121,7 +121,7 @@ def test_to_pandas_without_pandas_names_it_in_one_line(run, monkeypatch):
     with pytest.raises(ImportError) as info:
         result.to_pandas()
     message = str(info.value)
-    assert "pandas" in message and "pip install pandas" in message and "\n" not in message
+    assert "pandas" in message and "drsc_rt[study]" in message and "\n" not in message
     assert info.value.__cause__ is None and info.value.__suppress_context__
 
 

@@ -73,7 +73,7 @@ def test_extras_in_pyproject_match_the_modules_the_code_asks_for():
         assert any(req.startswith(module) for req in extras[extra]), f"[{extra}] must install {module}"
     for module in ("numpy", "numba", "python-can", "cffi", "tomlkit"):
         assert module in core
-    assert extras["study"] == []  # declared, nothing yet
+    assert extras["study"] == ["pandas>=2.0"]  # SimResult.to_pandas(); the sweep libraries will join it
     # .ci/run installs .[dev]: it must pull every other extra (so the tests have everything)
     assert extras["dev"][0] == "drsc_rt[plot,hil,study]"
     assert {"plot", "hil", "study", "dev"} == set(extras)
