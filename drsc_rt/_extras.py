@@ -112,7 +112,7 @@ def version_text() -> str:
     numba = _installed("numba") or "not installed"
     cc = c_compiler()
     extras = []
-    for extra in ("plot", "hil"):
+    for extra in ("plot", "hil", "study"):
         modules = [m for m, e in EXTRAS.items() if e == extra]
         missing = [m for m in modules if _installed(m) is None]
         extras.append(f"{extra} ({'installed' if not missing else 'missing ' + ', '.join(missing)})")
