@@ -12,6 +12,7 @@
               -b BITRATE --fd --data-bitrate B --timing K=V ... --bus-kwargs K=V ...;
               --bus SPEC is their deprecated alias (hil.bus.parse_bus_spec)
     timeouts  --heartbeat-ms --rpdo-timeout-ms --tpdo-timeout-ms --max-misses --wait-nodes
+    limits    --max-lateness-ms --start-tolerance-mm
 
 The bus and the exit status are described in ``HIL_EPILOG`` (the commands'
 ``--help``). Nothing here is RT-safe; the cyclic loop is in hil.controller.
@@ -176,6 +177,21 @@ def _controller_args(p) -> None:
         type=float,
         metavar="MS",
         help="TPDO deadline after SYNC, ms (default: lockstep 1000, realtime dt/2)",
+    )
+    p.add_argument(
+        "--max-lateness-ms",
+        type=float,
+        default=100.0,
+        metavar="MS",
+        help="realtime: a SYNC this late after its deadline is an overrun fault, ms; 0 = off (default: %(default)s)",
+    )
+    p.add_argument(
+        "--start-tolerance-mm",
+        type=float,
+        default=1.0,
+        metavar="MM",
+        help="refuse to start when an axis (0x6601) is further than this from the path's start, mm; 0 = off "
+        "(default: %(default)s)",
     )
     p.add_argument(
         "--max-misses",
@@ -485,6 +501,8 @@ def _run_options(args) -> dict:
         "max_misses": args.max_misses,
         "heartbeat_ms": args.heartbeat_ms,
         "rpdo_timeout_ms": args.rpdo_timeout_ms,
+        "max_lateness_s": args.max_lateness_ms * 1e-3 if args.max_lateness_ms > 0 else None,
+        "start_tolerance_mm": args.start_tolerance_mm if args.start_tolerance_mm > 0 else None,
     }
 
 

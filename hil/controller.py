@@ -37,7 +37,11 @@ Per control period k (one thread does all of it: CAN I/O and the tick):
    miss latches a fault. A status word not in ACTIVE (from cycle 1 on;
    HOLD or ACTIVE at cycle 0), a heartbeat older than
    ``heartbeat_timeout_s``, a heartbeat reporting a state other than
-   OPERATIONAL, or an EMCY with an error code latch a fault at once;
+   OPERATIONAL, an EMCY with an error code, a second, different TPDO for
+   one SYNC, a SYNC this node did not send, a 29-bit frame on one of its
+   COB-IDs, a position moving faster than ``jump_margin`` x the axis's
+   no-load velocity, or (realtime) a SYNC later than ``max_lateness_s``
+   latch a fault at once;
 6. ``drsc_rt`` step (the core kernel, unchanged) on the decoded positions;
    a fault it latches (out of stroke, sync error, ...) is a fault here too;
 7. RPDO1 per drive: control word 0x7 (ACTIVE) and the command rounded to
@@ -95,6 +99,11 @@ _BITS_WORST = tuple(C.frame_bits(d, True) for d in range(9))  # ... and with wor
 
 FAULT_KINDS = (
     "tpdo-timeout",
+    "tpdo-conflict",
+    "sync-producer",
+    "frame-format",
+    "position-jump",
+    "overrun",
     "heartbeat-lost",
     "nmt-state",
     "drive-state",
@@ -205,6 +214,12 @@ class ControllerNode:
         progress_every_s: float = 1.0,
         clock=time.perf_counter,
         node_clock=None,
+        max_velocity_mm_s: list[float] | None = None,
+        jump_margin: float = 2.0,
+        max_lateness_s: float | None = 0.1,
+        start_tolerance_mm: float | None = 1.0,
+        start_mm: float | None = None,
+        echoes_own_frames: bool = False,
     ):
         if mode not in ("lockstep", "realtime"):
             raise ValueError(f"mode {mode!r}: lockstep or realtime")
@@ -243,6 +258,13 @@ class ControllerNode:
         self.progress_every_s = progress_every_s
         self.clock = clock
         self.node_clock = node_clock or clock
+        # plausibility: a measured move faster than jump_margin x the axis's no-load velocity is not physics
+        self.max_step_mm = [jump_margin * v * ctrl.dt_s for v in max_velocity_mm_s] if max_velocity_mm_s else None
+        self.max_lateness_s = max_lateness_s  # realtime: a SYNC later than this is an overrun fault (None: off)
+        self.start_tolerance_mm = start_tolerance_mm  # configure refuses drives further from start_mm (None: off)
+        self.start_mm = start_mm
+        self.echoes_own_frames = echoes_own_frames  # the bus hands our own frames back (udp_multicast)
+        self._sync_echoes = 0  # own SYNCs whose echo is still due
         self.fault: HilFault | None = None
         self.stop_request: str | None = None  # "sigint" | "sigterm": set from a signal handler
         self.stop_request_cycle: int | None = None  # the cycle running when it was set
@@ -252,7 +274,7 @@ class ControllerNode:
         self._axis_of_hb = {C.COB_HEARTBEAT + nid: i for i, nid in enumerate(node_ids)}
         self._sdo_reply = {C.COB_SDO_TX + nid: nid for nid in node_ids}
         # frames this node sends: on a bus that echoes them (udp_multicast) they are not news
-        self._own = {C.COB_NMT, C.COB_SYNC, C.COB_HEARTBEAT + master_node_id}
+        self._own = {C.COB_NMT, C.COB_HEARTBEAT + master_node_id}
         self._own |= {C.COB_RPDO1 + nid for nid in node_ids} | {C.COB_SDO_RX + nid for nid in node_ids}
         self._sdo_waiting: int | None = None
         self._sdo_data = None
@@ -271,6 +293,11 @@ class ControllerNode:
         self._y = np.zeros(self.n)
         self._fresh = [False] * self.n
         self._n_fresh = 0  # TPDOs fresh in this cycle
+        self._pos = [0] * self.n  # position counts of this cycle's TPDO per axis (to tell a duplicate from a conflict)
+        self._x_prev = [None] * self.n  # the last measured position, mm, and ...
+        self._x_prev_cycle = [0] * self.n  # ... its cycle
+        # COB-IDs this node listens to: a 29-bit frame with one of these ids is a frame-format fault
+        self._watched = {C.COB_SYNC, *self._axis_of_tpdo, *self._axis_of_emcy, *self._axis_of_hb, *self._sdo_reply}
         self._status = [0] * self.n
         self._misses = [0] * self.n
         self._last_hb = [None] * self.n
@@ -348,6 +375,8 @@ class ControllerNode:
     def _send(self, msg) -> None:
         self.bus.send(msg)
         self._dirty = True
+        if self.echoes_own_frames and msg.arbitration_id == C.COB_SYNC:
+            self._sync_echoes += 1
         self.counters["frames_tx"] += 1
         self._account(msg, False)
 
@@ -387,14 +416,21 @@ class ControllerNode:
         return msg
 
     def _on_frame(self, msg) -> None:
-        if msg.arbitration_id in self._own and not msg.is_extended_id:
+        cob = msg.arbitration_id
+        if cob in self._own and not msg.is_extended_id:
+            return
+        if cob == C.COB_SYNC and self._sync_echoes and not msg.is_extended_id:
+            self._sync_echoes -= 1  # our own SYNC, handed back by the bus
             return
         c = self.counters
         c["frames_rx"] += 1
         self._account(msg, True)
-        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+        if msg.is_error_frame or msg.is_remote_frame:
             return
-        cob = msg.arbitration_id
+        if msg.is_extended_id:
+            if cob in self._watched and self.fault is None and not self._stopping:
+                self._latch("frame-format", None, f"a 29-bit frame with id 0x{cob:X}, a CANopen 11-bit COB-ID here")
+            return
         dlc = len(msg.data)
         i = self._axis_of_tpdo.get(cob)
         if i is not None:
@@ -403,17 +439,31 @@ class ControllerNode:
                     self.final_status[self.node_ids[i]] = C.decode_tpdo1(msg.data)[0]
             elif dlc != C.TPDO1_DLC:
                 c["tpdo_bad"] += 1
-            elif not self._collecting:
+            elif not self._collecting and not self._fresh[i]:
                 c["tpdo_stale"] += 1  # after its deadline (or before any SYNC)
-            elif self._fresh[i]:
-                c["tpdo_duplicate"] += 1
+            elif self._fresh[i]:  # a second answer to this SYNC, before the deadline or after it
+                status, pos, _spool = C.decode_tpdo1(msg.data)
+                if status == self._status[i] and pos == self._pos[i]:
+                    c["tpdo_duplicate"] += 1  # the same frame twice: harmless
+                else:  # two different answers to one SYNC: one of them is not the drive's
+                    self._latch(
+                        "tpdo-conflict",
+                        i,
+                        f"a second, different TPDO in one cycle (position {C.position_mm(self._pos[i]):.4f} then "
+                        f"{C.position_mm(pos):.4f} mm, status 0x{self._status[i]:04X} then 0x{status:04X})",
+                    )
             else:
                 status, pos, _spool = C.decode_tpdo1(msg.data)
                 self._fresh[i] = True
                 self._n_fresh += 1
                 self._status[i] = status
+                self._pos[i] = pos
                 self._x[i] = C.position_mm(pos)
                 c["tpdo_fresh"] += 1
+            return
+        if cob == C.COB_SYNC:
+            if self.fault is None and not self._stopping:
+                self._latch("sync-producer", None, "a SYNC this node did not send: a second SYNC producer on the bus")
             return
         i = self._axis_of_hb.get(cob)
         if i is not None:
@@ -562,7 +612,14 @@ class ControllerNode:
             self.sdo_write(nid, 0x1029, 1, 0, 1)  # communication error: to pre-operational
             status = self._set_state(nid, C.CW_HOLD, C.HOLD)
             pos = self.sdo_read(nid, 0x6601, 1, signed=True)
-            info[nid] = {"device_type": device_type, "status_word": status, "position_mm": C.position_mm(pos)}
+            x_mm = C.position_mm(pos)
+            info[nid] = {"device_type": device_type, "status_word": status, "position_mm": x_mm}
+            tol, start = self.start_tolerance_mm, self.start_mm
+            if tol is not None and start is not None and abs(x_mm - start) > tol:
+                raise NodeError(
+                    f"node {nid}: the axis is at {x_mm:.3f} mm, {x_mm - start:+.3f} mm from the path's start "
+                    f"{start:g} mm (more than --start-tolerance-mm {tol:g}): move it there first or raise it"
+                )
         self._hb_state = [None] * self.n
         self._nmt_command(C.NMT_START, 0)
         while any(st != C.STATE_OPERATIONAL for st in self._hb_state):
@@ -683,6 +740,13 @@ class ControllerNode:
                 log.lateness_s[k] = late
                 if late > worst_late:
                     worst_late = late
+                if self.max_lateness_s is not None and late > self.max_lateness_s:
+                    self._latch(
+                        "overrun",
+                        None,
+                        f"SYNC {late * 1e3:.1f} ms after its deadline (limit {self.max_lateness_s * 1e3:g} ms)",
+                    )
+                    return k
                 t_start = now  # cycle time: the work after the deadline, not the wait
             # frames of the previous period that came after its deadline
             self._collecting = False
@@ -722,9 +786,21 @@ class ControllerNode:
                         if misses[i] > self.max_misses:
                             self._latch("tpdo-timeout", i, f"no valid TPDO for {misses[i]} consecutive cycles")
             want_hold = k == 0
+            max_step = self.max_step_mm
             for i in range(N):
                 if fresh[i]:
                     misses[i] = 0
+                    if max_step is not None:
+                        prev = self._x_prev[i]
+                        if prev is not None and abs(x[i] - prev) > max_step[i] * (k - self._x_prev_cycle[i]):
+                            self._latch(
+                                "position-jump",
+                                i,
+                                f"position moved {x[i] - prev:+.4f} mm in {k - self._x_prev_cycle[i]} cycle(s), more "
+                                f"than {max_step[i]:.4f} mm per cycle (twice the axis's no-load velocity)",
+                            )
+                        self._x_prev[i] = x[i]
+                        self._x_prev_cycle[i] = k
                     log.status_word[k, i] = status[i]
                     state = status[i] & C.SW_STATE_MASK
                     if state != C.ACTIVE and not (want_hold and state == C.HOLD):

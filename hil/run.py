@@ -193,6 +193,8 @@ def run_controller(
     bad_rpdo_at: int | None = None,
     node_clock=None,
     progress=None,
+    max_lateness_s: float | None = 0.1,
+    start_tolerance_mm: float | None = 1.0,
 ) -> HilResult:
     """Configure the drives, run the scenario over CAN from the controller's side, safe stop. Not RT-safe.
 
@@ -224,6 +226,11 @@ def run_controller(
         bitrate_bit_s=info["bitrate"] or 1e6,
         progress=progress,
         node_clock=node_clock,
+        max_velocity_mm_s=[t["max_velocity_mm_s"] for t in resolved["plant"].values()],
+        max_lateness_s=max_lateness_s,
+        start_tolerance_mm=start_tolerance_mm,
+        start_mm=resolved["path"]["start_mm"],
+        echoes_own_frames=info["interface"] == "udp_multicast",
     )
     start = time.perf_counter()
     log = None
@@ -283,6 +290,8 @@ def run_hil(
     consumer_heartbeat_ms: int | None = None,
     rpdo_timeout_ms: int = 100,
     progress=None,
+    max_lateness_s: float | None = 0.1,
+    start_tolerance_mm: float | None = 1.0,
 ) -> HilResult:
     """Controller and every drive in this process and thread, each on its own handle of the bus ``bus_config``.
 
@@ -333,6 +342,8 @@ def run_hil(
             bad_rpdo_at=bad_rpdo_at,
             node_clock=clock,
             progress=progress,
+            max_lateness_s=max_lateness_s,
+            start_tolerance_mm=start_tolerance_mm,
         )
     finally:
         for b in buses:

@@ -72,13 +72,14 @@ def test_duplicated_frames_change_nothing(short, reference):
     np.testing.assert_allclose(res.sim.x_mm, reference.x_mm, rtol=0, atol=1e-9)
 
 
-def test_delayed_frames_are_misses_then_duplicates(short):
+def test_a_delayed_frame_is_a_miss_then_a_conflict(short):
     # a frame held back until the drive's next frame goes out after the next SYNC's TPDO: in its own cycle it
-    # is missing (the position is held), in the next one it is a second TPDO (ignored: the first one counts)
+    # is missing (the position is held), in the next one it is a second, different answer to one SYNC: a fault
     res = run_hil(short, drive_tx_faults={0: _tpdo_faults(1, delay_rate=0.05, delay_frames=1, seed=5)}, **FAST)
-    c = res.log.counters
-    assert res.fault is None
-    assert c["tpdo_missing"] > 5 and c["tpdo_duplicate"] >= c["tpdo_missing"] - 3
+    f = res.fault
+    assert f.kind == "tpdo-conflict" and f.node == 1, f
+    assert res.log.held[:, 0].any() and res.log.counters["tpdo_missing"] >= 1  # the delayed frame's own cycle
+    _held_after_stop(res)
 
 
 @pytest.mark.parametrize("muted, faulted", [(3, False), (4, True)])
@@ -133,12 +134,19 @@ def test_malformed_tpdo_is_ignored(short):
     assert res.log.counters["tpdo_bad"] == 1 and res.log.held[30, 0] and res.log.held.sum() == 1
 
 
-def test_position_out_of_stroke(short):
+def test_a_position_jump_is_not_physics(short):
+    # 500 mm in one cycle: far beyond twice the axis's no-load velocity (250 mm/s -> 0.5 mm per 1 ms cycle)
     res = run_hil(short, drive_faults={0: DriveFaults(offset_at=40, offset_mm=500.0)}, **FAST)
     f = res.fault
-    assert f.kind == "controller-fault" and f.node == 1 and f.cycle == 40 and "outside the stroke" in f.reason
-    assert res.sim.command_v[-1].tolist() == [0.0, 0.0]  # the kernel's safe command
+    assert f.kind == "position-jump" and f.node == 1 and f.cycle == 40 and "+500.0000 mm in 1 cycle" in f.reason
+    assert len(res.sim.x_mm) == 40  # the jumped sample never reached the step
     _held_after_stop(res)
+
+
+def test_a_step_within_one_cycle_of_motion_is_not_refused(short):
+    # 0.4 mm at once is within the 0.5 mm one cycle allows: the jump check must not refuse plausible motion
+    res = run_hil(short, drive_faults={0: DriveFaults(offset_at=40, offset_mm=0.4)}, **FAST)
+    assert res.fault is None and len(res.sim.x_mm) == 400
 
 
 def test_a_command_the_drive_cannot_accept(short):
@@ -147,6 +155,108 @@ def test_a_command_the_drive_cannot_accept(short):
     f = res.fault
     assert f.kind == "emcy" and f.node == 1 and "0x8210" in f.reason and f.cycle == 21
     assert res.drive_nodes[0].state == C.FAULT_HOLD
+
+
+class _Forger:
+    """A third node on the bus: answers every SYNC with a TPDO of its own for node ``node``, or sends SYNCs."""
+
+    def __init__(self, bus, node: int, start: int, what: str):
+        self.bus, self.node, self.start, self.what, self.syncs = bus, node, start, what, 0
+
+    def poll(self, timeout=0.0):
+        msg = self.bus.recv(0.0)
+        while msg is not None:
+            if msg.arbitration_id == C.COB_SYNC:
+                self.syncs += 1
+                if self.syncs == self.start:
+                    self._strike()
+            msg = self.bus.recv(0.0)
+
+    def _strike(self):
+        if self.what == "tpdo":
+            data = bytearray(8)
+            C.encode_tpdo1(data, C.ACTIVE, C.position_counts(-50.0), 0)
+            self.bus.send(can.Message(arbitration_id=C.COB_TPDO1 + self.node, data=data, is_extended_id=False))
+        elif self.what == "sync":
+            self.bus.send(can.Message(arbitration_id=C.COB_SYNC, data=b"\x07", is_extended_id=False))
+        elif self.what == "extended":
+            data = bytearray(8)
+            C.encode_tpdo1(data, C.ACTIVE, C.position_counts(-50.0), 0)
+            self.bus.send(can.Message(arbitration_id=C.COB_TPDO1 + self.node, data=data, is_extended_id=True))
+
+
+@pytest.mark.parametrize(
+    "what, first, kind",
+    [
+        ("tpdo", False, "tpdo-conflict"),  # the forger answers after the drive
+        # ... and before it: its position is taken first, 3 mm off, which the plausibility check refuses at once
+        # (a forged position within one cycle's motion would be refused by the drive's own, second, frame)
+        ("tpdo", True, "position-jump"),
+        ("sync", False, "sync-producer"),
+        ("extended", False, "frame-format"),
+    ],
+)
+def test_a_third_node_is_not_believed(short, what, first, kind):
+    """A forged TPDO, a second SYNC producer, a 29-bit frame on a CANopen id: a fault within one cycle."""
+    from hil.bus import close_bus, open_bus, parse_bus_spec
+    from hil.run import make_drives, run_controller
+
+    spec = parse_bus_spec("virtual")
+    buses = [open_bus(spec) for _ in range(4)]
+    try:
+        drives = make_drives(buses[1], short, [1, 2], [0]) + make_drives(buses[2], short, [1, 2], [1])
+        for d in drives:
+            d.start()
+        forger = _Forger(buses[3], 2, start=150, what=what)
+        local = [forger, *drives] if first else [*drives, forger]  # polled in this order: their frames too
+        res = run_controller(buses[0], short, local_drives=local, **FAST)
+    finally:
+        for b in buses:
+            close_bus(b)
+    f = res.fault
+    # SYNC 150 is cycle 149; the forged frame (or the drive's second one) is taken in at the latest with the
+    # frames before SYNC 151, at the top of cycle 150, before any step on it
+    assert f is not None and f.kind == kind and f.cycle in (149, 150), f
+    assert all(d.state == C.HOLD and d.valve_counts() == 0 for d in drives)
+
+
+def test_a_late_sync_is_an_overrun(short):
+    res = run_hil(short, mode="realtime", max_lateness_s=0.0)  # any lateness at all: the first cycle faults
+    assert res.fault.kind == "overrun" and res.fault.cycle == 0 and "after its deadline" in res.fault.reason
+
+
+def test_configure_refuses_axes_away_from_the_start(short):
+    """0x6601 read at configure: an axis 35 mm from the path's start is refused before NMT start (exit 2)."""
+    from hil.bus import close_bus, open_bus, parse_bus_spec
+    from hil.errors import NodeError
+    from hil.run import run_controller
+    from plant.model import axis_params
+
+    spec = parse_bus_spec("virtual")
+    cbus, dbuses = open_bus(spec), [open_bus(spec), open_bus(spec)]
+    try:
+        from hil.drive import DriveNode
+
+        sc = short["scenario"]
+        drives = [
+            DriveNode(
+                dbuses[a],
+                a + 1,
+                axis_params(f"plant.axis{a + 1}", short["plant"][f"axis{a + 1}"]),
+                short["path"]["start_mm"] + (35.0 if a == 1 else 0.0),
+                dt_s=sc["dt_s"],
+                substeps=sc["substeps"],
+                full_scale_v=short["plant"][f"axis{a + 1}"]["command_max_v"],
+            )
+            for a in range(2)
+        ]
+        with pytest.raises(NodeError, match=r"node 2: the axis is at -20\.000 mm, \+35\.000 mm from the path's start"):
+            run_controller(cbus, short, local_drives=drives, **FAST)
+        assert all(d.nmt_state == C.STATE_PRE_OPERATIONAL for d in drives)  # never started
+    finally:
+        close_bus(cbus)
+        for b in dbuses:
+            close_bus(b)
 
 
 def test_drive_detects_the_master_heartbeat_lost(short):
