@@ -497,7 +497,7 @@ def _run_options(args) -> dict:
         "mode": args.mode,
         "capture_path": args.log,
         "rt_priority": args.rt_priority,
-        "tpdo_timeout_s": args.tpdo_timeout_ms * 1e-3 if args.tpdo_timeout_ms else None,
+        "tpdo_timeout_s": args.tpdo_timeout_ms * 1e-3 if args.tpdo_timeout_ms is not None else None,
         "max_misses": args.max_misses,
         "heartbeat_ms": args.heartbeat_ms,
         "rpdo_timeout_ms": args.rpdo_timeout_ms,

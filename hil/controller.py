@@ -66,6 +66,7 @@ frames of a cycle after it by their bit times at ``bitrate_bit_s``).
 from __future__ import annotations
 
 import gc
+import math
 import struct
 import time
 from dataclasses import dataclass, field
@@ -225,6 +226,22 @@ class ControllerNode:
             raise ValueError(f"mode {mode!r}: lockstep or realtime")
         if len(node_ids) != ctrl.n_axes or len(set(node_ids)) != len(node_ids):
             raise NodeError(f"need {ctrl.n_axes} distinct node ids (one per axis), got {node_ids}")
+        for name, value, lo, hi in (
+            ("tpdo_timeout_s", tpdo_timeout_s, 1e-6, 3600.0),
+            ("heartbeat_timeout_s", heartbeat_timeout_s, 1e-3, 3600.0),
+            ("max_lateness_s", max_lateness_s, 0.0, 3600.0),
+        ):
+            if value is not None and not (math.isfinite(value) and lo <= value <= hi):
+                raise NodeError(f"{name} = {value!r}: must be a finite number in [{lo:g}, {hi:g}] s")
+        for name, value, lo, hi in (
+            ("heartbeat_ms", heartbeat_ms, 1, 65535),
+            ("rpdo_timeout_ms", rpdo_timeout_ms, 0, 65535),
+            ("max_misses", max_misses, 0, 10**9),
+        ):
+            if isinstance(value, bool) or int(value) != value or not lo <= value <= hi:
+                raise NodeError(f"{name} = {value!r}: must be an integer in [{lo}, {hi}] (0x1017/0x1400:05 are U16 ms)")
+        if consumer_heartbeat_ms is not None and not 1 <= int(consumer_heartbeat_ms) <= 65535:
+            raise NodeError(f"consumer_heartbeat_ms = {consumer_heartbeat_ms!r}: must be in [1, 65535] ms")
         if master_node_id in node_ids or not 1 <= master_node_id <= 127:
             raise NodeError(f"the master's node id {master_node_id} must be 1..127 and not a drive's")
         self.bus = bus
@@ -278,6 +295,7 @@ class ControllerNode:
         self._own |= {C.COB_RPDO1 + nid for nid in node_ids} | {C.COB_SDO_RX + nid for nid in node_ids}
         self._sdo_waiting: int | None = None
         self._sdo_data = None
+        self._sdo_mux = b""  # index and sub-index of the request waiting for its answer
         # preallocated frames and buffers
         self._sync = can.Message(arbitration_id=C.COB_SYNC, data=bytearray(C.SYNC_DLC), is_extended_id=False)
         self._rpdo = [
@@ -301,6 +319,7 @@ class ControllerNode:
         self._status = [0] * self.n
         self._misses = [0] * self.n
         self._last_hb = [None] * self.n
+        self._last_hb_wall = [None] * self.n  # the same, on the wall clock
         self._hb_state = [None] * self.n
         self._next_master_hb: float | None = None  # None: the master's heartbeat is not produced yet
         self._collecting = False  # between SYNC and the TPDO deadline
@@ -470,6 +489,7 @@ class ControllerNode:
             if dlc >= 1:
                 c["heartbeats"] += 1
                 self._last_hb[i] = self.node_clock()
+                self._last_hb_wall[i] = self.clock()
                 self._hb_state[i] = C.decode_heartbeat(msg.data)
             return
         i = self._axis_of_emcy.get(cob)
@@ -484,8 +504,9 @@ class ControllerNode:
                 self._latch("emcy", i, f"EMCY 0x{code:04X} ({text}), error register 0x{register:02X}")
             return
         nid = self._sdo_reply.get(cob)
-        if nid is not None and nid == self._sdo_waiting:
-            self._sdo_data = bytes(msg.data)
+        if nid is not None and nid == self._sdo_waiting and bytes(msg.data[1:4]) == self._sdo_mux:
+            self._sdo_data = bytes(msg.data)  # the answer to this request: index and sub-index match
+        # (another one is the late answer to a request given up on: ignored)
 
     def _latch(self, kind: str, axis: int | None, reason: str) -> None:
         if self.fault is None:
@@ -501,7 +522,7 @@ class ControllerNode:
     # ------------------------------------------------------------ configuration (not RT-safe)
     def _sdo(self, node_id: int, request: bytes, what: str, timeout_s: float) -> bytes:
         msg = can.Message(arbitration_id=C.COB_SDO_RX + node_id, data=request, is_extended_id=False)
-        self._sdo_waiting, self._sdo_data = node_id, None
+        self._sdo_waiting, self._sdo_data, self._sdo_mux = node_id, None, bytes(request[1:4])
         self._send(msg)
         end = self.clock() + timeout_s
         while self._sdo_data is None:
@@ -632,6 +653,7 @@ class ControllerNode:
             self._recv(min(remaining, 0.05))
         now = self.node_clock()
         self._last_hb = [now] * self.n  # monitoring starts now
+        self._last_hb_wall = [self.clock()] * self.n
         self.fault = None  # an EMCY from before the reset above is history: every drive is in HOLD now
         self.drive_info = info
         return info
@@ -772,7 +794,13 @@ class ControllerNode:
                     while self._n_fresh < N and self._recv(0.0) is not None:
                         pass
                     break
-                self._recv(remaining)
+                self._recv(min(remaining, 0.05))
+                # a long deadline never outlives a silent drive: its heartbeat's age in wall time (in lockstep
+                # the bus time stands still while the master waits)
+                now = clock()
+                for i in range(N):
+                    if not fresh[i] and now - self._last_hb_wall[i] > self.heartbeat_timeout_s:
+                        self._latch("heartbeat-lost", i, f"no heartbeat for {now - self._last_hb_wall[i]:.3f} s")
             got = self._n_fresh
             self._collecting = False
             # supervision
@@ -810,14 +838,7 @@ class ControllerNode:
                             f"status word 0x{status[i]:04X}: the drive is in {C.device_state_name(status[i])}, "
                             "not ACTIVE",
                         )
-            now = self.node_clock()
-            for i in range(N):
-                if now - self._last_hb[i] > self.heartbeat_timeout_s:
-                    self._latch("heartbeat-lost", i, f"no heartbeat for {now - self._last_hb[i]:.3f} s")
-                elif self._hb_state[i] is not None and self._hb_state[i] != C.STATE_OPERATIONAL:
-                    self._latch(
-                        "nmt-state", i, f"heartbeat reports NMT state 0x{self._hb_state[i]:02X}, not operational"
-                    )
+            self._check_heartbeats()
             if self.fault is not None:
                 return k
             code = kernel(*arrays, x, y)
@@ -856,6 +877,15 @@ class ControllerNode:
                     }
                 )
         return n_cycles
+
+    def _check_heartbeats(self) -> None:
+        """Latch a drive whose heartbeat is too old or not OPERATIONAL. RT-safe."""
+        now = self.node_clock()
+        for i in range(self.n):
+            if now - self._last_hb[i] > self.heartbeat_timeout_s:
+                self._latch("heartbeat-lost", i, f"no heartbeat for {now - self._last_hb[i]:.3f} s")
+            elif self._hb_state[i] is not None and self._hb_state[i] != C.STATE_OPERATIONAL:
+                self._latch("nmt-state", i, f"heartbeat reports NMT state 0x{self._hb_state[i]:02X}, not operational")
 
     def _safe_stop(self) -> None:
         """HOLD to every drive (RPDO + one SYNC to apply it), then NMT pre-operational to all. Not RT-safe."""

@@ -32,6 +32,8 @@ FAULT_DISABLED the hydraulic fail-safe position (spool centred: 0). A
 setpoint beyond +/-16384 (100 %) is limited to it and sets status bit 10
 (limit touched); status bit 11 (control deviation) is set while the spool
 actual has been more than 10 % away from its demand for over 10 SYNCs.
+The hold setpoint 0x6314:01 is refused (0x08000022) in NMT OPERATIONAL: the
+hold a fault falls back on cannot be changed in operation by another node.
 0x6042 device mode accepts only 1 (setpoint via bus), 0x6043 control mode
 1 or 2 (spool position open / closed loop: the same spool model here); both
 only in NOT_READY, INIT, DISABLED or FAULT_DISABLED (else abort 0x08000022).
@@ -671,6 +673,8 @@ class DriveNode:
         elif index == 0x6300:
             self._set_setpoint(value)
         elif index == 0x6314:
+            if self.nmt_state == C.STATE_OPERATIONAL:
+                raise SdoAbortedError(ABORT_STATE)  # the hold a fault falls back on cannot change in operation
             if not -C.SETPOINT_FULL_SCALE <= value <= C.SETPOINT_FULL_SCALE:
                 raise SdoAbortedError(ABORT_RANGE)
             self.hold_setpoint = value

@@ -692,8 +692,8 @@ def test_spool_follows_the_setpoint_in_active(valve, setpoint):
 
 @pytest.mark.parametrize("cw", [0x1, 0x0], ids=["DISABLED", "INIT"])
 def test_spool_fail_safe_in_disabled_and_init(valve, cw):
-    valve.nmt(NMT_START)
     valve.write(0x6314, 1, I16, 3000)
+    valve.nmt(NMT_START)
     valve.control(*PATH_TO["ACTIVE"])
     valve.write(0x6300, 1, I16, -4096)
     valve.sync(SETTLE_SYNCS)
@@ -709,9 +709,19 @@ def test_spool_follows_the_hold_setpoint_in_hold_not_the_bus_setpoint(valve):
     assert valve.control(*PATH_TO["HOLD"]) == "HOLD"
     valve.sync(SETTLE_SYNCS)
     assert _near(valve.spool(), 0), valve.spool()  # hold setpoint 0 by default
+    valve.nmt(NMT_PRE_OPERATIONAL)  # the hold setpoint is a parameter: not writable in OPERATIONAL
     valve.write(0x6314, 1, I16, -3000)
+    valve.nmt(NMT_START)
     valve.sync(SETTLE_SYNCS)
     assert _near(valve.spool(), -3000), valve.spool()
+
+
+def test_hold_setpoint_is_refused_in_operational(valve):
+    valve.nmt(NMT_START)
+    with pytest.raises(canopen.SdoAbortedError) as info:
+        valve.write(0x6314, 1, I16, 16384)
+    assert info.value.code == 0x08000022
+    assert valve.read(0x6314, 1, I16) == 0
 
 
 def test_spool_in_fault_hold_follows_the_hold_setpoint_and_fault_disabled_is_fail_safe(valve):

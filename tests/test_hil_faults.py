@@ -106,7 +106,8 @@ def test_a_drive_that_stops(short, tmp_path):
     )
     f = res.fault
     assert f is not None and f.node == 2 and f.axis == 2
-    assert f.kind == "tpdo-timeout" and f.cycle == 123  # 4th miss (the heartbeat's 50 ms would be cycle 160+)
+    # the 4th miss (cycle 123), or before it the heartbeat's 50 ms of wall time while the master waits for the TPDO
+    assert f.kind in ("tpdo-timeout", "heartbeat-lost") and 120 <= f.cycle <= 123, f
     assert len(res.sim.x_mm) == f.cycle  # the faulted cycle did not step
     frames = list(can.LogReader(str(log)))
     syncs = [m for m in frames if m.arbitration_id == C.COB_SYNC]
@@ -340,3 +341,35 @@ def test_cli_reports_the_fault_in_json_and_exit_code(capsys):
     assert code == 1
     assert out["hil_fault"]["node"] == 2 and out["hil_fault"]["cycle"] == 53
     assert out["fault"].startswith("node 2 (axis 2)")
+
+
+@pytest.mark.parametrize(
+    "option, value",
+    [
+        ("--tpdo-timeout-ms", "nan"),
+        ("--tpdo-timeout-ms", "inf"),
+        ("--tpdo-timeout-ms", "0"),
+        ("--heartbeat-ms", "0"),
+        ("--heartbeat-ms", "-5"),
+        ("--heartbeat-ms", "100000"),
+        ("--rpdo-timeout-ms", "70000"),
+        ("--max-misses", "-1"),
+    ],
+)
+def test_hostile_timeouts_are_one_line_errors(capsys, option, value):
+    code = cli.main(["hil", "run", "path1", "--duration", "0.05", "--json", option, value])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith("drsc: error:") and err.count("\n") == 1, err
+    assert "Traceback" not in err
+
+
+def test_a_dead_drive_cannot_hang_an_endless_deadline(short):
+    # with no TPDO deadline to speak of, the drive's silent heartbeat still ends the wait
+    res = run_hil(
+        short,
+        drive_faults={1: DriveFaults(stop_at=30)},
+        tpdo_timeout_s=3600.0,
+        heartbeat_ms=10,
+        heartbeat_timeout_s=0.05,
+    )
+    assert res.fault.kind == "heartbeat-lost" and res.fault.node == 2 and res.fault.cycle == 30

@@ -50,7 +50,10 @@ def test_drives_and_controller_as_separate_processes(tmp_path):
     controller += ["--rpdo-timeout-ms", "20000" if SLOW else "1000"]  # the drives' receive deadline (wall time)
     try:
         ctl = subprocess.run(controller, capture_output=True, text=True, timeout=TIMEOUT_S)
-        _, drive_err = drive.communicate(timeout=120)
+        try:
+            _, drive_err = drive.communicate(timeout=120)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"the drive process did not end after the controller (exit {ctl.returncode}): {ctl.stderr}")
     finally:
         if drive.poll() is None:
             drive.kill()
