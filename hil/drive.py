@@ -294,6 +294,11 @@ class DriveNode:
             sw |= C.SW_CONTROL_DEVIATION
         return sw
 
+    def own_cob_ids(self) -> set[int]:
+        """COB-IDs this node sends (TPDOs as mapped now, EMCY, heartbeat, SDO answers). Not RT-safe."""
+        nid = self.node_id
+        return {p.can_id for p in self.tpdos} | {C.COB_EMCY + nid, C.COB_HEARTBEAT + nid, C.COB_SDO_TX + nid}
+
     @property
     def faulted(self) -> bool:
         """True while the device state is FAULT_DISABLED, FAULT_HOLD or FAULT_REACTION."""

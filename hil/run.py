@@ -362,11 +362,13 @@ def serve_drives(
     drives = make_drives(bus, resolved, ids, axes, heartbeat_ms)
     for d in drives:
         d.start()
+    # frames the drives send themselves: a bus that hands them back (udp_multicast) must not keep them alive
+    own = {cob for d in drives for cob in (d.own_cob_ids())}
     last = time.monotonic()
     while not all(d.exit_requested for d in drives):
         msg = bus.recv(0.005)
         now = time.monotonic()
-        if msg is not None:
+        if msg is not None and msg.arbitration_id not in own:
             last = now
             for d in drives:  # each drive ignores the frames of other nodes
                 d.handle(msg)

@@ -176,3 +176,14 @@ def test_the_controller_killed_leaves_the_drives_holding(tmp_path):
         assert "pre-operational" in line, line
     assert drive.returncode == 1, drive_err  # the drive process says a fault ended its run
     assert os.path.getsize(cap) > 0
+
+
+def test_a_drive_process_on_udp_multicast_idles_out_despite_its_own_echoed_frames():
+    """udp_multicast hands a process its own frames back: the drive's own heartbeats must not keep it alive."""
+    proc = subprocess.run(
+        [*DRSC, "drive", "path1", "-i", "udp_multicast", "-c", _group(), "--heartbeat-ms", "20", "--idle-timeout", "2"],
+        capture_output=True,
+        text=True,
+        timeout=TIMEOUT_S,
+    )
+    assert proc.returncode == 2 and "idle for 2 s" in proc.stderr, proc.stderr
