@@ -88,12 +88,45 @@ class Controller:
     def step(self, x_meas_mm: np.ndarray, y_cmd_v: np.ndarray | None = None) -> int:
         """One sample period. RT-safe.
 
-        ``x_meas_mm`` (float64[N], contiguous) are the measured positions;
-        the valve commands (V) go to ``y_cmd_v`` if given, else to
-        ``self.command``. Returns the latched fault bits (0 = healthy); see
-        ``fault_message`` for the text.
+        ``x_meas_mm`` are the measured positions, mm; the valve commands (V)
+        go to ``y_cmd_v`` if given, else to ``self.command``. Returns the
+        latched fault bits (0 = healthy); see ``fault_message`` for the text.
+
+        Both must be C-contiguous float64 numpy arrays, y writeable and
+        separate from x. Another type raises a one-line ConfigError naming
+        what is wrong (numba's dispatcher refuses the call, then the arrays are
+        checked to say why; the same array passed as x and y is refused up
+        front; overlapping views of one buffer are not checked here, ``bind``
+        checks them). Arrays shorter than N are FAULT_BAD_ARGUMENT, and
+        whatever finite or non-finite values they hold, the kernel never
+        raises: bad samples are fault bits.
         """
-        return self.kernel(*self.arrays, x_meas_mm, self.command if y_cmd_v is None else y_cmd_v)
+        y = self.command if y_cmd_v is None else y_cmd_v
+        if x_meas_mm is y:
+            raise ConfigError("step: x_meas_mm and y_cmd_v must be separate arrays (the same array was given)")
+        try:
+            return self.kernel(*self.arrays, x_meas_mm, y)
+        except TypeError:  # numba found no signature for these arguments: say which and why, in one line
+            self._check_io(x_meas_mm, y)
+            raise
+
+    def _check_io(self, x, y) -> None:
+        """Raise the ConfigError that says why ``step`` cannot take (x, y). Not RT-safe."""
+        n = self.n_axes
+        for name, arr, write in (("x_meas_mm", x, False), ("y_cmd_v", y, True)):
+            if not isinstance(arr, np.ndarray):
+                raise ConfigError(
+                    f"step: {name} must be a numpy float64 array of shape ({n},), not {type(arr).__name__}"
+                )
+            if arr.dtype != np.float64 or arr.shape != (n,) or not arr.flags.c_contiguous:
+                raise ConfigError(
+                    f"step: {name} must be a C-contiguous float64 array of shape ({n},), got {arr.dtype} "
+                    f"{arr.shape}{'' if arr.flags.c_contiguous else ' non-contiguous'}"
+                )
+            if write and not arr.flags.writeable:
+                raise ConfigError(f"step: {name} must be writeable (the commands are written into it)")
+        if np.shares_memory(x, y):
+            raise ConfigError("step: x_meas_mm and y_cmd_v must be separate arrays (they share memory)")
 
     def bind(self, x_meas_mm: np.ndarray, y_cmd_v: np.ndarray):
         """Return ``step`` bound to these two arrays: the fastest way to call the controller from Python.

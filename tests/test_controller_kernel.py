@@ -25,6 +25,7 @@ from drsc_rt import scenario as S
 from drsc_rt.controller import Controller
 from drsc_rt.errors import ConfigError
 from drsc_rt.faults import (
+    FAULT_BAD_ARGUMENT,
     FAULT_NONFINITE_MEASUREMENT,
     FAULT_OUT_OF_STROKE,
     FAULT_SYNC_ERROR,
@@ -577,3 +578,34 @@ def test_segments_shorter_than_n_segments_are_a_bad_argument():
     assert status & FAULT_BAD_ARGUMENT
     assert np.all(y == 123.0)  # nothing written
     assert ctrl.fault_message is not None and "shorter" in ctrl.fault_message
+
+
+@pytest.mark.parametrize(
+    "make_x, make_y, what",
+    [
+        (lambda: np.zeros(2, np.float32), lambda: np.zeros(2), "float64"),
+        (lambda: [0.0, 0.0], lambda: np.zeros(2), "numpy float64 array"),
+        (lambda: np.zeros(4)[::2], lambda: np.zeros(2), "non-contiguous"),
+    ],
+)
+def test_step_refuses_arrays_it_cannot_take_in_one_line(make_x, make_y, what):
+    ctrl = _fault_controller("drsc")
+    with pytest.raises(ConfigError) as info:
+        ctrl.step(make_x(), make_y())
+    assert what in str(info.value) and "\n" not in str(info.value)
+
+
+def test_step_refuses_a_read_only_command_and_aliasing():
+    ctrl = _fault_controller("drsc")
+    y = np.zeros(2)
+    y.setflags(write=False)
+    with pytest.raises(ConfigError, match="writeable"):
+        ctrl.step(np.zeros(2), y)
+    xy = np.zeros(2)
+    with pytest.raises(ConfigError, match="separate arrays"):
+        ctrl.step(xy, xy)  # bind refuses this too
+
+
+def test_step_with_too_short_arrays_is_a_fault_not_an_exception():
+    ctrl = _fault_controller("drsc")
+    assert ctrl.step(np.zeros(1), np.zeros(2)) & FAULT_BAD_ARGUMENT  # the kernel's own check: a fault bit
