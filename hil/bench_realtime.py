@@ -390,7 +390,6 @@ def _profile_targets():
         (DriveNode, "_on_sync", "      DriveNode._on_sync"),
         (Plant, "advance", "        Plant.advance (numba RK4)"),
         (DriveNode, "_update_position", "        _update_position (Plant.measure, counts)"),
-        (DriveNode, "_pdo_value", "        _pdo_value (TPDO fields)"),
         (DriveNode, "_apply_rpdo", "        _apply_rpdo (setpoint, control word)"),
         (DriveNode, "_on_rpdo", "      DriveNode._on_rpdo"),
         (DriveNode, "tick", "    DriveNode.tick (watchdogs, heartbeat)"),

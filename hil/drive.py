@@ -413,29 +413,19 @@ class DriveNode:
         return bits
 
     def _getter(self, index: int, sub: int):
-        """A callable giving the value of a mappable object, for a TPDO (chosen once, when the PDO is mapped)."""
-        if index == 0x6301:
-            return lambda: self._spool_counts  # sampled at this SYNC
-        if index == 0x6601:
-            return lambda: self.position
-        if index == 0x6041:
-            return lambda: self.status_word
-        return lambda: self._pdo_value(index, sub)
+        """A callable giving the value of a TPDO-mappable object (chosen once, when the PDO is mapped).
 
-    def _pdo_value(self, index: int, sub: int) -> int:
-        if index == 0x6041:
-            return self.status_word
-        if index == 0x6601:
-            return self.position
-        if index == 0x6301:
-            return self.spool_actual
-        if index == 0x6040:
-            return self.control_word
-        if index == 0x6300:
-            return self.setpoint
-        if index == 0x1001:
-            return self.error_register
-        return 0
+        Every object od.py marks mappable and readable has one; ``_check_entry``
+        refused any other before this is asked.
+        """
+        return {
+            0x6041: lambda: self.status_word,
+            0x6601: lambda: self.position,
+            0x6301: lambda: self._spool_counts,  # sampled at this SYNC
+            0x6040: lambda: self.control_word,
+            0x6300: lambda: self.setpoint,
+            0x1001: lambda: self.error_register,
+        }[index]
 
     def _set_setpoint(self, counts: int) -> None:
         lim = C.SETPOINT_FULL_SCALE

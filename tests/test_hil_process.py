@@ -56,6 +56,19 @@ def _frames(path: Path) -> list:
     return list(can.LogReader(str(path)))
 
 
+def _start(args: list[str]) -> subprocess.Popen:
+    """``drsc hil ARGS`` in its own process, its output captured as text."""
+    return subprocess.Popen([*DRSC, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _reap(*procs: subprocess.Popen) -> None:
+    """Kill and collect whatever is still running (a test never leaves a process behind)."""
+    for p in procs:
+        if p.poll() is None:
+            p.kill()
+            p.communicate()
+
+
 def _group() -> str:
     return f"239.74.{random.randint(1, 250)}.{random.randint(1, 250)}"  # a private multicast group per test
 
@@ -63,20 +76,13 @@ def _group() -> str:
 @pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_signal_on_hil_run_holds_the_drives_and_writes_the_json(tmp_path, signum, code):
     cap = tmp_path / "cap.log"
-    proc = subprocess.Popen(
-        [*DRSC, "run", "path1", "--mode", "realtime", "--duration", "60", "--json", "--log", str(cap)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc = _start(["run", "path1", "--mode", "realtime", "--duration", "60", "--json", "--log", str(cap)])
     try:
         _wait_for_syncs(cap, 300, proc)
         proc.send_signal(signum)
         out, err = proc.communicate(timeout=TIMEOUT_S)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+        _reap(proc)
     assert proc.returncode == code, err
     assert "Traceback" not in err
     summary = json.loads(out)
@@ -102,18 +108,10 @@ def test_a_drive_process_killed_is_detected_in_four_cycles(tmp_path):
     group = _group()
     bus = ["-i", "udp_multicast", "-c", group]
     cap = tmp_path / "cap.log"
-    drive = subprocess.Popen(
-        [*DRSC, "drive", "path1", *bus, "--idle-timeout", "60"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    ctl = subprocess.Popen(
-        [*DRSC, "controller", "path1", *bus, "--duration", "60", "--json", "--log", str(cap)]
-        + ["--wait-nodes", "60", "--tpdo-timeout-ms", "50"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+    drive = _start(["drive", "path1", *bus, "--idle-timeout", "60"])
+    ctl = _start(
+        ["controller", "path1", *bus, "--duration", "60", "--json", "--log", str(cap)]
+        + ["--wait-nodes", "60", "--tpdo-timeout-ms", "50"]
     )
     try:
         _wait_for_syncs(cap, 500, ctl)
@@ -121,10 +119,7 @@ def test_a_drive_process_killed_is_detected_in_four_cycles(tmp_path):
         drive.communicate(timeout=TIMEOUT_S)
         out, err = ctl.communicate(timeout=TIMEOUT_S)
     finally:
-        for p in (drive, ctl):
-            if p.poll() is None:
-                p.kill()
-                p.communicate()
+        _reap(drive, ctl)
     assert ctl.returncode == 1, err
     summary = json.loads(out)
     fault = summary["hil_fault"]
@@ -146,18 +141,10 @@ def test_the_controller_killed_leaves_the_drives_holding(tmp_path):
     group = _group()
     bus = ["-i", "udp_multicast", "-c", group]
     cap = tmp_path / "cap.log"
-    drive = subprocess.Popen(
-        [*DRSC, "drive", "path1", *bus, "--idle-timeout", "60"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    ctl = subprocess.Popen(
-        [*DRSC, "controller", "path1", *bus, "--duration", "60", "--json", "--log", str(cap), "--wait-nodes", "60"]
-        + ["--rpdo-timeout-ms", "100"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+    drive = _start(["drive", "path1", *bus, "--idle-timeout", "60"])
+    ctl = _start(
+        ["controller", "path1", *bus, "--duration", "60", "--json", "--log", str(cap), "--wait-nodes", "60"]
+        + ["--rpdo-timeout-ms", "100"]
     )
     try:
         _wait_for_syncs(cap, 500, ctl)
@@ -165,10 +152,7 @@ def test_the_controller_killed_leaves_the_drives_holding(tmp_path):
         ctl.communicate(timeout=TIMEOUT_S)
         _, drive_err = drive.communicate(timeout=TIMEOUT_S)
     finally:
-        for p in (drive, ctl):
-            if p.poll() is None:
-                p.kill()
-                p.communicate()
+        _reap(drive, ctl)
     # each drive: RPDO1 event timer expired -> EMCY 0x8250, FAULT_HOLD on the hold setpoint, pre-operational
     for node in (1, 2):
         line = next((ln for ln in drive_err.splitlines() if ln.startswith(f"drive node {node}:")), "")
