@@ -18,8 +18,11 @@ Exit status: 0 when every run completed; 1 when a run ended with a latched
 controller fault (the summary's ``fault`` names it; the outputs are still
 written); 2 for bad input (unknown scenario, malformed TOML, a parameter
 unknown or out of range, an output folder that cannot be written, a usage
-error, an optional dependency not installed), reported as one line
-``drsc: error: ...`` on stderr. The figures need the ``plot`` extra and
+error, an optional dependency not installed, an output file that cannot be
+written), reported as one line ``drsc: error: ...`` on stderr; 130 / 143
+when SIGINT / SIGTERM stopped ``simulate`` or ``reproduce`` (the summary is
+still printed and summary.json written, ``fault`` or ``output_error`` naming
+the signal; drsc_rt._interrupt). The figures need the ``plot`` extra and
 ``drsc hil`` the ``hil`` extra (drsc_rt._extras); without it the command
 says which to install before doing anything.
 """
@@ -31,8 +34,8 @@ import sys
 import time
 from pathlib import Path
 
-from drsc_rt import _extras, report, scenario
-from drsc_rt.errors import DrscError, ScenarioError
+from drsc_rt import _extras, _interrupt, report, scenario
+from drsc_rt.errors import DrscError, OutputError, ScenarioError
 
 __all__ = ["main", "build_parser", "reproduce_dir", "DEFAULT_REPRODUCE_DIR", "HelpFormatter"]
 
@@ -48,7 +51,11 @@ exit status:
   0  the run(s) completed
   1  a run ended with a latched controller fault (see the summary's "fault"; outputs are still written)
   2  bad input: unknown scenario, malformed TOML, bad parameter, unwritable output folder, usage error,
-     an optional dependency missing (the message names the extra to install)
+     an optional dependency missing (the message names the extra to install); or an output file that
+     cannot be written (a full disk): the previous file is left as it was, never a partial one, and
+     the summary (--json, summary.json) is still written with "output_error" naming the file
+  130  stopped by SIGINT (Ctrl-C), 143 by SIGTERM: the summary is still printed and summary.json written,
+       with "fault" (or "output_error", while writing) naming the signal
 """
 
 SCENARIO_EPILOG = """\
@@ -245,19 +252,45 @@ def _simulate(args: argparse.Namespace) -> int:
         duration_s=args.duration,
     )
     out_dir = report.prepare_output_dir(args.out) if args.out else None  # before the run, not after
-    result, summary = report.run_case(resolved)
-    if out_dir is not None:
-        report.write_run(result, summary, out_dir, fmt=args.format)
-    if args.json:
-        print(report.to_json(summary))
-    else:
-        print(report.format_summary(summary))
-        if out_dir is not None:
-            print(f"  outputs            {out_dir}/")
+    summary = None
+    try:
+        with _interrupt.sigterm_raises():
+            result, summary = report.run_case(resolved)
+            if out_dir is not None:
+                report.write_run(result, summary, out_dir, fmt=args.format)  # summary.json last
+    except OutputError:
+        if summary is not None:
+            _print_summary(args, summary, None)  # with "output_error"; main() prints the one line, exit 2
+        raise
+    except KeyboardInterrupt as exc:  # SIGINT, or SIGTERM as _interrupt.Terminated
+        name = _interrupt.signal_name(exc)
+        if summary is None:  # during the run: write_run marked and wrote it otherwise
+            summary = report.interrupted_summary(resolved, name)
+            if out_dir is not None:
+                try:
+                    report.write_json(summary, out_dir / "summary.json")
+                except OutputError:
+                    pass
+        _print_summary(args, summary, None)
+        print(f"drsc: stopped by {name}", file=sys.stderr)
+        return _interrupt.exit_status(exc)
+    _print_summary(args, summary, out_dir)
     if summary["fault"]:
         print(f"drsc: controller fault latched: {summary['fault']}", file=sys.stderr)
         return EXIT_FAULT
     return EXIT_OK
+
+
+def _print_summary(args: argparse.Namespace, summary: dict, out_dir) -> None:
+    """The summary on stdout: JSON with --json, else the text lines (one for a run that never completed)."""
+    if args.json:
+        print(report.to_json(summary))
+    elif "max_sync_error_mm" not in summary:  # report.interrupted_summary
+        print(f"scenario {summary['scenario']}: {summary['fault']}")
+    else:
+        print(report.format_summary(summary))
+        if out_dir is not None:
+            print(f"  outputs            {out_dir}/")
 
 
 def _scenario_list(args: argparse.Namespace) -> int:
@@ -284,7 +317,18 @@ def _reproduce(args: argparse.Namespace) -> int:
         print(f"[{index:2d}/{total}] {name}: {elapsed_s:.2f} s", file=sys.stderr, flush=True)
 
     out_dir = reproduce_dir(args.out)
-    summaries = report.reproduce(out_dir, progress=progress)
+    summaries: list[dict] = []
+    try:
+        with _interrupt.sigterm_raises():
+            report.reproduce(out_dir, progress=progress, summaries=summaries)
+    except KeyboardInterrupt as exc:  # report.reproduce wrote summary.json, if it could
+        done = sum(1 for s in summaries if "max_sync_error_mm" in s)
+        print(
+            f"drsc: stopped by {_interrupt.signal_name(exc)} after {done} of {len(report.CASES)} runs; "
+            f"their summaries are in {out_dir / 'summary.json'}",
+            file=sys.stderr,
+        )
+        return _interrupt.exit_status(exc)
     print(
         f"wrote figures, summary.json and report.md to {out_dir}/ in {time.perf_counter() - start:.1f} s",
         file=sys.stderr,

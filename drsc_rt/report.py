@@ -37,6 +37,16 @@ pressures unless every pressure is NaN (a HIL run). Each as PNG, SVG or PDF
 ``reproduce``, a list of them, each with an extra ``label``). Non-finite
 numbers are written as ``null`` so the file is strict JSON.
 
+Every file is written atomically (``drsc_rt._atomic.atomic_write``: a
+temporary name in the same folder, fsync, ``os.replace``): a full disk or a
+refused write leaves the previous file, or none, never a partial one, and
+raises a one-line OutputError naming the file and the OS reason.
+``summary.json`` is written last; when an earlier file failed, the summary
+gets ``"output_error"`` (that line) and is still written if it can be
+(``write_outputs``), so a reader of summary.json or of ``--json`` sees why
+the other files are missing or old. ``"output_error"`` is absent when every
+file was written.
+
 The figures are drawn on ``matplotlib.figure.Figure`` objects with an
 explicit Agg canvas rather than through pyplot after ``matplotlib.use("Agg")``:
 the result is the same headless rendering, but importing this module
@@ -58,6 +68,8 @@ from pathlib import Path
 import numpy as np
 
 from drsc_rt import scenario
+from drsc_rt._atomic import atomic_write
+from drsc_rt._interrupt import signal_name
 from drsc_rt.errors import ConfigError, OutputError
 from drsc_rt.simulation import PA_PER_BAR, SimResult, timeseries_columns
 from plant.layout import P_AMBIENT_PA
@@ -66,10 +78,12 @@ __all__ = [
     "csv_columns",
     "write_timeseries",
     "write_json",
+    "write_outputs",
     "prepare_output_dir",
     "resolve_case",
     "run_case",
     "format_summary",
+    "interrupted_summary",
     "write_run",
     "run_figures",
     "FORMATS",
@@ -99,10 +113,8 @@ def write_timeseries(result: SimResult, path: Path) -> Path:
     columns = result.as_columns()
     cols = list(columns.values())
     fmt = ["%.12g"] * (len(cols) - 1) + ["%d"]  # 12 significant digits: 1e-10 mm at 100 mm
-    try:
-        np.savetxt(path, np.column_stack(cols), fmt=fmt, delimiter=",", header=",".join(columns), comments="")
-    except OSError as exc:
-        raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
+    with atomic_write(path) as f:
+        np.savetxt(f, np.column_stack(cols), fmt=fmt, delimiter=",", header=",".join(columns), comments="")
     return path
 
 
@@ -128,10 +140,43 @@ def write_json(obj, path: Path) -> Path:
 
 
 def _write_text(path: Path, text: str) -> None:
+    with atomic_write(path) as f:
+        f.write(text)
+
+
+def write_outputs(summary, summary_path: Path, write_others: Callable[[], list[Path]]) -> list[Path]:
+    """``write_others()`` (the other files of a run), then ``summary`` as ``summary_path``, last; returns the paths.
+
+    When ``write_others`` raises OutputError, or is interrupted (SIGINT,
+    SIGTERM: see drsc_rt._interrupt), ``summary`` (a dict, or a list of
+    dicts: each) gets ``"output_error"`` saying so, summary.json is still
+    tried, and the exception is re-raised; when only summary.json fails,
+    ``summary`` gets that error. So the caller can still print the summary
+    with the reason. ``summary`` is changed in place only then.
+    """
     try:
-        path.write_text(text, encoding="utf-8")
-    except OSError as exc:
-        raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
+        paths = list(write_others())
+    except BaseException as exc:
+        name = signal_name(exc)  # SIGINT, SIGTERM (an exception with a signame, such as hil.cli's)
+        if name is None and not isinstance(exc, OutputError):
+            raise  # a bug: not an output's failure
+        _mark_output_error(summary, str(exc) if name is None else f"interrupted by {name} while writing the outputs")
+        try:
+            write_json(summary, summary_path)
+        except OutputError:
+            pass  # the first error is the one reported
+        raise
+    try:
+        paths.append(write_json(summary, summary_path))
+    except OutputError as exc:
+        _mark_output_error(summary, str(exc))
+        raise
+    return paths
+
+
+def _mark_output_error(summary, message: str) -> None:
+    for s in summary if isinstance(summary, list) else [summary]:
+        s["output_error"] = message
 
 
 def prepare_output_dir(path: str | Path) -> Path:
@@ -180,6 +225,18 @@ def run_case(resolved: dict) -> tuple[SimResult, dict]:
         )
     result = scenario.simulate(resolved)
     return result, scenario.summary(result)
+
+
+def interrupted_summary(resolved: dict, signame: str) -> dict:
+    """The summary of a run stopped by ``signame`` before it completed: what it was, and ``fault`` saying so."""
+    mode = resolved["controller"]["mode"]
+    return {
+        "scenario": resolved["scenario"]["name"],
+        "controller": mode,
+        "k": resolved["controller"]["k"] if mode == "drsc" else None,
+        "duration_s": resolved["scenario"]["duration_s"],
+        "fault": f"stopped by {signame} before the run completed",
+    }
 
 
 def _num(v, unit: str = "", digits: int = 3) -> str:
@@ -242,11 +299,8 @@ def _save(fig, path: Path) -> Path:
     fmt = path.suffix[1:]
     from matplotlib import rc_context
 
-    try:
-        with rc_context(_SVG_SALT):
-            fig.savefig(path, format=fmt, dpi=110, metadata=_NO_DATE[fmt])
-    except OSError as exc:
-        raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
+    with atomic_write(path, "wb") as f, rc_context(_SVG_SALT):
+        fig.savefig(f, format=fmt, dpi=110, metadata=_NO_DATE[fmt])
     return path
 
 
@@ -307,16 +361,26 @@ def run_figures(result: SimResult, mode: str) -> list[str]:
 
 
 def write_run(result: SimResult, summary: dict, out_dir: Path, fmt: str = "png") -> list[Path]:
-    """timeseries.csv, summary.json and the figures of ``run_figures`` as ``fmt`` files; returns the paths written."""
+    """timeseries.csv, the figures of ``run_figures`` as ``fmt`` files, then summary.json; returns the paths written.
+
+    Raises OutputError at the first file that cannot be written, after
+    writing summary.json with ``"output_error"`` if it can (``write_outputs``).
+    """
     if fmt not in FORMATS:
         raise ConfigError(f"figure format {fmt!r} is unknown; allowed: {', '.join(FORMATS)}")
+    out_dir = Path(out_dir)
+    return write_outputs(summary, out_dir / "summary.json", lambda: run_files(result, summary, out_dir, fmt))
+
+
+def run_files(result: SimResult, summary: dict, out_dir: Path, fmt: str = "png") -> list[Path]:
+    """What ``write_run`` writes but summary.json: timeseries.csv and the figures; returns their paths."""
     out_dir = Path(out_dir)
     r = result
     mode = summary["controller"]
     name = f"{summary['scenario']} {mode}"
     if mode == "drsc":
         name += f" k={summary['k']:g}"
-    paths = [write_timeseries(r, out_dir / "timeseries.csv"), write_json(summary, out_dir / "summary.json")]
+    paths = [write_timeseries(r, out_dir / "timeseries.csv")]
 
     for figure in run_figures(r, mode):
         if figure == "positions":
@@ -388,15 +452,19 @@ Runs = dict[tuple[str, str], SimResult]  # (scenario, label) -> result
 
 
 def run_reproduction(
-    duration_s: float | None = None, progress: Callable[[int, int, str, float], None] | None = None
+    duration_s: float | None = None,
+    progress: Callable[[int, int, str, float], None] | None = None,
+    summaries: list[dict] | None = None,
 ) -> tuple[Runs, list[dict]]:
     """Run every case of ``CASES``; returns the results by (scenario, label) and the summaries.
 
     ``duration_s`` overrides every scenario's duration (None = the scenario's
     own). ``progress(index, total, name, elapsed_s)`` is called after each run.
+    ``summaries``: a list to append each run's summary to as it completes
+    (so an interrupted caller keeps those); default a new one.
     """
     runs: Runs = {}
-    summaries = []
+    summaries = [] if summaries is None else summaries
     for index, case in enumerate(CASES, start=1):
         start = time.perf_counter()
         resolved = resolve_case(
@@ -634,12 +702,45 @@ def report_markdown(summaries: list[dict]) -> str:
 
 
 def reproduce(
-    out_dir: str | Path, duration_s: float | None = None, progress: Callable[[int, int, str, float], None] | None = None
+    out_dir: str | Path,
+    duration_s: float | None = None,
+    progress: Callable[[int, int, str, float], None] | None = None,
+    summaries: list[dict] | None = None,
 ) -> list[dict]:
-    """Run the reproduction and write figures, summary.json and report.md to ``out_dir``; return the summaries."""
+    """Run the reproduction and write the figures, report.md and, last, summary.json to ``out_dir``.
+
+    Returns the summaries (also appended to ``summaries`` as the runs
+    complete, when given). Interrupted during the runs (KeyboardInterrupt,
+    drsc_rt._interrupt.Terminated): summary.json gets the runs completed and
+    an entry for the one interrupted, whose ``fault`` names the signal (no
+    figures, no report.md: they need every run), then the exception goes on.
+    A file that cannot be written: see ``write_outputs``.
+    """
     folder = prepare_output_dir(out_dir)  # fail before minutes of work, not after
-    runs, summaries = run_reproduction(duration_s, progress)
-    reproduction_figures(runs, folder)
-    write_json(summaries, folder / "summary.json")
-    _write_text(folder / "report.md", report_markdown(summaries))
+    summaries = [] if summaries is None else summaries
+    try:
+        runs, _ = run_reproduction(duration_s, progress, summaries)
+    except KeyboardInterrupt as exc:
+        if len(summaries) < len(CASES):
+            case = CASES[len(summaries)]
+            summaries.append(
+                {
+                    "label": case.label,
+                    "scenario": case.scenario,
+                    "controller": case.controller,
+                    "fault": f"stopped by {signal_name(exc)} before this run completed",
+                }
+            )
+        try:
+            write_json(summaries, folder / "summary.json")
+        except OutputError:
+            pass  # nowhere to write: the interruption is still what is reported
+        raise
+
+    def others() -> list[Path]:
+        paths = reproduction_figures(runs, folder)
+        _write_text(folder / "report.md", report_markdown(summaries))
+        return [*paths, folder / "report.md"]
+
+    write_outputs(summaries, folder / "summary.json", others)
     return summaries

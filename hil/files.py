@@ -52,6 +52,7 @@ import canopen.objectdictionary.eds as canopen_eds
 from cantools.database.can import Bus, Database, Message, Node, Signal
 from cantools.database.conversion import BaseConversion
 
+from drsc_rt._atomic import atomic_write
 from hil import codec as C
 from hil import od as OD
 from hil.errors import HilError
@@ -445,7 +446,8 @@ def write_files(node_ids: Iterable[int], out_dir: str | Path) -> list[Path]:
 
     Text is written as generated (no newline translation: the DBC keeps
     cantools' CRLF). Bad node ids: a one-line ``HilError`` before anything is
-    written; a folder that cannot be created or written: a one-line ``HilError``.
+    written; a folder that cannot be created: a one-line ``HilError``; a file that cannot be written (a full
+    disk): a one-line ``OutputError``, the previous file left as it was (each written atomically).
     """
     ids = check_node_ids(node_ids)
     texts = {EDS_NAME: eds_text(), DBC_NAME: dbc_text(ids)}
@@ -453,11 +455,11 @@ def write_files(node_ids: Iterable[int], out_dir: str | Path) -> list[Path]:
     paths = []
     try:
         out.mkdir(parents=True, exist_ok=True)
-        for name, text in texts.items():
-            path = out / name
-            with open(path, "w", encoding="ascii", newline="") as f:
-                f.write(text)
-            paths.append(path)
     except OSError as exc:
         raise HilError(f"cannot write {exc.filename or out}: {exc.strerror or exc}") from None
+    for name, text in texts.items():
+        path = out / name
+        with atomic_write(path, encoding="ascii", newline="") as f:  # OutputError (one line) on a full disk
+            f.write(text)
+        paths.append(path)
     return paths

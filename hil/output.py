@@ -20,6 +20,10 @@ Both timing plots carry the note that their tails are set by the host
 (scheduler, other load, a VM's vCPU scheduling), not by this program. A run
 that faulted before two cycles gets timeseries.csv and summary.json only
 (the plots need two samples). Not RT-safe; runs after the run.
+
+Every file is written atomically (drsc_rt._atomic) and summary.json last:
+when a file cannot be written, summary.json still gets the summary with
+``"output_error"`` naming it and the OS reason (``report.write_outputs``).
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from drsc_rt import report
-from drsc_rt.errors import OutputError
+from drsc_rt._atomic import atomic_write
 
 __all__ = ["write_hil_run", "HOST_NOTE"]
 
@@ -44,16 +48,19 @@ def write_hil_run(result, summary: dict, out_dir: str | Path) -> list[Path]:
 
     ``result`` is a hil.run.HilResult, ``summary`` its ``hil_summary`` (plus
     any keys the CLI added, such as ``max_deviation_mm``), ``out_dir`` a
-    folder ``report.prepare_output_dir`` made. Raises OutputError.
+    folder ``report.prepare_output_dir`` made. Raises OutputError (after
+    summary.json with ``"output_error"``, if that can be written).
     """
     out_dir = Path(out_dir)
+    return report.write_outputs(summary, out_dir / "summary.json", lambda: _files(result, summary, out_dir))
+
+
+def _files(result, summary: dict, out_dir: Path) -> list[Path]:
+    """Every file of ``write_hil_run`` but summary.json."""
     if len(result.log.tau_s) >= 2:
-        paths = report.write_run(result.sim, summary, out_dir)
-    else:  # write_run's plots (and its title's "k") need a core summary of two or more samples
-        paths = [
-            report.write_timeseries(result.sim, out_dir / "timeseries.csv"),
-            report.write_json(summary, out_dir / "summary.json"),
-        ]
+        paths = report.run_files(result.sim, summary, out_dir)
+    else:  # run_files' plots (and its title's "k") need a core summary of two or more samples
+        paths = [report.write_timeseries(result.sim, out_dir / "timeseries.csv")]
     if result.mode == "realtime":
         dt_us = result.sim.controller.dt_s * 1e6
         paths.append(
@@ -114,8 +121,6 @@ def _histogram(values_us: np.ndarray, path: Path, *, title: str, xlabel: str, ma
     ax.set(xlabel=xlabel, ylabel="cycles (log scale)", title=title)
     ax.grid(True, alpha=0.3)
     fig.supxlabel(HOST_NOTE, fontsize="small")  # a figure label, so the constrained layout makes room for it
-    try:
-        fig.savefig(path, dpi=110)
-    except OSError as exc:
-        raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
+    with atomic_write(path, "wb") as f:
+        fig.savefig(f, format="png", dpi=110)
     return path
