@@ -23,6 +23,13 @@ FAULT_OUT_OF_STROKE = 2
 FAULT_SYNC_ERROR = 4
 FAULT_NONFINITE_INTERNAL = 8
 FAULT_BAD_ARGUMENT = 16
+FAULT_FOLLOWING_ERROR = 32
+FAULT_STANDSTILL = 64
+FAULT_TAU_LIMIT = 128
+FAULT_TAU_RATE = 256
+REACTION_NONE = 0
+REACTION_HOLD = 1
+REACTION_SAFE = 2
 
 
 def _record(rec) -> dict:
@@ -90,17 +97,30 @@ class PlainController:
         r = T - u
         return s["x1_mm"] - 0.5 * acc * r * r, acc * r, -acc
 
-    def latch(self, bit, axis):
+    def trip(self, bit, axis, reaction):
         st = self.state
+        if reaction == REACTION_NONE:
+            st["warning"] |= bit
+            return
         if st["fault"] == 0:
             st["fault_axis"] = axis
             st["fault_tick"] = st["tick"]
         st["fault"] |= bit
+        if reaction > st["reaction"]:
+            st["reaction"] = reaction
 
     def safe_outputs(self, y_cmd):
         for p, a, i in zip(self.axis_params, self.axes, range(len(self.axes)), strict=False):
             y_cmd[i] = p["safe_command_v"]
             a["y_cmd_v"] = p["safe_command_v"]
+
+    def reset_fault(self):
+        """Clear faults and warnings; resume from the last good state (see _kernels.reset_fault)."""
+        st = self.state
+        st.update(fault=0, fault_axis=-1, fault_tick=-1, reaction=REACTION_NONE, warning=0, tau_rate_count=0)
+        st.update(chi=0.0, chi_raw=0.0)
+        for a in self.axes[: self.params["n_axes"]]:
+            a.update(delta_x_mm=0.0, ferr_count=0, standstill_count=0, standstill_anchor_mm=a["x_mm"])
 
     # --------------------------------------------------------------------- step
 
@@ -113,25 +133,26 @@ class PlainController:
         short = len(x_meas) < n or len(y_cmd) < n or len(self.axis_params) < n or len(self.axes) < n
         if short or cp["n_segments"] < 1 or len(self.segments) < cp["n_segments"]:
             st["fault"] |= FAULT_BAD_ARGUMENT
+            st["reaction"] = REACTION_SAFE
             return st["fault"]
         st["t_s"] = st["tick"] * dt
 
         # 1. measurement checks
-        if st["fault"] == 0:
+        if st["reaction"] != REACTION_SAFE:
             for i in range(n):
                 x = x_meas[i]
                 if not math.isfinite(x):
-                    self.latch(FAULT_NONFINITE_MEASUREMENT, i)
+                    self.trip(FAULT_NONFINITE_MEASUREMENT, i, REACTION_SAFE)
                 elif x < self.axis_params[i]["x_min_mm"] or x > self.axis_params[i]["x_max_mm"]:
-                    self.latch(FAULT_OUT_OF_STROKE, i)
+                    self.trip(FAULT_OUT_OF_STROKE, i, REACTION_SAFE)
 
         # 2. estimators: valve model, disturbance estimate, state-variable filter
         for i in range(n):
             p = self.axis_params[i]
             a = self.axes[i]
             x = x_meas[i]
-            if not math.isfinite(x):
-                x = a["x_mm"]
+            if not (math.isfinite(x) and p["x_min_mm"] <= x <= p["x_max_mm"]):
+                x = a["x_mm"]  # the last good value
             y_prev = a["y_hat_v"]
             u = a["y_cmd_v"]
             y1 = p["valve_phi11"] * a["y_hat_v"] + p["valve_phi12"] * a["ydot_hat_v_s"] + p["valve_gam1"] * u
@@ -153,23 +174,33 @@ class PlainController:
             a["a_hat_mm_s2"] = (a["filt_z2"] - z2) / dt
             a["x_mm"] = x
 
-        if st["fault"] != 0:
+        if st["reaction"] == REACTION_SAFE:
             self.safe_outputs(y_cmd)
             for a in self.axes:
                 a["saturated"] = 0
             st["chi"] = 0.0
+            st["hold_s"] = st["t_s"] - st["tau_s"] - st["l_s"]
             st["tick"] += 1
             return st["fault"]
 
         # 3. outer loop
-        l_s = st["t_s"] - st["tau_s"] if cp["mode"] == MODE_DRSC else st["t_s"]
+        held = st["reaction"] == REACTION_HOLD
+        if held:
+            l_s = st["l_s"]
+            st["hold_s"] = st["t_s"] - st["tau_s"] - l_s
+        else:
+            l_s = st["t_s"] - st["tau_s"] - st["hold_s"]
         st["l_s"] = l_s
         xr, dxr, ddxr = self.reference(l_s)
         if dxr == 0.0 and ddxr == 0.0:
             for a in self.axes:
                 a["delta_x_mm"] = 0.0
         dl_dt = 1.0
-        if cp["mode"] == MODE_DRSC:
+        if held:
+            dl_dt = 0.0
+            st["chi_raw"] = 0.0
+            st["chi"] = 0.0
+        elif cp["mode"] == MODE_DRSC:
             chi_raw = 0.0
             for a in self.axes[:n]:
                 e = xr - a["x_mm"]
@@ -232,13 +263,37 @@ class PlainController:
                     a["integral_mm_s"] + p["ki_per_s2"] * e * dt, -p["integral_limit_mm_s"], p["integral_limit_mm_s"]
                 )
             if not math.isfinite(y):
-                self.latch(FAULT_NONFINITE_INTERNAL, i)
+                self.trip(FAULT_NONFINITE_INTERNAL, i, REACTION_SAFE)
                 y = p["safe_command_v"]
             a["y_cmd_v"] = y
             a["saturated"] = 1 if sat != 0 else 0
             y_cmd[i] = y
 
-        # 5. synchronisation check
+        # 5. supervision: following error, standstill, delay and delay rate
+        for i in range(n):
+            a = self.axes[i]
+            if cp["ferr_ticks"] > 0:
+                a["ferr_count"] = a["ferr_count"] + 1 if abs(a["e_mm"]) > cp["ferr_limit_mm"] else 0
+                if a["ferr_count"] >= cp["ferr_ticks"]:
+                    self.trip(FAULT_FOLLOWING_ERROR, i, cp["ferr_reaction"])
+            if cp["standstill_ticks"] > 0:
+                moving = abs(a["x_mm"] - a["standstill_anchor_mm"]) >= cp["standstill_motion_mm"]
+                if abs(a["y_cmd_v"]) >= cp["standstill_command_v"] and not moving:
+                    a["standstill_count"] += 1
+                else:
+                    a["standstill_count"] = 0
+                    a["standstill_anchor_mm"] = a["x_mm"]
+                if a["standstill_count"] >= cp["standstill_ticks"]:
+                    self.trip(FAULT_STANDSTILL, i, cp["standstill_reaction"])
+        if cp["mode"] == MODE_DRSC and not held:
+            if cp["tau_limit_s"] > 0.0 and st["tau_s"] > cp["tau_limit_s"]:
+                self.trip(FAULT_TAU_LIMIT, -1, cp["tau_limit_reaction"])
+            if cp["tau_rate_ticks"] > 0:
+                st["tau_rate_count"] = st["tau_rate_count"] + 1 if st["chi"] >= cp["tau_rate_limit"] else 0
+                if st["tau_rate_count"] >= cp["tau_rate_ticks"]:
+                    self.trip(FAULT_TAU_RATE, -1, cp["tau_rate_reaction"])
+
+        # 6. synchronisation check
         emax = 0.0
         for i in range(n):
             for j in range(i + 1, n):
@@ -247,10 +302,10 @@ class PlainController:
                     emax = d
         st["sync_error_mm"] = emax
         if emax > cp["sync_error_limit_mm"]:
-            self.latch(FAULT_SYNC_ERROR, -1)
+            self.trip(FAULT_SYNC_ERROR, -1, REACTION_SAFE)
         if not math.isfinite(st["tau_s"]):
-            self.latch(FAULT_NONFINITE_INTERNAL, -1)
-        if st["fault"] != 0:
+            self.trip(FAULT_NONFINITE_INTERNAL, -1, REACTION_SAFE)
+        if st["reaction"] == REACTION_SAFE:
             self.safe_outputs(y_cmd)
         st["tick"] += 1
         return st["fault"]

@@ -21,10 +21,14 @@ import numba
 from drsc_rt._jit import rt_jit
 from drsc_rt.faults import (
     FAULT_BAD_ARGUMENT,
+    FAULT_FOLLOWING_ERROR,
     FAULT_NONFINITE_INTERNAL,
     FAULT_NONFINITE_MEASUREMENT,
     FAULT_OUT_OF_STROKE,
+    FAULT_STANDSTILL,
     FAULT_SYNC_ERROR,
+    FAULT_TAU_LIMIT,
+    FAULT_TAU_RATE,
 )
 from drsc_rt.layout import (
     AXIS_PARAMS,
@@ -33,6 +37,9 @@ from drsc_rt.layout import (
     CTRL_STATE,
     MODE_DRSC,
     MODE_MASTER_SLAVE,
+    REACTION_HOLD,
+    REACTION_NONE,
+    REACTION_SAFE,
     SEGMENT,
 )
 
@@ -45,6 +52,7 @@ _F8 = numba.float64[::1]
 
 STEP_SIGNATURE = numba.int64(_CP, _AP, _SG, _CS, _AS, _F8, _F8)
 RESET_SIGNATURE = numba.void(_CP, _AP, _SG, _CS, _AS, _F8, _F8)
+RESET_FAULT_SIGNATURE = numba.void(_CP, _AP, _SG, _CS, _AS)
 
 
 @rt_jit(inline="always")
@@ -97,11 +105,23 @@ def _kvy(p, y_v):
 
 
 @rt_jit(inline="always")
-def _latch(state, bit, axis):
-    if state[0].fault == 0:
-        state[0].fault_axis = axis
-        state[0].fault_tick = state[0].tick
-    state[0].fault |= bit
+def _trip(state, bit, axis, reaction):
+    """Latch fault ``bit`` (first axis and tick kept) with ``reaction``; REACTION_NONE only warns."""
+    cs = state[0]
+    if reaction == REACTION_NONE:
+        cs.warning |= bit
+        return
+    if cs.fault == 0:
+        cs.fault_axis = axis
+        cs.fault_tick = cs.tick
+    cs.fault |= bit
+    if reaction > cs.reaction:
+        cs.reaction = reaction
+
+
+@rt_jit(inline="always")
+def _measurement_ok(p, x):
+    return math.isfinite(x) and p.x_min_mm <= x <= p.x_max_mm
 
 
 @rt_jit(RESET_SIGNATURE)
@@ -116,6 +136,7 @@ def reset(params, ap, seg, state, ax, x_meas, y0):
     cs.tick = 0
     cs.t_s = 0.0
     cs.tau_s = 0.0
+    cs.hold_s = 0.0
     cs.l_s = 0.0
     cs.chi = 0.0
     cs.chi_raw = 0.0
@@ -124,6 +145,9 @@ def reset(params, ap, seg, state, ax, x_meas, y0):
     cs.fault = 0
     cs.fault_axis = -1
     cs.fault_tick = -1
+    cs.reaction = REACTION_NONE
+    cs.warning = 0
+    cs.tau_rate_count = 0
     for i in range(params[0].n_axes):
         p = ap[i]
         a = ax[i]
@@ -142,14 +166,42 @@ def reset(params, ap, seg, state, ax, x_meas, y0):
         a.delta_x_mm = 0.0
         a.y_cmd_v = y0[i]
         a.saturated = 0
+        a.ferr_count = 0
+        a.standstill_count = 0
+        a.standstill_anchor_mm = x_meas[i]
 
 
-@rt_jit
-def reset_fault(state):
-    """Clear the latched fault. The caller should reset() before resuming motion."""
-    state[0].fault = 0
-    state[0].fault_axis = -1
-    state[0].fault_tick = -1
+@rt_jit(RESET_FAULT_SIGNATURE)
+def reset_fault(params, ap, seg, state, ax):
+    """Clear the latched faults and warnings and resume from the last good state. Not RT-safe in spirit.
+
+    What resumes: the path from where the reference stopped (l was frozen
+    while held or faulted, so nothing jumps ahead), the estimators from the
+    last measurement that passed the checks (a NaN or out-of-stroke sample
+    never entered them), the integral action as it was. What restarts: the
+    supervision counters, delta_x (its memory is of the motion before the
+    stop) and chi. The next step checks everything again, so a cause that
+    persists (a sample still out of stroke, tau still above tau_limit_s)
+    latches again at once; only reset() starts afresh from given positions.
+    """
+    cs = state[0]
+    cs.fault = 0
+    cs.fault_axis = -1
+    cs.fault_tick = -1
+    cs.reaction = REACTION_NONE
+    cs.warning = 0
+    cs.tau_rate_count = 0
+    cs.chi = 0.0
+    cs.chi_raw = 0.0
+    n = params[0].n_axes
+    if ax.shape[0] < n:
+        return
+    for i in range(n):
+        a = ax[i]
+        a.delta_x_mm = 0.0
+        a.ferr_count = 0
+        a.standstill_count = 0
+        a.standstill_anchor_mm = a.x_mm
 
 
 @rt_jit(STEP_SIGNATURE)
@@ -159,10 +211,14 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
     Order of operations at sample k (t_k = k dt), all lengths in mm:
 
     0. Arrays shorter than n_axes (or than n_segments): FAULT_BAD_ARGUMENT, nothing else is done
-       (the caller's arrays are not touched; bounds checking is off).
+       (the caller's arrays are not touched; bounds checking is off); the next proper call is safe.
     1. Check every x_i: finite and inside [x_min_mm, x_max_mm], else latch a
-       fault. A latched fault writes safe_command_v to every axis and returns.
-    2. Per axis, estimators driven by x_i and by the command sent at k-1:
+       fault. In the safe state (CTRL_STATE.reaction = REACTION_SAFE) every
+       axis gets safe_command_v, the reference stands still (hold_s grows)
+       and step returns after 2.
+    2. Per axis, estimators driven by x_i and by the command sent at k-1
+       (a sample that failed 1, NaN or out of stroke, never enters them: they
+       take the last good one):
        * state-variable filter (2nd order low-pass, omega_f, zeta_f, exact
          ZOH with x_k held over the period): v_hat = z', the filtered
          velocity; a_hat = (z'_k - z'_{k-1}) / dt, the filtered acceleration
@@ -179,7 +235,9 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
          is at rest (dx_ref/dl = d2x_ref/dl2 = 0: a dwell or the end)
          delta_x is reset to 0, and it is always clamped to
          +/- delta_x_limit_mm.
-    3. Outer loop, by mode:
+    3. Outer loop. In a hold (REACTION_HOLD) l stays where it was, dl/dt = 0
+       and chi = 0 (the reference stops; hold_s takes the time, tau is
+       unchanged); otherwise l = t - tau - hold_s and, by mode:
        * DRSC: e_i = x_ref(l_k) - x_i; e~_i with the dead-band of eq. 28;
          chi_raw = k sum_i delta_x_i e~_i (eq. 26). The rate dtau/dt is
          chi_raw limited to [0, 1], so 0 <= dl/dt <= 1: l never runs
@@ -207,7 +265,16 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
        of e; |I| <= integral_limit_mm_s). kp, ka are scheduled with
        omega_p(x) / omega_p(0) (kp times, ka divided). The command is
        y = u / k_vy(sign u) (ratioed gains), saturated at +/- y_max_v.
-    5. Sync check: max_ij |x_i - x_j| > sync_error_limit_mm latches a fault.
+    5. Supervision (each check counts consecutive samples and trips with its
+       configured reaction: status only -> CTRL_STATE.warning, hold, fault):
+       following error |e_i| > ferr_limit_mm for ferr_ticks samples
+       (FAULT_FOLLOWING_ERROR); standstill, |y_i| >= standstill_command_v while
+       x_i stays within standstill_motion_mm of where the count began, for
+       standstill_ticks samples (FAULT_STANDSTILL: a stuck axis or sensor);
+       in DRSC outside a hold, tau > tau_limit_s (FAULT_TAU_LIMIT) and
+       chi >= tau_rate_limit for tau_rate_ticks samples (FAULT_TAU_RATE).
+    6. Sync check: max_ij |x_i - x_j| > sync_error_limit_mm latches a fault
+       (always the safe state), as does a non-finite tau or command.
     """
     cp = params[0]
     cs = state[0]
@@ -217,25 +284,26 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
     if short or cp.n_segments < 1 or seg.shape[0] < cp.n_segments:
         # arrays too short to touch safely: nothing is read or written
         cs.fault |= FAULT_BAD_ARGUMENT
+        cs.reaction = REACTION_SAFE
         return cs.fault
     cs.t_s = cs.tick * dt
 
-    # 1. measurement checks
-    if cs.fault == 0:
+    # 1. measurement checks (always a fault: nothing can be held on a bad sample)
+    if cs.reaction != REACTION_SAFE:
         for i in range(n):
             x = x_meas[i]
             if not math.isfinite(x):
-                _latch(state, FAULT_NONFINITE_MEASUREMENT, i)
+                _trip(state, FAULT_NONFINITE_MEASUREMENT, i, REACTION_SAFE)
             elif x < ap[i].x_min_mm or x > ap[i].x_max_mm:
-                _latch(state, FAULT_OUT_OF_STROKE, i)
+                _trip(state, FAULT_OUT_OF_STROKE, i, REACTION_SAFE)
 
     # 2. estimators (these run in a fault too, so the valve model stays true)
     for i in range(n):
         p = ap[i]
         a = ax[i]
         x = x_meas[i]
-        if not math.isfinite(x):
-            x = a.x_mm  # hold the last good value for the estimators
+        if not _measurement_ok(p, x):
+            x = a.x_mm  # hold the last good value for the estimators (NaN, inf and out of stroke alike)
         # servovalve model over the last period with the command held
         y_prev = a.y_hat_v
         u = a.y_cmd_v
@@ -261,17 +329,23 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
         a.a_hat_mm_s2 = (a.filt_z2 - z2) / dt
         a.x_mm = x
 
-    if cs.fault != 0:
+    if cs.reaction == REACTION_SAFE:
         for i in range(n):
             y_cmd[i] = ap[i].safe_command_v
             ax[i].y_cmd_v = ap[i].safe_command_v
             ax[i].saturated = 0
         cs.chi = 0.0
+        cs.hold_s = cs.t_s - cs.tau_s - cs.l_s  # the reference stands still while faulted
         cs.tick += 1
         return cs.fault
 
     # 3. outer loop: the reference of every axis
-    l_s = cs.t_s - cs.tau_s if cp.mode == MODE_DRSC else cs.t_s
+    held = cs.reaction == REACTION_HOLD
+    if held:
+        l_s = cs.l_s  # the reference stands still
+        cs.hold_s = cs.t_s - cs.tau_s - l_s
+    else:
+        l_s = cs.t_s - cs.tau_s - cs.hold_s  # tau = 0 outside DRSC; hold_s = 0 until a hold or a fault
     cs.l_s = l_s
     idx, xr, dxr, ddxr = path_eval(seg, cp.n_segments, cs.seg_idx, l_s)
     cs.seg_idx = idx
@@ -281,7 +355,11 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
             ax[i].delta_x_mm = 0.0
 
     dl_dt = 1.0
-    if cp.mode == MODE_DRSC:
+    if held:
+        dl_dt = 0.0
+        cs.chi_raw = 0.0
+        cs.chi = 0.0
+    elif cp.mode == MODE_DRSC:
         chi_raw = 0.0
         for i in range(n):
             e = xr - ax[i].x_mm
@@ -347,13 +425,38 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
                 a.integral_mm_s + p.ki_per_s2 * e * dt, -p.integral_limit_mm_s, p.integral_limit_mm_s
             )
         if not math.isfinite(y):
-            _latch(state, FAULT_NONFINITE_INTERNAL, i)
+            _trip(state, FAULT_NONFINITE_INTERNAL, i, REACTION_SAFE)
             y = p.safe_command_v
         a.y_cmd_v = y
         a.saturated = 1 if sat != 0 else 0
         y_cmd[i] = y
 
-    # 5. synchronisation check
+    # 5. supervision of the outcome, per axis: following error, standstill
+    for i in range(n):
+        a = ax[i]
+        if cp.ferr_ticks > 0:
+            a.ferr_count = a.ferr_count + 1 if abs(a.e_mm) > cp.ferr_limit_mm else 0
+            if a.ferr_count >= cp.ferr_ticks:
+                _trip(state, FAULT_FOLLOWING_ERROR, i, cp.ferr_reaction)
+        if cp.standstill_ticks > 0:
+            moving = abs(a.x_mm - a.standstill_anchor_mm) >= cp.standstill_motion_mm
+            if abs(a.y_cmd_v) >= cp.standstill_command_v and not moving:
+                a.standstill_count += 1
+            else:
+                a.standstill_count = 0
+                a.standstill_anchor_mm = a.x_mm
+            if a.standstill_count >= cp.standstill_ticks:
+                _trip(state, FAULT_STANDSTILL, i, cp.standstill_reaction)
+    #    and of the delay (DRSC): its size, and a rate that stays at the stop
+    if cp.mode == MODE_DRSC and not held:
+        if cp.tau_limit_s > 0.0 and cs.tau_s > cp.tau_limit_s:
+            _trip(state, FAULT_TAU_LIMIT, -1, cp.tau_limit_reaction)
+        if cp.tau_rate_ticks > 0:
+            cs.tau_rate_count = cs.tau_rate_count + 1 if cs.chi >= cp.tau_rate_limit else 0
+            if cs.tau_rate_count >= cp.tau_rate_ticks:
+                _trip(state, FAULT_TAU_RATE, -1, cp.tau_rate_reaction)
+
+    # 6. synchronisation check
     # the largest pairwise |x_i - x_j| is max(x) - min(x): O(N), same value
     x_hi = ax[0].x_mm
     x_lo = ax[0].x_mm
@@ -363,10 +466,10 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
     emax = x_hi - x_lo
     cs.sync_error_mm = emax
     if emax > cp.sync_error_limit_mm:
-        _latch(state, FAULT_SYNC_ERROR, -1)
+        _trip(state, FAULT_SYNC_ERROR, -1, REACTION_SAFE)
     if not math.isfinite(cs.tau_s):
-        _latch(state, FAULT_NONFINITE_INTERNAL, -1)
-    if cs.fault != 0:
+        _trip(state, FAULT_NONFINITE_INTERNAL, -1, REACTION_SAFE)
+    if cs.reaction == REACTION_SAFE:
         for i in range(n):
             y_cmd[i] = ap[i].safe_command_v
             ax[i].y_cmd_v = ap[i].safe_command_v

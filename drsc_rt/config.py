@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from drsc_rt.errors import ConfigError
-from drsc_rt.layout import AXIS_PARAMS, CTRL_PARAMS, MODE_NAMES
+from drsc_rt.layout import AXIS_PARAMS, CTRL_PARAMS, MODE_NAMES, REACTION_NAMES
 from drsc_rt.planner import build_segments
 from plant.model import Field, check_value
 
@@ -31,12 +31,15 @@ __all__ = [
     "MODES",
     "Switch",
     "check_switch",
+    "Choice",
+    "REACTIONS",
     "resolve_controller",
     "build_params",
     "zoh_second_order",
 ]
 
 MODES = {name: code for code, name in MODE_NAMES.items()}
+REACTIONS = {name: code for code, name in REACTION_NAMES.items()}
 
 
 @dataclass(frozen=True)
@@ -57,7 +60,28 @@ def check_switch(table: str, name: str, value) -> bool:
     raise ConfigError(f"{table}.{name} is a switch: true or false (0 or 1 accepted), got {value!r}")
 
 
-CONTROLLER_FIELDS: dict[str, Field] = {
+@dataclass(frozen=True)
+class Choice:
+    """A parameter that takes one of a few words (a TOML string)."""
+
+    default: str
+    choices: tuple[str, ...]
+    doc: str
+
+
+def check_choice(table: str, name: str, value, f: Choice) -> str:
+    if isinstance(value, str) and value in f.choices:
+        return value
+    raise ConfigError(f"{table}.{name} = {value!r} is not allowed; allowed: {', '.join(f.choices)}")
+
+
+_REACTION_DOC = "on a trip: warn only, stop the reference and hold in closed loop, or fault (valves safe)"
+
+# Supervision defaults: the paper's runs (path1, path2, every mode and k) pass them with margin; measured
+# on the shipped scenarios (docs/supervision.md): largest following error 12.1 mm (path2, independent axes,
+# axis 2 stalled against the stiff environment: 2.7 s above 2 mm), longest commanded motion (>= 1 V) within
+# 1 um 0.76 s (the same stalled axis, creeping), largest tau 2.57 s, longest chi >= 0.99 0.97 s (path2, k 0.25).
+CONTROLLER_FIELDS: dict[str, Field | Choice] = {
     "k": Field(4.0, "1/(mm^2 s)", 0.0, 1e6, "DRSC gain k: chi [s/s] = k sum(delta_x e~) with mm (paper: 0.25, 1, 4)"),
     "deadband_mm": Field(0.0, "mm", 0.0, 1e3, "dead-band e_w on the tracking error, eq. 28"),
     "chi_filter_s": Field(0.0, "s", 0.0, 10.0, "time constant smoothing dtau/dt (0 = the paper's law unfiltered)"),
@@ -66,6 +90,20 @@ CONTROLLER_FIELDS: dict[str, Field] = {
     "delta_x_forget_s": Field(0.5, "s", 0.0, 1e6, "time constant of the leaky delta_x integral (0 = pure integral)"),
     "accel_filter_hz": Field(80.0, "Hz", 0.0, 1e5, "bandwidth of the position -> acceleration filter", True),
     "accel_filter_damping": Field(0.7071, "1", 0.0, 10.0, "damping of that filter", True),
+    "following_error_limit_mm": Field(25.0, "mm", 0.0, 1e5, "trip when |x_ref_i - x_i| stays above this", True),
+    "following_error_time_s": Field(0.05, "s", 0.0, 1e5, "... for this long (0 = the check is off)"),
+    "following_error_reaction": Choice("hold", tuple(REACTIONS), _REACTION_DOC),
+    "standstill_command_v": Field(1.0, "V", 0.0, 100.0, "trip when |command| stays at least this ...", True),
+    "standstill_motion_mm": Field(0.001, "mm", 0.0, 1e4, "... and the axis moves less than this ...", True),
+    "standstill_time_s": Field(2.0, "s", 0.0, 1e5, "... for this long: a stuck axis or sensor (0 = off)"),
+    "standstill_reaction": Choice(
+        "fault", tuple(REACTIONS), "fault by default: a closed-loop hold on a stuck sensor holds nothing"
+    ),
+    "tau_limit_s": Field(10.0, "s", 0.0, 1e9, "trip when the DRSC delay tau exceeds this (0 = off)"),
+    "tau_limit_reaction": Choice("hold", tuple(REACTIONS), _REACTION_DOC),
+    "tau_rate_limit": Field(0.99, "s/s", 0.0, 1.0, "trip when dtau/dt (chi) stays at least this ...", True),
+    "tau_rate_time_s": Field(3.0, "s", 0.0, 1e5, "... for this long: the reference stalled (0 = off)"),
+    "tau_rate_reaction": Choice("hold", tuple(REACTIONS), _REACTION_DOC),
 }
 
 AXIS_FIELDS: dict[str, Field | Switch] = {
@@ -107,6 +145,9 @@ def _check_table(where: str, given: dict, fields: dict[str, Field | Switch], ext
         v = given.get(name, f.default)
         if isinstance(f, Switch):
             out[name] = check_switch(where, name, v)
+            continue
+        if isinstance(f, Choice):
+            out[name] = check_choice(where, name, v, f)
             continue
         if name not in given and isinstance(v, float) and math.isnan(v):
             out[name] = v  # derived below
@@ -181,6 +222,11 @@ def zoh_second_order(omega: float, zeta: float, dt: float) -> tuple[float, float
     return e[0, 0], e[0, 1], e[1, 0], e[1, 1], e[0, 2], e[1, 2]
 
 
+def _ticks(time_s: float, dt_s: float) -> int:
+    """Samples a check must see in a row to trip after ``time_s`` (at least 1; 0 = off)."""
+    return 0 if time_s <= 0.0 else max(1, int(math.ceil(time_s / dt_s - 1e-9)))
+
+
 def build_params(ctrl: dict, path: dict, n_axes: int, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(CTRL_PARAMS[1], AXIS_PARAMS[N], SEGMENT[n]) from resolved tables."""
     if not (isinstance(dt_s, (int, float)) and math.isfinite(dt_s) and 1e-6 <= dt_s <= 1.0):
@@ -203,6 +249,18 @@ def build_params(ctrl: dict, path: dict, n_axes: int, dt_s: float) -> tuple[np.n
     c["n_segments"] = len(segments)
     c["path_end_s"] = segments[-1]["l1_s"]
     c["x_final_mm"] = segments[-1]["x1_mm"]
+    c["ferr_limit_mm"] = ctrl["following_error_limit_mm"]
+    c["ferr_ticks"] = _ticks(ctrl["following_error_time_s"], dt_s)
+    c["ferr_reaction"] = REACTIONS[ctrl["following_error_reaction"]]
+    c["standstill_command_v"] = ctrl["standstill_command_v"]
+    c["standstill_motion_mm"] = ctrl["standstill_motion_mm"]
+    c["standstill_ticks"] = _ticks(ctrl["standstill_time_s"], dt_s)
+    c["standstill_reaction"] = REACTIONS[ctrl["standstill_reaction"]]
+    c["tau_limit_s"] = ctrl["tau_limit_s"]
+    c["tau_limit_reaction"] = REACTIONS[ctrl["tau_limit_reaction"]]
+    c["tau_rate_limit"] = ctrl["tau_rate_limit"]
+    c["tau_rate_ticks"] = _ticks(ctrl["tau_rate_time_s"], dt_s)
+    c["tau_rate_reaction"] = REACTIONS[ctrl["tau_rate_reaction"]]
     ap = np.zeros(n_axes, AXIS_PARAMS)
     filt = zoh_second_order(2.0 * math.pi * ctrl["accel_filter_hz"], ctrl["accel_filter_damping"], dt_s)
     for i in range(n_axes):

@@ -21,7 +21,7 @@ from drsc_rt import _kernels
 from drsc_rt.config import build_params, resolve_controller
 from drsc_rt.errors import ConfigError
 from drsc_rt.faults import fault_message
-from drsc_rt.layout import AXIS_STATE, CTRL_STATE, MODE_NAMES
+from drsc_rt.layout import AXIS_STATE, CTRL_STATE, MODE_NAMES, REACTION_NAMES
 from drsc_rt.planner import resolve_path
 
 try:  # the C extension behind Controller.bind (built at install when a C compiler is there)
@@ -167,13 +167,35 @@ class Controller:
 
     @property
     def fault_message(self) -> str | None:
-        """One line describing the latched fault, or None."""
+        """One line describing the latched fault and the reaction, or None."""
         s = self.state[0]
-        return fault_message(int(s["fault"]), int(s["fault_axis"]), int(s["fault_tick"]), self.dt_s)
+        return fault_message(int(s["fault"]), int(s["fault_axis"]), int(s["fault_tick"]), self.dt_s, int(s["reaction"]))
+
+    @property
+    def reaction(self) -> str:
+        """What the latched faults make the controller do: "status" (running), "hold" or "fault"."""
+        return REACTION_NAMES[int(self.state[0]["reaction"])]
+
+    @property
+    def warning(self) -> int:
+        """Latched bits of the checks configured status-only (drsc_rt.faults); they change no output."""
+        return int(self.state[0]["warning"])
+
+    @property
+    def warning_message(self) -> str | None:
+        """One line naming the status-only detections, or None."""
+        return fault_message(self.warning, dt_s=self.dt_s, reaction=0)
 
     def reset_fault(self) -> None:
-        """Clear a latched fault (the valves stay in their safe state until the next step). Not RT-safe."""
-        _kernels.reset_fault(self.state)
+        """Clear the latched faults and warnings, and resume from the last good state. Not RT-safe.
+
+        The path resumes from where the reference stopped (it stands still in a
+        hold and in a fault), the estimators from the last measurement that
+        passed the checks; the supervision counters and delta_x restart. The
+        next step checks everything again: a cause that persists latches again
+        at once. To start afresh from given positions, call ``reset``.
+        """
+        _kernels.reset_fault(*self.arrays)
 
 
 def _position(i: int, v) -> float:

@@ -25,6 +25,10 @@ __all__ = [
     "MODE_MASTER_SLAVE",
     "MODE_DRSC",
     "MODE_NAMES",
+    "REACTION_NONE",
+    "REACTION_HOLD",
+    "REACTION_SAFE",
+    "REACTION_NAMES",
     "CTRL_PARAMS",
     "AXIS_PARAMS",
     "CTRL_STATE",
@@ -37,6 +41,13 @@ MODE_INDEPENDENT = 0  # every axis follows x_ref(t); no outer loop
 MODE_MASTER_SLAVE = 1  # master follows x_ref(t); the others follow the master's x
 MODE_DRSC = 2  # every axis follows x_ref(l), l = t - tau (eq. 18-28)
 MODE_NAMES = {MODE_INDEPENDENT: "independent", MODE_MASTER_SLAVE: "master-slave", MODE_DRSC: "drsc"}
+
+#: Reactions of the supervision (``CTRL_STATE.reaction`` and the ``*_reaction`` params), graded as
+#: Delta RMC's halts: a higher one overrides a lower one, and only reset() or reset_fault() lowers it.
+REACTION_NONE = 0  # running normally (a status-only detection sets CTRL_STATE.warning and nothing else)
+REACTION_HOLD = 1  # closed-loop hold: the reference stops where it is (dl/dt = 0), the inner loops keep the axes there
+REACTION_SAFE = 2  # fault: every valve gets safe_command_v (centred by default), no closed loop
+REACTION_NAMES = {REACTION_NONE: "status", REACTION_HOLD: "hold", REACTION_SAFE: "fault"}
 
 CTRL_PARAMS = np.dtype(
     [
@@ -53,6 +64,20 @@ CTRL_PARAMS = np.dtype(
         ("n_segments", "i8"),
         ("path_end_s", "f8"),  # l at which the path is finished (derived)
         ("x_final_mm", "f8"),  # reference after the last segment (derived)
+        # supervision: each check trips after *_ticks consecutive samples (0 = off), then reacts
+        # with its *_reaction (REACTION_NONE = status only, REACTION_HOLD, REACTION_SAFE)
+        ("ferr_limit_mm", "f8"),  # following error: |x_ref_i - x_i| above this ...
+        ("ferr_ticks", "i8"),  # ... for this many samples
+        ("ferr_reaction", "i8"),
+        ("standstill_command_v", "f8"),  # standstill: |command| at least this ...
+        ("standstill_motion_mm", "f8"),  # ... while x stays within this of where the count started ...
+        ("standstill_ticks", "i8"),  # ... for this many samples
+        ("standstill_reaction", "i8"),
+        ("tau_limit_s", "f8"),  # delay tau above this (DRSC; 0 = off)
+        ("tau_limit_reaction", "i8"),
+        ("tau_rate_limit", "f8"),  # dtau/dt (chi) at least this ...
+        ("tau_rate_ticks", "i8"),  # ... for this many samples (DRSC)
+        ("tau_rate_reaction", "i8"),
     ],
     align=True,
 )
@@ -107,8 +132,9 @@ CTRL_STATE = np.dtype(
     [
         ("tick", "i8"),  # samples processed since reset
         ("t_s", "f8"),  # time of the last processed sample, tick * dt
-        ("tau_s", "f8"),  # time delay tau (eq. 19-20)
-        ("l_s", "f8"),  # action reference parameter l = t - tau
+        ("tau_s", "f8"),  # time delay tau (eq. 19-20), grown by the outer loop only
+        ("hold_s", "f8"),  # time the reference stood still in a hold or a fault (0 until the first one)
+        ("l_s", "f8"),  # action reference parameter l = t - tau - hold_s
         ("chi", "f8"),  # dtau/dt used at this sample, in [0, 1]
         ("chi_raw", "f8"),  # eq. 26 before the [0, 1] limit
         ("seg_idx", "i8"),  # current path segment (l never decreases)
@@ -116,6 +142,9 @@ CTRL_STATE = np.dtype(
         ("fault", "i8"),  # latched fault bits (drsc_rt.faults), 0 = none
         ("fault_axis", "i8"),  # 0-based axis that raised the first fault, -1 = none
         ("fault_tick", "i8"),  # tick at which the fault latched, -1 = none
+        ("reaction", "i8"),  # REACTION_*: what the latched bits make the controller do
+        ("warning", "i8"),  # latched fault bits of status-only checks (no effect on the outputs)
+        ("tau_rate_count", "i8"),  # consecutive samples with chi >= tau_rate_limit
     ],
     align=True,
 )
@@ -137,6 +166,9 @@ AXIS_STATE = np.dtype(
         ("delta_x_mm", "f8"),  # disturbance estimate (eq. 24-25)
         ("y_cmd_v", "f8"),  # command sent at this sample (after saturation)
         ("saturated", "i8"),  # 1 if the command hit +/- y_max this sample
+        ("ferr_count", "i8"),  # consecutive samples with |e| > ferr_limit_mm
+        ("standstill_count", "i8"),  # consecutive samples of commanded motion without measured motion
+        ("standstill_anchor_mm", "f8"),  # x where that count started
     ],
     align=True,
 )

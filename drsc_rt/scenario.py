@@ -34,7 +34,7 @@ import numpy as np
 import tomlkit
 
 from drsc_rt.config import AXIS_FIELDS as CTRL_AXIS_FIELDS
-from drsc_rt.config import CONTROLLER_FIELDS, Switch, resolve_controller
+from drsc_rt.config import CONTROLLER_FIELDS, Choice, Switch, resolve_controller
 from drsc_rt.controller import Controller
 from drsc_rt.errors import ConfigError, ScenarioError
 from drsc_rt.planner import MOVE_FIELDS, PATH_FIELDS, resolve_path
@@ -181,12 +181,14 @@ def _range(f: Field) -> str:
     return f"{'(' if f.lo_open else '['}{_bound(f.lo)}, {_bound(f.hi)}]"
 
 
-def _note(f: Field | Switch | str) -> str:
+def _note(f: Field | Switch | Choice | str) -> str:
     """The comment of one key: unit, allowed range, meaning (or a plain text for keys without a Field)."""
     if isinstance(f, str):
         return f
     if isinstance(f, Switch):
         return f"{f.unit}: {f.doc}"
+    if isinstance(f, Choice):
+        return f"{' | '.join(f.choices)}: {f.doc}"
     return f"{f.unit}, {_range(f)}: {f.doc}"
 
 
@@ -335,4 +337,6 @@ def summary(result: SimResult) -> dict:
         "target_mm": float(ctrl.params[0]["x_final_mm"]),
         "max_abs_command_v": float(np.abs(result.command_v).max()),
         "fault": ctrl.fault_message,
+        "reaction": ctrl.reaction,
+        "warning": ctrl.warning_message,
     }

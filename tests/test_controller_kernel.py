@@ -181,6 +181,11 @@ def _fault_controller(mode: str) -> Controller:
     resolved = S.resolve(S.apply_overrides(data, controller=mode))
     resolved["controller"]["axis1"]["safe_command_v"] = -0.5  # distinct safe commands per axis
     resolved["controller"]["axis2"]["safe_command_v"] = 0.25
+    # the outcome checks (following error, standstill, tau) have their own tests (tests/test_supervision.py);
+    # off here, so the oracle below covers exactly the measurement and sync faults
+    resolved["controller"].update(
+        following_error_time_s=0.0, standstill_time_s=0.0, tau_limit_s=0.0, tau_rate_time_s=0.0
+    )
     return Controller(resolved["controller"], resolved["path"], n_axes=2, dt_s=1e-3)
 
 
@@ -249,9 +254,8 @@ def test_never_nan_never_beyond_saturation_and_faults_latch(mode, healthy, ticks
     assert isinstance(msg, str) and "\n" not in msg
     if latched_axis >= 0:
         assert msg.startswith(f"axis {latched_axis + 1}:")
-    # ... until reset_fault (and a reset, as its docstring asks)
+    # ... until reset_fault, which resumes from the last good state
     ctrl.reset_fault()
-    ctrl.reset([-55.0, -55.0])
     assert ctrl.step(np.array([-55.0, -55.0]), y) == 0
     assert ctrl.fault_message is None
 

@@ -105,6 +105,8 @@ def load(cache_dir: str | os.PathLike | None = None) -> ctypes.CDLL:
     lib.drsc_run.restype = _I
     lib.drsc_reset.argtypes = [_P, _P, _P, _P, _P, _P]
     lib.drsc_reset.restype = None
+    lib.drsc_reset_fault.argtypes = [_P, _P, _P, _I]
+    lib.drsc_reset_fault.restype = None
     lib.drsc_layout_offsets.argtypes = [_P]
     lib.drsc_layout_offsets.restype = _I
     return lib
@@ -169,3 +171,10 @@ def reset_ctypes(lib: ctypes.CDLL, arrays, x0: np.ndarray, y0: np.ndarray) -> No
     lib.drsc_reset(
         params.ctypes.data, ap.ctypes.data, state.ctypes.data, ax.ctypes.data, x0.ctypes.data, y0.ctypes.data
     )
+
+
+def reset_fault_ctypes(lib: ctypes.CDLL, arrays) -> None:
+    """``drsc_reset_fault`` (same meaning as ``_kernels.reset_fault``)."""
+    params, ap, seg, state, ax = arrays
+    _check(arrays)
+    lib.drsc_reset_fault(params.ctypes.data, state.ctypes.data, ax.ctypes.data, ax.shape[0])

@@ -18,6 +18,13 @@
 #define DRSC_FAULT_SYNC_ERROR 4
 #define DRSC_FAULT_NONFINITE_INTERNAL 8
 #define DRSC_FAULT_BAD_ARGUMENT 16
+#define DRSC_FAULT_FOLLOWING_ERROR 32
+#define DRSC_FAULT_STANDSTILL 64
+#define DRSC_FAULT_TAU_LIMIT 128
+#define DRSC_FAULT_TAU_RATE 256
+#define DRSC_REACTION_NONE 0
+#define DRSC_REACTION_HOLD 1
+#define DRSC_REACTION_SAFE 2
 
 typedef struct drsc_ctrl_params {
     double dt_s;
@@ -33,9 +40,21 @@ typedef struct drsc_ctrl_params {
     int64_t n_segments;
     double path_end_s;
     double x_final_mm;
+    double ferr_limit_mm;
+    int64_t ferr_ticks;
+    int64_t ferr_reaction;
+    double standstill_command_v;
+    double standstill_motion_mm;
+    int64_t standstill_ticks;
+    int64_t standstill_reaction;
+    double tau_limit_s;
+    int64_t tau_limit_reaction;
+    double tau_rate_limit;
+    int64_t tau_rate_ticks;
+    int64_t tau_rate_reaction;
 } drsc_ctrl_params;
 
-DRSC_LAYOUT_CHECK(drsc_ctrl_params, sizeof(drsc_ctrl_params) == 104);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params, sizeof(drsc_ctrl_params) == 200);
 DRSC_LAYOUT_CHECK(drsc_ctrl_params_dt_s, offsetof(drsc_ctrl_params, dt_s) == 0);
 DRSC_LAYOUT_CHECK(drsc_ctrl_params_n_axes, offsetof(drsc_ctrl_params, n_axes) == 8);
 DRSC_LAYOUT_CHECK(drsc_ctrl_params_mode, offsetof(drsc_ctrl_params, mode) == 16);
@@ -49,6 +68,18 @@ DRSC_LAYOUT_CHECK(drsc_ctrl_params_delta_x_decay, offsetof(drsc_ctrl_params, del
 DRSC_LAYOUT_CHECK(drsc_ctrl_params_n_segments, offsetof(drsc_ctrl_params, n_segments) == 80);
 DRSC_LAYOUT_CHECK(drsc_ctrl_params_path_end_s, offsetof(drsc_ctrl_params, path_end_s) == 88);
 DRSC_LAYOUT_CHECK(drsc_ctrl_params_x_final_mm, offsetof(drsc_ctrl_params, x_final_mm) == 96);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_ferr_limit_mm, offsetof(drsc_ctrl_params, ferr_limit_mm) == 104);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_ferr_ticks, offsetof(drsc_ctrl_params, ferr_ticks) == 112);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_ferr_reaction, offsetof(drsc_ctrl_params, ferr_reaction) == 120);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_standstill_command_v, offsetof(drsc_ctrl_params, standstill_command_v) == 128);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_standstill_motion_mm, offsetof(drsc_ctrl_params, standstill_motion_mm) == 136);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_standstill_ticks, offsetof(drsc_ctrl_params, standstill_ticks) == 144);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_standstill_reaction, offsetof(drsc_ctrl_params, standstill_reaction) == 152);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_tau_limit_s, offsetof(drsc_ctrl_params, tau_limit_s) == 160);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_tau_limit_reaction, offsetof(drsc_ctrl_params, tau_limit_reaction) == 168);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_tau_rate_limit, offsetof(drsc_ctrl_params, tau_rate_limit) == 176);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_tau_rate_ticks, offsetof(drsc_ctrl_params, tau_rate_ticks) == 184);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_tau_rate_reaction, offsetof(drsc_ctrl_params, tau_rate_reaction) == 192);
 
 typedef struct drsc_axis_params {
     double kp_per_s;
@@ -146,6 +177,7 @@ typedef struct drsc_ctrl_state {
     int64_t tick;
     double t_s;
     double tau_s;
+    double hold_s;
     double l_s;
     double chi;
     double chi_raw;
@@ -154,20 +186,27 @@ typedef struct drsc_ctrl_state {
     int64_t fault;
     int64_t fault_axis;
     int64_t fault_tick;
+    int64_t reaction;
+    int64_t warning;
+    int64_t tau_rate_count;
 } drsc_ctrl_state;
 
-DRSC_LAYOUT_CHECK(drsc_ctrl_state, sizeof(drsc_ctrl_state) == 88);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state, sizeof(drsc_ctrl_state) == 120);
 DRSC_LAYOUT_CHECK(drsc_ctrl_state_tick, offsetof(drsc_ctrl_state, tick) == 0);
 DRSC_LAYOUT_CHECK(drsc_ctrl_state_t_s, offsetof(drsc_ctrl_state, t_s) == 8);
 DRSC_LAYOUT_CHECK(drsc_ctrl_state_tau_s, offsetof(drsc_ctrl_state, tau_s) == 16);
-DRSC_LAYOUT_CHECK(drsc_ctrl_state_l_s, offsetof(drsc_ctrl_state, l_s) == 24);
-DRSC_LAYOUT_CHECK(drsc_ctrl_state_chi, offsetof(drsc_ctrl_state, chi) == 32);
-DRSC_LAYOUT_CHECK(drsc_ctrl_state_chi_raw, offsetof(drsc_ctrl_state, chi_raw) == 40);
-DRSC_LAYOUT_CHECK(drsc_ctrl_state_seg_idx, offsetof(drsc_ctrl_state, seg_idx) == 48);
-DRSC_LAYOUT_CHECK(drsc_ctrl_state_sync_error_mm, offsetof(drsc_ctrl_state, sync_error_mm) == 56);
-DRSC_LAYOUT_CHECK(drsc_ctrl_state_fault, offsetof(drsc_ctrl_state, fault) == 64);
-DRSC_LAYOUT_CHECK(drsc_ctrl_state_fault_axis, offsetof(drsc_ctrl_state, fault_axis) == 72);
-DRSC_LAYOUT_CHECK(drsc_ctrl_state_fault_tick, offsetof(drsc_ctrl_state, fault_tick) == 80);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_hold_s, offsetof(drsc_ctrl_state, hold_s) == 24);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_l_s, offsetof(drsc_ctrl_state, l_s) == 32);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_chi, offsetof(drsc_ctrl_state, chi) == 40);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_chi_raw, offsetof(drsc_ctrl_state, chi_raw) == 48);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_seg_idx, offsetof(drsc_ctrl_state, seg_idx) == 56);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_sync_error_mm, offsetof(drsc_ctrl_state, sync_error_mm) == 64);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_fault, offsetof(drsc_ctrl_state, fault) == 72);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_fault_axis, offsetof(drsc_ctrl_state, fault_axis) == 80);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_fault_tick, offsetof(drsc_ctrl_state, fault_tick) == 88);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_reaction, offsetof(drsc_ctrl_state, reaction) == 96);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_warning, offsetof(drsc_ctrl_state, warning) == 104);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_tau_rate_count, offsetof(drsc_ctrl_state, tau_rate_count) == 112);
 
 typedef struct drsc_axis_state {
     double x_mm;
@@ -185,9 +224,12 @@ typedef struct drsc_axis_state {
     double delta_x_mm;
     double y_cmd_v;
     int64_t saturated;
+    int64_t ferr_count;
+    int64_t standstill_count;
+    double standstill_anchor_mm;
 } drsc_axis_state;
 
-DRSC_LAYOUT_CHECK(drsc_axis_state, sizeof(drsc_axis_state) == 120);
+DRSC_LAYOUT_CHECK(drsc_axis_state, sizeof(drsc_axis_state) == 144);
 DRSC_LAYOUT_CHECK(drsc_axis_state_x_mm, offsetof(drsc_axis_state, x_mm) == 0);
 DRSC_LAYOUT_CHECK(drsc_axis_state_x_ref_mm, offsetof(drsc_axis_state, x_ref_mm) == 8);
 DRSC_LAYOUT_CHECK(drsc_axis_state_v_ref_mm_s, offsetof(drsc_axis_state, v_ref_mm_s) == 16);
@@ -203,8 +245,11 @@ DRSC_LAYOUT_CHECK(drsc_axis_state_ydot_hat_v_s, offsetof(drsc_axis_state, ydot_h
 DRSC_LAYOUT_CHECK(drsc_axis_state_delta_x_mm, offsetof(drsc_axis_state, delta_x_mm) == 96);
 DRSC_LAYOUT_CHECK(drsc_axis_state_y_cmd_v, offsetof(drsc_axis_state, y_cmd_v) == 104);
 DRSC_LAYOUT_CHECK(drsc_axis_state_saturated, offsetof(drsc_axis_state, saturated) == 112);
+DRSC_LAYOUT_CHECK(drsc_axis_state_ferr_count, offsetof(drsc_axis_state, ferr_count) == 120);
+DRSC_LAYOUT_CHECK(drsc_axis_state_standstill_count, offsetof(drsc_axis_state, standstill_count) == 128);
+DRSC_LAYOUT_CHECK(drsc_axis_state_standstill_anchor_mm, offsetof(drsc_axis_state, standstill_anchor_mm) == 136);
 
-#define DRSC_LAYOUT_N_OFFSETS 85
+#define DRSC_LAYOUT_N_OFFSETS 104
 
 /* sizeof then every offsetof, struct by struct: lets a test read the layout back */
 static inline void drsc_layout_offsets_fill(int64_t *out)
@@ -224,6 +269,18 @@ static inline void drsc_layout_offsets_fill(int64_t *out)
     out[k++] = (int64_t)offsetof(drsc_ctrl_params, n_segments);
     out[k++] = (int64_t)offsetof(drsc_ctrl_params, path_end_s);
     out[k++] = (int64_t)offsetof(drsc_ctrl_params, x_final_mm);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, ferr_limit_mm);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, ferr_ticks);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, ferr_reaction);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, standstill_command_v);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, standstill_motion_mm);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, standstill_ticks);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, standstill_reaction);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, tau_limit_s);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, tau_limit_reaction);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, tau_rate_limit);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, tau_rate_ticks);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, tau_rate_reaction);
     out[k++] = (int64_t)sizeof(drsc_axis_params);
     out[k++] = (int64_t)offsetof(drsc_axis_params, kp_per_s);
     out[k++] = (int64_t)offsetof(drsc_axis_params, ka_s);
@@ -271,6 +328,7 @@ static inline void drsc_layout_offsets_fill(int64_t *out)
     out[k++] = (int64_t)offsetof(drsc_ctrl_state, tick);
     out[k++] = (int64_t)offsetof(drsc_ctrl_state, t_s);
     out[k++] = (int64_t)offsetof(drsc_ctrl_state, tau_s);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, hold_s);
     out[k++] = (int64_t)offsetof(drsc_ctrl_state, l_s);
     out[k++] = (int64_t)offsetof(drsc_ctrl_state, chi);
     out[k++] = (int64_t)offsetof(drsc_ctrl_state, chi_raw);
@@ -279,6 +337,9 @@ static inline void drsc_layout_offsets_fill(int64_t *out)
     out[k++] = (int64_t)offsetof(drsc_ctrl_state, fault);
     out[k++] = (int64_t)offsetof(drsc_ctrl_state, fault_axis);
     out[k++] = (int64_t)offsetof(drsc_ctrl_state, fault_tick);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, reaction);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, warning);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, tau_rate_count);
     out[k++] = (int64_t)sizeof(drsc_axis_state);
     out[k++] = (int64_t)offsetof(drsc_axis_state, x_mm);
     out[k++] = (int64_t)offsetof(drsc_axis_state, x_ref_mm);
@@ -295,6 +356,9 @@ static inline void drsc_layout_offsets_fill(int64_t *out)
     out[k++] = (int64_t)offsetof(drsc_axis_state, delta_x_mm);
     out[k++] = (int64_t)offsetof(drsc_axis_state, y_cmd_v);
     out[k++] = (int64_t)offsetof(drsc_axis_state, saturated);
+    out[k++] = (int64_t)offsetof(drsc_axis_state, ferr_count);
+    out[k++] = (int64_t)offsetof(drsc_axis_state, standstill_count);
+    out[k++] = (int64_t)offsetof(drsc_axis_state, standstill_anchor_mm);
 }
 
 #endif /* DRSC_LAYOUT_H */

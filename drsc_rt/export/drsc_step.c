@@ -6,7 +6,7 @@
  * double, no -ffast-math and no FMA contraction (gcc -O2 -std=c99
  * -fno-fast-math on x86-64 without -mfma) it gives the kernel's results to
  * the last bit. The specification is the kernel's docstring; it is not
- * repeated here, only the step numbers 0-5 are kept as comments.
+ * repeated here, only the step numbers 0-6 are kept as comments.
  *
  * RT-safe: no allocation, no I/O, no libc beyond <math.h> (sqrt, fabs,
  * isfinite). The structs are drsc_layout.h, generated from the numpy dtypes
@@ -48,13 +48,25 @@ static double schedule(const drsc_axis_params *p, double x_mm)
     return clip(sqrt(w2 / p->omega2_mid), 0.5, 2.0);
 }
 
-static void latch(drsc_ctrl_state *cs, int64_t bit, int64_t axis)
+/* latch fault bit (first axis and tick kept) with a reaction; DRSC_REACTION_NONE only warns (_kernels._trip) */
+static void trip(drsc_ctrl_state *cs, int64_t bit, int64_t axis, int64_t reaction)
 {
+    if (reaction == DRSC_REACTION_NONE) {
+        cs->warning |= bit;
+        return;
+    }
     if (cs->fault == 0) {
         cs->fault_axis = axis;
         cs->fault_tick = cs->tick;
     }
     cs->fault |= bit;
+    if (reaction > cs->reaction)
+        cs->reaction = reaction;
+}
+
+static int measurement_ok(const drsc_axis_params *p, double x)
+{
+    return isfinite(x) && p->x_min_mm <= x && x <= p->x_max_mm;
 }
 
 /* x_ref(l) and its l-derivatives; returns the segment index (see _kernels.path_eval) */
@@ -105,6 +117,7 @@ DRSC_API void drsc_reset(const drsc_ctrl_params *params, const drsc_axis_params 
     cs->tick = 0;
     cs->t_s = 0.0;
     cs->tau_s = 0.0;
+    cs->hold_s = 0.0;
     cs->l_s = 0.0;
     cs->chi = 0.0;
     cs->chi_raw = 0.0;
@@ -113,6 +126,9 @@ DRSC_API void drsc_reset(const drsc_ctrl_params *params, const drsc_axis_params 
     cs->fault = 0;
     cs->fault_axis = -1;
     cs->fault_tick = -1;
+    cs->reaction = DRSC_REACTION_NONE;
+    cs->warning = 0;
+    cs->tau_rate_count = 0;
     for (int64_t i = 0; i < params->n_axes; i++) {
         const drsc_axis_params *p = &ap[i];
         drsc_axis_state *a = &ax[i];
@@ -131,6 +147,34 @@ DRSC_API void drsc_reset(const drsc_ctrl_params *params, const drsc_axis_params 
         a->delta_x_mm = 0.0;
         a->y_cmd_v = y0[i];
         a->saturated = 0;
+        a->ferr_count = 0;
+        a->standstill_count = 0;
+        a->standstill_anchor_mm = x_meas[i];
+    }
+}
+
+/* drsc_rt._kernels.reset_fault: clear faults and warnings, resume from the last good state.
+ * n_ax is the length of ax; with fewer than n_axes records only the controller state is cleared. */
+DRSC_API void drsc_reset_fault(const drsc_ctrl_params *params, drsc_ctrl_state *state, drsc_axis_state *ax,
+                               int64_t n_ax)
+{
+    drsc_ctrl_state *cs = state;
+    cs->fault = 0;
+    cs->fault_axis = -1;
+    cs->fault_tick = -1;
+    cs->reaction = DRSC_REACTION_NONE;
+    cs->warning = 0;
+    cs->tau_rate_count = 0;
+    cs->chi = 0.0;
+    cs->chi_raw = 0.0;
+    if (n_ax < params->n_axes)
+        return;
+    for (int64_t i = 0; i < params->n_axes; i++) {
+        drsc_axis_state *a = &ax[i];
+        a->delta_x_mm = 0.0;
+        a->ferr_count = 0;
+        a->standstill_count = 0;
+        a->standstill_anchor_mm = a->x_mm;
     }
 }
 
@@ -149,18 +193,19 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     /* 0. arrays too short to touch safely: nothing is read or written */
     if (n_x < n || n_y < n || n_ap < n || n_ax < n || cp->n_segments < 1 || n_seg < cp->n_segments) {
         cs->fault |= DRSC_FAULT_BAD_ARGUMENT;
+        cs->reaction = DRSC_REACTION_SAFE;
         return cs->fault;
     }
     cs->t_s = (double)cs->tick * dt;
 
-    /* 1. measurement checks */
-    if (cs->fault == 0) {
+    /* 1. measurement checks (always the safe state) */
+    if (cs->reaction != DRSC_REACTION_SAFE) {
         for (int64_t i = 0; i < n; i++) {
             double x = x_meas[i];
             if (!isfinite(x))
-                latch(cs, DRSC_FAULT_NONFINITE_MEASUREMENT, i);
+                trip(cs, DRSC_FAULT_NONFINITE_MEASUREMENT, i, DRSC_REACTION_SAFE);
             else if (x < ap[i].x_min_mm || x > ap[i].x_max_mm)
-                latch(cs, DRSC_FAULT_OUT_OF_STROKE, i);
+                trip(cs, DRSC_FAULT_OUT_OF_STROKE, i, DRSC_REACTION_SAFE);
         }
     }
 
@@ -169,8 +214,8 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
         const drsc_axis_params *p = &ap[i];
         drsc_axis_state *a = &ax[i];
         double x = x_meas[i];
-        if (!isfinite(x))
-            x = a->x_mm;
+        if (!measurement_ok(p, x))
+            x = a->x_mm; /* the last good value (NaN, inf and out of stroke alike) */
         /* servovalve model over the last period with the command held */
         double y_prev = a->y_hat_v;
         double u = a->y_cmd_v;
@@ -197,19 +242,27 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
         a->x_mm = x;
     }
 
-    if (cs->fault != 0) {
+    if (cs->reaction == DRSC_REACTION_SAFE) {
         for (int64_t i = 0; i < n; i++) {
             y_cmd[i] = ap[i].safe_command_v;
             ax[i].y_cmd_v = ap[i].safe_command_v;
             ax[i].saturated = 0;
         }
         cs->chi = 0.0;
+        cs->hold_s = cs->t_s - cs->tau_s - cs->l_s; /* the reference stands still while faulted */
         cs->tick += 1;
         return cs->fault;
     }
 
     /* 3. outer loop: the reference of every axis */
-    double l_s = cp->mode == DRSC_MODE_DRSC ? cs->t_s - cs->tau_s : cs->t_s;
+    int held = cs->reaction == DRSC_REACTION_HOLD;
+    double l_s;
+    if (held) {
+        l_s = cs->l_s; /* the reference stands still */
+        cs->hold_s = cs->t_s - cs->tau_s - l_s;
+    } else {
+        l_s = cs->t_s - cs->tau_s - cs->hold_s;
+    }
     cs->l_s = l_s;
     double xr, dxr, ddxr;
     cs->seg_idx = path_eval(seg, cp->n_segments, cs->seg_idx, l_s, &xr, &dxr, &ddxr);
@@ -219,7 +272,11 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     }
 
     double dl_dt = 1.0;
-    if (cp->mode == DRSC_MODE_DRSC) {
+    if (held) {
+        dl_dt = 0.0;
+        cs->chi_raw = 0.0;
+        cs->chi = 0.0;
+    } else if (cp->mode == DRSC_MODE_DRSC) {
         double chi_raw = 0.0;
         for (int64_t i = 0; i < n; i++) {
             double e = xr - ax[i].x_mm;
@@ -282,7 +339,7 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
             a->integral_mm_s =
                 clip(a->integral_mm_s + p->ki_per_s2 * e * dt, -p->integral_limit_mm_s, p->integral_limit_mm_s);
         if (!isfinite(y)) {
-            latch(cs, DRSC_FAULT_NONFINITE_INTERNAL, i);
+            trip(cs, DRSC_FAULT_NONFINITE_INTERNAL, i, DRSC_REACTION_SAFE);
             y = p->safe_command_v;
         }
         a->y_cmd_v = y;
@@ -290,7 +347,38 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
         y_cmd[i] = y;
     }
 
-    /* 5. synchronisation check */
+    /* 5. supervision of the outcome, per axis: following error, standstill */
+    for (int64_t i = 0; i < n; i++) {
+        drsc_axis_state *a = &ax[i];
+        if (cp->ferr_ticks > 0) {
+            a->ferr_count = fabs(a->e_mm) > cp->ferr_limit_mm ? a->ferr_count + 1 : 0;
+            if (a->ferr_count >= cp->ferr_ticks)
+                trip(cs, DRSC_FAULT_FOLLOWING_ERROR, i, cp->ferr_reaction);
+        }
+        if (cp->standstill_ticks > 0) {
+            int moving = fabs(a->x_mm - a->standstill_anchor_mm) >= cp->standstill_motion_mm;
+            if (fabs(a->y_cmd_v) >= cp->standstill_command_v && !moving) {
+                a->standstill_count += 1;
+            } else {
+                a->standstill_count = 0;
+                a->standstill_anchor_mm = a->x_mm;
+            }
+            if (a->standstill_count >= cp->standstill_ticks)
+                trip(cs, DRSC_FAULT_STANDSTILL, i, cp->standstill_reaction);
+        }
+    }
+    /*    and of the delay (DRSC): its size, and a rate that stays at the stop */
+    if (cp->mode == DRSC_MODE_DRSC && !held) {
+        if (cp->tau_limit_s > 0.0 && cs->tau_s > cp->tau_limit_s)
+            trip(cs, DRSC_FAULT_TAU_LIMIT, -1, cp->tau_limit_reaction);
+        if (cp->tau_rate_ticks > 0) {
+            cs->tau_rate_count = cs->chi >= cp->tau_rate_limit ? cs->tau_rate_count + 1 : 0;
+            if (cs->tau_rate_count >= cp->tau_rate_ticks)
+                trip(cs, DRSC_FAULT_TAU_RATE, -1, cp->tau_rate_reaction);
+        }
+    }
+
+    /* 6. synchronisation check */
     /* the largest pairwise |x_i - x_j| is max(x) - min(x): O(N), same value */
     double x_hi = ax[0].x_mm;
     double x_lo = ax[0].x_mm;
@@ -303,10 +391,10 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     double emax = x_hi - x_lo;
     cs->sync_error_mm = emax;
     if (emax > cp->sync_error_limit_mm)
-        latch(cs, DRSC_FAULT_SYNC_ERROR, -1);
+        trip(cs, DRSC_FAULT_SYNC_ERROR, -1, DRSC_REACTION_SAFE);
     if (!isfinite(cs->tau_s))
-        latch(cs, DRSC_FAULT_NONFINITE_INTERNAL, -1);
-    if (cs->fault != 0) {
+        trip(cs, DRSC_FAULT_NONFINITE_INTERNAL, -1, DRSC_REACTION_SAFE);
+    if (cs->reaction == DRSC_REACTION_SAFE) {
         for (int64_t i = 0; i < n; i++) {
             y_cmd[i] = ap[i].safe_command_v;
             ax[i].y_cmd_v = ap[i].safe_command_v;
