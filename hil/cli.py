@@ -29,6 +29,7 @@ import sys
 import time
 
 from drsc_rt import report
+from drsc_rt._argtypes import id_list, number, text
 from drsc_rt.errors import DrscError
 
 __all__ = ["register", "HIL_EPILOG"]
@@ -64,12 +65,15 @@ exit status:
   0    the run completed
   1    a fault latched, controller or drive: the JSON's "hil_fault" says which node, when and why
   2    bad input, or a bus or node error before the run (unknown scenario, bad option, --log suffix
-       python-can cannot write, no bus configured, a drive that does not answer); one line on stderr
+       python-can cannot write, no bus configured, a drive that does not answer); one line on stderr;
+       or an --out file that cannot be written (a full disk): the previous file is left as it was, and
+       the JSON (stdout, summary.json if it can be written) is still written with "output_error"
   3    an internal error: one line on stderr; during the run, after the safe stop, JSON still written
        (DRSC_TRACEBACK=1 prints the traceback too)
   130  stopped by SIGINT (Ctrl-C), 143 by SIGTERM: every drive to HOLD, NMT pre-operational, then the
        JSON, --out and --log are written as for a completed run, with "fault" naming the signal
-       (a signal before the run (loading, compiling, opening the bus) or after it: one line, no JSON)
+       (a signal before the run (loading, compiling, opening the bus): one line, no JSON; while the
+       --out files are written: the JSON with "output_error" naming the signal)
 """
 )
 
@@ -87,8 +91,17 @@ exit status:
 )
 
 
+#: CANopen node ids of drives: 1..126 (127 is the controller's, hil.codec.MASTER_NODE_ID)
+NODE_ID_MIN, NODE_ID_MAX = 1, 126
+#: Bit rates accepted for the CAN bus (-b, CAN_BITRATE, ~/.canrc, --bus ...,bitrate=) and `hil busload`:
+#: classical CAN, 5 kbit/s (the slowest transceivers) to 1 Mbit/s (ISO 11898-1); hil.bus checks them too.
+from hil.bus import BITRATE_MAX, BITRATE_MIN, DATA_BITRATE_MAX  # noqa: E402  (python-can is the hil extra)
+
+
 class _Terminated(BaseException):
     """SIGTERM outside a run's own handling (raised by ``_raise_terminated``, so buses are closed on the way out)."""
+
+    signame = "SIGTERM"  # drsc_rt._interrupt.signal_name: report.write_outputs notes it in the summary
 
 
 # ----------------------------------------------------------------- arguments
@@ -517,10 +530,17 @@ def _finish(args, resolved: dict, result, out_dir) -> int:
         n = min(len(ref.x_mm), len(result.sim.x_mm))
         summary["max_deviation_mm"] = float(np.abs(ref.x_mm[:n] - result.sim.x_mm[:n]).max()) if n else None
         summary["reference_samples"] = len(ref.x_mm)
+    failed = None  # an OutputError or SIGINT/SIGTERM while writing --out: summary["output_error"] says which
     if out_dir is not None:
+        from drsc_rt._interrupt import signal_name
         from hil.output import write_hil_run
 
-        write_hil_run(result, summary, out_dir)
+        try:
+            write_hil_run(result, summary, out_dir)
+        except BaseException as exc:  # noqa: BLE001 - only an output error or a signal is kept for after the summary
+            if "output_error" not in summary:
+                raise
+            failed, out_dir = exc, None
     if args.json:
         print(report.to_json(summary))  # the same text as summary.json
     else:
@@ -543,6 +563,12 @@ def _finish(args, resolved: dict, result, out_dir) -> int:
             print(f"  vs simulation      max |x_hil - x_sim| = {summary['max_deviation_mm']:.3g} mm")
         if out_dir is not None:
             print(f"  outputs            {out_dir}/")
+    if failed is not None:
+        if isinstance(failed, DrscError):
+            raise failed  # drsc_rt.cli.main: the one line, exit 2
+        name = signal_name(failed)
+        print(f"drsc: stopped by {name} while writing the outputs", file=sys.stderr)
+        return EXIT_SIGTERM if name == "SIGTERM" else EXIT_SIGINT
     return _exit_status(result, summary)
 
 
