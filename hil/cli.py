@@ -29,7 +29,6 @@ import sys
 import time
 
 from drsc_rt import report
-from drsc_rt._argtypes import id_list, number, text
 from drsc_rt.errors import DrscError
 
 __all__ = ["register", "HIL_EPILOG"]
@@ -89,13 +88,6 @@ exit status:
   130  stopped by SIGINT (Ctrl-C), 143 by SIGTERM (the bus is closed first)
 """
 )
-
-
-#: CANopen node ids of drives: 1..126 (127 is the controller's, hil.codec.MASTER_NODE_ID)
-NODE_ID_MIN, NODE_ID_MAX = 1, 126
-#: Bit rates accepted for the CAN bus (-b, CAN_BITRATE, ~/.canrc, --bus ...,bitrate=) and `hil busload`:
-#: classical CAN, 5 kbit/s (the slowest transceivers) to 1 Mbit/s (ISO 11898-1); hil.bus checks them too.
-from hil.bus import BITRATE_MAX, BITRATE_MIN, DATA_BITRATE_MAX  # noqa: E402  (python-can is the hil extra)
 
 
 class _Terminated(BaseException):
