@@ -34,6 +34,7 @@ from pathlib import Path
 
 import can
 
+from hil.codec import COB_SYNC
 from hil.errors import BusError
 
 __all__ = [
@@ -208,10 +209,32 @@ class Capture:
 
     The writer is chosen by the file's extension (``can.Logger``). Every
     frame carries the one ``channel`` name of the bus and the timestamp the
-    node gives it (monotonic; in lockstep the simulated bus time). Text
-    writers write each frame at once, so the file keeps every frame up to a
-    fault; ``close`` flushes and closes (BLF compresses on close).
+    node gives it (monotonic; in lockstep the simulated bus time).
+
+    Nothing lost (issue 9, item 7): python-can's writers buffer (a text
+    writer in its file object, 8 KiB: 12-30 cycles of two drives; the BLF
+    writer in memory until a 128 KiB container is full), so a process killed
+    with SIGKILL used to lose the last cycles. ``write`` therefore flushes
+    right after each SYNC it writes: the text writers (.log, .asc, .trc,
+    .csv, .txt, and their .gz, where the flush is a zlib sync flush) every
+    SYNC, the BLF writer (a compressed container each time) every
+    ``BLF_FLUSH_SYNCS`` SYNCs. Into the operating system, not onto the disk
+    (no fsync): that survives the death of the process, which is the case
+    here. The bound, for N drives: a SIGKILLed process's capture holds every
+    frame up to and including the last SYNC flushed; lost are the frames
+    after it (per cycle 2N PDOs, and the heartbeats, EMCYs and SDOs that
+    came in between) and a SYNC sent but not yet written. In SYNCs: at most
+    1 missing for the text writers, at most ``BLF_FLUSH_SYNCS`` for .blf
+    (whose header still says 0 objects: python-can's BLFReader reads on to
+    the end of the file anyway). tests/test_nothing_lost.py measures it.
+    Not bounded: .db (python-can's SqliteWriter commits every 5 s or 500
+    frames from its own thread) and .mf4 (asammdf writes only at ``close``).
+    ``close`` flushes and closes (BLF writes its header then).
     """
+
+    #: SYNCs per compressed BLF container (each flush is one zlib container: per SYNC would cost
+    #: compression and file size for nothing a text writer does not already give)
+    BLF_FLUSH_SYNCS = 10
 
     def __init__(self, path: str | os.PathLike, channel=None):
         try:
@@ -220,12 +243,32 @@ class Capture:
             raise BusError(f"cannot write the capture {path}: {exc}") from None
         self.path = str(path)
         self.channel = channel
+        w = self._logger
+        self._blf = isinstance(w, can.BLFWriter)
+        self._file = getattr(w, "file", None)  # the file object of python-can's FileIOMessageWriter subclasses
+        if not hasattr(self._file, "flush") or isinstance(w, can.SqliteWriter):
+            self._file = None  # a writer with its own buffering (sqlite's thread, asammdf's MDF)
+        self._every = self.BLF_FLUSH_SYNCS if self._blf else 1
+        self._syncs = 0
 
     def write(self, msg, timestamp: float, is_rx: bool) -> None:
         msg.timestamp = timestamp
         msg.is_rx = is_rx
         msg.channel = self.channel
         self._logger.on_message_received(msg)
+        if msg.arbitration_id == COB_SYNC and not msg.is_extended_id and self._file is not None:
+            self._syncs += 1
+            if self._syncs >= self._every:
+                self.flush()
+
+    def flush(self) -> None:
+        """Hand everything written so far to the operating system (a BLF container for the BLF writer)."""
+        self._syncs = 0
+        if self._file is None or self._file.closed:
+            return
+        if self._blf:
+            self._logger._flush()  # python-can's BLFWriter: compress its buffer into one container (private)
+        self._file.flush()
 
     def close(self) -> None:
         self._logger.stop()
