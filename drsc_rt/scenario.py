@@ -9,8 +9,8 @@ Layout of a scenario file (every key has a unit in its name or its comment):
     [[path.move]]         to_mm, duration_s, accel_fraction, dwell_s
     [plant.axisN]         the simulated hardware of axis N (plant.model.AXIS_FIELDS)
 
-The number of axes is the number of ``[plant.axisN]`` tables (N >= 2,
-numbered from 1 without gaps). ``resolve`` fills every default, so
+The number of axes is the number of ``[plant.axisN]`` tables (2 <= N <=
+MAX_AXES = 126, numbered from 1 without gaps). ``resolve`` fills every default, so
 ``dumps(resolve(...))`` is a complete, explicit file that runs unchanged.
 Switches (``gain_schedule``) are TOML booleans; 0 and 1 are accepted too.
 
@@ -21,11 +21,19 @@ chamber pressures the simulation records (timeseries.csv ``pa{i}_bar_abs``).
 ``dumps`` writes through tomlkit, generating the document from the values and
 the parameter tables (``Field``: unit, range, meaning), so every key carries
 its comment and any string (newlines, quotes) is escaped as TOML requires.
+
+Checked before a run (issue 9, item 6), besides each value's range: the
+plant's RK4 step dt_s/substeps against its fastest mode
+(plant.model.fastest_rate, RK4_STEP_BOUND), the control period against the
+position loop's gain (LOOP_STEP_BOUND), and ``check_memory``: the logs of
+the run against half the memory available (drsc_rt.simulation.memory_limit).
+A file is at most MAX_FILE_BYTES and nests at most MAX_DEPTH levels.
 """
 
 from __future__ import annotations
 
 import copy
+import math
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -38,11 +46,23 @@ from drsc_rt.config import CONTROLLER_FIELDS, Choice, Switch, resolve_controller
 from drsc_rt.controller import Controller
 from drsc_rt.errors import ConfigError, ScenarioError
 from drsc_rt.planner import MOVE_FIELDS, PATH_FIELDS, resolve_path
-from drsc_rt.simulation import SimResult, run_closed_loop
+from drsc_rt.simulation import SimResult, check_log_memory, log_bytes_per_sample, run_closed_loop
 from plant.model import AXIS_FIELDS as PLANT_AXIS_FIELDS
-from plant.model import Field, Plant, axis_params, check_value, resolve_axis
+from plant.model import RK4_STEP_BOUND, Field, Plant, axis_params, check_value, fastest_rate, resolve_axis
 
-__all__ = ["builtin_names", "load", "resolve", "dumps", "build", "simulate", "summary"]
+__all__ = ["builtin_names", "load", "resolve", "dumps", "build", "simulate", "summary", "check_memory", "MAX_AXES"]
+
+#: Most axes a scenario may have: a CANopen bus has drive node ids 1..126 (127 is the controller's), so a
+#: scenario the HIL can run; the simulation's cost grows with the axis count (and DRSC's coupling with its square).
+MAX_AXES = 126
+#: Largest scenario file read (a complete 126-axis file is about 0.6 MB).
+MAX_FILE_BYTES = 16 * 1024**2
+#: Deepest nesting of tables and arrays in a scenario file ([plant.axis1] and [[path.move]] are 2 or 3 deep).
+MAX_DEPTH = 8
+#: Largest kp_per_s x (gain schedule's top factor) x dt_s accepted, see ``_check_timing``.
+LOOP_STEP_BOUND = 1.0
+#: The gain schedule multiplies kp by at most this (drsc_rt._kernels._schedule clips omega_p(x)/omega_p(mid) to 2).
+SCHEDULE_MAX = 2.0
 
 SCENARIO_FIELDS = {
     "duration_s": Field(3.0, "s", 0.0, 1e5, "simulated time (at least two samples)", True),
@@ -71,23 +91,47 @@ def load(name_or_path: str) -> dict:
         source = f"built-in scenario {name_or_path!r}"
     else:
         path = Path(name_or_path)
-        if not path.is_file():
-            raise ScenarioError(
-                f"unknown scenario {name_or_path!r}: not a built-in ({', '.join(builtin_names())}) and no such file"
-            )
         try:
+            if path.is_dir():
+                raise ScenarioError(f"scenario {name_or_path!r} is a folder, not a TOML file")
+            if not path.is_file():
+                raise ScenarioError(
+                    f"unknown scenario {name_or_path!r}: not a built-in ({', '.join(builtin_names())}) and no such file"
+                )
+            if path.stat().st_size > MAX_FILE_BYTES:
+                raise ScenarioError(
+                    f"{path} has {path.stat().st_size} bytes; a scenario file is at most {MAX_FILE_BYTES} bytes"
+                )
             text = path.read_text(encoding="utf-8")
         except OSError as exc:
-            raise ScenarioError(f"cannot read {path}: {exc.strerror}") from None
-        except UnicodeDecodeError:
-            raise ScenarioError(f"{path} is not a UTF-8 text file (a scenario is TOML text)") from None
+            raise ScenarioError(f"cannot read {path}: {exc.strerror or exc}") from None
+        except ValueError as exc:  # a NUL in the name; UnicodeDecodeError is a ValueError too
+            if isinstance(exc, UnicodeDecodeError):
+                raise ScenarioError(f"{path} is not a UTF-8 text file (a scenario is TOML text)") from None
+            raise ScenarioError(f"cannot read scenario {name_or_path!r}: {exc}") from None
         source = str(path)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{source} is not valid TOML: {exc}") from None
+        raise ScenarioError(f"{source} is not valid TOML: {' '.join(str(exc).split())}") from None
+    except RecursionError:  # tomllib parses nested arrays and inline tables recursively
+        raise ScenarioError(
+            f"{source}: arrays or tables nested too deeply for the TOML parser (a scenario nests at most {MAX_DEPTH})"
+        ) from None
+    _check_depth(source, data)
     data.setdefault("scenario", {}).setdefault("name", Path(name_or_path).stem)
     return data
+
+
+def _check_depth(source: str, data: dict) -> None:
+    """Refuse tables and arrays nested deeper than MAX_DEPTH (iteratively: no recursion on hostile input)."""
+    stack = [(data, 1)]
+    while stack:
+        value, depth = stack.pop()
+        if depth > MAX_DEPTH:
+            raise ScenarioError(f"{source}: tables or arrays nested deeper than {MAX_DEPTH} levels")
+        children = value.values() if isinstance(value, dict) else value
+        stack.extend((v, depth + 1) for v in children if isinstance(v, (dict, list)))
 
 
 def _axis_count(data: dict) -> int:
@@ -95,6 +139,8 @@ def _axis_count(data: dict) -> int:
     if not isinstance(plant, dict) or not plant or not all(isinstance(k, str) for k in plant):
         raise ConfigError("the scenario needs [plant.axis1], [plant.axis2], ... (one table per axis)")
     n = len(plant)
+    if n > MAX_AXES:
+        raise ConfigError(f"the scenario has {n} axis tables; at most {MAX_AXES} axes (one CANopen drive node each)")
     expected = {f"axis{i}" for i in range(1, n + 1)}
     if set(plant) != expected:
         bad = sorted(set(plant) - expected)
@@ -153,7 +199,77 @@ def resolve(data: dict) -> dict:
         "plant": plant,
     }
     _check_path_in_stroke(out)
+    _check_timing(out)
     return out
+
+
+def _check_timing(resolved: dict) -> None:
+    """Refuse a plant step the RK4 integrator cannot follow, and a control period the position loop cannot.
+
+    Plant: h = dt_s / substeps against the fastest linear mode of each
+    axis, omega_max (plant.model.fastest_rate: the hydraulic natural
+    frequency of eq. 11 at the stroke end, the valve's omega_v, ...):
+    h * omega_max <= RK4_STEP_BOUND (1.0; why there). Without it a too-long
+    step or a tiny mass makes the pressures NaN, reported as a sync error.
+
+    Controller: the valve and the hydraulic resonance need not be sampled
+    by the controller (the plant integrates them in sub-steps, the y_hat
+    model is an exact zero-order-hold discretisation), but the position
+    loop must be: on an integrating axis (velocity proportional to the
+    command) a sampled P loop has its pole at 1 - kp dt, which alternates
+    from kp dt = 1 and is unstable from 2 (path1 holds at dt_s = 80 ms,
+    kp dt = 2.0, and fails at 100 ms). So kp_per_s x SCHEDULE_MAX (the gain
+    schedule's top factor, if on) x dt_s <= LOOP_STEP_BOUND = 1.0, which
+    leaves a factor 2 for the integral action and the valve's lag; path1:
+    25/s x 2 x 1 ms = 0.05.
+    """
+    sc = resolved["scenario"]
+    dt, substeps = sc["dt_s"], sc["substeps"]
+    h = dt / substeps
+    worst = max(
+        ((*fastest_rate(axis_params(key, table)), key) for key, table in resolved["plant"].items()),
+        key=lambda item: item[0],
+    )
+    omega, what, key = worst
+    if h * omega > RK4_STEP_BOUND:
+        need = math.ceil(dt * omega / RK4_STEP_BOUND)
+        top = int(SCENARIO_FIELDS["substeps"].hi)
+        smallest_dt = top * RK4_STEP_BOUND / omega
+        if need <= top:
+            way = f"use substeps >= {need} or a smaller dt_s"
+        elif smallest_dt >= SCENARIO_FIELDS["dt_s"].lo:
+            way = f"use dt_s <= {smallest_dt:.3g} s with substeps = {top}, or check those values"
+        else:
+            way = "no allowed dt_s and substeps integrate that: check those values"
+        raise ConfigError(
+            f"scenario.dt_s = {dt:g} s / substeps = {substeps} is an RK4 step of {h:.3g} s, too long for plant.{key}'s "
+            f"{what} of {omega:.4g}/s: h x omega = {h * omega:.3g} > {RK4_STEP_BOUND:g} "
+            f"(the integration goes wrong, then NaN); {way}"
+        )
+    for key in _axis_keys(resolved["controller"]):
+        ax = resolved["controller"][key]
+        kp = ax["kp_per_s"] * (SCHEDULE_MAX if ax["gain_schedule"] else 1.0)
+        if kp * dt > LOOP_STEP_BOUND:
+            schedule = f" x {SCHEDULE_MAX:g} (gain schedule's top)" if ax["gain_schedule"] else ""
+            raise ConfigError(
+                f"scenario.dt_s = {dt:g} s is too slow for controller.{key}'s position loop: kp_per_s "
+                f"{ax['kp_per_s']:g}/s{schedule} x dt_s = {kp * dt:.3g} > {LOOP_STEP_BOUND:g} (a sampled loop "
+                f"oscillates from 1 and is unstable from 2); use dt_s <= {LOOP_STEP_BOUND / kp:.3g} s "
+                "or a lower kp_per_s"
+            )
+
+
+def check_memory(resolved: dict, *, outputs: bool = False) -> None:
+    """Refuse (one-line ConfigError) a run whose logs would not fit in memory; ``outputs``: with timeseries.csv."""
+    sc = resolved["scenario"]
+    n_axes = len(resolved["plant"])
+    check_log_memory(
+        int(round(sc["duration_s"] / sc["dt_s"])),
+        n_axes,
+        log_bytes_per_sample(n_axes, outputs=outputs),
+        sc["dt_s"],
+        what=f"scenario {sc['name']!r}",
+    )
 
 
 def _check_path_in_stroke(resolved: dict) -> None:
@@ -306,6 +422,7 @@ def apply_overrides(data: dict, **overrides) -> dict:
 
 def simulate(resolved: dict) -> SimResult:
     """Run a resolved scenario; ``result.meta`` holds the resolved scenario."""
+    check_memory(resolved)
     ctrl, plant = build(resolved)
     sc = resolved["scenario"]
     result = run_closed_loop(ctrl, plant, sc["duration_s"], sc["substeps"])

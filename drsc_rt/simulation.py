@@ -14,6 +14,7 @@ numba function, so a run costs no Python per sample.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,10 +22,20 @@ import numpy as np
 from drsc_rt import _kernels
 from drsc_rt._jit import rt_jit
 from drsc_rt.controller import Controller
+from drsc_rt.errors import ConfigError
 from plant import _kernels as plant_kernels
 from plant.model import Plant
 
-__all__ = ["SimResult", "run_closed_loop", "simulate_loop", "timeseries_columns", "PA_PER_BAR"]
+__all__ = [
+    "SimResult",
+    "run_closed_loop",
+    "simulate_loop",
+    "timeseries_columns",
+    "PA_PER_BAR",
+    "log_bytes_per_sample",
+    "memory_limit",
+    "check_log_memory",
+]
 
 PA_PER_BAR = 1e5
 
@@ -139,23 +150,108 @@ class SimResult:
         return pd.DataFrame(self.as_columns())
 
 
+#: The logs ``run_closed_loop`` fills, in ``simulate_loop``'s argument order: (name, one column per axis, dtype).
+_LOGS = (
+    ("x", True, np.float64),
+    ("ref", True, np.float64),
+    ("ref_t", False, np.float64),
+    ("y", True, np.float64),
+    ("pa", True, np.float64),
+    ("pb", True, np.float64),
+    ("dx", True, np.float64),
+    ("tau", False, np.float64),
+    ("l", False, np.float64),
+    ("sync", False, np.float64),
+    ("fault", False, np.int64),
+)
+
+
+def log_bytes_per_sample(n_axes: int, *, outputs: bool = False) -> int:
+    """Bytes per sample a simulation holds: ``run_closed_loop``'s logs and ``t_s``; with ``outputs`` also the
+    copies writing timeseries.csv makes (``as_columns``' pressures in bar, ``np.column_stack`` of every column)."""
+    per_axis = sum(np.dtype(d).itemsize for _, a, d in _LOGS if a)
+    shared = sum(np.dtype(d).itemsize for _, a, d in _LOGS if not a) + 8  # + t_s
+    total = per_axis * n_axes + shared
+    if outputs:
+        total += 2 * 8 * n_axes + 8 * len(timeseries_columns(n_axes))
+    return total
+
+
+#: Memory a run may plan for when /proc/meminfo cannot be read (and the system's page counts neither).
+FALLBACK_MEMORY_LIMIT = 2 * 1024**3
+
+
+def _meminfo_available() -> int | None:
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def _cgroup_available() -> int | None:
+    """What the cgroup v2 memory limit leaves (a container's), or None without one."""
+    try:
+        with open("/sys/fs/cgroup/memory.max", encoding="ascii") as f:
+            limit = f.read().strip()
+        if limit == "max":
+            return None
+        with open("/sys/fs/cgroup/memory.current", encoding="ascii") as f:
+            current = int(f.read().strip())
+        return max(0, int(limit) - current)
+    except (OSError, ValueError):
+        return None
+
+
+def memory_limit() -> tuple[int, str]:
+    """(bytes, where that comes from): half of the memory available now, the most a run's logs may plan for.
+
+    Half of MemAvailable (/proc/meminfo), or of what a cgroup v2 limit
+    leaves if that is less; without either, half of the free pages
+    (os.sysconf), else 2 GiB. Half leaves room for the rest of the process
+    and for what else runs. Not RT-safe.
+    """
+    found = [(v, what) for v, what in ((_meminfo_available(), "MemAvailable"), (_cgroup_available(), "the cgroup"))]
+    found = [(v, what) for v, what in found if v is not None]
+    if not found:
+        try:
+            found = [(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"), "the free memory")]
+        except (AttributeError, OSError, ValueError):
+            return FALLBACK_MEMORY_LIMIT, "a fixed limit (the available memory is unknown)"
+    available, what = min(found)
+    return available // 2, f"half of {what} {_size(available)}"
+
+
+def _size(n: float) -> str:
+    for unit in ("B", "KB", "MB", "GB"):
+        if n < 1000 or unit == "GB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000
+
+
+def check_log_memory(n_samples: int, n_axes: int, bytes_per_sample: int, dt_s: float, what: str = "the run") -> None:
+    """Raise a one-line ConfigError (estimate, limit, the way around) when the logs would not fit ``memory_limit()``."""
+    need = n_samples * bytes_per_sample
+    limit, source = memory_limit()
+    if need <= limit:
+        return
+    longest = limit // bytes_per_sample * dt_s
+    longest_text = f"{longest:.0f} s" if longest >= 10 else f"{longest:.3g} s"
+    raise ConfigError(
+        f"{what} would need about {_size(need)} for its logs ({n_samples} samples x {n_axes} axes, "
+        f"{bytes_per_sample} bytes each) but the limit is {_size(limit)} ({source}): "
+        f"shorten the duration (here at most {longest_text}), use fewer axes or a longer dt_s"
+    )
+
+
 def run_closed_loop(ctrl: Controller, plant: Plant, duration_s: float, substeps: int) -> SimResult:
     """Simulate ``duration_s`` from the current states (reset both before). Not RT-safe."""
     n = int(round(duration_s / ctrl.dt_s))
     N = ctrl.n_axes
-    logs = {
-        "x": np.zeros((n, N)),
-        "ref": np.zeros((n, N)),
-        "ref_t": np.zeros(n),
-        "y": np.zeros((n, N)),
-        "pa": np.zeros((n, N)),
-        "pb": np.zeros((n, N)),
-        "dx": np.zeros((n, N)),
-        "tau": np.zeros(n),
-        "l": np.zeros(n),
-        "sync": np.zeros(n),
-        "fault": np.zeros(n, dtype=np.int64),
-    }
+    logs = {name: np.zeros((n, N) if per_axis else n, dtype=dtype) for name, per_axis, dtype in _LOGS}
     x_meas = np.zeros(N)
     y_cmd = ctrl.command
     simulate_loop(*ctrl.arrays, plant.params, plant.state, int(substeps), x_meas, y_cmd, *logs.values())

@@ -18,7 +18,16 @@ from drsc_rt.errors import ConfigError
 from plant import _kernels
 from plant.layout import P_AMBIENT_PA, PLANT_PARAMS, PLANT_STATE
 
-__all__ = ["AXIS_FIELDS", "Field", "axis_params", "equilibrium", "Plant", "no_load_velocity"]
+__all__ = [
+    "AXIS_FIELDS",
+    "Field",
+    "axis_params",
+    "equilibrium",
+    "Plant",
+    "no_load_velocity",
+    "fastest_rate",
+    "RK4_STEP_BOUND",
+]
 
 BAR = 1e5
 LPM_PER_BAR = 1e-3 / 60.0 / BAR  # (L/min)/bar -> m^3/(s Pa)
@@ -157,6 +166,52 @@ def axis_params(table: str, given: dict) -> np.void:
     rec["sensor_resolution_m"] = a["sensor_resolution_mm"] * 1e-3
     rec["sensor_noise_m"] = a["sensor_noise_mm"] * 1e-3
     return rec
+
+
+#: Largest h * omega_max the scenario accepts for the plant's RK4 step h (``fastest_rate``). Classic RK4 is
+#: stable for h |lambda| up to 2.785 on the negative real axis and 2.828 on the imaginary axis, for a
+#: linear system. This plant is not linear: on path1 with the mass lowered until h * omega_p reaches
+#: 1.4 the run still matches, at 1.6 the pressures go to NaN within 5 ms (measured, dt_s = 1 ms,
+#: substeps = 10). 1.0 keeps a factor 1.5 to that edge, and at h omega = 1 RK4 still follows an
+#: undamped oscillation within 0.6 % amplitude and 0.5 % phase per step (|R(i)| = 0.994).
+RK4_STEP_BOUND = 1.0
+
+
+def fastest_rate(p: np.void) -> tuple[float, str]:
+    """(omega_max, what it is): an upper bound of the fastest linear mode of one axis, rad/s (or 1/s). Not RT-safe.
+
+    ``p`` is an ``axis_params`` record. The candidates, each the magnitude
+    of an eigenvalue of the model linearised somewhere in its range:
+
+    * the hydraulic natural frequency of eq. 11 with the environment spring,
+      omega_p^2 = beta/M (A_A^2/V_A + A_B^2/V_B) + k_e/M, at the stroke end
+      where it is largest (V_A or V_B at its dead volume; the sum is convex
+      in x, so one of the two ends), with the oil's bulk modulus beta_l (the
+      entrained air only lowers beta, eq. 4);
+    * the servovalve's natural frequency omega_v (eq. 8);
+    * the viscous friction rate D/M and the leakage rate
+      beta (C_ext + 2 C_AB) / V_min (real modes, usually slow).
+
+    The orifice regularisation near zero pressure drop and the Coulomb
+    friction's tanh are stiff only in a small band and saturate outside it
+    (path1 with 1000 N Coulomb friction, h * F_c/(M v_c) = 5.5, changes its
+    sync error by 1 %), so they are not counted.
+    """
+    aa, ab, stroke = p["area_a_m2"], p["area_b_m2"], p["stroke_m"]
+    va0, vb0 = p["dead_vol_a_m3"], p["dead_vol_b_m3"]
+    beta, mass = p["beta_liquid_pa"], p["mass_kg"]
+    stiffness = max(aa**2 / va0 + ab**2 / (vb0 + ab * stroke), aa**2 / (va0 + aa * stroke) + ab**2 / vb0)
+    rates = {
+        "hydraulic natural frequency omega_p (eq. 11 at the stroke end: areas, dead volumes, bulk modulus, "
+        "moving_mass_kg, environment stiffness)": math.sqrt(beta / mass * stiffness + p["env_k_n_m"] / mass),
+        "valve natural frequency omega_v (valve_bandwidth_hz)": float(p["valve_omega_rad_s"]),
+        "viscous friction rate D/M (viscous_friction_n_s_per_m / moving_mass_kg)": p["viscous_n_s_m"] / mass,
+        "leakage rate beta C/V (leakages, bulk modulus, dead volumes)": beta
+        * (max(p["leak_ext_a_m3_s_pa"], p["leak_ext_b_m3_s_pa"]) + 2.0 * p["leak_int_m3_s_pa"])
+        / min(va0, vb0),
+    }
+    what = max(rates, key=rates.get)
+    return float(rates[what]), what
 
 
 def _orifice(p, dp):
