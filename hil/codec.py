@@ -150,12 +150,14 @@ def device_state_name(status_word: int) -> str:
 EMCY_NO_ERROR = 0x0000
 EMCY_GENERIC = 0x1000
 EMCY_HEARTBEAT = 0x8130  # life guard / heartbeat error
+EMCY_CAN_ID_COLLISION = 0x8150  # CAN-ID collision: a second producer of one COB-ID
 EMCY_PDO_LENGTH = 0x8210  # PDO not processed due to length error
 EMCY_RPDO_TIMEOUT = 0x8250  # RPDO timeout
 EMCY_TEXT = {
     EMCY_NO_ERROR: "error reset / no error",
     EMCY_GENERIC: "generic error",
     EMCY_HEARTBEAT: "heartbeat / life guard error",
+    EMCY_CAN_ID_COLLISION: "CAN-ID collision",
     EMCY_PDO_LENGTH: "PDO not processed due to length error",
     EMCY_RPDO_TIMEOUT: "RPDO timeout",
 }

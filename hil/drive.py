@@ -127,6 +127,8 @@ class DriveFaults:
     ``bad_tpdo_at``: that cycle's TPDO1 is 3 bytes long.
     ``offset_at`` / ``offset_mm``: from that cycle on the reported position is off by ``offset_mm``.
     ``mute_at`` / ``mute_cycles``: no TPDO for that many cycles (the plant and heartbeats go on).
+    ``freeze_at``: from that cycle on the reported position stays at its value then (a stuck sensor;
+    the plant goes on moving).
     """
 
     stop_at: int | None = None
@@ -136,6 +138,7 @@ class DriveFaults:
     offset_mm: float = 0.0
     mute_at: int | None = None
     mute_cycles: int = 0
+    freeze_at: int | None = None
 
 
 @dataclass
@@ -238,7 +241,7 @@ class DriveNode:
         self.causes: set[str] = set()  # faults whose cause persists (a reset is refused while any is set)
         self._deviation_syncs = 0
         self.cycles = 0  # SYNCs answered
-        self.rpdo_rx = self.rpdo_bad = 0
+        self.rpdo_rx = self.rpdo_bad = self.rpdo_dup = 0
         self.tpdo_tx = 0
         self.emcy_tx: list[int] = []  # error codes sent, in order
         self._next_hb = self.clock()
@@ -276,6 +279,8 @@ class DriveNode:
         f = self.faults
         if f.offset_at is not None and self.cycles >= f.offset_at:
             x += f.offset_mm
+        if f.freeze_at is not None and self.cycles > f.freeze_at:
+            return  # a stuck sensor: the position of cycle freeze_at, whatever the plant does
         self.position = C.position_counts(x)
 
     @property
@@ -558,9 +563,29 @@ class DriveNode:
             self.causes.discard("rpdo-timeout")
         values = p.layout.unpack_from(data, 0)
         if p.trans_type <= 240:
-            p.pending = values  # synchronous: the last one before the next SYNC counts
+            if p.pending is not None:  # a second RPDO in one SYNC period
+                if values == p.pending:
+                    self.rpdo_dup += 1  # the same frame again: harmless, counted
+                    return
+                if self._stop_request(p, values):
+                    p.pending = values  # a request to stop always wins (the master's safe stop, mid-period)
+                    return
+                # different motion for the same period: a second producer of this COB-ID. CAN has no
+                # authentication, so the drive cannot tell which one is its master: it stops.
+                p.pending = None
+                self._fault(C.EMCY_CAN_ID_COLLISION, communication=True)
+                return
+            p.pending = values  # synchronous: applied at the next SYNC
         else:
             self._apply_rpdo(p, values)
+
+    @staticmethod
+    def _stop_request(p: _Pdo, values: tuple) -> bool:
+        """The RPDO's control word asks for less than ACTIVE (no M bit: HOLD, DISABLED, a reset)."""
+        for (index, _sub), v in zip(p.objects, values, strict=True):
+            if index == 0x6040:
+                return not v & C.CW_M
+        return False
 
     def _watchdogs(self, now: float) -> None:
         if self.consumer_hb and self._hb_seen is not None and "heartbeat" not in self.causes:

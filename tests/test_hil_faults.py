@@ -180,6 +180,10 @@ class _Forger:
             self.bus.send(can.Message(arbitration_id=C.COB_TPDO1 + self.node, data=data, is_extended_id=False))
         elif self.what == "sync":
             self.bus.send(can.Message(arbitration_id=C.COB_SYNC, data=b"\x07", is_extended_id=False))
+        elif self.what == "rpdo":  # a command of its own for drive ``node``, full opening, before the master's
+            data = bytearray(4)
+            C.encode_rpdo1(data, C.CW_ACTIVE, C.SETPOINT_FULL_SCALE)
+            self.bus.send(can.Message(arbitration_id=C.COB_RPDO1 + self.node, data=data, is_extended_id=False))
         elif self.what == "extended":
             data = bytearray(8)
             C.encode_tpdo1(data, C.ACTIVE, C.position_counts(-50.0), 0)
@@ -219,6 +223,60 @@ def test_a_third_node_is_not_believed(short, what, first, kind):
     # frames before SYNC 151, at the top of cycle 150, before any step on it
     assert f is not None and f.kind == kind and f.cycle in (149, 150), f
     assert all(d.state == C.HOLD and d.valve_counts() == 0 for d in drives)
+
+
+def test_a_second_rpdo_in_one_period_stops_the_drive(short):
+    """A forged RPDO for drive 2 next to the master's, in one SYNC period: the drive takes neither.
+
+    CAN has no authentication: a drive that receives two different synchronous RPDOs for one period
+    cannot know which is its master's, so it goes to FAULT_HOLD with EMCY 0x8150 (CiA 301: CAN-ID
+    collision) and NMT pre-operational (0x1029); the master latches `emcy` at the next cycle.
+    """
+    from hil.bus import close_bus, open_bus, parse_bus_spec
+    from hil.run import make_drives, run_controller
+
+    spec = parse_bus_spec("virtual")
+    buses = [open_bus(spec) for _ in range(4)]
+    try:
+        drives = make_drives(buses[1], short, [1, 2], [0]) + make_drives(buses[2], short, [1, 2], [1])
+        for d in drives:
+            d.start()
+        forger = _Forger(buses[3], 2, start=150, what="rpdo")
+        res = run_controller(buses[0], short, local_drives=[*drives, forger], **FAST)
+    finally:
+        for b in buses:
+            close_bus(b)
+    f = res.fault
+    assert f is not None and f.kind == "emcy" and f.node == 2 and "0x8150" in f.reason, f
+    assert f.cycle in (149, 150, 151), f
+    d2 = drives[1]
+    assert d2.state == C.FAULT_HOLD and d2.valve_counts() == d2.hold_setpoint == 0  # the forged opening never acted
+    assert d2.nmt_state == C.STATE_PRE_OPERATIONAL
+    assert drives[0].state == C.HOLD
+
+
+def test_the_same_rpdo_twice_changes_nothing(short, reference):
+    # every RPDO of the master sent twice (a bridge repeating frames): the drive counts and ignores the copy
+    rpdo_ids = frozenset({C.COB_RPDO1 + 1, C.COB_RPDO1 + 2})
+    res = run_hil(short, controller_tx_faults=TxFaults(duplicate_rate=1.0, cob_ids=rpdo_ids), **FAST)
+    assert res.fault is None
+    assert all(d.rpdo_dup >= 390 for d in res.drive_nodes)
+    np.testing.assert_array_equal(res.sim.x_mm, reference.x_mm)
+
+
+def test_a_stuck_sensor_is_found_by_the_controllers_standstill_check(scenarios):
+    # drive 2's position freezes at cycle 150 while its axis goes on moving; DRSC waits for it (the reference
+    # stops, so the sync error stays small) and the integral opens its valve: the kernel's standstill check
+    # (here 0.2 s of >= 1 V within 1 um) trips, the master stops every drive
+    resolved = scenarios.resolved("path1", duration_s=1.5)
+    resolved["controller"]["standstill_time_s"] = 0.2
+    res = run_hil(prepare(resolved), drive_faults={1: DriveFaults(freeze_at=150)}, **FAST)
+    f = res.fault
+    assert f is not None and f.kind == "controller-fault" and f.axis == 2 and "standstill" in f.reason, f
+    y2 = res.sim.command_v[:, 1]
+    last_below = max(k for k in range(f.cycle) if abs(y2[k]) < 1.0)
+    assert f.cycle == last_below + 200  # 200 samples in a row at >= 1 V (the trip is the 200th)
+    _held_after_stop(res)
 
 
 def test_a_late_sync_is_an_overrun(short):
