@@ -1,14 +1,16 @@
-"""Test helpers of hil/: a fixture that fails a test leaking a CAN bus.
+"""Test helpers of hil/: a fixture that fails a test leaking a CAN bus, and a third node that forges frames.
 
-Import it into a test module (``from hil.testing import no_bus_leak``) to
-make it autouse there; tests/conftest.py already fails leaked threads.
+Import the fixture into a test module (``from hil.testing import no_bus_leak``)
+to make it autouse there; tests/conftest.py already fails leaked threads.
 """
 
 from __future__ import annotations
 
+import can
 import pytest
 from can.interfaces import virtual
 
+from hil import codec as C
 from hil.bus import open_buses
 
 
@@ -26,3 +28,39 @@ def no_bus_leak():
         pytest.fail(
             f"test leaked {len(leaked)} bus(es) and virtual channel(s) {sorted(map(str, stale))}", pytrace=False
         )
+
+
+class Forger:
+    """A third node on the bus: at SYNC number ``start`` it sends one forged frame, ``what``:
+
+    "tpdo" (a TPDO1 of node ``node``, 3 mm off), "sync" (a second SYNC), "rpdo" (an RPDO1 for drive
+    ``node``, full opening), "extended" (that TPDO1 with a 29-bit identifier). Polled like a drive.
+    """
+
+    def __init__(self, bus, node: int, start: int, what: str):
+        self.bus, self.node, self.start, self.what, self.syncs = bus, node, start, what, 0
+
+    def poll(self, timeout=0.0):
+        msg = self.bus.recv(0.0)
+        while msg is not None:
+            if msg.arbitration_id == C.COB_SYNC:
+                self.syncs += 1
+                if self.syncs == self.start:
+                    self._strike()
+            msg = self.bus.recv(0.0)
+
+    def _strike(self):
+        if self.what == "tpdo":
+            data = bytearray(8)
+            C.encode_tpdo1(data, C.ACTIVE, C.position_counts(-50.0), 0)
+            self.bus.send(can.Message(arbitration_id=C.COB_TPDO1 + self.node, data=data, is_extended_id=False))
+        elif self.what == "sync":
+            self.bus.send(can.Message(arbitration_id=C.COB_SYNC, data=b"\x07", is_extended_id=False))
+        elif self.what == "rpdo":  # a command of its own for drive ``node``, full opening, before the master's
+            data = bytearray(4)
+            C.encode_rpdo1(data, C.CW_ACTIVE, C.SETPOINT_FULL_SCALE)
+            self.bus.send(can.Message(arbitration_id=C.COB_RPDO1 + self.node, data=data, is_extended_id=False))
+        elif self.what == "extended":
+            data = bytearray(8)
+            C.encode_tpdo1(data, C.ACTIVE, C.position_counts(-50.0), 0)
+            self.bus.send(can.Message(arbitration_id=C.COB_TPDO1 + self.node, data=data, is_extended_id=True))

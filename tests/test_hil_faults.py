@@ -25,7 +25,7 @@ from hil.bus import TxFaults
 from hil.controller import ControllerFaults
 from hil.drive import DriveFaults
 from hil.run import hil_summary, prepare, run_hil, simulate_reference
-from hil.testing import no_bus_leak  # noqa: F401  (autouse)
+from hil.testing import Forger, no_bus_leak  # noqa: F401  (autouse)
 
 FAST = {"tpdo_timeout_s": 0.02}  # a missing TPDO costs 20 ms of wall time, not 1 s
 
@@ -158,38 +158,6 @@ def test_a_command_the_drive_cannot_accept(short):
     assert res.drive_nodes[0].state == C.FAULT_HOLD
 
 
-class _Forger:
-    """A third node on the bus: answers every SYNC with a TPDO of its own for node ``node``, or sends SYNCs."""
-
-    def __init__(self, bus, node: int, start: int, what: str):
-        self.bus, self.node, self.start, self.what, self.syncs = bus, node, start, what, 0
-
-    def poll(self, timeout=0.0):
-        msg = self.bus.recv(0.0)
-        while msg is not None:
-            if msg.arbitration_id == C.COB_SYNC:
-                self.syncs += 1
-                if self.syncs == self.start:
-                    self._strike()
-            msg = self.bus.recv(0.0)
-
-    def _strike(self):
-        if self.what == "tpdo":
-            data = bytearray(8)
-            C.encode_tpdo1(data, C.ACTIVE, C.position_counts(-50.0), 0)
-            self.bus.send(can.Message(arbitration_id=C.COB_TPDO1 + self.node, data=data, is_extended_id=False))
-        elif self.what == "sync":
-            self.bus.send(can.Message(arbitration_id=C.COB_SYNC, data=b"\x07", is_extended_id=False))
-        elif self.what == "rpdo":  # a command of its own for drive ``node``, full opening, before the master's
-            data = bytearray(4)
-            C.encode_rpdo1(data, C.CW_ACTIVE, C.SETPOINT_FULL_SCALE)
-            self.bus.send(can.Message(arbitration_id=C.COB_RPDO1 + self.node, data=data, is_extended_id=False))
-        elif self.what == "extended":
-            data = bytearray(8)
-            C.encode_tpdo1(data, C.ACTIVE, C.position_counts(-50.0), 0)
-            self.bus.send(can.Message(arbitration_id=C.COB_TPDO1 + self.node, data=data, is_extended_id=True))
-
-
 @pytest.mark.parametrize(
     "what, first, kind",
     [
@@ -212,7 +180,7 @@ def test_a_third_node_is_not_believed(short, what, first, kind):
         drives = make_drives(buses[1], short, [1, 2], [0]) + make_drives(buses[2], short, [1, 2], [1])
         for d in drives:
             d.start()
-        forger = _Forger(buses[3], 2, start=150, what=what)
+        forger = Forger(buses[3], 2, start=150, what=what)
         local = [forger, *drives] if first else [*drives, forger]  # polled in this order: their frames too
         res = run_controller(buses[0], short, local_drives=local, **FAST)
     finally:
@@ -241,7 +209,7 @@ def test_a_second_rpdo_in_one_period_stops_the_drive(short):
         drives = make_drives(buses[1], short, [1, 2], [0]) + make_drives(buses[2], short, [1, 2], [1])
         for d in drives:
             d.start()
-        forger = _Forger(buses[3], 2, start=150, what="rpdo")
+        forger = Forger(buses[3], 2, start=150, what="rpdo")
         res = run_controller(buses[0], short, local_drives=[*drives, forger], **FAST)
     finally:
         for b in buses:

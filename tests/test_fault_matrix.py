@@ -1,0 +1,188 @@
+"""The fault matrix (issue 9): every way a HIL run can go wrong, one row each, with the same checks.
+
+Each row injects one fault into an in-process lockstep run of path1 (controller and two drives on a
+virtual bus, every node on the simulated bus time, so detection times are exact cycle counts) and the
+test asserts, for every row alike:
+
+* detection: the fault's kind, the node where it applies, and the cycle: no earlier than the injection
+  and at most ``within`` cycles after it;
+* the reaction: every live drive held (HOLD or FAULT_HOLD, spool demand = the hold setpoint 0) and
+  NMT pre-operational, so no valve is left open; the faulted cycle never stepped;
+* the records: the summary (``hil_summary``, and summary.json written by ``write_hil_run``) names the
+  fault; the capture (``--log``) holds every SYNC up to the fault, then the safe stop: HOLD RPDOs, one
+  SYNC, NMT pre-operational;
+* nothing is left behind: no bus, no virtual channel, no thread (fixtures in hil.testing and conftest).
+
+The rows that need separate processes (a killed drive process, SIGTERM and SIGKILL of the controller,
+udp_multicast between processes) are in tests/test_hil_process.py and tests/test_nothing_lost.py; the
+kernel's own checks with the plant alone in tests/test_supervision.py; bad input in
+tests/test_hostile_args.py.
+
+    python tests/test_fault_matrix.py        # prints the matrix as measured (markdown)
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import can
+import pytest
+
+from drsc_rt import scenario as S
+from hil import codec as C
+from hil.bus import TxFaults, close_bus, open_bus, parse_bus_spec
+from hil.controller import ControllerFaults
+from hil.drive import DriveFaults
+from hil.output import write_hil_run
+from hil.run import hil_summary, make_drives, prepare, run_controller, run_hil
+from hil.testing import Forger, no_bus_leak  # noqa: F401  (autouse)
+
+FAST = {"tpdo_timeout_s": 0.02}
+
+
+@dataclass(frozen=True)
+class Row:
+    id: str
+    fault: str  # what is injected, for the table
+    at: int  # the cycle it is injected at (0-based)
+    kind: str  # the HilFault kind expected
+    within: int  # detected at most this many cycles after ``at``
+    node: int | None = None  # the node the fault names (None: the whole bus / the controller)
+    reason: str = ""  # a text the fault's reason contains
+    run: dict = field(default_factory=dict)  # keyword arguments of run_hil
+    controller: dict = field(default_factory=dict)  # [controller] changes of the scenario
+    mode: str = "drsc"
+    forger: str | None = None  # a third node forging frames (hil.testing.Forger) at SYNC at + 1
+    duration_s: float = 0.5
+
+
+# fmt: off
+ROWS = (
+    Row("tpdo-lost", "drive 2 sends no TPDO for 4 cycles", 100, "tpdo-timeout", 3, 2,
+        run={"drive_faults": {1: DriveFaults(mute_at=100, mute_cycles=4)}}),
+    Row("drive-dead", "drive 2 stops answering (no TPDO, no heartbeat)", 120, "tpdo-timeout", 3, 2,
+        run={"drive_faults": {1: DriveFaults(stop_at=120)}}),
+    Row("emcy", "drive 1 reports an error (EMCY 0x1000, FAULT_HOLD)", 50, "emcy", 0, 1, "0x1000",
+        run={"drive_faults": {0: DriveFaults(emcy_at=50)}}),
+    Row("emcy-lost", "drive 1 faults and its EMCY is lost: only its status word says so", 50, "drive-state", 1, 1,
+        "FAULT_HOLD", run={"drive_faults": {0: DriveFaults(emcy_at=50)},
+                           "drive_tx_faults": {0: TxFaults(loss_rate=1.0, cob_ids=frozenset({C.COB_EMCY + 1}))}}),
+    Row("bad-rpdo", "an RPDO one byte short at drive 1", 20, "emcy", 1, 1, "0x8210", run={"bad_rpdo_at": 20}),
+    Row("master-heartbeat", "the master's heartbeat stops (drive watchdog 0x1016, 30 ms)", 100, "emcy", 25, None,
+        "0x8130", run={"controller_faults": ControllerFaults(mute_heartbeat_at=100), "heartbeat_ms": 10,
+                       "consumer_heartbeat_ms": 30}),
+    Row("rpdo-stop", "the master's RPDOs stop (drive watchdog 0x1400:05, 10 ms)", 100, "emcy", 15, None, "0x8250",
+        run={"controller_faults": ControllerFaults(mute_rpdo_at=100), "rpdo_timeout_ms": 10}),
+    Row("position-jump", "drive 1's position jumps by 500 mm", 40, "position-jump", 1, 1,
+        run={"drive_faults": {0: DriveFaults(offset_at=40, offset_mm=500.0)}}),
+    Row("forged-tpdo", "a third node sends a second, different TPDO of drive 2", 149, "tpdo-conflict", 1, 2,
+        forger="tpdo"),
+    Row("forged-sync", "a third node sends a SYNC", 149, "sync-producer", 1, forger="sync"),
+    Row("extended-id", "a 29-bit frame on drive 2's TPDO identifier", 149, "frame-format", 1, forger="extended"),
+    Row("forged-rpdo", "a third node sends drive 2 an RPDO (full opening)", 149, "emcy", 2, 2, "0x8150",
+        forger="rpdo"),
+    Row("overrun", "a SYNC later than --max-lateness-ms (0 ms: any lateness)", 0, "overrun", 0,
+        run={"mode": "realtime", "max_lateness_s": 0.0}, duration_s=0.05),
+    Row("stuck-sensor", "drive 2's position freezes, its axis moves on (DRSC waits for it)", 150,
+        "controller-fault", 450, 2, "standstill", run={"drive_faults": {1: DriveFaults(freeze_at=150)}},
+        controller={"standstill_time_s": 0.2}, duration_s=1.0),
+    Row("following-error", "drive 2's position freezes; independent axes, limit 5 mm for 50 ms", 150,
+        "controller-fault", 200, 2, "following error", run={"drive_faults": {1: DriveFaults(freeze_at=150)}},
+        mode="independent", controller={"following_error_limit_mm": 5.0}),
+    Row("sync-error", "drive 2's position freezes; independent axes, sync limit 2 mm", 150, "controller-fault", 200,
+        None, "synchronisation error", run={"drive_faults": {1: DriveFaults(freeze_at=150)}}, mode="independent",
+        controller={"sync_error_limit_mm": 2.0}),
+    Row("tau-limit", "the delay tau passes tau_limit_s = 0.05 s", 0, "controller-fault", 450, None, "tau",
+        controller={"tau_limit_s": 0.05}),
+)
+# fmt: on
+
+
+def resolved_for(row: Row) -> dict:
+    data = S.apply_overrides(S.load("path1"), controller=row.mode, duration_s=row.duration_s)
+    data["controller"].update(row.controller)
+    return prepare(S.resolve(data))
+
+
+def run_row(row: Row, capture: Path):
+    """Run one row; return the HilResult and the drives that were on the bus."""
+    resolved = resolved_for(row)
+    if row.forger is None:
+        res = run_hil(resolved, capture_path=str(capture), **{**FAST, **row.run})
+        return res, res.drive_nodes
+    spec = parse_bus_spec("virtual")
+    buses = [open_bus(spec) for _ in range(4)]
+    try:
+        drives = make_drives(buses[1], resolved, [1, 2], [0]) + make_drives(buses[2], resolved, [1, 2], [1])
+        for d in drives:
+            d.start()
+        forger = Forger(buses[3], 2, start=row.at + 1, what=row.forger)
+        res = run_controller(buses[0], resolved, local_drives=[*drives, forger], capture_path=str(capture), **FAST)
+    finally:
+        for b in buses:
+            close_bus(b)
+    return res, drives
+
+
+@pytest.mark.parametrize("row", ROWS, ids=[r.id for r in ROWS])
+def test_fault_matrix(row, tmp_path):
+    capture = tmp_path / "capture.log"
+    res, drives = run_row(row, capture)
+    f = res.fault
+    # detection
+    assert f is not None, "not detected"
+    assert f.kind == row.kind, f
+    assert row.at <= f.cycle <= row.at + row.within, f
+    if row.node is not None:
+        assert f.node == row.node, f
+    assert row.reason in f.reason, f
+    # reaction: every live drive held, spool at the hold setpoint, NMT pre-operational; the faulted cycle did
+    # not step (a controller fault is found by the step itself: that cycle stepped, its command never went out)
+    stepped = f.cycle + 1 if f.kind == "controller-fault" else f.cycle
+    assert len(res.sim.x_mm) == stepped
+    for d in drives:
+        if d.dead:
+            continue
+        assert d.state in (C.HOLD, C.FAULT_HOLD), (d.node_id, C.DEVICE_STATE_NAMES.get(d.state))
+        assert d.valve_counts() == d.hold_setpoint == 0
+        assert d.nmt_state == C.STATE_PRE_OPERATIONAL
+    # records: the summary, summary.json, the capture up to the safe stop
+    summary = hil_summary(res)
+    assert summary["hil_fault"]["kind"] == row.kind and summary["fault"]
+    (tmp_path / "out").mkdir()
+    write_hil_run(res, summary, tmp_path / "out")
+    written = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert written["hil_fault"] == summary["hil_fault"]
+    frames = list(can.LogReader(str(capture)))
+    syncs = [m for m in frames if m.arbitration_id == C.COB_SYNC and not m.is_extended_id]
+    assert len(syncs) >= f.cycle + 1  # every cycle's SYNC up to the fault is in the capture
+    # the safe stop: each drive's last RPDO before the last SYNC commands HOLD, and NMT pre-operational follows
+    last_sync = max(i for i, m in enumerate(frames) if m.arbitration_id == C.COB_SYNC)
+    for node in (1, 2):
+        rpdos = [m for m in frames[:last_sync] if m.arbitration_id == C.COB_RPDO1 + node]
+        assert rpdos and C.decode_rpdo1(rpdos[-1].data) == (C.CW_HOLD, 0), node
+    nmt = [m for m in frames[last_sync:] if m.arbitration_id == C.COB_NMT]
+    assert nmt and bytes(nmt[-1].data) == bytes([C.NMT_PRE_OPERATIONAL, 0])
+
+
+def main() -> int:  # pragma: no cover - prints the matrix for the notes
+    import tempfile
+
+    print("| row | fault injected | at cycle | detected as | after cycles | node | reaction |")
+    print("|-----|----------------|---------:|-------------|-------------:|-----:|----------|")
+    for row in ROWS:
+        with tempfile.TemporaryDirectory() as tmp:
+            res, drives = run_row(row, Path(tmp) / "capture.log")
+        f = res.fault
+        states = ", ".join("dead" if d.dead else C.DEVICE_STATE_NAMES.get(d.state) for d in drives)
+        print(
+            f"| {row.id} | {row.fault} | {row.at} | {f.kind if f else 'NOT DETECTED'} | "
+            f"{f.cycle - row.at if f else '-'} | {f.node if f and f.node else '-'} | {states} |"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
