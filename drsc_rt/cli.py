@@ -35,6 +35,7 @@ import time
 from pathlib import Path
 
 from drsc_rt import _extras, _interrupt, report, scenario
+from drsc_rt._argtypes import number, text
 from drsc_rt.errors import DrscError, OutputError, ScenarioError
 
 __all__ = ["main", "build_parser", "reproduce_dir", "DEFAULT_REPRODUCE_DIR", "HelpFormatter"]
@@ -87,6 +88,8 @@ class _Parser(argparse.ArgumentParser):
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
     """The epilogs' own line breaks, and every option's default in its help.
 
+    An option whose ``type`` is one of drsc_rt._argtypes' checks gets
+    ``(allowed: RANGE)``, the range that type enforces (issue 9, item 6).
     ``(default: X)`` is appended unless the help already says its default;
     an option without one (None, an empty list) gets ``(default: none)``.
     Flags, required options and python-can's bus options (default
@@ -95,6 +98,12 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
     """
 
     def _get_help_string(self, action: argparse.Action) -> str:
+        text = self._with_default(action)
+        allowed = getattr(action.type, "range_text", None)  # drsc_rt._argtypes: the range the type checks
+        return f"{text} (allowed: {allowed})" if allowed else text
+
+    @staticmethod
+    def _with_default(action: argparse.Action) -> str:
         text = action.help or ""
         if not action.option_strings or action.nargs == 0 or action.default is argparse.SUPPRESS or action.required:
             return text
@@ -141,28 +150,42 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     sim = sub.add_parser("simulate", help="simulate one scenario", epilog=EPILOG, formatter_class=fmt)
-    sim.add_argument("scenario", metavar="SCENARIO", help="built-in scenario name or path of a TOML file")
+    sim.add_argument(
+        "scenario", metavar="SCENARIO", type=text("scenario"), help="built-in scenario name or path of a TOML file"
+    )
     sim.add_argument(
         "--controller",
         choices=["independent", "master-slave", "drsc"],
         help="controller mode (default: the scenario's)",
     )
     sim.add_argument(
-        "--k", type=float, metavar="K", help="DRSC gain k, 1/(mm^2 s) (paper: 0.25, 1, 4; default: the scenario's)"
+        "--k",
+        type=number(0.0, 1e6, key="controller.k"),
+        metavar="K",
+        help="DRSC gain k, 1/(mm^2 s) (paper: 0.25, 1, 4; default: the scenario's)",
     )
     sim.add_argument(
-        "--deadband", type=float, metavar="MM", help="dead-band e_w on the tracking error, mm (default: the scenario's)"
+        "--deadband",
+        type=number(0.0, 1e3, key="controller.deadband_mm"),
+        metavar="MM",
+        help="dead-band e_w on the tracking error, mm (default: the scenario's)",
     )
     sim.add_argument(
         "--master",
-        type=int,
+        type=number(1, scenario.MAX_AXES, integer=True, key="controller.master_axis"),
         metavar="AXIS",
         help="master axis of master-slave, numbered from 1 (default: the scenario's)",
     )
-    sim.add_argument("--duration", type=float, metavar="S", help="simulated time, s (> 0; default: the scenario's)")
+    sim.add_argument(
+        "--duration",
+        type=number(0.0, 1e5, lo_open=True, key="scenario.duration_s"),
+        metavar="S",
+        help="simulated time, s; the logs must fit in memory (default: the scenario's)",
+    )
     sim.add_argument(
         "--out",
         metavar="DIR",
+        type=text("--out folder"),
         help="write timeseries.csv, summary.json and the plots to DIR (plots need the plot extra; default: no files)",
     )
     sim.add_argument("--format", choices=report.FORMATS, default="png", help="file format of the --out figures")
@@ -179,7 +202,9 @@ def build_parser() -> argparse.ArgumentParser:
     show = scen_sub.add_parser(
         "show", help="print a scenario as a complete TOML file (runs with `drsc simulate`)", epilog=SCENARIO_EPILOG
     )
-    show.add_argument("name", metavar="NAME", help="built-in scenario name or path of a TOML file")
+    show.add_argument(
+        "name", metavar="NAME", type=text("scenario"), help="built-in scenario name or path of a TOML file"
+    )
     show.set_defaults(func=_scenario_show)
 
     rep = sub.add_parser(
@@ -191,6 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument(
         "--out",
         metavar="DIR",
+        type=text("--out folder"),
         default=DEFAULT_REPRODUCE_DIR,
         help="output folder, from the current folder (default: ./%(default)s)",
     )
@@ -251,6 +277,7 @@ def _simulate(args: argparse.Namespace) -> int:
         master=args.master,
         duration_s=args.duration,
     )
+    scenario.check_memory(resolved, outputs=bool(args.out))  # the logs must fit: refused before the run
     out_dir = report.prepare_output_dir(args.out) if args.out else None  # before the run, not after
     summary = None
     try:
