@@ -81,7 +81,7 @@ def atomic_write(
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
         try:
             os.fchmod(fd, _new_file_mode(path))  # mkstemp makes 0o600
-            f = _fdopen(fd, mode, encoding=None if "b" in mode else encoding, newline=newline)
+            f = _fdopen(fd, mode, path, encoding=None if "b" in mode else encoding, newline=newline)
         except BaseException:
             os.close(fd)
             raise
@@ -98,6 +98,6 @@ def atomic_write(
             _remove(tmp)
 
 
-def _fdopen(fd: int, mode: str, **kwargs):
-    """``os.fdopen``; a seam for the tests, which wrap the file to fail part-way (a full disk)."""
+def _fdopen(fd: int, mode: str, path: Path, **kwargs):
+    """``os.fdopen`` of the temporary for ``path``; a seam for the tests, which make it fail part-way (a full disk)."""
     return os.fdopen(fd, mode, **kwargs)

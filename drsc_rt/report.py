@@ -721,7 +721,10 @@ def reproduce(
     try:
         runs, _ = run_reproduction(duration_s, progress, summaries)
     except KeyboardInterrupt as exc:
-        if len(summaries) < len(CASES):
+        if len(summaries) == len(CASES):  # after the last run, before the outputs
+            name = signal_name(exc)
+            _mark_output_error(summaries, f"interrupted by {name} before the figures and report.md were written")
+        else:
             case = CASES[len(summaries)]
             summaries.append(
                 {

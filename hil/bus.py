@@ -250,6 +250,7 @@ class Capture:
             self._file = None  # a writer with its own buffering (sqlite's thread, asammdf's MDF)
         self._every = self.BLF_FLUSH_SYNCS if self._blf else 1
         self._syncs = 0
+        self.flush()  # the BLF header (or a text writer's) on disk at once: a reader finds a valid file from the start
 
     def write(self, msg, timestamp: float, is_rx: bool) -> None:
         msg.timestamp = timestamp
