@@ -392,15 +392,12 @@ def test_sigkill_loses_at_most_the_bound(tmp_path, suffix, bound):
     bus = _bus()
     cap = tmp_path / f"cap{suffix}"
     drsc = [sys.executable, "-m", "drsc_rt", "hil"]
-    drive = subprocess.Popen(
-        [*drsc, "drive", "path1", *bus, "--idle-timeout", "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-    )
+    pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True}
+    drive = subprocess.Popen([*drsc, "drive", "path1", *bus, "--idle-timeout", "60"], **pipes)
     ctl = subprocess.Popen(
         [*drsc, "controller", "path1", *bus, "--duration", "600", "--log", str(cap), "--wait-nodes", "60"]
         + ["--rpdo-timeout-ms", "100"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+        **pipes,
     )
     try:
         end = time.monotonic() + TIMEOUT_S
