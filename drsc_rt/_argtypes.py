@@ -4,7 +4,7 @@
     number(lo, hi, lo_open=True)    ... in (lo, hi]
     number(lo, hi, integer=True)    an integer in [lo, hi] (decimal, or 0x..; 1e3 is not an integer here)
     text("DIR")                     a non-empty string without NUL (a file or folder name)
-    id_list(lo, hi)                 "1,2,0x10" -> [1, 2, 16]: distinct integers in [lo, hi], at most hi - lo + 1
+    id_list(lo, hi)                 "1,2,0x10" -> [1, 2, 16]: distinct integers lo..hi, at most hi - lo + 1
 
 Each callable carries ``range_text`` ("[1, 65535]", "(0, 100000]"), which
 ``drsc_rt.cli.HelpFormatter`` writes into the option's ``--help``, so the
@@ -76,7 +76,7 @@ def text(what: str):
 
 def id_list(lo: int, hi: int):
     """A ``type=`` callable: ``"1,2,0x10"`` -> ``[1, 2, 16]``, distinct integers in [lo, hi]; one short line if not."""
-    range_text = f"comma-separated distinct integers in [{lo}, {hi}]"
+    range_text = f"comma-separated distinct integers {lo}..{hi}"
     most = hi - lo + 1
 
     def convert(value: str) -> list[int]:

@@ -283,6 +283,10 @@ BUS_ARGUMENTS = ("channel", "interface", "bitrate", "fd", "data_bitrate", "can_f
 
 #: Bitrate the bus-load figure assumes when none is configured (the virtual bus has none), bit/s.
 NOMINAL_BITRATE_BIT_S = 1_000_000
+#: Bit rates accepted from any source (-b, CAN_BITRATE, ~/.canrc, --bus ...,bitrate=, --bus-kwargs), bit/s:
+#: classical CAN and CAN FD's nominal phase run 5 kbit/s (the slowest transceivers) to 1 Mbit/s (ISO 11898-1);
+#: CAN FD's data phase up to 20 Mbit/s (CAN XL's top; FD transceivers reach 5 to 8 Mbit/s).
+BITRATE_MIN, BITRATE_MAX, DATA_BITRATE_MAX = 5_000, 1_000_000, 20_000_000
 
 _NOT_CONFIGURED = (
     "no CAN bus configured: give -i INTERFACE -c CHANNEL (e.g. -i socketcan -c vcan0), "
@@ -376,6 +380,19 @@ def bus_config_from_args(namespace, *, allow_virtual_default: bool) -> dict:
         raise BusError(f"cannot open CAN bus: bad configuration: {' '.join(str(exc).split())}") from None
     if config["interface"] == "virtual" and config.get("channel") in (None, ""):
         config["channel"] = parse_bus_spec("virtual")["channel"]
+    timing = config.get("timing")
+    for key, hi in (("bitrate", BITRATE_MAX), ("data_bitrate", DATA_BITRATE_MAX)):
+        value = config.get(key)
+        if value is None and timing is not None:  # --timing: python-can's BitTiming / BitTimingFd
+            value = getattr(timing, "nom_bitrate" if key == "bitrate" else "data_bitrate", None)
+            value = getattr(timing, "bitrate", None) if value is None and key == "bitrate" else value
+        if value is not None and (
+            isinstance(value, bool) or not isinstance(value, int) or not BITRATE_MIN <= value <= hi
+        ):
+            raise BusError(
+                f"CAN {key.replace('_', ' ')} {str(value)[:40]!r} is out of range: "
+                f"an integer in [{BITRATE_MIN}, {hi}] bit/s"
+            )
     return config
 
 

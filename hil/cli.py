@@ -23,12 +23,14 @@ from __future__ import annotations
 import argparse
 import contextlib
 import functools
+import math
 import os
 import signal
 import sys
 import time
 
 from drsc_rt import report
+from drsc_rt._argtypes import id_list, number, text
 from drsc_rt.errors import DrscError
 
 __all__ = ["register", "HIL_EPILOG"]
@@ -90,6 +92,13 @@ exit status:
 )
 
 
+#: CANopen node ids of drives: 1..126 (127 is the controller's, hil.codec.MASTER_NODE_ID)
+NODE_ID_MIN, NODE_ID_MAX = 1, 126
+#: Bit rates of `hil busload`: hil.bus.BITRATE_MIN, BITRATE_MAX (not imported here: busload needs no
+#: python-can, hil.bus does); tests/test_hostile_args.py checks they are the same.
+BUSLOAD_BITRATE_MIN, BUSLOAD_BITRATE_MAX = 5_000, 1_000_000
+
+
 class _Terminated(BaseException):
     """SIGTERM outside a run's own handling (raised by ``_raise_terminated``, so buses are closed on the way out)."""
 
@@ -108,6 +117,12 @@ def _bus_args(p, *, controller_side: bool) -> None:
         p, group_title=f"CAN bus (python-can's options; none given: its configuration, {default})"
     )
     _timing_note_to_stderr(p)
+    from hil.bus import BITRATE_MAX, BITRATE_MIN, DATA_BITRATE_MAX
+
+    for option, hi in (("--bitrate", BITRATE_MAX), ("--data-bitrate", DATA_BITRATE_MAX)):
+        action = p._option_string_actions[option]  # python-can's int type, bounded (argparse has no public lookup)
+        action.type = number(BITRATE_MIN, hi, integer=True)
+        action.help = f"{action.help.rstrip('.')}, bit/s"
     p.add_argument(
         "--bus",
         metavar="SPEC",
@@ -130,13 +145,25 @@ def _timing_note_to_stderr(p) -> None:
 
 
 def _common(p, *, controller_side: bool) -> None:
-    p.add_argument("scenario", metavar="SCENARIO", help="built-in scenario name or path of a TOML file")
+    p.add_argument(
+        "scenario", metavar="SCENARIO", type=text("scenario"), help="built-in scenario name or path of a TOML file"
+    )
     _bus_args(p, controller_side=controller_side)
-    p.add_argument("--node-ids", metavar="LIST", help="CANopen node id of axis 1, 2, ... (default: 1,2,...)")
-    p.add_argument("--duration", type=float, metavar="S", help="run time, s (default: the scenario's)")
+    p.add_argument(
+        "--node-ids",
+        metavar="LIST",
+        type=id_list(NODE_ID_MIN, NODE_ID_MAX),
+        help="CANopen node id of axis 1, 2, ... (default: 1,2,...)",
+    )
+    p.add_argument(
+        "--duration",
+        type=number(0.0, 1e5, lo_open=True, key="scenario.duration_s"),
+        metavar="S",
+        help="run time, s; the logs must fit in memory (default: the scenario's)",
+    )
     p.add_argument(
         "--heartbeat-ms",
-        type=int,
+        type=number(1, 65535, integer=True),
         default=100,
         metavar="MS",
         help="drive heartbeat period 0x1017, ms (default: %(default)s)",
@@ -154,45 +181,57 @@ def _controller_args(p) -> None:
     p.add_argument(
         "--controller", choices=["independent", "master-slave", "drsc"], help="controller mode (default: scenario's)"
     )
-    p.add_argument("--k", type=float, metavar="K", help="DRSC gain k, 1/(mm^2 s) (default: the scenario's)")
+    p.add_argument(
+        "--k",
+        type=number(0.0, 1e6, key="controller.k"),
+        metavar="K",
+        help="DRSC gain k, 1/(mm^2 s) (default: the scenario's)",
+    )
     p.add_argument(
         "--log",
         metavar="FILE",
+        type=text("--log file"),
         help="capture every frame; python-can picks the format by suffix (.asc, .blf, .csv, .db, .log, .trc, "
         ".txt, NAME.EXT.gz; .mf4 with asammdf)",
     )
     p.add_argument(
         "--out",
         metavar="DIR",
+        type=text("--out folder"),
         help="write timeseries.csv, summary.json and the plots of `drsc simulate --out` to DIR "
         "(realtime: also lateness.png, cycle_time.png)",
     )
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object (and no progress)")
-    p.add_argument("--rt-priority", type=int, metavar="N", help="SCHED_FIFO priority N plus mlockall (realtime mode)")
+    p.add_argument(
+        "--rt-priority",
+        type=number(1, 99, integer=True, key="SCHED_FIFO's priority"),
+        metavar="N",
+        help="SCHED_FIFO priority N plus mlockall (realtime mode)",
+    )
     p.add_argument(
         "--rpdo-timeout-ms",
-        type=int,
+        type=number(0, 65535, integer=True),
         default=100,
         metavar="MS",
         help="drive's RPDO event timer 0x1400:05, written at configure: no command for this long -> the drive "
-        "holds and faults, ms (default: %(default)s)",
+        "holds and faults, ms; 0 = off (default: %(default)s)",
     )
     p.add_argument(
         "--tpdo-timeout-ms",
-        type=float,
+        type=number(1e-3, 60000.0),
         metavar="MS",
         help="TPDO deadline after SYNC, ms (default: lockstep 1000, realtime dt/2)",
     )
     p.add_argument(
         "--max-lateness-ms",
-        type=float,
+        type=number(0.0, 60000.0),
         default=100.0,
         metavar="MS",
         help="realtime: a SYNC this late after its deadline is an overrun fault, ms; 0 = off (default: %(default)s)",
     )
     p.add_argument(
         "--start-tolerance-mm",
-        type=float,
+        type=number(0.0, 1e4),
         default=1.0,
         metavar="MM",
         help="refuse to start when an axis (0x6601) is further than this from the path's start, mm; 0 = off "
@@ -200,14 +239,14 @@ def _controller_args(p) -> None:
     )
     p.add_argument(
         "--max-misses",
-        type=int,
+        type=number(0, 1_000_000, integer=True),
         default=3,
         metavar="N",
         help="consecutive missing TPDOs ridden through (position held) before a fault (default: %(default)s)",
     )
     p.add_argument(
         "--wait-nodes",
-        type=float,
+        type=number(0.0, 3600.0, lo_open=True),
         default=10.0,
         metavar="S",
         help="how long to wait for the drives' heartbeats, s (default: %(default)s)",
@@ -240,11 +279,12 @@ def register(sub) -> None:
         action="append",
         default=[],
         metavar="AXIS:SPEC",
-        help="drive fault on AXIS (1-based): stop=N,emcy=N,bad_tpdo=N,offset=N:MM,mute=N:CYCLES (N = cycle)",
+        help="drive fault on AXIS (1-based): stop=N,emcy=N,bad_tpdo=N,offset=N:MM,mute=N:CYCLES (N = cycle; "
+        "N and CYCLES integers in [0, 1e9], MM finite, |MM| <= 10000)",
     )
     run.add_argument(
         "--frame-loss",
-        type=float,
+        type=number(0.0, 1.0),
         default=0.0,
         metavar="RATE",
         help="drop this share of every drive's TPDOs (seeded, deterministic; default: %(default)s)",
@@ -259,11 +299,15 @@ def register(sub) -> None:
     )
     _common(drive, controller_side=False)
     drive.add_argument(
-        "--node", type=int, action="append", metavar="N", help="node id to emulate (repeat; default: every axis's node)"
+        "--node",
+        type=number(NODE_ID_MIN, NODE_ID_MAX, integer=True),
+        action="append",
+        metavar="N",
+        help="node id to emulate (repeat; default: every axis's node)",
     )
     drive.add_argument(
         "--idle-timeout",
-        type=float,
+        type=number(0.0, 3600.0, lo_open=True),
         default=30.0,
         metavar="S",
         help="give up after S seconds without any frame (default: %(default)s)",
@@ -284,14 +328,44 @@ def register(sub) -> None:
     ctl.set_defaults(func=_controller)
 
     bl = hsub.add_parser("busload", help="bus load per control period of SYNC + TPDO1 + RPDO1 per drive")
-    bl.add_argument("--drives", type=int, default=2, metavar="N", help="drives on the bus (default: %(default)s)")
-    bl.add_argument("--period", type=float, default=1e-3, metavar="S", help="control period, s (default: %(default)s)")
-    bl.add_argument("--bitrate", type=float, default=1e6, metavar="BIT_S", help="bit/s (default: %(default)g)")
+    bl.add_argument(
+        "--drives",
+        type=number(1, NODE_ID_MAX, integer=True),
+        default=2,
+        metavar="N",
+        help="drives on the bus (default: %(default)s)",
+    )
+    bl.add_argument(
+        "--period",
+        type=number(1e-6, 1.0),
+        default=1e-3,
+        metavar="S",
+        help="control period, s (default: %(default)s)",
+    )
+    bl.add_argument(
+        "--bitrate",
+        type=number(BUSLOAD_BITRATE_MIN, BUSLOAD_BITRATE_MAX),
+        default=1e6,
+        metavar="BIT_S",
+        help="bit/s (default: %(default)g)",
+    )
     bl.set_defaults(func=_busload)
 
     files = hsub.add_parser("files", help="write the drive's EDS and the bus's DBC (hil/files.py) into a folder")
-    files.add_argument("--node-ids", default="1,2", metavar="LIST", help="drive node ids in the DBC (default 1,2)")
-    files.add_argument("--out", required=True, metavar="DIR", help="folder to write drsc_drive.eds and .dbc into")
+    files.add_argument(
+        "--node-ids",
+        default="1,2",
+        type=id_list(NODE_ID_MIN, NODE_ID_MAX),
+        metavar="LIST",
+        help="drive node ids in the DBC (default 1,2)",
+    )
+    files.add_argument(
+        "--out",
+        required=True,
+        type=text("--out folder"),
+        metavar="DIR",
+        help="folder to write drsc_drive.eds and .dbc into",
+    )
     files.set_defaults(func=_files)
 
     for p in hsub.choices.values():  # no traceback from any `drsc hil` command (see _guarded)
@@ -299,9 +373,9 @@ def register(sub) -> None:
 
 
 def _files(args) -> int:
-    from hil.files import parse_node_ids, write_files
+    from hil.files import check_node_ids, write_files
 
-    for path in write_files(parse_node_ids(args.node_ids), args.out):
+    for path in write_files(check_node_ids(args.node_ids), args.out):
         print(path)
     return EXIT_OK
 
@@ -477,19 +551,70 @@ def _resolved(args) -> dict:
     )
 
 
-def _node_ids(args):
+def _node_ids(args, n_axes: int):
+    """``--node-ids`` (parsed and range-checked by its type), None without it; one id per axis."""
     if not args.node_ids:
         return None
-    from drsc_rt.errors import ConfigError
+    if len(args.node_ids) != n_axes:
+        from drsc_rt.errors import ConfigError
 
-    try:
-        return [int(v, 0) for v in args.node_ids.split(",")]
-    except ValueError:
-        raise ConfigError(f"--node-ids {args.node_ids!r}: a comma-separated list of integers") from None
+        raise ConfigError(f"--node-ids gives {len(args.node_ids)} ids; the scenario has {n_axes} axes, one id each")
+    return args.node_ids
 
 
-def _before_run(args):
-    """Everything checked before a bus is opened: ``--log``'s suffix, ``--out``'s folder. Returns the folder."""
+#: Most cycles an --inject fault may name (about 11 days at 1 kHz); offsets up to the longest stroke.
+_INJECT_CYCLE_MAX = 10**9
+_INJECT_OFFSET_MAX_MM = 1e4
+
+
+def _checked_faults(item: str, f):
+    """hil.run.drive_fault_spec's DriveFaults with its numbers in range (cycles >= 0, a finite offset)."""
+    from hil.errors import HilError
+
+    for name in ("stop_at", "emcy_at", "bad_tpdo_at", "offset_at", "mute_at", "mute_cycles"):
+        v = getattr(f, name)
+        if v is not None and not 0 <= v <= _INJECT_CYCLE_MAX:
+            raise HilError(f"--inject {item[:60]!r}: {name} = {v} must be a cycle count in [0, {_INJECT_CYCLE_MAX}]")
+    if not (math.isfinite(f.offset_mm) and abs(f.offset_mm) <= _INJECT_OFFSET_MAX_MM):
+        raise HilError(f"--inject {item[:60]!r}: the offset must be finite, at most {_INJECT_OFFSET_MAX_MM:g} mm")
+    return f
+
+
+def hil_bytes_per_cycle(n_axes: int, *, mode: str, check: bool, outputs: bool) -> int:
+    """Bytes a controller-side HIL run holds per cycle, for the memory check before it starts.
+
+    hil.controller.HilLog: x_mm, command_v, x_ref_mm, delta_x_mm (float64),
+    held (bool) and status_word (int64) per axis; tau_s, l_s, sync_error_mm,
+    fault, cycle_time_s and (realtime) lateness_s per cycle. hil.run's
+    SimResult view adds t_s, the undelayed reference and two NaN pressure
+    columns; ``--check`` the reference simulation's logs
+    (drsc_rt.simulation.log_bytes_per_sample, its own copies included);
+    ``--out`` the copies writing timeseries.csv makes.
+    """
+    from drsc_rt.simulation import log_bytes_per_sample
+
+    per_cycle = (4 * 8 + 1 + 8) * n_axes + 5 * 8 + (8 if mode == "realtime" else 0)
+    per_cycle += 2 * 8 * n_axes + 2 * 8
+    if check:
+        per_cycle += log_bytes_per_sample(n_axes)
+    if outputs:
+        per_cycle += log_bytes_per_sample(n_axes, outputs=True) - log_bytes_per_sample(n_axes)
+    return per_cycle
+
+
+def _before_run(args, resolved: dict):
+    """Checked before a bus is opened: the logs fit in memory, ``--log``'s suffix, ``--out``'s folder (returned)."""
+    from drsc_rt.simulation import check_log_memory
+
+    sc = resolved["scenario"]
+    n_axes = len(resolved["plant"])
+    check_log_memory(
+        int(round(sc["duration_s"] / sc["dt_s"])),
+        n_axes,
+        hil_bytes_per_cycle(n_axes, mode=args.mode, check=args.check, outputs=bool(args.out)),
+        sc["dt_s"],
+        what=f"the HIL run of {sc['name']!r}",
+    )
     if args.log:
         from hil.bus import check_capture_path
 
@@ -577,14 +702,14 @@ def _run(args) -> int:
         axis, _, spec = item.partition(":")
         if not axis.isdigit() or not 1 <= int(axis) <= n:
             raise HilError(f"--inject {item!r}: AXIS:SPEC with AXIS in 1..{n}")
-        faults[int(axis) - 1] = drive_fault_spec(spec)
-    ids = _node_ids(args) or list(range(1, n + 1))
+        faults[int(axis) - 1] = _checked_faults(item, drive_fault_spec(spec))
+    ids = _node_ids(args, n) or list(range(1, n + 1))
     tx = (
         {a: TxFaults(loss_rate=args.frame_loss, seed=a + 1, cob_ids=frozenset({COB_TPDO1 + ids[a]})) for a in range(n)}
         if args.frame_loss
         else None
     )
-    out_dir = _before_run(args)
+    out_dir = _before_run(args, resolved)
     config = _bus_config(args, allow_virtual_default=True)
     progress = _progress(args, resolved)
     try:
@@ -608,7 +733,8 @@ def _controller(args) -> int:
     from hil.run import run_controller
 
     resolved = _resolved(args)
-    out_dir = _before_run(args)
+    ids = _node_ids(args, len(resolved["plant"]))
+    out_dir = _before_run(args, resolved)
     config = _bus_config(args, allow_virtual_default=False)
     progress = _progress(args, resolved)
     bus = open_bus(config)
@@ -616,7 +742,7 @@ def _controller(args) -> int:
         result = run_controller(
             bus,
             resolved,
-            node_ids=_node_ids(args),
+            node_ids=ids,
             wait_nodes_s=args.wait_nodes,
             bus_config=config,
             progress=progress,
@@ -641,11 +767,12 @@ def _drive(args) -> int:
             "the virtual bus exists inside one process only: use `drsc hil run`, or a shared bus "
             "(-i socketcan -c vcan0, -i udp_multicast -c 239.74.163.2, a real adapter) for separate processes"
         )
-    ids = _check_node_ids(resolved, _node_ids(args))
+    ids = _check_node_ids(resolved, _node_ids(args, len(resolved["plant"])))
     wanted = args.node or ids
     unknown = [v for v in wanted if v not in ids]
     if unknown:
-        raise HilError(f"--node {unknown[0]}: the scenario's node ids are {ids} (see --node-ids)")
+        given = "--node-ids" if args.node_ids else f"the default 1..{len(ids)}"
+        raise HilError(f"--node {unknown[0]} is not one of the scenario's {len(ids)} node ids ({given})")
 
     bus = open_bus(config)
     try:
