@@ -30,8 +30,11 @@ Per control period k (one thread does all of it: CAN I/O and the tick):
    default in lockstep, dt/2 in realtime; frames already received by then
    count, even when the thread was late to look). A TPDO belongs to the cycle of
    the SYNC it follows (CiA 301 synchronous PDOs carry no counter); a
-   second one in the same cycle is a duplicate and a wrong length a bad
-   frame: both are ignored;
+   second, identical one in the same cycle is a duplicate and a wrong
+   length a bad frame: both are ignored. A second, different one is the
+   current answer when the drive owes the answer to a SYNC it missed (a
+   host stall: its late TPDO came first; one producer's frames stay in
+   order on CAN), else a fault (``tpdo-conflict``);
 5. supervision: a drive whose TPDO is missing keeps its last position
    (held estimate) for up to ``max_misses`` (3) consecutive cycles; one more
    miss latches a fault. A status word not in ACTIVE (from cycle 1 on;
@@ -318,6 +321,8 @@ class ControllerNode:
         self._watched = {C.COB_SYNC, *self._axis_of_tpdo, *self._axis_of_emcy, *self._axis_of_hb, *self._sdo_reply}
         self._status = [0] * self.n
         self._misses = [0] * self.n
+        self._owed = [0] * self.n  # SYNCs a drive missed whose late TPDO has not come yet ...
+        self._owed_until = [0] * self.n  # ... up to this cycle (a drive later than max_misses has faulted)
         self._last_hb = [None] * self.n
         self._last_hb_wall = [None] * self.n  # the same, on the wall clock
         self._hb_state = [None] * self.n
@@ -460,11 +465,21 @@ class ControllerNode:
                 c["tpdo_bad"] += 1
             elif not self._collecting and not self._fresh[i]:
                 c["tpdo_stale"] += 1  # after its deadline (or before any SYNC)
+                if self._owed[i] > 0:
+                    self._owed[i] -= 1
             elif self._fresh[i]:  # a second answer to this SYNC, before the deadline or after it
                 status, pos, _spool = C.decode_tpdo1(msg.data)
                 if status == self._status[i] and pos == self._pos[i]:
                     c["tpdo_duplicate"] += 1  # the same frame twice: harmless
-                else:  # two different answers to one SYNC: one of them is not the drive's
+                elif self._owed[i] > 0 and self.cycle <= self._owed_until[i]:
+                    # the drive missed an earlier SYNC's deadline (a host stall) and its late answer came first:
+                    # one producer's frames stay in order on CAN, so this one answers the current SYNC
+                    self._owed[i] -= 1
+                    c["tpdo_stale"] += 1
+                    self._status[i] = status
+                    self._pos[i] = pos
+                    self._x[i] = C.position_mm(pos)
+                else:  # two different answers to one SYNC, none owed: one of them is not the drive's
                     self._latch(
                         "tpdo-conflict",
                         i,
@@ -810,6 +825,8 @@ class ControllerNode:
                     if not fresh[i]:
                         c["tpdo_missing"] += 1
                         misses[i] += 1
+                        self._owed[i] += 1  # its answer may still come, late: then it is not a second producer
+                        self._owed_until[i] = k + self.max_misses + 1
                         log.held[k, i] = True
                         if misses[i] > self.max_misses:
                             self._latch("tpdo-timeout", i, f"no valid TPDO for {misses[i]} consecutive cycles")

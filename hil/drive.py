@@ -129,6 +129,8 @@ class DriveFaults:
     ``mute_at`` / ``mute_cycles``: no TPDO for that many cycles (the plant and heartbeats go on).
     ``freeze_at``: from that cycle on the reported position stays at its value then (a stuck sensor;
     the plant goes on moving).
+    ``late_at``: that cycle's TPDO1 goes out only at the next SYNC, just before that SYNC's own (a drive
+    stalled across a SYNC by its host: its frames stay in order).
     """
 
     stop_at: int | None = None
@@ -139,6 +141,7 @@ class DriveFaults:
     mute_at: int | None = None
     mute_cycles: int = 0
     freeze_at: int | None = None
+    late_at: int | None = None
 
 
 @dataclass
@@ -219,6 +222,7 @@ class DriveNode:
         self._emcy = can.Message(arbitration_id=C.COB_EMCY + node_id, data=bytearray(C.EMCY_DLC), is_extended_id=False)
         self.exit_requested = False
         self.dead = False
+        self._late: can.Message | None = None  # a TPDO held back by DriveFaults.late_at
         self._power_on()
 
     # ------------------------------------------------------------ state
@@ -548,6 +552,13 @@ class DriveNode:
                 self.bus.send(can.Message(arbitration_id=p.can_id, data=b"\x01\x02\x03", is_extended_id=False))
                 continue
             p.layout.pack_into(p.msg.data, 0, *[g() for g in p.getters])
+            if p.number == 1 and f.late_at is not None:
+                if self.cycles == f.late_at:
+                    self._late = can.Message(arbitration_id=p.can_id, data=bytes(p.msg.data), is_extended_id=False)
+                    continue
+                if self._late is not None:
+                    late, self._late = self._late, None
+                    self.bus.send(late)
             self.bus.send(p.msg)
             self.tpdo_tx += 1
         self.cycles += 1

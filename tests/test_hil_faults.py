@@ -72,14 +72,43 @@ def test_duplicated_frames_change_nothing(short, reference):
     np.testing.assert_allclose(res.sim.x_mm, reference.x_mm, rtol=0, atol=1e-9)
 
 
-def test_a_delayed_frame_is_a_miss_then_a_conflict(short):
-    # a frame held back until the drive's next frame goes out after the next SYNC's TPDO: in its own cycle it
-    # is missing (the position is held), in the next one it is a second, different answer to one SYNC: a fault
+def test_a_late_answer_is_a_miss_then_stale_not_a_conflict(short):
+    # drive 2 answers SYNC 200 only at SYNC 201, just before its answer to 201 (a host stall across a SYNC, as
+    # seen in realtime runs with the drives in another process): cycle 200 holds the position; in cycle 201
+    # the first TPDO is the owed late one, the second the current one, which is taken; no fault
+    res = run_hil(short, drive_faults={1: DriveFaults(late_at=200)}, **FAST)
+    assert res.fault is None
+    c = res.log.counters
+    assert res.log.held[200, 1] and res.log.held[:, 1].sum() == 1 and c["tpdo_missing"] == 1
+    assert c["tpdo_stale"] == 1
+
+
+def test_a_second_answer_without_a_miss_is_still_a_conflict(short):
+    # two different answers in one cycle with no SYNC owed (no miss before it): a second producer, a fault
+    from hil.bus import close_bus, open_bus, parse_bus_spec
+    from hil.run import make_drives, run_controller
+
+    spec = parse_bus_spec("virtual")
+    buses = [open_bus(spec) for _ in range(4)]
+    try:
+        drives = make_drives(buses[1], short, [1, 2], [0]) + make_drives(buses[2], short, [1, 2], [1])
+        for d in drives:
+            d.start()
+        res = run_controller(buses[0], short, local_drives=[*drives, Forger(buses[3], 2, 150, "tpdo")], **FAST)
+    finally:
+        for b in buses:
+            close_bus(b)
+    assert res.fault is not None and res.fault.kind == "tpdo-conflict"
+
+
+def test_a_reordered_frame_is_ridden_through(short):
+    # a frame held back until after the drive's next frame (reordered, which one producer's frames on CAN
+    # are not): a miss in its own cycle, then two answers in the next with one SYNC owed: the last one is
+    # taken (one cycle old here), no fault
     res = run_hil(short, drive_tx_faults={0: _tpdo_faults(1, delay_rate=0.05, delay_frames=1, seed=5)}, **FAST)
-    f = res.fault
-    assert f.kind == "tpdo-conflict" and f.node == 1, f
-    assert res.log.held[:, 0].any() and res.log.counters["tpdo_missing"] >= 1  # the delayed frame's own cycle
-    _held_after_stop(res)
+    assert res.fault is None
+    c = res.log.counters
+    assert res.log.held[:, 0].any() and c["tpdo_missing"] >= 1 and c["tpdo_stale"] >= 1
 
 
 @pytest.mark.parametrize("muted, faulted", [(3, False), (4, True)])

@@ -69,8 +69,15 @@ def _reap(*procs: subprocess.Popen) -> None:
             p.communicate()
 
 
-def _group() -> str:
-    return f"239.74.{random.randint(1, 250)}.{random.randint(1, 250)}"  # a private multicast group per test
+def _bus() -> list[str]:
+    """udp_multicast options of a private bus: a group and a port of its own.
+
+    A group alone does not isolate: python-can binds to ("", port) and Linux (IP_MULTICAST_ALL, on by
+    default) hands that socket every group joined on the host at that port, so two pytest sessions on the
+    default port would hear each other.
+    """
+    group = f"239.74.{random.randint(1, 250)}.{random.randint(1, 250)}"
+    return ["-i", "udp_multicast", "-c", group, "--bus-kwargs", f"port={random.randint(20000, 60000)}"]
 
 
 @pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
@@ -105,8 +112,7 @@ def test_signal_on_hil_run_holds_the_drives_and_writes_the_json(tmp_path, signum
 
 
 def test_a_drive_process_killed_is_detected_in_four_cycles(tmp_path):
-    group = _group()
-    bus = ["-i", "udp_multicast", "-c", group]
+    bus = _bus()
     cap = tmp_path / "cap.log"
     drive = _start(["drive", "path1", *bus, "--idle-timeout", "60"])
     ctl = _start(
@@ -138,8 +144,7 @@ def test_a_drive_process_killed_is_detected_in_four_cycles(tmp_path):
 
 
 def test_the_controller_killed_leaves_the_drives_holding(tmp_path):
-    group = _group()
-    bus = ["-i", "udp_multicast", "-c", group]
+    bus = _bus()
     cap = tmp_path / "cap.log"
     drive = _start(["drive", "path1", *bus, "--idle-timeout", "60"])
     ctl = _start(
@@ -165,7 +170,7 @@ def test_the_controller_killed_leaves_the_drives_holding(tmp_path):
 def test_a_drive_process_on_udp_multicast_idles_out_despite_its_own_echoed_frames():
     """udp_multicast hands a process its own frames back: the drive's own heartbeats must not keep it alive."""
     proc = subprocess.run(
-        [*DRSC, "drive", "path1", "-i", "udp_multicast", "-c", _group(), "--heartbeat-ms", "20", "--idle-timeout", "2"],
+        [*DRSC, "drive", "path1", *_bus(), "--heartbeat-ms", "20", "--idle-timeout", "2"],
         capture_output=True,
         text=True,
         timeout=TIMEOUT_S,
