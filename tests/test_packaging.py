@@ -267,7 +267,7 @@ def test_reproduce_writes_to_drsc_results_in_the_current_folder(monkeypatch, tmp
     assert cli.build_parser().parse_args(["reproduce"]).out == cli.DEFAULT_REPRODUCE_DIR == "drsc-results"
     seen = []
 
-    def fake_reproduce(out_dir, progress=None):
+    def fake_reproduce(out_dir, progress=None, summaries=None):
         seen.append(out_dir)
         return []
 
@@ -298,7 +298,7 @@ def test_a_run_never_writes_into_the_installed_package(monkeypatch, tmp_path, ca
 
     packages = [Path(m.__file__).parent for m in (drsc_rt, plant, hil)]
     before = _snapshot(packages)
-    monkeypatch.setattr(report, "reproduce", lambda out_dir, progress=None: [])
+    monkeypatch.setattr(report, "reproduce", lambda out_dir, progress=None, summaries=None: [])
     monkeypatch.chdir(tmp_path)
     assert main(["simulate", "path1", *SHORT, "--out", "out", "--json"]) == 0
     assert main(["reproduce"]) == 0
