@@ -22,7 +22,7 @@ from drsc_rt.config import build_params, resolve_controller
 from drsc_rt.errors import ConfigError
 from drsc_rt.faults import fault_message
 from drsc_rt.layout import AXIS_STATE, CTRL_STATE, MODE_NAMES, REACTION_NAMES
-from drsc_rt.planner import resolve_path
+from drsc_rt.planner import build_segments, resolve_path
 
 try:  # the C extension behind Controller.bind (built at install when a C compiler is there)
     from drsc_rt import _bound
@@ -84,6 +84,21 @@ class Controller:
             raise ConfigError("reset positions and commands must be finite")
         _kernels.reset(*self.arrays, x0, y0)
         self.command[:] = y0
+
+    def replan_start(self, start_mm: float) -> None:
+        """Move the path's start to ``start_mm`` (the moves and their times unchanged). Not RT-safe.
+
+        The segments are rewritten in place (their number depends on the moves only), so ``arrays`` and
+        a ``bind``-ing stay valid; call ``reset`` after it. For a start where the axes are, e.g. a HIL
+        run that starts from the positions the drives report (``drsc hil ... --start-from-measured``).
+        """
+        if isinstance(start_mm, bool) or not isinstance(start_mm, (int, float)) or not np.isfinite(start_mm):
+            raise ConfigError(f"replan_start: start_mm = {start_mm!r} must be a finite number (mm)")
+        path = dict(self.path, start_mm=float(start_mm))
+        segments = build_segments(path["start_mm"], path["start_delay_s"], path["move"])
+        self.segments[:] = segments
+        self.params[0]["x_final_mm"] = segments[-1]["x1_mm"]
+        self.path = path
 
     def step(self, x_meas_mm: np.ndarray, y_cmd_v: np.ndarray | None = None) -> int:
         """One sample period. RT-safe.

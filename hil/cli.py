@@ -235,7 +235,13 @@ def _controller_args(p) -> None:
         default=1.0,
         metavar="MM",
         help="refuse to start when an axis (0x6601) is further than this from the path's start, mm; 0 = off "
-        "(default: %(default)s)",
+        "(default: %(default)s); with --start-from-measured: the axes' largest spread",
+    )
+    p.add_argument(
+        "--start-from-measured",
+        action="store_true",
+        help="start the path at the mean of the positions the drives report at configure (0x6601), the "
+        "controller taking each axis's own (bumpless); --check then compares with a run from the scenario's start",
     )
     p.add_argument(
         "--max-misses",
@@ -633,6 +639,7 @@ def _run_options(args) -> dict:
         "rpdo_timeout_ms": args.rpdo_timeout_ms,
         "max_lateness_s": args.max_lateness_ms * 1e-3 if args.max_lateness_ms > 0 else None,
         "start_tolerance_mm": args.start_tolerance_mm if args.start_tolerance_mm > 0 else None,
+        "start_from_measured": args.start_from_measured,
     }
 
 

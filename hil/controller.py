@@ -223,6 +223,7 @@ class ControllerNode:
         max_lateness_s: float | None = 0.1,
         start_tolerance_mm: float | None = 1.0,
         start_mm: float | None = None,
+        start_from_measured: bool = False,
         echoes_own_frames: bool = False,
     ):
         if mode not in ("lockstep", "realtime"):
@@ -283,6 +284,9 @@ class ControllerNode:
         self.max_lateness_s = max_lateness_s  # realtime: a SYNC later than this is an overrun fault (None: off)
         self.start_tolerance_mm = start_tolerance_mm  # configure refuses drives further from start_mm (None: off)
         self.start_mm = start_mm
+        # True: the path starts at the mean of the positions read at configure, the controller's reset takes
+        # each axis's own; start_tolerance_mm then bounds the axes' spread instead of their distance to start_mm
+        self.start_from_measured = bool(start_from_measured)
         self.echoes_own_frames = echoes_own_frames  # the bus hands our own frames back (udp_multicast)
         self._sync_echoes = 0  # own SYNCs whose echo is still due
         self.fault: HilFault | None = None
@@ -651,11 +655,14 @@ class ControllerNode:
             x_mm = C.position_mm(pos)
             info[nid] = {"device_type": device_type, "status_word": status, "position_mm": x_mm}
             tol, start = self.start_tolerance_mm, self.start_mm
-            if tol is not None and start is not None and abs(x_mm - start) > tol:
+            if not self.start_from_measured and tol is not None and start is not None and abs(x_mm - start) > tol:
                 raise NodeError(
                     f"node {nid}: the axis is at {x_mm:.3f} mm, {x_mm - start:+.3f} mm from the path's start "
-                    f"{start:g} mm (more than --start-tolerance-mm {tol:g}): move it there first or raise it"
+                    f"{start:g} mm (more than --start-tolerance-mm {tol:g}): move it there first, raise it, "
+                    "or use --start-from-measured"
                 )
+        if self.start_from_measured:
+            self._start_where_the_axes_are([info[nid]["position_mm"] for nid in self.node_ids])
         self._hb_state = [None] * self.n
         self._nmt_command(C.NMT_START, 0)
         while any(st != C.STATE_OPERATIONAL for st in self._hb_state):
@@ -672,6 +679,20 @@ class ControllerNode:
         self.fault = None  # an EMCY from before the reset above is history: every drive is in HOLD now
         self.drive_info = info
         return info
+
+    def _start_where_the_axes_are(self, xs: list[float]) -> None:
+        """The path from the mean of the measured positions; each axis's controller state from its own."""
+        tol = self.start_tolerance_mm
+        spread = max(xs) - min(xs)
+        if tol is not None and spread > tol:
+            raise NodeError(
+                f"the axes are {spread:.3f} mm apart (0x6601: {', '.join(f'{x:.3f}' for x in xs)} mm), more than "
+                f"--start-tolerance-mm {tol:g}: they cannot start one path together; line them up first"
+            )
+        start = float(np.mean(xs))
+        self.ctrl.replan_start(start)
+        self.ctrl.reset(np.array(xs, dtype=np.float64))
+        self.start_mm = start
 
     def abandon(self) -> None:
         """After a failed or interrupted configure: NMT pre-operational to all nodes (PDOs off). Not RT-safe."""

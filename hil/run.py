@@ -195,6 +195,7 @@ def run_controller(
     progress=None,
     max_lateness_s: float | None = 0.1,
     start_tolerance_mm: float | None = 1.0,
+    start_from_measured: bool = False,
 ) -> HilResult:
     """Configure the drives, run the scenario over CAN from the controller's side, safe stop. Not RT-safe.
 
@@ -230,6 +231,7 @@ def run_controller(
         max_lateness_s=max_lateness_s,
         start_tolerance_mm=start_tolerance_mm,
         start_mm=resolved["path"]["start_mm"],
+        start_from_measured=start_from_measured,
         echoes_own_frames=info["interface"] == "udp_multicast",
     )
     start = time.perf_counter()
@@ -292,6 +294,7 @@ def run_hil(
     progress=None,
     max_lateness_s: float | None = 0.1,
     start_tolerance_mm: float | None = 1.0,
+    start_from_measured: bool = False,
 ) -> HilResult:
     """Controller and every drive in this process and thread, each on its own handle of the bus ``bus_config``.
 
@@ -344,6 +347,7 @@ def run_hil(
             progress=progress,
             max_lateness_s=max_lateness_s,
             start_tolerance_mm=start_tolerance_mm,
+            start_from_measured=start_from_measured,
         )
     finally:
         for b in buses:
@@ -455,6 +459,7 @@ def hil_summary(result: HilResult) -> dict:
     ctrl_fault = out.get("fault")
     if result.fault is not None:
         out["fault"] = result.fault.message()
+        out["reaction"] = "fault"  # every fault of the HIL ends in the bus's safe stop, whatever the kernel's was
     out["hil_fault"] = result.fault.as_dict() if result.fault is not None else None
     bus_time_s = max(n, 1) * result.sim.controller.dt_s
     out.update(

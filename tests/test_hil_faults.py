@@ -315,6 +315,74 @@ def test_configure_refuses_axes_away_from_the_start(short):
             close_bus(b)
 
 
+def _drives_at(short, buses, positions):
+    from hil.drive import DriveNode
+    from plant.model import axis_params
+
+    sc = short["scenario"]
+    return [
+        DriveNode(
+            buses[a],
+            a + 1,
+            axis_params(f"plant.axis{a + 1}", short["plant"][f"axis{a + 1}"]),
+            positions[a],
+            dt_s=sc["dt_s"],
+            substeps=sc["substeps"],
+            full_scale_v=short["plant"][f"axis{a + 1}"]["command_max_v"],
+        )
+        for a in range(2)
+    ]
+
+
+def test_start_from_measured_starts_the_path_where_the_axes_are(short):
+    """--start-from-measured: axes 15 mm from the path's start, 0.6 mm apart: the path starts at their mean."""
+    from hil.bus import close_bus, open_bus, parse_bus_spec
+    from hil.run import run_controller
+
+    spec = parse_bus_spec("virtual")
+    cbus, dbuses = open_bus(spec), [open_bus(spec), open_bus(spec)]
+    try:
+        start = short["path"]["start_mm"] + 15.0
+        drives = _drives_at(short, dbuses, [start - 0.3, start + 0.3])
+        res = run_controller(cbus, short, local_drives=drives, start_from_measured=True, **FAST)
+    finally:
+        close_bus(cbus)
+        for b in dbuses:
+            close_bus(b)
+    assert res.fault is None, res.fault
+    x0 = res.sim.x_mm[0]
+    assert res.sim.x_ref_mm[0] == pytest.approx([x0.mean(), x0.mean()], abs=1e-3)  # the path's start: the mean
+    # bumpless: the first commands are the holding ones, not a jump towards the scenario's start 15 mm away
+    assert np.abs(res.sim.command_v[:20]).max() < 0.5
+    # the moves are the scenario's, from the new start: x_ref(l) of that path at the last sample
+    from drsc_rt._kernels import path_eval
+    from drsc_rt.planner import build_segments
+
+    p = short["path"]
+    seg = build_segments(x0.mean(), p["start_delay_s"], p["move"])
+    _, xr, _, _ = path_eval(seg, len(seg), 0, res.sim.l_s[-1])
+    assert res.sim.x_ref_mm[-1] == pytest.approx([xr, xr], abs=1e-9)
+    assert xr > x0.mean() + 1.0  # it has moved towards the scenario's target
+
+
+def test_start_from_measured_refuses_axes_that_are_apart(short):
+    from hil.bus import close_bus, open_bus, parse_bus_spec
+    from hil.errors import NodeError
+    from hil.run import run_controller
+
+    spec = parse_bus_spec("virtual")
+    cbus, dbuses = open_bus(spec), [open_bus(spec), open_bus(spec)]
+    try:
+        drives = _drives_at(short, dbuses, [-40.0, -37.0])  # 3 mm apart, tolerance 1 mm
+        with pytest.raises(NodeError, match=r"the axes are 3\.000 mm apart .* more than --start-tolerance-mm 1"):
+            run_controller(cbus, short, local_drives=drives, start_from_measured=True, **FAST)
+        assert all(d.nmt_state == C.STATE_PRE_OPERATIONAL for d in drives)
+    finally:
+        close_bus(cbus)
+        for b in dbuses:
+            close_bus(b)
+
+
 def test_drive_detects_the_master_heartbeat_lost(short):
     """Consumer heartbeat 0x1016 = 30 ms on a 10 ms master heartbeat: EMCY 0x8130, FAULT_HOLD, 31 cycles on."""
     res = run_hil(
