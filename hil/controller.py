@@ -37,8 +37,9 @@ Per control period k (one thread does all of it: CAN I/O and the tick):
    order on CAN), else a fault (``tpdo-conflict``);
 5. supervision: a drive whose TPDO is missing keeps its last position
    (held estimate) for up to ``max_misses`` (3) consecutive cycles; one more
-   miss latches a fault. A status word not in ACTIVE (from cycle 1 on;
-   HOLD or ACTIVE at cycle 0), a heartbeat older than
+   miss latches a fault. A status word not in ACTIVE (HOLD accepted until
+   the drive first shows ACTIVE, in the first START_HOLD_CYCLES = 10 cycles:
+   a drive answering late shows its pre-start HOLD late), a heartbeat older than
    ``heartbeat_timeout_s``, a heartbeat reporting a state other than
    OPERATIONAL, an EMCY with an error code, a second, different TPDO for
    one SYNC, a SYNC this node did not send, a 29-bit frame on one of its
@@ -143,6 +144,10 @@ class HilFault:
     def message(self) -> str:
         who = f"node {self.node} (axis {self.axis})" if self.node is not None else "controller"
         return f"{who}: {self.reason} at cycle {self.cycle} (t = {self.t_s:.3f} s); drives commanded to hold"
+
+
+#: cycles at the start in which a drive may still report HOLD (until its status word first shows ACTIVE)
+START_HOLD_CYCLES = 10
 
 
 @dataclass
@@ -325,6 +330,7 @@ class ControllerNode:
         self._watched = {C.COB_SYNC, *self._axis_of_tpdo, *self._axis_of_emcy, *self._axis_of_hb, *self._sdo_reply}
         self._status = [0] * self.n
         self._misses = [0] * self.n
+        self._seen_active = [False] * self.n  # the drive's status word has shown ACTIVE in this run
         self._owed = [0] * self.n  # SYNCs a drive missed whose late TPDO has not come yet ...
         self._owed_until = [0] * self.n  # ... up to this cycle (a drive later than max_misses has faulted)
         self._last_hb = [None] * self.n
@@ -851,7 +857,10 @@ class ControllerNode:
                         log.held[k, i] = True
                         if misses[i] > self.max_misses:
                             self._latch("tpdo-timeout", i, f"no valid TPDO for {misses[i]} consecutive cycles")
-            want_hold = k == 0
+            # HOLD is what a drive reports until the first RPDO (cycle 0's) takes effect at the next SYNC; a drive
+            # that answers late answers those SYNCs late too, so HOLD is accepted until it has been seen ACTIVE,
+            # in the first START_HOLD_CYCLES cycles only (a drive that does not leave HOLD is a fault)
+            start_window = k < START_HOLD_CYCLES
             max_step = self.max_step_mm
             for i in range(N):
                 if fresh[i]:
@@ -869,7 +878,9 @@ class ControllerNode:
                         self._x_prev_cycle[i] = k
                     log.status_word[k, i] = status[i]
                     state = status[i] & C.SW_STATE_MASK
-                    if state != C.ACTIVE and not (want_hold and state == C.HOLD):
+                    if state == C.ACTIVE:
+                        self._seen_active[i] = True
+                    elif not (state == C.HOLD and start_window and not self._seen_active[i]):
                         self._latch(
                             "drive-state",
                             i,

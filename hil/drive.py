@@ -131,6 +131,8 @@ class DriveFaults:
     the plant goes on moving).
     ``late_at``: that cycle's TPDO1 goes out only at the next SYNC, just before that SYNC's own (a drive
     stalled across a SYNC by its host: its frames stay in order).
+    ``lag_cycles``: from the start, every TPDO1 goes out that many SYNCs late (a drive that fell behind
+    at its start and never caught up; in order).
     """
 
     stop_at: int | None = None
@@ -142,6 +144,7 @@ class DriveFaults:
     mute_cycles: int = 0
     freeze_at: int | None = None
     late_at: int | None = None
+    lag_cycles: int = 0
 
 
 @dataclass
@@ -223,6 +226,7 @@ class DriveNode:
         self.exit_requested = False
         self.dead = False
         self._late: can.Message | None = None  # a TPDO held back by DriveFaults.late_at
+        self._lagged: list[bytes] = []  # TPDO1 data held back by DriveFaults.lag_cycles
         self._power_on()
 
     # ------------------------------------------------------------ state
@@ -552,6 +556,13 @@ class DriveNode:
                 self.bus.send(can.Message(arbitration_id=p.can_id, data=b"\x01\x02\x03", is_extended_id=False))
                 continue
             p.layout.pack_into(p.msg.data, 0, *[g() for g in p.getters])
+            if p.number == 1 and f.lag_cycles > 0:
+                self._lagged.append(bytes(p.msg.data))
+                if len(self._lagged) <= f.lag_cycles:
+                    continue
+                self.bus.send(can.Message(arbitration_id=p.can_id, data=self._lagged.pop(0), is_extended_id=False))
+                self.tpdo_tx += 1
+                continue
             if p.number == 1 and f.late_at is not None:
                 if self.cycles == f.late_at:
                     self._late = can.Message(arbitration_id=p.can_id, data=bytes(p.msg.data), is_extended_id=False)

@@ -83,6 +83,27 @@ def test_a_late_answer_is_a_miss_then_stale_not_a_conflict(short):
     assert c["tpdo_stale"] == 1
 
 
+def test_a_drive_behind_from_the_start_is_not_a_drive_state_fault(short):
+    # drive 1 answers every SYNC 2 cycles late from the start (a slow start on a loaded host): cycles 0 and 1
+    # miss, cycle 2 takes the answer to SYNC 0, status HOLD (before the first RPDO acted), which is what a drive
+    # reports before it has been seen ACTIVE; then ACTIVE; no fault, the positions 2 cycles old
+    res = run_hil(short, drive_faults={0: DriveFaults(lag_cycles=2)}, **FAST)
+    assert res.fault is None, res.fault
+    assert res.log.held[:2, 0].all() and res.log.held[:, 0].sum() == 2
+    assert res.log.status_word[2, 0] & C.SW_STATE_MASK == C.HOLD
+    assert res.log.status_word[3, 0] & C.SW_STATE_MASK == C.ACTIVE
+
+
+def test_a_drive_that_stays_in_hold_is_a_fault_after_the_start_window(short):
+    from hil.controller import START_HOLD_CYCLES
+
+    # the master's RPDOs to drive 1 never arrive: it stays in HOLD; accepted for START_HOLD_CYCLES cycles only
+    lost = TxFaults(loss_rate=1.0, cob_ids=frozenset({C.COB_RPDO1 + 1}))
+    res = run_hil(short, controller_tx_faults=lost, **FAST)
+    f = res.fault
+    assert f is not None and f.kind == "drive-state" and f.node == 1 and f.cycle == START_HOLD_CYCLES, f
+
+
 def test_a_second_answer_without_a_miss_is_still_a_conflict(short):
     # two different answers in one cycle with no SYNC owed (no miss before it): a second producer, a fault
     from hil.bus import close_bus, open_bus, parse_bus_spec
