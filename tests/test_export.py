@@ -113,6 +113,38 @@ def plain_step_factory():
 # ---------------------------------------------------------------- layout
 
 
+def test_c_reference_is_generated_from_the_kernel():
+    # regenerate with `python3 -m drsc_rt.export.translate` after changing drsc_rt/_kernels.py: a kernel
+    # change without the matching C fails here (and the golden replays below check the translation)
+    from drsc_rt.export import translate
+
+    assert translate.C_PATH.read_text(encoding="utf-8") == translate.to_c()
+
+
+@pytest.mark.parametrize(
+    ("source", "what"),
+    [
+        ("def step(params, ap, seg, state, ax, x_meas, y_cmd):\n    return [v for v in x_meas]\n", "ListComp"),
+        ("def step(params, ap, seg, state, ax, x_meas, y_cmd):\n    x = 'a'\n    return 0\n", "constant 'a'"),
+        ("def step(params, ap, seg, state, ax, x_meas, y_cmd):\n    x = 1.0\n    x = params\n    return 0\n", "both"),
+        (
+            "def step(params, ap, seg, state, ax, x_meas, y_cmd):\n    for v in x_meas:\n        pass\n    return 0\n",
+            "range",
+        ),
+        ("def step(params, ap, seg, state, ax, x_meas, y_cmd):\n    return params[0].no_such_field\n", "no field"),
+    ],
+)
+def test_translator_refuses_what_is_outside_its_subset(source, what):
+    import ast
+
+    from drsc_rt.export import translate
+
+    tree = ast.parse(source).body[0]
+    with pytest.raises(translate.TranslationError, match=what) as err:
+        translate._Function(tree, translate.SIGNATURES["step"], {}).c()
+    assert "line " in str(err.value)
+
+
 def test_header_is_generated_from_the_dtypes():
     # regenerate with `python3 -m drsc_rt.export.header` after changing drsc_rt/layout.py
     assert header.HEADER_PATH.read_text(encoding="utf-8") == header.generate_header()

@@ -41,7 +41,18 @@ __all__ = [
 
 SOURCE_PATH = Path(__file__).with_name("drsc_step.c")
 HEADER_PATH = Path(__file__).with_name("drsc_layout.h")
-CFLAGS = ("-O2", "-std=c99", "-fno-fast-math", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror")
+CFLAGS = (
+    "-O2",
+    "-std=c99",
+    "-fno-fast-math",
+    "-ffp-contract=off",  # no a*b+c -> FMA: bit-exact with numba on every target (aarch64 gcc contracts by default)
+    "-fPIC",
+    "-shared",
+    "-Wall",
+    "-Wextra",
+    "-Werror",
+    "-pedantic",
+)
 
 
 class ExportBuildError(DrscError):

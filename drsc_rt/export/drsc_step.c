@@ -1,20 +1,17 @@
-/* drsc_step.c: C99 reference of the DRSC controller step (drsc_rt/_kernels.py::step).
+/* drsc_step.c: the DRSC controller step in C99, GENERATED from drsc_rt/_kernels.py by
+ * `python3 -m drsc_rt.export.translate`; do not edit: change the kernel and regenerate.
  *
- * This is a line-by-line transcription of the numba kernel: the same order of
- * operations, the same floating-point expressions evaluated in the same
- * order (C's left-to-right associativity matches Python's), so with IEEE
- * double, no -ffast-math and no FMA contraction (gcc -O2 -std=c99
- * -fno-fast-math on x86-64 without -mfma) it gives the kernel's results to
- * the last bit. The specification is the kernel's docstring; it is not
- * repeated here, only the step numbers 0-6 are kept as comments.
+ * The specification is the kernel's docstrings (drsc_rt/_kernels.py::step). The translator keeps the
+ * order of every floating-point operation (each one parenthesised as Python parsed it), so with IEEE
+ * double, no -ffast-math and no FMA contraction (-ffp-contract=off; gcc -O2 -std=c99 on x86-64 does
+ * not contract anyway) it gives the numba kernel's results to the last bit: tests/test_export.py.
  *
- * RT-safe: no allocation, no I/O, no libc beyond <math.h> (sqrt, fabs,
- * isfinite). The structs are drsc_layout.h, generated from the numpy dtypes
- * (drsc_rt.layout), so a numpy structured array's buffer is an array of these
- * structs.
+ * RT-safe: no allocation, no I/O, no libc beyond <math.h> (sqrt, fabs, isfinite). The structs are
+ * drsc_layout.h, generated from the numpy dtypes (drsc_rt.layout), so a numpy structured array's
+ * buffer is an array of these structs.
  *
  * Build (what drsc_rt.export.build does):
- *     cc -O2 -std=c99 -fno-fast-math -fPIC -shared drsc_step.c -o libdrsc_step.so -lm
+ *     cc -O2 -std=c99 -fno-fast-math -ffp-contract=off -fPIC -shared drsc_step.c -o libdrsc_step.so -lm
  */
 #include <math.h>
 #include <stdint.h>
@@ -27,93 +24,112 @@
 #define DRSC_API __attribute__((visibility("default")))
 #endif
 
+
+/* _clip */
 static double clip(double v, double lo, double hi)
 {
-    return v < lo ? lo : (v > hi ? hi : v); /* NaN passes through, as in _kernels._clip */
+    return ((v < lo) ? lo : ((v > hi) ? hi : v));
 }
 
-/* nominal valve gain for the sign of the command (ratioed gains), mm/s per V */
-static double kvy(const drsc_axis_params *p, double y_v)
+/* path_eval: Return (segment index, x_ref(l), dx_ref/dl, d2x_ref/dl2) of the path ``seg``. */
+static int64_t path_eval(const drsc_segment *seg, int64_t n_segments, int64_t idx, double l_s, double *out1, double *out2, double *out3)
 {
-    return y_v >= 0.0 ? p->kvy_ext_mm_s_per_v : p->kvy_ret_mm_s_per_v;
+    const drsc_segment *s = 0;
+    double u = 0;
+    double T = 0;
+    double x = 0;
+    double r = 0;
+    while (((idx < (n_segments - 1)) && (l_s >= seg[idx].l1_s))) {
+        idx += 1;
+    }
+    s = &seg[idx];
+    if ((l_s <= s->l0_s)) {
+        *out1 = s->x0_mm;
+        *out2 = 0.0;
+        *out3 = 0.0;
+        return idx;
+    }
+    if ((l_s >= s->l1_s)) {
+        *out1 = s->x1_mm;
+        *out2 = 0.0;
+        *out3 = 0.0;
+        return idx;
+    }
+    u = (l_s - s->l0_s);
+    T = (s->l1_s - s->l0_s);
+    if ((u < s->ta_s)) { /* accelerating */
+        *out1 = (s->x0_mm + (((0.5 * s->acc_mm_s2) * u) * u));
+        *out2 = (s->acc_mm_s2 * u);
+        *out3 = s->acc_mm_s2;
+        return idx;
+    }
+    if ((u <= (T - s->ta_s))) { /* cruising */
+        x = ((s->x0_mm + (((0.5 * s->acc_mm_s2) * s->ta_s) * s->ta_s)) + (s->v_peak_mm_s * (u - s->ta_s)));
+        *out1 = x;
+        *out2 = s->v_peak_mm_s;
+        *out3 = 0.0;
+        return idx;
+    }
+    r = (T - u); /* decelerating, written from the end so x(l1) = x1 exactly */
+    *out1 = (s->x1_mm - (((0.5 * s->acc_mm_s2) * r) * r));
+    *out2 = (s->acc_mm_s2 * r);
+    *out3 = (-s->acc_mm_s2);
+    return idx;
 }
 
-/* omega_p(x) / omega_p(0) from the nominal hydraulics (eq. 11) */
+/* _schedule: omega_p(x) / omega_p(0) from the nominal hydraulics (eq. 11, with V_A, V_B separate). */
 static double schedule(const drsc_axis_params *p, double x_mm)
 {
-    double s = x_mm + 0.5 * p->stroke_mm;
-    double va = p->dead_vol_a_mm3 + p->area_a_mm2 * clip(s, 0.0, p->stroke_mm);
-    double vb = p->dead_vol_b_mm3 + p->area_b_mm2 * (p->stroke_mm - clip(s, 0.0, p->stroke_mm));
-    double w2 = p->area_a_mm2 * p->area_a_mm2 / va + p->area_b_mm2 * p->area_b_mm2 / vb;
-    return clip(sqrt(w2 / p->omega2_mid), 0.5, 2.0);
+    double s = 0;
+    double va = 0;
+    double vb = 0;
+    double w2 = 0;
+    s = (x_mm + (0.5 * p->stroke_mm)); /* distance from the retracted end */
+    va = (p->dead_vol_a_mm3 + (p->area_a_mm2 * clip(s, 0.0, p->stroke_mm)));
+    vb = (p->dead_vol_b_mm3 + (p->area_b_mm2 * (p->stroke_mm - clip(s, 0.0, p->stroke_mm))));
+    w2 = (((p->area_a_mm2 * p->area_a_mm2) / va) + ((p->area_b_mm2 * p->area_b_mm2) / vb));
+    return clip(sqrt((w2 / p->omega2_mid)), 0.5, 2.0);
 }
 
-/* latch fault bit (first axis and tick kept) with a reaction; DRSC_REACTION_NONE only warns (_kernels._trip) */
-static void trip(drsc_ctrl_state *cs, int64_t bit, int64_t axis, int64_t reaction)
+/* _kvy: Nominal valve gain k_vy for the sign of the command (ratioed gains), mm/s per V. */
+static double kvy(const drsc_axis_params *p, double y_v)
 {
-    if (reaction == DRSC_REACTION_NONE) {
+    return ((y_v >= 0.0) ? p->kvy_ext_mm_s_per_v : p->kvy_ret_mm_s_per_v);
+}
+
+/* _trip: Latch fault ``bit`` (first axis and tick kept) with ``reaction``; REACTION_NONE only warns. */
+static void trip(drsc_ctrl_state *state, int64_t bit, int64_t axis, int64_t reaction)
+{
+    drsc_ctrl_state *cs = 0;
+    cs = &state[0];
+    if ((reaction == DRSC_REACTION_NONE)) {
         cs->warning |= bit;
         return;
     }
-    if (cs->fault == 0) {
+    if ((cs->fault == 0)) {
         cs->fault_axis = axis;
         cs->fault_tick = cs->tick;
     }
     cs->fault |= bit;
-    if (reaction > cs->reaction)
+    if ((reaction > cs->reaction)) {
         cs->reaction = reaction;
+    }
 }
 
+/* _measurement_ok */
 static int measurement_ok(const drsc_axis_params *p, double x)
 {
-    return isfinite(x) && p->x_min_mm <= x && x <= p->x_max_mm;
+    return (isfinite(x) && ((p->x_min_mm <= x) && (x <= p->x_max_mm)));
 }
 
-/* x_ref(l) and its l-derivatives; returns the segment index (see _kernels.path_eval) */
-static int64_t path_eval(const drsc_segment *seg, int64_t n_segments, int64_t idx, double l_s, double *x,
-                         double *dx, double *ddx)
+/* reset: Initialise the state for a start at rest at positions ``x_meas`` (mm). */
+DRSC_API void drsc_reset(const drsc_ctrl_params *params, const drsc_axis_params *ap, drsc_ctrl_state *state, drsc_axis_state *ax, const double *x_meas, const double *y0)
 {
-    while (idx < n_segments - 1 && l_s >= seg[idx].l1_s)
-        idx += 1;
-    const drsc_segment *s = &seg[idx];
-    if (l_s <= s->l0_s) {
-        *x = s->x0_mm;
-        *dx = 0.0;
-        *ddx = 0.0;
-        return idx;
-    }
-    if (l_s >= s->l1_s) {
-        *x = s->x1_mm;
-        *dx = 0.0;
-        *ddx = 0.0;
-        return idx;
-    }
-    double u = l_s - s->l0_s;
-    double T = s->l1_s - s->l0_s;
-    if (u < s->ta_s) { /* accelerating */
-        *x = s->x0_mm + 0.5 * s->acc_mm_s2 * u * u;
-        *dx = s->acc_mm_s2 * u;
-        *ddx = s->acc_mm_s2;
-        return idx;
-    }
-    if (u <= T - s->ta_s) { /* cruising */
-        *x = s->x0_mm + 0.5 * s->acc_mm_s2 * s->ta_s * s->ta_s + s->v_peak_mm_s * (u - s->ta_s);
-        *dx = s->v_peak_mm_s;
-        *ddx = 0.0;
-        return idx;
-    }
-    double r = T - u; /* decelerating, from the end */
-    *x = s->x1_mm - 0.5 * s->acc_mm_s2 * r * r;
-    *dx = s->acc_mm_s2 * r;
-    *ddx = -s->acc_mm_s2;
-    return idx;
-}
-
-/* drsc_rt._kernels.reset: start at rest at x_meas with the holding command y0 (bumpless). */
-DRSC_API void drsc_reset(const drsc_ctrl_params *params, const drsc_axis_params *ap, drsc_ctrl_state *state,
-                         drsc_axis_state *ax, const double *x_meas, const double *y0)
-{
-    drsc_ctrl_state *cs = state;
+    drsc_ctrl_state *cs = 0;
+    int64_t i = 0;
+    const drsc_axis_params *p = 0;
+    drsc_axis_state *a = 0;
+    cs = &state[0];
     cs->tick = 0;
     cs->t_s = 0.0;
     cs->tau_s = 0.0;
@@ -124,14 +140,14 @@ DRSC_API void drsc_reset(const drsc_ctrl_params *params, const drsc_axis_params 
     cs->seg_idx = 0;
     cs->sync_error_mm = 0.0;
     cs->fault = 0;
-    cs->fault_axis = -1;
-    cs->fault_tick = -1;
+    cs->fault_axis = (-1);
+    cs->fault_tick = (-1);
     cs->reaction = DRSC_REACTION_NONE;
     cs->warning = 0;
     cs->tau_rate_count = 0;
-    for (int64_t i = 0; i < params->n_axes; i++) {
-        const drsc_axis_params *p = &ap[i];
-        drsc_axis_state *a = &ax[i];
+    for (i = 0; i < params[0].n_axes; i++) {
+        p = &ap[i];
+        a = &ax[i];
         a->x_mm = x_meas[i];
         a->x_ref_mm = x_meas[i];
         a->v_ref_mm_s = 0.0;
@@ -141,7 +157,7 @@ DRSC_API void drsc_reset(const drsc_ctrl_params *params, const drsc_axis_params 
         a->a_hat_mm_s2 = 0.0;
         a->filt_z1 = x_meas[i];
         a->filt_z2 = 0.0;
-        a->integral_mm_s = clip(kvy(p, y0[i]) * y0[i], -p->integral_limit_mm_s, p->integral_limit_mm_s);
+        a->integral_mm_s = clip((kvy(p, y0[i]) * y0[i]), (-p->integral_limit_mm_s), p->integral_limit_mm_s);
         a->y_hat_v = y0[i];
         a->ydot_hat_v_s = 0.0;
         a->delta_x_mm = 0.0;
@@ -153,24 +169,28 @@ DRSC_API void drsc_reset(const drsc_ctrl_params *params, const drsc_axis_params 
     }
 }
 
-/* drsc_rt._kernels.reset_fault: clear faults and warnings, resume from the last good state.
- * n_ax is the length of ax; with fewer than n_axes records only the controller state is cleared. */
-DRSC_API void drsc_reset_fault(const drsc_ctrl_params *params, drsc_ctrl_state *state, drsc_axis_state *ax,
-                               int64_t n_ax)
+/* reset_fault: Clear the latched faults and warnings and resume from the last good state. Not RT-safe in spirit. */
+DRSC_API void drsc_reset_fault(const drsc_ctrl_params *params, drsc_ctrl_state *state, drsc_axis_state *ax, int64_t n_ax)
 {
-    drsc_ctrl_state *cs = state;
+    drsc_ctrl_state *cs = 0;
+    int64_t n = 0;
+    int64_t i = 0;
+    drsc_axis_state *a = 0;
+    cs = &state[0];
     cs->fault = 0;
-    cs->fault_axis = -1;
-    cs->fault_tick = -1;
+    cs->fault_axis = (-1);
+    cs->fault_tick = (-1);
     cs->reaction = DRSC_REACTION_NONE;
     cs->warning = 0;
     cs->tau_rate_count = 0;
     cs->chi = 0.0;
     cs->chi_raw = 0.0;
-    if (n_ax < params->n_axes)
+    n = params[0].n_axes;
+    if ((n_ax < n)) {
         return;
-    for (int64_t i = 0; i < params->n_axes; i++) {
-        drsc_axis_state *a = &ax[i];
+    }
+    for (i = 0; i < n; i++) {
+        a = &ax[i];
         a->delta_x_mm = 0.0;
         a->ferr_count = 0;
         a->standstill_count = 0;
@@ -178,224 +198,263 @@ DRSC_API void drsc_reset_fault(const drsc_ctrl_params *params, drsc_ctrl_state *
     }
 }
 
-/* drsc_rt._kernels.step: one sample period. RT-safe. Returns the latched fault bits.
- *
- * n_ap, n_ax, n_x, n_y are the lengths of ap, ax, x_meas, y_cmd (the numpy
- * arrays' shape[0]); n_seg is that of seg (at least params->n_segments). */
-DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_params *ap, int64_t n_ap,
-                           const drsc_segment *seg, int64_t n_seg, drsc_ctrl_state *state, drsc_axis_state *ax,
-                           int64_t n_ax, const double *x_meas, int64_t n_x, double *y_cmd, int64_t n_y)
+/* step: One sample period of the DRSC controller. RT-safe. Returns the fault bits. */
+DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_params *ap, int64_t n_ap, const drsc_segment *seg, int64_t n_seg, drsc_ctrl_state *state, drsc_axis_state *ax, int64_t n_ax, const double *x_meas, int64_t n_x, double *y_cmd, int64_t n_y)
 {
-    const drsc_ctrl_params *cp = params;
-    drsc_ctrl_state *cs = state;
-    int64_t n = cp->n_axes;
-    double dt = cp->dt_s;
-    /* 0. arrays too short to touch safely: nothing is read or written */
-    if (n_x < n || n_y < n || n_ap < n || n_ax < n || cp->n_segments < 1 || n_seg < cp->n_segments) {
+    const drsc_ctrl_params *cp = 0;
+    drsc_ctrl_state *cs = 0;
+    int64_t n = 0;
+    double dt = 0;
+    int short_ = 0;
+    int64_t i = 0;
+    double x = 0;
+    const drsc_axis_params *p = 0;
+    drsc_axis_state *a = 0;
+    double y_prev = 0;
+    double u = 0;
+    double y1 = 0;
+    double y2 = 0;
+    double flow = 0;
+    double dx = 0;
+    double z1 = 0;
+    double z2 = 0;
+    int held = 0;
+    double l_s = 0;
+    int64_t idx = 0;
+    double xr = 0;
+    double dxr = 0;
+    double ddxr = 0;
+    int path_at_rest = 0;
+    double dl_dt = 0;
+    double chi_raw = 0;
+    double e = 0;
+    double et = 0;
+    double chi_c = 0;
+    double chi = 0;
+    int ms = 0;
+    int64_t m = 0;
+    double u_master = 0;
+    int64_t j = 0;
+    double g = 0;
+    double y = 0;
+    int64_t sat = 0;
+    int moving = 0;
+    double x_hi = 0;
+    double x_lo = 0;
+    double emax = 0;
+    cp = &params[0];
+    cs = &state[0];
+    n = cp->n_axes;
+    dt = cp->dt_s;
+    short_ = ((n_x < n) || (n_y < n) || (n_ap < n) || (n_ax < n));
+    if ((short_ || (cp->n_segments < 1) || (n_seg < cp->n_segments))) {
+        /* arrays too short to touch safely: nothing is read or written */
         cs->fault |= DRSC_FAULT_BAD_ARGUMENT;
         cs->reaction = DRSC_REACTION_SAFE;
         return cs->fault;
     }
-    cs->t_s = (double)cs->tick * dt;
-
-    /* 1. measurement checks (always the safe state) */
-    if (cs->reaction != DRSC_REACTION_SAFE) {
-        for (int64_t i = 0; i < n; i++) {
-            double x = x_meas[i];
-            if (!isfinite(x))
-                trip(cs, DRSC_FAULT_NONFINITE_MEASUREMENT, i, DRSC_REACTION_SAFE);
-            else if (x < ap[i].x_min_mm || x > ap[i].x_max_mm)
-                trip(cs, DRSC_FAULT_OUT_OF_STROKE, i, DRSC_REACTION_SAFE);
+    cs->t_s = (cs->tick * dt);
+    /* 1. measurement checks (always a fault: nothing can be held on a bad sample) */
+    if ((cs->reaction != DRSC_REACTION_SAFE)) {
+        for (i = 0; i < n; i++) {
+            x = x_meas[i];
+            if ((!isfinite(x))) {
+                trip(state, DRSC_FAULT_NONFINITE_MEASUREMENT, i, DRSC_REACTION_SAFE);
+            } else if (((x < ap[i].x_min_mm) || (x > ap[i].x_max_mm))) {
+                trip(state, DRSC_FAULT_OUT_OF_STROKE, i, DRSC_REACTION_SAFE);
+            }
         }
     }
-
-    /* 2. estimators (also in a fault, so the valve model stays true) */
-    for (int64_t i = 0; i < n; i++) {
-        const drsc_axis_params *p = &ap[i];
-        drsc_axis_state *a = &ax[i];
-        double x = x_meas[i];
-        if (!measurement_ok(p, x))
-            x = a->x_mm; /* the last good value (NaN, inf and out of stroke alike) */
+    /* 2. estimators (these run in a fault too, so the valve model stays true) */
+    for (i = 0; i < n; i++) {
+        p = &ap[i];
+        a = &ax[i];
+        x = x_meas[i];
+        if ((!measurement_ok(p, x))) {
+            x = a->x_mm; /* hold the last good value for the estimators (NaN, inf and out of stroke alike) */
+        }
         /* servovalve model over the last period with the command held */
-        double y_prev = a->y_hat_v;
-        double u = a->y_cmd_v;
-        double y1 = p->valve_phi11 * a->y_hat_v + p->valve_phi12 * a->ydot_hat_v_s + p->valve_gam1 * u;
-        double y2 = p->valve_phi21 * a->y_hat_v + p->valve_phi22 * a->ydot_hat_v_s + p->valve_gam2 * u;
-        y2 = clip(y2, -p->valve_rate_max_v_s, p->valve_rate_max_v_s);
-        if (y1 > p->y_max_v || y1 < -p->y_max_v) {
-            y1 = clip(y1, -p->y_max_v, p->y_max_v);
+        y_prev = a->y_hat_v;
+        u = a->y_cmd_v;
+        y1 = (((p->valve_phi11 * a->y_hat_v) + (p->valve_phi12 * a->ydot_hat_v_s)) + (p->valve_gam1 * u));
+        y2 = (((p->valve_phi21 * a->y_hat_v) + (p->valve_phi22 * a->ydot_hat_v_s)) + (p->valve_gam2 * u));
+        y2 = clip(y2, (-p->valve_rate_max_v_s), p->valve_rate_max_v_s);
+        if (((y1 > p->y_max_v) || (y1 < (-p->y_max_v)))) {
+            y1 = clip(y1, (-p->y_max_v), p->y_max_v);
             y2 = 0.0;
         }
         a->y_hat_v = y1;
         a->ydot_hat_v_s = y2;
         /* disturbance estimate, eq. 24 (trapezoidal integral of k_vy y_hat) */
-        double flow = 0.5 * (kvy(p, y_prev) * y_prev + kvy(p, y1) * y1);
-        double dx = cp->delta_x_decay * a->delta_x_mm + flow * dt - (x - a->x_mm);
-        a->delta_x_mm = clip(dx, -cp->delta_x_limit_mm, cp->delta_x_limit_mm);
-        /* state-variable filter */
-        double z1 = a->filt_z1;
-        double z2 = a->filt_z2;
-        a->filt_z1 = p->filt_phi11 * z1 + p->filt_phi12 * z2 + p->filt_gam1 * x;
-        a->filt_z2 = p->filt_phi21 * z1 + p->filt_phi22 * z2 + p->filt_gam2 * x;
+        flow = (0.5 * ((kvy(p, y_prev) * y_prev) + (kvy(p, y1) * y1)));
+        dx = (((cp->delta_x_decay * a->delta_x_mm) + (flow * dt)) - (x - a->x_mm));
+        a->delta_x_mm = clip(dx, (-cp->delta_x_limit_mm), cp->delta_x_limit_mm);
+        /* state-variable filter: z1 -> x, z2 = dz1/dt; a_hat is the backward */
+        /* difference of z2 (unbiased on ramps, half a sample late) */
+        z1 = a->filt_z1;
+        z2 = a->filt_z2;
+        a->filt_z1 = (((p->filt_phi11 * z1) + (p->filt_phi12 * z2)) + (p->filt_gam1 * x));
+        a->filt_z2 = (((p->filt_phi21 * z1) + (p->filt_phi22 * z2)) + (p->filt_gam2 * x));
         a->v_hat_mm_s = a->filt_z2;
-        a->a_hat_mm_s2 = (a->filt_z2 - z2) / dt;
+        a->a_hat_mm_s2 = ((a->filt_z2 - z2) / dt);
         a->x_mm = x;
     }
-
-    if (cs->reaction == DRSC_REACTION_SAFE) {
-        for (int64_t i = 0; i < n; i++) {
+    if ((cs->reaction == DRSC_REACTION_SAFE)) {
+        for (i = 0; i < n; i++) {
             y_cmd[i] = ap[i].safe_command_v;
             ax[i].y_cmd_v = ap[i].safe_command_v;
             ax[i].saturated = 0;
         }
         cs->chi = 0.0;
-        cs->hold_s = cs->t_s - cs->tau_s - cs->l_s; /* the reference stands still while faulted */
+        cs->hold_s = ((cs->t_s - cs->tau_s) - cs->l_s); /* the reference stands still while faulted */
         cs->tick += 1;
         return cs->fault;
     }
-
     /* 3. outer loop: the reference of every axis */
-    int held = cs->reaction == DRSC_REACTION_HOLD;
-    double l_s;
+    held = (cs->reaction == DRSC_REACTION_HOLD);
     if (held) {
         l_s = cs->l_s; /* the reference stands still */
-        cs->hold_s = cs->t_s - cs->tau_s - l_s;
+        cs->hold_s = ((cs->t_s - cs->tau_s) - l_s);
     } else {
-        l_s = cs->t_s - cs->tau_s - cs->hold_s;
+        l_s = ((cs->t_s - cs->tau_s) - cs->hold_s); /* tau = 0 outside DRSC; hold_s = 0 until a hold or a fault */
     }
     cs->l_s = l_s;
-    double xr, dxr, ddxr;
-    cs->seg_idx = path_eval(seg, cp->n_segments, cs->seg_idx, l_s, &xr, &dxr, &ddxr);
-    if (dxr == 0.0 && ddxr == 0.0) { /* path at rest */
-        for (int64_t i = 0; i < n; i++)
+    idx = path_eval(seg, cp->n_segments, cs->seg_idx, l_s, &xr, &dxr, &ddxr);
+    cs->seg_idx = idx;
+    path_at_rest = ((dxr == 0.0) && (ddxr == 0.0));
+    if (path_at_rest) {
+        for (i = 0; i < n; i++) {
             ax[i].delta_x_mm = 0.0;
+        }
     }
-
-    double dl_dt = 1.0;
+    dl_dt = 1.0;
     if (held) {
         dl_dt = 0.0;
         cs->chi_raw = 0.0;
         cs->chi = 0.0;
-    } else if (cp->mode == DRSC_MODE_DRSC) {
-        double chi_raw = 0.0;
-        for (int64_t i = 0; i < n; i++) {
-            double e = xr - ax[i].x_mm;
-            double et;
-            if (e > cp->deadband_mm)
-                et = e - cp->deadband_mm;
-            else if (e < -cp->deadband_mm)
-                et = e + cp->deadband_mm;
-            else
+    } else if ((cp->mode == DRSC_MODE_DRSC)) {
+        chi_raw = 0.0;
+        for (i = 0; i < n; i++) {
+            e = (xr - ax[i].x_mm);
+            if ((e > cp->deadband_mm)) {
+                et = (e - cp->deadband_mm);
+            } else if ((e < (-cp->deadband_mm))) {
+                et = (e + cp->deadband_mm);
+            } else {
                 et = 0.0;
-            chi_raw += ax[i].delta_x_mm * et;
+            }
+            chi_raw += (ax[i].delta_x_mm * et);
         }
         chi_raw *= cp->k_drsc;
-        double chi_c = isfinite(chi_raw) ? clip(chi_raw, 0.0, 1.0) : 1.0;
-        double chi = cs->chi + cp->chi_filter_gain * (chi_c - cs->chi);
+        chi_c = (isfinite(chi_raw) ? clip(chi_raw, 0.0, 1.0) : 1.0);
+        chi = (cs->chi + (cp->chi_filter_gain * (chi_c - cs->chi)));
         cs->chi_raw = chi_raw;
         cs->chi = chi;
-        dl_dt = 1.0 - chi;
-        cs->tau_s += chi * dt;
+        dl_dt = (1.0 - chi);
+        cs->tau_s += (chi * dt);
     } else {
         cs->chi_raw = 0.0;
         cs->chi = 0.0;
     }
-
-    /* 4. inner loops; in master/slave the master goes first */
-    int ms = cp->mode == DRSC_MODE_MASTER_SLAVE;
-    int64_t m = ms ? cp->master_axis : 0;
-    double u_master = 0.0;
-    for (int64_t j = 0; j < n; j++) {
-        int64_t i = (m + j) % n;
-        const drsc_axis_params *p = &ap[i];
-        drsc_axis_state *a = &ax[i];
-        if (ms && i != m) {
+    /* 4. inner loops; in master/slave the master goes first, because each */
+    /* slave tracks the master's measured x with the master's velocity */
+    /* demand u_m as its feed-forward (electronic gearing to the master) */
+    ms = (cp->mode == DRSC_MODE_MASTER_SLAVE);
+    m = (ms ? cp->master_axis : 0);
+    u_master = 0.0;
+    for (j = 0; j < n; j++) {
+        i = ((m + j) % n);
+        p = &ap[i];
+        a = &ax[i];
+        if ((ms && (i != m))) {
             a->x_ref_mm = ax[m].x_mm;
             a->v_ref_mm_s = u_master;
             a->a_ref_mm_s2 = ax[m].a_ref_mm_s2;
         } else {
             a->x_ref_mm = xr;
-            a->v_ref_mm_s = dxr * dl_dt;
-            a->a_ref_mm_s2 = ddxr * dl_dt * dl_dt;
+            a->v_ref_mm_s = (dxr * dl_dt);
+            a->a_ref_mm_s2 = ((ddxr * dl_dt) * dl_dt);
         }
-        double e = a->x_ref_mm - a->x_mm;
+        e = (a->x_ref_mm - a->x_mm);
         a->e_mm = e;
-        double g = p->gain_schedule != 0 ? schedule(p, a->x_mm) : 1.0;
-        double u = p->kp_per_s * g * e + (p->ka_s / g) * (a->a_ref_mm_s2 - a->a_hat_mm_s2) + a->integral_mm_s +
-                   p->kffv * a->v_ref_mm_s + p->kffa_s * a->a_ref_mm_s2;
-        if (i == m)
+        g = ((p->gain_schedule != 0) ? schedule(p, a->x_mm) : 1.0);
+        u = ((((((p->kp_per_s * g) * e) + ((p->ka_s / g) * (a->a_ref_mm_s2 - a->a_hat_mm_s2))) + a->integral_mm_s) + (p->kffv * a->v_ref_mm_s)) + (p->kffa_s * a->a_ref_mm_s2));
+        if ((i == m)) {
             u_master = u;
-        double y = u / kvy(p, u);
-        int sat = 0;
-        if (y > p->y_max_v) {
+        }
+        y = (u / kvy(p, u));
+        sat = 0;
+        if ((y > p->y_max_v)) {
             y = p->y_max_v;
             sat = 1;
-        } else if (y < -p->y_max_v) {
-            y = -p->y_max_v;
-            sat = -1;
+        } else if ((y < (-p->y_max_v))) {
+            y = (-p->y_max_v);
+            sat = (-1);
         }
-        /* conditional integration (anti-windup) */
-        if (!((sat > 0 && e > 0.0) || (sat < 0 && e < 0.0)))
-            a->integral_mm_s =
-                clip(a->integral_mm_s + p->ki_per_s2 * e * dt, -p->integral_limit_mm_s, p->integral_limit_mm_s);
-        if (!isfinite(y)) {
-            trip(cs, DRSC_FAULT_NONFINITE_INTERNAL, i, DRSC_REACTION_SAFE);
+        /* conditional integration (anti-windup): freeze while pushing into the limit */
+        if ((!(((sat > 0) && (e > 0.0)) || ((sat < 0) && (e < 0.0))))) {
+            a->integral_mm_s = clip((a->integral_mm_s + ((p->ki_per_s2 * e) * dt)), (-p->integral_limit_mm_s), p->integral_limit_mm_s);
+        }
+        if ((!isfinite(y))) {
+            trip(state, DRSC_FAULT_NONFINITE_INTERNAL, i, DRSC_REACTION_SAFE);
             y = p->safe_command_v;
         }
         a->y_cmd_v = y;
-        a->saturated = sat != 0 ? 1 : 0;
+        a->saturated = ((sat != 0) ? 1 : 0);
         y_cmd[i] = y;
     }
-
     /* 5. supervision of the outcome, per axis: following error, standstill */
-    for (int64_t i = 0; i < n; i++) {
-        drsc_axis_state *a = &ax[i];
-        if (cp->ferr_ticks > 0) {
-            a->ferr_count = fabs(a->e_mm) > cp->ferr_limit_mm ? a->ferr_count + 1 : 0;
-            if (a->ferr_count >= cp->ferr_ticks)
-                trip(cs, DRSC_FAULT_FOLLOWING_ERROR, i, cp->ferr_reaction);
+    for (i = 0; i < n; i++) {
+        a = &ax[i];
+        if ((cp->ferr_ticks > 0)) {
+            a->ferr_count = ((fabs(a->e_mm) > cp->ferr_limit_mm) ? (a->ferr_count + 1) : 0);
+            if ((a->ferr_count >= cp->ferr_ticks)) {
+                trip(state, DRSC_FAULT_FOLLOWING_ERROR, i, cp->ferr_reaction);
+            }
         }
-        if (cp->standstill_ticks > 0) {
-            int moving = fabs(a->x_mm - a->standstill_anchor_mm) >= cp->standstill_motion_mm;
-            if (fabs(a->y_cmd_v) >= cp->standstill_command_v && !moving) {
+        if ((cp->standstill_ticks > 0)) {
+            moving = (fabs((a->x_mm - a->standstill_anchor_mm)) >= cp->standstill_motion_mm);
+            if (((fabs(a->y_cmd_v) >= cp->standstill_command_v) && (!moving))) {
                 a->standstill_count += 1;
             } else {
                 a->standstill_count = 0;
                 a->standstill_anchor_mm = a->x_mm;
             }
-            if (a->standstill_count >= cp->standstill_ticks)
-                trip(cs, DRSC_FAULT_STANDSTILL, i, cp->standstill_reaction);
+            if ((a->standstill_count >= cp->standstill_ticks)) {
+                trip(state, DRSC_FAULT_STANDSTILL, i, cp->standstill_reaction);
+            }
         }
     }
-    /*    and of the delay (DRSC): its size, and a rate that stays at the stop */
-    if (cp->mode == DRSC_MODE_DRSC && !held) {
-        if (cp->tau_limit_s > 0.0 && cs->tau_s > cp->tau_limit_s)
-            trip(cs, DRSC_FAULT_TAU_LIMIT, -1, cp->tau_limit_reaction);
-        if (cp->tau_rate_ticks > 0) {
-            cs->tau_rate_count = cs->chi >= cp->tau_rate_limit ? cs->tau_rate_count + 1 : 0;
-            if (cs->tau_rate_count >= cp->tau_rate_ticks)
-                trip(cs, DRSC_FAULT_TAU_RATE, -1, cp->tau_rate_reaction);
+    /* and of the delay (DRSC): its size, and a rate that stays at the stop */
+    if (((cp->mode == DRSC_MODE_DRSC) && (!held))) {
+        if (((cp->tau_limit_s > 0.0) && (cs->tau_s > cp->tau_limit_s))) {
+            trip(state, DRSC_FAULT_TAU_LIMIT, (-1), cp->tau_limit_reaction);
+        }
+        if ((cp->tau_rate_ticks > 0)) {
+            cs->tau_rate_count = ((cs->chi >= cp->tau_rate_limit) ? (cs->tau_rate_count + 1) : 0);
+            if ((cs->tau_rate_count >= cp->tau_rate_ticks)) {
+                trip(state, DRSC_FAULT_TAU_RATE, (-1), cp->tau_rate_reaction);
+            }
         }
     }
-
     /* 6. synchronisation check */
     /* the largest pairwise |x_i - x_j| is max(x) - min(x): O(N), same value */
-    double x_hi = ax[0].x_mm;
-    double x_lo = ax[0].x_mm;
-    for (int64_t i = 1; i < n; i++) {
-        if (ax[i].x_mm > x_hi)
-            x_hi = ax[i].x_mm;
-        if (ax[i].x_mm < x_lo)
-            x_lo = ax[i].x_mm;
+    x_hi = ax[0].x_mm;
+    x_lo = ax[0].x_mm;
+    for (i = 1; i < n; i++) {
+        x_hi = (ax[i].x_mm > x_hi ? ax[i].x_mm : x_hi);
+        x_lo = (ax[i].x_mm < x_lo ? ax[i].x_mm : x_lo);
     }
-    double emax = x_hi - x_lo;
+    emax = (x_hi - x_lo);
     cs->sync_error_mm = emax;
-    if (emax > cp->sync_error_limit_mm)
-        trip(cs, DRSC_FAULT_SYNC_ERROR, -1, DRSC_REACTION_SAFE);
-    if (!isfinite(cs->tau_s))
-        trip(cs, DRSC_FAULT_NONFINITE_INTERNAL, -1, DRSC_REACTION_SAFE);
-    if (cs->reaction == DRSC_REACTION_SAFE) {
-        for (int64_t i = 0; i < n; i++) {
+    if ((emax > cp->sync_error_limit_mm)) {
+        trip(state, DRSC_FAULT_SYNC_ERROR, (-1), DRSC_REACTION_SAFE);
+    }
+    if ((!isfinite(cs->tau_s))) {
+        trip(state, DRSC_FAULT_NONFINITE_INTERNAL, (-1), DRSC_REACTION_SAFE);
+    }
+    if ((cs->reaction == DRSC_REACTION_SAFE)) {
+        for (i = 0; i < n; i++) {
             y_cmd[i] = ap[i].safe_command_v;
             ax[i].y_cmd_v = ap[i].safe_command_v;
         }

@@ -1,0 +1,604 @@
+"""Translate the step kernel's Python source (drsc_rt/_kernels.py) into C99. Not RT-safe (a build tool).
+
+    python3 -m drsc_rt.export.translate        # rewrites drsc_rt/export/drsc_step.c
+
+One source of truth: the numba kernel is the specification and the code; the C reference is generated
+from its AST, so the two cannot drift (tests/test_export.py checks the committed C is what this module
+writes, and replays the golden traces through it bit for bit).
+
+The kernel is written in a small subset of Python, and this translator refuses anything outside it with
+the line number:
+
+* functions of the module (the entry points in ``ENTRY`` and the helpers they call), arguments typed by
+  ``SIGNATURES`` below: struct arrays of drsc_rt.layout, float64 arrays, int64 and float64 scalars;
+* statements: assignment to a name, a struct field or an array element (``+=``, ``|=``, ... too),
+  tuple assignment from a helper returning a tuple, ``if``/``elif``/``else``, ``for i in range(...)``,
+  ``while``, ``return``, a call as a statement, docstrings;
+* expressions: float and int literals, names, module constants (FAULT_*, REACTION_*, MODE_*), struct
+  field access, array indexing, ``arr.shape[0]`` (the array's length argument), + - * / % | &,
+  comparisons (chains too), ``and``/``or``/``not``, ``a if c else b``, ``math.isfinite``,
+  ``math.sqrt``, ``abs``, ``max``/``min`` of two, calls of helpers.
+
+Evaluation order and rounding are kept: every binary operation is parenthesised as Python parsed it
+(C's left-to-right associativity is then never relied on), ints and floats mix as in numba (an int64
+operand of a float operation is converted to double), and the build uses no fast-math and no FMA
+contraction. Locals are declared at the top of each function with their inferred type, initialised
+to zero; a local whose assignments disagree on the type is an error. ``max(a, b)`` is ``b > a ? b : a``
+and ``min(a, b)`` is ``b < a ? b : a`` (numba's results for non-NaN operands; the kernel only takes
+them of finite values). Comments of the Python source are carried over.
+"""
+
+from __future__ import annotations
+
+import ast
+import inspect
+import io
+import sys
+import tokenize
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from drsc_rt import _kernels, faults, layout
+from drsc_rt.export.header import STRUCTS
+
+__all__ = ["TranslationError", "to_c", "C_PATH", "main"]
+
+C_PATH = Path(__file__).with_name("drsc_step.c")
+
+
+class TranslationError(Exception):
+    """The kernel's source uses something outside the translatable subset (the message has the line)."""
+
+
+# ----------------------------------------------------------------- types
+
+DOUBLE, INT, BOOL, VOID = "double", "int64_t", "int", "void"
+_STRUCT_OF_DTYPE = {id(dt): name for name, dt in STRUCTS}
+
+
+@dataclass(frozen=True)
+class Ptr:
+    """A pointer to (an array of) struct ``name``, or of double when name is ``double``."""
+
+    name: str
+    const: bool
+
+    def c(self) -> str:
+        return f"{'const ' if self.const else ''}{self.name} *"
+
+
+def _struct(dt) -> str:
+    return _STRUCT_OF_DTYPE[id(dt)]
+
+
+CP = Ptr(_struct(layout.CTRL_PARAMS), True)
+AP = Ptr(_struct(layout.AXIS_PARAMS), True)
+SG = Ptr(_struct(layout.SEGMENT), True)
+CS = Ptr(_struct(layout.CTRL_STATE), False)
+AS = Ptr(_struct(layout.AXIS_STATE), False)
+XIN = Ptr(DOUBLE, True)
+YOUT = Ptr(DOUBLE, False)
+
+
+@dataclass
+class Sig:
+    """How a kernel function looks in C: its C name, return type(s), and its arguments in C order.
+
+    ``args`` maps each Python argument to its C type (a Python argument left out is not in the C
+    signature: it must be unused); ``lengths`` names the C length argument that follows an array
+    argument (``arr.shape[0]`` in Python); ``public``: exported (DRSC_API), else ``static``.
+    """
+
+    c_name: str
+    returns: tuple
+    args: dict
+    lengths: dict = field(default_factory=dict)
+    public: bool = False
+
+
+SIGNATURES: dict[str, Sig] = {
+    "_clip": Sig("clip", (DOUBLE,), {"v": DOUBLE, "lo": DOUBLE, "hi": DOUBLE}),
+    "path_eval": Sig(
+        "path_eval", (INT, DOUBLE, DOUBLE, DOUBLE), {"seg": SG, "n_segments": INT, "idx": INT, "l_s": DOUBLE}
+    ),
+    "_schedule": Sig("schedule", (DOUBLE,), {"p": AP, "x_mm": DOUBLE}),
+    "_kvy": Sig("kvy", (DOUBLE,), {"p": AP, "y_v": DOUBLE}),
+    "_trip": Sig("trip", (VOID,), {"state": CS, "bit": INT, "axis": INT, "reaction": INT}),
+    "_measurement_ok": Sig("measurement_ok", (BOOL,), {"p": AP, "x": DOUBLE}),
+    "reset": Sig(
+        "drsc_reset",
+        (VOID,),
+        {"params": CP, "ap": AP, "state": CS, "ax": AS, "x_meas": XIN, "y0": XIN},
+        public=True,
+    ),
+    "reset_fault": Sig("drsc_reset_fault", (VOID,), {"params": CP, "state": CS, "ax": AS}, {"ax": "n_ax"}, True),
+    "step": Sig(
+        "drsc_step",
+        (INT,),
+        {"params": CP, "ap": AP, "seg": SG, "state": CS, "ax": AS, "x_meas": XIN, "y_cmd": YOUT},
+        {"ap": "n_ap", "seg": "n_seg", "ax": "n_ax", "x_meas": "n_x", "y_cmd": "n_y"},
+        True,
+    ),
+}
+
+#: the functions written out, in this order (helpers first: C needs them declared before use)
+ORDER = ("_clip", "path_eval", "_schedule", "_kvy", "_trip", "_measurement_ok", "reset", "reset_fault", "step")
+
+#: module constants and their C names (drsc_layout.h defines them)
+CONSTANTS = {
+    **{n: f"DRSC_{n}" for n in dir(faults) if n.startswith("FAULT_") and n != "FAULT_NONE"},
+    **{n: f"DRSC_{n}" for n in dir(layout) if n.startswith(("MODE_", "REACTION_")) and not n.endswith("NAMES")},
+}
+_CONSTANT_VALUES = {n: getattr(faults, n, getattr(layout, n, None)) for n in CONSTANTS}
+
+#: C keywords a Python name may be; such a name gets a trailing underscore
+_C_KEYWORDS = frozenset(
+    "auto break case char const continue default do double else enum extern float for goto if inline int long "
+    "register restrict return short signed sizeof static struct switch typedef union unsigned void volatile while "
+    "_Bool _Complex _Imaginary".split()
+)
+
+
+def _c_name(name: str) -> str:
+    return name + "_" if name in _C_KEYWORDS else name
+
+
+_BINOPS = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.Mod: "%", ast.BitOr: "|", ast.BitAnd: "&"}
+_CMPOPS = {ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==", ast.NotEq: "!="}
+
+
+def _field_type(struct: str, name: str, node) -> str:
+    dt = dict(STRUCTS)[struct]
+    if name not in dt.names:
+        raise TranslationError(f"line {node.lineno}: {struct} has no field {name!r}")
+    kind = dt.fields[name][0].kind
+    return DOUBLE if kind == "f" else INT
+
+
+# ----------------------------------------------------------------- comments of the source
+
+
+def _comments(source: str, first_line: int) -> dict[int, tuple[str, bool]]:
+    """line -> (comment text, whether it is on a line of its own), line numbers of the module."""
+    out = {}
+    for tok in tokenize.generate_tokens(io.StringIO(source).readline):
+        if tok.type == tokenize.COMMENT:
+            own = tok.line[: tok.start[1]].strip() == ""
+            out[tok.start[0] + first_line - 1] = (tok.string[1:].strip(), own)
+    return out
+
+
+# ----------------------------------------------------------------- one function
+
+
+class _Function:
+    def __init__(self, tree: ast.FunctionDef, sig: Sig, comments: dict):
+        self.tree = tree
+        self.sig = sig
+        self.comments = comments
+        self.types: dict[str, object] = dict(sig.args)
+        self.locals: dict[str, object] = {}
+        self.out_names: list[str] = []
+        for a in tree.args.args:
+            if a.arg not in sig.args:
+                self._check_unused(a.arg)
+        self._infer(tree.body)
+
+    # --- errors and names
+    def _err(self, node, what: str):
+        raise TranslationError(f"drsc_rt/_kernels.py line {node.lineno}: {what} (not in the translatable subset)")
+
+    def _check_unused(self, name: str):
+        for node in ast.walk(self.tree):
+            if isinstance(node, ast.Name) and node.id == name:
+                self._err(node, f"{self.tree.name}: argument {name!r} is used but has no C argument")
+
+    # --- type inference
+    def _set(self, name: str, t, node):
+        if name in self.sig.args:  # a scalar argument may change (it is a copy in C as in Python)
+            if isinstance(self.sig.args[name], Ptr):
+                self._err(node, f"argument {name!r} (an array) assigned")
+            return
+        old = self.locals.get(name)
+        if old is not None and old != t:
+            if {old, t} <= {INT, BOOL}:
+                t = INT
+            else:
+                self._err(node, f"local {name!r} is both {old} and {t}")
+        self.locals[name] = t
+        self.types[name] = t
+
+    def _infer(self, body):
+        for st in body:
+            if isinstance(st, ast.Assign):
+                if len(st.targets) != 1:
+                    self._err(st, "chained assignment")
+                tgt = st.targets[0]
+                if isinstance(tgt, ast.Name):
+                    self._set(tgt.id, self.type_of(st.value), st)
+                elif isinstance(tgt, ast.Tuple):
+                    if not (isinstance(st.value, ast.Call) and isinstance(st.value.func, ast.Name)):
+                        self._err(st, "tuple assignment from anything but a helper's call")
+                    rets = SIGNATURES[st.value.func.id].returns
+                    if len(rets) != len(tgt.elts):
+                        self._err(st, "tuple assignment of the wrong length")
+                    for e, t in zip(tgt.elts, rets, strict=True):
+                        self._set(e.id, t, st)
+            elif isinstance(st, ast.AugAssign) and isinstance(st.target, ast.Name):
+                self._set(st.target.id, self.type_of(st.target), st)
+            elif isinstance(st, ast.For):
+                if not (isinstance(st.target, ast.Name) and isinstance(st.iter, ast.Call)):
+                    self._err(st, "a for loop not over range()")
+                self._set(st.target.id, INT, st)
+                self._infer(st.body)
+            elif isinstance(st, (ast.If, ast.While)):
+                self._infer(st.body)
+                self._infer(st.orelse)
+
+    def type_of(self, node):
+        if isinstance(node, ast.Constant):
+            if isinstance(node.value, bool):
+                return BOOL
+            if isinstance(node.value, int):
+                return INT
+            if isinstance(node.value, float):
+                return DOUBLE
+            self._err(node, f"constant {node.value!r}")
+        if isinstance(node, ast.Name):
+            if node.id in CONSTANTS:
+                return INT
+            if node.id not in self.types:
+                self._err(node, f"name {node.id!r} used before it is assigned")
+            return self.types[node.id]
+        if isinstance(node, ast.Attribute):
+            if isinstance(node.value, ast.Name) and node.value.id == "math":
+                self._err(node, "math attribute outside a call")
+            base = self.type_of(node.value)
+            if isinstance(base, Ptr) and base.name != DOUBLE:
+                return _field_type(base.name, node.attr, node)
+            self._err(node, f"attribute {node.attr!r} of a non-struct")
+        if isinstance(node, ast.Subscript):
+            if self._is_shape(node):
+                return INT
+            base = self.type_of(node.value)
+            if not isinstance(base, Ptr):
+                self._err(node, "indexing a non-array")
+            return DOUBLE if base.name == DOUBLE else Ptr(base.name, base.const)
+        if isinstance(node, ast.BinOp):
+            a, b = self.type_of(node.left), self.type_of(node.right)
+            if type(node.op) not in _BINOPS:
+                self._err(node, f"operator {type(node.op).__name__}")
+            if isinstance(node.op, ast.Div) or DOUBLE in (a, b):
+                return DOUBLE
+            return INT
+        if isinstance(node, ast.UnaryOp):
+            if isinstance(node.op, ast.Not):
+                return BOOL
+            if isinstance(node.op, ast.USub):
+                return self.type_of(node.operand)
+            self._err(node, f"unary {type(node.op).__name__}")
+        if isinstance(node, (ast.Compare, ast.BoolOp)):
+            return BOOL
+        if isinstance(node, ast.IfExp):
+            a, b = self.type_of(node.body), self.type_of(node.orelse)
+            return DOUBLE if DOUBLE in (a, b) else a
+        if isinstance(node, ast.Call):
+            name = self._call_name(node)
+            if name in ("math.isfinite",):
+                return BOOL
+            if name in ("math.sqrt",):
+                return DOUBLE
+            if name in ("abs", "max", "min"):
+                ts = {self.type_of(a) for a in node.args}
+                return DOUBLE if DOUBLE in ts else INT
+            if name in SIGNATURES:
+                rets = SIGNATURES[name].returns
+                if len(rets) != 1:
+                    self._err(node, f"{name} returns a tuple: assign it to as many names")
+                return rets[0]
+            self._err(node, f"call of {name}")
+        self._err(node, f"expression {type(node).__name__}")
+
+    def _is_shape(self, node) -> bool:
+        v = node.value
+        return isinstance(v, ast.Attribute) and v.attr == "shape"
+
+    def _call_name(self, node) -> str:
+        f = node.func
+        if isinstance(f, ast.Name):
+            return f.id
+        if isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name):
+            return f"{f.value.id}.{f.attr}"
+        self._err(node, "call of an expression")
+
+    # --- expressions
+    def expr(self, node) -> str:
+        if isinstance(node, ast.Constant):
+            if isinstance(node.value, bool):
+                return "1" if node.value else "0"
+            if isinstance(node.value, float):
+                text = repr(node.value)
+                return text if ("." in text or "e" in text) else text + ".0"
+            return str(node.value)
+        if isinstance(node, ast.Name):
+            if node.id in CONSTANTS:
+                return CONSTANTS[node.id]
+            return _c_name(node.id)
+        if isinstance(node, ast.Attribute):
+            self.type_of(node)  # a field the struct has
+            base = node.value
+            if isinstance(base, ast.Name) and isinstance(self.types.get(base.id), Ptr):
+                return f"{_c_name(base.id)}->{node.attr}"  # a name pointing at one record
+            return f"{self.expr(base)}.{node.attr}"
+        if isinstance(node, ast.Subscript):
+            if self._is_shape(node):
+                arr = node.value.value
+                if not (isinstance(arr, ast.Name) and arr.id in self.sig.lengths):
+                    self._err(node, "shape of an array without a length argument")
+                return self.sig.lengths[arr.id]
+            return f"{self.expr(node.value)}[{self.expr(node.slice)}]"
+        if isinstance(node, ast.BinOp):
+            return f"({self.expr(node.left)} {_BINOPS[type(node.op)]} {self.expr(node.right)})"
+        if isinstance(node, ast.UnaryOp):
+            op = "!" if isinstance(node.op, ast.Not) else "-"
+            return f"({op}{self.expr(node.operand)})"
+        if isinstance(node, ast.BoolOp):
+            op = " && " if isinstance(node.op, ast.And) else " || "
+            return "(" + op.join(self.expr(v) for v in node.values) + ")"
+        if isinstance(node, ast.Compare):
+            parts = []
+            left = node.left
+            for op, right in zip(node.ops, node.comparators, strict=True):
+                if type(op) not in _CMPOPS:
+                    self._err(node, f"comparison {type(op).__name__}")
+                parts.append(f"({self.expr(left)} {_CMPOPS[type(op)]} {self.expr(right)})")
+                left = right
+            return parts[0] if len(parts) == 1 else "(" + " && ".join(parts) + ")"
+        if isinstance(node, ast.IfExp):
+            return f"({self.expr(node.test)} ? {self.expr(node.body)} : {self.expr(node.orelse)})"
+        if isinstance(node, ast.Call):
+            name = self._call_name(node)
+            args = [self.expr(a) for a in node.args]
+            if node.keywords:
+                self._err(node, "keyword arguments")
+            if name == "math.isfinite":
+                return f"isfinite({args[0]})"
+            if name == "math.sqrt":
+                return f"sqrt({args[0]})"
+            if name == "abs":
+                return f"{'fabs' if self.type_of(node) == DOUBLE else 'llabs'}({args[0]})"
+            if name in ("max", "min"):
+                if len(args) != 2:
+                    self._err(node, f"{name} of {len(args)} arguments")
+                op = ">" if name == "max" else "<"
+                return f"({args[1]} {op} {args[0]} ? {args[1]} : {args[0]})"
+            sig = SIGNATURES.get(name)
+            if sig is None:
+                self._err(node, f"call of {name}")
+            return f"{sig.c_name}({', '.join(self._call_args(node, sig))})"
+        self._err(node, f"expression {type(node).__name__}")
+
+    def _call_args(self, node, sig: Sig) -> list[str]:
+        fn = _source_tree(node_func_name(node))
+        names = [a.arg for a in fn.args.args]
+        if len(names) != len(node.args):
+            self._err(node, "a helper called with a different number of arguments")
+        given = dict(zip(names, node.args, strict=True))
+        out = []
+        for name in sig.args:
+            arg = given[name]
+            ref = isinstance(sig.args[name], Ptr) and isinstance(arg, ast.Subscript)
+            out.append(f"&{self.expr(arg)}" if ref else self.expr(arg))  # one record of an array
+            if name in sig.lengths:
+                out.append(self.expr(ast.Subscript(ast.Attribute(given[name], "shape"), ast.Constant(0))))
+        return out
+
+    # --- statements
+    def stmts(self, body, indent: int, prev_line: int) -> list[str]:
+        out = []
+        for st in body:
+            out += self._leading_comments(prev_line, st.lineno, indent)
+            out += self.stmt(st, indent)
+            prev_line = getattr(st, "end_lineno", st.lineno)
+        return out
+
+    def _leading_comments(self, after: int, before: int, indent: int) -> list[str]:
+        pad = "    " * indent
+        return [
+            f"{pad}/* {self.comments[ln][0]} */"
+            for ln in range(after + 1, before)
+            if ln in self.comments and self.comments[ln][1]
+        ]
+
+    def _trailing(self, st) -> str:
+        c = self.comments.get(st.lineno)
+        return f" /* {c[0]} */" if c and not c[1] else ""
+
+    def stmt(self, st, indent: int) -> list[str]:
+        pad = "    " * indent
+        if isinstance(st, ast.Expr):
+            if isinstance(st.value, ast.Constant) and isinstance(st.value.value, str):
+                return []  # a docstring
+            if isinstance(st.value, ast.Call):
+                return [f"{pad}{self.expr(st.value)};{self._trailing(st)}"]
+            self._err(st, "an expression statement")
+        if isinstance(st, ast.Assign):
+            tgt = st.targets[0]
+            if isinstance(tgt, ast.Tuple):
+                call = st.value
+                sig = SIGNATURES[call.func.id]
+                args = self._call_args(call, sig)
+                outs = [f"&{_c_name(e.id)}" for e in tgt.elts[1:]]
+                return [f"{pad}{_c_name(tgt.elts[0].id)} = {sig.c_name}({', '.join(args + outs)});{self._trailing(st)}"]
+            value = self.expr(st.value)
+            if isinstance(tgt, ast.Name) and isinstance(self.types.get(tgt.id), Ptr):
+                value = f"&{value}"  # a local pointing at one record of an array
+            return [f"{pad}{self.expr(tgt)} = {value};{self._trailing(st)}"]
+        if isinstance(st, ast.AugAssign):
+            if type(st.op) not in _BINOPS:
+                self._err(st, f"augmented {type(st.op).__name__}")
+            return [f"{pad}{self.expr(st.target)} {_BINOPS[type(st.op)]}= {self.expr(st.value)};{self._trailing(st)}"]
+        if isinstance(st, ast.If):
+            out = [f"{pad}if ({self.expr(st.test)}) {{{self._trailing(st)}"]
+            out += self.stmts(st.body, indent + 1, st.lineno)
+            orelse = st.orelse
+            while len(orelse) == 1 and isinstance(orelse[0], ast.If):
+                e = orelse[0]
+                out.append(f"{pad}}} else if ({self.expr(e.test)}) {{{self._trailing(e)}")
+                out += self.stmts(e.body, indent + 1, e.lineno)
+                orelse = e.orelse
+            if orelse:
+                out.append(f"{pad}}} else {{")
+                out += self.stmts(orelse, indent + 1, orelse[0].lineno - 1)
+            out.append(f"{pad}}}")
+            return out
+        if isinstance(st, ast.For):
+            call = st.iter
+            if not (isinstance(call, ast.Call) and self._call_name(call) == "range") or st.orelse:
+                self._err(st, "a for loop not over range()")
+            if len(call.args) == 1:
+                lo, hi = "0", self.expr(call.args[0])
+            elif len(call.args) == 2:
+                lo, hi = self.expr(call.args[0]), self.expr(call.args[1])
+            else:
+                self._err(st, "range with a step")
+            i = _c_name(st.target.id)
+            out = [f"{pad}for ({i} = {lo}; {i} < {hi}; {i}++) {{{self._trailing(st)}"]
+            out += self.stmts(st.body, indent + 1, st.lineno)
+            return out + [f"{pad}}}"]
+        if isinstance(st, ast.While):
+            if st.orelse:
+                self._err(st, "while ... else")
+            out = [f"{pad}while ({self.expr(st.test)}) {{{self._trailing(st)}"]
+            out += self.stmts(st.body, indent + 1, st.lineno)
+            return out + [f"{pad}}}"]
+        if isinstance(st, ast.Return):
+            rets = self.sig.returns
+            if st.value is None:
+                return [f"{pad}return;"]
+            if len(rets) > 1:
+                if not (isinstance(st.value, ast.Tuple) and len(st.value.elts) == len(rets)):
+                    self._err(st, "a return of the wrong length")
+                out = [f"{pad}*{o} = {self.expr(e)};" for o, e in zip(self.out_names, st.value.elts[1:], strict=True)]
+                return out + [f"{pad}return {self.expr(st.value.elts[0])};{self._trailing(st)}"]
+            return [f"{pad}return {self.expr(st.value)};{self._trailing(st)}"]
+        if isinstance(st, ast.Pass):
+            return []
+        self._err(st, f"statement {type(st).__name__}")
+
+    # --- the whole function
+    def c(self) -> str:
+        sig = self.sig
+        params = []
+        for name, t in sig.args.items():
+            params.append(f"{t.c()}{name}" if isinstance(t, Ptr) else f"{t} {name}")
+            if name in sig.lengths:
+                params.append(f"int64_t {sig.lengths[name]}")
+        ret = sig.returns[0]
+        if len(sig.returns) > 1:
+            self.out_names = [f"out{k}" for k in range(1, len(sig.returns))]
+            params += [f"{t} *{o}" for t, o in zip(sig.returns[1:], self.out_names, strict=True)]
+        storage = "DRSC_API " if sig.public else "static "
+        lines = [f"{storage}{ret} {sig.c_name}({', '.join(params)})", "{"]
+        for name, t in self.locals.items():
+            if isinstance(t, Ptr):
+                lines.append(f"    {t.c()}{_c_name(name)} = 0;")
+            else:
+                lines.append(f"    {t} {_c_name(name)} = 0;")
+        body = self.tree.body
+        lines += self.stmts(body, 1, self.tree.body[0].lineno - 1 if body else self.tree.lineno)
+        lines.append("}")
+        return "\n".join(lines)
+
+
+def node_func_name(node) -> str:
+    return node.func.id
+
+
+_TREES: dict[str, ast.FunctionDef] = {}
+
+
+def _source_tree(name: str) -> ast.FunctionDef:
+    return _TREES[name]
+
+
+HEAD = """\
+/* drsc_step.c: the DRSC controller step in C99, GENERATED from drsc_rt/_kernels.py by
+ * `python3 -m drsc_rt.export.translate`; do not edit: change the kernel and regenerate.
+ *
+ * The specification is the kernel's docstrings (drsc_rt/_kernels.py::step). The translator keeps the
+ * order of every floating-point operation (each one parenthesised as Python parsed it), so with IEEE
+ * double, no -ffast-math and no FMA contraction (-ffp-contract=off; gcc -O2 -std=c99 on x86-64 does
+ * not contract anyway) it gives the numba kernel's results to the last bit: tests/test_export.py.
+ *
+ * RT-safe: no allocation, no I/O, no libc beyond <math.h> (sqrt, fabs, isfinite). The structs are
+ * drsc_layout.h, generated from the numpy dtypes (drsc_rt.layout), so a numpy structured array's
+ * buffer is an array of these structs.
+ *
+ * Build (what drsc_rt.export.build does):
+ *     cc -O2 -std=c99 -fno-fast-math -ffp-contract=off -fPIC -shared drsc_step.c -o libdrsc_step.so -lm
+ */
+#include <math.h>
+#include <stdint.h>
+
+#include "drsc_layout.h"
+
+#if defined(_WIN32)
+#define DRSC_API __declspec(dllexport)
+#else
+#define DRSC_API __attribute__((visibility("default")))
+#endif
+"""
+
+TAIL = """
+/* n_ticks steps in a row: row k of x_series (n_ticks x n_axes, C order) in,
+ * row k of y_series out. Returns the OR of the fault bits. The speed anchor
+ * of the benchmarks (the loop runs in C, no call overhead per sample). */
+DRSC_API int64_t drsc_run(const drsc_ctrl_params *params, const drsc_axis_params *ap, int64_t n_ap,
+                          const drsc_segment *seg, int64_t n_seg, drsc_ctrl_state *state, drsc_axis_state *ax,
+                          int64_t n_ax, const double *x_series, double *y_series, int64_t n_ticks, int64_t stride)
+{
+    int64_t status = 0;
+    for (int64_t k = 0; k < n_ticks; k++)
+        status |= drsc_step(params, ap, n_ap, seg, n_seg, state, ax, n_ax, x_series + k * stride, stride,
+                            y_series + k * stride, stride);
+    return status;
+}
+
+/* sizeof and offsetof of every struct field (see drsc_layout.h); returns how many were written */
+DRSC_API int64_t drsc_layout_offsets(int64_t *out)
+{
+    drsc_layout_offsets_fill(out);
+    return DRSC_LAYOUT_N_OFFSETS;
+}
+"""
+
+
+def to_c() -> str:
+    """The text of drsc_step.c, translated from the kernel's current source."""
+    source = inspect.getsource(_kernels)
+    module = ast.parse(source)
+    comments = _comments(source, 1)
+    for node in module.body:
+        if isinstance(node, ast.FunctionDef):
+            _TREES[node.name] = node
+    parts = [HEAD]
+    for name in ORDER:
+        if name not in _TREES:
+            raise TranslationError(f"drsc_rt/_kernels.py has no function {name!r}")
+        tree = _TREES[name]
+        doc = ast.get_docstring(tree)
+        parts.append(f"\n/* {tree.name}: {doc.splitlines()[0]} */" if doc else f"\n/* {tree.name} */")
+        parts.append(_Function(tree, SIGNATURES[name], comments).c())
+    parts.append(TAIL)
+    return "\n".join(parts)
+
+
+def main() -> int:
+    C_PATH.write_text(to_c(), encoding="utf-8")
+    print(f"wrote {C_PATH}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
