@@ -1,4 +1,4 @@
-"""Translate the step kernel's Python source (drsc_rt/_kernels.py) into C99. Not RT-safe (a build tool).
+"""Translate the step kernel's Python source (drsc_rt/_kernels.py) into C99 and IEC 61131-3 ST. Not RT-safe.
 
     python3 -m drsc_rt.export.translate        # rewrites drsc_rt/export/drsc_step.c
 
@@ -26,6 +26,14 @@ contraction. Locals are declared at the top of each function with their inferred
 to zero; a local whose assignments disagree on the type is an error. ``max(a, b)`` is ``b > a ? b : a``
 and ``min(a, b)`` is ``b < a ? b : a`` (numba's results for non-NaN operands; the kernel only takes
 them of finite values). Comments of the Python source are carried over.
+
+``to_st(n_axes, n_segments)`` writes the same functions in Structured Text, for fixed array sizes
+(ST has no pointers nor open arrays in the subset CODESYS, TwinCAT 3 and matiec share): one-record
+arrays (params, state) become single structs, a local naming one record becomes its array and an index
+local, ``a if c else b`` becomes SEL(c, b, a) (both operands are evaluated: the kernel's are pure),
+``math.isfinite`` DRSC_ISFINITE ((x = x) AND ABS(x) <= the largest LREAL), an int operand of a float
+operation LINT_TO_LREAL, a scalar argument the body assigns an input ``NAME_in`` copied into a local,
+a function without a result returns BOOL TRUE; names ST reserves (case-insensitive) get a suffix.
 """
 
 from __future__ import annotations
@@ -41,7 +49,7 @@ from pathlib import Path
 from drsc_rt import _kernels, faults, layout
 from drsc_rt.export.header import STRUCTS
 
-__all__ = ["TranslationError", "to_c", "C_PATH", "main"]
+__all__ = ["TranslationError", "to_c", "to_st", "C_PATH", "main"]
 
 C_PATH = Path(__file__).with_name("drsc_step.c")
 
@@ -520,6 +528,367 @@ _TREES: dict[str, ast.FunctionDef] = {}
 
 def _source_tree(name: str) -> ast.FunctionDef:
     return _TREES[name]
+
+
+# ----------------------------------------------------------------- IEC 61131-3 Structured Text
+
+_ST_TYPES = {DOUBLE: "LREAL", INT: "LINT", BOOL: "BOOL"}
+_ST_BINOPS = {
+    ast.Add: "+",
+    ast.Sub: "-",
+    ast.Mult: "*",
+    ast.Div: "/",
+    ast.Mod: "MOD",
+    ast.BitOr: "OR",
+    ast.BitAnd: "AND",
+}
+_ST_CMPOPS = {ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "=", ast.NotEq: "<>"}
+#: ST keywords and names a local may not take (ST is case-insensitive): such a local gets a suffix
+_ST_RESERVED = frozenset(
+    "and or xor not mod if then else elsif end_if for to by do end_for while end_while repeat until end_repeat "
+    "return exit case of end_case var var_input var_output var_in_out var_temp end_var function end_function "
+    "function_block end_function_block type end_type struct end_struct array true false t d dt tod time date "
+    "real lreal int lint dint sint bool byte word dword lword string at constant retain program end_program".split()
+)
+#: the one-record arrays of the kernel: a single struct in ST (``params[0]`` is ``params``)
+_ST_SINGLE = {"params", "state"}
+_ST_NAMES = {
+    "_clip": "DRSC_CLIP",
+    "path_eval": "DRSC_PATH_EVAL",
+    "_schedule": "DRSC_SCHEDULE",
+    "_kvy": "DRSC_KVY",
+    "_trip": "DRSC_TRIP",
+    "_measurement_ok": "DRSC_MEASUREMENT_OK",
+    "reset": "DRSC_RESET",
+    "reset_fault": "DRSC_RESET_FAULT",
+    "step": "DRSC_STEP",
+}
+ST_ISFINITE = """\
+FUNCTION DRSC_ISFINITE : BOOL
+(* math.isfinite: NaN is the only value unequal to itself; +/-inf is beyond the largest LREAL *)
+VAR_INPUT
+    x : LREAL;
+END_VAR
+    DRSC_ISFINITE := (x = x) AND (ABS(x) <= 1.7976931348623157E308);
+END_FUNCTION
+"""
+
+
+def _st_struct(name: str) -> str:
+    return name.upper()
+
+
+def _st_name(name: str) -> str:
+    return name + "_" if name.lower() in _ST_RESERVED else name
+
+
+class _StFunction(_Function):
+    """The same function in Structured Text (types inferred as for C). ``n`` axes, ``n_seg`` segments."""
+
+    def __init__(self, tree, sig, comments, n_axes: int, n_segments: int):
+        super().__init__(tree, sig, comments)
+        self.n_axes, self.n_segments = n_axes, n_segments
+        self.st_name = _ST_NAMES[tree.name]
+        # a local pointing at one record: (its array, the name of the local holding its index or None)
+        self.alias: dict[str, tuple[str, str | None]] = {}
+        # a scalar argument the body assigns: an input of its own name + "_in", copied into a local
+        # (IEC 61131-3 implementations refuse or warn on writing a VAR_INPUT)
+        self.copied = self.copied_args(tree, sig)
+        seen = {}
+        for name in [*sig.args, *self.locals]:
+            low = _st_name(name).lower()
+            if low in seen and seen[low] != name:
+                self._err(tree, f"names {seen[low]!r} and {name!r} are one name in case-insensitive ST")
+            seen[low] = name
+
+    @staticmethod
+    def copied_args(tree, sig) -> set:
+        return {
+            t.id
+            for node in ast.walk(tree)
+            if isinstance(node, (ast.Assign, ast.AugAssign))
+            for t in (node.targets if isinstance(node, ast.Assign) else [node.target])
+            if isinstance(t, ast.Name) and t.id in sig.args and not isinstance(sig.args[t.id], Ptr)
+        }
+
+    def _len(self, arr: str) -> int:
+        return self.n_segments if arr == "seg" else self.n_axes
+
+    # --- expressions
+    def _record(self, node) -> str:
+        """The ST variable of the record a Name or Subscript expression denotes."""
+        if isinstance(node, ast.Name):
+            if node.id in self.alias:
+                arr, idx = self.alias[node.id]
+                return arr if idx is None else f"{arr}[{idx}]"
+            return _st_name(node.id)
+        if isinstance(node, ast.Subscript) and isinstance(node.value, ast.Name):
+            if node.value.id in _ST_SINGLE:
+                return node.value.id
+            return f"{node.value.id}[{self.expr(node.slice)}]"
+        self._err(node, "a record that is not an array element")
+
+    def _operand(self, node, want_double: bool) -> str:
+        text = self.expr(node)
+        if want_double and self.type_of(node) == INT:
+            if isinstance(node, ast.Constant):
+                return f"{node.value}.0"
+            return f"LINT_TO_LREAL({text})"
+        return text
+
+    def expr(self, node) -> str:
+        if isinstance(node, ast.Constant):
+            if isinstance(node.value, bool):
+                return "TRUE" if node.value else "FALSE"
+            if isinstance(node.value, float):
+                return _st_real(node.value)
+            return str(node.value)
+        if isinstance(node, ast.Name):
+            if node.id in CONSTANTS:
+                return f"{_CONSTANT_VALUES[node.id]} (* {node.id} *)"
+            return _st_name(node.id)
+        if isinstance(node, ast.Attribute):
+            self.type_of(node)
+            return f"{self._record(node.value)}.{node.attr}"
+        if isinstance(node, ast.Subscript):
+            if self._is_shape(node):
+                return str(self._len(node.value.value.id))
+            t = self.type_of(node)
+            if isinstance(t, Ptr):
+                return self._record(node)
+            return f"{self.expr(node.value)}[{self.expr(node.slice)}]"
+        if isinstance(node, ast.BinOp):
+            dbl = self.type_of(node) == DOUBLE
+            a, b = self._operand(node.left, dbl), self._operand(node.right, dbl)
+            return f"({a} {_ST_BINOPS[type(node.op)]} {b})"
+        if isinstance(node, ast.UnaryOp):
+            if isinstance(node.op, ast.Not):
+                return f"(NOT {self.expr(node.operand)})"
+            return f"(-{self.expr(node.operand)})"
+        if isinstance(node, ast.BoolOp):
+            op = " AND " if isinstance(node.op, ast.And) else " OR "
+            return "(" + op.join(self.expr(v) for v in node.values) + ")"
+        if isinstance(node, ast.Compare):
+            parts = []
+            left = node.left
+            for op, right in zip(node.ops, node.comparators, strict=True):
+                dbl = DOUBLE in (self.type_of(left), self.type_of(right))
+                parts.append(f"({self._operand(left, dbl)} {_ST_CMPOPS[type(op)]} {self._operand(right, dbl)})")
+                left = right
+            return parts[0] if len(parts) == 1 else "(" + " AND ".join(parts) + ")"
+        if isinstance(node, ast.IfExp):
+            dbl = self.type_of(node) == DOUBLE
+            return f"SEL({self.expr(node.test)}, {self._operand(node.orelse, dbl)}, {self._operand(node.body, dbl)})"
+        if isinstance(node, ast.Call):
+            name = self._call_name(node)
+            if name == "math.isfinite":
+                return f"DRSC_ISFINITE({self.expr(node.args[0])})"
+            if name == "math.sqrt":
+                return f"SQRT({self.expr(node.args[0])})"
+            if name == "abs":
+                return f"ABS({self.expr(node.args[0])})"
+            if name in ("max", "min"):
+                dbl = self.type_of(node) == DOUBLE
+                a, b = (self._operand(x, dbl) for x in node.args)
+                op = ">" if name == "max" else "<"
+                return f"SEL({b} {op} {a}, {a}, {b})"
+            sig = SIGNATURES.get(name)
+            if sig is None:
+                self._err(node, f"call of {name}")
+            return f"{_ST_NAMES[name]}({', '.join(self._st_call_args(node, name))})"
+        return super().expr(node)
+
+    def _st_call_args(self, node, name: str, outs=()) -> list[str]:
+        fn = _source_tree(name)
+        sig = SIGNATURES[name]
+        given = dict(zip([a.arg for a in fn.args.args], node.args, strict=True))
+        copied = _StFunction.copied_args(fn, sig)
+        out = []
+        for arg, t in sig.args.items():
+            value = given[arg]
+            if isinstance(t, Ptr) and t.name != DOUBLE:
+                out.append(f"{arg} := {self._record(value)}")
+            elif isinstance(t, Ptr):
+                out.append(f"{arg} := {self.expr(value)}")
+            else:
+                name = f"{arg}_in" if arg in copied else _st_name(arg)
+                out.append(f"{name} := {self._operand(value, t == DOUBLE)}")
+        out += [f"out{k} := {o}" for k, o in enumerate(outs, start=1)]
+        return out
+
+    # --- statements
+    def _leading_comments(self, after: int, before: int, indent: int) -> list[str]:
+        pad = "    " * indent
+        return [
+            f"{pad}(* {_st_comment(self.comments[ln][0])} *)"
+            for ln in range(after + 1, before)
+            if ln in self.comments and self.comments[ln][1]
+        ]
+
+    def _trailing(self, st) -> str:
+        c = self.comments.get(st.lineno)
+        return f" (* {_st_comment(c[0])} *)" if c and not c[1] else ""
+
+    def _assign_value(self, target_type, value) -> str:
+        return self._operand(value, target_type == DOUBLE)
+
+    def stmt(self, st, indent: int) -> list[str]:
+        pad = "    " * indent
+        if isinstance(st, ast.Expr):
+            if isinstance(st.value, ast.Constant) and isinstance(st.value.value, str):
+                return []
+            if isinstance(st.value, ast.Call):
+                return [f"{pad}{self.expr(st.value)};{self._trailing(st)}"]
+            self._err(st, "an expression statement")
+        if isinstance(st, ast.Assign):
+            tgt = st.targets[0]
+            if isinstance(tgt, ast.Tuple):
+                call = st.value
+                outs = [_st_name(e.id) for e in tgt.elts[1:]]
+                args = self._st_call_args(call, call.func.id, outs)
+                return [f"{pad}{_st_name(tgt.elts[0].id)} := {_ST_NAMES[call.func.id]}({', '.join(args)});"]
+            if isinstance(tgt, ast.Name) and isinstance(self.types.get(tgt.id), Ptr):
+                # a local naming one record: remember which, and keep its index in a local of its own
+                v = st.value
+                if not (isinstance(v, ast.Subscript) and isinstance(v.value, ast.Name)):
+                    self._err(st, "a record alias that is not an array element")
+                if v.value.id in _ST_SINGLE:
+                    self.alias[tgt.id] = (v.value.id, None)
+                    return []
+                idx = f"{_st_name(tgt.id)}_i"
+                self.alias[tgt.id] = (v.value.id, idx)
+                return [f"{pad}{idx} := {self.expr(v.slice)};{self._trailing(st)}"]
+            ttype = self.type_of(tgt)
+            return [f"{pad}{self.expr(tgt)} := {self._assign_value(ttype, st.value)};{self._trailing(st)}"]
+        if isinstance(st, ast.AugAssign):
+            ttype = self.type_of(tgt := st.target)
+            value = ast.BinOp(tgt, st.op, st.value)
+            ast.copy_location(value, st)
+            return [f"{pad}{self.expr(tgt)} := {self._assign_value(ttype, value)};{self._trailing(st)}"]
+        if isinstance(st, ast.If):
+            out = [f"{pad}IF {self.expr(st.test)} THEN{self._trailing(st)}"]
+            out += self.stmts(st.body, indent + 1, st.lineno)
+            orelse = st.orelse
+            while len(orelse) == 1 and isinstance(orelse[0], ast.If):
+                e = orelse[0]
+                out.append(f"{pad}ELSIF {self.expr(e.test)} THEN{self._trailing(e)}")
+                out += self.stmts(e.body, indent + 1, e.lineno)
+                orelse = e.orelse
+            if orelse:
+                out.append(f"{pad}ELSE")
+                out += self.stmts(orelse, indent + 1, orelse[0].lineno - 1)
+            out.append(f"{pad}END_IF;")
+            return out
+        if isinstance(st, ast.For):
+            call = st.iter
+            if not (isinstance(call, ast.Call) and self._call_name(call) == "range") or st.orelse:
+                self._err(st, "a for loop not over range()")
+            lo, hi = ("0", call.args[0]) if len(call.args) == 1 else (self.expr(call.args[0]), call.args[1])
+            i = _st_name(st.target.id)
+            out = [f"{pad}FOR {i} := {lo} TO {self.expr(hi)} - 1 DO{self._trailing(st)}"]
+            out += self.stmts(st.body, indent + 1, st.lineno)
+            return out + [f"{pad}END_FOR;"]
+        if isinstance(st, ast.While):
+            out = [f"{pad}WHILE {self.expr(st.test)} DO{self._trailing(st)}"]
+            out += self.stmts(st.body, indent + 1, st.lineno)
+            return out + [f"{pad}END_WHILE;"]
+        if isinstance(st, ast.Return):
+            rets = self.sig.returns
+            name = self.st_name
+            if st.value is None:
+                return [f"{pad}{name} := TRUE;", f"{pad}RETURN;"]
+            if len(rets) > 1:
+                out = [
+                    f"{pad}out{k} := {self._operand(e, t == DOUBLE)};"
+                    for k, (e, t) in enumerate(zip(st.value.elts[1:], rets[1:], strict=True), start=1)
+                ]
+                return out + [f"{pad}{name} := {self.expr(st.value.elts[0])};{self._trailing(st)}", f"{pad}RETURN;"]
+            return [f"{pad}{name} := {self._assign_value(rets[0], st.value)};{self._trailing(st)}", f"{pad}RETURN;"]
+        if isinstance(st, ast.Pass):
+            return []
+        self._err(st, f"statement {type(st).__name__}")
+
+    def st(self) -> str:
+        sig = self.sig
+        ret = sig.returns[0]
+        rtype = "BOOL" if ret == VOID else _ST_TYPES[ret]
+        lines = [f"FUNCTION {self.st_name} : {rtype}"]
+        doc = ast.get_docstring(self.tree)
+        if doc:
+            lines.append(f"(* {_st_comment(doc.splitlines()[0])} *)")
+        ins = [(n, t) for n, t in sig.args.items() if not isinstance(t, Ptr)]
+        refs = [(n, t) for n, t in sig.args.items() if isinstance(t, Ptr)]
+        if ins:
+            lines.append("VAR_INPUT")
+            lines += [f"    {n + '_in' if n in self.copied else _st_name(n)} : {_ST_TYPES[t]};" for n, t in ins]
+            lines.append("END_VAR")
+        if refs or len(sig.returns) > 1:
+            lines.append("VAR_IN_OUT")
+            for n, t in refs:
+                if n in _ST_SINGLE or (t.name != DOUBLE and n not in ("ap", "ax", "seg")):
+                    lines.append(f"    {n} : {_st_struct(t.name)};")
+                else:
+                    elem = "LREAL" if t.name == DOUBLE else _st_struct(t.name)
+                    lines.append(f"    {n} : ARRAY[0..{self._len(n) - 1}] OF {elem};")
+            lines += [f"    out{k} : {_ST_TYPES[t]};" for k, t in enumerate(sig.returns[1:], start=1)]
+            lines.append("END_VAR")
+        body = self.stmts(self.tree.body, 1, self.tree.body[0].lineno - 1)  # fills self.alias
+        local = [(n, sig.args[n]) for n in sorted(self.copied)]
+        local += [(n, t) for n, t in self.locals.items() if not isinstance(t, Ptr)]
+        body = [f"    {_st_name(n)} := {n}_in;" for n in sorted(self.copied)] + body
+        idx = [f"{_st_name(n)}_i" for n, (arr, i) in self.alias.items() if i is not None]
+        if local or idx:
+            lines.append("VAR")
+            lines += [f"    {_st_name(n)} : {_ST_TYPES[t]};" for n, t in local]
+            lines += [f"    {i} : LINT;" for i in idx]
+            lines.append("END_VAR")
+        return "\n".join([*lines, *body, "END_FUNCTION", ""])
+
+
+def _st_real(v: float) -> str:
+    """An LREAL literal that reads back as exactly ``v`` (17 significant digits)."""
+    text = f"{v:.17g}"
+    if "e" in text:
+        mant, exp = text.split("e")
+        mant = mant if "." in mant else mant + ".0"
+        return f"{mant}E{int(exp)}"
+    return text if "." in text else text + ".0"
+
+
+def _st_comment(text: str) -> str:
+    return text.replace("(*", "( *").replace("*)", "* )")
+
+
+def _st_types() -> str:
+    out = ["TYPE"]
+    for name, dt in STRUCTS:
+        out.append(f"    {_st_struct(name)} : STRUCT")
+        for f in dt.names:
+            out.append(f"        {f} : {'LREAL' if dt.fields[f][0].kind == 'f' else 'LINT'};")
+        out.append("    END_STRUCT;")
+    out.append("END_TYPE")
+    return "\n".join(out) + "\n"
+
+
+def to_st(n_axes: int, n_segments: int) -> str:
+    """The ST text of the kernel: the struct TYPEs, DRSC_ISFINITE, the helpers, DRSC_RESET, DRSC_RESET_FAULT
+    and DRSC_STEP, for arrays of ``n_axes`` axes and ``n_segments`` path segments."""
+    source = inspect.getsource(_kernels)
+    module = ast.parse(source)
+    comments = _comments(source, 1)
+    for node in module.body:
+        if isinstance(node, ast.FunctionDef):
+            _TREES[node.name] = node
+    parts = [
+        "(* GENERATED from drsc_rt/_kernels.py by drsc_rt.export.translate.to_st; do not edit. *)",
+        "(* IEC 61131-3 Structured Text, the subset CODESYS, TwinCAT 3 and OpenPLC (matiec) accept. *)",
+        "",
+        _st_types(),
+        ST_ISFINITE,
+    ]
+    for name in ORDER:
+        parts.append(_StFunction(_TREES[name], SIGNATURES[name], comments, n_axes, n_segments).st())
+    return "\n".join(parts)
 
 
 HEAD = """\
