@@ -17,8 +17,10 @@ resident memory (VmRSS, /proc/PID/status) of both processes every 5 s. It writes
 * the controller's summary (``controller.json``), both processes' stderr, the bare loop's JSON.
 
 The scenario runs with its ``duration_s`` set to ``--duration``; the controller rides through missed
-TPDOs (``--max-misses`` 1000000) so a host stall is counted, not a fault: a soak is about what goes
-wrong slowly (memory, counters, drift), and every miss is in the counters.
+TPDOs (``--max-misses`` 1000000) and late SYNCs (``--max-lateness-ms 0``), so a host stall is counted,
+not a fault: a soak is about what goes wrong slowly (memory, counters, drift), and every miss and every
+late cycle is in the counters (a first run with the default 100 ms overrun limit stopped at 34.6 s on a
+114 ms host stall, with other jobs starting on the machine).
 """
 
 from __future__ import annotations
@@ -127,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         )  # fmt: skip
         time.sleep(3.0)  # the drive compiles and listens before the master looks for it
         ctrl_cmd = [*py, "hil", "controller", str(scen), *bus, "--mode", "realtime", "--max-misses", "1000000",
-                    "--wait-nodes", "60", "--json"]  # fmt: skip
+                    "--max-lateness-ms", "0", "--wait-nodes", "60", "--json"]  # fmt: skip
         if args.priority > 0:
             ctrl_cmd += ["--rt-priority", str(args.priority)]
         ctrl = subprocess.Popen(ctrl_cmd, stdout=subprocess.PIPE, stderr=ctrl_err, text=True, env=env)
