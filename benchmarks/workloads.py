@@ -86,6 +86,12 @@ def long_path1(duration_s: float) -> dict:
         for m in range(n_moves)
     ]
     data["scenario"]["duration_s"] = duration_s
+    # A timing workload wants the whole run healthy and every check running: DRSC's delay grows by about
+    # 0.7 s per move on this rig (issue 12) and passes the default tau_limit_s (10 s) after 14.7 s of this
+    # path, and the N-axis replays below feed positions recorded with 2 axes, which do not follow an
+    # N-axis controller's reference (open loop). So the limits are set out of reach, not off: the checks
+    # still run (and cost what they cost) every sample.
+    data["controller"].update(tau_limit_s=1e9, tau_rate_time_s=1e5, following_error_limit_mm=1e5)
     return data
 
 
