@@ -565,13 +565,18 @@ _ST_NAMES = {
 }
 ST_ISFINITE = """\
 FUNCTION DRSC_ISFINITE : BOOL
-(* math.isfinite: NaN is the only value unequal to itself; +/-inf is beyond the largest LREAL *)
+(* math.isfinite: x - x is +0.0 for every finite x, NaN for NaN and +/-inf (no literal needed: matiec reads
+   real literals through strtof, so the largest LREAL cannot be written) *)
 VAR_INPUT
     x : LREAL;
 END_VAR
-    DRSC_ISFINITE := (x = x) AND (ABS(x) <= 1.7976931348623157E308);
+    DRSC_ISFINITE := (x - x) = 0.0;
 END_FUNCTION
 """
+
+#: named array types (matiec has no structural equivalence for anonymous arrays): per array argument
+_ST_ARRAY_TYPES = {"ap": "DRSC_AXIS_PARAMS_N", "ax": "DRSC_AXIS_STATE_N", "seg": "DRSC_SEGMENT_S"}
+_ST_LREAL_ARRAY = "DRSC_LREAL_N"
 
 
 def _st_struct(name: str) -> str:
@@ -579,7 +584,8 @@ def _st_struct(name: str) -> str:
 
 
 def _st_name(name: str) -> str:
-    return name + "_" if name.lower() in _ST_RESERVED else name
+    # an IEC identifier may not end with "_" nor contain "__" (matiec refuses both)
+    return name + "_v" if name.lower() in _ST_RESERVED else name
 
 
 class _StFunction(_Function):
@@ -589,6 +595,7 @@ class _StFunction(_Function):
         super().__init__(tree, sig, comments)
         self.n_axes, self.n_segments = n_axes, n_segments
         self.st_name = _ST_NAMES[tree.name]
+        self.needs_dummy = False  # a call as a statement: its result goes to a local dummy_v
         # a local pointing at one record: (its array, the name of the local holding its index or None)
         self.alias: dict[str, tuple[str, str | None]] = {}
         # a scalar argument the body assigns: an input of its own name + "_in", copied into a local
@@ -660,6 +667,8 @@ class _StFunction(_Function):
         if isinstance(node, ast.BinOp):
             dbl = self.type_of(node) == DOUBLE
             a, b = self._operand(node.left, dbl), self._operand(node.right, dbl)
+            if isinstance(node.op, (ast.BitOr, ast.BitAnd)):  # bit operations are for ANY_BIT: via LWORD
+                return f"LWORD_TO_LINT(LINT_TO_LWORD({a}) {_ST_BINOPS[type(node.op)]} LINT_TO_LWORD({b}))"
             return f"({a} {_ST_BINOPS[type(node.op)]} {b})"
         if isinstance(node, ast.UnaryOp):
             if isinstance(node.op, ast.Not):
@@ -737,8 +746,9 @@ class _StFunction(_Function):
         if isinstance(st, ast.Expr):
             if isinstance(st.value, ast.Constant) and isinstance(st.value.value, str):
                 return []
-            if isinstance(st.value, ast.Call):
-                return [f"{pad}{self.expr(st.value)};{self._trailing(st)}"]
+            if isinstance(st.value, ast.Call):  # IEC: a function call only inside an expression
+                self.needs_dummy = True
+                return [f"{pad}dummy_v := {self.expr(st.value)};{self._trailing(st)}"]
             self._err(st, "an expression statement")
         if isinstance(st, ast.Assign):
             tgt = st.targets[0]
@@ -825,11 +835,12 @@ class _StFunction(_Function):
         if refs or len(sig.returns) > 1:
             lines.append("VAR_IN_OUT")
             for n, t in refs:
-                if n in _ST_SINGLE or (t.name != DOUBLE and n not in ("ap", "ax", "seg")):
+                if t.name == DOUBLE:
+                    lines.append(f"    {n} : {_ST_LREAL_ARRAY};")
+                elif n in _ST_ARRAY_TYPES:
+                    lines.append(f"    {n} : {_ST_ARRAY_TYPES[n]};")
+                else:  # one record (params, state, a helper's p)
                     lines.append(f"    {n} : {_st_struct(t.name)};")
-                else:
-                    elem = "LREAL" if t.name == DOUBLE else _st_struct(t.name)
-                    lines.append(f"    {n} : ARRAY[0..{self._len(n) - 1}] OF {elem};")
             lines += [f"    out{k} : {_ST_TYPES[t]};" for k, t in enumerate(sig.returns[1:], start=1)]
             lines.append("END_VAR")
         body = self.stmts(self.tree.body, 1, self.tree.body[0].lineno - 1)  # fills self.alias
@@ -837,10 +848,11 @@ class _StFunction(_Function):
         local += [(n, t) for n, t in self.locals.items() if not isinstance(t, Ptr)]
         body = [f"    {_st_name(n)} := {n}_in;" for n in sorted(self.copied)] + body
         idx = [f"{_st_name(n)}_i" for n, (arr, i) in self.alias.items() if i is not None]
-        if local or idx:
+        if local or idx or self.needs_dummy:
             lines.append("VAR")
             lines += [f"    {_st_name(n)} : {_ST_TYPES[t]};" for n, t in local]
             lines += [f"    {i} : LINT;" for i in idx]
+            lines += ["    dummy_v : BOOL;"] if self.needs_dummy else []
             lines.append("END_VAR")
         return "\n".join([*lines, *body, "END_FUNCTION", ""])
 
@@ -859,13 +871,17 @@ def _st_comment(text: str) -> str:
     return text.replace("(*", "( *").replace("*)", "* )")
 
 
-def _st_types() -> str:
+def _st_types(n_axes: int, n_segments: int) -> str:
     out = ["TYPE"]
     for name, dt in STRUCTS:
         out.append(f"    {_st_struct(name)} : STRUCT")
         for f in dt.names:
             out.append(f"        {f} : {'LREAL' if dt.fields[f][0].kind == 'f' else 'LINT'};")
         out.append("    END_STRUCT;")
+    out.append(f"    DRSC_AXIS_PARAMS_N : ARRAY[0..{n_axes - 1}] OF DRSC_AXIS_PARAMS;")
+    out.append(f"    DRSC_AXIS_STATE_N : ARRAY[0..{n_axes - 1}] OF DRSC_AXIS_STATE;")
+    out.append(f"    DRSC_SEGMENT_S : ARRAY[0..{n_segments - 1}] OF DRSC_SEGMENT;")
+    out.append(f"    {_ST_LREAL_ARRAY} : ARRAY[0..{n_axes - 1}] OF LREAL;")
     out.append("END_TYPE")
     return "\n".join(out) + "\n"
 
@@ -883,7 +899,7 @@ def to_st(n_axes: int, n_segments: int) -> str:
         "(* GENERATED from drsc_rt/_kernels.py by drsc_rt.export.translate.to_st; do not edit. *)",
         "(* IEC 61131-3 Structured Text, the subset CODESYS, TwinCAT 3 and OpenPLC (matiec) accept. *)",
         "",
-        _st_types(),
+        _st_types(n_axes, n_segments),
         ST_ISFINITE,
     ]
     for name in ORDER:
