@@ -1,0 +1,390 @@
+"""``drsc export st SCENARIO --out DIR``: the controller as an IEC 61131-3 Structured Text function block.
+
+What DIR gets:
+
+* ``DRSC_<NAME>.st``: the TYPE declarations and FUNCTIONs of the step kernel (generated from
+  drsc_rt/_kernels.py by ``drsc_rt.export.translate.to_st``), a FUNCTION ``DRSC_<NAME>_LOAD`` that
+  writes the scenario's parameters and path segments (every LREAL as a literal of 17 significant
+  digits, which reads back as the same double), and the FUNCTION_BLOCK ``DRSC_<NAME>``:
+
+      inputs   x_mm : DRSC_LREAL_N (measured positions, mm), enable : BOOL, reset : BOOL
+      outputs  y_v : DRSC_LREAL_N (valve commands, V), fault : LINT (latched fault bits),
+               tau_s : LREAL, l_s : LREAL, active : BOOL, error : BOOL
+
+  ``enable`` rising edge: the controller is reset at the scenario's rest state (x0_mm, y0_v, the
+  FB's initialised variables) and steps in the same cycle; while ``enable`` is TRUE it steps once
+  per call (call it once per task cycle, the task interval = the scenario's dt_s); while FALSE the
+  commands are each axis's safe command. ``reset`` rising edge while enabled: the latched fault is
+  acknowledged (DRSC_RESET_FAULT: resume from the last good state).
+* ``README.md``: how to import it into CODESYS, TwinCAT 3 and OpenPLC, PLCopen style.
+* ``test/``: the golden run (``golden_in.csv``, ``golden_out.csv``, ``golden_reset.csv``: hex
+  floats, the same files as ``drsc export c`` writes) and ``iec2c_main.st``, the PROGRAM and
+  CONFIGURATION that MATIEC's iec2c needs to compile the FB; ``drsc_rt/export/st_harness/`` has the
+  C harness and the script that compiles and runs it (tests/test_export_st.py).
+
+Written in the subset of ST that MATIEC compiles without extensions (see docs/deploy.md,
+"PLC (IEC 61131-3 ST)"): named array types only, no struct initialisers (MATIEC mistypes them:
+the parameters are assignments in DRSC_<NAME>_LOAD instead), every function call inside an
+expression, and LREAL literals within MATIEC's range (a value outside +/-[1.2e-38, 3.4e38] is
+written as an exact product with powers of two).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+
+from drsc_rt.errors import ConfigError
+
+__all__ = ["export_st", "st_source", "st_real", "fb_name", "make_golden", "HARNESS_DIR", "N_TYPE"]
+
+HARNESS_DIR = Path(__file__).with_name("st_harness")
+
+#: the named array types the FB and the translator share (MATIEC: anonymous arrays are all distinct)
+N_TYPE = "DRSC_LREAL_N"
+AP_TYPE = "DRSC_AXIS_PARAMS_N"
+AX_TYPE = "DRSC_AXIS_STATE_N"
+SEG_TYPE = "DRSC_SEGMENT_S"
+
+# MATIEC checks every real literal with strtof (constant_folding.cc), so it refuses what a float
+# cannot hold; a margin inside FLT_MIN = 1.1754943508222875e-38 and FLT_MAX = 3.4028234663852886e38
+_LIT_MIN = 1.2e-38
+_LIT_MAX = 3.4e38
+_POW2_DOWN = 2.0**-100  # 7.8886090522101181E-31, an exact decimal round trip
+_POW2_UP = 2.0**100
+
+
+def fb_name(name: str) -> str:
+    """``DRSC_<NAME>``: the scenario's name as an IEC identifier (letters, digits, single underscores)."""
+    ident = re.sub(r"[^A-Za-z0-9]+", "_", name).strip("_").upper()
+    ident = re.sub(r"_+", "_", ident)
+    if not ident:
+        raise ConfigError(f"the name {name[:40]!r} has no letter or digit to make an IEC identifier of")
+    return f"DRSC_{ident}"
+
+
+def _lit(v: float) -> str:
+    return f"{v:.16E}"  # 17 significant digits: reads back as the same double
+
+
+def st_real(v: float, what: str = "value") -> str:
+    """An LREAL literal (or exact product of literals) that MATIEC accepts and C reads as exactly ``v``."""
+    v = float(v)
+    if not math.isfinite(v):
+        raise ConfigError(f"{what} is {v}: ST has no literal for a non-finite LREAL")
+    if v == 0.0:
+        return "-0.0" if math.copysign(1.0, v) < 0 else "0.0"
+    a, factors = v, []
+    while abs(a) < _LIT_MIN:
+        a *= _POW2_UP  # exact: a power of two
+        factors.append(_POW2_DOWN)
+    while abs(a) > _LIT_MAX:
+        a *= _POW2_DOWN
+        factors.append(_POW2_UP)
+    if not factors:
+        return _lit(v)
+    text = "(" + " * ".join([_lit(a), *(_lit(f) for f in factors)]) + ")"
+    back = a
+    for f in factors:
+        back *= f
+    if back != v:  # cannot happen for a finite double (scaling by powers of two), but never emit a wrong one
+        raise ConfigError(f"{what} = {v!r} cannot be written exactly as an ST literal")
+    return text
+
+
+def _value(dtype: np.dtype, field: str, value, what: str) -> str:
+    kind = dtype.fields[field][0].kind
+    if kind == "f":
+        return st_real(value, what)
+    if kind in "iu":
+        return str(int(value))
+    raise ConfigError(f"{what}: field type {dtype.fields[field][0]} has no ST translation")
+
+
+def _assignments(target: str, record, what: str) -> list[str]:
+    dt = record.dtype
+    return [f"    {target}.{f} := {_value(dt, f, record[f], f'{what}.{f}')};" for f in dt.names]
+
+
+def _load_function(fb: str, params, ap, seg) -> str:
+    lines = [
+        f"FUNCTION {fb}_LOAD : BOOL",
+        "(* The exported scenario's parameters and path segments (drsc_rt.export.st). *)",
+        "VAR_IN_OUT",
+        "    params : DRSC_CTRL_PARAMS;",
+        f"    ap : {AP_TYPE};",
+        f"    seg : {SEG_TYPE};",
+        "END_VAR",
+    ]
+    lines += _assignments("params", params[0], "params")
+    for i in range(ap.shape[0]):
+        lines += _assignments(f"ap[{i}]", ap[i], f"axis {i + 1}")
+    for k in range(seg.shape[0]):
+        lines += _assignments(f"seg[{k}]", seg[k], f"segment {k + 1}")
+    lines += [f"    {fb}_LOAD := TRUE;", "END_FUNCTION", ""]
+    return "\n".join(lines)
+
+
+def _array_init(values, what: str) -> str:
+    return "[" + ", ".join(st_real(v, f"{what}[{i}]") for i, v in enumerate(values)) + "]"
+
+
+def _function_block(fb: str, n: int, x0, y0, dt_s: float) -> str:
+    return f"""\
+FUNCTION_BLOCK {fb}
+(* The DRSC controller of the exported scenario: call once per task cycle, the cycle = {dt_s!r} s.
+   enable rising edge: reset at rest at x0_mm with the commands y0_v, then step in the same call;
+   enable TRUE: one step per call; FALSE: every command is the axis's safe_command_v.
+   reset rising edge (while enabled): acknowledge the latched fault, resume (DRSC_RESET_FAULT). *)
+VAR_INPUT
+    x_mm : {N_TYPE};  (* measured positions, mm *)
+    enable : BOOL;
+    reset : BOOL;
+END_VAR
+VAR_OUTPUT
+    y_v : {N_TYPE};  (* valve commands, V *)
+    fault : LINT;  (* latched fault bits, 0 = none (drsc_rt.faults) *)
+    tau_s : LREAL;  (* DRSC time delay tau, s *)
+    l_s : LREAL;  (* action reference parameter l = t - tau - hold, s *)
+    active : BOOL;  (* enabled and no reaction (hold or fault) latched *)
+    error : BOOL;  (* fault <> 0 *)
+END_VAR
+VAR
+    params : DRSC_CTRL_PARAMS;
+    ap : {AP_TYPE};
+    seg : {SEG_TYPE};
+    state : DRSC_CTRL_STATE;
+    ax : {AX_TYPE};
+    x0_mm : {N_TYPE} := {_array_init(x0, "x0_mm")};  (* rest state: positions, mm *)
+    y0_v : {N_TYPE} := {_array_init(y0, "y0_v")};  (* rest state: commands, V *)
+    x_in : {N_TYPE};
+    loaded : BOOL := FALSE;
+    enable_prev : BOOL := FALSE;
+    reset_prev : BOOL := FALSE;
+    done : BOOL;
+    i : LINT;
+END_VAR
+    IF NOT loaded THEN
+        done := {fb}_LOAD(params := params, ap := ap, seg := seg);
+        loaded := TRUE;
+    END_IF;
+    IF enable AND NOT enable_prev THEN
+        done := DRSC_RESET(params := params, ap := ap, state := state, ax := ax, x_meas := x0_mm, y0 := y0_v);
+    ELSIF enable AND reset AND NOT reset_prev THEN
+        done := DRSC_RESET_FAULT(params := params, state := state, ax := ax);
+    END_IF;
+    enable_prev := enable;
+    reset_prev := reset;
+    IF enable THEN
+        x_in := x_mm;
+        fault := DRSC_STEP(params := params, ap := ap, seg := seg, state := state, ax := ax, x_meas := x_in, y_cmd := y_v);
+    ELSE
+        FOR i := 0 TO {n - 1} DO
+            y_v[i] := ap[i].safe_command_v;
+        END_FOR;
+    END_IF;
+    tau_s := state.tau_s;
+    l_s := state.l_s;
+    active := enable AND (state.reaction = 0);
+    error := fault <> 0;
+END_FUNCTION_BLOCK
+"""
+
+
+def _kernel_st(n_axes: int, n_segments: int) -> str:
+    from drsc_rt.export import translate
+
+    return translate.to_st(n_axes, n_segments)
+
+
+def st_source(fb: str, params, ap, seg, x0, y0) -> str:
+    """The whole ``DRSC_<NAME>.st``: the kernel's types and functions, the LOAD function, the FB."""
+    n, s = ap.shape[0], seg.shape[0]
+    dt_s = float(params[0]["dt_s"])
+    head = (
+        f"(* {fb}: the DRSC synchronisation controller as an IEC 61131-3 function block,\n"
+        f"   {n} axes, {s} path segments; written by `drsc export st` (drsc_rt.export.st). *)\n\n"
+    )
+    return head + _kernel_st(n, s) + "\n" + _load_function(fb, params, ap, seg) + "\n" + _function_block(
+        fb, n, x0, y0, dt_s
+    )
+
+
+def iec2c_main(fb: str) -> str:
+    """The PROGRAM and CONFIGURATION MATIEC needs to compile the FB (not for a PLC project: it has its own)."""
+    return f"""\
+(* For MATIEC's iec2c only: a program instance of {fb} in a configuration (drsc_rt/export/st_harness). *)
+PROGRAM DRSC_TEST_PRG
+VAR
+    fb : {fb};
+END_VAR
+    fb();
+END_PROGRAM
+
+CONFIGURATION DRSC_TEST_CFG
+    RESOURCE DRSC_TEST_RES ON PLC
+        TASK DRSC_TEST_TASK(INTERVAL := T#1ms, PRIORITY := 0);
+        PROGRAM DRSC_TEST_INST WITH DRSC_TEST_TASK : DRSC_TEST_PRG;
+    END_RESOURCE
+END_CONFIGURATION
+"""
+
+
+def make_golden(resolved: dict) -> dict:
+    """The golden run (issue 10): the scenario's closed-loop positions replayed into a fresh controller.
+
+    Returns x0, y0, x (ticks, N), y (ticks, N), tau, l, fault and the parameter arrays before any step.
+    """
+    from drsc_rt import _kernels
+    from drsc_rt import scenario as S
+    from drsc_rt.controller import Controller
+
+    result = S.simulate(resolved)
+    n = len(resolved["plant"])
+    x0 = np.full(n, float(resolved["path"]["start_mm"]))
+    y0 = np.array(result.plant.y_rest, dtype=np.float64)
+    x_meas = np.ascontiguousarray(result.x_mm, dtype=np.float64)
+    ctrl = Controller(resolved["controller"], resolved["path"], n_axes=n, dt_s=resolved["scenario"]["dt_s"])
+    ctrl.reset(x0, y0)
+    params, ap, seg = (a.copy() for a in ctrl.arrays[:3])
+    arrays = ctrl.arrays
+    state = arrays[3]
+    ticks = x_meas.shape[0]
+    g = {"x0": x0, "y0": y0, "x": x_meas, "y": np.zeros((ticks, n)), "tau": np.zeros(ticks), "l": np.zeros(ticks)}
+    g["fault"] = np.zeros(ticks, dtype=np.int64)
+    y = np.zeros(n)
+    for k in range(ticks):
+        g["fault"][k] = _kernels.step(*arrays, np.ascontiguousarray(x_meas[k]), y)
+        g["y"][k] = y
+        g["tau"][k] = state[0]["tau_s"]
+        g["l"][k] = state[0]["l_s"]
+    g["arrays"] = (params, ap, seg)
+    return g
+
+
+def _hex(v: float) -> str:
+    return float(v).hex()
+
+
+def golden_csvs(g: dict) -> dict[str, str]:
+    """test/golden_in.csv, golden_out.csv, golden_reset.csv as text (hex floats, as `drsc export c`)."""
+    n = g["x"].shape[1]
+    rows_in = ["tick," + ",".join(f"x{i + 1}_mm" for i in range(n))]
+    rows_out = ["tick," + ",".join(f"y{i + 1}_v" for i in range(n)) + ",tau_s,l_s,fault"]
+    for k in range(g["x"].shape[0]):
+        rows_in.append(f"{k}," + ",".join(_hex(v) for v in g["x"][k]))
+        rows_out.append(
+            f"{k},"
+            + ",".join(_hex(v) for v in g["y"][k])
+            + f",{_hex(g['tau'][k])},{_hex(g['l'][k])},{int(g['fault'][k])}"
+        )
+    rows_reset = ["axis,x0_mm,y0_v"] + [f"{i + 1},{_hex(g['x0'][i])},{_hex(g['y0'][i])}" for i in range(n)]
+    return {
+        "golden_in.csv": "\n".join(rows_in) + "\n",
+        "golden_out.csv": "\n".join(rows_out) + "\n",
+        "golden_reset.csv": "\n".join(rows_reset) + "\n",
+    }
+
+
+def export_st(resolved: dict, out_dir: str | Path, name: str) -> dict:
+    """Write the ST export of the resolved scenario into ``out_dir``; return a summary (files, FB, sizes)."""
+    from drsc_rt import _atomic
+    from drsc_rt.errors import OutputError
+
+    fb = fb_name(name)
+    g = make_golden(resolved)
+    params, ap, seg = g["arrays"]
+    text = st_source(fb, params, ap, seg, g["x0"], g["y0"])
+    out = Path(out_dir)
+    try:
+        (out / "test").mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot create the output folder {out}: {exc.strerror}") from None
+    files = {f"{fb}.st": text, "README.md": readme(fb, ap.shape[0], seg.shape[0], float(params[0]["dt_s"]))}
+    files["test/iec2c_main.st"] = iec2c_main(fb)
+    for k, v in golden_csvs(g).items():
+        files[f"test/{k}"] = v
+    for rel, content in files.items():
+        with _atomic.atomic_write(out / rel) as f:
+            f.write(content)
+    return {
+        "function_block": fb,
+        "out": str(out),
+        "files": sorted(files),
+        "n_axes": int(ap.shape[0]),
+        "n_segments": int(seg.shape[0]),
+        "golden_ticks": int(g["x"].shape[0]),
+        "st_lines": text.count("\n"),
+    }
+
+
+def readme(fb: str, n: int, s: int, dt_s: float) -> str:
+    return f"""\
+# {fb}: the DRSC controller as an IEC 61131-3 function block
+
+Written by `drsc export st`. One file, `{fb}.st`, holds everything (PLCopen style: a library POU
+with its data types and functions, no global variables, no pointers, no dynamic memory):
+
+| POU / type | what |
+|---|---|
+| `FUNCTION_BLOCK {fb}` | the controller of this scenario ({n} axes, {s} path segments, cycle {dt_s!r} s) |
+| `FUNCTION {fb}_LOAD` | writes the scenario's parameters and path into the FB's variables (first call) |
+| `FUNCTION DRSC_STEP`, `DRSC_RESET`, `DRSC_RESET_FAULT` | the step kernel (generated from drsc_rt/_kernels.py) |
+| `TYPE DRSC_CTRL_PARAMS`, `DRSC_AXIS_PARAMS`, `DRSC_SEGMENT`, `DRSC_CTRL_STATE`, `DRSC_AXIS_STATE` | the structs of drsc_rt.layout |
+| `TYPE {N_TYPE}`, `{AP_TYPE}`, `{AX_TYPE}`, `{SEG_TYPE}` | arrays sized by this export ({n} axes, {s} segments) |
+
+## Interface of {fb}
+
+| | name | type | meaning |
+|---|---|---|---|
+| IN | `x_mm` | `{N_TYPE}` (ARRAY[0..{n - 1}] OF LREAL) | measured positions, mm, axis 1 at index 0 |
+| IN | `enable` | BOOL | rising edge: reset at rest (the FB's `x0_mm`, `y0_v`) and start the path; TRUE: one step per call; FALSE: safe commands |
+| IN | `reset` | BOOL | rising edge while enabled: acknowledge a latched fault and resume from the last good state |
+| OUT | `y_v` | `{N_TYPE}` | valve commands, V |
+| OUT | `fault` | LINT | latched fault bits (0 = none; the bits of drsc_rt.faults, listed in docs/supervision.md) |
+| OUT | `tau_s`, `l_s` | LREAL | the DRSC delay tau and the path parameter l, s |
+| OUT | `active`, `error` | BOOL | enabled with no hold/fault reaction; fault <> 0 |
+
+Call the FB **once per cycle of a cyclic task whose interval is the scenario's period, {dt_s!r} s**
+(the parameters were derived for that period), with the positions sampled in that cycle, and write
+`y_v` to the valve outputs in the same cycle. All arithmetic is LREAL (64-bit IEEE 754): the target
+must have double precision (CODESYS and TwinCAT on x86/ARM do; check small controllers).
+
+```iecst
+VAR
+    ctrl : {fb};
+END_VAR
+ctrl(x_mm := positions_mm, enable := run, reset := ack);
+valve_v := ctrl.y_v;
+IF ctrl.error THEN (* ctrl.fault names the cause *) END_IF;
+```
+
+## Import
+
+* **CODESYS (V3.5)**: CODESYS imports plain-text ST only by pasting (its file import takes
+  PLCopenXML): *Add Object > DUT* with the whole `TYPE ... END_TYPE` block (or one DUT per type),
+  then *Add Object > POU* for each FUNCTION in the file's order (the text up to the last END_VAR
+  goes into the declaration editor, the statements into the implementation), then the
+  FUNCTION_BLOCK the same way. Add `ctrl : {fb};` to a program in a cyclic task of {dt_s * 1000:g} ms.
+* **TwinCAT 3**: the same objects as in CODESYS (*Add > DUT*, *Add > POU*, declaration and
+  implementation pasted separately), in a PlcTask of {dt_s * 1000:g} ms. The file parses with
+  `blark` (the TwinCAT ST parser on PyPI), which the package's tests run on it.
+* **OpenPLC (runtime, MATIEC)**: concatenate `{fb}.st` and your PROGRAM (and a CONFIGURATION if your
+  editor does not add one) into one .st file and upload it as the program; `test/iec2c_main.st`
+  is a minimal example. The cycle time of the runtime must be {dt_s * 1000:g} ms.
+* **Beremiz**: add the file's POUs through *Add POU* (ST), or compile directly with `iec2c`.
+
+## Proof that it executes
+
+`test/` holds the golden run of this scenario (positions in, commands, tau, l and fault bits out,
+every tick, hex floats) and `iec2c_main.st`. The package's harness compiles the ST with MATIEC's
+`iec2c`, the generated C with `-ffp-contract=off -fno-fast-math`, runs the FB once per tick and
+compares every output bit for bit:
+
+    bash $(python3 -c "import drsc_rt.export.st as s; print(s.HARNESS_DIR)")/st_tools.sh golden OUT_DIR
+
+Exit 0 and `golden: ... bit for bit` when every output of every tick is the Python controller's.
+"""

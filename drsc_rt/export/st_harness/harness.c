@@ -1,0 +1,133 @@
+/* harness.c: runs the function block MATIEC's iec2c generated from `drsc export st` against the
+ * golden run, bit for bit (drsc_rt/export/st_harness/run_golden.sh builds and runs it).
+ *
+ *   cc -std=gnu99 -ffp-contract=off -fno-fast-math -DDRSC_FB=DRSC_PATH1 -DDRSC_N_AXES=2 \
+ *      -I MATIEC/lib/C -I IEC2C_OUT harness.c -lm -o harness
+ *   ./harness test/golden_in.csv test/golden_out.csv
+ *
+ * Per tick: the positions of golden_in.csv into x_mm, enable TRUE, one call of the FB body, then
+ * y_v, tau_s, l_s and fault compared with golden_out.csv as bit patterns (a NaN only equals the
+ * same NaN). Prints one verdict line; exit 0 when every value matched, 1 on a mismatch, 2 on bad
+ * input. */
+#include "POUS.h"
+#include "POUS.c"
+
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+TIME __CURRENT_TIME;
+BOOL __DEBUG;
+
+#define CAT2(a, b) a##b
+#define CAT(a, b) CAT2(a, b)
+#define STR2(a) #a
+#define STR(a) STR2(a)
+
+#ifndef DRSC_FB
+#error "define DRSC_FB (the function block's name, e.g. DRSC_PATH1)"
+#endif
+#ifndef DRSC_N_AXES
+#error "define DRSC_N_AXES"
+#endif
+#define N DRSC_N_AXES
+#define NCOL_OUT (N + 3) /* y_1..y_N, tau_s, l_s, fault */
+#define LINE_MAX_CHARS 8192
+
+static uint64_t bits(double v)
+{
+    uint64_t u;
+    memcpy(&u, &v, sizeof u);
+    return u;
+}
+
+/* the numbers of one CSV row after its first column (the tick), at most max; returns how many */
+static int row(char *line, double *out, int max)
+{
+    int n = 0;
+    char *p = strchr(line, ',');
+    while (p != NULL && n < max) {
+        char *end;
+        out[n++] = strtod(p + 1, &end); /* hex floats (C99 strtod) and decimals */
+        p = strchr(end, ',');
+    }
+    return n;
+}
+
+int main(int argc, char **argv)
+{
+    static DRSC_FB fb;
+    char lin[LINE_MAX_CHARS], lout[LINE_MAX_CHARS];
+    double x[N], ref[NCOL_OUT];
+    long ticks = 0, mismatches = 0;
+    double max_abs = 0.0;
+    FILE *fin, *fout;
+    int i;
+
+    if (argc != 3) {
+        fprintf(stderr, "usage: %s golden_in.csv golden_out.csv\n", argv[0]);
+        return 2;
+    }
+    fin = fopen(argv[1], "r");
+    fout = fopen(argv[2], "r");
+    if (fin == NULL || fout == NULL) {
+        fprintf(stderr, "harness: cannot open the golden files\n");
+        return 2;
+    }
+    if (!fgets(lin, sizeof lin, fin) || !fgets(lout, sizeof lout, fout)) { /* headers */
+        fprintf(stderr, "harness: empty golden file\n");
+        return 2;
+    }
+    CAT(DRSC_FB, _init__)(&fb, 0);
+    while (fgets(lin, sizeof lin, fin)) {
+        if (!fgets(lout, sizeof lout, fout)) {
+            fprintf(stderr, "harness: golden_out.csv is shorter than golden_in.csv\n");
+            return 2;
+        }
+        if (row(lin, x, N) != N || row(lout, ref, NCOL_OUT) != NCOL_OUT) {
+            fprintf(stderr, "harness: tick %ld: expected %d positions and %d outputs\n", ticks, N, NCOL_OUT);
+            return 2;
+        }
+        for (i = 0; i < N; i++)
+            fb.X_MM.value.table[i] = x[i];
+        fb.ENABLE.value = 1;
+        fb.RESET.value = 0;
+        CAT(DRSC_FB, _body__)(&fb);
+        {
+            double got[NCOL_OUT];
+            static const char *what[3] = {"tau_s", "l_s", "fault"};
+            for (i = 0; i < N; i++)
+                got[i] = fb.Y_V.value.table[i];
+            got[N] = fb.TAU_S.value;
+            got[N + 1] = fb.L_S.value;
+            got[N + 2] = (double)fb.FAULT.value; /* fault bits < 2^53: exact */
+            for (i = 0; i < NCOL_OUT; i++) {
+                if (bits(got[i]) != bits(ref[i])) {
+                    double d = got[i] - ref[i];
+                    if (d < 0) d = -d;
+                    if (d > max_abs || d != d) max_abs = d;
+                    if (mismatches < 10) {
+                        if (i < N)
+                            fprintf(stderr, "tick %ld: y%d_v %a, golden %a\n", ticks, i + 1, got[i], ref[i]);
+                        else
+                            fprintf(stderr, "tick %ld: %s %a, golden %a\n", ticks, what[i - N], got[i], ref[i]);
+                    }
+                    mismatches++;
+                }
+            }
+        }
+        ticks++;
+    }
+    if (ticks == 0) {
+        fprintf(stderr, "harness: no ticks in the golden\n");
+        return 2;
+    }
+    if (mismatches) {
+        printf("golden: %s, %ld ticks x %d axes: %ld values differ (max |diff| %.3g)\n", STR(DRSC_FB), ticks, N,
+               mismatches, max_abs);
+        return 1;
+    }
+    printf("golden: %s, %ld ticks x %d axes: bit for bit (commands, tau, l, fault bits)\n", STR(DRSC_FB), ticks, N);
+    return 0;
+}
