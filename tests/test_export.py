@@ -245,6 +245,60 @@ def test_fault_paths_agree(golden, clib, case):
         np.testing.assert_array_equal(axes, ref_axes, err_msg=who)
 
 
+#: every option of the kernel, one variant each (the golden file holds the shipped settings of each mode)
+OPTION_VARIANTS = {
+    "drsc-unfiltered": ("drsc", {"chi_filter_s": 0.0}),
+    "drsc-no-deadband": ("drsc", {"deadband_mm": 0.0}),
+    "drsc-pure-integral": ("drsc", {"delta_x_forget_s": 0.0}),
+    "drsc-k-0.25": ("drsc", {"k": 0.25}),
+    "drsc-no-schedule": ("drsc", {"axis1": {"gain_schedule": False}, "axis2": {"gain_schedule": False}}),
+    "master-slave-master-1": ("master-slave", {"master_axis": 1}),
+    "drsc-status-only": ("drsc", {"following_error_limit_mm": 0.5, "following_error_reaction": "status"}),
+    "drsc-ferr-fault": ("drsc", {"following_error_limit_mm": 0.5, "following_error_reaction": "fault"}),
+    "drsc-tau-hold": ("drsc", {"tau_limit_s": 0.02}),
+    "drsc-tau-rate": ("drsc", {"tau_rate_limit": 0.2, "tau_rate_time_s": 0.005, "tau_rate_reaction": "fault"}),
+    "independent-standstill": ("independent", {"standstill_time_s": 0.01, "standstill_motion_mm": 10.0}),
+}
+
+
+@pytest.mark.parametrize("variant", list(OPTION_VARIANTS))
+def test_c_and_plain_python_match_numba_for_every_option(golden, clib, variant):
+    # the golden inputs of a mode through a controller with one option changed: C, the @cfunc and the
+    # plain-Python step must give numba's every output, every tick, bit for bit
+    mode, change = OPTION_VARIANTS[variant]
+    g = golden_case(golden, mode)
+    resolved = {**g["resolved"], "controller": {**g["resolved"]["controller"]}}
+    for key, value in change.items():
+        if isinstance(value, dict):
+            resolved["controller"][key] = {**resolved["controller"][key], **value}
+        else:
+            resolved["controller"][key] = value
+    outs = {}
+    for who, step in (("numba", K.step), ("C", c_step(clib)), ("cfunc", cfunc_step()), ("plain", plain_step_factory())):
+        ctrl = make_golden.controller(resolved, g["x0"], g["y0"])
+        out = make_golden.replay(ctrl.arrays, g["x_meas"], step)
+        outs[who] = (out, ctrl.state.copy(), ctrl.axis_state.copy())
+    ref, ref_state, ref_axes = outs["numba"]
+    for who in ("C", "cfunc", "plain"):
+        out, state, axes = outs[who]
+        for name in make_golden.OUTPUTS:
+            np.testing.assert_array_equal(out[name], ref[name], err_msg=f"{variant} {who}: {name}")
+        np.testing.assert_array_equal(state, ref_state, err_msg=f"{variant} {who}")
+        np.testing.assert_array_equal(axes, ref_axes, err_msg=f"{variant} {who}")
+
+
+def test_the_option_variants_take_their_paths():
+    # each supervision variant above must actually trip (else it tests nothing new)
+    g = make_golden.read()
+    for variant in ("drsc-status-only", "drsc-ferr-fault", "drsc-tau-hold", "drsc-tau-rate", "independent-standstill"):
+        mode, change = OPTION_VARIANTS[variant]
+        c = golden_case(g, mode)
+        resolved = {**c["resolved"], "controller": {**c["resolved"]["controller"], **change}}
+        ctrl = make_golden.controller(resolved, c["x0"], c["y0"])
+        make_golden.replay(ctrl.arrays, c["x_meas"], K.step)
+        assert ctrl.fault != 0 or ctrl.warning != 0, variant
+
+
 def test_short_arrays_are_a_bad_argument_fault(golden, clib):
     g = golden_case(golden, "drsc")
     for step in (K.step, c_step(clib), cfunc_step()):
