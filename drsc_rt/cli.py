@@ -5,6 +5,10 @@
     drsc scenario list
     drsc scenario show NAME
     drsc reproduce [--out DIR]          (default DIR: ./drsc-results)
+    drsc export c SCENARIO --out DIR [--name PREFIX] [--json]
+                                        the controller as a C99 library (drsc_rt.export.bundle)
+    drsc export st SCENARIO --out DIR [--name NAME] [--json]
+                                        an IEC 61131-3 ST function block (drsc_rt.export.st)
     drsc hil ...                        (hil/cli.py)
     drsc --version                      version, bind's fast path, C compiler, extras installed
     python -m drsc_rt ...               the same as drsc
@@ -63,6 +67,14 @@ SCENARIO_EPILOG = """\
 exit status:
   0  printed
   2  bad input: unknown scenario, malformed TOML, unreadable file, usage error
+"""
+
+EXPORT_EPILOG = """\
+exit status:
+  0  the folder was written
+  2  bad input: unknown scenario, malformed TOML, bad parameter, a scenario that cannot be exported
+     (too many axes or path segments, a NaN parameter), a bad --name, an unwritable output folder or
+     file, usage error
 """
 
 #: for a subcommand registered without an epilog of its own (hil/cli.py's busload and files)
@@ -222,6 +234,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rep.set_defaults(func=_reproduce)
 
+    _add_export(sub, fmt)
+
     from hil.cli import register  # `drsc hil run|drive|controller|busload|files` (hil/cli.py)
 
     register(sub)
@@ -230,6 +244,106 @@ def build_parser() -> argparse.ArgumentParser:
         if p.epilog is None:
             p.epilog = OTHER_EPILOG
     return parser
+
+
+def _add_export(sub, fmt) -> None:
+    """``drsc export TARGET``: one subcommand per target language; ``_export_parser`` gives each the common
+    arguments (SCENARIO, --out, --json), so a new target adds its parser and its function here."""
+    exp = sub.add_parser(
+        "export",
+        help="write a scenario's controller as source code for a target (a C library)",
+        epilog=EXPORT_EPILOG,
+        formatter_class=fmt,
+    )
+    targets = exp.add_subparsers(dest="export_target", required=True, metavar="TARGET")
+
+    c = _export_parser(
+        targets,
+        "c",
+        "a self-contained C99 library: drsc.h, drsc_step.c, the scenario as const data, CMake and make "
+        "builds, a POSIX example loop and a bit-exact golden test",
+        fmt,
+    )
+    c.add_argument(
+        "--name",
+        metavar="PREFIX",
+        type=text("--name"),
+        default="drsc",
+        help="name of the static library (libPREFIX.a) and of the CMake target: a C identifier, at most 32 "
+        "characters (the C symbols stay drsc_*)",
+    )
+    c.set_defaults(func=_export_c)
+
+    st = _export_parser(
+        targets,
+        "st",
+        "an IEC 61131-3 Structured Text function block DRSC_<NAME> (CODESYS, TwinCAT 3, OpenPLC): the kernel, the "
+        "scenario's parameters, a PLCopen-style README and the golden run MATIEC's iec2c is tested with",
+        fmt,
+    )
+    st.add_argument(
+        "--name",
+        metavar="NAME",
+        type=text("--name"),
+        default=None,
+        help="the function block is DRSC_<NAME>: letters, digits, '_', at most 32 characters "
+        "(default: the scenario's name)",
+    )
+    st.set_defaults(func=_export_st)
+
+
+def _export_parser(targets, name: str, help_text: str, fmt) -> argparse.ArgumentParser:
+    """A ``drsc export NAME`` parser with the arguments every target takes."""
+    p = targets.add_parser(name, help=help_text, description=help_text, epilog=EXPORT_EPILOG, formatter_class=fmt)
+    p.add_argument(
+        "scenario", metavar="SCENARIO", type=text("scenario"), help="built-in scenario name or path of a TOML file"
+    )
+    p.add_argument(
+        "--out", metavar="DIR", type=text("--out folder"), required=True, help="output folder (created if missing)"
+    )
+    p.add_argument(
+        "--json", action="store_true", help="print the summary (files, sizes, golden run) as one JSON object"
+    )
+    return p
+
+
+def _export_c(args: argparse.Namespace) -> int:
+    from drsc_rt.export import bundle
+
+    bundle.check_prefix(args.name)  # before the scenario and the run
+    resolved = report.resolve_case(_load(args.scenario))
+    summary = bundle.export_c(resolved, args.out, prefix=args.name)
+    if args.json:
+        print(report.to_json(summary))
+        return EXIT_OK
+    kib = summary["total_bytes"] / 1024
+    print(
+        f"exported scenario {summary['scenario']} ({summary['n_axes']} axes, {summary['n_segments']} path segments, "
+        f"{summary['mode']}) to {summary['out']}/: {len(summary['files'])} files, {kib:.0f} KiB"
+    )
+    print(f"  golden test        {summary['golden_ticks']} ticks, fault bits {summary['golden_fault']}")
+    print(f"  build and test     {summary['build']}")
+    print(f"  without CMake      make -C {summary['out']} test")
+    return EXIT_OK
+
+
+def _export_st(args: argparse.Namespace) -> int:
+    from drsc_rt.export import st
+
+    name = args.name if args.name is not None else Path(args.scenario).stem
+    fb = st.fb_name(name)  # before the scenario and the run
+    resolved = report.resolve_case(_load(args.scenario))
+    summary = st.export_st(resolved, args.out, name)
+    if args.json:
+        print(report.to_json(summary))
+        return EXIT_OK
+    print(
+        f"exported {fb} ({summary['n_axes']} axes, {summary['n_segments']} path segments, "
+        f"{summary['st_lines']} lines of ST) to {summary['out']}/: {', '.join(summary['files'])}"
+    )
+    print(f"  golden test        {summary['golden_ticks']} ticks in {summary['out']}/test/")
+    print(f"  compile and run    bash {st.HARNESS_DIR / 'st_tools.sh'} golden {summary['out']}")
+    return EXIT_OK
 
 
 def _needs(args: argparse.Namespace) -> list[tuple[str, str]]:

@@ -108,6 +108,24 @@ def _cases(f: dict) -> dict[str, tuple[list[str], str]]:
         (["reproduce", "--out", ""], "--out"),
         (["reproduce", "--out", f["file"]], f["file"]),
     ]
+    exp = ["export", "c", "path1", "--out", f["folder"]]
+    cases += [
+        (["export", "c", "", "--out", f["folder"]], "scenario"),
+        (["export", "c", f["missing"], "--out", f["folder"]], "no_such"),
+        (["export", "c", f["deep"], "--out", f["folder"]], "nested"),
+        (["export", "c", f["malformed"], "--out", f["folder"]], "not valid TOML"),
+        (["export", "c", f["many"], "--out", f["folder"]], "at most 126 axes"),
+        (["export", "c", f["dt1"], "--out", f["folder"]], "RK4 step"),
+        (["export", "c", "path1"], "--out"),
+        (["export", "c", "path1", "--out", ""], "--out"),
+        (["export", "c", "path1", "--out", f["file"]], f["file"]),
+        (["export", "c", "path1", "--out", f["file"] + "/sub"], f["file"]),
+        ([*exp, "--name", ""], "--name"),
+        ([*exp, "--name", "1abc"], "C identifier"),
+        ([*exp, "--name", "a b"], "C identifier"),
+        ([*exp, "--name", "x" * 5000], "C identifier"),
+        (["export", "frobnicate"], "frobnicate"),
+    ]
     for command in ("run", "controller", "drive"):
         hil = ["hil", command, "path1"]
         cases += _number_cases(hil, "--duration", [*NUMBERS, "0", "1e6"])
@@ -218,8 +236,10 @@ def test_every_hostile_command_line_is_refused_in_one_line(cases, capsys):
 
 
 def test_every_subcommand_is_covered(cases):
-    commands = {" ".join(argv[:2]) if argv[0] in ("hil", "scenario") else argv[0] for argv, _ in cases.values()}
-    expected = {"simulate", "reproduce", "scenario show", "scenario list"}
+    commands = {
+        " ".join(argv[:2]) if argv[0] in ("hil", "scenario", "export") else argv[0] for argv, _ in cases.values()
+    }
+    expected = {"simulate", "reproduce", "scenario show", "scenario list", "export c"}
     expected |= {f"hil {c}" for c in ("run", "drive", "controller", "busload", "files")}
     assert expected <= commands
 

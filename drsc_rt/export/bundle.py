@@ -1,0 +1,378 @@
+"""``drsc export c``: one scenario's controller as a self-contained C99 library in a folder. Not RT-safe.
+
+    resolved = scenario.resolve(scenario.load("path1"))
+    summary = export_c(resolved, "out/c", prefix="drsc")    # the --json summary: files, sizes, golden
+
+What the folder holds (``FILES``; the README written into it says the same):
+
+* ``drsc.h``: the public API (prototypes with their contracts, the fault bits with their meaning,
+  the reactions, ``DRSC_N_AXES``, ``DRSC_N_SEGMENTS``, ``DRSC_DT_S``, ``DRSC_VERSION``), the
+  convenience instance ``drsc_instance``; it includes ``drsc_layout.h``.
+* ``drsc_layout.h`` and ``drsc_step.c``: byte copies of drsc_rt/export/ (generated from drsc_rt.layout
+  and from the kernel): one source for every export, the benchmarks and the Python tests.
+* ``drsc_params.c``: the scenario's CTRL_PARAMS, AXIS_PARAMS, segments and rest state as ``const``
+  data, every double a C99 hex floating constant (exact), and the instance's functions.
+* ``CMakeLists.txt`` (static library, example, ``ctest`` golden), ``cmake/arm-none-eabi.cmake``
+  (a toolchain file for a Cortex-M7), ``Makefile`` (lib, example, test).
+* ``example/main.c``: a fixed-period POSIX loop with two stub I/O functions.
+* ``test/golden_in.csv``, ``test/golden_out.csv``, ``test/test_golden.c``: a closed-loop run of the
+  scenario with the simulated plant (drsc_rt.scenario.simulate), its measured positions replayed
+  through a fresh Python controller (the numba kernel), which gives the commands, tau, l and the
+  fault bits of every tick; doubles as hex floats (``float.hex``, read back exactly by strtod). The C
+  test replays the positions and compares every output as bits.
+* ``scenario.toml``: the resolved scenario (``drsc simulate scenario.toml`` runs it).
+
+The fixed files are templates in drsc_rt/export/templates/ with ``@@KEY@@`` placeholders. A scenario
+that cannot be exported (more than MAX_AXES axes, more than MAX_SEGMENTS segments, a NaN parameter)
+and a bad ``prefix`` raise ExportError, one line. Every file is written atomically (drsc_rt._atomic).
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import re
+from pathlib import Path
+
+import numpy as np
+
+import drsc_rt
+from drsc_rt import faults, layout, scenario
+from drsc_rt._atomic import atomic_write
+from drsc_rt.errors import DrscError
+from drsc_rt.export import HEADER_PATH, SOURCE_PATH, header
+from drsc_rt.report import prepare_output_dir
+
+__all__ = [
+    "ExportError",
+    "export_c",
+    "FILES",
+    "MAX_AXES",
+    "MAX_SEGMENTS",
+    "GOLDEN_MAX_VALUES",
+    "c_double",
+    "golden_run",
+    "check_prefix",
+]
+
+TEMPLATES = Path(__file__).with_name("templates")
+
+#: Most axes exported: the scenario's own bound (one CANopen node each); the instance's state is
+#: 144 bytes per axis (drsc_axis_state) plus 120, the parameters 272 bytes per axis in const data.
+MAX_AXES = scenario.MAX_AXES
+#: Most path segments baked (56 bytes each in const data); a path of moves has two per move.
+MAX_SEGMENTS = 4096
+#: The golden run is the scenario's duration, cut so that ticks x (2 N + 3) values stay under this
+#: (about 22 bytes each: path1's 3000 ticks x 2 axes is 0.4 MB); never fewer than GOLDEN_MIN_TICKS.
+GOLDEN_MAX_VALUES = 24_000
+GOLDEN_MIN_TICKS = 100
+#: --name: a C identifier (the library's and the CMake target's name)
+PREFIX_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,31}")
+
+#: every file the folder gets, in the order written (the summary's ``files``)
+FILES = (
+    "drsc.h",
+    "drsc_layout.h",
+    "drsc_step.c",
+    "drsc_params.c",
+    "CMakeLists.txt",
+    "cmake/arm-none-eabi.cmake",
+    "Makefile",
+    "example/main.c",
+    "test/test_golden.c",
+    "test/golden_in.csv",
+    "test/golden_out.csv",
+    "scenario.toml",
+    "README.md",
+)
+_TEMPLATED = (
+    "drsc.h",
+    "drsc_params.c",
+    "CMakeLists.txt",
+    "cmake/arm-none-eabi.cmake",
+    "Makefile",
+    "example/main.c",
+    "test/test_golden.c",
+    "README.md",
+)
+
+
+class ExportError(DrscError):
+    """A scenario or an option ``drsc export`` cannot turn into a library (one line)."""
+
+
+# ---------------------------------------------------------------- C literals
+
+
+def c_double(v: float) -> str:
+    """``v`` as a C99 constant that is exactly ``v``: a hex float (HUGE_VAL for an infinity)."""
+    v = float(v)
+    if v != v:
+        raise ExportError("a parameter is NaN: it cannot be baked as a constant")
+    if v in (float("inf"), float("-inf")):
+        return "HUGE_VAL" if v > 0 else "(-HUGE_VAL)"
+    return v.hex()
+
+
+def _c_int(v: int) -> str:
+    v = int(v)
+    return "INT64_MIN" if v == -(2**63) else f"INT64_C({v})"
+
+
+def _comment_text(s: str, limit: int = 80) -> str:
+    """``s`` safe inside a C, CMake, make or markdown comment line: printable ASCII, no ``*/``, one line."""
+    out = "".join(ch if " " <= ch <= "~" else "?" for ch in str(s)[:limit])
+    return out.replace("*/", "*?").replace("@@", "@?")
+
+
+def _c_string(s: str, limit: int = 80) -> str:
+    """The body of a C string literal holding ``s`` (cut to ``limit`` characters); non-ASCII as octal escapes."""
+    out = []
+    for byte in str(s)[:limit].encode("utf-8"):
+        ch = chr(byte)
+        if ch in '"\\?':  # ? too: no trigraphs
+            out.append("\\" + ch)
+        elif " " <= ch <= "~":
+            out.append(ch)
+        else:
+            out.append(f"\\{byte:03o}")
+    return "".join(out)
+
+
+def _record(dt: np.dtype, rec, indent: str) -> list[str]:
+    """A C designated initializer of one struct record: ``.field = value, /* shortest decimal */``."""
+    lines = []
+    for name in dt.names:
+        value = rec[name]
+        if dt.fields[name][0].kind == "f":
+            lines.append(f"{indent}.{name} = {c_double(value)}, /* {float(value)!r} */")
+        else:
+            lines.append(f"{indent}.{name} = {_c_int(value)},")
+    return lines
+
+
+def _double_array(name: str, values, size: str, what: str) -> list[str]:
+    body = ", ".join(c_double(v) for v in values)
+    shown = ", ".join(repr(float(v)) for v in values[:8]) + (", ..." if len(values) > 8 else "")
+    return [f"/* {what}: {shown} */", f"const double {name}[{size}] = {{{body}}};", ""]
+
+
+def params_data(ctrl, x0: np.ndarray, y0: np.ndarray) -> str:
+    """The const data of drsc_params.c: the controller's arrays and the rest state."""
+    out = ["const drsc_ctrl_params drsc_scenario_params = {"]
+    out += _record(layout.CTRL_PARAMS, ctrl.params[0], "    ")
+    out += ["};", "", "const drsc_axis_params drsc_scenario_axis_params[DRSC_N_AXES] = {"]
+    for i, rec in enumerate(ctrl.axis_params):
+        out.append(f"    {{ /* axis {i + 1} */")
+        out += _record(layout.AXIS_PARAMS, rec, "        ")
+        out.append("    },")
+    out += ["};", "", "const drsc_segment drsc_scenario_segments[DRSC_N_SEGMENTS] = {"]
+    for i, rec in enumerate(ctrl.segments):
+        out.append(f"    {{ /* segment {i} */")
+        out += _record(layout.SEGMENT, rec, "        ")
+        out.append("    },")
+    out += ["};", ""]
+    out += _double_array("drsc_scenario_rest_x_mm", x0, "DRSC_N_AXES", "rest positions, mm: the path's start")
+    out += _double_array(
+        "drsc_scenario_rest_y_v", y0, "DRSC_N_AXES", "rest commands, V: what held the simulated axes at rest"
+    )
+    return "\n".join(out).rstrip("\n")
+
+
+# ---------------------------------------------------------------- fault documentation
+
+
+def _fault_bits() -> list[tuple[str, int, str]]:
+    """(macro, bit, meaning) of every DRSC_FAULT_* of drsc_layout.h, with drsc_rt.faults' text."""
+    bits = []
+    for macro, value in header.CONSTANTS:
+        if macro.startswith("DRSC_FAULT_"):
+            bits.append((macro, value, faults._TEXT[value]))  # the messages Controller.fault_message shows
+    return bits
+
+
+def _fault_docs() -> str:
+    width = max(len(m) for m, _, _ in _fault_bits())
+    return "\n".join(f" *   {m:<{width}} {v:>4}  {t}" for m, v, t in _fault_bits())
+
+
+def _reaction_docs() -> str:
+    lines = []
+    for macro, value in header.CONSTANTS:
+        if macro.startswith("DRSC_REACTION_"):
+            lines.append(f" *   {macro:<20} {value}  {faults._REACTION_TEXT[value]}")
+    return "\n".join(lines)
+
+
+def _fault_cases() -> str:
+    lines = []
+    for macro, _, text in _fault_bits():
+        lines.append(f"    case {macro}:")
+        lines.append(f'        return "{_c_string(text, 200)}";')
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------- the golden run
+
+
+def golden_ticks(resolved: dict) -> int:
+    """Ticks of the golden run: the scenario's duration, within GOLDEN_MAX_VALUES."""
+    sc = resolved["scenario"]
+    n_axes = len(resolved["plant"])
+    total = int(round(sc["duration_s"] / sc["dt_s"]))
+    budget = max(GOLDEN_MIN_TICKS, GOLDEN_MAX_VALUES // (2 * n_axes + 3))
+    return max(2, min(total, budget))
+
+
+def golden_run(resolved: dict, ticks: int) -> dict[str, np.ndarray]:
+    """The closed loop with the plant for ``ticks``, its positions replayed through a fresh controller.
+
+    Returns ``x_mm`` (ticks, N) fed in and ``y_v`` (ticks, N), ``tau_s``, ``l_s``, ``fault`` (ticks,)
+    the numba kernel answered: what the C library must give bit for bit. (The replay is what the
+    closed loop computed too; replaying keeps the definition to "these inputs, these outputs".)
+    """
+    res = copy.deepcopy(resolved)
+    res["scenario"]["duration_s"] = ticks * res["scenario"]["dt_s"]
+    result = scenario.simulate(res)
+    x_mm = np.ascontiguousarray(result.x_mm[:ticks], dtype=np.float64)
+    ctrl, _ = scenario.build(res)  # a fresh controller, reset at the rest state like the run's
+    n = ctrl.n_axes
+    y_v = np.zeros((len(x_mm), n))
+    tau = np.zeros(len(x_mm))
+    ell = np.zeros(len(x_mm))
+    fault = np.zeros(len(x_mm), dtype=np.int64)
+    y = np.zeros(n)
+    state = ctrl.state
+    for k in range(len(x_mm)):
+        fault[k] = ctrl.kernel(*ctrl.arrays, x_mm[k], y)
+        y_v[k] = y
+        tau[k] = state[0]["tau_s"]
+        ell[k] = state[0]["l_s"]
+    return {"x_mm": x_mm, "y_v": y_v, "tau_s": tau, "l_s": ell, "fault": fault}
+
+
+def golden_csv(g: dict[str, np.ndarray]) -> tuple[str, str]:
+    """The text of golden_in.csv and golden_out.csv: a header, then one row per tick, doubles as hex."""
+    n = g["x_mm"].shape[1]
+    hx = float.hex
+    head_in = ",".join(["tick", *(f"x{i}_mm" for i in range(1, n + 1))])
+    head_out = ",".join(["tick", *(f"y{i}_v" for i in range(1, n + 1)), "tau_s", "l_s", "fault"])
+    rows_in = [head_in]
+    rows_out = [head_out]
+    for k in range(len(g["x_mm"])):
+        rows_in.append(f"{k}," + ",".join(hx(float(v)) for v in g["x_mm"][k]))
+        ys = ",".join(hx(float(v)) for v in g["y_v"][k])
+        rows_out.append(f"{k},{ys},{hx(float(g['tau_s'][k]))},{hx(float(g['l_s'][k]))},{int(g['fault'][k])}")
+    return "\n".join(rows_in) + "\n", "\n".join(rows_out) + "\n"
+
+
+# ---------------------------------------------------------------- the folder
+
+
+def check_prefix(prefix: str) -> str:
+    if not PREFIX_RE.fullmatch(prefix or ""):
+        shown = repr(prefix[:40]) + ("..." if len(prefix) > 40 else "")
+        raise ExportError(
+            f"--name {shown} is not a C identifier of at most 32 characters (letters, digits, _; not a digit first)"
+        )
+    return prefix
+
+
+def _check_exportable(resolved: dict, ctrl) -> None:
+    name = _comment_text(resolved["scenario"]["name"], 40)
+    n = ctrl.n_axes
+    if n > MAX_AXES:
+        raise ExportError(f"scenario {name} has {n} axes; the C export takes at most {MAX_AXES}")
+    if len(ctrl.segments) > MAX_SEGMENTS:
+        raise ExportError(f"scenario {name} has {len(ctrl.segments)} path segments; at most {MAX_SEGMENTS}")
+    for arr in (ctrl.params, ctrl.axis_params, ctrl.segments):
+        for field in arr.dtype.names:
+            if arr.dtype[field].kind == "f" and np.isnan(arr[field]).any():
+                raise ExportError(f"scenario {name}: {field} is NaN; it cannot be baked as a constant")
+
+
+def _render(template: str, values: dict[str, str]) -> str:
+    text = (TEMPLATES / template).read_text(encoding="utf-8")
+    for key, value in values.items():
+        text = text.replace(f"@@{key}@@", value)
+    left = re.search(r"@@[A-Z0-9_]+@@", text)
+    if left:  # a template and this module disagree: a bug here, not bad input
+        raise AssertionError(f"template {template}: {left.group(0)} not filled")
+    return text
+
+
+def export_c(resolved: dict, out_dir: str | Path, *, prefix: str = "drsc") -> dict:
+    """Write the C library of the resolved scenario into ``out_dir``; return the summary (``--json``).
+
+    Raises ExportError (a scenario it cannot export, a bad prefix), OutputError (a folder or file that
+    cannot be written), ConfigError (the scenario's own checks). Takes about as long as one simulation.
+    """
+    check_prefix(prefix)
+    ctrl, plant = scenario.build(resolved)
+    _check_exportable(resolved, ctrl)
+    out = prepare_output_dir(out_dir)  # before the run: a folder that cannot be written is said first
+    n = ctrl.n_axes
+    x0 = np.full(n, resolved["path"]["start_mm"], dtype=np.float64)
+    y0 = np.ascontiguousarray(plant.y_rest, dtype=np.float64)
+    ticks = golden_ticks(resolved)
+    g = golden_run(resolved, ticks)
+    golden_in, golden_out = golden_csv(g)
+    toml_text = scenario.dumps(resolved)
+    version = drsc_rt.__version__
+    major, minor, patch = ([*version.split(".")[:3], "0", "0"])[:3]
+    dt = float(ctrl.params[0]["dt_s"])
+    mode = layout.MODE_NAMES[int(ctrl.params[0]["mode"])]
+    name = resolved["scenario"]["name"]
+    values = {
+        "SCENARIO": _comment_text(name),
+        "SCENARIO_C": _c_string(name),
+        "VERSION": version,
+        "VERSION_MAJOR": str(int(re.match(r"\d*", major).group(0) or 0)),
+        "VERSION_MINOR": str(int(re.match(r"\d*", minor).group(0) or 0)),
+        "VERSION_PATCH": str(int(re.match(r"\d*", patch).group(0) or 0)),
+        "SHA256": hashlib.sha256(toml_text.encode("utf-8")).hexdigest(),
+        "N_AXES": str(n),
+        "N_SEGMENTS": str(len(ctrl.segments)),
+        "DT_HEX": c_double(dt),
+        "DT_REPR": repr(dt),
+        "PERIOD_NS": str(max(1, int(round(dt * 1e9)))),
+        "MODE": mode,
+        "MODE_MACRO": f"DRSC_MODE_{mode.upper().replace('-', '_')}",
+        "FAULT_DOCS": _fault_docs(),
+        "REACTION_DOCS": _reaction_docs(),
+        "FAULT_CASES": _fault_cases(),
+        "DATA": params_data(ctrl, x0, y0),
+        "PREFIX": prefix,
+        "GOLDEN_TICKS": str(ticks),
+    }
+    contents: dict[str, bytes] = {}
+    for rel in _TEMPLATED:
+        contents[rel] = _render(rel, values).encode("utf-8")
+    contents["drsc_layout.h"] = HEADER_PATH.read_bytes()
+    contents["drsc_step.c"] = SOURCE_PATH.read_bytes()
+    contents["test/golden_in.csv"] = golden_in.encode("ascii")
+    contents["test/golden_out.csv"] = golden_out.encode("ascii")
+    contents["scenario.toml"] = toml_text.encode("utf-8")
+    for rel in FILES:
+        path = out / rel
+        prepare_output_dir(path.parent)
+        with atomic_write(path, "wb") as f:
+            f.write(contents[rel])
+    fault_or = int(np.bitwise_or.reduce(g["fault"])) if len(g["fault"]) else 0
+    return {
+        "scenario": name,
+        "out": str(out),
+        "name": prefix,
+        "library": f"lib{prefix}.a",
+        "version": version,
+        "mode": mode,
+        "n_axes": n,
+        "n_segments": len(ctrl.segments),
+        "dt_s": dt,
+        "golden_ticks": ticks,
+        "golden_fault": fault_or,
+        "golden_fault_message": "; ".join(t for _, v, t in _fault_bits() if fault_or & v) or None,
+        "files": {rel: len(contents[rel]) for rel in FILES},
+        "total_bytes": sum(len(v) for v in contents.values()),
+        "build": (f"cmake -S {out} -B {out}/build && cmake --build {out}/build && ctest --test-dir {out}/build"),
+    }
