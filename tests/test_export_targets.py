@@ -1,0 +1,96 @@
+"""The exported C library's golden test on ARM targets under qemu (issue 10, item 2), bit for bit.
+
+* aarch64 (aarch64-linux-gnu-gcc -static, qemu-aarch64) and armhf (arm-linux-gnueabihf-gcc, qemu-arm):
+  Linux user mode;
+* cortex-m7 (arm-none-eabi-gcc, fpv5-d16 hard float, newlib semihosting, qemu-system-arm -M mps2-an500):
+  bare metal, the verdict over semihosting and the exit status through SYS_EXIT_EXTENDED.
+
+Each with the golden data compiled in (drsc_rt/export/targets/main_golden.c) and, when the export has
+one, with its own test/test_golden.c reading the CSVs (on the M7 through semihosting file I/O). A target
+whose toolchain or qemu is not installed is skipped, naming what is missing; a failing golden fails.
+The export is ``drsc_rt.export.bundle.export_c`` of path1 (or the stand-in of
+drsc_rt.export.targets.golden where the bundle module does not exist).
+"""
+
+from __future__ import annotations
+
+import shutil
+import struct
+
+import pytest
+
+from drsc_rt.export import targets as T
+
+
+def _export(folder):
+    try:
+        from drsc_rt.export.bundle import export_c
+    except ImportError:
+        return T.standin_export(folder, "path1"), "stand-in"
+    from drsc_rt import scenario as S
+
+    export_c(S.resolve(S.load("path1")), folder)
+    return folder, "bundle"
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    return _export(tmp_path_factory.mktemp("export"))
+
+
+def _need(name: str) -> T.Target:
+    t = T.TARGETS[name]
+    missing = T.missing_tools(t)
+    if missing:
+        pytest.skip(f"{name}: missing {', '.join(missing)} (apt-get install {' '.join(t.packages)})")
+    return t
+
+
+@pytest.mark.parametrize("name", sorted(T.TARGETS))
+@pytest.mark.parametrize("variant", T.VARIANTS)
+def test_golden_on_target(exported, tmp_path, name, variant):
+    folder, kind = exported
+    target = _need(name)
+    if variant == "files" and kind == "stand-in":
+        pytest.skip("the stand-in export has no test/test_golden.c")
+    r = T.run_golden(folder, target, tmp_path, variant=variant)
+    assert r.passed, f"{name} ({variant}) exit {r.status}:\n{r.output[-3000:]}"
+    assert "golden: PASS" in r.output
+
+
+def test_a_wrong_bit_fails_on_the_m7(exported, tmp_path):
+    """The verdict path itself: one command's last bit flipped in golden_out.csv gives FAIL, exit 1,
+    and names the tick; so a PASS above is not an exit status that is always 0."""
+    folder, _ = exported
+    target = _need("cortex-m7")
+    bad = tmp_path / "export"
+    shutil.copytree(folder, bad)
+    out = bad / "test" / "golden_out.csv"
+    lines = out.read_text().splitlines()
+    cells = lines[101].split(",")  # tick 100
+    v = float.fromhex(cells[1])
+
+    (bits,) = struct.unpack("<Q", struct.pack("<d", v))
+    cells[1] = struct.unpack("<d", struct.pack("<Q", bits ^ 1))[0].hex()
+    lines[101] = ",".join(cells)
+    out.write_text("\n".join(lines) + "\n")
+    r = T.run_golden(bad, target, tmp_path / "work")
+    assert not r.passed and r.status == 1, r.output
+    assert "tick 100 y[0]" in r.output and "golden: FAIL: 1 of" in r.output
+
+
+def test_figures_on_the_m7(exported, tmp_path):
+    """Sizes, the stack bound and the instruction count come out, and hold together: the measured stack
+    (painted) within the static bound (.su plus the library's prologues), a few hundred to a few
+    thousand instructions per step, every tick counted."""
+    folder, _ = exported
+    target = _need("cortex-m7")
+    fig = T.figures(folder, target, tmp_path)
+    assert fig["drsc_step.o"]["text"] > 0 and fig["drsc_step.o"]["data"] == 0 and fig["drsc_step.o"]["bss"] == 0
+    assert fig["elf"]["flash"] < 4 * 1024 * 1024 and fig["elf"]["ram"] < 4 * 1024 * 1024
+    static = fig["stack_static"]["bytes"]
+    assert isinstance(fig["stack_measured"], int) and 0 < fig["stack_measured"] <= static, fig
+    ins = fig["instructions"]
+    golden = T.read_golden(folder)
+    assert ins["steps"] == golden.n_ticks
+    assert 100 < ins["per_step_min"] <= ins["per_step_mean"] <= ins["per_step_max"] < 20000
