@@ -1,35 +1,60 @@
 #!/usr/bin/env bash
-# CI: the cross toolchains and emulators the export tests use, from Debian packages (issue 10, item 2).
-# Tolerant: a package that cannot be installed (no root, no network, not in this release) is reported
-# here and the tests that need it skip, naming the missing tool; this script itself never fails CI.
-# One `install_or_report PKG...` line per group: add yours as a line of its own.
+# .ci/toolchains.sh: the C toolchains the export tests build with, from Debian packages (apt).
+#
+# One package a line in PACKAGES, with what needs it. Each is installed on its own: one that cannot
+# be installed (no apt, no network, not root) is reported as SKIPPED and the tests that need it skip,
+# each naming the missing tool; this script never fails CI. A failing test (a golden test that is not
+# bit for bit) does, in pytest.
 set -u
 
-if [ "$(id -u)" -eq 0 ]; then SUDO=""; elif command -v sudo >/dev/null 2>&1; then SUDO="sudo -n"; else SUDO=none; fi
+PACKAGES=(
+    make            # tests/test_export_c.py: the exported Makefile (lib, example, test)
+    gcc             # tests/test_export_c.py: the golden test, strict flags and ASan+UBSan
+    clang           # tests/test_export_c.py: the golden test with clang
+    cmake           # tests/test_export_c.py: cmake + ctest of the exported folder (the issue's "Done when")
+    gcc-aarch64-linux-gnu    # tests/test_export_targets.py: aarch64 Linux golden test (-static)
+    libc6-dev-arm64-cross    # tests/test_export_targets.py: its libc and libm
+    gcc-arm-linux-gnueabihf  # tests/test_export_targets.py: armhf Linux golden test (-static)
+    libc6-dev-armhf-cross    # tests/test_export_targets.py: its libc and libm
+    qemu-user                # tests/test_export_targets.py: qemu-aarch64, qemu-arm run them
+    gcc-arm-none-eabi        # tests/test_export_targets.py: Cortex-M7 bare-metal golden test
+    libnewlib-arm-none-eabi  # tests/test_export_targets.py: newlib with semihosting (rdimon.specs)
+    qemu-system-arm          # tests/test_export_targets.py: runs it on machine mps2-an500
+)
 
-apt_ready=0
-if [ "$SUDO" != none ] && command -v apt-get >/dev/null 2>&1; then
-    if $SUDO apt-get update -qq >/dev/null 2>&1; then apt_ready=1; else echo "toolchains: apt-get update failed" >&2; fi
-else
-    echo "toolchains: no apt-get as root here: nothing installed" >&2
+say() { echo "ci: toolchains: $*" >&2; }
+
+missing=()
+for pkg in "${PACKAGES[@]}"; do
+    if dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed"; then
+        say "$pkg already installed"
+    else
+        missing+=("$pkg")
+    fi
+done
+[ "${#missing[@]}" -eq 0 ] && exit 0
+
+if ! command -v apt-get > /dev/null; then
+    say "SKIPPED ${missing[*]}: no apt-get on this machine (the tests needing them skip)"
+    exit 0
 fi
-
-install_or_report() {
-    local pkg
-    for pkg in "$@"; do
-        if dpkg -s "$pkg" >/dev/null 2>&1; then
-            continue
-        fi
-        if [ "$apt_ready" -eq 1 ] && DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "$pkg" >/dev/null 2>&1; then
-            echo "toolchains: installed $pkg" >&2
-        else
-            echo "toolchains: NOT INSTALLED: $pkg (the tests that need it will skip)" >&2
-        fi
-    done
-}
-
-# ARM: Linux aarch64 / armhf under qemu-user, Cortex-M7 bare metal under qemu-system-arm (tests/test_export_targets.py)
-install_or_report gcc-aarch64-linux-gnu libc6-dev-arm64-cross qemu-user
-install_or_report gcc-arm-linux-gnueabihf libc6-dev-armhf-cross
-install_or_report gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm
+sudo=()
+if [ "$(id -u)" -ne 0 ]; then
+    if command -v sudo > /dev/null && sudo -n true 2> /dev/null; then
+        sudo=(sudo -n)
+    else
+        say "SKIPPED ${missing[*]}: not root and no password-less sudo (the tests needing them skip)"
+        exit 0
+    fi
+fi
+log=$(mktemp)
+"${sudo[@]}" apt-get update -qq > "$log" 2>&1 || say "apt-get update failed ($(tail -n 1 "$log")); trying the install anyway"
+for pkg in "${missing[@]}"; do
+    if DEBIAN_FRONTEND=noninteractive "${sudo[@]}" apt-get install -y -qq --no-install-recommends "$pkg" > "$log" 2>&1; then
+        say "installed $pkg"
+    else
+        say "SKIPPED $pkg: apt-get install failed: $(tail -n 1 "$log") (the tests needing it skip)"
+    fi
+done
+rm -f "$log"
 exit 0
