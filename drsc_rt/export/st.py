@@ -11,8 +11,8 @@ What DIR gets:
       outputs  y_v : DRSC_LREAL_N (valve commands, V), fault : LINT (latched fault bits),
                tau_s : LREAL, l_s : LREAL, active : BOOL, error : BOOL
 
-  ``enable`` rising edge: the controller is reset at the scenario's rest state (x0_mm, y0_v, the
-  FB's initialised variables) and steps in the same cycle; while ``enable`` is TRUE it steps once
+  ``enable`` rising edge: the controller is reset at the scenario's rest state (x0_mm, y0_v, set
+  by DRSC_<NAME>_LOAD on the first call) and steps in the same cycle; while ``enable`` is TRUE it steps once
   per call (call it once per task cycle, the task interval = the scenario's dt_s); while FALSE the
   commands are each axis's safe command. ``reset`` rising edge while enabled: the latched fault is
   acknowledged (DRSC_RESET_FAULT: resume from the last good state).
@@ -26,7 +26,8 @@ Written in the subset of ST that MATIEC compiles without extensions (see docs/de
 "PLC (IEC 61131-3 ST)"): named array types only, no struct initialisers (MATIEC mistypes them:
 the parameters are assignments in DRSC_<NAME>_LOAD instead), every function call inside an
 expression, and LREAL literals within MATIEC's range (a value outside +/-[1.2e-38, 3.4e38] is
-written as an exact product with powers of two).
+written as an exact product with powers of two); no array initialisers either (blark refuses
+them on a named array type): the rest state is set in DRSC_<NAME>_LOAD as well.
 """
 
 from __future__ import annotations
@@ -62,7 +63,9 @@ def fb_name(name: str) -> str:
     ident = re.sub(r"[^A-Za-z0-9]+", "_", name).strip("_").upper()
     ident = re.sub(r"_+", "_", ident)
     if not ident:
-        raise ConfigError(f"the name {name[:40]!r} has no letter or digit to make an IEC identifier of")
+        raise ConfigError(f"--name {name[:40]!r} has no letter or digit to make an IEC identifier of")
+    if len(ident) > 32:
+        raise ConfigError(f"--name {name[:40]!r}: at most 32 characters for DRSC_<NAME>")
     return f"DRSC_{ident}"
 
 
@@ -109,17 +112,21 @@ def _assignments(target: str, record, what: str) -> list[str]:
     return [f"    {target}.{f} := {_value(dt, f, record[f], f'{what}.{f}')};" for f in dt.names]
 
 
-def _load_function(fb: str, params, ap, seg) -> str:
+def _load_function(fb: str, params, ap, seg, x0, y0) -> str:
     lines = [
         f"FUNCTION {fb}_LOAD : BOOL",
-        "(* The exported scenario's parameters and path segments (drsc_rt.export.st). *)",
+        "(* The exported scenario's parameters, path segments and rest state (drsc_rt.export.st). *)",
         "VAR_IN_OUT",
         "    params : DRSC_CTRL_PARAMS;",
         f"    ap : {AP_TYPE};",
         f"    seg : {SEG_TYPE};",
+        f"    x0_mm : {N_TYPE};",
+        f"    y0_v : {N_TYPE};",
         "END_VAR",
     ]
     lines += _assignments("params", params[0], "params")
+    lines += [f"    x0_mm[{i}] := {st_real(v, f'x0_mm[{i}]')};" for i, v in enumerate(x0)]
+    lines += [f"    y0_v[{i}] := {st_real(v, f'y0_v[{i}]')};" for i, v in enumerate(y0)]
     for i in range(ap.shape[0]):
         lines += _assignments(f"ap[{i}]", ap[i], f"axis {i + 1}")
     for k in range(seg.shape[0]):
@@ -128,11 +135,7 @@ def _load_function(fb: str, params, ap, seg) -> str:
     return "\n".join(lines)
 
 
-def _array_init(values, what: str) -> str:
-    return "[" + ", ".join(st_real(v, f"{what}[{i}]") for i, v in enumerate(values)) + "]"
-
-
-def _function_block(fb: str, n: int, x0, y0, dt_s: float) -> str:
+def _function_block(fb: str, n: int, dt_s: float) -> str:
     return f"""\
 FUNCTION_BLOCK {fb}
 (* The DRSC controller of the exported scenario: call once per task cycle, the cycle = {dt_s!r} s.
@@ -158,8 +161,8 @@ VAR
     seg : {SEG_TYPE};
     state : DRSC_CTRL_STATE;
     ax : {AX_TYPE};
-    x0_mm : {N_TYPE} := {_array_init(x0, "x0_mm")};  (* rest state: positions, mm *)
-    y0_v : {N_TYPE} := {_array_init(y0, "y0_v")};  (* rest state: commands, V *)
+    x0_mm : {N_TYPE};  (* rest state: positions, mm (set by the LOAD function) *)
+    y0_v : {N_TYPE};  (* rest state: commands, V *)
     x_in : {N_TYPE};
     loaded : BOOL := FALSE;
     enable_prev : BOOL := FALSE;
@@ -168,7 +171,7 @@ VAR
     i : LINT;
 END_VAR
     IF NOT loaded THEN
-        done := {fb}_LOAD(params := params, ap := ap, seg := seg);
+        done := {fb}_LOAD(params := params, ap := ap, seg := seg, x0_mm := x0_mm, y0_v := y0_v);
         loaded := TRUE;
     END_IF;
     IF enable AND NOT enable_prev THEN
@@ -180,7 +183,8 @@ END_VAR
     reset_prev := reset;
     IF enable THEN
         x_in := x_mm;
-        fault := DRSC_STEP(params := params, ap := ap, seg := seg, state := state, ax := ax, x_meas := x_in, y_cmd := y_v);
+        fault := DRSC_STEP(params := params, ap := ap, seg := seg, state := state, ax := ax,
+                           x_meas := x_in, y_cmd := y_v);
     ELSE
         FOR i := 0 TO {n - 1} DO
             y_v[i] := ap[i].safe_command_v;
@@ -208,8 +212,13 @@ def st_source(fb: str, params, ap, seg, x0, y0) -> str:
         f"(* {fb}: the DRSC synchronisation controller as an IEC 61131-3 function block,\n"
         f"   {n} axes, {s} path segments; written by `drsc export st` (drsc_rt.export.st). *)\n\n"
     )
-    return head + _kernel_st(n, s) + "\n" + _load_function(fb, params, ap, seg) + "\n" + _function_block(
-        fb, n, x0, y0, dt_s
+    return (
+        head
+        + _kernel_st(n, s)
+        + "\n"
+        + _load_function(fb, params, ap, seg, x0, y0)
+        + "\n"
+        + _function_block(fb, n, dt_s)
     )
 
 
@@ -331,9 +340,9 @@ with its data types and functions, no global variables, no pointers, no dynamic 
 | POU / type | what |
 |---|---|
 | `FUNCTION_BLOCK {fb}` | the controller of this scenario ({n} axes, {s} path segments, cycle {dt_s!r} s) |
-| `FUNCTION {fb}_LOAD` | writes the scenario's parameters and path into the FB's variables (first call) |
+| `FUNCTION {fb}_LOAD` | writes the scenario's parameters, path and rest state into the FB's variables (first call) |
 | `FUNCTION DRSC_STEP`, `DRSC_RESET`, `DRSC_RESET_FAULT` | the step kernel (generated from drsc_rt/_kernels.py) |
-| `TYPE DRSC_CTRL_PARAMS`, `DRSC_AXIS_PARAMS`, `DRSC_SEGMENT`, `DRSC_CTRL_STATE`, `DRSC_AXIS_STATE` | the structs of drsc_rt.layout |
+| `TYPE DRSC_CTRL_PARAMS`, `DRSC_AXIS_PARAMS`, `DRSC_SEGMENT`, ... | the structs of drsc_rt.layout |
 | `TYPE {N_TYPE}`, `{AP_TYPE}`, `{AX_TYPE}`, `{SEG_TYPE}` | arrays sized by this export ({n} axes, {s} segments) |
 
 ## Interface of {fb}
@@ -341,7 +350,7 @@ with its data types and functions, no global variables, no pointers, no dynamic 
 | | name | type | meaning |
 |---|---|---|---|
 | IN | `x_mm` | `{N_TYPE}` (ARRAY[0..{n - 1}] OF LREAL) | measured positions, mm, axis 1 at index 0 |
-| IN | `enable` | BOOL | rising edge: reset at rest (the FB's `x0_mm`, `y0_v`) and start the path; TRUE: one step per call; FALSE: safe commands |
+| IN | `enable` | BOOL | rising edge: reset at rest (`x0_mm`, `y0_v`), start; TRUE: step; FALSE: safe commands |
 | IN | `reset` | BOOL | rising edge while enabled: acknowledge a latched fault and resume from the last good state |
 | OUT | `y_v` | `{N_TYPE}` | valve commands, V |
 | OUT | `fault` | LINT | latched fault bits (0 = none; the bits of drsc_rt.faults, listed in docs/supervision.md) |

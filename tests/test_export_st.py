@@ -1,0 +1,109 @@
+"""``drsc export st`` (issue 10, item 3): the ST function block parses (blark), compiles (MATIEC's iec2c)
+and runs the golden test bit for bit through a C harness.
+
+iec2c comes from drsc_rt/export/st_harness/st_tools.sh (built once into ~/.cache/drsc/matiec from
+../shared/tools/matiec, or $IEC2C); where it cannot be built the compile test is skipped with the
+reason. A golden that does not match fails.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import subprocess
+
+import pytest
+
+from drsc_rt import cli
+from drsc_rt import scenario as S
+from drsc_rt.export import st
+
+TOOLS = st.HARNESS_DIR / "st_tools.sh"
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    out = tmp_path_factory.mktemp("st") / "path1"
+    summary = st.export_st(S.resolve(S.load("path1")), out, "path1")
+    return out, summary
+
+
+def test_export_writes_the_fb_readme_and_golden(exported):
+    out, summary = exported
+    assert summary["function_block"] == "DRSC_PATH1"
+    text = (out / "DRSC_PATH1.st").read_text()
+    assert "FUNCTION_BLOCK DRSC_PATH1" in text and "FUNCTION DRSC_PATH1_LOAD : BOOL" in text
+    for name in ("x_mm", "enable", "reset", "y_v", "fault", "tau_s", "l_s"):
+        assert re.search(rf"^\s+{name} : ", text, re.M), name
+    assert "POINTER" not in text.upper() and "REF_TO" not in text.upper()
+    readme = (out / "README.md").read_text()
+    for where in ("CODESYS", "TwinCAT", "OpenPLC"):
+        assert where in readme
+    assert (out / "test" / "golden_in.csv").read_text().count("\n") == summary["golden_ticks"] + 1
+
+
+def test_parameters_are_exact_literals(exported):
+    """Every LREAL the LOAD function writes reads back as the double the controller uses."""
+    out, _ = exported
+    text = (out / "DRSC_PATH1.st").read_text()
+    resolved = S.resolve(S.load("path1"))
+    params = st.make_golden(resolved)["arrays"][0][0]
+    for field in ("dt_s", "k_drsc", "chi_filter_gain", "delta_x_decay", "path_end_s"):
+        m = re.search(rf"^\s+params\.{field} := (\S+);$", text, re.M)
+        assert m, field
+        assert float(m.group(1)) == float(params[field]), field
+
+
+@pytest.mark.parametrize(
+    "v", [1.0, -0.1, 1e-3, 0.0, -0.0, 1e-300, -1e300, 5e-324, 1.7976931348623157e308, 3.5e38, 1.1e-38]
+)
+def test_st_real_is_exact_and_within_matiec_range(v):
+    text = st.st_real(v)
+    parts = re.findall(r"-?\d\.\d+E[+-]\d+|-?\d\.\d", text)
+    for p in parts:  # MATIEC reads each literal through strtof: each must be a finite, normal float
+        assert float(p) == 0.0 or 1.1754943508222875e-38 <= abs(float(p)) <= 3.4028234663852886e38, p
+    back = 1.0
+    for p in parts:
+        back *= float(p)
+    assert back == v and math.copysign(1.0, back) == math.copysign(1.0, v)
+
+
+def test_st_real_refuses_non_finite():
+    with pytest.raises(Exception, match="non-finite"):
+        st.st_real(float("nan"), "x")
+
+
+def test_blark_parses_the_export(exported):
+    blark = pytest.importorskip("blark", reason="blark (the TwinCAT ST parser) is in the dev extra")
+    out, _ = exported
+    result = blark.parse_source_code((out / "DRSC_PATH1.st").read_text(), fn="DRSC_PATH1.st")
+    assert result.exception is None, str(result.exception)[:2000]
+
+
+def _iec2c() -> str:
+    r = subprocess.run(["bash", str(TOOLS), "iec2c"], capture_output=True, text=True, timeout=900)
+    if r.returncode != 0:
+        pytest.skip(f"iec2c cannot be built here: {r.stderr.strip().splitlines()[-1:] or r.returncode}")
+    return r.stdout.strip()
+
+
+def test_iec2c_compiles_and_runs_the_golden_bit_for_bit(exported):
+    _iec2c()
+    out, summary = exported
+    r = subprocess.run(["bash", str(TOOLS), "golden", str(out)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "bit for bit" in r.stdout
+    assert f"{summary['golden_ticks']} ticks x 2 axes" in r.stdout
+
+
+def test_matiec_c_is_compiled_without_contraction_or_fast_math():
+    script = TOOLS.read_text()
+    cc_line = next(line for line in script.splitlines() if '"$CC"' in line)
+    assert "-ffp-contract=off" in cc_line and "-fno-fast-math" in cc_line
+
+
+def test_cli_refuses_a_bad_name_in_one_line(tmp_path, capsys):
+    assert cli.main(["export", "st", "path1", "--out", str(tmp_path / "o"), "--name", "!!"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("drsc: error:") and "\n" not in err
+    assert not (tmp_path / "o").exists()
