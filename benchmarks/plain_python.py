@@ -227,7 +227,9 @@ class PlainController:
         m = cp["master_axis"] if ms else 0
         u_master = 0.0
         for j in range(n):
-            i = (m + j) % n
+            i = m + j  # (m + j) mod n, as the kernel writes it
+            if i >= n:
+                i -= n
             p = self.axis_params[i]
             a = self.axes[i]
             if ms and i != m:

@@ -388,7 +388,9 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
     m = cp.master_axis if ms else 0
     u_master = 0.0
     for j in range(n):
-        i = (m + j) % n
+        i = m + j  # (m + j) mod n, without a division (a 64-bit one costs ~110 instructions on a Cortex-M7)
+        if i >= n:
+            i -= n
         p = ap[i]
         a = ax[i]
         if ms and i != m:

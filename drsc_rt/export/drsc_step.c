@@ -18,10 +18,14 @@
 
 #include "drsc_layout.h"
 
+#ifndef DRSC_API /* define it (empty, or your toolchain's export attribute) to override */
 #if defined(_WIN32)
 #define DRSC_API __declspec(dllexport)
-#else
+#elif defined(__GNUC__) || defined(__clang__)
 #define DRSC_API __attribute__((visibility("default")))
+#else
+#define DRSC_API
+#endif
 #endif
 
 
@@ -39,17 +43,17 @@ static int64_t path_eval(const drsc_segment *seg, int64_t n_segments, int64_t id
     double T = 0;
     double x = 0;
     double r = 0;
-    while (((idx < (n_segments - 1)) && (l_s >= seg[idx].l1_s))) {
+    while ((idx < (n_segments - 1)) && (l_s >= seg[idx].l1_s)) {
         idx += 1;
     }
     s = &seg[idx];
-    if ((l_s <= s->l0_s)) {
+    if (l_s <= s->l0_s) {
         *out1 = s->x0_mm;
         *out2 = 0.0;
         *out3 = 0.0;
         return idx;
     }
-    if ((l_s >= s->l1_s)) {
+    if (l_s >= s->l1_s) {
         *out1 = s->x1_mm;
         *out2 = 0.0;
         *out3 = 0.0;
@@ -57,13 +61,13 @@ static int64_t path_eval(const drsc_segment *seg, int64_t n_segments, int64_t id
     }
     u = (l_s - s->l0_s);
     T = (s->l1_s - s->l0_s);
-    if ((u < s->ta_s)) { /* accelerating */
+    if (u < s->ta_s) { /* accelerating */
         *out1 = (s->x0_mm + (((0.5 * s->acc_mm_s2) * u) * u));
         *out2 = (s->acc_mm_s2 * u);
         *out3 = s->acc_mm_s2;
         return idx;
     }
-    if ((u <= (T - s->ta_s))) { /* cruising */
+    if (u <= (T - s->ta_s)) { /* cruising */
         x = ((s->x0_mm + (((0.5 * s->acc_mm_s2) * s->ta_s) * s->ta_s)) + (s->v_peak_mm_s * (u - s->ta_s)));
         *out1 = x;
         *out2 = s->v_peak_mm_s;
@@ -102,16 +106,16 @@ static void trip(drsc_ctrl_state *state, int64_t bit, int64_t axis, int64_t reac
 {
     drsc_ctrl_state *cs = 0;
     cs = &state[0];
-    if ((reaction == DRSC_REACTION_NONE)) {
+    if (reaction == DRSC_REACTION_NONE) {
         cs->warning |= bit;
         return;
     }
-    if ((cs->fault == 0)) {
+    if (cs->fault == 0) {
         cs->fault_axis = axis;
         cs->fault_tick = cs->tick;
     }
     cs->fault |= bit;
-    if ((reaction > cs->reaction)) {
+    if (reaction > cs->reaction) {
         cs->reaction = reaction;
     }
 }
@@ -186,7 +190,7 @@ DRSC_API void drsc_reset_fault(const drsc_ctrl_params *params, drsc_ctrl_state *
     cs->chi = 0.0;
     cs->chi_raw = 0.0;
     n = params[0].n_axes;
-    if ((n_ax < n)) {
+    if (n_ax < n) {
         return;
     }
     for (i = 0; i < n; i++) {
@@ -247,7 +251,7 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     n = cp->n_axes;
     dt = cp->dt_s;
     short_ = ((n_x < n) || (n_y < n) || (n_ap < n) || (n_ax < n));
-    if ((short_ || (cp->n_segments < 1) || (n_seg < cp->n_segments))) {
+    if (short_ || (cp->n_segments < 1) || (n_seg < cp->n_segments)) {
         /* arrays too short to touch safely: nothing is read or written */
         cs->fault |= DRSC_FAULT_BAD_ARGUMENT;
         cs->reaction = DRSC_REACTION_SAFE;
@@ -255,12 +259,12 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     }
     cs->t_s = (cs->tick * dt);
     /* 1. measurement checks (always a fault: nothing can be held on a bad sample) */
-    if ((cs->reaction != DRSC_REACTION_SAFE)) {
+    if (cs->reaction != DRSC_REACTION_SAFE) {
         for (i = 0; i < n; i++) {
             x = x_meas[i];
-            if ((!isfinite(x))) {
+            if (!isfinite(x)) {
                 trip(state, DRSC_FAULT_NONFINITE_MEASUREMENT, i, DRSC_REACTION_SAFE);
-            } else if (((x < ap[i].x_min_mm) || (x > ap[i].x_max_mm))) {
+            } else if ((x < ap[i].x_min_mm) || (x > ap[i].x_max_mm)) {
                 trip(state, DRSC_FAULT_OUT_OF_STROKE, i, DRSC_REACTION_SAFE);
             }
         }
@@ -270,7 +274,7 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
         p = &ap[i];
         a = &ax[i];
         x = x_meas[i];
-        if ((!measurement_ok(p, x))) {
+        if (!measurement_ok(p, x)) {
             x = a->x_mm; /* hold the last good value for the estimators (NaN, inf and out of stroke alike) */
         }
         /* servovalve model over the last period with the command held */
@@ -279,7 +283,7 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
         y1 = (((p->valve_phi11 * a->y_hat_v) + (p->valve_phi12 * a->ydot_hat_v_s)) + (p->valve_gam1 * u));
         y2 = (((p->valve_phi21 * a->y_hat_v) + (p->valve_phi22 * a->ydot_hat_v_s)) + (p->valve_gam2 * u));
         y2 = clip(y2, (-p->valve_rate_max_v_s), p->valve_rate_max_v_s);
-        if (((y1 > p->y_max_v) || (y1 < (-p->y_max_v)))) {
+        if ((y1 > p->y_max_v) || (y1 < (-p->y_max_v))) {
             y1 = clip(y1, (-p->y_max_v), p->y_max_v);
             y2 = 0.0;
         }
@@ -299,7 +303,7 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
         a->a_hat_mm_s2 = ((a->filt_z2 - z2) / dt);
         a->x_mm = x;
     }
-    if ((cs->reaction == DRSC_REACTION_SAFE)) {
+    if (cs->reaction == DRSC_REACTION_SAFE) {
         for (i = 0; i < n; i++) {
             y_cmd[i] = ap[i].safe_command_v;
             ax[i].y_cmd_v = ap[i].safe_command_v;
@@ -332,13 +336,13 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
         dl_dt = 0.0;
         cs->chi_raw = 0.0;
         cs->chi = 0.0;
-    } else if ((cp->mode == DRSC_MODE_DRSC)) {
+    } else if (cp->mode == DRSC_MODE_DRSC) {
         chi_raw = 0.0;
         for (i = 0; i < n; i++) {
             e = (xr - ax[i].x_mm);
-            if ((e > cp->deadband_mm)) {
+            if (e > cp->deadband_mm) {
                 et = (e - cp->deadband_mm);
-            } else if ((e < (-cp->deadband_mm))) {
+            } else if (e < (-cp->deadband_mm)) {
                 et = (e + cp->deadband_mm);
             } else {
                 et = 0.0;
@@ -363,10 +367,13 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     m = (ms ? cp->master_axis : 0);
     u_master = 0.0;
     for (j = 0; j < n; j++) {
-        i = ((m + j) % n);
+        i = (m + j); /* (m + j) mod n, without a division (a 64-bit one costs ~110 instructions on a Cortex-M7) */
+        if (i >= n) {
+            i -= n;
+        }
         p = &ap[i];
         a = &ax[i];
-        if ((ms && (i != m))) {
+        if (ms && (i != m)) {
             a->x_ref_mm = ax[m].x_mm;
             a->v_ref_mm_s = u_master;
             a->a_ref_mm_s2 = ax[m].a_ref_mm_s2;
@@ -379,23 +386,23 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
         a->e_mm = e;
         g = ((p->gain_schedule != 0) ? schedule(p, a->x_mm) : 1.0);
         u = ((((((p->kp_per_s * g) * e) + ((p->ka_s / g) * (a->a_ref_mm_s2 - a->a_hat_mm_s2))) + a->integral_mm_s) + (p->kffv * a->v_ref_mm_s)) + (p->kffa_s * a->a_ref_mm_s2));
-        if ((i == m)) {
+        if (i == m) {
             u_master = u;
         }
         y = (u / kvy(p, u));
         sat = 0;
-        if ((y > p->y_max_v)) {
+        if (y > p->y_max_v) {
             y = p->y_max_v;
             sat = 1;
-        } else if ((y < (-p->y_max_v))) {
+        } else if (y < (-p->y_max_v)) {
             y = (-p->y_max_v);
             sat = (-1);
         }
         /* conditional integration (anti-windup): freeze while pushing into the limit */
-        if ((!(((sat > 0) && (e > 0.0)) || ((sat < 0) && (e < 0.0))))) {
+        if (!(((sat > 0) && (e > 0.0)) || ((sat < 0) && (e < 0.0)))) {
             a->integral_mm_s = clip((a->integral_mm_s + ((p->ki_per_s2 * e) * dt)), (-p->integral_limit_mm_s), p->integral_limit_mm_s);
         }
-        if ((!isfinite(y))) {
+        if (!isfinite(y)) {
             trip(state, DRSC_FAULT_NONFINITE_INTERNAL, i, DRSC_REACTION_SAFE);
             y = p->safe_command_v;
         }
@@ -406,33 +413,33 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     /* 5. supervision of the outcome, per axis: following error, standstill */
     for (i = 0; i < n; i++) {
         a = &ax[i];
-        if ((cp->ferr_ticks > 0)) {
+        if (cp->ferr_ticks > 0) {
             a->ferr_count = ((fabs(a->e_mm) > cp->ferr_limit_mm) ? (a->ferr_count + 1) : 0);
-            if ((a->ferr_count >= cp->ferr_ticks)) {
+            if (a->ferr_count >= cp->ferr_ticks) {
                 trip(state, DRSC_FAULT_FOLLOWING_ERROR, i, cp->ferr_reaction);
             }
         }
-        if ((cp->standstill_ticks > 0)) {
+        if (cp->standstill_ticks > 0) {
             moving = (fabs((a->x_mm - a->standstill_anchor_mm)) >= cp->standstill_motion_mm);
-            if (((fabs(a->y_cmd_v) >= cp->standstill_command_v) && (!moving))) {
+            if ((fabs(a->y_cmd_v) >= cp->standstill_command_v) && (!moving)) {
                 a->standstill_count += 1;
             } else {
                 a->standstill_count = 0;
                 a->standstill_anchor_mm = a->x_mm;
             }
-            if ((a->standstill_count >= cp->standstill_ticks)) {
+            if (a->standstill_count >= cp->standstill_ticks) {
                 trip(state, DRSC_FAULT_STANDSTILL, i, cp->standstill_reaction);
             }
         }
     }
     /* and of the delay (DRSC): its size, and a rate that stays at the stop */
-    if (((cp->mode == DRSC_MODE_DRSC) && (!held))) {
-        if (((cp->tau_limit_s > 0.0) && (cs->tau_s > cp->tau_limit_s))) {
+    if ((cp->mode == DRSC_MODE_DRSC) && (!held)) {
+        if ((cp->tau_limit_s > 0.0) && (cs->tau_s > cp->tau_limit_s)) {
             trip(state, DRSC_FAULT_TAU_LIMIT, (-1), cp->tau_limit_reaction);
         }
-        if ((cp->tau_rate_ticks > 0)) {
+        if (cp->tau_rate_ticks > 0) {
             cs->tau_rate_count = ((cs->chi >= cp->tau_rate_limit) ? (cs->tau_rate_count + 1) : 0);
-            if ((cs->tau_rate_count >= cp->tau_rate_ticks)) {
+            if (cs->tau_rate_count >= cp->tau_rate_ticks) {
                 trip(state, DRSC_FAULT_TAU_RATE, (-1), cp->tau_rate_reaction);
             }
         }
@@ -447,13 +454,13 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     }
     emax = (x_hi - x_lo);
     cs->sync_error_mm = emax;
-    if ((emax > cp->sync_error_limit_mm)) {
+    if (emax > cp->sync_error_limit_mm) {
         trip(state, DRSC_FAULT_SYNC_ERROR, (-1), DRSC_REACTION_SAFE);
     }
-    if ((!isfinite(cs->tau_s))) {
+    if (!isfinite(cs->tau_s)) {
         trip(state, DRSC_FAULT_NONFINITE_INTERNAL, (-1), DRSC_REACTION_SAFE);
     }
-    if ((cs->reaction == DRSC_REACTION_SAFE)) {
+    if (cs->reaction == DRSC_REACTION_SAFE) {
         for (i = 0; i < n; i++) {
             y_cmd[i] = ap[i].safe_command_v;
             ax[i].y_cmd_v = ap[i].safe_command_v;

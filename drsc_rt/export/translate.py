@@ -147,6 +147,20 @@ _C_KEYWORDS = frozenset(
 )
 
 
+def _bare(text: str) -> str:
+    """``text`` without one pair of outer parentheses that enclose all of it (if/while conditions: clang's
+    -Wparentheses-equality reads ``if ((a == b))`` as a mistyped assignment)."""
+    if not (text.startswith("(") and text.endswith(")")):
+        return text
+    depth = 0
+    for k, ch in enumerate(text):
+        depth += ch == "("
+        depth -= ch == ")"
+        if depth == 0 and k < len(text) - 1:
+            return text  # the first group closes before the end: (a) && (b)
+    return text[1:-1]
+
+
 def _c_name(name: str) -> str:
     return name + "_" if name in _C_KEYWORDS else name
 
@@ -447,12 +461,12 @@ class _Function:
                 self._err(st, f"augmented {type(st.op).__name__}")
             return [f"{pad}{self.expr(st.target)} {_BINOPS[type(st.op)]}= {self.expr(st.value)};{self._trailing(st)}"]
         if isinstance(st, ast.If):
-            out = [f"{pad}if ({self.expr(st.test)}) {{{self._trailing(st)}"]
+            out = [f"{pad}if ({_bare(self.expr(st.test))}) {{{self._trailing(st)}"]
             out += self.stmts(st.body, indent + 1, st.lineno)
             orelse = st.orelse
             while len(orelse) == 1 and isinstance(orelse[0], ast.If):
                 e = orelse[0]
-                out.append(f"{pad}}} else if ({self.expr(e.test)}) {{{self._trailing(e)}")
+                out.append(f"{pad}}} else if ({_bare(self.expr(e.test))}) {{{self._trailing(e)}")
                 out += self.stmts(e.body, indent + 1, e.lineno)
                 orelse = e.orelse
             if orelse:
@@ -477,7 +491,7 @@ class _Function:
         if isinstance(st, ast.While):
             if st.orelse:
                 self._err(st, "while ... else")
-            out = [f"{pad}while ({self.expr(st.test)}) {{{self._trailing(st)}"]
+            out = [f"{pad}while ({_bare(self.expr(st.test))}) {{{self._trailing(st)}"]
             out += self.stmts(st.body, indent + 1, st.lineno)
             return out + [f"{pad}}}"]
         if isinstance(st, ast.Return):
@@ -596,6 +610,15 @@ class _StFunction(_Function):
         self.n_axes, self.n_segments = n_axes, n_segments
         self.st_name = _ST_NAMES[tree.name]
         self.needs_dummy = False  # a call as a statement: its result goes to a local dummy_v
+        self.alias_root = {
+            node.targets[0].id: node.value.value.id
+            for node in ast.walk(tree)
+            if isinstance(node, ast.Assign)
+            and isinstance(node.targets[0], ast.Name)
+            and isinstance(node.value, ast.Subscript)
+            and isinstance(node.value.value, ast.Name)
+            and isinstance(self.types.get(node.targets[0].id), Ptr)
+        }
         # a local pointing at one record: (its array, the name of the local holding its index or None)
         self.alias: dict[str, tuple[str, str | None]] = {}
         # a scalar argument the body assigns: an input of its own name + "_in", copied into a local
@@ -617,6 +640,21 @@ class _StFunction(_Function):
             for t in (node.targets if isinstance(node, ast.Assign) else [node.target])
             if isinstance(t, ast.Name) and t.id in sig.args and not isinstance(sig.args[t.id], Ptr)
         }
+
+    def written_records(self) -> set:
+        """Record arguments this function assigns a field of (directly, ``p.x = ...`` or ``p[i].x = ...``)."""
+        out = set()
+        for node in ast.walk(self.tree):
+            if isinstance(node, (ast.Assign, ast.AugAssign)):
+                for t in node.targets if isinstance(node, ast.Assign) else [node.target]:
+                    base = t
+                    while isinstance(base, (ast.Attribute, ast.Subscript)):
+                        base = base.value
+                    if isinstance(base, ast.Name):
+                        out.add(self.alias_root.get(base.id, base.id))
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in SIGNATURES:
+                out |= {a.id for a in node.args if isinstance(a, ast.Name) and isinstance(self.types.get(a.id), Ptr)}
+        return out
 
     def _len(self, arr: str) -> int:
         return self.n_segments if arr == "seg" else self.n_axes
@@ -826,11 +864,18 @@ class _StFunction(_Function):
         doc = ast.get_docstring(self.tree)
         if doc:
             lines.append(f"(* {_st_comment(doc.splitlines()[0])} *)")
+        # a single record the function only reads is a VAR_INPUT (matiec's C for an array element passed to
+        # a VAR_IN_OUT does not compile: `&(AP).table[(&(P_I)) - (0)]`); what it writes stays VAR_IN_OUT
+        written = self.written_records()
+        single = {n for n, t in sig.args.items() if isinstance(t, Ptr) and t.name != DOUBLE}
+        single -= set(_ST_ARRAY_TYPES)
+        ro = [(n, sig.args[n]) for n in sig.args if n in single and n not in written]
         ins = [(n, t) for n, t in sig.args.items() if not isinstance(t, Ptr)]
-        refs = [(n, t) for n, t in sig.args.items() if isinstance(t, Ptr)]
-        if ins:
+        refs = [(n, t) for n, t in sig.args.items() if isinstance(t, Ptr) and (n, t) not in ro]
+        if ins or ro:
             lines.append("VAR_INPUT")
             lines += [f"    {n + '_in' if n in self.copied else _st_name(n)} : {_ST_TYPES[t]};" for n, t in ins]
+            lines += [f"    {n} : {_st_struct(t.name)};" for n, t in ro]
             lines.append("END_VAR")
         if refs or len(sig.returns) > 1:
             lines.append("VAR_IN_OUT")
@@ -872,18 +917,21 @@ def _st_comment(text: str) -> str:
 
 
 def _st_types(n_axes: int, n_segments: int) -> str:
-    out = ["TYPE"]
+    """One TYPE ... END_TYPE per type (blark, the TwinCAT parser, takes one type per block)."""
+    out = []
     for name, dt in STRUCTS:
-        out.append(f"    {_st_struct(name)} : STRUCT")
+        out += ["TYPE", f"    {_st_struct(name)} : STRUCT"]
         for f in dt.names:
             out.append(f"        {f} : {'LREAL' if dt.fields[f][0].kind == 'f' else 'LINT'};")
-        out.append("    END_STRUCT;")
-    out.append(f"    DRSC_AXIS_PARAMS_N : ARRAY[0..{n_axes - 1}] OF DRSC_AXIS_PARAMS;")
-    out.append(f"    DRSC_AXIS_STATE_N : ARRAY[0..{n_axes - 1}] OF DRSC_AXIS_STATE;")
-    out.append(f"    DRSC_SEGMENT_S : ARRAY[0..{n_segments - 1}] OF DRSC_SEGMENT;")
-    out.append(f"    {_ST_LREAL_ARRAY} : ARRAY[0..{n_axes - 1}] OF LREAL;")
-    out.append("END_TYPE")
-    return "\n".join(out) + "\n"
+        out += ["    END_STRUCT;", "END_TYPE", ""]
+    for name, text in (
+        ("DRSC_AXIS_PARAMS_N", f"ARRAY[0..{n_axes - 1}] OF DRSC_AXIS_PARAMS"),
+        ("DRSC_AXIS_STATE_N", f"ARRAY[0..{n_axes - 1}] OF DRSC_AXIS_STATE"),
+        ("DRSC_SEGMENT_S", f"ARRAY[0..{n_segments - 1}] OF DRSC_SEGMENT"),
+        (_ST_LREAL_ARRAY, f"ARRAY[0..{n_axes - 1}] OF LREAL"),
+    ):
+        out += ["TYPE", f"    {name} : {text};", "END_TYPE", ""]
+    return "\n".join(out)
 
 
 def to_st(n_axes: int, n_segments: int) -> str:
@@ -928,10 +976,14 @@ HEAD = """\
 
 #include "drsc_layout.h"
 
+#ifndef DRSC_API /* define it (empty, or your toolchain's export attribute) to override */
 #if defined(_WIN32)
 #define DRSC_API __declspec(dllexport)
-#else
+#elif defined(__GNUC__) || defined(__clang__)
 #define DRSC_API __attribute__((visibility("default")))
+#else
+#define DRSC_API
+#endif
 #endif
 """
 
