@@ -96,6 +96,17 @@ def test_iec2c_compiles_and_runs_the_golden_bit_for_bit(exported):
     assert f"{summary['golden_ticks']} ticks x 2 axes" in r.stdout
 
 
+@pytest.mark.parametrize("mode", ["master-slave", "independent"])
+def test_iec2c_golden_of_the_other_modes(tmp_path, mode):
+    # the same proof for the other outer loops (the fixture's export is path1's DRSC)
+    _iec2c()
+    out = tmp_path / mode
+    summary = st.export_st(S.resolve(S.apply_overrides(S.load("path1"), controller=mode, duration_s=1.0)), out, "p1")
+    r = subprocess.run(["bash", str(TOOLS), "golden", str(out)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "bit for bit" in r.stdout and f"{summary['golden_ticks']} ticks x 2 axes" in r.stdout
+
+
 def test_matiec_c_is_compiled_without_contraction_or_fast_math():
     script = TOOLS.read_text()
     cc_line = next(line for line in script.splitlines() if '"$CC"' in line)
