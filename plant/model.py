@@ -9,6 +9,7 @@ with the numba RK4 kernel.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -221,6 +222,12 @@ def _orifice(p, dp):
 def equilibrium(p: np.void, x_m: float) -> tuple[float, float, float]:
     """(p_A, p_B, y) that hold the axis at rest at x with every flow balanced. Not RT-safe.
 
+    Memoised on the record's bytes and x (``_equilibrium``, EQUILIBRIUM_CACHE
+    entries): the search costs about 3 ms of Python, as much as a whole
+    closed-loop run of path1, and a sweep over controller keys builds the
+    same plant thousands of times (drsc_rt.study). A pure function of its
+    arguments, so a cached answer is the same floats.
+
     With v = 0: the pressure force balances the environment force, and the
     valve flow into each chamber equals its leakage. For a given p_B the force
     balance gives p_A, chamber A's balance gives y, and chamber B's balance is
@@ -228,6 +235,18 @@ def equilibrium(p: np.void, x_m: float) -> tuple[float, float, float]:
     leakage the rest pressures are not unique; the limit of vanishing
     cross-port leakage is taken.
     """
+    record = np.asarray(p, dtype=PLANT_PARAMS)  # a view of the same bytes; a copy only if the dtype differs
+    return _equilibrium(record.tobytes(), float(x_m))
+
+
+#: Rest states ``equilibrium`` keeps (a few hundred bytes each).
+EQUILIBRIUM_CACHE = 4096
+
+
+@functools.lru_cache(maxsize=EQUILIBRIUM_CACHE)
+def _equilibrium(record: bytes, x_m: float) -> tuple[float, float, float]:
+    """``equilibrium`` of the PLANT_PARAMS record given as its bytes (hashable, so memoised)."""
+    p = np.frombuffer(record, dtype=PLANT_PARAMS)[0]
     aa, ab = p["area_a_m2"], p["area_b_m2"]
     ps, pt, c = p["supply_pa"], p["tank_pa"], p["valve_c"]
     ci = p["leak_int_m3_s_pa"]
@@ -271,7 +290,7 @@ def equilibrium(p: np.void, x_m: float) -> tuple[float, float, float]:
             lo, r_lo = mid, r_mid
     pb = 0.5 * (lo + hi)
     pa, y = solve_y(pb)
-    return pa, pb, y
+    return float(pa), float(pb), float(y)
 
 
 def no_load_velocity(p: np.void, y: float) -> float:
