@@ -248,6 +248,13 @@ def _num(v, unit: str = "", digits: int = 3) -> str:
     return f"{text} {unit}" if unit else text
 
 
+def _added(s: dict) -> str:
+    """``added_time_s`` and ``settle_time_s`` as one text; "not settled" when the axes never settled."""
+    if s.get("settle_time_s") is None:
+        return f"- (not settled within +/-{scenario.SETTLE_TOLERANCE_MM:g} mm of the target by the end)"
+    return f"{_num(s.get('added_time_s'), 's', 4)} (settled at {_num(s['settle_time_s'], 's', 4)})"
+
+
 def format_summary(s: dict) -> str:
     """A few human-readable lines for one summary dict."""
     mode = s["controller"]
@@ -264,6 +271,7 @@ def format_summary(s: dict) -> str:
             f"  final delay tau    {_num(s['final_delay_s'], 's', 4)} (dtau/dt = {_num(s['final_delay_rate'])})",
             f"  final positions    {positions} mm (target {s['target_mm']:.3f} mm)",
             f"  max |command|      {_num(s['max_abs_command_v'], 'V')}",
+            f"  added move time    {_added(s)}",
             f"  fault              {s['fault'] or 'none'}",
         ]
     )
@@ -688,13 +696,20 @@ def report_markdown(summaries: list[dict]) -> str:
         "## All runs",
         "",
         "| scenario | run | max sync error (mm) | final sync error (mm) | final tau (s) | final dtau/dt "
-        "| max abs command (V) | fault |",
-        "|---|---|---|---|---|---|---|---|",
+        "| max abs command (V) | added move time (s) | settle time (s) | fault |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s in summaries:
         values = [s[k] for k in ("max_sync_error_mm", "final_sync_error_mm", "final_delay_s", "final_delay_rate")]
-        cells = " | ".join(_num(v, digits=4) for v in [*values, s["max_abs_command_v"]])
+        values += [s["max_abs_command_v"], s.get("added_time_s"), s.get("settle_time_s")]
+        cells = " | ".join(_num(v, digits=4) for v in values)
         lines.append(f"| {s['scenario']} | {s['label']} | {cells} | {s['fault'] or 'none'} |")
+    lines += [
+        "",
+        f"Added move time: the time the last axis enters and stays within +/-{scenario.SETTLE_TOLERANCE_MM:g} mm of",
+        "the final target (the settle time) minus the same time for the undelayed reference x_ref(t);",
+        '"-" where the axes had not settled by the end of the run (README, "Outputs").',
+    ]
     lines += ["", "## Figures", ""]
     lines += [f"- ![{name}]({name})" for name in FIGURES]
     lines += ["", "## Why the numbers differ", "", "See docs/calibration.md.", ""]

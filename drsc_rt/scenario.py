@@ -50,11 +50,25 @@ from drsc_rt.simulation import SimResult, check_log_memory, log_bytes_per_sample
 from plant.model import AXIS_FIELDS as PLANT_AXIS_FIELDS
 from plant.model import RK4_STEP_BOUND, Field, Plant, axis_params, check_value, fastest_rate, resolve_axis
 
-__all__ = ["builtin_names", "load", "resolve", "dumps", "build", "simulate", "summary", "check_memory", "MAX_AXES"]
+__all__ = [
+    "builtin_names",
+    "load",
+    "resolve",
+    "dumps",
+    "build",
+    "simulate",
+    "summary",
+    "settle_time",
+    "check_memory",
+    "MAX_AXES",
+    "SETTLE_TOLERANCE_MM",
+]
 
 #: Most axes a scenario may have: a CANopen bus has drive node ids 1..126 (127 is the controller's), so a
 #: scenario the HIL can run; the simulation's cost grows with the axis count (and DRSC's coupling with its square).
 MAX_AXES = 126
+#: Half-width of the band around the final target in which the axes must settle (``settle_time``), mm.
+SETTLE_TOLERANCE_MM = 0.05
 #: Largest scenario file read (a complete 126-axis file is about 0.6 MB).
 MAX_FILE_BYTES = 16 * 1024**2
 #: Deepest nesting of tables and arrays in a scenario file ([plant.axis1] and [[path.move]] are 2 or 3 deep).
@@ -430,8 +444,36 @@ def simulate(resolved: dict) -> SimResult:
     return result
 
 
-def summary(result: SimResult) -> dict:
-    """The summary keys of ``drsc simulate --json`` for one run."""
+def settle_time(t_s: np.ndarray, x_mm: np.ndarray, target_mm: float, tolerance_mm: float) -> float | None:
+    """The first sample time from which every axis stays within ``tolerance_mm`` of ``target_mm``, s; or None.
+
+    ``x_mm`` is (n,) or (n, N): the time is when the last axis enters the
+    band |x_i - target| <= tolerance and never leaves it again before the end
+    of the run. None when the last sample is outside the band (the run ends
+    before the axes settle: too short, stalled, or faulted), or a sample is
+    NaN there. Not RT-safe.
+    """
+    x = np.asarray(x_mm, dtype=float).reshape(len(t_s), -1)
+    inside = np.all(np.abs(x - target_mm) <= tolerance_mm, axis=1)  # NaN compares False: outside
+    if len(inside) == 0 or not inside[-1]:
+        return None
+    outside = np.flatnonzero(~inside)
+    return float(t_s[outside[-1] + 1]) if len(outside) else float(t_s[0])
+
+
+def summary(result: SimResult, *, settle_tolerance_mm: float = SETTLE_TOLERANCE_MM) -> dict:
+    """The summary keys of ``drsc simulate --json`` for one run.
+
+    ``settle_time_s``: ``settle_time`` of the measured positions, the time
+    at which the last axis enters and stays within ``settle_tolerance_mm``
+    of the final target; ``added_time_s``: that minus the same time for the
+    undelayed reference x_ref(t), i.e. what the controller adds to the move
+    (DRSC: about the final delay tau plus the axes' settling after the
+    delayed reference arrives; master/slave and independent axes: their
+    settling lag). Both None when the axes do not settle before the run
+    ends; ``added_time_s`` also when x_ref(t) itself has not (a run shorter
+    than its path). README "Outputs" defines them too.
+    """
     resolved = result.meta
     ctrl = result.controller
     n_tail = max(1, int(round(0.1 / ctrl.dt_s)))  # last 100 ms
@@ -439,6 +481,9 @@ def summary(result: SimResult) -> dict:
     n_tail = min(n_tail, len(tau) - 1)  # shorter runs: over the whole run
     rate = float((tau[-1] - tau[-1 - n_tail]) / (n_tail * ctrl.dt_s))
     mode = resolved["controller"]["mode"]
+    target = float(ctrl.params[0]["x_final_mm"])
+    settle = settle_time(result.t_s, result.x_mm, target, settle_tolerance_mm)
+    settle_ref = settle_time(result.t_s, result.x_ref_undelayed_mm, target, settle_tolerance_mm)
     return {
         "scenario": resolved["scenario"]["name"],
         "controller": mode,
@@ -451,8 +496,10 @@ def summary(result: SimResult) -> dict:
         "final_delay_s": float(tau[-1]),
         "final_delay_rate": rate,
         "final_positions_mm": [float(v) for v in result.x_mm[-1]],
-        "target_mm": float(ctrl.params[0]["x_final_mm"]),
+        "target_mm": target,
         "max_abs_command_v": float(np.abs(result.command_v).max()),
+        "settle_time_s": settle,
+        "added_time_s": None if settle is None or settle_ref is None else settle - settle_ref,
         "fault": ctrl.fault_message,
         "reaction": ctrl.reaction,
         "warning": ctrl.warning_message,
