@@ -12,6 +12,8 @@ plant and ``drsc simulate`` without ``--out``; the extras add:
 
     plot   matplotlib                   figures: drsc simulate --out, drsc reproduce, drsc hil ... --out
     hil    canopen, cantools, msgpack   drsc hil (CANopen stack; DBC decoding; python-can's udp_multicast)
+    study  pandas, dask[distributed],   SimResult.to_pandas(); drsc sweep (drsc_rt.study): the Dask backend,
+           scipy, tqdm, optuna          Latin hypercube sampling, the progress bar; optuna for the tuner
 """
 
 from __future__ import annotations
@@ -40,6 +42,11 @@ EXTRAS = {
     "cantools": "hil",
     "msgpack": "hil",
     "pandas": "study",
+    "dask": "study",
+    "distributed": "study",
+    "scipy": "study",
+    "tqdm": "study",
+    "optuna": "study",
 }
 
 

@@ -5,6 +5,9 @@
     drsc scenario list
     drsc scenario show NAME
     drsc reproduce [--out DIR]          (default DIR: ./drsc-results)
+    drsc sweep SCENARIO --vary KEY=SPEC ... [--controller MODE,...] [--samples N] [--seed S]
+               [--workers N] [--scheduler ADDR] [--out DIR] [--json]
+                                        many runs: grids and Monte Carlo (drsc_rt.study)
     drsc export c SCENARIO --out DIR [--name PREFIX] [--json]
                                         the controller as a C99 library (drsc_rt.export.bundle)
     drsc export st SCENARIO --out DIR [--name NAME] [--json]
@@ -234,6 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rep.set_defaults(func=_reproduce)
 
+    _add_sweep(sub, fmt)
     _add_export(sub, fmt)
 
     from hil.cli import register  # `drsc hil run|drive|controller|busload|files` (hil/cli.py)
@@ -244,6 +248,129 @@ def build_parser() -> argparse.ArgumentParser:
         if p.epilog is None:
             p.epilog = OTHER_EPILOG
     return parser
+
+
+SWEEP_EPILOG = """\
+SPEC (one --vary per key; KEY is a dotted key of `drsc scenario show`, e.g. controller.k,
+controller.axis1.kp_per_s, plant.axis2.air_fraction_percent, path.move.0.duration_s):
+  0.25,1,4          a list              0.1:10:20        a grid, 20 points, both ends included
+  log:0.1:10:20     a log-spaced grid   normal:MEAN:SD   uniform:LO:HI   pct:P (+/- P % of the scenario's)
+Lists and grids combine as a product; distributions are sampled --samples times together (a Latin
+hypercube seeded by --seed), and the grid product is run for each sample. Every run is validated before
+the first starts. Only each run's summary is kept, never its logs.
+
+exit status:
+  0  every run completed
+  1  a run ended with a latched controller fault (counted in the summary; outputs are still written)
+  2  bad input: unknown scenario, a bad --vary key or SPEC, a variant out of range, a study that would
+     not fit in memory, an unwritable output folder or file, usage error, the study extra missing
+  130  stopped by SIGINT (Ctrl-C), 143 by SIGTERM (nothing written)
+"""
+
+#: Below this many runs, ``drsc sweep`` without --workers runs in this process: a pool's start (about 1.5 s
+#: for two spawned workers importing numba) costs more than it saves on 6-15 ms runs.
+SWEEP_SERIAL_BELOW = 200
+
+
+def _vary(value: str):
+    """``--vary KEY=SPEC``: the syntax checked at parse time (drsc_rt.study.spec; no scipy, no Dask)."""
+    from drsc_rt.study.spec import parse_vary
+
+    try:
+        return parse_vary(value)
+    except DrscError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+_vary.__name__ = "KEY=SPEC"
+MODES = ("independent", "master-slave", "drsc")
+
+
+def _modes(value: str) -> list[str]:
+    modes = [m.strip() for m in value.split(",")]
+    bad = [m for m in modes if m not in MODES]
+    if bad:
+        shown = bad[0] if len(bad[0]) <= 40 else bad[0][:40] + "..."
+        raise argparse.ArgumentTypeError(f"unknown controller {shown!r}; allowed: {', '.join(MODES)} (comma-separated)")
+    if len(set(modes)) != len(modes):
+        raise argparse.ArgumentTypeError("a controller is given twice")
+    return modes
+
+
+_modes.__name__ = "controller list"
+
+
+def _add_sweep(sub, fmt) -> None:
+    sw = sub.add_parser(
+        "sweep",
+        help="run a scenario many times: grids of keys, Monte Carlo; a table, summary.json, plots",
+        description="Run variants of a scenario (drsc_rt.study) serially, on a process pool or on Dask.",
+        epilog=SWEEP_EPILOG,
+        formatter_class=fmt,
+    )
+    sw.add_argument(
+        "scenario", metavar="SCENARIO", type=text("scenario"), help="built-in scenario name or path of a TOML file"
+    )
+    sw.add_argument(
+        "--vary",
+        metavar="KEY=SPEC",
+        type=_vary,
+        action="append",
+        required=True,
+        help="a scenario key and its values (see SPEC below); repeat for more keys",
+    )
+    sw.add_argument(
+        "--controller",
+        metavar="MODE[,MODE]",
+        type=_modes,
+        help="controller mode(s), comma-separated, each run for every variant (default: the scenario's)",
+    )
+    sw.add_argument(
+        "--samples",
+        metavar="N",
+        type=number(1, 1_000_000, integer=True),
+        help="Monte Carlo samples, with a distribution SPEC (default: 100)",
+    )
+    sw.add_argument(
+        "--seed", metavar="S", type=number(0, 2**31 - 1, integer=True), default=0, help="seed of the sampling"
+    )
+    sw.add_argument(
+        "--workers",
+        metavar="N",
+        type=number(1, 4096, integer=True),
+        help="local processes; 1 = in this process (default: every CPU, or in this process below "
+        f"{SWEEP_SERIAL_BELOW} runs)",
+    )
+    sw.add_argument(
+        "--scheduler",
+        metavar="ADDR",
+        type=text("--scheduler"),
+        help="run on the Dask cluster of this scheduler (tcp://host:8786) instead of local processes",
+    )
+    sw.add_argument(
+        "--batch-size",
+        metavar="N",
+        type=number(1, 10_000, integer=True),
+        help="runs per task (default: about 4 tasks per worker, at most 50 runs each)",
+    )
+    sw.add_argument(
+        "--tolerance",
+        metavar="MM",
+        type=number(0.0, 1e3, lo_open=True),
+        default=scenario.SETTLE_TOLERANCE_MM,
+        help="settle band around the final target for settle_time_s and added_time_s, mm",
+    )
+    sw.add_argument(
+        "--out",
+        metavar="DIR",
+        type=text("--out folder"),
+        help="write runs.csv (and runs.parquet with pyarrow), summary.json and the plots to DIR",
+    )
+    sw.add_argument("--format", choices=report.FORMATS, default="png", help="file format of the --out figures")
+    sw.add_argument(
+        "--json", action="store_true", help="print summary.json's object (with the rows when there is no --out)"
+    )
+    sw.set_defaults(func=_sweep)
 
 
 def _add_export(sub, fmt) -> None:
@@ -353,6 +480,15 @@ def _needs(args: argparse.Namespace) -> list[tuple[str, str]]:
         needs.append(("matplotlib", "drsc simulate --out"))
     elif args.command == "reproduce":
         needs.append(("matplotlib", "drsc reproduce"))
+    elif args.command == "sweep":
+        if any(spec.is_distribution for _, spec in args.vary):
+            needs.append(("scipy", "drsc sweep with a distribution SPEC"))  # qmc.LatinHypercube, norm.ppf
+        if args.scheduler:
+            needs.append(("distributed", "drsc sweep --scheduler"))
+        if not args.json:
+            needs.append(("tqdm", "drsc sweep (its progress bar; --json has none)"))
+        if args.out:
+            needs.append(("matplotlib", "drsc sweep --out"))
     elif args.command == "hil" and args.hil_command in ("run", "drive", "controller", "files"):
         what = f"drsc hil {args.hil_command}"
         needs.append(("canopen", what))  # hil.od, hil.drive: the object dictionary and the SDO server
@@ -432,6 +568,105 @@ def _print_summary(args: argparse.Namespace, summary: dict, out_dir) -> None:
         print(report.format_summary(summary))
         if out_dir is not None:
             print(f"  outputs            {out_dir}/")
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from drsc_rt.study import backends, engine, outputs
+    from drsc_rt.study import spec as study_spec
+
+    if args.scheduler and args.workers:
+        raise UsageError("--workers is for local processes; a --scheduler's cluster has its own workers")
+    varies = list(args.vary)
+    has_dist = any(s.is_distribution for _, s in varies)
+    if args.samples is not None and not has_dist:
+        raise UsageError("--samples needs a distribution SPEC (normal:, uniform:, pct:) among the --vary keys")
+    if args.controller:
+        if any(k == "controller.mode" for k, _ in varies):
+            raise UsageError("give the modes either with --controller or with --vary controller.mode=..., not both")
+        modes = study_spec.Spec("list", tuple(args.controller), text=",".join(args.controller))
+        varies.insert(0, ("controller.mode", modes))
+    base = engine.resolve_base(_load(args.scenario))
+    runs = study_spec.plan(base, varies, samples=args.samples or 100, seed=args.seed)
+    variants = engine.build_variants(base, runs)  # every variant validated before anything starts
+    if args.scheduler:
+        backend = backends.DaskBackend(address=args.scheduler)
+    elif args.workers is None:
+        backend = backends.SerialBackend() if len(runs) < SWEEP_SERIAL_BELOW else backends.PoolBackend()
+    else:
+        backend = backends.make_backend(workers=args.workers)
+    engine.check_study_memory(variants, backend.workers if backend.local else 1)
+    out_dir = report.prepare_output_dir(args.out) if args.out else None
+    study = {
+        "scenario": base["scenario"]["name"],
+        "keys": {k: ("distribution" if s.is_distribution else "grid") for k, s in varies},
+        "specs": {k: s.text for k, s in varies},
+        "log_keys": [k for k, s in varies if s.log],
+        "samples": (args.samples or 100) if has_dist else None,
+        "seed": args.seed if has_dist else None,
+        "settle_tolerance_mm": args.tolerance,
+    }
+    bar = None
+    start = time.perf_counter()
+    try:
+        with _interrupt.sigterm_raises(), backend:
+            if not args.json:
+                from tqdm import tqdm
+
+                tqdm.monitor_interval = 0  # no monitor thread: this bar is updated per batch, from here
+                bar = tqdm(total=len(runs), unit="run", file=sys.stderr, desc=f"sweep {study['scenario']}")
+            rows = engine.run_variants(
+                variants,
+                runs,
+                backend=backend,
+                batch_size=args.batch_size,
+                settle_tolerance_mm=args.tolerance,
+                progress=bar.update if bar is not None else None,
+            )
+    except KeyboardInterrupt as exc:
+        if bar is not None:
+            bar.close()
+        print(f"drsc: stopped by {_interrupt.signal_name(exc)}; nothing written", file=sys.stderr)
+        return _interrupt.exit_status(exc)
+    finally:
+        if bar is not None:
+            bar.close()
+    elapsed = time.perf_counter() - start
+    study.update(backend=backend.describe(), elapsed_s=elapsed, runs_per_s=len(rows) / elapsed if elapsed else None)
+    summary = outputs.aggregate(rows, study)
+    files = []
+    if out_dir is not None:
+        try:
+            files = [p.name for p in outputs.write_study(rows, summary, out_dir, fmt=args.format)]
+        except OutputError:
+            if args.json:
+                print(report.to_json(summary))  # with "output_error"; main() prints the one line, exit 2
+            raise
+    if args.json:
+        print(report.to_json(summary if out_dir is not None else {**summary, "rows": rows}))
+    else:
+        print(_format_sweep(summary, out_dir, files))
+    if summary["faulted"]:
+        print(f"drsc: {summary['faulted']} of {summary['runs']} runs ended with a latched fault", file=sys.stderr)
+        return EXIT_FAULT
+    return EXIT_OK
+
+
+def _format_sweep(s: dict, out_dir, files: list[str]) -> str:
+    keys = ", ".join(f"{k}={v}" for k, v in s["specs"].items())
+    lines = [
+        f"sweep {s['scenario']}: {s['runs']} runs ({keys}) on {s['backend']} in {s['elapsed_s']:.2f} s "
+        f"({s['runs_per_s']:.0f} runs/s)"
+    ]
+    for mode, c in s["controllers"].items():
+        e, a = c["max_sync_error_mm"], c["added_time_s"]
+        err = f"{e['min']:.4g} / {e['median']:.4g} / {e['p95']:.4g} / {e['max']:.4g} mm" if e["n"] else "-"
+        add = f"{a['min']:.4g} / {a['median']:.4g} / {a['p95']:.4g} / {a['max']:.4g} s" if a["n"] else "-"
+        lines.append(f"  {mode:<13} max sync error (min/median/p95/max) {err}")
+        lines.append(f"  {'':<13} added move time                    {add}")
+        lines.append(f"  {'':<13} faulted {c['faulted']}, not settled {c['not_settled']} of {c['runs']}")
+    if out_dir is not None:
+        lines.append(f"  outputs            {out_dir}/ ({', '.join(files)})")
+    return "\n".join(lines)
 
 
 def _scenario_list(args: argparse.Namespace) -> int:

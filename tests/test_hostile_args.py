@@ -108,6 +108,51 @@ def _cases(f: dict) -> dict[str, tuple[list[str], str]]:
         (["reproduce", "--out", ""], "--out"),
         (["reproduce", "--out", f["file"]], f["file"]),
     ]
+    sweep = ["sweep", "path1", "--vary", "controller.k=1,2"]
+    cases += _number_cases(sweep, "--seed", [*NUMBERS, "1.5", "2147483648"])
+    cases += _number_cases(sweep, "--workers", [*NUMBERS, "0", "4097"])
+    cases += _number_cases(sweep, "--batch-size", [*NUMBERS, "0"])
+    cases += _number_cases(sweep, "--tolerance", [*NUMBERS, "0"])
+    mc = ["sweep", "path1", "--vary", "controller.k=pct:10"]
+    cases += _number_cases(mc, "--samples", [*NUMBERS, "0", "1000001"])
+    cases += [
+        (["sweep", "path1"], "--vary"),
+        (["sweep", "", "--vary", "controller.k=1"], "scenario"),
+        (["sweep", f["missing"], "--vary", "controller.k=1"], "no_such"),
+        (["sweep", f["dt1"], "--vary", "controller.k=1"], "RK4 step"),
+        (["sweep", f["huge_run"], "--vary", "controller.k=1"], "shorten the duration"),
+        (["sweep", "path1", "--vary", "controller.k"], "KEY=SPEC"),
+        (["sweep", "path1", "--vary", "=1"], "dotted"),
+        (["sweep", "path1", "--vary", "x" * 5000 + "=1"], "dotted"),
+        (["sweep", "path1", "--vary", "controller.k="], "empty SPEC"),
+        (["sweep", "path1", "--vary", "controller.k=1,,2"], "empty list item"),
+        (["sweep", "path1", "--vary", "controller.k=log:0:1:3"], "LO > 0"),
+        (["sweep", "path1", "--vary", "controller.k=0:1:0"], "number of points"),
+        (["sweep", "path1", "--vary", "controller.k=0:1:2.5"], "not an integer"),
+        (["sweep", "path1", "--vary", "controller.k=0:nan:3"], "finite"),
+        (["sweep", "path1", "--vary", "controller.k=normal:1:-1"], "standard deviation"),
+        (["sweep", "path1", "--vary", "controller.k=uniform:2:1"], "LO < HI"),
+        (["sweep", "path1", "--vary", "controller.k=pct:500"], "pct:P"),
+        (["sweep", "path1", "--vary", "controller.k=beta:1:2"], "not a list"),
+        (["sweep", "path1", "--vary", "controller.kk=1,2"], "controller.kk"),
+        (["sweep", "path1", "--vary", "plant.axis3.air_fraction_percent=1"], "plant.axis3"),
+        (["sweep", "path1", "--vary", "path.move.1.duration_s=1"], "path.move.1"),
+        (["sweep", "path1", "--vary", "controller.axis1=1"], "is a table"),
+        (["sweep", "path1", "--vary", "controller.k=-1,1"], "controller.k = -1"),
+        (["sweep", "path1", "--vary", "controller.k=fast"], "controller.k"),
+        (["sweep", "path1", "--vary", "scenario.dt_s=1"], "RK4 step"),
+        (["sweep", "path1", "--vary", "controller.k=1", "--vary", "controller.k=2"], "twice"),
+        ([*sweep, "--samples", "5"], "--samples"),
+        ([*sweep, "--controller", "frob"], "--controller"),
+        ([*sweep, "--controller", "drsc,drsc"], "--controller"),
+        ([*sweep, "--controller", "drsc", "--vary", "controller.mode=drsc"], "--controller"),
+        ([*sweep, "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "--workers"),
+        ([*sweep, "--scheduler", ""], "--scheduler"),
+        ([*sweep, "--out", ""], "--out"),
+        ([*sweep, "--out", f["file"]], f["file"]),
+        ([*sweep, "--format", "bmp"], "--format"),
+        ([*mc[:2], "--vary", "controller.k=0:1:100000", "--vary", "controller.deadband_mm=0:1:1000"], "at most"),
+    ]
     exp = ["export", "c", "path1", "--out", f["folder"]]
     cases += [
         (["export", "c", "", "--out", f["folder"]], "scenario"),
@@ -239,7 +284,7 @@ def test_every_subcommand_is_covered(cases):
     commands = {
         " ".join(argv[:2]) if argv[0] in ("hil", "scenario", "export") else argv[0] for argv, _ in cases.values()
     }
-    expected = {"simulate", "reproduce", "scenario show", "scenario list", "export c"}
+    expected = {"simulate", "reproduce", "sweep", "scenario show", "scenario list", "export c"}
     expected |= {f"hil {c}" for c in ("run", "drive", "controller", "busload", "files")}
     assert expected <= commands
 

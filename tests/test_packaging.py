@@ -70,10 +70,12 @@ def test_extras_in_pyproject_match_the_modules_the_code_asks_for():
     extras = meta["optional-dependencies"]
     for module, extra in _extras.EXTRAS.items():
         assert module not in core, f"{module} is an extra ({extra}), not a core dependency"
-        assert any(req.startswith(module) for req in extras[extra]), f"[{extra}] must install {module}"
+        installs = any(req.startswith(module) or f"[{module}]" in req for req in extras[extra])  # dask[distributed]
+        assert installs, f"[{extra}] must install {module}"
     for module in ("numpy", "numba", "python-can", "cffi", "tomlkit"):
         assert module in core
-    assert extras["study"] == ["pandas>=2.0"]  # SimResult.to_pandas(); the sweep libraries will join it
+    # SimResult.to_pandas(); drsc sweep's Dask backend, Latin hypercube and progress bar; the tuner's optuna
+    assert [req.split(">=")[0] for req in extras["study"]] == ["pandas", "dask[distributed]", "scipy", "tqdm", "optuna"]
     # .ci/run installs .[dev]: it must pull every other extra (so the tests have everything)
     assert extras["dev"][0] == "drsc_rt[plot,hil,study]"
     assert {"plot", "hil", "study", "dev"} == set(extras)
@@ -157,6 +159,7 @@ def test_the_package_and_the_cli_import_with_the_core_only(tmp_path):
 import sys
 sys.modules.update(dict.fromkeys({EXTRA_MODULES!r}))  # None: `import matplotlib` raises ImportError
 import drsc_rt, drsc_rt.controller, drsc_rt.simulation, drsc_rt.report, drsc_rt.cli, plant, hil.cli, hil.bus
+import drsc_rt.study, drsc_rt.study.engine, drsc_rt.study.backends, drsc_rt.study.spec, drsc_rt.study._worker
 from drsc_rt import Controller
 assert all(sys.modules[m] is None for m in {EXTRA_MODULES!r}), "an extra was imported"
 sys.exit(drsc_rt.cli.main(["simulate", "path1", "--duration", "0.05", "--json"]))
@@ -164,6 +167,34 @@ sys.exit(drsc_rt.cli.main(["simulate", "path1", "--duration", "0.05", "--json"])
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=300)
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout)["fault"] is None
+
+
+@pytest.mark.parametrize(
+    ("argv", "missing"),
+    [
+        (["--vary", "controller.k=1,2"], "tqdm"),
+        (["--vary", "controller.k=pct:10", "--json"], "scipy"),
+        (["--vary", "controller.k=1,2", "--json", "--scheduler", "tcp://127.0.0.1:1"], "distributed"),
+        (["--vary", "controller.k=1,2", "--json", "--out", "DIR"], "matplotlib"),
+    ],
+)
+def test_sweep_without_its_extra_names_it_before_running(argv, missing, monkeypatch, tmp_path, capsys):
+    from drsc_rt.study import _worker
+
+    monkeypatch.setattr(_worker, "run_batch", must_not_run)
+    hide(monkeypatch, missing)
+    argv = [str(tmp_path / "out") if a == "DIR" else a for a in argv]
+    assert main(["sweep", "path1", *argv]) == 2
+    err = one_line_error(capsys.readouterr().err)
+    assert f"needs {missing}" in err and f"pip install 'drsc_rt[{_extras.EXTRAS[missing]}]'" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_sweep_json_of_a_list_needs_only_the_core(monkeypatch, capsys):
+    hide(monkeypatch, *EXTRA_MODULES)
+    assert main(["sweep", "path1", "--vary", "scenario.duration_s=0.05,0.06", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)["rows"]
+    assert [r["duration_s"] for r in rows] == [0.05, 0.06]
 
 
 def test_require_raises_an_error_that_is_both_a_drsc_error_and_an_import_error(monkeypatch):

@@ -1,0 +1,219 @@
+"""Where the runs of a study execute: in this process, on a local process pool, or on a Dask cluster.
+
+Every backend has the same small interface (``Backend``):
+
+    with PoolBackend(workers=4) as backend:        # or SerialBackend(), DaskBackend(client=...)
+        for results in backend.run_batches(batches, settle_tolerance_mm):
+            ...                                     # one list of (index, summary) per batch, as each completes
+
+``run_batches`` may be called any number of times on one backend (a tuner
+evaluates generation after generation on the same warm workers); ``close``
+(or the end of the ``with``) stops what the backend started, never what it
+was given (a ``dask.distributed.Client`` passed in stays open).
+
+Each worker process runs drsc_rt.study._worker.run_batch: it warms up
+once (loads the kernels numba compiled into NUMBA_CACHE_DIR: the pool's
+workers get the parent's, and the parent warms up first, so the cache is
+filled before they start), then runs its batch and sends back only the
+summaries. Results do not depend on the backend: a run is deterministic
+(its noise seed is ``scenario.seed``), and the engine sorts the rows by
+their index. Not RT-safe.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import logging
+import multiprocessing
+import os
+from collections.abc import Iterator
+
+from drsc_rt.study import _worker
+
+__all__ = ["Backend", "SerialBackend", "PoolBackend", "DaskBackend", "cpu_count", "make_backend"]
+
+Batch = list[tuple[int, dict]]
+
+
+def cpu_count() -> int:
+    """The CPUs this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+class Backend:
+    """The interface: ``name``, ``workers`` (runs at a time), ``run_batches``, ``start``, ``close``."""
+
+    name = "backend"
+    workers = 1
+    local = True  # the workers share this machine's memory (the engine's memory check counts them)
+
+    def start(self) -> Backend:
+        """Start the workers and warm them up now (otherwise on the first ``run_batches``)."""
+        return self
+
+    def run_batches(self, batches: list[Batch], settle_tolerance_mm: float) -> Iterator[list[tuple[int, dict]]]:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Stop what this backend started."""
+
+    def __enter__(self) -> Backend:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def describe(self) -> str:
+        return f"{self.name} ({self.workers} worker{'s' if self.workers != 1 else ''})"
+
+
+class SerialBackend(Backend):
+    """Every run in this process, one after the other."""
+
+    name = "serial"
+
+    def run_batches(self, batches, settle_tolerance_mm):
+        for batch in batches:
+            yield _worker.run_batch(batch, settle_tolerance_mm)
+
+
+class PoolBackend(Backend):
+    """A local process pool (concurrent.futures) of ``workers`` processes (default: every CPU).
+
+    The processes are started by ``context`` ("spawn" by default, or
+    "forkserver"; never "fork", which would copy a parent's threads and
+    numba state; spawn measured 242 runs/s against forkserver's 212 on
+    2 CPUs), each with the parent's NUMBA_CACHE_DIR, and warmed up once
+    by the pool's initializer. The parent warms up first, so a cold cache is
+    compiled once, not once per worker.
+    """
+
+    name = "pool"
+
+    def __init__(self, workers: int | None = None, context: str | None = None):
+        self.workers = int(workers) if workers else cpu_count()
+        if self.workers < 1:
+            raise ValueError(f"PoolBackend: workers = {workers!r}, at least 1")
+        self.context = context or "spawn"
+        self._executor: cf.ProcessPoolExecutor | None = None
+
+    def start(self) -> PoolBackend:
+        if self._executor is None:
+            _worker.warm_up()  # fills the numba cache the workers will load
+            self._executor = cf.ProcessPoolExecutor(
+                max_workers=self.workers,
+                mp_context=multiprocessing.get_context(self.context),
+                initializer=_worker.init_worker,
+                initargs=(os.environ.get("NUMBA_CACHE_DIR"),),
+            )
+            # one task per worker, so every process is started and warm before the first batch
+            for f in [self._executor.submit(_worker.warm_up) for _ in range(self.workers)]:
+                f.result()
+        return self
+
+    def run_batches(self, batches, settle_tolerance_mm):
+        self.start()
+        futures = [self._executor.submit(_worker.run_batch, b, settle_tolerance_mm) for b in batches]
+        try:
+            for f in cf.as_completed(futures):
+                yield f.result()
+        finally:
+            for f in futures:
+                f.cancel()  # an interrupted or failed study leaves nothing queued
+
+    def close(self) -> None:
+        if self._executor is not None:
+            self._executor.shutdown(wait=True, cancel_futures=True)
+            self._executor = None
+
+
+class DaskBackend(Backend):
+    """A Dask cluster (dask.distributed): a ``client`` passed in, a scheduler ``address``, or a LocalCluster.
+
+    With neither, a LocalCluster of ``workers`` processes (default: every
+    CPU), one thread each, is started and closed with the backend. Each
+    worker warms up once (``Client.run`` of _worker.warm_up on all of them;
+    a worker that joins later warms up on its first batch). A remote
+    cluster's workers need drsc_rt installed and, to skip compiling, a
+    NUMBA_CACHE_DIR of their own.
+    """
+
+    name = "dask"
+
+    def __init__(self, client=None, address: str | None = None, workers: int | None = None):
+        from drsc_rt import _extras
+
+        _extras.require("distributed", "the Dask backend")
+        self._given = client
+        self._address = address
+        self._n = int(workers) if workers else None
+        self._client = client
+        self._cluster = None
+        self._started = False
+        self.workers = self._n or 0
+
+    def start(self) -> DaskBackend:
+        if self._started:
+            return self
+        from distributed import Client, LocalCluster
+
+        if self._client is None:
+            if self._address is not None:
+                self._client = Client(self._address)
+            else:
+                _worker.warm_up()  # the LocalCluster's workers inherit NUMBA_CACHE_DIR: fill it first
+                self._cluster = LocalCluster(
+                    n_workers=self._n or cpu_count(),
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=":0",  # a free port: never a clash with a running one
+                    silence_logs=logging.ERROR,
+                )
+                self._client = Client(self._cluster)
+        self._client.run(_worker.warm_up)
+        self.workers = sum(w.get("nthreads", 1) for w in self._client.scheduler_info()["workers"].values())
+        self._started = True
+        return self
+
+    @property
+    def local(self) -> bool:
+        return self._cluster is not None or (self._given is None and self._address is None)
+
+    @property
+    def client(self):
+        return self.start()._client
+
+    def run_batches(self, batches, settle_tolerance_mm):
+        from distributed import as_completed
+
+        client = self.client
+        futures = [client.submit(_worker.run_batch, b, settle_tolerance_mm, pure=False) for b in batches]
+        try:
+            for f in as_completed(futures):
+                yield f.result()
+        finally:
+            client.cancel(futures)
+
+    def close(self) -> None:
+        if self._client is not None and self._client is not self._given:
+            self._client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+        self._client, self._cluster, self._started = self._given, None, False
+
+    def describe(self) -> str:
+        where = "a client given" if self._given is not None else (self._address or "a LocalCluster")
+        return f"dask ({where}, {self.workers} worker threads)"
+
+
+def make_backend(workers: int | None = None, scheduler: str | None = None, client=None) -> Backend:
+    """The backend for these options: Dask with a client or a scheduler address; else a pool of ``workers``
+    (None: every CPU); ``workers=1``: serial, in this process."""
+    if client is not None or scheduler is not None:
+        return DaskBackend(client=client, address=scheduler)
+    if workers == 1:
+        return SerialBackend()
+    return PoolBackend(workers)
