@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["init_worker", "warm_up", "run_batch"]
+__all__ = ["init_worker", "warm_up", "run_batch", "saturated_time_s", "EXTRA_METRICS"]
 
 _warm = False
 
@@ -43,14 +43,44 @@ def warm_up() -> str:
     return os.environ.get("NUMBA_CACHE_DIR", "")
 
 
-def run_batch(batch: list[tuple[int, dict]], settle_tolerance_mm: float) -> list[tuple[int, dict]]:
-    """Simulate each ``(index, resolved scenario)`` of ``batch``; return ``(index, summary)`` in the same order."""
+def saturated_time_s(result) -> float:
+    """Time during which at least one axis's valve command sits at its limit +/- ``command_max_v``, s.
+
+    The limit is the controller's (``controller.axisN.command_max_v``): the
+    command is clamped to it, so a saturated sample equals it (to 1e-9 of it).
+    """
+    import numpy as np
+
+    ctrl = result.meta["controller"]
+    n_axes = result.command_v.shape[1]
+    limit = np.array([ctrl[f"axis{i}"]["command_max_v"] for i in range(1, n_axes + 1)])
+    at_limit = np.any(np.abs(result.command_v) >= limit * (1.0 - 1e-9), axis=1)
+    return float(np.count_nonzero(at_limit) * result.meta["scenario"]["dt_s"])
+
+
+#: Figures a caller may ask for beyond the summary (``run_batch(..., extra=NAMES)``), by row key. The
+#: tuner (drsc_rt.study.tune) needs the saturated time for its constraint; a sweep asks for none, so its
+#: rows are exactly the summary's keys.
+EXTRA_METRICS = {"saturated_time_s": saturated_time_s}
+
+
+def run_batch(
+    batch: list[tuple[int, dict]], settle_tolerance_mm: float, extra: tuple[str, ...] = ()
+) -> list[tuple[int, dict]]:
+    """Simulate each ``(index, resolved scenario)`` of ``batch``; return ``(index, summary)`` in the same order.
+
+    ``extra``: names of EXTRA_METRICS added to each summary (computed from
+    the run's logs before they are dropped).
+    """
     from drsc_rt import scenario
 
     warm_up()
     out = []
     for index, resolved in batch:
         result = scenario.simulate(resolved)
-        out.append((index, scenario.summary(result, settle_tolerance_mm=settle_tolerance_mm)))
+        summary = scenario.summary(result, settle_tolerance_mm=settle_tolerance_mm)
+        for name in extra:
+            summary[name] = EXTRA_METRICS[name](result)
+        out.append((index, summary))
         del result  # the logs go now: only the summary is kept
     return out

@@ -54,7 +54,10 @@ class Backend:
         """Start the workers and warm them up now (otherwise on the first ``run_batches``)."""
         return self
 
-    def run_batches(self, batches: list[Batch], settle_tolerance_mm: float) -> Iterator[list[tuple[int, dict]]]:
+    def run_batches(
+        self, batches: list[Batch], settle_tolerance_mm: float, extra: tuple[str, ...] = ()
+    ) -> Iterator[list[tuple[int, dict]]]:
+        """Run every batch; yield each one's ``(index, summary)`` list as it completes (``extra``: _worker's)."""
         raise NotImplementedError
 
     def close(self) -> None:
@@ -75,9 +78,9 @@ class SerialBackend(Backend):
 
     name = "serial"
 
-    def run_batches(self, batches, settle_tolerance_mm):
+    def run_batches(self, batches, settle_tolerance_mm, extra=()):
         for batch in batches:
-            yield _worker.run_batch(batch, settle_tolerance_mm)
+            yield _worker.run_batch(batch, settle_tolerance_mm, tuple(extra))
 
 
 class PoolBackend(Backend):
@@ -114,9 +117,9 @@ class PoolBackend(Backend):
                 f.result()
         return self
 
-    def run_batches(self, batches, settle_tolerance_mm):
+    def run_batches(self, batches, settle_tolerance_mm, extra=()):
         self.start()
-        futures = [self._executor.submit(_worker.run_batch, b, settle_tolerance_mm) for b in batches]
+        futures = [self._executor.submit(_worker.run_batch, b, settle_tolerance_mm, tuple(extra)) for b in batches]
         try:
             for f in cf.as_completed(futures):
                 yield f.result()
@@ -186,11 +189,11 @@ class DaskBackend(Backend):
     def client(self):
         return self.start()._client
 
-    def run_batches(self, batches, settle_tolerance_mm):
+    def run_batches(self, batches, settle_tolerance_mm, extra=()):
         from distributed import as_completed
 
         client = self.client
-        futures = [client.submit(_worker.run_batch, b, settle_tolerance_mm, pure=False) for b in batches]
+        futures = [client.submit(_worker.run_batch, b, settle_tolerance_mm, tuple(extra), pure=False) for b in batches]
         try:
             for f in as_completed(futures):
                 yield f.result()

@@ -30,6 +30,7 @@ from drsc_rt import scenario
 from drsc_rt.errors import ConfigError
 from drsc_rt.simulation import check_log_memory, log_bytes_per_sample, memory_limit
 from drsc_rt.study import spec as _spec
+from drsc_rt.study._worker import EXTRA_METRICS
 from drsc_rt.study.backends import Backend, SerialBackend
 
 __all__ = [
@@ -132,13 +133,16 @@ def evaluate(
     batch_size: int | None = None,
     settle_tolerance_mm: float = scenario.SETTLE_TOLERANCE_MM,
     progress: Callable[[int], None] | None = None,
+    extra: tuple[str, ...] = (),
 ) -> list[dict]:
     """Run one variant of ``base`` per assignment; return the rows sorted by index (module docstring).
 
     ``backend``: SerialBackend (the default), PoolBackend, DaskBackend; it
     is not closed here, so a caller may evaluate again on warm workers.
     ``progress(n)`` is called with the number of runs of each batch as it
-    completes. Raises ConfigError (nothing has run) for a bad variant or a
+    completes. ``extra``: figures beyond the summary, by name of
+    drsc_rt.study._worker.EXTRA_METRICS (``("saturated_time_s",)``: the
+    tuner's). Raises ConfigError (nothing has run) for a bad variant or a
     study that would not fit in memory.
     """
     variants = build_variants(resolve_base(base), assignments)
@@ -151,6 +155,7 @@ def evaluate(
         batch_size=batch_size,
         settle_tolerance_mm=settle_tolerance_mm,
         progress=progress,
+        extra=extra,
     )
 
 
@@ -162,11 +167,20 @@ def run_variants(
     batch_size: int | None = None,
     settle_tolerance_mm: float = scenario.SETTLE_TOLERANCE_MM,
     progress: Callable[[int], None] | None = None,
+    extra: tuple[str, ...] = (),
 ) -> list[dict]:
     """``evaluate`` of variants ``build_variants`` already gave (for a caller that checks before it starts)."""
     batches = batches_of(list(enumerate(variants)), max(1, backend.workers or 1), batch_size)
     rows: list[dict | None] = [None] * len(variants)
-    for results in backend.run_batches(batches, settle_tolerance_mm):
+    unknown = [name for name in extra if name not in EXTRA_METRICS]
+    if unknown:
+        raise ConfigError(f"unknown extra figure {unknown[0]!r}; known: {', '.join(EXTRA_METRICS)}")
+    # without an extra figure, the call every backend has always taken (a Backend of a caller's own too)
+    if extra:
+        completed = backend.run_batches(batches, settle_tolerance_mm, tuple(extra))
+    else:
+        completed = backend.run_batches(batches, settle_tolerance_mm)
+    for results in completed:
         for index, summary in results:
             rows[index] = {"index": index, **assignments[index], **summary}
         if progress is not None:
