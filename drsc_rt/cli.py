@@ -8,6 +8,9 @@
     drsc sweep SCENARIO --vary KEY=SPEC ... [--controller MODE,...] [--samples N] [--seed S]
                [--workers N] [--scheduler ADDR] [--out DIR] [--json]
                                         many runs: grids and Monte Carlo (drsc_rt.study)
+    drsc tune SCENARIO [--controller MODE] [--params NAME[=LO:HI],...] [--trials N] [--seed S]
+              [--robust pct:P] [--workers N] [--scheduler ADDR] [--storage sqlite:///FILE] [--out DIR] [--json]
+                                        a Pareto front of sync error and added move time (drsc_rt.study.tune)
     drsc export c SCENARIO --out DIR [--name PREFIX] [--json]
                                         the controller as a C99 library (drsc_rt.export.bundle)
     drsc export st SCENARIO --out DIR [--name NAME] [--json]
@@ -238,6 +241,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.set_defaults(func=_reproduce)
 
     _add_sweep(sub, fmt)
+    _add_tune(sub, fmt)
     _add_export(sub, fmt)
 
     from hil.cli import register  # `drsc hil run|drive|controller|busload|files` (hil/cli.py)
@@ -373,6 +377,185 @@ def _add_sweep(sub, fmt) -> None:
     sw.set_defaults(func=_sweep)
 
 
+TUNE_EPILOG = """\
+--params NAME[=LO:HI | =log:LO:HI],...: a key of [controller] (k, deadband_mm, chi_filter_s, ...) or
+axis.KEY for that key of every axis (axis.kp_per_s). Default ranges (drsc_rt.study.tune.PARAMS):
+  k log 0.01:100 1/(mm^2 s)   deadband_mm 0:0.5 mm   chi_filter_s 0:0.1 s   delta_x_forget_s log 0.05:5 s
+  axis.kp_per_s log 5:100 1/s   axis.ki_per_s2 0:1000 1/s^2   axis.ka_s 0:0.001 s   axis.kffv 0.8:1.2
+  axis.kffa_s 0:0.01 s
+Default --params: drsc k,deadband_mm,axis.kp_per_s,axis.ki_per_s2; others axis.kp_per_s,axis.ki_per_s2.
+Objectives (minimised): max sync error and added move time; with --robust pct:P their 95th percentile over
+the nominal plant and --robust-samples variants (+/- P % air fraction, leakages, supply pressure per axis).
+Feasible: no fault, every run settled, no command saturated longer than 10 % of the move.
+
+exit status:
+  0  the study ran and has a front
+  1  no trial was feasible (the outputs are still written, with an empty front)
+  2  bad input: unknown scenario, a bad --params name or range, a bad --robust, --storage, usage error,
+     the study extra missing
+  130  stopped by SIGINT (Ctrl-C), 143 by SIGTERM (nothing written)
+"""
+
+
+def _add_tune(sub, fmt) -> None:
+    from drsc_rt.study.tune import DEFAULT_BATCH, SAMPLERS  # no Optuna, no scipy: the table and constants
+
+    tu = sub.add_parser(
+        "tune",
+        help="tune controller gains: a Pareto front of sync error and added move time (Optuna)",
+        description="A multi-objective study (Optuna) of a scenario's controller on the batch engine.",
+        epilog=TUNE_EPILOG,
+        formatter_class=fmt,
+    )
+    tu.add_argument(
+        "scenario", metavar="SCENARIO", type=text("scenario"), help="built-in scenario name or path of a TOML file"
+    )
+    tu.add_argument("--controller", choices=MODES, help="controller mode to tune (default: the scenario's)")
+    tu.add_argument(
+        "--params", metavar="NAME[=LO:HI],...", type=text("--params"), help="the parameters to tune (see below)"
+    )
+    tu.add_argument(
+        "--trials", metavar="N", type=number(1, 100_000, integer=True), default=100, help="trials of the study"
+    )
+    tu.add_argument(
+        "--batch",
+        metavar="N",
+        type=number(1, 10_000, integer=True),
+        default=DEFAULT_BATCH,
+        help="trials asked and run together (fixed, so a seed gives the same study on any backend)",
+    )
+    tu.add_argument(
+        "--seed", metavar="S", type=number(0, 2**31 - 1, integer=True), default=0, help="seed of the sampler"
+    )
+    tu.add_argument("--sampler", choices=SAMPLERS, default="tpe", help="Optuna's multi-objective TPE or NSGA-II")
+    tu.add_argument(
+        "--robust", metavar="pct:P", type=text("--robust"), help="optimise over a Monte Carlo set of +/- P %% plants"
+    )
+    tu.add_argument(
+        "--robust-samples",
+        metavar="N",
+        type=number(1, 10_000, integer=True),
+        default=16,
+        help="plant variants of --robust besides the nominal one (the same set for every trial)",
+    )
+    tu.add_argument(
+        "--workers",
+        metavar="N",
+        type=number(1, 4096, integer=True),
+        help="local processes; 1 = in this process (default: every CPU, or in this process below "
+        f"{SWEEP_SERIAL_BELOW} runs)",
+    )
+    tu.add_argument(
+        "--scheduler",
+        metavar="ADDR",
+        type=text("--scheduler"),
+        help="run the trials on the Dask cluster of this scheduler (tcp://host:8786)",
+    )
+    tu.add_argument(
+        "--storage", metavar="sqlite:///FILE", type=text("--storage"), help="Optuna's storage (default: in memory)"
+    )
+    tu.add_argument(
+        "--out",
+        metavar="DIR",
+        type=text("--out folder"),
+        help="write front.csv, front.json, trials.csv, front.png and front/point_NN.toml to DIR",
+    )
+    tu.add_argument("--format", choices=report.FORMATS, default="png", help="file format of the --out figure")
+    tu.add_argument("--json", action="store_true", help="print front.json's object")
+    tu.set_defaults(func=_tune)
+
+
+def _tune(args: argparse.Namespace) -> int:
+    from drsc_rt.study import backends
+    from drsc_rt.study import tune as study_tune
+
+    if args.scheduler and args.workers:
+        raise UsageError("--workers is for local processes; a --scheduler's cluster has its own workers")
+    data = _load(args.scenario)
+    controller = args.controller or scenario.resolve(_load(args.scenario))["controller"]["mode"]
+    robust = study_tune.parse_robust(args.robust)
+    tuner = study_tune.Tuner(
+        data,
+        controller=controller,
+        params=study_tune.parse_params(args.params, controller),
+        trials=args.trials,
+        batch=args.batch,
+        seed=args.seed,
+        robust_pct=robust,
+        robust_samples=args.robust_samples,
+        sampler=args.sampler,
+        storage=args.storage,
+    )
+    runs = args.trials * len(tuner.variants)
+    if args.scheduler:
+        backend = backends.DaskBackend(address=args.scheduler)
+    elif args.workers is None:
+        backend = backends.SerialBackend() if runs < SWEEP_SERIAL_BELOW else backends.PoolBackend()
+    else:
+        backend = backends.make_backend(workers=args.workers)
+    out_dir = report.prepare_output_dir(args.out) if args.out else None
+    bar = None
+    try:
+        with _interrupt.sigterm_raises(), backend:
+            if not args.json:
+                from tqdm import tqdm
+
+                tqdm.monitor_interval = 0
+                bar = tqdm(
+                    total=args.trials, unit="trial", file=sys.stderr, desc=f"tune {tuner.base['scenario']['name']}"
+                )
+            result = tuner.run(backend, progress=bar.update if bar is not None else None)
+    except KeyboardInterrupt as exc:
+        if bar is not None:
+            bar.close()
+        print(f"drsc: stopped by {_interrupt.signal_name(exc)}; nothing written", file=sys.stderr)
+        return _interrupt.exit_status(exc)
+    finally:
+        if bar is not None:
+            bar.close()
+    files = []
+    summary = {k: v for k, v in result.items() if k != "all_trials"}
+    if out_dir is not None:
+        try:
+            files = study_tune.write_outputs(tuner, result, out_dir, fmt=args.format)
+        except OutputError:
+            if args.json:
+                print(report.to_json(summary))
+            raise
+        summary = {k: v for k, v in result.items() if k != "all_trials"}  # with each point's toml
+    if args.json:
+        print(report.to_json(summary))
+    else:
+        print(_format_tune(summary, out_dir, files))
+    if not result["front"]:
+        print(f"drsc: none of the {result['trials']} trials was feasible", file=sys.stderr)
+        return EXIT_FAULT
+    return EXIT_OK
+
+
+def _format_tune(s: dict, out_dir, files) -> str:
+    robust = (
+        f", robust +/-{s['robust_pct']:g} % (95th percentile of {s['runs_per_trial']} runs)" if s["robust_pct"] else ""
+    )
+    lines = [
+        f"tune {s['scenario']} {s['controller']}: {s['trials']} trials ({s['sampler']}, seed {s['seed']}"
+        f"{robust}) on {s['backend']} in {s['elapsed_s']:.2f} s; {s['feasible_trials']} feasible, "
+        f"{len(s['front'])} on the front",
+        "  " + "  ".join(f"{p['name']}" for p in s["params"]) + "  ->  error mm  added s",
+    ]
+    for t in s["front"]:
+        values = "  ".join(f"{t['params'][p['name']]:.4g}" for p in s["params"])
+        lines.append(f"  {values}  ->  {t['error_mm']:.4f}  {t['added_time_s']:.3f}")
+    for r in s["references"]:
+        lines.append(
+            f"  {r['label']:<14} {r['error_mm']:.4f} mm  {r['added_time_s']:.3f} s"
+            + ("" if r["feasible"] else "  (infeasible)")
+        )
+    if out_dir is not None:
+        lines.append(f"  outputs            {out_dir}/ ({len(files)} files: front.csv, front.json, front/*.toml, ...)")
+    return "\n".join(lines)
+
+
 def _add_export(sub, fmt) -> None:
     """``drsc export TARGET``: one subcommand per target language; ``_export_parser`` gives each the common
     arguments (SCENARIO, --out, --json), so a new target adds its parser and its function here."""
@@ -489,6 +672,16 @@ def _needs(args: argparse.Namespace) -> list[tuple[str, str]]:
             needs.append(("tqdm", "drsc sweep (its progress bar; --json has none)"))
         if args.out:
             needs.append(("matplotlib", "drsc sweep --out"))
+    elif args.command == "tune":
+        needs.append(("optuna", "drsc tune"))
+        if args.robust:
+            needs.append(("scipy", "drsc tune --robust"))  # the Latin hypercube of the plant variants
+        if args.scheduler:
+            needs.append(("distributed", "drsc tune --scheduler"))
+        if not args.json:
+            needs.append(("tqdm", "drsc tune (its progress bar; --json has none)"))
+        if args.out:
+            needs.append(("matplotlib", "drsc tune --out"))
     elif args.command == "hil" and args.hil_command in ("run", "drive", "controller", "files"):
         what = f"drsc hil {args.hil_command}"
         needs.append(("canopen", what))  # hil.od, hil.drive: the object dictionary and the SDO server

@@ -153,6 +153,45 @@ def _cases(f: dict) -> dict[str, tuple[list[str], str]]:
         ([*sweep, "--format", "bmp"], "--format"),
         ([*mc[:2], "--vary", "controller.k=0:1:100000", "--vary", "controller.deadband_mm=0:1:1000"], "at most"),
     ]
+    tune = ["tune", "path1", "--params", "k"]
+    cases += _number_cases(tune, "--trials", [*NUMBERS, "0", "1.5", "100001"])
+    cases += _number_cases(tune, "--batch", [*NUMBERS, "0", "10001"])
+    cases += _number_cases(tune, "--seed", [*NUMBERS, "1.5", "2147483648"])
+    cases += _number_cases(tune, "--workers", [*NUMBERS, "0", "4097"])
+    cases += _number_cases(tune, "--robust-samples", [*NUMBERS, "0", "10001"])
+    cases += [
+        (["tune", "", "--params", "k"], "scenario"),
+        (["tune", f["missing"]], "no_such"),
+        (["tune", f["dt1"]], "RK4 step"),
+        (["tune", f["huge_run"]], "shorten the duration"),
+        (["tune", "path1", "--controller", "frob"], "--controller"),
+        (["tune", "path1", "--sampler", "cmaes"], "--sampler"),
+        (["tune", "path1", "--params", ""], "--params"),
+        (["tune", "path1", "--params", "k,k"], "twice"),
+        (["tune", "path1", "--params", "k,"], "empty name"),
+        (["tune", "path1", "--params", "x" * 5000], "no default range"),
+        (["tune", "path1", "--params", "frob"], "no default range"),
+        (["tune", "path1", "--params", "frob=0:1"], "not a key"),
+        (["tune", "path1", "--params", "mode=0:1"], "not a number"),
+        (["tune", "path1", "--params", "k=2:1"], "LO < HI"),
+        (["tune", "path1", "--params", "k=log:0:1"], "LO > 0"),
+        (["tune", "path1", "--params", "k=0:nan"], "finite"),
+        (["tune", "path1", "--params", "k=-1:1"], "controller.k"),
+        (["tune", "path1", "--params", "axis.kp_per_s=1:1e9"], "kp_per_s"),
+        (["tune", "path1", "--controller", "independent", "--params", "k"], "only in the drsc"),
+        ([*tune, "--robust", ""], "--robust"),
+        ([*tune, "--robust", "pct:500"], "pct:P"),
+        ([*tune, "--robust", "pct:100"], "plant variant"),
+        ([*tune, "--robust", "normal:1:2"], "pct:P"),
+        ([*tune, "--storage", ""], "--storage"),
+        ([*tune, "--storage", "postgres://db"], "sqlite"),
+        ([*tune, "--storage", "sqlite:///no/such/dir/x.db"], "does not exist"),
+        ([*tune, "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "--workers"),
+        ([*tune, "--scheduler", ""], "--scheduler"),
+        ([*tune, "--out", ""], "--out"),
+        ([*tune, "--out", f["file"]], f["file"]),
+        ([*tune, "--format", "bmp"], "--format"),
+    ]
     exp = ["export", "c", "path1", "--out", f["folder"]]
     cases += [
         (["export", "c", "", "--out", f["folder"]], "scenario"),
@@ -284,7 +323,7 @@ def test_every_subcommand_is_covered(cases):
     commands = {
         " ".join(argv[:2]) if argv[0] in ("hil", "scenario", "export") else argv[0] for argv, _ in cases.values()
     }
-    expected = {"simulate", "reproduce", "sweep", "scenario show", "scenario list", "export c"}
+    expected = {"simulate", "reproduce", "sweep", "tune", "scenario show", "scenario list", "export c"}
     expected |= {f"hil {c}" for c in ("run", "drive", "controller", "busload", "files")}
     assert expected <= commands
 

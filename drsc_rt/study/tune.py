@@ -1,0 +1,720 @@
+"""The multi-objective tuner of ``drsc tune`` (issue 11, item 4): a Pareto front of sync error against added
+move time, on the batch engine. Not RT-safe.
+
+    from drsc_rt.study.tune import Tuner, parse_params
+
+    tuner = Tuner("path1", controller="drsc", params=parse_params("k,deadband_mm", "drsc"), trials=200, seed=0)
+    with PoolBackend() as backend:
+        result = tuner.run(backend)            # result["front"]: the non-dominated feasible trials
+
+The study (Optuna, ask/tell):
+
+* **objectives**, both minimised: the max sync error of the move
+  (``max_sync_error_mm``) and the added move time (``added_time_s``, the
+  settle time of the axes minus that of the undelayed reference:
+  drsc_rt.scenario.summary);
+* **feasible** when no run of the trial latched a fault, every run settled
+  (an added time exists) and no axis's command sat at its limit for longer
+  than SATURATION_SHARE (10 %) of the move (the sum of the path's move
+  durations: 40 ms of path1's 0.4 s move). A short saturation while a
+  transient is caught up is tolerated; a longer one means the move relies on
+  a valve at full opening, which leaves no authority to keep the axes
+  together, and a real rig with another load or a warmer oil loses it. The
+  constraint is Optuna's ``constraints_func`` (values <= 0 feasible) over the
+  trial's user attribute ``constraints``;
+* **sampler**: TPE with its multi-objective support (MOTPE, ``tpe``, the
+  default), or NSGA-II (``nsga2``). TPE because the budgets here are small
+  (the issue's 200 trials): TPE models every trial told so far, while
+  NSGA-II learns only through selection between generations, and 200 trials
+  are four generations of 50; TPE's ``constant_liar`` keeps the trials of one
+  asked batch apart. benchmarks/bench_tune.py measures both;
+* **batches**: ``batch`` trials are asked, evaluated in one
+  drsc_rt.study.engine.evaluate call on the backend (a pool or a Dask
+  cluster works on them at once), and told; the batch size is fixed (16 by
+  default), never taken from the number of workers, so a seed gives the same
+  study on any backend;
+* **robust** (``robust_pct``): each trial runs on the nominal plant and on
+  ``robust_samples`` variants with +/- P % on each axis's air fraction,
+  internal and external leakages and supply pressure (a seeded Latin
+  hypercube, drsc_rt.study.spec.plan; the same set for every trial), and
+  both objectives become the 95th percentile (ROBUST_QUANTILE, numpy's
+  linear interpolation) over the set; feasibility holds on every variant.
+
+The parameter table PARAMS gives each tunable name's default range, unit and
+reason. A name is a key of ``[controller]`` (``k``) or ``axis.KEY``: that key
+of every axis (``axis.kp_per_s`` sets controller.axis1.kp_per_s,
+controller.axis2.kp_per_s, ... to the same value). ``NAME=LO:HI`` or
+``NAME=log:LO:HI`` overrides the range (and tunes a numeric key without a
+default range). Both ends of every range are validated as scenario variants
+before anything runs.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from drsc_rt import scenario
+from drsc_rt.errors import ConfigError
+from drsc_rt.study import engine
+from drsc_rt.study import spec as _spec
+from drsc_rt.study.backends import Backend, SerialBackend
+
+__all__ = [
+    "Param",
+    "PARAMS",
+    "DEFAULT_PARAMS",
+    "TuneParam",
+    "parse_params",
+    "parse_robust",
+    "Tuner",
+    "pareto_front",
+    "dominates",
+    "hypervolume",
+    "best_within",
+    "SATURATION_SHARE",
+    "ROBUST_QUANTILE",
+    "ROBUST_PLANT_KEYS",
+    "PAPER_GAINS",
+    "SAMPLERS",
+]
+
+#: Longest saturation of a command allowed in a feasible trial, as a share of the move's duration.
+SATURATION_SHARE = 0.10
+#: The quantile of a robust trial's objectives over its Monte Carlo set (95th percentile).
+ROBUST_QUANTILE = 0.95
+#: Plant keys of every axis a robust study varies by +/- P % (plant.model.AXIS_FIELDS).
+ROBUST_PLANT_KEYS = (
+    "air_fraction_percent",
+    "internal_leakage_lpm_per_bar",
+    "external_leakage_a_lpm_per_bar",
+    "external_leakage_b_lpm_per_bar",
+    "supply_pressure_bar",
+)
+#: The paper's three DRSC gains k, 1/(mm^2 s) (section 4, Figs. 7-10), marked on the plot.
+PAPER_GAINS = (0.25, 1.0, 4.0)
+SAMPLERS = ("tpe", "nsga2")
+#: Trials asked and evaluated together (module docstring: never the number of workers).
+DEFAULT_BATCH = 16
+#: Added move time counted for a run that never settles, as the run's duration: a bound, and infeasible anyway.
+ADDED_TIME_UNSETTLED = "duration_s"
+ECHO_MAX = 40
+
+
+@dataclass(frozen=True)
+class Param:
+    """A tunable name's default range: [lo, hi] in ``unit``, sampled on a log scale with ``log``."""
+
+    lo: float
+    hi: float
+    log: bool
+    unit: str
+    reason: str
+    drsc_only: bool = False
+
+
+#: name -> default range (the module docstring says how a name maps to scenario keys).
+PARAMS: dict[str, Param] = {
+    "k": Param(
+        0.01,
+        100.0,
+        True,
+        "1/(mm^2 s)",
+        "the paper's 0.25 to 4 with more than a decade either side; log: its effect is multiplicative",
+        drsc_only=True,
+    ),
+    "deadband_mm": Param(
+        0.0,
+        0.5,
+        False,
+        "mm",
+        "0 (none) to 10x the 0.05 mm default, about the max sync error of path1: a wider band ignores it",
+        drsc_only=True,
+    ),
+    "chi_filter_s": Param(
+        0.0,
+        0.1,
+        False,
+        "s",
+        "0 (the paper's law) to 10x the 0.01 s default; 0.1 s is path1's acceleration phase, a slower "
+        "filter acts after the error it should correct",
+        drsc_only=True,
+    ),
+    "delta_x_forget_s": Param(
+        0.05, 5.0, True, "s", "a decade either side of the 0.5 s default; log: a time constant", drsc_only=True
+    ),
+    "axis.kp_per_s": Param(
+        5.0,
+        100.0,
+        True,
+        "1/s",
+        "the 25/s default divided by 5 to times 4; log: a loop gain (bandwidth)",
+    ),
+    "axis.ki_per_s2": Param(
+        0.0,
+        1000.0,
+        False,
+        "1/s^2",
+        "0 (no integral action) to 12x the 80/s^2 default",
+    ),
+    "axis.ka_s": Param(0.0, 0.001, False, "s", "0 to 10x the 1e-4 s default acceleration feedback"),
+    "axis.kffv": Param(
+        0.8, 1.2, False, "1", "+/- 20 % around the nominal valve gain: a valve's tolerance and the oil's warming"
+    ),
+    "axis.kffa_s": Param(0.0, 0.01, False, "s", "0 to about 3x the 0.003 s default acceleration feed-forward"),
+}
+
+#: The parameters tuned without --params, per controller. For DRSC the paper's two (k, the dead-band) and
+#: the inner loop's position and integral gains: with k and the dead-band alone path1's added move time
+#: stays above 1.1 s (the axes' slow creep into the 0.05 mm band is the inner loop's; measured: 32 trials
+#: reach 1.14 s at best, the paper's k 1.47 to 2.27 s), with the inner gains it comes down to about
+#: 0.2 s. For the others the inner gains only (k and the dead-band do nothing there).
+DEFAULT_PARAMS = {
+    "drsc": ("k", "deadband_mm", "axis.kp_per_s", "axis.ki_per_s2"),
+    "master-slave": ("axis.kp_per_s", "axis.ki_per_s2"),
+    "independent": ("axis.kp_per_s", "axis.ki_per_s2"),
+}
+
+
+def _echo(text: str) -> str:
+    return repr(text) if len(text) <= ECHO_MAX else repr(text[:ECHO_MAX]) + f"... ({len(text)} characters)"
+
+
+@dataclass(frozen=True)
+class TuneParam:
+    """One tuned name: its range and whether it is sampled on a log scale (the scenario keys: ``keys``)."""
+
+    name: str
+    lo: float
+    hi: float
+    log: bool
+
+    def keys(self, n_axes: int) -> list[str]:
+        if self.name.startswith("axis."):
+            key = self.name[len("axis.") :]
+            return [f"controller.axis{i}.{key}" for i in range(1, n_axes + 1)]
+        return [f"controller.{self.name}"]
+
+    @property
+    def text(self) -> str:
+        return f"{self.name}={'log:' if self.log else ''}{self.lo:g}:{self.hi:g}"
+
+
+def _range(name: str, text: str) -> tuple[float, float, bool]:
+    parts = text.split(":")
+    log = parts[0].strip().lower() == "log"
+    if log:
+        parts = parts[1:]
+    if len(parts) != 2:
+        raise ConfigError(f"--params {_echo(name)}: the range {_echo(text)} is not LO:HI or log:LO:HI")
+    values = []
+    for part, what in zip(parts, ("LO", "HI"), strict=True):
+        try:
+            v = float(part)
+        except ValueError:
+            raise ConfigError(f"--params {_echo(name)}: {what} {_echo(part)} is not a number") from None
+        if not math.isfinite(v):
+            raise ConfigError(f"--params {_echo(name)}: {what} must be finite, got {_echo(part)}")
+        values.append(v)
+    lo, hi = values
+    if not lo < hi:
+        raise ConfigError(f"--params {_echo(name)}: the range needs LO < HI, got {lo:g}:{hi:g}")
+    if log and lo <= 0:
+        raise ConfigError(f"--params {_echo(name)}: a log range needs LO > 0, got {lo:g}")
+    return lo, hi, log
+
+
+def parse_params(text: str | None, controller: str) -> list[TuneParam]:
+    """``k,deadband_mm=0:0.2,axis.ki_per_s2`` -> TuneParams (the syntax and the table only: ``Tuner`` checks
+    the names against the scenario and both ends of every range as variants). None: DEFAULT_PARAMS."""
+    items = DEFAULT_PARAMS[controller] if text is None else [i.strip() for i in text.split(",")]
+    if len(items) > len(PARAMS) + 50:
+        raise ConfigError(f"--params: {len(items)} names, more than any scenario has")
+    out: list[TuneParam] = []
+    for item in items:
+        if item == "":
+            raise ConfigError("--params: an empty name (comma-separated names, e.g. k,deadband_mm)")
+        name, sep, rng = item.partition("=")
+        name = name.strip()
+        if not (name.isidentifier() or (name.startswith("axis.") and name[len("axis.") :].isidentifier())):
+            raise ConfigError(f"--params: {_echo(name)} is not a [controller] key or axis.KEY (e.g. k, axis.kp_per_s)")
+        if any(p.name == name for p in out):
+            raise ConfigError(f"--params: {_echo(name)} is given twice")
+        default = PARAMS.get(name)
+        if default is not None and default.drsc_only and controller != "drsc":
+            raise ConfigError(f"--params: {name} acts only in the drsc controller, not in {controller}")
+        if sep:
+            lo, hi, log = _range(name, rng)
+        elif default is not None:
+            lo, hi, log = default.lo, default.hi, default.log
+        else:
+            known = ", ".join(PARAMS)
+            raise ConfigError(
+                f"--params: no default range for {_echo(name)} (those with one: {known}); give NAME=LO:HI"
+            )
+        out.append(TuneParam(name, lo, hi, log))
+    return out
+
+
+def parse_robust(text: str | None) -> float | None:
+    """``pct:P`` -> P (0 < P <= 100), None -> None; ConfigError for anything else."""
+    if text is None:
+        return None
+    try:
+        s = _spec.parse_spec(text)
+    except ConfigError as exc:
+        raise ConfigError(f"--robust: {exc}") from None
+    if s.kind != "pct":
+        raise ConfigError(f"--robust {_echo(text)}: give pct:P, +/- P % on air fraction, leakage and supply")
+    return float(s.params[0])
+
+
+def dominates(a: tuple[float, float], b: tuple[float, float]) -> bool:
+    """``a`` is no worse than ``b`` in both objectives and better in one (both minimised)."""
+    return a[0] <= b[0] and a[1] <= b[1] and (a[0] < b[0] or a[1] < b[1])
+
+
+def pareto_front(points: list[tuple[float, float]]) -> list[int]:
+    """Indices of the non-dominated points, sorted by the first objective; of equal points, the first."""
+    order = sorted(range(len(points)), key=lambda i: (points[i][0], points[i][1], i))
+    front: list[int] = []
+    best_second = math.inf
+    for i in order:  # sorted by the first objective: a point is on the front when its second beats all before
+        if points[i][1] < best_second:
+            front.append(i)
+            best_second = points[i][1]
+    return front
+
+
+def hypervolume(points: list[tuple[float, float]], reference: tuple[float, float]) -> float:
+    """The area dominated by ``points`` and bounded by ``reference`` (both objectives minimised), 2-D."""
+    inside = [p for p in points if p[0] < reference[0] and p[1] < reference[1]]
+    area = 0.0
+    ceiling = reference[1]
+    for i in pareto_front(inside):
+        e, a = inside[i]
+        area += (reference[0] - e) * (ceiling - a)
+        ceiling = a
+    return area
+
+
+def best_within(points: list[dict], limits_s=(0.1, 0.2, 0.5), *, error="error_mm", added="added_time_s") -> dict:
+    """Per limit, the point of least ``error`` among those whose ``added`` is at most the limit (None: none)."""
+    out = {}
+    for limit in limits_s:
+        ok = [p for p in points if p[added] is not None and p[added] <= limit + 1e-12]
+        out[f"{limit:g}"] = min(ok, key=lambda p: p[error]) if ok else None
+    return out
+
+
+def _quantile(values: list[float], q: float) -> float:
+    return float(np.quantile(np.asarray(values, dtype=float), q)) if len(values) > 1 else float(values[0])
+
+
+class Tuner:
+    """A tuning study of one scenario and controller (module docstring). ``run(backend)`` does the work.
+
+    Everything is checked in the constructor, before any run: the
+    scenario, the parameter names against it, both ends of every range as
+    variants (the scenario's own field ranges), the Monte Carlo set, the
+    memory of a batch, the storage URL. ConfigError, one line, otherwise.
+    """
+
+    def __init__(
+        self,
+        base,
+        *,
+        controller: str | None = None,
+        params: list[TuneParam] | None = None,
+        trials: int = 100,
+        batch: int = DEFAULT_BATCH,
+        seed: int = 0,
+        robust_pct: float | None = None,
+        robust_samples: int = 16,
+        sampler: str = "tpe",
+        storage: str | None = None,
+        settle_tolerance_mm: float = scenario.SETTLE_TOLERANCE_MM,
+    ):
+        raw = scenario.load(base) if isinstance(base, str) else base
+        resolved = engine.resolve_base(raw)
+        if controller is not None:
+            resolved["controller"]["mode"] = controller
+            resolved = engine.resolve_base(resolved)
+        self.base = resolved
+        self.controller = resolved["controller"]["mode"]
+        self.params = params if params is not None else parse_params(None, self.controller)
+        if not self.params:
+            raise ConfigError("--params: no parameter to tune")
+        if sampler not in SAMPLERS:
+            raise ConfigError(f"unknown sampler {sampler!r}; allowed: {', '.join(SAMPLERS)}")
+        self.sampler_name = sampler
+        self.trials = int(trials)
+        self.batch = int(batch)
+        self.seed = int(seed)
+        self.settle_tolerance_mm = float(settle_tolerance_mm)
+        self.n_axes = len(resolved["plant"])
+        self.move_s = float(sum(m["duration_s"] for m in resolved["path"]["move"]))
+        self.saturation_limit_s = SATURATION_SHARE * self.move_s
+        self._check_params()
+        self.robust_pct = robust_pct
+        self.robust_samples = int(robust_samples) if robust_pct is not None else 0
+        self.variants = self._monte_carlo_set()
+        self.storage = self._check_storage(storage)
+        probe = [self._assignment({p.name: p.lo for p in self.params}, v) for v in self.variants]
+        engine.check_study_memory(engine.build_variants(self.base, probe * self.batch), 1)
+
+    # ------------------------------------------------------------------ checks
+
+    def _check_params(self) -> None:
+        for p in self.params:
+            for key in p.keys(self.n_axes):
+                try:
+                    _spec.check_key(self.base, key)
+                except ConfigError:
+                    raise ConfigError(
+                        f"--params: {p.name} is not a key of the scenario's [controller]"
+                        + (" axes" if p.name.startswith("axis.") else "")
+                    ) from None
+                value = _spec.get_key(self.base, key)
+                if isinstance(value, bool) or not isinstance(value, float):
+                    raise ConfigError(f"--params: {p.name} is {value!r}, not a number to tune")
+            for end in (p.lo, p.hi):
+                try:
+                    engine.build_variants(self.base, [{k: end for k in p.keys(self.n_axes)}])
+                except ConfigError as exc:
+                    text = str(exc).split(": ", 1)[-1]
+                    raise ConfigError(f"--params {p.text}: the end {end:g} is refused: {text}") from None
+
+    def _monte_carlo_set(self) -> list[dict]:
+        """The plant variants every trial runs on: the nominal one ({}) first, then the robust samples."""
+        if self.robust_pct is None:
+            return [{}]
+        pct = _spec.Spec("pct", params=(self.robust_pct,), text=f"pct:{self.robust_pct:g}")
+        keys = [f"plant.axis{i}.{k}" for i in range(1, self.n_axes + 1) for k in ROBUST_PLANT_KEYS]
+        samples = _spec.plan(self.base, [(k, pct) for k in keys], samples=self.robust_samples, seed=self.seed)
+        try:
+            for resolved in engine.build_variants(self.base, samples):
+                scenario.build(resolved)  # the rest equilibrium too (a plant's check that resolve does not make)
+        except ConfigError as exc:
+            raise ConfigError(f"--robust pct:{self.robust_pct:g}: a plant variant is refused: {exc}") from None
+        return [{}, *samples]
+
+    @staticmethod
+    def _check_storage(storage: str | None) -> str | None:
+        if storage is None:
+            return None
+        from pathlib import Path
+
+        prefix = "sqlite:///"
+        if not storage.startswith(prefix) or len(storage) == len(prefix):
+            raise ConfigError(f"--storage {_echo(storage)}: give sqlite:///FILE (an SQLite file Optuna keeps)")
+        folder = Path(storage[len(prefix) :]).parent
+        if not folder.is_dir():
+            raise ConfigError(f"--storage: the folder {_echo(str(folder))} does not exist")
+        return storage
+
+    # ------------------------------------------------------------------ the study
+
+    def _assignment(self, values: dict, variant: dict) -> dict:
+        """``{name: value}`` (tuned names, or ``k`` of a paper-gain reference) and a plant variant -> dotted keys."""
+        out = {}
+        for name, value in values.items():
+            for key in TuneParam(name, 0.0, 1.0, False).keys(self.n_axes):
+                out[key] = float(value)
+        return {**out, **variant}
+
+    def scenario_of(self, values: dict) -> dict:
+        """The resolved nominal scenario of a point (``{name: value}``): what its front TOML holds."""
+        return engine.build_variants(self.base, [self._assignment(values, {})])[0]
+
+    def _score(self, rows: list[dict]) -> dict:
+        """One trial's objectives, constraints and nominal figures from its rows (nominal first)."""
+        duration = self.base["scenario"]["duration_s"]
+        limit = self.base["controller"]["sync_error_limit_mm"]
+        errors = [r["max_sync_error_mm"] if math.isfinite(r["max_sync_error_mm"]) else limit for r in rows]
+        added = [duration if r["added_time_s"] is None else r["added_time_s"] for r in rows]
+        faulted = sum(1 for r in rows if r["fault"])
+        unsettled = sum(1 for r in rows if r["added_time_s"] is None)
+        saturated = max(r["saturated_time_s"] for r in rows)
+        q = ROBUST_QUANTILE if len(rows) > 1 else None
+        nominal = rows[0]
+        return {
+            "error_mm": _quantile(errors, q) if q else errors[0],
+            "added_time_s": _quantile(added, q) if q else added[0],
+            "feasible": faulted == 0 and unsettled == 0 and saturated <= self.saturation_limit_s,
+            "constraints": [float(faulted), float(unsettled), saturated - self.saturation_limit_s],
+            "faulted_runs": faulted,
+            "unsettled_runs": unsettled,
+            "max_saturated_time_s": saturated,
+            "nominal": {
+                k: nominal[k]
+                for k in (
+                    "max_sync_error_mm",
+                    "added_time_s",
+                    "settle_time_s",
+                    "final_delay_s",
+                    "max_abs_command_v",
+                    "saturated_time_s",
+                    "fault",
+                )
+            },
+        }
+
+    def evaluate_points(self, points: list[dict], backend: Backend, progress: Callable[[int], None] | None = None):
+        """Score each point (``{name: value}``) on the Monte Carlo set, in one engine call on ``backend``."""
+        assignments = [self._assignment(p, v) for p in points for v in self.variants]
+        rows = engine.evaluate(
+            self.base,
+            assignments,
+            backend=backend,
+            settle_tolerance_mm=self.settle_tolerance_mm,
+            extra=("saturated_time_s",),
+            progress=(lambda n: progress(n / len(self.variants))) if progress else None,
+        )
+        m = len(self.variants)
+        return [self._score(rows[i * m : (i + 1) * m]) for i in range(len(points))]
+
+    def references(self) -> list[tuple[str, dict]]:
+        """(label, point) of the untuned defaults and, for DRSC, the paper's gains (other values: the scenario's)."""
+        defaults = {p.name: _spec.get_key(self.base, p.keys(self.n_axes)[0]) for p in self.params}
+        out = [("defaults", defaults)]
+        if self.controller == "drsc":
+            out += [(f"paper k = {k:g}", {**defaults, "k": k}) for k in PAPER_GAINS]
+        return out
+
+    def _sampler(self):
+        import optuna
+
+        def constraints(trial):
+            return trial.user_attrs["constraints"]
+
+        with warnings.catch_warnings():  # multivariate, constant_liar, constraints_func: "experimental" in Optuna
+            warnings.simplefilter("ignore")
+            if self.sampler_name == "nsga2":
+                return optuna.samplers.NSGAIISampler(
+                    population_size=max(self.batch, 4), seed=self.seed, constraints_func=constraints
+                )
+            return optuna.samplers.TPESampler(
+                seed=self.seed,
+                multivariate=True,
+                constant_liar=True,
+                n_startup_trials=min(self.batch, max(4, self.trials // 5)),
+                constraints_func=constraints,
+                warn_independent_sampling=False,
+            )
+
+    def run(self, backend: Backend | None = None, progress: Callable[[float], None] | None = None) -> dict:
+        """The study on ``backend`` (default: serial): every trial, the front, the references; see ``result``."""
+        import optuna
+
+        optuna.logging.set_verbosity(optuna.logging.WARNING)
+        backend = backend if backend is not None else SerialBackend()
+        start = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            study = optuna.create_study(
+                directions=["minimize", "minimize"],
+                sampler=self._sampler(),
+                storage=self.storage,
+                study_name=f"drsc-tune-{self.base['scenario']['name']}-{self.controller}",
+                load_if_exists=True,
+            )
+            dists = {p.name: optuna.distributions.FloatDistribution(p.lo, p.hi, log=p.log) for p in self.params}
+            trials: list[dict] = []
+            while len(trials) < self.trials:
+                asked = [study.ask(dists) for _ in range(min(self.batch, self.trials - len(trials)))]
+                points = [{p.name: t.params[p.name] for p in self.params} for t in asked]
+                scores = self.evaluate_points(points, backend, progress)
+                for t, point, score in zip(asked, points, scores, strict=True):
+                    t.set_user_attr("constraints", score["constraints"])
+                    study.tell(t, [score["error_mm"], score["added_time_s"]])
+                    trials.append({"trial": t.number, "params": point, **score})
+        references = self.references()
+        ref_scores = self.evaluate_points([p for _, p in references], backend)
+        refs = [{"label": label, "params": p, **s} for (label, p), s in zip(references, ref_scores, strict=True)]
+        feasible = [t for t in trials if t["feasible"]]
+        front = [feasible[i] for i in pareto_front([(t["error_mm"], t["added_time_s"]) for t in feasible])]
+        return self.result(trials, front, refs, time.perf_counter() - start, backend)
+
+    def result(self, trials, front, refs, elapsed_s: float, backend: Backend) -> dict:
+        duration = self.base["scenario"]["duration_s"]
+        worst = (max(t["error_mm"] for t in trials) if trials else 1.0, duration)
+        return {
+            "scenario": self.base["scenario"]["name"],
+            "controller": self.controller,
+            "params": [
+                {
+                    "name": p.name,
+                    "lo": p.lo,
+                    "hi": p.hi,
+                    "log": p.log,
+                    "keys": p.keys(self.n_axes),
+                    "unit": PARAMS[p.name].unit if p.name in PARAMS else None,
+                }
+                for p in self.params
+            ],
+            "trials": len(trials),
+            "batch": self.batch,
+            "sampler": self.sampler_name,
+            "seed": self.seed,
+            "robust_pct": self.robust_pct,
+            "robust_samples": self.robust_samples,
+            "robust_quantile": ROBUST_QUANTILE if self.robust_pct is not None else None,
+            "runs_per_trial": len(self.variants),
+            "saturation_share": SATURATION_SHARE,
+            "saturation_limit_s": self.saturation_limit_s,
+            "settle_tolerance_mm": self.settle_tolerance_mm,
+            "storage": self.storage,
+            "backend": backend.describe(),
+            "elapsed_s": elapsed_s,
+            "feasible_trials": sum(1 for t in trials if t["feasible"]),
+            "hypervolume": hypervolume([(t["error_mm"], t["added_time_s"]) for t in front], worst),
+            "hypervolume_reference": list(worst),
+            "front": front,
+            "references": refs,
+            "best_within": {
+                "front": best_within(front),
+                **{r["label"]: best_within([r]) if r["feasible"] else None for r in refs},
+            },
+            "all_trials": trials,
+        }
+
+
+def write_outputs(tuner: Tuner, result: dict, out_dir, fmt: str = "png") -> list:
+    """front.csv, front.json, trials.csv, the plot and front/point_NN.toml in ``out_dir``; front.json last."""
+    import csv
+    import io
+    from pathlib import Path
+
+    from drsc_rt import report
+    from drsc_rt._atomic import atomic_write
+
+    out_dir = Path(out_dir)
+    names = [p.name for p in tuner.params]
+    cols = [
+        "trial",
+        *names,
+        "error_mm",
+        "added_time_s",
+        "feasible",
+        "faulted_runs",
+        "unsettled_runs",
+        "max_saturated_time_s",
+        "max_sync_error_mm",
+        "nominal_added_time_s",
+        "settle_time_s",
+        "final_delay_s",
+    ]
+
+    def table(points: list[dict], path: Path, toml: bool) -> Path:
+        text = io.StringIO()
+        w = csv.writer(text, lineterminator="\n")
+        w.writerow([*cols, "toml"] if toml else cols)
+        for t in points:
+            n = t["nominal"]
+            row = [
+                t["trial"],
+                *(repr(t["params"][k]) for k in names),
+                repr(t["error_mm"]),
+                repr(t["added_time_s"]),
+                t["feasible"],
+                t["faulted_runs"],
+                t["unsettled_runs"],
+                repr(t["max_saturated_time_s"]),
+                repr(n["max_sync_error_mm"]),
+                "" if n["added_time_s"] is None else repr(n["added_time_s"]),
+                "" if n["settle_time_s"] is None else repr(n["settle_time_s"]),
+                repr(n["final_delay_s"]),
+            ]
+            w.writerow([*row, t.get("toml", "")] if toml else row)
+        with atomic_write(path, newline="") as f:
+            f.write(text.getvalue())
+        return path
+
+    def others() -> list[Path]:
+        paths = []
+        folder = out_dir / "front"
+        folder.mkdir(exist_ok=True)
+        for i, t in enumerate(result["front"]):
+            name = f"front/point_{i:02d}.toml"
+            t["toml"] = name
+            with atomic_write(out_dir / name) as f:
+                f.write(scenario.dumps(tuner.scenario_of(t["params"])))
+            paths.append(out_dir / name)
+        paths.append(table(result["front"], out_dir / "front.csv", toml=True))
+        paths.append(table(result["all_trials"], out_dir / "trials.csv", toml=False))
+        paths.append(plot(result, out_dir / f"front.{fmt}"))
+        return paths
+
+    summary = {k: v for k, v in result.items() if k != "all_trials"}
+    return report.write_outputs(summary, out_dir / "front.json", others)
+
+
+def plot(result: dict, path) -> object:
+    """Error against added time: every trial (feasible dots, infeasible crosses), the front, the references."""
+    from drsc_rt import report
+    from drsc_rt.study import outputs
+
+    fig, (ax,) = report._figure(1, height_in=4.5)
+    trials = result["all_trials"]
+    ok = [t for t in trials if t["feasible"]]
+    bad = [t for t in trials if not t["feasible"]]
+    if ok:
+        ax.plot(
+            [t["added_time_s"] for t in ok],
+            [t["error_mm"] for t in ok],
+            ".",
+            color="0.6",
+            ms=4,
+            label=f"feasible trials ({len(ok)})",
+        )
+    if bad:
+        ax.plot(
+            [t["added_time_s"] for t in bad],
+            [t["error_mm"] for t in bad],
+            "x",
+            color="0.8",
+            ms=4,
+            label=f"infeasible trials ({len(bad)})",
+        )
+    front = result["front"]
+    if front:
+        ax.step(
+            [t["added_time_s"] for t in front],
+            [t["error_mm"] for t in front],
+            "-o",
+            where="post",
+            color="C3",
+            ms=5,
+            label=f"Pareto front ({len(front)})",
+        )
+    colours = iter(("C1", "C2", "C4", "C5", "C6"))  # C3 is the front's
+    for r in sorted(result["references"], key=lambda r: r["label"] == "defaults"):  # the defaults on top
+        star = r["label"] == "defaults"
+        c = "k" if star else next(colours)
+        ax.plot(
+            [r["added_time_s"]],
+            [r["error_mm"]],
+            "*" if star else "D",
+            color=c,
+            ms=12 if star else 7,
+            mfc=c if r["feasible"] else "none",
+            zorder=4 if star else 3,
+            label=r["label"] + ("" if r["feasible"] else " (infeasible)"),
+        )
+    shown = [t["error_mm"] for t in ok] + [r["error_mm"] for r in result["references"]]
+    if ok:  # infeasible trials far above would squash the front: the axis ends above the feasible ones
+        ax.set_ylim(0.0, 1.1 * max(shown))
+    q = " (95th percentile)" if result["robust_pct"] is not None else ""
+    robust = f", robust +/-{result['robust_pct']:g} %" if result["robust_pct"] is not None else ""
+    ax.set(
+        ylabel=f"max sync error{q} (mm)",
+        title=f"{result['scenario']} {result['controller']}: {result['trials']} trials over "
+        f"{', '.join(p['name'] for p in result['params'])}{robust}",
+    )
+    return outputs._save(fig, path, f"added move time{q} (s)")

@@ -1,0 +1,213 @@
+"""The tuner (issue 11, item 4): a front that is non-dominated and reproducible, TOMLs that run unchanged,
+a robust study on a small Monte Carlo set, bad input refused before any run.
+
+A study here is path1 with 16 trials of 2 parameters (about 0.3 s of runs).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from drsc_rt import scenario as S
+from drsc_rt.cli import main
+from drsc_rt.errors import ConfigError
+from drsc_rt.study import _worker, engine, tune
+
+pytest.importorskip("optuna")
+
+SMALL = ["tune", "path1", "--controller", "drsc", "--params", "k,deadband_mm", "--trials", "16", "--workers", "1"]
+
+
+def _pairwise_non_dominated(points: list[tuple[float, float]]) -> bool:
+    return not any(tune.dominates(a, b) for a in points for b in points if a is not b)
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    """``drsc tune`` of SMALL with --out: (exit status, front.json, folder)."""
+    out = tmp_path_factory.mktemp("tune")
+    rc = main([*SMALL, "--out", str(out), "--json"])
+    return rc, json.loads((out / "front.json").read_text()), out
+
+
+def test_the_front_is_non_dominated_and_feasible(study):
+    rc, front_json, out = study
+    assert rc == 0
+    front = front_json["front"]
+    assert front and front_json["trials"] == 16
+    points = [(t["error_mm"], t["added_time_s"]) for t in front]
+    assert _pairwise_non_dominated(points)
+    assert all(t["feasible"] and t["max_saturated_time_s"] <= front_json["saturation_limit_s"] for t in front)
+    # every feasible trial is dominated by, or equal to, a front point: the front is the whole front
+    trials = (out / "trials.csv").read_text().splitlines()[1:]
+    assert len(trials) == 16
+    for line in trials:
+        cells = line.split(",")
+        if cells[7] == "True":
+            p = (float(cells[3]), float(cells[4]))
+            assert any(tune.dominates(f, p) or f == p for f in points)
+    labels = [r["label"] for r in front_json["references"]]
+    assert labels == ["defaults", "paper k = 0.25", "paper k = 1", "paper k = 4"]
+    assert (out / "front.png").stat().st_size > 10_000
+    assert (out / "front.csv").read_text().count("\n") == len(front) + 1
+
+
+def test_every_front_toml_reproduces_its_figures_with_drsc_simulate(study, capsys):
+    _, front_json, out = study
+    capsys.readouterr()
+    for point in front_json["front"]:
+        rc = main(["simulate", str(out / point["toml"]), "--json"])
+        summary = json.loads(capsys.readouterr().out)
+        assert rc == 0
+        assert summary["max_sync_error_mm"] == point["error_mm"] == point["nominal"]["max_sync_error_mm"]
+        assert summary["added_time_s"] == point["added_time_s"] == point["nominal"]["added_time_s"]
+        data = S.load(str(out / point["toml"]))
+        assert data["controller"]["k"] == point["params"]["k"]
+        assert data["controller"]["deadband_mm"] == point["params"]["deadband_mm"]
+
+
+def test_the_references_are_the_scenario_and_the_paper(study):
+    _, front_json, _ = study
+    runs = engine.evaluate("path1", [{}, {"controller.k": 0.25}, {"controller.k": 1.0}, {"controller.k": 4.0}])
+    for ref, row in zip(front_json["references"], runs, strict=True):
+        assert ref["error_mm"] == row["max_sync_error_mm"] and ref["added_time_s"] == row["added_time_s"]
+
+
+def test_a_seed_gives_the_same_study_and_another_seed_another():
+    params = tune.parse_params("k,deadband_mm", "drsc")
+
+    def front(seed):
+        r = tune.Tuner("path1", controller="drsc", params=params, trials=16, seed=seed).run()
+        return [(t["params"], t["error_mm"], t["added_time_s"]) for t in r["front"]]
+
+    assert front(3) == front(3)
+    assert front(3) != front(4)
+
+
+def test_pareto_front_and_hypervolume_by_hand():
+    points = [(1.0, 5.0), (2.0, 2.0), (3.0, 1.0), (2.5, 2.5), (1.0, 5.0), (4.0, 4.0)]
+    assert tune.pareto_front(points) == [0, 1, 2]  # (1,5), (2,2), (3,1); the copy of (1,5) not again
+    # against (5, 6): (5-1)(6-5) + (5-2)(5-2) + (5-3)(2-1) = 4 + 9 + 2
+    assert tune.hypervolume(points, (5.0, 6.0)) == pytest.approx(15.0)
+    assert tune.hypervolume([(6.0, 1.0)], (5.0, 6.0)) == 0.0
+
+
+def test_saturated_time_is_the_samples_at_the_limit():
+    resolved = S.resolve(S.apply_overrides(S.load("path1"), controller="master-slave"))
+    result = S.simulate(resolved)
+    limit = resolved["controller"]["axis1"]["command_max_v"]
+    at = (abs(result.command_v) >= limit).any(axis=1).sum() * resolved["scenario"]["dt_s"]
+    assert at > 0  # master-slave path1 saturates briefly (10 ms)
+    assert _worker.saturated_time_s(result) == pytest.approx(at)
+    rows = engine.evaluate(resolved, [{}], extra=("saturated_time_s",))
+    assert rows[0]["saturated_time_s"] == _worker.saturated_time_s(result)
+    assert "saturated_time_s" not in engine.evaluate(resolved, [{}])[0]  # a sweep's rows are unchanged
+
+
+def test_robust_tuning_on_a_small_monte_carlo_set():
+    params = tune.parse_params("k", "drsc")
+    tuner = tune.Tuner("path1", controller="drsc", params=params, trials=8, seed=1, robust_pct=10, robust_samples=4)
+    assert len(tuner.variants) == 5 and tuner.variants[0] == {}
+    keys = set(tuner.variants[1])
+    assert keys == {f"plant.axis{i}.{k}" for i in (1, 2) for k in tune.ROBUST_PLANT_KEYS}
+    nominal = S.resolve(S.load("path1"))
+    for v in tuner.variants[1:]:
+        for key, value in v.items():
+            base = nominal["plant"][key.split(".")[1]][key.split(".")[2]]
+            assert abs(value - base) <= 0.1 * abs(base) + 1e-15
+    result = tuner.run()
+    assert result["runs_per_trial"] == 5 and result["robust_quantile"] == 0.95
+    # the objective is the 95th percentile over the set: recompute one trial from its five runs
+    t = result["front"][0]
+    runs = engine.evaluate(nominal, [tuner._assignment(t["params"], v) for v in tuner.variants])
+    errors = [r["max_sync_error_mm"] for r in runs]
+    import numpy as np
+
+    assert t["error_mm"] == pytest.approx(float(np.quantile(errors, 0.95)), rel=0, abs=0)
+    assert min(errors) <= t["error_mm"] <= max(errors)
+    assert t["nominal"]["max_sync_error_mm"] == errors[0]
+    assert _pairwise_non_dominated([(p["error_mm"], p["added_time_s"]) for p in result["front"]])
+    # the same set for every trial: a second tuner with the same seed draws the same variants
+    again = tune.Tuner("path1", controller="drsc", params=params, trials=8, seed=1, robust_pct=10, robust_samples=4)
+    assert again.variants == tuner.variants
+
+
+def test_storage_keeps_the_trials(tmp_path):
+    db = f"sqlite:///{tmp_path / 'study.db'}"
+    params = tune.parse_params("k", "drsc")
+    tune.Tuner("path1", controller="drsc", params=params, trials=4, storage=db).run()
+    import optuna
+
+    loaded = optuna.load_study(study_name="drsc-tune-path1-drsc", storage=db)
+    assert len(loaded.trials) == 4
+
+
+@pytest.mark.parametrize(
+    ("text", "controller", "needle"),
+    [
+        ("k,k", "drsc", "twice"),
+        ("", "drsc", "empty name"),
+        ("k,", "drsc", "empty name"),
+        ("frob", "drsc", "no default range"),
+        ("k=1:0", "drsc", "LO < HI"),
+        ("k=log:0:1", "drsc", "LO > 0"),
+        ("k=1:x", "drsc", "not a number"),
+        ("k=1:nan", "drsc", "finite"),
+        ("k=1:2:3", "drsc", "LO:HI"),
+        ("k", "master-slave", "only in the drsc"),
+        ("a b", "drsc", r"not a \[controller\] key"),
+    ],
+)
+def test_bad_params_are_refused(text, controller, needle):
+    with pytest.raises(ConfigError, match=needle):
+        tune.parse_params(text, controller)
+
+
+def test_bad_ranges_and_names_against_the_scenario_are_refused_before_any_run(monkeypatch):
+    def no_run(*a, **k):
+        raise AssertionError("a run started")
+
+    monkeypatch.setattr(_worker, "run_batch", no_run)
+    cases = [
+        ("k=-1:1", None, "controller.k"),
+        ("axis.kp_per_s=1:1e9", None, "kp_per_s"),
+        ("frob=0:1", None, "not a key"),
+        ("mode=0:1", None, "not a number"),
+        ("axis.gain_schedule=0:1", None, "not a number"),
+        ("k", 500, "pct"),
+    ]
+    for text, robust, needle in cases:
+        with pytest.raises(ConfigError, match=needle):
+            if robust is not None:
+                tune.parse_robust(f"pct:{robust}")
+            tune.Tuner("path1", controller="drsc", params=tune.parse_params(text, "drsc"), trials=4)
+    with pytest.raises(ConfigError, match="a plant variant"):  # +/- 100 %: a supply of a few bar holds no rest
+        tune.Tuner("path1", controller="drsc", params=tune.parse_params("k", "drsc"), trials=4, robust_pct=100)
+    with pytest.raises(ConfigError, match="sqlite"):
+        tune.Tuner("path1", params=tune.parse_params("k", "drsc"), storage="postgres://x")
+    with pytest.raises(ConfigError, match="does not exist"):
+        tune.Tuner("path1", params=tune.parse_params("k", "drsc"), storage="sqlite:///no/such/dir/x.db")
+    for text in ("normal:1:2", "1,2", "pct:0", "pct:x"):
+        with pytest.raises(ConfigError, match="--robust"):
+            tune.parse_robust(text)
+
+
+def test_paper_gains_need_no_k_among_the_params():
+    tuner = tune.Tuner("path1", controller="drsc", params=tune.parse_params("axis.ki_per_s2", "drsc"), trials=1)
+    refs = dict(tuner.references())
+    assert refs["paper k = 1"] == {"axis.ki_per_s2": 80.0, "k": 1.0}
+    assert tuner._assignment(refs["paper k = 1"], {})["controller.k"] == 1.0
+    assert math.isclose(tuner.move_s, 0.4) and math.isclose(tuner.saturation_limit_s, 0.04)
+
+
+def test_the_other_controllers_tune_the_inner_loop(tmp_path, capsys):
+    rc = main(["tune", "path1", "--controller", "master-slave", "--trials", "4", "--workers", "1", "--json"])
+    s = json.loads(capsys.readouterr().out)
+    assert rc in (0, 1)
+    assert [p["name"] for p in s["params"]] == ["axis.kp_per_s", "axis.ki_per_s2"]
+    assert [r["label"] for r in s["references"]] == ["defaults"]
+    assert Path(tmp_path).is_dir()
