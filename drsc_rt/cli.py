@@ -4,7 +4,7 @@
                            [--master AXIS] [--duration S] [--out DIR] [--json]
     drsc scenario list
     drsc scenario show NAME
-    drsc reproduce [--out DIR]          (default DIR: ./drsc-results)
+    drsc reproduce [--out DIR] [--no-trade-study] [--trials N] [--no-robust]   (default DIR: ./drsc-results)
     drsc sweep SCENARIO --vary KEY=SPEC ... [--controller MODE,...] [--samples N] [--seed S]
                [--workers N] [--scheduler ADDR] [--out DIR] [--json]
                                         many runs: grids and Monte Carlo (drsc_rt.study)
@@ -237,6 +237,25 @@ def build_parser() -> argparse.ArgumentParser:
         type=text("--out folder"),
         default=DEFAULT_REPRODUCE_DIR,
         help="output folder, from the current folder (default: ./%(default)s)",
+    )
+    rep.add_argument(
+        "--no-trade-study",
+        dest="trade_study",
+        action="store_false",
+        help="skip the trade study (the tuned Pareto fronts of every controller, fig16, trade_study.json)",
+    )
+    rep.add_argument(
+        "--trials",
+        metavar="N",
+        type=number(1, 100_000, integer=True),
+        default=None,
+        help=f"trade-study trials per controller and path (default: {report.DEFAULT_TRADE_TRIALS})",
+    )
+    rep.add_argument(
+        "--no-robust",
+        dest="trade_robust",
+        action="store_false",
+        help="trade study on the nominal plant only (no +/- 20 %% Monte Carlo set)",
     )
     rep.set_defaults(func=_reproduce)
 
@@ -663,6 +682,10 @@ def _needs(args: argparse.Namespace) -> list[tuple[str, str]]:
         needs.append(("matplotlib", "drsc simulate --out"))
     elif args.command == "reproduce":
         needs.append(("matplotlib", "drsc reproduce"))
+        if args.trade_study:
+            needs.append(("optuna", "drsc reproduce's trade study (--no-trade-study skips it)"))
+            if args.trade_robust:
+                needs.append(("scipy", "drsc reproduce's robust trade study (--no-robust skips it)"))
     elif args.command == "sweep":
         if any(spec.is_distribution for _, spec in args.vary):
             needs.append(("scipy", "drsc sweep with a distribution SPEC"))  # qmc.LatinHypercube, norm.ppf
@@ -883,13 +906,22 @@ def _reproduce(args: argparse.Namespace) -> int:
     start = time.perf_counter()
 
     def progress(index: int, total: int, name: str, elapsed_s: float) -> None:
-        print(f"[{index:2d}/{total}] {name}: {elapsed_s:.2f} s", file=sys.stderr, flush=True)
+        if total == 0:  # a trade-study study (report.reproduce)
+            print(f"{name}: {elapsed_s:.2f} s", file=sys.stderr, flush=True)
+        else:
+            print(f"[{index:2d}/{total}] {name}: {elapsed_s:.2f} s", file=sys.stderr, flush=True)
 
     out_dir = reproduce_dir(args.out)
     summaries: list[dict] = []
+    # only the options given are passed: report.reproduce's defaults are the command's
+    options = {"trade": False} if not getattr(args, "trade_study", True) else {}
+    if getattr(args, "trials", None) is not None:
+        options["trade_trials"] = args.trials
+    if not getattr(args, "trade_robust", True):
+        options["trade_robust"] = False
     try:
         with _interrupt.sigterm_raises():
-            report.reproduce(out_dir, progress=progress, summaries=summaries)
+            report.reproduce(out_dir, progress=progress, summaries=summaries, **options)
     except KeyboardInterrupt as exc:  # report.reproduce wrote summary.json, if it could
         done = sum(1 for s in summaries if "max_sync_error_mm" in s)
         print(

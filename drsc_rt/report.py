@@ -502,7 +502,8 @@ def _variants(ax, runs: Runs, path: str, labels: list[str], field: str, ylabel: 
     ax.set(ylabel=ylabel)
 
 
-# The files reproduction_figures writes, in the paper's order (tests/test_cli.py checks they agree).
+# The files reproduction_figures writes, in the paper's order, and last the trade study's (TRADE_FIGURE, written
+# unless the trade study is off; tests/test_cli.py checks they agree).
 FIGURES = (
     "fig03_positions.png",
     "fig04_sync_error.png",
@@ -517,6 +518,7 @@ FIGURES = (
     "fig13_path2_commands.png",
     "fig14_path2_references.png",
     "fig15_path2_tau_l.png",
+    "fig16_trade_study.png",
 )
 
 
@@ -656,8 +658,9 @@ def _verdict(passed: bool | None) -> str:
     return "reported" if passed is None else ("PASS" if passed else "FAIL")
 
 
-def report_markdown(summaries: list[dict]) -> str:
-    """report.md of a reproduction from its summaries (each with ``scenario`` and ``label``)."""
+def report_markdown(summaries: list[dict], trade: dict | None = None) -> str:
+    """report.md of a reproduction from its summaries (each with ``scenario`` and ``label``) and, when given,
+    the trade study's section (``trade_study``'s result)."""
     by = _lookup(summaries)
     durations = sorted({s["duration_s"] for s in summaries})
     lines = [
@@ -710,8 +713,10 @@ def report_markdown(summaries: list[dict]) -> str:
         "the final target (the settle time) minus the same time for the undelayed reference x_ref(t);",
         '"-" where the axes had not settled by the end of the run (README, "Outputs").',
     ]
+    if trade is not None:
+        lines += ["", trade_markdown(trade).rstrip("\n")]
     lines += ["", "## Figures", ""]
-    lines += [f"- ![{name}]({name})" for name in FIGURES]
+    lines += [f"- ![{name}]({name})" for name in FIGURES if trade is not None or name != TRADE_FIGURE]
     lines += ["", "## Why the numbers differ", "", "See docs/calibration.md.", ""]
     return "\n".join(lines)
 
@@ -721,8 +726,20 @@ def reproduce(
     duration_s: float | None = None,
     progress: Callable[[int, int, str, float], None] | None = None,
     summaries: list[dict] | None = None,
+    *,
+    trade: bool = True,
+    trade_trials: int | None = None,
+    trade_robust: bool = True,
+    trade_backend=None,
 ) -> list[dict]:
     """Run the reproduction and write the figures, report.md and, last, summary.json to ``out_dir``.
+
+    ``trade``: after the runs, the trade study (``trade_study``: every controller's tuned Pareto front on
+    path1 and path2, nominal and, with ``trade_robust``, on the +/- 20 % Monte Carlo set) of ``trade_trials``
+    trials per controller and path (None: DEFAULT_TRADE_TRIALS, or SHORT_TRADE_TRIALS when ``duration_s``
+    shortens the runs), on ``trade_backend`` (None: a process pool, serial when ``duration_s`` is given); it adds TRADE_FIGURE, TRADE_JSON (the
+    fronts: summary.json stays the list of the runs' summaries) and a section of report.md. ``progress`` is
+    also called after each of its studies, with ``index = total = 0`` and ``elapsed_s`` that study's.
 
     Returns the summaries (also appended to ``summaries`` as the runs
     complete, when given). Interrupted during the runs (KeyboardInterrupt,
@@ -733,8 +750,23 @@ def reproduce(
     """
     folder = prepare_output_dir(out_dir)  # fail before minutes of work, not after
     summaries = [] if summaries is None else summaries
+    if trade_trials is None:
+        trade_trials = DEFAULT_TRADE_TRIALS if duration_s is None else SHORT_TRADE_TRIALS
+    if trade_backend is None and duration_s is not None:  # the smoke study of a shortened run: no pool to start
+        from drsc_rt.study.backends import SerialBackend
+
+        trade_backend = SerialBackend()
+    study = None
     try:
         runs, _ = run_reproduction(duration_s, progress, summaries)
+        if trade:
+            study = trade_study(
+                trade_trials,
+                duration_s=duration_s,
+                robust=trade_robust,
+                backend=trade_backend,
+                progress=(lambda name, elapsed: progress(0, 0, f"trade study {name}", elapsed)) if progress else None,
+            )
     except KeyboardInterrupt as exc:
         if len(summaries) == len(CASES):  # after the last run, before the outputs
             name = signal_name(exc)
@@ -757,8 +789,209 @@ def reproduce(
 
     def others() -> list[Path]:
         paths = reproduction_figures(runs, folder)
-        _write_text(folder / "report.md", report_markdown(summaries))
+        if study is not None:
+            paths.append(trade_figure(study, folder / TRADE_FIGURE))
+            paths.append(write_json(study, folder / TRADE_JSON))
+        _write_text(folder / "report.md", report_markdown(summaries, study))
         return [*paths, folder / "report.md"]
 
     write_outputs(summaries, folder / "summary.json", others)
     return summaries
+
+
+# --------------------------------------------------------------------------- the trade study (issue 11, item 5)
+
+TRADE_PATHS = ("path1", "path2")
+TRADE_CONTROLLERS = ("drsc", "master-slave", "independent")
+TRADE_LIMITS_S = (0.1, 0.2, 0.5)  # s: the added move times of the table's columns
+#: Trials per controller and path of ``drsc reproduce`` (--trials); a shortened reproduction (``duration_s``
+#: given, as in the tests) runs SHORT_TRADE_TRIALS, a smoke test of the outputs rather than a study.
+DEFAULT_TRADE_TRIALS = 64
+SHORT_TRADE_TRIALS = 4
+TRADE_ROBUST_PCT = 20.0  # +/- % on every axis's air fraction, leakages and supply pressure
+TRADE_ROBUST_SAMPLES = 8  # plant variants besides the nominal one
+TRADE_SEED = 0
+TRADE_FIGURE = "fig16_trade_study.png"
+TRADE_JSON = "trade_study.json"
+
+
+def _trade_point(t: dict) -> dict:
+    """A front point or reference as trade_study.json holds it (the tuner's dict without its bookkeeping)."""
+    return {k: t[k] for k in ("params", "error_mm", "added_time_s", "feasible", "nominal") if k in t} | (
+        {"label": t["label"]} if "label" in t else {"trial": t.get("trial")}
+    )
+
+
+def trade_study(
+    trials: int = DEFAULT_TRADE_TRIALS,
+    *,
+    duration_s: float | None = None,
+    robust: bool = True,
+    backend=None,
+    progress: Callable[[str, float], None] | None = None,
+    seed: int = TRADE_SEED,
+) -> dict:
+    """The tuned Pareto fronts of every controller on path1 and path2 (drsc_rt.study.tune.Tuner, its default
+    parameters per controller), nominal and, with ``robust``, on +/- TRADE_ROBUST_PCT % plant variants (95th
+    percentile); per set, path and controller: the front, the references (the untuned defaults and, for DRSC,
+    the paper's k = 0.25, 1, 4 of the shipped scenario) and the best point at each added time of TRADE_LIMITS_S.
+    ``backend``: a drsc_rt.study backend (default: a process pool of every CPU). ``progress(name, elapsed_s)``
+    after each study.
+    """
+    from drsc_rt.study import tune
+    from drsc_rt.study.backends import PoolBackend
+
+    sets = [("nominal", None)] + ([("robust", TRADE_ROBUST_PCT)] if robust else [])
+    tuners = []
+    for set_name, pct in sets:
+        for path in TRADE_PATHS:
+            for controller in TRADE_CONTROLLERS:
+                base = resolve_case(
+                    scenario.load(path),
+                    controller=controller,
+                    master=2 if controller == "master-slave" else None,
+                    duration_s=duration_s,
+                )
+                tuner = tune.Tuner(
+                    base, trials=trials, seed=seed, robust_pct=pct, robust_samples=TRADE_ROBUST_SAMPLES
+                )
+                tuners.append((set_name, path, controller, tuner))  # every study checked before any runs
+    own = backend is None
+    backend = PoolBackend() if own else backend
+    out: dict = {
+        "trials": int(trials),
+        "seed": int(seed),
+        "duration_s": duration_s,
+        "limits_s": list(TRADE_LIMITS_S),
+        "robust_pct": TRADE_ROBUST_PCT if robust else None,
+        "robust_samples": TRADE_ROBUST_SAMPLES if robust else 0,
+        "robust_quantile": tune.ROBUST_QUANTILE if robust else None,
+        "saturation_share": tune.SATURATION_SHARE,
+        "sets": {name: {p: {} for p in TRADE_PATHS} for name, _ in sets},
+    }
+    try:
+        if own:
+            backend.start()
+        for set_name, path, controller, tuner in tuners:
+            start = time.perf_counter()
+            r = tuner.run(backend)
+            refs = [_trade_point(x) for x in r["references"]]
+            front = [_trade_point(x) for x in r["front"]]
+            out["sets"][set_name][path][controller] = {
+                "params": [p["name"] for p in r["params"]],
+                "trials": r["trials"],
+                "feasible_trials": r["feasible_trials"],
+                "runs_per_trial": r["runs_per_trial"],
+                "hypervolume": r["hypervolume"],
+                "front": front,
+                "references": refs,
+                "best_within": tune.best_within(front, TRADE_LIMITS_S),
+                "references_best_within": {
+                    x["label"]: tune.best_within([x] if x["feasible"] else [], TRADE_LIMITS_S) for x in refs
+                },
+            }
+            if progress is not None:
+                progress(f"{set_name} {path} {controller}", time.perf_counter() - start)
+    finally:
+        if own:
+            backend.close()
+    return out
+
+
+def _cell(p: dict | None) -> str:
+    return "-" if p is None else f"{_num(p['error_mm'], 'mm')} at {_num(p['added_time_s'], 's')}"
+
+
+def trade_markdown(study: dict) -> str:
+    """The trade-study section of report.md: per set, the best point per controller within each added time."""
+    limits = study["limits_s"]
+    lines = [
+        "## Trade study: tuned Pareto fronts",
+        "",
+        f"`drsc tune` (drsc_rt/study/tune.py) of every controller on path1 and path2, {study['trials']} trials each",
+        f"(seed {study['seed']}), over its default parameters (drsc: k, deadband_mm, axis.kp_per_s, axis.ki_per_s2;",
+        "master-slave and independent: axis.kp_per_s, axis.ki_per_s2); objectives max sync error and added move",
+        "time, feasible when no run faulted, every run settled and no command sat at its limit longer than",
+        f"{study['saturation_share']:.0%} of the move. Each cell: the least max sync error among the front's points",
+        "with an added move time at most the column's, and that point's added time; '-' where no feasible point",
+        "has. The rows 'paper k = ...' are the shipped DRSC scenario at the paper's three gains (untuned).",
+        f"Fronts: `{TRADE_FIGURE}` and `{TRADE_JSON}`.",
+    ]
+    titles = {
+        "nominal": "Nominal plant",
+        "robust": f"Robust: nominal plant and {study['robust_samples']} Monte Carlo variants of "
+        f"+/-{study['robust_pct']:g} % on every axis's air fraction, leakages and supply pressure "
+        f"(Latin hypercube); both objectives the {study['robust_quantile'] * 100:g}th percentile over the set",
+    }
+    for set_name, paths in study["sets"].items():
+        lines += ["", f"### {titles[set_name]}", ""]
+        lines.append(
+            "| path | controller | " + " | ".join(f"added time <= {lim:g} s" for lim in limits) + " | front points (paper k: its own point) |"
+        )
+        lines.append("|---|---|" + "---|" * len(limits) + "---|")
+        for path, controllers in paths.items():
+            for controller, c in controllers.items():
+                cells = " | ".join(_cell(c["best_within"][f"{lim:g}"]) for lim in limits)
+                lines.append(f"| {path} | {controller} (tuned) | {cells} | {len(c['front'])} |")
+            drsc = controllers.get("drsc")
+            for label, best in (drsc or {}).get("references_best_within", {}).items():
+                if label.startswith("paper"):
+                    cells = " | ".join(_cell(best[f"{lim:g}"]) for lim in limits)
+                    ref = next(r for r in drsc["references"] if r["label"] == label)
+                    at = f"{_num(ref['error_mm'], 'mm')} at {_num(ref['added_time_s'], 's')}"
+                    lines.append(
+                        f"| {path} | drsc {label} | {cells} | ({at}{'' if ref['feasible'] else ', infeasible'}) |"
+                    )
+    return "\n".join(lines) + "\n"
+
+
+def trade_figure(study: dict, path: Path) -> Path:
+    """One panel per path: each controller's front (nominal solid, robust dashed), the paper's k marked."""
+    from drsc_rt.study import outputs
+
+    fig, axes = _figure(len(TRADE_PATHS), height_in=4.0)
+    colours = dict(zip(TRADE_CONTROLLERS, ("C3", "C0", "C2"), strict=True))
+    marks = iter(("v", "s", "^"))
+    k_marks = {}
+    for ax, p in zip(axes, TRADE_PATHS, strict=True):
+        top = []
+        for set_name, paths in study["sets"].items():
+            style = "-o" if set_name == "nominal" else "--."
+            for controller, c in paths[p].items():
+                front = c["front"]
+                if front:
+                    ax.step(
+                        [t["added_time_s"] for t in front],
+                        [t["error_mm"] for t in front],
+                        style,
+                        where="post",
+                        color=colours[controller],
+                        ms=4,
+                        label=f"{controller} ({set_name}, {len(front)} points)",
+                    )
+                    top += [t["error_mm"] for t in front]
+                for r in c["references"]:
+                    if not r["label"].startswith("paper"):
+                        continue
+                    if r["label"] not in k_marks:
+                        k_marks[r["label"]] = next(marks)
+                    m = k_marks[r["label"]]
+                    ax.plot(
+                        [r["added_time_s"]],
+                        [r["error_mm"]],
+                        m,
+                        color="k" if set_name == "nominal" else "0.5",
+                        ms=7,
+                        mfc="k" if set_name == "nominal" and r["feasible"] else "none",
+                        label=f"{r['label']} ({set_name}{'' if r['feasible'] else ', infeasible'})",
+                    )
+                    top.append(r["error_mm"])
+        for lim in study["limits_s"]:
+            ax.axvline(lim, color="0.7", lw=0.8, ls=":")
+        if top:
+            ax.set_ylim(0.0, 1.1 * max(top))
+        ax.set(
+            ylabel="max sync error (mm)",
+            title=f"{p}: tuned Pareto fronts, {study['trials']} trials per controller",
+        )
+    return outputs._save(fig, path, "added move time (s)")

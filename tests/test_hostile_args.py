@@ -153,6 +153,7 @@ def _cases(f: dict) -> dict[str, tuple[list[str], str]]:
         ([*sweep, "--format", "bmp"], "--format"),
         ([*mc[:2], "--vary", "controller.k=0:1:100000", "--vary", "controller.deadband_mm=0:1:1000"], "at most"),
     ]
+    cases += _number_cases(["reproduce"], "--trials", [*NUMBERS, "0", "1.5", "100001"])
     tune = ["tune", "path1", "--params", "k"]
     cases += _number_cases(tune, "--trials", [*NUMBERS, "0", "1.5", "100001"])
     cases += _number_cases(tune, "--batch", [*NUMBERS, "0", "10001"])
