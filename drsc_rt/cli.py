@@ -236,7 +236,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         type=text("--out folder"),
         default=DEFAULT_REPRODUCE_DIR,
-        help="output folder, from the current folder (default: ./%(default)s)",
+        help="output folder (default: ./%(default)s), from the current folder",
     )
     rep.add_argument(
         "--no-trade-study",
