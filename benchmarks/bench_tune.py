@@ -8,7 +8,8 @@ CPU); the hypervolume of the feasible front of its first n trials is computed fo
 batch at a time: a study of n trials with the same seed asks the same first n trials, the batch size and
 TPE's start-up trials do not depend on the budget), against the reference point of the full budget's
 front: its worst error and worst added time, each plus 10 % of the front's span (a far reference point
-would count the bulk of the dominated area, which any 16 trials cover, and hide the front's shape). Reported: the hypervolume at 50 trials
+would count the bulk of the dominated area, which any 16 trials cover, and hide the front's shape).
+Reported: the hypervolume at 50 trials
 (the first batch boundary at or past 50, i.e. 64) and at the full budget, and the fewest trials whose
 front has at least 95 % of the full budget's hypervolume. Not a test: it runs for minutes.
 """

@@ -737,7 +737,8 @@ def reproduce(
     ``trade``: after the runs, the trade study (``trade_study``: every controller's tuned Pareto front on
     path1 and path2, nominal and, with ``trade_robust``, on the +/- 20 % Monte Carlo set) of ``trade_trials``
     trials per controller and path (None: DEFAULT_TRADE_TRIALS, or SHORT_TRADE_TRIALS when ``duration_s``
-    shortens the runs), on ``trade_backend`` (None: a process pool, serial when ``duration_s`` is given); it adds TRADE_FIGURE, TRADE_JSON (the
+    shortens the runs), on ``trade_backend`` (None: a process pool, serial when ``duration_s`` is given); it
+    adds TRADE_FIGURE, TRADE_JSON (the
     fronts: summary.json stays the list of the runs' summaries) and a section of report.md. ``progress`` is
     also called after each of its studies, with ``index = total = 0`` and ``elapsed_s`` that study's.
 
@@ -852,9 +853,7 @@ def trade_study(
                     master=2 if controller == "master-slave" else None,
                     duration_s=duration_s,
                 )
-                tuner = tune.Tuner(
-                    base, trials=trials, seed=seed, robust_pct=pct, robust_samples=TRADE_ROBUST_SAMPLES
-                )
+                tuner = tune.Tuner(base, trials=trials, seed=seed, robust_pct=pct, robust_samples=TRADE_ROBUST_SAMPLES)
                 tuners.append((set_name, path, controller, tuner))  # every study checked before any runs
     own = backend is None
     backend = PoolBackend() if own else backend
@@ -925,9 +924,8 @@ def trade_markdown(study: dict) -> str:
     }
     for set_name, paths in study["sets"].items():
         lines += ["", f"### {titles[set_name]}", ""]
-        lines.append(
-            "| path | controller | " + " | ".join(f"added time <= {lim:g} s" for lim in limits) + " | front points (paper k: its own point) |"
-        )
+        limit_columns = " | ".join(f"added time <= {lim:g} s" for lim in limits)
+        lines.append(f"| path | controller | {limit_columns} | front points (paper k: its own point) |")
         lines.append("|---|---|" + "---|" * len(limits) + "---|")
         for path, controllers in paths.items():
             for controller, c in controllers.items():

@@ -72,7 +72,7 @@ def test_the_table_has_a_row_per_path_and_controller_and_the_paper_gains(study):
         assert f"### {set_name}" in text
     header = "| path | controller | added time <= 0.1 s | added time <= 0.2 s | added time <= 0.5 s |"
     assert text.count(header) == 2
-    for set_name, paths in study["sets"].items():
+    for paths in study["sets"].values():
         for path, controllers in paths.items():
             for controller, c in controllers.items():
                 cells = [report._cell(c["best_within"][f"{lim:g}"]) for lim in report.TRADE_LIMITS_S]
