@@ -295,6 +295,32 @@ exit status:
 SWEEP_SERIAL_BELOW = 200
 
 
+def _add_backend_arguments(p: argparse.ArgumentParser, what: str) -> None:
+    """--workers and --scheduler of `drsc sweep` and `drsc tune` (``what``: the runs, the trials)."""
+    p.add_argument(
+        "--workers",
+        metavar="N",
+        type=number(1, 4096, integer=True),
+        help="local processes; 1 = in this process (default: every CPU, or in this process below "
+        f"{SWEEP_SERIAL_BELOW} runs)",
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDR",
+        type=text("--scheduler"),
+        help=f"run {what} on the Dask cluster of this scheduler (tcp://host:8786) instead of local processes",
+    )
+
+
+def _study_backend(args: argparse.Namespace, runs: int):
+    """The backend of --workers/--scheduler; without either, in this process below SWEEP_SERIAL_BELOW runs."""
+    from drsc_rt.study import backends
+
+    if args.scheduler is None and args.workers is None and runs < SWEEP_SERIAL_BELOW:
+        return backends.SerialBackend()
+    return backends.make_backend(workers=args.workers, scheduler=args.scheduler)
+
+
 def _vary(value: str):
     """``--vary KEY=SPEC``: the syntax checked at parse time (drsc_rt.study.spec; no scipy, no Dask)."""
     from drsc_rt.study.spec import parse_vary
@@ -357,19 +383,7 @@ def _add_sweep(sub, fmt) -> None:
     sw.add_argument(
         "--seed", metavar="S", type=number(0, 2**31 - 1, integer=True), default=0, help="seed of the sampling"
     )
-    sw.add_argument(
-        "--workers",
-        metavar="N",
-        type=number(1, 4096, integer=True),
-        help="local processes; 1 = in this process (default: every CPU, or in this process below "
-        f"{SWEEP_SERIAL_BELOW} runs)",
-    )
-    sw.add_argument(
-        "--scheduler",
-        metavar="ADDR",
-        type=text("--scheduler"),
-        help="run on the Dask cluster of this scheduler (tcp://host:8786) instead of local processes",
-    )
+    _add_backend_arguments(sw, "the runs")
     sw.add_argument(
         "--batch-size",
         metavar="N",
@@ -457,19 +471,7 @@ def _add_tune(sub, fmt) -> None:
         default=16,
         help="plant variants of --robust besides the nominal one (the same set for every trial)",
     )
-    tu.add_argument(
-        "--workers",
-        metavar="N",
-        type=number(1, 4096, integer=True),
-        help="local processes; 1 = in this process (default: every CPU, or in this process below "
-        f"{SWEEP_SERIAL_BELOW} runs)",
-    )
-    tu.add_argument(
-        "--scheduler",
-        metavar="ADDR",
-        type=text("--scheduler"),
-        help="run the trials on the Dask cluster of this scheduler (tcp://host:8786)",
-    )
+    _add_backend_arguments(tu, "the trials")
     tu.add_argument(
         "--storage", metavar="sqlite:///FILE", type=text("--storage"), help="Optuna's storage (default: in memory)"
     )
@@ -485,7 +487,6 @@ def _add_tune(sub, fmt) -> None:
 
 
 def _tune(args: argparse.Namespace) -> int:
-    from drsc_rt.study import backends
     from drsc_rt.study import tune as study_tune
 
     if args.scheduler and args.workers:
@@ -506,12 +507,7 @@ def _tune(args: argparse.Namespace) -> int:
         storage=args.storage,
     )
     runs = args.trials * len(tuner.variants)
-    if args.scheduler:
-        backend = backends.DaskBackend(address=args.scheduler)
-    elif args.workers is None:
-        backend = backends.SerialBackend() if runs < SWEEP_SERIAL_BELOW else backends.PoolBackend()
-    else:
-        backend = backends.make_backend(workers=args.workers)
+    backend = _study_backend(args, runs)
     out_dir = report.prepare_output_dir(args.out) if args.out else None
     bar = None
     try:
@@ -787,7 +783,7 @@ def _print_summary(args: argparse.Namespace, summary: dict, out_dir) -> None:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from drsc_rt.study import backends, engine, outputs
+    from drsc_rt.study import engine, outputs
     from drsc_rt.study import spec as study_spec
 
     if args.scheduler and args.workers:
@@ -804,12 +800,7 @@ def _sweep(args: argparse.Namespace) -> int:
     base = engine.resolve_base(_load(args.scenario))
     runs = study_spec.plan(base, varies, samples=args.samples or 100, seed=args.seed)
     variants = engine.build_variants(base, runs)  # every variant validated before anything starts
-    if args.scheduler:
-        backend = backends.DaskBackend(address=args.scheduler)
-    elif args.workers is None:
-        backend = backends.SerialBackend() if len(runs) < SWEEP_SERIAL_BELOW else backends.PoolBackend()
-    else:
-        backend = backends.make_backend(workers=args.workers)
+    backend = _study_backend(args, len(runs))
     engine.check_study_memory(variants, backend.workers if backend.local else 1)
     out_dir = report.prepare_output_dir(args.out) if args.out else None
     study = {

@@ -461,19 +461,7 @@ class _Function:
                 self._err(st, f"augmented {type(st.op).__name__}")
             return [f"{pad}{self.expr(st.target)} {_BINOPS[type(st.op)]}= {self.expr(st.value)};{self._trailing(st)}"]
         if isinstance(st, ast.If):
-            out = [f"{pad}if ({_bare(self.expr(st.test))}) {{{self._trailing(st)}"]
-            out += self.stmts(st.body, indent + 1, st.lineno)
-            orelse = st.orelse
-            while len(orelse) == 1 and isinstance(orelse[0], ast.If):
-                e = orelse[0]
-                out.append(f"{pad}}} else if ({_bare(self.expr(e.test))}) {{{self._trailing(e)}")
-                out += self.stmts(e.body, indent + 1, e.lineno)
-                orelse = e.orelse
-            if orelse:
-                out.append(f"{pad}}} else {{")
-                out += self.stmts(orelse, indent + 1, orelse[0].lineno - 1)
-            out.append(f"{pad}}}")
-            return out
+            return self._if(st, indent)
         if isinstance(st, ast.For):
             call = st.iter
             if not (isinstance(call, ast.Call) and self._call_name(call) == "range") or st.orelse:
@@ -507,6 +495,29 @@ class _Function:
         if isinstance(st, ast.Pass):
             return []
         self._err(st, f"statement {type(st).__name__}")
+
+    #: if / else-if / else / end of an if statement ({} is the condition); _StFunction has ST's
+    IF_SYNTAX = ("if ({}) {{", "}} else if ({}) {{", "} else {", "}")
+
+    def _cond(self, test) -> str:
+        return _bare(self.expr(test))  # clang's -Wparentheses-equality refuses `if ((a == b))`
+
+    def _if(self, st: ast.If, indent: int) -> list[str]:
+        """An if with its elif chain and else, in the syntax of IF_SYNTAX."""
+        pad = "    " * indent
+        first, elif_, else_, end = self.IF_SYNTAX
+        out = [f"{pad}{first.format(self._cond(st.test))}{self._trailing(st)}"]
+        out += self.stmts(st.body, indent + 1, st.lineno)
+        orelse = st.orelse
+        while len(orelse) == 1 and isinstance(orelse[0], ast.If):
+            e = orelse[0]
+            out.append(f"{pad}{elif_.format(self._cond(e.test))}{self._trailing(e)}")
+            out += self.stmts(e.body, indent + 1, e.lineno)
+            orelse = e.orelse
+        if orelse:
+            out.append(f"{pad}{else_}")
+            out += self.stmts(orelse, indent + 1, orelse[0].lineno - 1)
+        return out + [f"{pad}{end}"]
 
     # --- the whole function
     def c(self) -> str:
@@ -655,6 +666,11 @@ class _StFunction(_Function):
             if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in SIGNATURES:
                 out |= {a.id for a in node.args if isinstance(a, ast.Name) and isinstance(self.types.get(a.id), Ptr)}
         return out
+
+    IF_SYNTAX = ("IF {} THEN", "ELSIF {} THEN", "ELSE", "END_IF;")
+
+    def _cond(self, test) -> str:
+        return self.expr(test)
 
     def _len(self, arr: str) -> int:
         return self.n_segments if arr == "seg" else self.n_axes
@@ -814,19 +830,7 @@ class _StFunction(_Function):
             ast.copy_location(value, st)
             return [f"{pad}{self.expr(tgt)} := {self._assign_value(ttype, value)};{self._trailing(st)}"]
         if isinstance(st, ast.If):
-            out = [f"{pad}IF {self.expr(st.test)} THEN{self._trailing(st)}"]
-            out += self.stmts(st.body, indent + 1, st.lineno)
-            orelse = st.orelse
-            while len(orelse) == 1 and isinstance(orelse[0], ast.If):
-                e = orelse[0]
-                out.append(f"{pad}ELSIF {self.expr(e.test)} THEN{self._trailing(e)}")
-                out += self.stmts(e.body, indent + 1, e.lineno)
-                orelse = e.orelse
-            if orelse:
-                out.append(f"{pad}ELSE")
-                out += self.stmts(orelse, indent + 1, orelse[0].lineno - 1)
-            out.append(f"{pad}END_IF;")
-            return out
+            return self._if(st, indent)
         if isinstance(st, ast.For):
             call = st.iter
             if not (isinstance(call, ast.Call) and self._call_name(call) == "range") or st.orelse:
