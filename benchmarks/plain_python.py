@@ -18,6 +18,7 @@ import math
 # the constants of drsc_rt.layout / drsc_rt.faults, repeated so the step needs nothing but math
 MODE_MASTER_SLAVE = 1
 MODE_DRSC = 2
+MODE_CROSS_COUPLED = 3
 FAULT_NONFINITE_MEASUREMENT = 1
 FAULT_OUT_OF_STROKE = 2
 FAULT_SYNC_ERROR = 4
@@ -74,13 +75,13 @@ class PlainController:
         w2 = p["area_a_mm2"] * p["area_a_mm2"] / va + p["area_b_mm2"] * p["area_b_mm2"] / vb
         return clip(math.sqrt(w2 / p["omega2_mid"]), 0.5, 2.0)
 
-    def reference(self, l_s):
-        """(x_ref, dx_ref/dl, d2x_ref/dl2) at l; moves the segment index forward."""
+    def reference(self, l_s, index="seg_idx"):
+        """(x_ref, dx_ref/dl, d2x_ref/dl2) at l; moves the segment index ``state[index]`` forward."""
         seg = self.segments
-        idx = self.state["seg_idx"]
+        idx = self.state[index]
         while idx < self.params["n_segments"] - 1 and l_s >= seg[idx]["l1_s"]:
             idx += 1
-        self.state["seg_idx"] = idx
+        self.state[index] = idx
         s = seg[idx]
         if l_s <= s["l0_s"]:
             return s["x0_mm"], 0.0, 0.0
@@ -151,7 +152,8 @@ class PlainController:
             p = self.axis_params[i]
             a = self.axes[i]
             x = x_meas[i]
-            if not (math.isfinite(x) and p["x_min_mm"] <= x <= p["x_max_mm"]):
+            good = math.isfinite(x) and p["x_min_mm"] <= x <= p["x_max_mm"]
+            if not good:
                 x = a["x_mm"]  # the last good value
             y_prev = a["y_hat_v"]
             u = a["y_cmd_v"]
@@ -164,8 +166,16 @@ class PlainController:
             a["y_hat_v"] = y1
             a["ydot_hat_v_s"] = y2
             flow = 0.5 * (self.kvy(p, y_prev) * y_prev + self.kvy(p, y1) * y1)
-            dx = cp["delta_x_decay"] * a["delta_x_mm"] + flow * dt - (x - a["x_mm"])
+            theta = a["vg_theta"]
+            dx = cp["delta_x_decay"] * a["delta_x_mm"] + theta * flow * dt - (x - a["x_mm"])
             a["delta_x_mm"] = clip(dx, -cp["delta_x_limit_mm"], cp["delta_x_limit_mm"])
+            if cp["vg_forget"] > 0.0 and good:  # valve-gain estimate (scalar RLS)
+                phi = flow * dt * p["vg_norm_per_mm"]
+                z = (x - a["x_mm"]) * p["vg_norm_per_mm"]
+                pv = a["vg_p"]
+                gain = pv * phi / (cp["vg_forget"] + phi * pv * phi)
+                a["vg_theta"] = clip(theta + gain * (z - theta * phi), cp["vg_min"], cp["vg_max"])
+                a["vg_p"] = min((pv - gain * phi * pv) / cp["vg_forget"], 1.0)
             z1 = a["filt_z1"]
             z2 = a["filt_z2"]
             a["filt_z1"] = p["filt_phi11"] * z1 + p["filt_phi12"] * z2 + p["filt_gam1"] * x
@@ -173,6 +183,13 @@ class PlainController:
             a["v_hat_mm_s"] = a["filt_z2"]
             a["a_hat_mm_s2"] = (a["filt_z2"] - z2) / dt
             a["x_mm"] = x
+            if cp["dob_gain"] > 0.0:  # disturbance observer on the velocity deficit
+                deficit = self.kvy(p, y1) * y1 - a["v_hat_mm_s"]
+                a["dob_mm_s"] = clip(
+                    a["dob_mm_s"] + cp["dob_gain"] * (deficit - a["dob_mm_s"]),
+                    -p["integral_limit_mm_s"],
+                    p["integral_limit_mm_s"],
+                )
 
         if st["reaction"] == REACTION_SAFE:
             self.safe_outputs(y_cmd)
@@ -196,11 +213,14 @@ class PlainController:
             for a in self.axes:
                 a["delta_x_mm"] = 0.0
         dl_dt = 1.0
+        d2l_dt2 = 0.0
         if held:
             dl_dt = 0.0
             st["chi_raw"] = 0.0
             st["chi"] = 0.0
         elif cp["mode"] == MODE_DRSC:
+            s = self.segments[st["seg_idx"]]
+            dirn = 1.0 if s["x1_mm"] > s["x0_mm"] else (-1.0 if s["x1_mm"] < s["x0_mm"] else 0.0)
             chi_raw = 0.0
             for a in self.axes[:n]:
                 e = xr - a["x_mm"]
@@ -210,10 +230,24 @@ class PlainController:
                     et = e + cp["deadband_mm"]
                 else:
                     et = 0.0
-                chi_raw += a["delta_x_mm"] * et
+                d = a["delta_x_mm"]
+                if cp["sign_aware"] != 0:  # only lag in the direction of motion counts
+                    if et * dirn < 0.0:
+                        et = 0.0
+                    if d * dirn < 0.0:
+                        d = 0.0
+                chi_raw += d * et
             chi_raw *= cp["k_drsc"]
             chi_c = clip(chi_raw, 0.0, 1.0) if math.isfinite(chi_raw) else 1.0
+            if cp["slow_zone_rate"] < 1.0:  # look-ahead: slow down before and in the zone
+                xa, dxa, _ = self.reference(l_s + cp["slow_zone_lead_s"], "seg_idx_ahead")
+                lo, hi = cp["slow_zone_lo_mm"], cp["slow_zone_hi_mm"]
+                if (dxa != 0.0 and lo <= xa <= hi) or (dxr != 0.0 and lo <= xr <= hi):
+                    chi_c = max(chi_c, 1.0 - cp["slow_zone_rate"])
             chi = st["chi"] + cp["chi_filter_gain"] * (chi_c - st["chi"])
+            if cp["chi_rate_step"] > 0.0:  # smooth delay rate: |d2l/dt2| limited
+                chi = st["chi"] + clip(chi - st["chi"], -cp["chi_rate_step"], cp["chi_rate_step"])
+                d2l_dt2 = (st["chi"] - chi) / dt
             st["chi_raw"] = chi_raw
             st["chi"] = chi
             dl_dt = 1.0 - chi
@@ -226,6 +260,11 @@ class PlainController:
         ms = cp["mode"] == MODE_MASTER_SLAVE
         m = cp["master_axis"] if ms else 0
         u_master = 0.0
+        cc = cp["mode"] == MODE_CROSS_COUPLED
+        x_sum = 0.0
+        if cc:
+            for a in self.axes[:n]:
+                x_sum += a["x_mm"]
         for j in range(n):
             i = m + j  # (m + j) mod n, as the kernel writes it
             if i >= n:
@@ -240,16 +279,36 @@ class PlainController:
                 a["x_ref_mm"] = xr
                 a["v_ref_mm_s"] = dxr * dl_dt
                 a["a_ref_mm_s2"] = ddxr * dl_dt * dl_dt
+                if cp["chi_rate_step"] > 0.0:
+                    a["a_ref_mm_s2"] += dxr * d2l_dt2
             e = a["x_ref_mm"] - a["x_mm"]
             a["e_mm"] = e
             g = self.schedule(p, a["x_mm"]) if p["gain_schedule"] != 0 else 1.0
+            ffv = p["kffv"] * a["v_ref_mm_s"]
+            if cp["load_feedforward"] != 0:
+                ffv = ffv / a["vg_theta"]
             u = (
                 p["kp_per_s"] * g * e
                 + (p["ka_s"] / g) * (a["a_ref_mm_s2"] - a["a_hat_mm_s2"])
                 + a["integral_mm_s"]
-                + p["kffv"] * a["v_ref_mm_s"]
+                + ffv
                 + p["kffa_s"] * a["a_ref_mm_s2"]
             )
+            if cp["dob_gain"] > 0.0:
+                u += a["dob_mm_s"]
+            if cc:  # cross-coupling: the mean of the others (or the two ring neighbours) minus x_i
+                if cp["cc_adjacent"] != 0:
+                    xp = self.axes[i - 1 if i > 0 else n - 1]["x_mm"]
+                    xn = self.axes[i + 1 if i < n - 1 else 0]["x_mm"]
+                    es = 0.5 * ((xp - a["x_mm"]) + (xn - a["x_mm"]))
+                else:
+                    es = (x_sum - a["x_mm"]) / (n - 1) - a["x_mm"]
+                a["cc_integral_mm_s"] = clip(
+                    a["cc_integral_mm_s"] + cp["cc_ki_per_s2"] * es * dt,
+                    -p["integral_limit_mm_s"],
+                    p["integral_limit_mm_s"],
+                )
+                u += cp["cc_kp_per_s"] * es + a["cc_integral_mm_s"]
             if i == m:
                 u_master = u
             y = u / self.kvy(p, u)  # k_vy > 0 is checked at configure time

@@ -35,6 +35,7 @@ from drsc_rt.layout import (
     AXIS_STATE,
     CTRL_PARAMS,
     CTRL_STATE,
+    MODE_CROSS_COUPLED,
     MODE_DRSC,
     MODE_MASTER_SLAVE,
     REACTION_HOLD,
@@ -148,6 +149,7 @@ def reset(params, ap, seg, state, ax, x_meas, y0):
     cs.reaction = REACTION_NONE
     cs.warning = 0
     cs.tau_rate_count = 0
+    cs.seg_idx_ahead = 0
     for i in range(params[0].n_axes):
         p = ap[i]
         a = ax[i]
@@ -169,6 +171,10 @@ def reset(params, ap, seg, state, ax, x_meas, y0):
         a.ferr_count = 0
         a.standstill_count = 0
         a.standstill_anchor_mm = x_meas[i]
+        a.vg_theta = 1.0
+        a.vg_p = 1.0
+        a.dob_mm_s = 0.0
+        a.cc_integral_mm_s = 0.0
 
 
 @rt_jit(RESET_FAULT_SIGNATURE)
@@ -302,7 +308,8 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
         p = ap[i]
         a = ax[i]
         x = x_meas[i]
-        if not _measurement_ok(p, x):
+        good = _measurement_ok(p, x)
+        if not good:
             x = a.x_mm  # hold the last good value for the estimators (NaN, inf and out of stroke alike)
         # servovalve model over the last period with the command held
         y_prev = a.y_hat_v
@@ -315,10 +322,21 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
             y2 = 0.0
         a.y_hat_v = y1
         a.ydot_hat_v_s = y2
-        # disturbance estimate, eq. 24 (trapezoidal integral of k_vy y_hat)
+        # disturbance estimate, eq. 24 (trapezoidal integral of k_vy y_hat), the model's motion scaled by
+        # the estimated valve-gain ratio theta (1 unless the estimate is on)
         flow = 0.5 * (_kvy(p, y_prev) * y_prev + _kvy(p, y1) * y1)
-        dx = cp.delta_x_decay * a.delta_x_mm + flow * dt - (x - a.x_mm)
+        theta = a.vg_theta
+        dx = cp.delta_x_decay * a.delta_x_mm + theta * flow * dt - (x - a.x_mm)
         a.delta_x_mm = _clip(dx, -cp.delta_x_limit_mm, cp.delta_x_limit_mm)
+        # valve-gain estimate: scalar recursive least squares of the measured motion on the modelled one,
+        # with forgetting, a prior of 1 (its covariance never grows past the prior's) and bounds
+        if cp.vg_forget > 0.0 and good:
+            phi = flow * dt * p.vg_norm_per_mm
+            z = (x - a.x_mm) * p.vg_norm_per_mm
+            pv = a.vg_p
+            gain = pv * phi / (cp.vg_forget + phi * pv * phi)
+            a.vg_theta = _clip(theta + gain * (z - theta * phi), cp.vg_min, cp.vg_max)
+            a.vg_p = min((pv - gain * phi * pv) / cp.vg_forget, 1.0)
         # state-variable filter: z1 -> x, z2 = dz1/dt; a_hat is the backward
         # difference of z2 (unbiased on ramps, half a sample late)
         z1 = a.filt_z1
@@ -328,6 +346,12 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
         a.v_hat_mm_s = a.filt_z2
         a.a_hat_mm_s2 = (a.filt_z2 - z2) / dt
         a.x_mm = x
+        # disturbance observer: low-pass of the velocity deficit, modelled valve velocity minus measured
+        if cp.dob_gain > 0.0:
+            deficit = _kvy(p, y1) * y1 - a.v_hat_mm_s
+            a.dob_mm_s = _clip(
+                a.dob_mm_s + cp.dob_gain * (deficit - a.dob_mm_s), -p.integral_limit_mm_s, p.integral_limit_mm_s
+            )
 
     if cs.reaction == REACTION_SAFE:
         for i in range(n):
@@ -355,11 +379,15 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
             ax[i].delta_x_mm = 0.0
 
     dl_dt = 1.0
+    d2l_dt2 = 0.0
     if held:
         dl_dt = 0.0
         cs.chi_raw = 0.0
         cs.chi = 0.0
     elif cp.mode == MODE_DRSC:
+        # sign-aware: the direction of motion of the current segment (0 in a dwell)
+        s = seg[idx]
+        dirn = 1.0 if s.x1_mm > s.x0_mm else (-1.0 if s.x1_mm < s.x0_mm else 0.0)
         chi_raw = 0.0
         for i in range(n):
             e = xr - ax[i].x_mm
@@ -369,10 +397,28 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
                 et = e + cp.deadband_mm
             else:
                 et = 0.0
-            chi_raw += ax[i].delta_x_mm * et
+            d = ax[i].delta_x_mm
+            if cp.sign_aware != 0:
+                if et * dirn < 0.0:
+                    et = 0.0  # ahead of the reference: no reason to wait
+                if d * dirn < 0.0:
+                    d = 0.0  # moving faster than modelled: no lag to wait for
+            chi_raw += d * et
         chi_raw *= cp.k_drsc
         chi_c = _clip(chi_raw, 0.0, 1.0) if math.isfinite(chi_raw) else 1.0
+        # look-ahead: slow down to slow_zone_rate where x_ref(l) or x_ref(l + lead) lies in the zone
+        if cp.slow_zone_rate < 1.0:
+            ia, xa, dxa, ddxa = path_eval(seg, cp.n_segments, cs.seg_idx_ahead, l_s + cp.slow_zone_lead_s)
+            cs.seg_idx_ahead = ia
+            ahead = dxa != 0.0 and cp.slow_zone_lo_mm <= xa <= cp.slow_zone_hi_mm
+            here = dxr != 0.0 and cp.slow_zone_lo_mm <= xr <= cp.slow_zone_hi_mm
+            if ahead or here:
+                chi_c = max(chi_c, 1.0 - cp.slow_zone_rate)
         chi = cs.chi + cp.chi_filter_gain * (chi_c - cs.chi)
+        # smooth delay rate: |d2l/dt2| <= chi_rate_step / dt, so a stop is a planned deceleration
+        if cp.chi_rate_step > 0.0:
+            chi = cs.chi + _clip(chi - cs.chi, -cp.chi_rate_step, cp.chi_rate_step)
+            d2l_dt2 = (cs.chi - chi) / dt
         cs.chi_raw = chi_raw
         cs.chi = chi
         dl_dt = 1.0 - chi
@@ -387,6 +433,11 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
     ms = cp.mode == MODE_MASTER_SLAVE
     m = cp.master_axis if ms else 0
     u_master = 0.0
+    cc = cp.mode == MODE_CROSS_COUPLED
+    x_sum = 0.0
+    if cc:
+        for i in range(n):
+            x_sum += ax[i].x_mm
     for j in range(n):
         i = m + j  # (m + j) mod n, without a division (a 64-bit one costs ~110 instructions on a Cortex-M7)
         if i >= n:
@@ -401,16 +452,35 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
             a.x_ref_mm = xr
             a.v_ref_mm_s = dxr * dl_dt
             a.a_ref_mm_s2 = ddxr * dl_dt * dl_dt
+            if cp.chi_rate_step > 0.0:
+                a.a_ref_mm_s2 += dxr * d2l_dt2  # bounded now, so kept in the feed-forward
         e = a.x_ref_mm - a.x_mm
         a.e_mm = e
         g = _schedule(p, a.x_mm) if p.gain_schedule != 0 else 1.0
+        ffv = p.kffv * a.v_ref_mm_s
+        if cp.load_feedforward != 0:
+            ffv = ffv / a.vg_theta  # theta >= vg_min > 0: the feed-forward the valve needs under this load
         u = (
             p.kp_per_s * g * e
             + (p.ka_s / g) * (a.a_ref_mm_s2 - a.a_hat_mm_s2)
             + a.integral_mm_s
-            + p.kffv * a.v_ref_mm_s
+            + ffv
             + p.kffa_s * a.a_ref_mm_s2
         )
+        if cp.dob_gain > 0.0:
+            u += a.dob_mm_s
+        if cc:
+            # synchronisation error of axis i: the mean of the others minus x_i, or of its two ring neighbours
+            if cp.cc_adjacent != 0:
+                i_prev = i - 1 if i > 0 else n - 1
+                i_next = i + 1 if i < n - 1 else 0
+                es = 0.5 * ((ax[i_prev].x_mm - a.x_mm) + (ax[i_next].x_mm - a.x_mm))
+            else:
+                es = (x_sum - a.x_mm) / (n - 1) - a.x_mm
+            a.cc_integral_mm_s = _clip(
+                a.cc_integral_mm_s + cp.cc_ki_per_s2 * es * dt, -p.integral_limit_mm_s, p.integral_limit_mm_s
+            )
+            u += cp.cc_kp_per_s * es + a.cc_integral_mm_s
         if i == m:
             u_master = u
         y = u / _kvy(p, u)

@@ -104,6 +104,28 @@ CONTROLLER_FIELDS: dict[str, Field | Choice] = {
     "tau_rate_limit": Field(0.99, "s/s", 0.0, 1.0, "trip when dtau/dt (chi) stays at least this ...", True),
     "tau_rate_time_s": Field(3.0, "s", 0.0, 1e5, "... for this long: the reference stalled (0 = off)"),
     "tau_rate_reaction": Choice("hold", tuple(REACTIONS), _REACTION_DOC),
+    # options beyond the paper (docs/options.md): each default is off, the paper's law
+    "sign_aware": Switch(False, "DRSC: only lag in the direction of motion counts in e~ and delta_x"),
+    "valve_gain_memory_s": Field(
+        0.0, "s", 0.0, 1e6, "memory of the valve-gain estimate scaling delta_x's model (RLS; 0 = off)"
+    ),
+    "valve_gain_min": Field(0.3, "1", 0.0, 1.0, "lower bound of the estimated valve-gain ratio", True),
+    "valve_gain_max": Field(1.5, "1", 1.0, 10.0, "upper bound of the estimated valve-gain ratio"),
+    "delay_accel_limit_per_s": Field(
+        0.0, "1/s", 0.0, 1e6, "limit of |d2l/dt2|: a stop of the reference is a planned deceleration (0 = none)"
+    ),
+    "slow_zone_from_mm": Field(-1e5, "mm", -1e5, 1e5, "look-ahead zone: where x_ref is from here ..."),
+    "slow_zone_to_mm": Field(1e5, "mm", -1e5, 1e5, "... to here while the path moves (e.g. a known contact) ..."),
+    "slow_zone_rate": Field(1.0, "s/s", 0.0, 1.0, "... dl/dt is at most this, reached before it (1 = off)", True),
+    "dob_hz": Field(0.0, "Hz", 0.0, 1e4, "bandwidth of the disturbance observer on the velocity deficit (0 = off)"),
+    "load_feedforward": Switch(False, "velocity feed-forward divided by the estimated valve-gain ratio"),
+    "cross_coupling_kp_per_s": Field(
+        25.0, "1/s", 0.0, 1e5, "cross-coupled mode: mm/s of command per mm of synchronisation error"
+    ),
+    "cross_coupling_ki_per_s2": Field(0.0, "1/s^2", 0.0, 1e7, "cross-coupled mode: its integral gain"),
+    "cross_coupling": Choice(
+        "relative", ("relative", "adjacent"), "couple each axis to the mean of the others, or to its ring neighbours"
+    ),
 }
 
 AXIS_FIELDS: dict[str, Field | Switch] = {
@@ -176,6 +198,12 @@ def resolve_controller(table: dict, n_axes: int) -> dict:
         )
     out = {"mode": mode, "master_axis": master}
     out.update(_check_table(where, {k: v for k, v in given.items() if k not in axis_keys}, CONTROLLER_FIELDS))
+    if out["load_feedforward"] and out["valve_gain_memory_s"] <= 0.0:
+        raise ConfigError(
+            "controller.load_feedforward needs the valve-gain estimate: set valve_gain_memory_s > 0 (s)"
+        )
+    if out["slow_zone_from_mm"] > out["slow_zone_to_mm"]:
+        raise ConfigError("controller.slow_zone_from_mm must be at most slow_zone_to_mm (mm)")
     for key in axis_keys:
         ax = _check_table(f"{where}.{key}", given.get(key, {}), AXIS_FIELDS)
         if ax["rod_mm"] >= ax["bore_mm"]:
@@ -261,6 +289,25 @@ def build_params(ctrl: dict, path: dict, n_axes: int, dt_s: float) -> tuple[np.n
     c["tau_rate_limit"] = ctrl["tau_rate_limit"]
     c["tau_rate_ticks"] = _ticks(ctrl["tau_rate_time_s"], dt_s)
     c["tau_rate_reaction"] = REACTIONS[ctrl["tau_rate_reaction"]]
+    c["sign_aware"] = int(ctrl["sign_aware"])
+    mem = ctrl["valve_gain_memory_s"]
+    c["vg_forget"] = math.exp(-dt_s / mem) if mem > 0 else 0.0
+    c["vg_min"] = ctrl["valve_gain_min"]
+    c["vg_max"] = ctrl["valve_gain_max"]
+    accel = ctrl["delay_accel_limit_per_s"]
+    c["chi_rate_step"] = accel * dt_s
+    c["slow_zone_lo_mm"] = ctrl["slow_zone_from_mm"]
+    c["slow_zone_hi_mm"] = ctrl["slow_zone_to_mm"]
+    rate = ctrl["slow_zone_rate"]
+    c["slow_zone_rate"] = rate
+    # the l covered while dl/dt ramps from 1 to the zone's rate at the d2l/dt2 limit, plus the filter's lag
+    ramp = 0.5 * (1.0 + rate) * (1.0 - rate) / accel if accel > 0 else 0.0
+    c["slow_zone_lead_s"] = ramp + ctrl["chi_filter_s"]
+    c["dob_gain"] = 1.0 - math.exp(-2.0 * math.pi * ctrl["dob_hz"] * dt_s) if ctrl["dob_hz"] > 0 else 0.0
+    c["load_feedforward"] = int(ctrl["load_feedforward"])
+    c["cc_kp_per_s"] = ctrl["cross_coupling_kp_per_s"]
+    c["cc_ki_per_s2"] = ctrl["cross_coupling_ki_per_s2"]
+    c["cc_adjacent"] = int(ctrl["cross_coupling"] == "adjacent")
     ap = np.zeros(n_axes, AXIS_PARAMS)
     filt = zoh_second_order(2.0 * math.pi * ctrl["accel_filter_hz"], ctrl["accel_filter_damping"], dt_s)
     for i in range(n_axes):
@@ -297,4 +344,5 @@ def build_params(ctrl: dict, path: dict, n_axes: int, dt_s: float) -> tuple[np.n
         r["filt_omega_rad_s"] = 2.0 * math.pi * ctrl["accel_filter_hz"]
         r["filt_zeta"] = ctrl["accel_filter_damping"]
         r["filt_phi11"], r["filt_phi12"], r["filt_phi21"], r["filt_phi22"], r["filt_gam1"], r["filt_gam2"] = filt
+        r["vg_norm_per_mm"] = 1.0 / (a["kvy_extend_mm_s_per_v"] * a["command_max_v"] * dt_s)
     return cp, ap, segments

@@ -24,6 +24,7 @@ __all__ = [
     "MODE_INDEPENDENT",
     "MODE_MASTER_SLAVE",
     "MODE_DRSC",
+    "MODE_CROSS_COUPLED",
     "MODE_NAMES",
     "REACTION_NONE",
     "REACTION_HOLD",
@@ -40,7 +41,13 @@ __all__ = [
 MODE_INDEPENDENT = 0  # every axis follows x_ref(t); no outer loop
 MODE_MASTER_SLAVE = 1  # master follows x_ref(t); the others follow the master's x
 MODE_DRSC = 2  # every axis follows x_ref(l), l = t - tau (eq. 18-28)
-MODE_NAMES = {MODE_INDEPENDENT: "independent", MODE_MASTER_SLAVE: "master-slave", MODE_DRSC: "drsc"}
+MODE_CROSS_COUPLED = 3  # every axis follows x_ref(t), its command corrected by the others' positions (Koren)
+MODE_NAMES = {
+    MODE_INDEPENDENT: "independent",
+    MODE_MASTER_SLAVE: "master-slave",
+    MODE_DRSC: "drsc",
+    MODE_CROSS_COUPLED: "cross-coupled",
+}
 
 #: Reactions of the supervision (``CTRL_STATE.reaction`` and the ``*_reaction`` params), graded as
 #: Delta RMC's halts: a higher one overrides a lower one, and only reset() or reset_fault() lowers it.
@@ -78,6 +85,21 @@ CTRL_PARAMS = np.dtype(
         ("tau_rate_limit", "f8"),  # dtau/dt (chi) at least this ...
         ("tau_rate_ticks", "i8"),  # ... for this many samples (DRSC)
         ("tau_rate_reaction", "i8"),
+        # options beyond the paper (docs/options.md); each is off at its zero / unit value
+        ("sign_aware", "i8"),  # 1: only lag in the direction of motion counts in e~ and delta_x (DRSC)
+        ("vg_forget", "f8"),  # valve-gain RLS forgetting factor exp(-dt / memory) per sample (0 = estimate off)
+        ("vg_min", "f8"),  # bounds of the estimated valve-gain ratio theta
+        ("vg_max", "f8"),
+        ("chi_rate_step", "f8"),  # max change of chi (= -d2l/dt2 dt) per sample (0 = no limit)
+        ("slow_zone_lo_mm", "f8"),  # look-ahead: where x_ref lies in [lo, hi] while moving ...
+        ("slow_zone_hi_mm", "f8"),
+        ("slow_zone_rate", "f8"),  # ... dl/dt is at most this (1 = off) ...
+        ("slow_zone_lead_s", "f8"),  # ... from this far ahead in l (derived from the rate limit)
+        ("dob_gain", "f8"),  # 1 - exp(-2 pi f_dob dt): disturbance-observer low-pass (0 = off)
+        ("load_feedforward", "i8"),  # 1: velocity feed-forward divided by the estimated valve-gain ratio
+        ("cc_kp_per_s", "f8"),  # cross-coupled mode: mm/s of command per mm of synchronisation error
+        ("cc_ki_per_s2", "f8"),  # ... and its integral, mm/s per mm s
+        ("cc_adjacent", "i8"),  # 1: couple to the neighbours (ring), 0: to the mean of the others
     ],
     align=True,
 )
@@ -124,6 +146,7 @@ AXIS_PARAMS = np.dtype(
         ("filt_phi22", "f8"),
         ("filt_gam1", "f8"),
         ("filt_gam2", "f8"),
+        ("vg_norm_per_mm", "f8"),  # 1 / (kvy_ext y_max dt): the valve-gain estimate's regressor scale (derived)
     ],
     align=True,
 )
@@ -145,6 +168,7 @@ CTRL_STATE = np.dtype(
         ("reaction", "i8"),  # REACTION_*: what the latched bits make the controller do
         ("warning", "i8"),  # latched fault bits of status-only checks (no effect on the outputs)
         ("tau_rate_count", "i8"),  # consecutive samples with chi >= tau_rate_limit
+        ("seg_idx_ahead", "i8"),  # path segment of the look-ahead point l + slow_zone_lead_s
     ],
     align=True,
 )
@@ -169,6 +193,10 @@ AXIS_STATE = np.dtype(
         ("ferr_count", "i8"),  # consecutive samples with |e| > ferr_limit_mm
         ("standstill_count", "i8"),  # consecutive samples of commanded motion without measured motion
         ("standstill_anchor_mm", "f8"),  # x where that count started
+        ("vg_theta", "f8"),  # estimated valve-gain ratio (measured / nominal motion), 1 = nominal
+        ("vg_p", "f8"),  # its RLS covariance (normalised, at most the prior's 1)
+        ("dob_mm_s", "f8"),  # disturbance-observer estimate of the velocity deficit, mm/s
+        ("cc_integral_mm_s", "f8"),  # cross-coupled mode: integral of the synchronisation error term
     ],
     align=True,
 )

@@ -42,7 +42,7 @@ import numpy as np
 import tomlkit
 
 from drsc_rt.config import AXIS_FIELDS as CTRL_AXIS_FIELDS
-from drsc_rt.config import CONTROLLER_FIELDS, Choice, Switch, resolve_controller
+from drsc_rt.config import CONTROLLER_FIELDS, MODES, Choice, Switch, resolve_controller
 from drsc_rt.controller import Controller
 from drsc_rt.errors import ConfigError, ScenarioError
 from drsc_rt.planner import MOVE_FIELDS, PATH_FIELDS, resolve_path
@@ -373,7 +373,7 @@ def dumps(resolved: dict) -> str:
     ctrl = resolved["controller"]
     axes = _axis_keys(ctrl)
     notes = {
-        "mode": "independent | master-slave | drsc: how the axes are kept together",
+        "mode": f"{' | '.join(MODES)}: how the axes are kept together",
         "master_axis": f"1 to {len(axes)}: the axis the others follow in master-slave",
         **CONTROLLER_FIELDS,
     }

@@ -62,7 +62,7 @@ def golden_case(golden, mode):
     return make_golden.case(golden, mode)
 
 
-@pytest.mark.parametrize("mode", make_golden.MODES)
+@pytest.mark.parametrize("mode", make_golden.CASES)
 def test_golden_trace(golden, mode):
     # Open-loop replay of the stored inputs; must reproduce the stored
     # outputs. If this fails after an intended change of the controller's
@@ -73,12 +73,12 @@ def test_golden_trace(golden, mode):
     np.testing.assert_array_equal(out["fault"], g["fault"])
     for name in make_golden.OUTPUTS:
         np.testing.assert_allclose(out[name], g[name], rtol=1e-10, atol=1e-10, err_msg=f"{mode}: {name}")
-    if mode == "drsc":
+    if mode.startswith("drsc"):
         assert g["tau"][-1] > 0.1  # the golden trace exercises the outer loop
     assert np.abs(g["y_cmd"]).max() > 1.0  # and real commands
 
 
-@pytest.mark.parametrize("mode", make_golden.MODES)
+@pytest.mark.parametrize("mode", make_golden.CASES)
 def test_step_matches_its_pure_python_version(golden, mode):
     # The same inputs through step.py_func (the Python source interpreted,
     # helpers still njit): the compiled kernel must be the source's meaning.

@@ -164,7 +164,7 @@ def test_compile_flags_keep_ieee_rounding():
 # ---------------------------------------------------------------- golden traces
 
 
-@pytest.mark.parametrize("mode", make_golden.MODES)
+@pytest.mark.parametrize("mode", make_golden.CASES)
 def test_c_reference_matches_the_golden_trace(golden, clib, mode):
     g = golden_case(golden, mode)
     ctrl = make_golden.controller(g["resolved"], g["x0"], g["y0"])
@@ -258,7 +258,27 @@ OPTION_VARIANTS = {
     "drsc-tau-hold": ("drsc", {"tau_limit_s": 0.02}),
     "drsc-tau-rate": ("drsc", {"tau_rate_limit": 0.2, "tau_rate_time_s": 0.005, "tau_rate_reaction": "fault"}),
     "independent-standstill": ("independent", {"standstill_time_s": 0.01, "standstill_motion_mm": 10.0}),
+    # the options beyond the paper (docs/options.md), one at a time
+    "drsc-sign-aware": ("drsc", {"sign_aware": True}),
+    "drsc-valve-gain": ("drsc", {"valve_gain_memory_s": 0.1, "valve_gain_min": 0.8}),
+    "drsc-delay-accel": ("drsc", {"delay_accel_limit_per_s": 10.0}),
+    "drsc-slow-zone": ("drsc", {"slow_zone_from_mm": -31.0, "slow_zone_rate": 0.3}),
+    "drsc-dob": ("drsc", {"dob_hz": 5.0}),
+    "drsc-load-feedforward": ("drsc", {"valve_gain_memory_s": 0.05, "load_feedforward": True}),
+    "cross-coupled-integral": ("cross-coupled", {"cross_coupling_ki_per_s2": 100.0}),
+    "cross-coupled-adjacent": ("cross-coupled", {"cross_coupling": "adjacent"}),
+    "independent-dob": ("independent", {"dob_hz": 10.0}),
 }
+BEYOND_THE_PAPER = (
+    "drsc-sign-aware",
+    "drsc-valve-gain",
+    "drsc-delay-accel",
+    "drsc-slow-zone",
+    "drsc-dob",
+    "drsc-load-feedforward",
+    "cross-coupled-integral",
+    "independent-dob",
+)
 
 
 @pytest.mark.parametrize("variant", list(OPTION_VARIANTS))
@@ -285,6 +305,21 @@ def test_c_and_plain_python_match_numba_for_every_option(golden, clib, variant):
             np.testing.assert_array_equal(out[name], ref[name], err_msg=f"{variant} {who}: {name}")
         np.testing.assert_array_equal(state, ref_state, err_msg=f"{variant} {who}")
         np.testing.assert_array_equal(axes, ref_axes, err_msg=f"{variant} {who}")
+
+
+@pytest.mark.parametrize("variant", BEYOND_THE_PAPER)
+def test_each_option_changes_the_outputs(golden, variant):
+    # an option variant that computed the same as its base would test nothing of the option's code
+    mode, change = OPTION_VARIANTS[variant]
+    g = golden_case(golden, mode)
+    resolved = {**g["resolved"], "controller": {**g["resolved"]["controller"], **change}}
+    ctrl = make_golden.controller(resolved, g["x0"], g["y0"])
+    out = make_golden.replay(ctrl.arrays, g["x_meas"], K.step)
+    # (an open-loop replay: the recorded positions do not answer the changed commands, so a later
+    # following-error hold may come; the difference must show before any trip)
+    healthy = out["fault"] == 0
+    assert healthy[:300].all(), variant
+    assert np.abs(out["y_cmd"][healthy] - g["y_cmd"][healthy]).max() > 1e-3, variant
 
 
 def test_the_option_variants_take_their_paths():

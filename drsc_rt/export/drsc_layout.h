@@ -13,6 +13,7 @@
 #define DRSC_MODE_INDEPENDENT 0
 #define DRSC_MODE_MASTER_SLAVE 1
 #define DRSC_MODE_DRSC 2
+#define DRSC_MODE_CROSS_COUPLED 3
 #define DRSC_FAULT_NONFINITE_MEASUREMENT 1
 #define DRSC_FAULT_OUT_OF_STROKE 2
 #define DRSC_FAULT_SYNC_ERROR 4
@@ -52,9 +53,23 @@ typedef struct drsc_ctrl_params {
     double tau_rate_limit;
     int64_t tau_rate_ticks;
     int64_t tau_rate_reaction;
+    int64_t sign_aware;
+    double vg_forget;
+    double vg_min;
+    double vg_max;
+    double chi_rate_step;
+    double slow_zone_lo_mm;
+    double slow_zone_hi_mm;
+    double slow_zone_rate;
+    double slow_zone_lead_s;
+    double dob_gain;
+    int64_t load_feedforward;
+    double cc_kp_per_s;
+    double cc_ki_per_s2;
+    int64_t cc_adjacent;
 } drsc_ctrl_params;
 
-DRSC_LAYOUT_CHECK(drsc_ctrl_params, sizeof(drsc_ctrl_params) == 200);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params, sizeof(drsc_ctrl_params) == 312);
 DRSC_LAYOUT_CHECK(drsc_ctrl_params_dt_s, offsetof(drsc_ctrl_params, dt_s) == 0);
 DRSC_LAYOUT_CHECK(drsc_ctrl_params_n_axes, offsetof(drsc_ctrl_params, n_axes) == 8);
 DRSC_LAYOUT_CHECK(drsc_ctrl_params_mode, offsetof(drsc_ctrl_params, mode) == 16);
@@ -80,6 +95,20 @@ DRSC_LAYOUT_CHECK(drsc_ctrl_params_tau_limit_reaction, offsetof(drsc_ctrl_params
 DRSC_LAYOUT_CHECK(drsc_ctrl_params_tau_rate_limit, offsetof(drsc_ctrl_params, tau_rate_limit) == 176);
 DRSC_LAYOUT_CHECK(drsc_ctrl_params_tau_rate_ticks, offsetof(drsc_ctrl_params, tau_rate_ticks) == 184);
 DRSC_LAYOUT_CHECK(drsc_ctrl_params_tau_rate_reaction, offsetof(drsc_ctrl_params, tau_rate_reaction) == 192);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_sign_aware, offsetof(drsc_ctrl_params, sign_aware) == 200);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_vg_forget, offsetof(drsc_ctrl_params, vg_forget) == 208);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_vg_min, offsetof(drsc_ctrl_params, vg_min) == 216);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_vg_max, offsetof(drsc_ctrl_params, vg_max) == 224);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_chi_rate_step, offsetof(drsc_ctrl_params, chi_rate_step) == 232);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_slow_zone_lo_mm, offsetof(drsc_ctrl_params, slow_zone_lo_mm) == 240);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_slow_zone_hi_mm, offsetof(drsc_ctrl_params, slow_zone_hi_mm) == 248);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_slow_zone_rate, offsetof(drsc_ctrl_params, slow_zone_rate) == 256);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_slow_zone_lead_s, offsetof(drsc_ctrl_params, slow_zone_lead_s) == 264);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_dob_gain, offsetof(drsc_ctrl_params, dob_gain) == 272);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_load_feedforward, offsetof(drsc_ctrl_params, load_feedforward) == 280);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_cc_kp_per_s, offsetof(drsc_ctrl_params, cc_kp_per_s) == 288);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_cc_ki_per_s2, offsetof(drsc_ctrl_params, cc_ki_per_s2) == 296);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_cc_adjacent, offsetof(drsc_ctrl_params, cc_adjacent) == 304);
 
 typedef struct drsc_axis_params {
     double kp_per_s;
@@ -116,9 +145,10 @@ typedef struct drsc_axis_params {
     double filt_phi22;
     double filt_gam1;
     double filt_gam2;
+    double vg_norm_per_mm;
 } drsc_axis_params;
 
-DRSC_LAYOUT_CHECK(drsc_axis_params, sizeof(drsc_axis_params) == 272);
+DRSC_LAYOUT_CHECK(drsc_axis_params, sizeof(drsc_axis_params) == 280);
 DRSC_LAYOUT_CHECK(drsc_axis_params_kp_per_s, offsetof(drsc_axis_params, kp_per_s) == 0);
 DRSC_LAYOUT_CHECK(drsc_axis_params_ka_s, offsetof(drsc_axis_params, ka_s) == 8);
 DRSC_LAYOUT_CHECK(drsc_axis_params_ki_per_s2, offsetof(drsc_axis_params, ki_per_s2) == 16);
@@ -153,6 +183,7 @@ DRSC_LAYOUT_CHECK(drsc_axis_params_filt_phi21, offsetof(drsc_axis_params, filt_p
 DRSC_LAYOUT_CHECK(drsc_axis_params_filt_phi22, offsetof(drsc_axis_params, filt_phi22) == 248);
 DRSC_LAYOUT_CHECK(drsc_axis_params_filt_gam1, offsetof(drsc_axis_params, filt_gam1) == 256);
 DRSC_LAYOUT_CHECK(drsc_axis_params_filt_gam2, offsetof(drsc_axis_params, filt_gam2) == 264);
+DRSC_LAYOUT_CHECK(drsc_axis_params_vg_norm_per_mm, offsetof(drsc_axis_params, vg_norm_per_mm) == 272);
 
 typedef struct drsc_segment {
     double l0_s;
@@ -189,9 +220,10 @@ typedef struct drsc_ctrl_state {
     int64_t reaction;
     int64_t warning;
     int64_t tau_rate_count;
+    int64_t seg_idx_ahead;
 } drsc_ctrl_state;
 
-DRSC_LAYOUT_CHECK(drsc_ctrl_state, sizeof(drsc_ctrl_state) == 120);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state, sizeof(drsc_ctrl_state) == 128);
 DRSC_LAYOUT_CHECK(drsc_ctrl_state_tick, offsetof(drsc_ctrl_state, tick) == 0);
 DRSC_LAYOUT_CHECK(drsc_ctrl_state_t_s, offsetof(drsc_ctrl_state, t_s) == 8);
 DRSC_LAYOUT_CHECK(drsc_ctrl_state_tau_s, offsetof(drsc_ctrl_state, tau_s) == 16);
@@ -207,6 +239,7 @@ DRSC_LAYOUT_CHECK(drsc_ctrl_state_fault_tick, offsetof(drsc_ctrl_state, fault_ti
 DRSC_LAYOUT_CHECK(drsc_ctrl_state_reaction, offsetof(drsc_ctrl_state, reaction) == 96);
 DRSC_LAYOUT_CHECK(drsc_ctrl_state_warning, offsetof(drsc_ctrl_state, warning) == 104);
 DRSC_LAYOUT_CHECK(drsc_ctrl_state_tau_rate_count, offsetof(drsc_ctrl_state, tau_rate_count) == 112);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_seg_idx_ahead, offsetof(drsc_ctrl_state, seg_idx_ahead) == 120);
 
 typedef struct drsc_axis_state {
     double x_mm;
@@ -227,9 +260,13 @@ typedef struct drsc_axis_state {
     int64_t ferr_count;
     int64_t standstill_count;
     double standstill_anchor_mm;
+    double vg_theta;
+    double vg_p;
+    double dob_mm_s;
+    double cc_integral_mm_s;
 } drsc_axis_state;
 
-DRSC_LAYOUT_CHECK(drsc_axis_state, sizeof(drsc_axis_state) == 144);
+DRSC_LAYOUT_CHECK(drsc_axis_state, sizeof(drsc_axis_state) == 176);
 DRSC_LAYOUT_CHECK(drsc_axis_state_x_mm, offsetof(drsc_axis_state, x_mm) == 0);
 DRSC_LAYOUT_CHECK(drsc_axis_state_x_ref_mm, offsetof(drsc_axis_state, x_ref_mm) == 8);
 DRSC_LAYOUT_CHECK(drsc_axis_state_v_ref_mm_s, offsetof(drsc_axis_state, v_ref_mm_s) == 16);
@@ -248,8 +285,12 @@ DRSC_LAYOUT_CHECK(drsc_axis_state_saturated, offsetof(drsc_axis_state, saturated
 DRSC_LAYOUT_CHECK(drsc_axis_state_ferr_count, offsetof(drsc_axis_state, ferr_count) == 120);
 DRSC_LAYOUT_CHECK(drsc_axis_state_standstill_count, offsetof(drsc_axis_state, standstill_count) == 128);
 DRSC_LAYOUT_CHECK(drsc_axis_state_standstill_anchor_mm, offsetof(drsc_axis_state, standstill_anchor_mm) == 136);
+DRSC_LAYOUT_CHECK(drsc_axis_state_vg_theta, offsetof(drsc_axis_state, vg_theta) == 144);
+DRSC_LAYOUT_CHECK(drsc_axis_state_vg_p, offsetof(drsc_axis_state, vg_p) == 152);
+DRSC_LAYOUT_CHECK(drsc_axis_state_dob_mm_s, offsetof(drsc_axis_state, dob_mm_s) == 160);
+DRSC_LAYOUT_CHECK(drsc_axis_state_cc_integral_mm_s, offsetof(drsc_axis_state, cc_integral_mm_s) == 168);
 
-#define DRSC_LAYOUT_N_OFFSETS 104
+#define DRSC_LAYOUT_N_OFFSETS 124
 
 /* sizeof then every offsetof, struct by struct: lets a test read the layout back */
 static inline void drsc_layout_offsets_fill(int64_t *out)
@@ -281,6 +322,20 @@ static inline void drsc_layout_offsets_fill(int64_t *out)
     out[k++] = (int64_t)offsetof(drsc_ctrl_params, tau_rate_limit);
     out[k++] = (int64_t)offsetof(drsc_ctrl_params, tau_rate_ticks);
     out[k++] = (int64_t)offsetof(drsc_ctrl_params, tau_rate_reaction);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, sign_aware);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, vg_forget);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, vg_min);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, vg_max);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, chi_rate_step);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, slow_zone_lo_mm);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, slow_zone_hi_mm);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, slow_zone_rate);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, slow_zone_lead_s);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, dob_gain);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, load_feedforward);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, cc_kp_per_s);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, cc_ki_per_s2);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, cc_adjacent);
     out[k++] = (int64_t)sizeof(drsc_axis_params);
     out[k++] = (int64_t)offsetof(drsc_axis_params, kp_per_s);
     out[k++] = (int64_t)offsetof(drsc_axis_params, ka_s);
@@ -316,6 +371,7 @@ static inline void drsc_layout_offsets_fill(int64_t *out)
     out[k++] = (int64_t)offsetof(drsc_axis_params, filt_phi22);
     out[k++] = (int64_t)offsetof(drsc_axis_params, filt_gam1);
     out[k++] = (int64_t)offsetof(drsc_axis_params, filt_gam2);
+    out[k++] = (int64_t)offsetof(drsc_axis_params, vg_norm_per_mm);
     out[k++] = (int64_t)sizeof(drsc_segment);
     out[k++] = (int64_t)offsetof(drsc_segment, l0_s);
     out[k++] = (int64_t)offsetof(drsc_segment, l1_s);
@@ -340,6 +396,7 @@ static inline void drsc_layout_offsets_fill(int64_t *out)
     out[k++] = (int64_t)offsetof(drsc_ctrl_state, reaction);
     out[k++] = (int64_t)offsetof(drsc_ctrl_state, warning);
     out[k++] = (int64_t)offsetof(drsc_ctrl_state, tau_rate_count);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, seg_idx_ahead);
     out[k++] = (int64_t)sizeof(drsc_axis_state);
     out[k++] = (int64_t)offsetof(drsc_axis_state, x_mm);
     out[k++] = (int64_t)offsetof(drsc_axis_state, x_ref_mm);
@@ -359,6 +416,10 @@ static inline void drsc_layout_offsets_fill(int64_t *out)
     out[k++] = (int64_t)offsetof(drsc_axis_state, ferr_count);
     out[k++] = (int64_t)offsetof(drsc_axis_state, standstill_count);
     out[k++] = (int64_t)offsetof(drsc_axis_state, standstill_anchor_mm);
+    out[k++] = (int64_t)offsetof(drsc_axis_state, vg_theta);
+    out[k++] = (int64_t)offsetof(drsc_axis_state, vg_p);
+    out[k++] = (int64_t)offsetof(drsc_axis_state, dob_mm_s);
+    out[k++] = (int64_t)offsetof(drsc_axis_state, cc_integral_mm_s);
 }
 
 #endif /* DRSC_LAYOUT_H */

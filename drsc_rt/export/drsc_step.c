@@ -149,6 +149,7 @@ DRSC_API void drsc_reset(const drsc_ctrl_params *params, const drsc_axis_params 
     cs->reaction = DRSC_REACTION_NONE;
     cs->warning = 0;
     cs->tau_rate_count = 0;
+    cs->seg_idx_ahead = 0;
     for (i = 0; i < params[0].n_axes; i++) {
         p = &ap[i];
         a = &ax[i];
@@ -170,6 +171,10 @@ DRSC_API void drsc_reset(const drsc_ctrl_params *params, const drsc_axis_params 
         a->ferr_count = 0;
         a->standstill_count = 0;
         a->standstill_anchor_mm = x_meas[i];
+        a->vg_theta = 1.0;
+        a->vg_p = 1.0;
+        a->dob_mm_s = 0.0;
+        a->cc_integral_mm_s = 0.0;
     }
 }
 
@@ -214,14 +219,21 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     double x = 0;
     const drsc_axis_params *p = 0;
     drsc_axis_state *a = 0;
+    int good = 0;
     double y_prev = 0;
     double u = 0;
     double y1 = 0;
     double y2 = 0;
     double flow = 0;
+    double theta = 0;
     double dx = 0;
+    double phi = 0;
+    double z = 0;
+    double pv = 0;
+    double gain = 0;
     double z1 = 0;
     double z2 = 0;
+    double deficit = 0;
     int held = 0;
     double l_s = 0;
     int64_t idx = 0;
@@ -230,16 +242,32 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     double ddxr = 0;
     int path_at_rest = 0;
     double dl_dt = 0;
+    double d2l_dt2 = 0;
+    const drsc_segment *s = 0;
+    double dirn = 0;
     double chi_raw = 0;
     double e = 0;
     double et = 0;
+    double d = 0;
     double chi_c = 0;
+    int64_t ia = 0;
+    double xa = 0;
+    double dxa = 0;
+    double ddxa = 0;
+    int ahead = 0;
+    int here = 0;
     double chi = 0;
     int ms = 0;
     int64_t m = 0;
     double u_master = 0;
+    int cc = 0;
+    double x_sum = 0;
     int64_t j = 0;
     double g = 0;
+    double ffv = 0;
+    int64_t i_prev = 0;
+    int64_t i_next = 0;
+    double es = 0;
     double y = 0;
     int64_t sat = 0;
     int moving = 0;
@@ -274,7 +302,8 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
         p = &ap[i];
         a = &ax[i];
         x = x_meas[i];
-        if (!measurement_ok(p, x)) {
+        good = measurement_ok(p, x);
+        if (!good) {
             x = a->x_mm; /* hold the last good value for the estimators (NaN, inf and out of stroke alike) */
         }
         /* servovalve model over the last period with the command held */
@@ -289,10 +318,22 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
         }
         a->y_hat_v = y1;
         a->ydot_hat_v_s = y2;
-        /* disturbance estimate, eq. 24 (trapezoidal integral of k_vy y_hat) */
+        /* disturbance estimate, eq. 24 (trapezoidal integral of k_vy y_hat), the model's motion scaled by */
+        /* the estimated valve-gain ratio theta (1 unless the estimate is on) */
         flow = (0.5 * ((kvy(p, y_prev) * y_prev) + (kvy(p, y1) * y1)));
-        dx = (((cp->delta_x_decay * a->delta_x_mm) + (flow * dt)) - (x - a->x_mm));
+        theta = a->vg_theta;
+        dx = (((cp->delta_x_decay * a->delta_x_mm) + ((theta * flow) * dt)) - (x - a->x_mm));
         a->delta_x_mm = clip(dx, (-cp->delta_x_limit_mm), cp->delta_x_limit_mm);
+        /* valve-gain estimate: scalar recursive least squares of the measured motion on the modelled one, */
+        /* with forgetting, a prior of 1 (its covariance never grows past the prior's) and bounds */
+        if ((cp->vg_forget > 0.0) && good) {
+            phi = ((flow * dt) * p->vg_norm_per_mm);
+            z = ((x - a->x_mm) * p->vg_norm_per_mm);
+            pv = a->vg_p;
+            gain = ((pv * phi) / (cp->vg_forget + ((phi * pv) * phi)));
+            a->vg_theta = clip((theta + (gain * (z - (theta * phi)))), cp->vg_min, cp->vg_max);
+            a->vg_p = (1.0 < ((pv - ((gain * phi) * pv)) / cp->vg_forget) ? 1.0 : ((pv - ((gain * phi) * pv)) / cp->vg_forget));
+        }
         /* state-variable filter: z1 -> x, z2 = dz1/dt; a_hat is the backward */
         /* difference of z2 (unbiased on ramps, half a sample late) */
         z1 = a->filt_z1;
@@ -302,6 +343,11 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
         a->v_hat_mm_s = a->filt_z2;
         a->a_hat_mm_s2 = ((a->filt_z2 - z2) / dt);
         a->x_mm = x;
+        /* disturbance observer: low-pass of the velocity deficit, modelled valve velocity minus measured */
+        if (cp->dob_gain > 0.0) {
+            deficit = ((kvy(p, y1) * y1) - a->v_hat_mm_s);
+            a->dob_mm_s = clip((a->dob_mm_s + (cp->dob_gain * (deficit - a->dob_mm_s))), (-p->integral_limit_mm_s), p->integral_limit_mm_s);
+        }
     }
     if (cs->reaction == DRSC_REACTION_SAFE) {
         for (i = 0; i < n; i++) {
@@ -332,11 +378,15 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
         }
     }
     dl_dt = 1.0;
+    d2l_dt2 = 0.0;
     if (held) {
         dl_dt = 0.0;
         cs->chi_raw = 0.0;
         cs->chi = 0.0;
     } else if (cp->mode == DRSC_MODE_DRSC) {
+        /* sign-aware: the direction of motion of the current segment (0 in a dwell) */
+        s = &seg[idx];
+        dirn = ((s->x1_mm > s->x0_mm) ? 1.0 : ((s->x1_mm < s->x0_mm) ? (-1.0) : 0.0));
         chi_raw = 0.0;
         for (i = 0; i < n; i++) {
             e = (xr - ax[i].x_mm);
@@ -347,11 +397,35 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
             } else {
                 et = 0.0;
             }
-            chi_raw += (ax[i].delta_x_mm * et);
+            d = ax[i].delta_x_mm;
+            if (cp->sign_aware != 0) {
+                if ((et * dirn) < 0.0) {
+                    et = 0.0; /* ahead of the reference: no reason to wait */
+                }
+                if ((d * dirn) < 0.0) {
+                    d = 0.0; /* moving faster than modelled: no lag to wait for */
+                }
+            }
+            chi_raw += (d * et);
         }
         chi_raw *= cp->k_drsc;
         chi_c = (isfinite(chi_raw) ? clip(chi_raw, 0.0, 1.0) : 1.0);
+        /* look-ahead: slow down to slow_zone_rate where x_ref(l) or x_ref(l + lead) lies in the zone */
+        if (cp->slow_zone_rate < 1.0) {
+            ia = path_eval(seg, cp->n_segments, cs->seg_idx_ahead, (l_s + cp->slow_zone_lead_s), &xa, &dxa, &ddxa);
+            cs->seg_idx_ahead = ia;
+            ahead = ((dxa != 0.0) && ((cp->slow_zone_lo_mm <= xa) && (xa <= cp->slow_zone_hi_mm)));
+            here = ((dxr != 0.0) && ((cp->slow_zone_lo_mm <= xr) && (xr <= cp->slow_zone_hi_mm)));
+            if (ahead || here) {
+                chi_c = ((1.0 - cp->slow_zone_rate) > chi_c ? (1.0 - cp->slow_zone_rate) : chi_c);
+            }
+        }
         chi = (cs->chi + (cp->chi_filter_gain * (chi_c - cs->chi)));
+        /* smooth delay rate: |d2l/dt2| <= chi_rate_step / dt, so a stop is a planned deceleration */
+        if (cp->chi_rate_step > 0.0) {
+            chi = (cs->chi + clip((chi - cs->chi), (-cp->chi_rate_step), cp->chi_rate_step));
+            d2l_dt2 = ((cs->chi - chi) / dt);
+        }
         cs->chi_raw = chi_raw;
         cs->chi = chi;
         dl_dt = (1.0 - chi);
@@ -366,6 +440,13 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     ms = (cp->mode == DRSC_MODE_MASTER_SLAVE);
     m = (ms ? cp->master_axis : 0);
     u_master = 0.0;
+    cc = (cp->mode == DRSC_MODE_CROSS_COUPLED);
+    x_sum = 0.0;
+    if (cc) {
+        for (i = 0; i < n; i++) {
+            x_sum += ax[i].x_mm;
+        }
+    }
     for (j = 0; j < n; j++) {
         i = (m + j); /* (m + j) mod n, without a division (a 64-bit one costs ~110 instructions on a Cortex-M7) */
         if (i >= n) {
@@ -381,11 +462,33 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
             a->x_ref_mm = xr;
             a->v_ref_mm_s = (dxr * dl_dt);
             a->a_ref_mm_s2 = ((ddxr * dl_dt) * dl_dt);
+            if (cp->chi_rate_step > 0.0) {
+                a->a_ref_mm_s2 += (dxr * d2l_dt2); /* bounded now, so kept in the feed-forward */
+            }
         }
         e = (a->x_ref_mm - a->x_mm);
         a->e_mm = e;
         g = ((p->gain_schedule != 0) ? schedule(p, a->x_mm) : 1.0);
-        u = ((((((p->kp_per_s * g) * e) + ((p->ka_s / g) * (a->a_ref_mm_s2 - a->a_hat_mm_s2))) + a->integral_mm_s) + (p->kffv * a->v_ref_mm_s)) + (p->kffa_s * a->a_ref_mm_s2));
+        ffv = (p->kffv * a->v_ref_mm_s);
+        if (cp->load_feedforward != 0) {
+            ffv = (ffv / a->vg_theta); /* theta >= vg_min > 0: the feed-forward the valve needs under this load */
+        }
+        u = ((((((p->kp_per_s * g) * e) + ((p->ka_s / g) * (a->a_ref_mm_s2 - a->a_hat_mm_s2))) + a->integral_mm_s) + ffv) + (p->kffa_s * a->a_ref_mm_s2));
+        if (cp->dob_gain > 0.0) {
+            u += a->dob_mm_s;
+        }
+        if (cc) {
+            /* synchronisation error of axis i: the mean of the others minus x_i, or of its two ring neighbours */
+            if (cp->cc_adjacent != 0) {
+                i_prev = ((i > 0) ? (i - 1) : (n - 1));
+                i_next = ((i < (n - 1)) ? (i + 1) : 0);
+                es = (0.5 * ((ax[i_prev].x_mm - a->x_mm) + (ax[i_next].x_mm - a->x_mm)));
+            } else {
+                es = (((x_sum - a->x_mm) / (n - 1)) - a->x_mm);
+            }
+            a->cc_integral_mm_s = clip((a->cc_integral_mm_s + ((cp->cc_ki_per_s2 * es) * dt)), (-p->integral_limit_mm_s), p->integral_limit_mm_s);
+            u += ((cp->cc_kp_per_s * es) + a->cc_integral_mm_s);
+        }
         if (i == m) {
             u_master = u;
         }

@@ -2,8 +2,9 @@
 
     NUMBA_CACHE_DIR=/tmp/nbcache_tests python tests/data/make_golden.py
 
-What is in the file: for each mode (drsc, master-slave, independent) of the
-built-in scenario path1, 1.2 s at 1 ms, the per-tick inputs of the controller
+What is in the file: for each mode (drsc, master-slave, independent,
+cross-coupled) and each case of ``OPTION_CASES`` (DRSC with the options beyond
+the paper, docs/options.md) of the built-in scenario path1, 1.2 s at 1 ms, the per-tick inputs of the controller
 (the positions measured in a closed-loop run with the plant) and every output
 of ``drsc_rt._kernels.step`` when those inputs are replayed open-loop into a
 fresh controller (commands, tau, l, chi, x_ref, delta_x, y_hat, integral,
@@ -32,7 +33,19 @@ from drsc_rt import scenario as S  # noqa: E402
 from drsc_rt.controller import Controller  # noqa: E402
 
 GOLDEN = Path(__file__).with_name("golden_path1.npz")
-MODES = ("drsc", "master-slave", "independent")
+MODES = ("drsc", "master-slave", "independent", "cross-coupled")
+#: DRSC with the options beyond the paper: every option of the kernel has a golden trace of its own numerics
+OPTION_CASES = {
+    "drsc-outer-options": {
+        "sign_aware": True,
+        "valve_gain_memory_s": 0.1,
+        "delay_accel_limit_per_s": 20.0,
+        "slow_zone_from_mm": -32.0,
+        "slow_zone_rate": 0.5,
+    },
+    "drsc-inner-options": {"valve_gain_memory_s": 0.1, "dob_hz": 5.0, "load_feedforward": True},
+}
+CASES = (*MODES, *OPTION_CASES)
 DURATION_S = 1.2
 OUTPUTS = ("y_cmd", "tau", "l", "chi", "x_ref", "delta_x", "y_hat", "integral", "fault")
 
@@ -72,9 +85,11 @@ def replay(arrays, x_meas: np.ndarray, step) -> dict[str, np.ndarray]:
     return out
 
 
-def closed_loop_inputs(mode: str) -> tuple[str, np.ndarray, np.ndarray, np.ndarray]:
-    """(scenario TOML, x0, y0, measured positions per tick) of a closed-loop path1 run."""
-    data = S.apply_overrides(S.load("path1"), controller=mode, duration_s=DURATION_S)
+def closed_loop_inputs(case: str) -> tuple[str, np.ndarray, np.ndarray, np.ndarray]:
+    """(scenario TOML, x0, y0, measured positions per tick) of a closed-loop path1 run of a mode or option case."""
+    options = OPTION_CASES.get(case, {})
+    data = S.apply_overrides(S.load("path1"), controller="drsc" if options else case, duration_s=DURATION_S)
+    data["controller"].update(options)
     resolved = S.resolve(data)
     result = S.simulate(resolved)
     x0 = np.full(len(resolved["plant"]), resolved["path"]["start_mm"])
@@ -102,7 +117,7 @@ def main() -> int:
     from drsc_rt import _kernels
 
     arrays = {}
-    for mode in MODES:
+    for mode in CASES:
         text, x0, y0, x_meas = closed_loop_inputs(mode)
         ctrl = controller(load_resolved(text), x0, y0)
         out = replay(ctrl.arrays, x_meas, _kernels.step)
