@@ -199,9 +199,7 @@ def resolve_controller(table: dict, n_axes: int) -> dict:
     out = {"mode": mode, "master_axis": master}
     out.update(_check_table(where, {k: v for k, v in given.items() if k not in axis_keys}, CONTROLLER_FIELDS))
     if out["load_feedforward"] and out["valve_gain_memory_s"] <= 0.0:
-        raise ConfigError(
-            "controller.load_feedforward needs the valve-gain estimate: set valve_gain_memory_s > 0 (s)"
-        )
+        raise ConfigError("controller.load_feedforward needs the valve-gain estimate: set valve_gain_memory_s > 0 (s)")
     if out["slow_zone_from_mm"] > out["slow_zone_to_mm"]:
         raise ConfigError("controller.slow_zone_from_mm must be at most slow_zone_to_mm (mm)")
     for key in axis_keys:

@@ -67,7 +67,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drsc_rt import scenario
+from drsc_rt import learning, scenario
 from drsc_rt._atomic import atomic_write
 from drsc_rt._interrupt import signal_name
 from drsc_rt.errors import ConfigError, OutputError
@@ -223,6 +223,8 @@ def run_case(resolved: dict) -> tuple[SimResult, dict]:
         raise ConfigError(
             f"scenario.duration_s = {sc['duration_s']!r} s is shorter than one sample period dt_s = {sc['dt_s']!r} s"
         )
+    if resolved.get("learning", {}).get("repeat", 1) > 1:
+        return learning.run_cycles(resolved, scenario.simulate, scenario.summary)
     result = scenario.simulate(resolved)
     return result, scenario.summary(result)
 

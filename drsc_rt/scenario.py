@@ -45,6 +45,7 @@ from drsc_rt.config import AXIS_FIELDS as CTRL_AXIS_FIELDS
 from drsc_rt.config import CONTROLLER_FIELDS, MODES, Choice, Switch, resolve_controller
 from drsc_rt.controller import Controller
 from drsc_rt.errors import ConfigError, ScenarioError
+from drsc_rt.learning import LEARNING_FIELDS, resolve_learning
 from drsc_rt.planner import MOVE_FIELDS, PATH_FIELDS, resolve_path
 from drsc_rt.simulation import SimResult, check_log_memory, log_bytes_per_sample, run_closed_loop
 from plant.model import AXIS_FIELDS as PLANT_AXIS_FIELDS
@@ -196,9 +197,9 @@ def _scenario_table(table: dict) -> dict:
 
 def resolve(data: dict) -> dict:
     """Validate a scenario and return it complete (every default explicit)."""
-    unknown = sorted(set(data) - {"scenario", "controller", "path", "plant"})
+    unknown = sorted(set(data) - {"scenario", "controller", "path", "plant", "learning"})
     if unknown:
-        raise ConfigError(f"unknown table [{unknown[0]}]; allowed: scenario, controller, path, plant")
+        raise ConfigError(f"unknown table [{unknown[0]}]; allowed: scenario, controller, path, plant, learning")
     n = _axis_count(data)
     plant = {}
     for i in range(1, n + 1):
@@ -211,6 +212,7 @@ def resolve(data: dict) -> dict:
         "controller": resolve_controller(_table_of(data, "controller"), n),
         "path": resolve_path(_table_of(data, "path")),
         "plant": plant,
+        "learning": resolve_learning(_table_of(data, "learning")),
     }
     _check_path_in_stroke(out)
     _check_timing(out)
@@ -399,6 +401,15 @@ def dumps(resolved: dict) -> str:
             key, _toml_table(f"{key}: the simulated hardware (plant.model)", resolved["plant"][key], PLANT_AXIS_FIELDS)
         )
     doc.add("plant", plant)
+    if "learning" in resolved:
+        doc.add(
+            "learning",
+            _toml_table(
+                "repeated cycles: the look-ahead zone learned after each (drsc_rt.learning)",
+                resolved["learning"],
+                LEARNING_FIELDS,
+            ),
+        )
     return tomlkit.dumps(doc)
 
 
@@ -434,9 +445,14 @@ def apply_overrides(data: dict, **overrides) -> dict:
     return out
 
 
-def simulate(resolved: dict) -> SimResult:
-    """Run a resolved scenario; ``result.meta`` holds the resolved scenario."""
-    check_memory(resolved)
+def simulate(resolved: dict, *, memory_checked: bool = False) -> SimResult:
+    """Run a resolved scenario; ``result.meta`` holds the resolved scenario.
+
+    ``memory_checked``: the caller has run ``check_memory`` for this run
+    already (a study's worker checks once per batch, not per run).
+    """
+    if not memory_checked:
+        check_memory(resolved)
     ctrl, plant = build(resolved)
     sc = resolved["scenario"]
     result = run_closed_loop(ctrl, plant, sc["duration_s"], sc["substeps"])

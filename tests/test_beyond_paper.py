@@ -1,0 +1,201 @@
+"""Issue 12: the options beyond the paper, the cross-coupled baseline and learning, against the targets.
+
+Every figure here comes from a closed-loop run of the shipped scenarios with only [controller] /
+[learning] keys changed (never the plant nor the reproduction scenario). The issue's targets that
+this implementation does not reach are strict xfails with the measured figure in the reason;
+docs/options.md explains each option, docs/error_budget.md why the floor is where it is.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+
+from drsc_rt import learning, report
+from drsc_rt import scenario as S
+from drsc_rt.errors import ConfigError
+
+#: the improved DRSC of docs/options.md: sign-aware law, valve-gain estimate, disturbance observer
+IMPROVED = {"sign_aware": True, "valve_gain_memory_s": 0.1, "dob_hz": 10.0}
+#: ... with the look-ahead at the known contact (the environment at -30 mm) and a smooth delay rate
+LOOK_AHEAD = {
+    **IMPROVED,
+    "dob_hz": 5.0,
+    "slow_zone_from_mm": -32.0,
+    "slow_zone_rate": 0.3,
+    "delay_accel_limit_per_s": 10.0,
+}
+
+
+def run(name: str, ctrl: dict | None = None, *, swap: bool = False, n_axes: int = 2, learn: dict | None = None):
+    r = copy.deepcopy(S.resolve(S.load(name)))
+    r["controller"].update(ctrl or {})
+    if swap:  # the perturbation on axis 1 instead of axis 2
+        r["plant"]["axis1"], r["plant"]["axis2"] = r["plant"]["axis2"], r["plant"]["axis1"]
+    for i in range(3, n_axes + 1):  # more axes: copies of axis 1
+        r["plant"][f"axis{i}"] = copy.deepcopy(r["plant"]["axis1"])
+        r["controller"][f"axis{i}"] = copy.deepcopy(r["controller"]["axis1"])
+    r["learning"].update(learn or {})
+    return report.run_case(S.resolve(r))
+
+
+@pytest.fixture(scope="module")
+def independent_error():
+    return {name: run(name, {"mode": "independent"})[1]["max_sync_error_mm"] for name in ("path1", "path2")}
+
+
+# ------------------------------------------------------------------ path1
+
+
+def test_improved_drsc_cuts_the_error_and_most_of_the_delay(independent_error):
+    _, paper = run("path1")
+    _, s = run("path1", IMPROVED)
+    assert s["fault"] is None
+    assert s["max_sync_error_mm"] <= 0.3 * independent_error["path1"]  # measured 0.258x
+    assert s["max_sync_error_mm"] < paper["max_sync_error_mm"]  # 0.325 against the paper's law's 0.430 mm
+    assert s["final_delay_s"] <= 0.35  # 0.27 s against 1.50 s
+    assert s["added_time_s"] < 0.5 * paper["added_time_s"]  # 0.61 s against 2.27 s
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="target missed: the best DRSC configuration found, IMPROVED, gives 0.258x the independent error "
+    "with 0.61 s of added time (0.27 s of it the delay, the rest the inner loop's settling into 0.05 mm: "
+    "independent axes themselves add 1.12 s); the target is <= 0.25x with <= 0.35 s",
+)
+def test_target_path1_quarter_error_within_035s(independent_error):
+    _, s = run("path1", IMPROVED)
+    assert s["max_sync_error_mm"] <= 0.25 * independent_error["path1"]
+    assert s["added_time_s"] <= 0.35
+
+
+def test_look_ahead_reaches_below_the_reactive_floor(independent_error):
+    # docs/error_budget.md: a purely reactive law stays at about 0.16 mm or more on this rig
+    _, s = run("path1", LOOK_AHEAD)
+    assert s["fault"] is None
+    assert s["max_sync_error_mm"] <= 0.15 * independent_error["path1"]  # measured 0.148 mm, 0.12x
+    assert s["final_delay_s"] < 1.0
+
+
+@pytest.fixture(scope="module")
+def learned():
+    # start from the improved DRSC with a smooth delay rate and no zone: the learning finds the contact
+    ctrl = {**IMPROVED, "delay_accel_limit_per_s": 10.0}
+    return run("path1", ctrl, learn={"repeat": 10})[1]
+
+
+def test_learning_finds_the_contact_and_reaches_015x_within_10_cycles(learned, independent_error):
+    cycles = learned["cycles"]
+    assert len(cycles) == 10 and all(c["fault"] is None for c in cycles)
+    assert cycles[0]["slow_zone_rate"] == 1.0  # cycle 1 runs without a zone
+    # the zone learned starts just before the contact at -30 mm (where the error sets in)
+    assert -35.0 < cycles[-1]["slow_zone_from_mm"] < -30.0
+    assert cycles[-1]["max_sync_error_mm"] <= 0.15 * independent_error["path1"]  # measured 0.149 mm
+    assert cycles[-1]["max_sync_error_mm"] < 0.5 * cycles[0]["max_sync_error_mm"]
+    assert learned["max_sync_error_mm"] == cycles[-1]["max_sync_error_mm"]  # the summary is the last cycle's
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="target missed: after 10 learned cycles 0.149 mm (0.12x) but 0.73 s of added time; the learned "
+    "zone slows the reference through the whole contact phase (0.54 s of delay), target <= 0.1 s",
+)
+def test_target_path1_learning_015x_within_01s(learned, independent_error):
+    assert learned["cycles"][-1]["max_sync_error_mm"] <= 0.15 * independent_error["path1"]
+    assert learned["cycles"][-1]["added_time_s"] <= 0.1
+
+
+def test_cross_coupled_baseline_beats_independent_axes_without_delay(independent_error):
+    _, s = run("path1", {"mode": "cross-coupled", "cross_coupling_kp_per_s": 50.0})
+    assert s["fault"] is None and s["final_delay_s"] == 0.0
+    assert s["max_sync_error_mm"] < 0.5 * independent_error["path1"]  # 0.45 against 1.26 mm
+
+
+# ------------------------------------------------------------------ path2
+
+
+def test_path2_holds_l_at_the_reachable_bound_within_05mm():
+    _, s = run("path2", LOOK_AHEAD)
+    assert s["fault"] is None
+    assert 1.0 - s["final_delay_rate"] <= 0.01  # dl/dt: l constant at the bound
+    assert s["max_sync_error_mm"] <= 0.5  # measured 0.405 mm
+
+
+def test_path2_paper_law_does_not_hold_l():
+    # the reproduction, for contrast: the paper's law lets l creep (dl/dt 0.033 at the end)
+    _, s = run("path2")
+    assert 1.0 - s["final_delay_rate"] > 0.01
+
+
+# ------------------------------------------------------------------ symmetry and more axes
+
+
+@pytest.mark.parametrize("name,ctrl", [("path1", IMPROVED), ("path1", LOOK_AHEAD), ("path2", LOOK_AHEAD)])
+def test_perturbation_on_axis1_gives_the_same_figures(name, ctrl):
+    _, a = run(name, ctrl)
+    _, b = run(name, ctrl, swap=True)
+    assert b["max_sync_error_mm"] == pytest.approx(a["max_sync_error_mm"], rel=0.1)
+    assert b["final_delay_s"] == pytest.approx(a["final_delay_s"], rel=0.1)
+
+
+@pytest.mark.parametrize("n_axes", [3, 4])
+@pytest.mark.parametrize(
+    "ctrl,share",
+    [
+        (IMPROVED, 0.3),  # measured 0.315 / 0.306 mm (N = 3 / 4)
+        (LOOK_AHEAD, 0.15),  # 0.141 / 0.138 mm
+        ({"mode": "cross-coupled"}, 0.7),  # kp 25, relative: 0.66 / 0.77 / 0.82 mm (N = 2 / 3 / 4)
+        ({"mode": "cross-coupled", "cross_coupling": "adjacent"}, 1.0),  # 0.91 mm at N = 3: a ring couples less
+    ],
+)
+def test_every_option_works_with_more_axes(n_axes, ctrl, share, independent_error):
+    res, s = run("path1", ctrl, n_axes=n_axes)
+    assert s["fault"] is None
+    assert abs(res.x_mm[-1] + 10.0).max() < 0.1  # every axis reached the target
+    assert s["max_sync_error_mm"] < share * independent_error["path1"]
+
+
+# ------------------------------------------------------------------ configuration
+
+
+def test_load_feedforward_needs_the_valve_gain_estimate():
+    data = S.load("path1")
+    data["controller"]["load_feedforward"] = True
+    with pytest.raises(ConfigError, match="valve_gain_memory_s"):
+        S.resolve(data)
+
+
+def test_slow_zone_must_be_ordered():
+    data = S.load("path1")
+    data["controller"].update(slow_zone_from_mm=0.0, slow_zone_to_mm=-10.0)
+    with pytest.raises(ConfigError, match="slow_zone_from_mm"):
+        S.resolve(data)
+
+
+@pytest.mark.parametrize(
+    "table,what",
+    [({"repeat": 0}, "repeat"), ({"repeat": 2.5}, "integer"), ({"gain": -1}, "gain"), ({"cycles": 3}, "unknown")],
+)
+def test_bad_learning_tables_are_refused(table, what):
+    with pytest.raises(ConfigError, match=what):
+        learning.resolve_learning(table)
+
+
+def test_learning_table_round_trips_through_the_scenario_file():
+    data = S.load("path1")
+    data["learning"] = {"repeat": 4, "target_error_mm": 0.2}
+    resolved = S.resolve(data)
+    import tomllib
+
+    again = S.resolve(tomllib.loads(S.dumps(resolved)))
+    assert again["learning"] == resolved["learning"] and again["learning"]["repeat"] == 4
+
+
+def test_zone_update_only_grows_and_the_rate_follows_the_error():
+    res, s = run("path1", {**IMPROVED, "slow_zone_from_mm": -31.0, "slow_zone_rate": 0.5})
+    r = copy.deepcopy(res.meta)
+    above = learning.next_zone(r, res, {**s, "max_sync_error_mm": 2 * r["learning"]["target_error_mm"]})
+    below = learning.next_zone(r, res, {**s, "max_sync_error_mm": 0.5 * r["learning"]["target_error_mm"]})
+    assert above["slow_zone_rate"] < 0.5 < below["slow_zone_rate"]
+    assert above["slow_zone_from_mm"] <= -31.0 and below["slow_zone_from_mm"] <= -31.0
