@@ -281,6 +281,20 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
        chi >= tau_rate_limit for tau_rate_ticks samples (FAULT_TAU_RATE).
     6. Sync check: max_ij |x_i - x_j| > sync_error_limit_mm latches a fault
        (always the safe state), as does a non-finite tau or command.
+
+    Options beyond the paper (docs/options.md has the equations), each off at
+    its default so that the paper's law is computed bit for bit:
+    in 2, the valve-gain estimate theta (scalar RLS, vg_forget > 0) scales the
+    model's motion in delta_x, and the disturbance observer (dob_gain > 0)
+    low-passes the velocity deficit k_vy y_hat - v_hat; in 3 (DRSC), sign_aware
+    drops the e~ and delta_x that point against the direction of motion, the
+    slow zone floors chi at 1 - slow_zone_rate where x_ref(l) or x_ref(l + lead)
+    lies in it, and chi_rate_step limits |chi_k - chi_k-1| (a planned stop;
+    the x_ref' d2l/dt2 term then enters the acceleration feed-forward); in 4,
+    load_feedforward divides the velocity feed-forward by theta, the observer's
+    estimate is added to u, and MODE_CROSS_COUPLED adds (Koren)
+    cc_kp es_i + integral(cc_ki es_i) with es_i the mean of the other axes (or
+    of the two ring neighbours) minus x_i, every axis tracking x_ref(t).
     """
     cp = params[0]
     cs = state[0]

@@ -275,8 +275,25 @@ def format_summary(s: dict) -> str:
             f"  max |command|      {_num(s['max_abs_command_v'], 'V')}",
             f"  added move time    {_added(s)}",
             f"  fault              {s['fault'] or 'none'}",
+            *_cycle_lines(s.get("cycles", [])),
         ]
     )
+
+
+def _cycle_lines(cycles: list[dict]) -> list[str]:
+    """One line per learned cycle ([learning] repeat > 1): its error, added time and the zone it ran with."""
+    lines = []
+    for c in cycles:
+        zone = (
+            "no zone"
+            if c["slow_zone_rate"] >= 1.0
+            else f"zone from {c['slow_zone_from_mm']:.2f} mm at {c['slow_zone_rate']:.3f}"
+        )
+        lines.append(
+            f"  cycle {c['cycle']:<4}         max sync error {_num(c['max_sync_error_mm'], 'mm', 4)}, "
+            f"added time {_num(c['added_time_s'], 's', 3)}, {zone}"
+        )
+    return lines
 
 
 # --------------------------------------------------------------------------- figures

@@ -199,3 +199,25 @@ def test_zone_update_only_grows_and_the_rate_follows_the_error():
     below = learning.next_zone(r, res, {**s, "max_sync_error_mm": 0.5 * r["learning"]["target_error_mm"]})
     assert above["slow_zone_rate"] < 0.5 < below["slow_zone_rate"]
     assert above["slow_zone_from_mm"] <= -31.0 and below["slow_zone_from_mm"] <= -31.0
+
+
+def test_drsc_simulate_runs_the_learning_cycles_from_a_scenario_file(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    r = S.resolve(S.load("path1"))
+    r["controller"].update(IMPROVED)
+    r["learning"]["repeat"] = 3
+    path = tmp_path / "learn.toml"
+    path.write_text(S.dumps(r))
+    out = subprocess.run(
+        [sys.executable, "-m", "drsc_rt", "simulate", str(path), "--json"], capture_output=True, text=True, check=True
+    )
+    s = json.loads(out.stdout)
+    assert [c["cycle"] for c in s["cycles"]] == [1, 2, 3]
+    assert s["max_sync_error_mm"] == s["cycles"][-1]["max_sync_error_mm"]
+    text = subprocess.run(
+        [sys.executable, "-m", "drsc_rt", "simulate", str(path)], capture_output=True, text=True, check=True
+    ).stdout
+    assert text.count("  cycle ") == 3
