@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 
+import numpy as np
 import pytest
 
 from drsc_rt import learning, report
@@ -120,6 +121,19 @@ def test_path2_holds_l_at_the_reachable_bound_within_05mm():
     assert s["fault"] is None
     assert 1.0 - s["final_delay_rate"] <= 0.01  # dl/dt: l constant at the bound
     assert s["max_sync_error_mm"] <= 0.5  # measured 0.405 mm
+
+
+def test_path2_reaches_the_bound_without_pushing_longer_than_the_stall():
+    # the reachable bound: where axis 2 stalls on its own (independent axes, its supply pressure)
+    stall, _ = run("path2", {"mode": "independent"})
+    res, _ = run("path2", LOOK_AHEAD)
+    bound = stall.x_mm[-1, 1]  # -11.31 mm
+    assert np.abs(res.x_mm[-1] - bound).max() < 0.1  # both axes at the bound (-11.25, -11.31 mm)
+
+    def saturated_s(r):
+        return (np.abs(r.command_v) >= r.controller.axis_params["y_max_v"] - 1e-9).sum(axis=0) * r.controller.dt_s
+
+    assert saturated_s(res).max() <= saturated_s(stall)[1]  # 1.65 s against the stall's 2.51 s
 
 
 def test_path2_paper_law_does_not_hold_l():
