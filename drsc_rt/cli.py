@@ -46,6 +46,7 @@ from pathlib import Path
 
 from drsc_rt import _extras, _interrupt, report, scenario
 from drsc_rt._argtypes import number, text
+from drsc_rt.config import MODES as CONTROLLER_MODES
 from drsc_rt.errors import DrscError, OutputError, ScenarioError
 
 __all__ = ["main", "build_parser", "reproduce_dir", "DEFAULT_REPRODUCE_DIR", "HelpFormatter"]
@@ -173,7 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sim.add_argument(
         "--controller",
-        choices=["independent", "master-slave", "drsc"],
+        choices=list(CONTROLLER_MODES),
         help="controller mode (default: the scenario's)",
     )
     sim.add_argument(

@@ -31,6 +31,7 @@ import time
 
 from drsc_rt import report
 from drsc_rt._argtypes import id_list, number, text
+from drsc_rt.config import MODES
 from drsc_rt.errors import DrscError
 
 __all__ = ["register", "HIL_EPILOG"]
@@ -179,7 +180,7 @@ def _controller_args(p) -> None:
         "realtime: SYNC on the wall clock at dt_s (default: %(default)s)",
     )
     p.add_argument(
-        "--controller", choices=["independent", "master-slave", "drsc"], help="controller mode (default: scenario's)"
+        "--controller", choices=list(MODES), help="controller mode (default: scenario's)"
     )
     p.add_argument(
         "--k",
