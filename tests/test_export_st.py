@@ -96,12 +96,34 @@ def test_iec2c_compiles_and_runs_the_golden_bit_for_bit(exported):
     assert f"{summary['golden_ticks']} ticks x 2 axes" in r.stdout
 
 
-@pytest.mark.parametrize("mode", ["master-slave", "independent"])
-def test_iec2c_golden_of_the_other_modes(tmp_path, mode):
-    # the same proof for the other outer loops (the fixture's export is path1's DRSC)
+@pytest.mark.parametrize(
+    "mode,options",
+    [
+        ("master-slave", {}),
+        ("independent", {}),
+        ("cross-coupled", {"cross_coupling_ki_per_s2": 100.0}),
+        # the options beyond the paper (docs/options.md), the golden file's option cases
+        (
+            "drsc",
+            {
+                "sign_aware": True,
+                "valve_gain_memory_s": 0.1,
+                "delay_accel_limit_per_s": 20.0,
+                "slow_zone_from_mm": -32.0,
+                "slow_zone_rate": 0.5,
+            },
+        ),
+        ("drsc", {"valve_gain_memory_s": 0.1, "dob_hz": 5.0, "load_feedforward": True}),
+    ],
+    ids=["master-slave", "independent", "cross-coupled", "drsc-outer-options", "drsc-inner-options"],
+)
+def test_iec2c_golden_of_the_other_modes(tmp_path, mode, options):
+    # the same proof for the other outer loops and the options (the fixture's export is path1's DRSC)
     _iec2c()
     out = tmp_path / mode
-    summary = st.export_st(S.resolve(S.apply_overrides(S.load("path1"), controller=mode, duration_s=1.0)), out, "p1")
+    data = S.apply_overrides(S.load("path1"), controller=mode, duration_s=1.0)
+    data["controller"].update(options)
+    summary = st.export_st(S.resolve(data), out, "p1")
     r = subprocess.run(["bash", str(TOOLS), "golden", str(out)], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "bit for bit" in r.stdout and f"{summary['golden_ticks']} ticks x 2 axes" in r.stdout
