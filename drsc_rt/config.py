@@ -15,6 +15,7 @@ unit and the allowed range. Nothing here is RT-safe; it runs at configure time.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -233,6 +234,7 @@ def expm(a: np.ndarray) -> np.ndarray:
     return out
 
 
+@functools.lru_cache(maxsize=1024)  # a study's variants rebuild the same few valves and filters
 def zoh_second_order(omega: float, zeta: float, dt: float) -> tuple[float, float, float, float, float, float]:
     """Exact zero-order-hold discretisation of z'' = w^2 (u - z) - 2 zeta w z'.
 
