@@ -10,6 +10,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import threading
 
 import numpy as np
 import pytest
@@ -206,10 +207,14 @@ def test_rows_are_one_per_run_with_the_values_and_the_summary(study_runs, serial
     assert len({r["max_sync_error_mm"] for r in serial_rows}) == len(runs)  # every variant differs
 
 
-@pytest.mark.parametrize(("workers", "batch_size"), [(2, None), (2, 1), (1, 5)])
-def test_pool_rows_equal_serial_rows_bit_for_bit(study_runs, serial_rows, workers, batch_size):
+@pytest.mark.parametrize(
+    ("workers", "batch_size", "context"), [(2, None, None), (2, 1, None), (1, 5, None), (2, None, "spawn")]
+)
+def test_pool_rows_equal_serial_rows_bit_for_bit(study_runs, serial_rows, workers, batch_size, context):
     base, runs = study_runs
-    with backends.PoolBackend(workers) as backend:
+    with backends.PoolBackend(workers, context=context) as backend:
+        if context is None:  # the default: fork where that is safe (one thread here), else spawn
+            assert backend.describe().endswith("fork)" if backends.fork_is_safe() else "spawn)")
         rows = engine.evaluate(base, runs, backend=backend, batch_size=batch_size)
         again = engine.evaluate(base, runs[:3], backend=backend)  # a tuner's second call, on the same workers
     assert [_bits(r) for r in rows] == [_bits(r) for r in serial_rows]
@@ -225,11 +230,25 @@ def test_dask_rows_equal_serial_rows_bit_for_bit(study_runs, serial_rows, dask_c
     assert dask_client.status == "running"  # a client passed in is not closed
 
 
+def test_fork_only_from_one_thread():
+    release = threading.Event()
+    thread = threading.Thread(target=release.wait)
+    thread.start()
+    try:
+        assert not backends.fork_is_safe()  # another thread's locks would stay locked in a forked worker
+        assert backends.PoolBackend(2).describe() == "pool (2 workers, spawn)"
+    finally:
+        release.set()
+        thread.join()
+
+
 def test_batches_and_memory():
     items = list(range(1000))
     batches = engine.batches_of(items, workers=2)
     assert max(map(len, batches)) == engine.MAX_BATCH and sum(batches, []) == items
     assert max(map(len, engine.batches_of(items[:16], workers=2))) == 2  # 4 tasks per worker
+    assert len(batches[-1]) == 1 and max(map(len, batches[-6:])) <= 4  # the tail: small batches
+    assert [len(b) for b in engine.batches_of(items, workers=2, batch_size=300)] == [300, 300, 300, 100]
     base = engine.resolve_base("path1")
     engine.check_study_memory([base] * 10, workers=2)
     huge = copy.deepcopy(base)

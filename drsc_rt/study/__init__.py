@@ -13,7 +13,7 @@
 * drsc_rt.study.engine: ``evaluate`` (validates every variant before any
   run, batches the runs, returns rows sorted by index), the memory check;
 * drsc_rt.study.backends: SerialBackend, PoolBackend (concurrent.futures,
-  forkserver/spawn), DaskBackend (dask.distributed);
+  fork where safe, else spawn), DaskBackend (dask.distributed);
 * drsc_rt.study.outputs: the table (CSV, Parquet), summary.json, plots of
   ``drsc sweep --out``.
 

@@ -1,7 +1,7 @@
 """What a worker runs: one batch of resolved variants -> one summary per run. Not RT-safe.
 
-Imported by every backend's workers (a pool's spawned process, a Dask
-worker), so it imports nothing heavy at module level: numba and the
+Imported by every backend's workers (a pool's forked or spawned process, a
+Dask worker), so it imports nothing heavy at module level: numba and the
 kernels come in on the first ``run_batch`` or ``warm_up``, after
 ``init_worker`` has set NUMBA_CACHE_DIR, so a worker loads the compiled
 kernels from the cache instead of compiling them.
@@ -14,6 +14,7 @@ logs at a time, whatever the number of runs.
 from __future__ import annotations
 
 import os
+import signal
 
 __all__ = ["init_worker", "warm_up", "run_batch", "saturated_time_s", "EXTRA_METRICS"]
 
@@ -21,9 +22,11 @@ _warm = False
 
 
 def init_worker(numba_cache_dir: str | None) -> None:
-    """A pool worker's initializer: NUMBA_CACHE_DIR as the parent's (before numba is imported), then warm up."""
+    """A pool worker's initializer: NUMBA_CACHE_DIR as the parent's (before numba is imported), SIGTERM's
+    default action (a forked worker inherits the parent's handler), then warm up (a forked worker: done)."""
     if numba_cache_dir:
         os.environ["NUMBA_CACHE_DIR"] = numba_cache_dir
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     warm_up()
 
 
@@ -64,6 +67,12 @@ def saturated_time_s(result) -> float:
 EXTRA_METRICS = {"saturated_time_s": saturated_time_s}
 
 
+def _samples(resolved: dict) -> float:
+    """Log samples x axes of a run: the batch's largest needs the most memory (a study's variants share
+    their axes; scenario.check_memory has the bytes per sample)."""
+    return resolved["scenario"]["duration_s"] / resolved["scenario"]["dt_s"] * len(resolved["plant"])
+
+
 def run_batch(
     batch: list[tuple[int, dict]], settle_tolerance_mm: float, extra: tuple[str, ...] = ()
 ) -> list[tuple[int, dict]]:
@@ -75,9 +84,11 @@ def run_batch(
     from drsc_rt import scenario
 
     warm_up()
+    if batch:  # the memory once per batch, for its longest run (a worker holds one run's logs at a time)
+        scenario.check_memory(max((r for _, r in batch), key=_samples))
     out = []
     for index, resolved in batch:
-        result = scenario.simulate(resolved)
+        result = scenario.simulate(resolved, memory_checked=True)
         summary = scenario.summary(result, settle_tolerance_mm=settle_tolerance_mm)
         for name in extra:
             summary[name] = EXTRA_METRICS[name](result)

@@ -26,11 +26,13 @@ import concurrent.futures as cf
 import logging
 import multiprocessing
 import os
+import sys
+import threading
 from collections.abc import Iterator
 
 from drsc_rt.study import _worker
 
-__all__ = ["Backend", "SerialBackend", "PoolBackend", "DaskBackend", "cpu_count", "make_backend"]
+__all__ = ["Backend", "SerialBackend", "PoolBackend", "DaskBackend", "cpu_count", "fork_is_safe", "make_backend"]
 
 Batch = list[tuple[int, dict]]
 
@@ -41,6 +43,26 @@ def cpu_count() -> int:
         return len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
         return os.cpu_count() or 1
+
+
+def fork_is_safe() -> bool:
+    """Whether a pool may fork this process: Linux, one thread, no numba thread pool started.
+
+    A fork copies only the calling thread; a lock another thread held (a
+    Dask client's, a progress bar's monitor) stays locked in the child, and
+    numba's thread pools (workqueue, OpenMP, TBB) are not fork-safe once
+    launched. macOS's system libraries are not fork-safe at all.
+    """
+    if not sys.platform.startswith("linux") or threading.active_count() != 1:
+        return False
+    numba = sys.modules.get("numba")
+    if numba is not None:
+        try:
+            numba.threading_layer()  # raises ValueError until a parallel kernel has launched the pool
+            return False
+        except ValueError:
+            pass
+    return True
 
 
 class Backend:
@@ -86,12 +108,18 @@ class SerialBackend(Backend):
 class PoolBackend(Backend):
     """A local process pool (concurrent.futures) of ``workers`` processes (default: every CPU).
 
-    The processes are started by ``context`` ("spawn" by default, or
-    "forkserver"; never "fork", which would copy a parent's threads and
-    numba state; spawn measured 242 runs/s against forkserver's 212 on
-    2 CPUs), each with the parent's NUMBA_CACHE_DIR, and warmed up once
-    by the pool's initializer. The parent warms up first, so a cold cache is
-    compiled once, not once per worker.
+    ``context``, how the processes start: by default "fork" where that is
+    safe (``fork_is_safe``: Linux, this process has one thread and no numba
+    thread pool), else "spawn"; or as given ("fork", "forkserver",
+    "spawn"). The parent warms up first (loads, or once on a machine
+    compiles, the kernels into NUMBA_CACHE_DIR), so a forked worker starts
+    with the kernels loaded: the pool is up in ~0.05 s instead of the ~1.5 s
+    two spawned workers took to import numba and load the kernels (on
+    2 CPUs). A spawned or forkserver worker gets the parent's
+    NUMBA_CACHE_DIR and warms up once in the pool's initializer. Every
+    worker resets SIGTERM to its default (a fork inherits the parent's
+    handler, e.g. drsc's SIGTERM-raises). The rows do not depend on the
+    context (tests/test_study.py).
     """
 
     name = "pool"
@@ -100,15 +128,17 @@ class PoolBackend(Backend):
         self.workers = int(workers) if workers else cpu_count()
         if self.workers < 1:
             raise ValueError(f"PoolBackend: workers = {workers!r}, at least 1")
-        self.context = context or "spawn"
+        self.context = context
+        self._started: str | None = None  # the context the running pool was started with
         self._executor: cf.ProcessPoolExecutor | None = None
 
     def start(self) -> PoolBackend:
         if self._executor is None:
-            _worker.warm_up()  # fills the numba cache the workers will load
+            _worker.warm_up()  # fills the numba cache the workers load (a forked worker: has loaded)
+            context = self._started = self.context or ("fork" if fork_is_safe() else "spawn")
             self._executor = cf.ProcessPoolExecutor(
                 max_workers=self.workers,
-                mp_context=multiprocessing.get_context(self.context),
+                mp_context=multiprocessing.get_context(context),
                 initializer=_worker.init_worker,
                 initargs=(os.environ.get("NUMBA_CACHE_DIR"),),
             )
@@ -131,6 +161,10 @@ class PoolBackend(Backend):
         if self._executor is not None:
             self._executor.shutdown(wait=True, cancel_futures=True)
             self._executor = None
+
+    def describe(self) -> str:
+        how = self._started or self.context or ("fork" if fork_is_safe() else "spawn")
+        return f"{self.name} ({self.workers} worker{'s' if self.workers != 1 else ''}, {how})"
 
 
 class DaskBackend(Backend):

@@ -64,6 +64,21 @@ def _describe(assignment: dict) -> str:
     return text if len(text) <= 160 else text[:157] + "..."
 
 
+_ATOMS = (str, int, float, bool, type(None))
+
+
+def _copy_tree(node):
+    """A copy of a scenario's tables: new dicts and lists, the same (immutable) leaves; anything else deep-copied.
+
+    What copy.deepcopy gives for TOML data, at a quarter of its cost (no memo: a scenario shares no node).
+    """
+    if type(node) is dict:
+        return {k: v if type(v) in _ATOMS else _copy_tree(v) for k, v in node.items()}
+    if type(node) is list:
+        return [v if type(v) in _ATOMS else _copy_tree(v) for v in node]
+    return node if type(node) in _ATOMS else copy.deepcopy(node)
+
+
 def build_variants(base: dict, assignments: list[dict]) -> list[dict]:
     """The resolved scenario of every assignment, all validated before returning (ConfigError at the first bad).
 
@@ -74,7 +89,7 @@ def build_variants(base: dict, assignments: list[dict]) -> list[dict]:
     keys_checked: set[str] = set()
     out = []
     for index, assignment in enumerate(assignments):
-        variant = copy.deepcopy(base)
+        variant = _copy_tree(base)
         for key, value in assignment.items():
             if key not in keys_checked:
                 _spec.check_key(base, key)
@@ -94,8 +109,8 @@ def check_study_memory(variants: list[dict], workers: int) -> None:
 
     The logs: the longest variant's (drsc_rt.scenario.check_memory's
     estimate) times the runs held at once (one per local worker); the rows:
-    ROW_BYTES each. Remote Dask workers check their own runs (each run's
-    simulate does).
+    ROW_BYTES each. Remote Dask workers check their own runs (each batch's
+    longest, _worker.run_batch).
     """
     if not variants:
         return
@@ -119,10 +134,25 @@ def check_study_memory(variants: list[dict], workers: int) -> None:
 
 
 def batches_of(items: list, workers: int, batch_size: int | None = None) -> list[list]:
-    """``items`` cut into batches: ``batch_size`` each, or about 4 per worker up to MAX_BATCH runs."""
-    if batch_size is None:
-        batch_size = max(1, min(MAX_BATCH, math.ceil(len(items) / (4 * max(1, workers)))))
-    return [items[i : i + batch_size] for i in range(0, len(items), batch_size)]
+    """``items`` cut into batches: ``batch_size`` each; by default about 4 per worker (at most MAX_BATCH runs),
+    then smaller towards the end, so the workers finish together.
+
+    The default tail: once fewer than two rounds of full batches are left,
+    each batch is half of what is left per worker (down to one run),
+    so the last worker to finish waits for a run or two, not for a whole
+    batch of 50 (0.4 s of path1) while the others idle.
+    """
+    if batch_size is not None:
+        return [items[i : i + batch_size] for i in range(0, len(items), batch_size)]
+    workers = max(1, workers)
+    size = max(1, min(MAX_BATCH, math.ceil(len(items) / (4 * workers))))
+    out, i = [], 0
+    while i < len(items):
+        left = len(items) - i
+        n = size if left >= 2 * size * workers else max(1, min(size, math.ceil(left / (2 * workers))))
+        out.append(items[i : i + n])
+        i += n
+    return out
 
 
 def evaluate(
