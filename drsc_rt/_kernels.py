@@ -400,8 +400,10 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
         cs.chi = 0.0
     elif cp.mode == MODE_DRSC:
         # sign-aware: the direction of motion of the current segment (0 in a dwell)
-        s = seg[idx]
-        dirn = 1.0 if s.x1_mm > s.x0_mm else (-1.0 if s.x1_mm < s.x0_mm else 0.0)
+        dirn = 0.0
+        if cp.sign_aware != 0:
+            s = seg[idx]
+            dirn = 1.0 if s.x1_mm > s.x0_mm else (-1.0 if s.x1_mm < s.x0_mm else 0.0)
         chi_raw = 0.0
         for i in range(n):
             e = xr - ax[i].x_mm

@@ -243,8 +243,8 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     int path_at_rest = 0;
     double dl_dt = 0;
     double d2l_dt2 = 0;
-    const drsc_segment *s = 0;
     double dirn = 0;
+    const drsc_segment *s = 0;
     double chi_raw = 0;
     double e = 0;
     double et = 0;
@@ -385,8 +385,11 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
         cs->chi = 0.0;
     } else if (cp->mode == DRSC_MODE_DRSC) {
         /* sign-aware: the direction of motion of the current segment (0 in a dwell) */
-        s = &seg[idx];
-        dirn = ((s->x1_mm > s->x0_mm) ? 1.0 : ((s->x1_mm < s->x0_mm) ? (-1.0) : 0.0));
+        dirn = 0.0;
+        if (cp->sign_aware != 0) {
+            s = &seg[idx];
+            dirn = ((s->x1_mm > s->x0_mm) ? 1.0 : ((s->x1_mm < s->x0_mm) ? (-1.0) : 0.0));
+        }
         chi_raw = 0.0;
         for (i = 0; i < n; i++) {
             e = (xr - ax[i].x_mm);
