@@ -333,7 +333,7 @@ def _vary(value: str):
 
 
 _vary.__name__ = "KEY=SPEC"
-MODES = ("independent", "master-slave", "drsc")
+MODES = ("independent", "master-slave", "drsc", "cross-coupled")
 
 
 def _modes(value: str) -> list[str]:
@@ -417,7 +417,12 @@ axis.KEY for that key of every axis (axis.kp_per_s). Default ranges (drsc_rt.stu
   k log 0.01:100 1/(mm^2 s)   deadband_mm 0:0.5 mm   chi_filter_s 0:0.1 s   delta_x_forget_s log 0.05:5 s
   axis.kp_per_s log 5:100 1/s   axis.ki_per_s2 0:1000 1/s^2   axis.ka_s 0:0.001 s   axis.kffv 0.8:1.2
   axis.kffa_s 0:0.01 s
-Default --params: drsc k,deadband_mm,axis.kp_per_s,axis.ki_per_s2; others axis.kp_per_s,axis.ki_per_s2.
+beyond the paper (docs/options.md; * drsc only, ** cross-coupled only; switches and zone positions are set
+in the scenario): dob_hz 0:20 Hz   valve_gain_memory_s* log 0.02:1 s (any mode with load_feedforward)
+  delay_accel_limit_per_s* log 1:1000 1/s   slow_zone_rate* 0.1:1
+  cross_coupling_kp_per_s** log 1:200 1/s   cross_coupling_ki_per_s2** 0:2000 1/s^2
+Default --params: drsc k,deadband_mm,axis.kp_per_s,axis.ki_per_s2; cross-coupled cross_coupling_kp_per_s,
+cross_coupling_ki_per_s2,axis.kp_per_s,axis.ki_per_s2; others axis.kp_per_s,axis.ki_per_s2.
 Objectives (minimised): max sync error and added move time; with --robust pct:P their 95th percentile over
 the nominal plant and --robust-samples variants (+/- P % air fraction, leakages, supply pressure per axis).
 Feasible: no fault, every run settled, no command saturated longer than 10 % of the move.

@@ -211,3 +211,89 @@ def test_the_other_controllers_tune_the_inner_loop(tmp_path, capsys):
     assert [p["name"] for p in s["params"]] == ["axis.kp_per_s", "axis.ki_per_s2"]
     assert [r["label"] for r in s["references"]] == ["defaults"]
     assert Path(tmp_path).is_dir()
+
+
+# --------------------------------------------------------------------------- the options beyond the paper (issue 12)
+
+BEYOND = ("dob_hz", "valve_gain_memory_s", "delay_accel_limit_per_s", "slow_zone_rate")
+COUPLING = ("cross_coupling_kp_per_s", "cross_coupling_ki_per_s2")
+
+
+def test_cross_coupled_tunes_its_coupling_and_inner_gains(capsys):
+    rc = main(["tune", "path1", "--controller", "cross-coupled", "--trials", "8", "--workers", "1", "--json"])
+    s = json.loads(capsys.readouterr().out)
+    assert rc in (0, 1)
+    assert s["controller"] == "cross-coupled" and s["trials"] == 8
+    assert [p["name"] for p in s["params"]] == list(tune.DEFAULT_PARAMS["cross-coupled"])
+    assert [p["name"] for p in s["params"]][:2] == list(COUPLING)
+    assert [r["label"] for r in s["references"]] == ["defaults"]  # no paper gains outside DRSC
+    # the defaults are the scenario's coupling gains: the reference is the shipped scenario in that mode
+    row = engine.evaluate("path1", [{"controller.mode": "cross-coupled"}])[0]
+    assert s["references"][0]["error_mm"] == row["max_sync_error_mm"]
+
+
+@pytest.mark.parametrize("name", [*BEYOND, *COUPLING])
+def test_each_new_param_has_a_default_range_accepted_by_the_scenario(name):
+    p = tune.PARAMS[name]
+    assert p.lo < p.hi and (p.lo > 0 or not p.log) and p.reason and p.unit
+    mode = p.modes[0] if p.modes else "independent"  # a mode it acts in
+    (tp,) = tune.parse_params(name, mode)
+    assert (tp.lo, tp.hi, tp.log) == (p.lo, p.hi, p.log)
+    tuner = tune.Tuner("path1", controller=mode, params=[tp], trials=1)  # both ends built as variants: no error
+    lo, hi = (tuner.scenario_of({name: end})["controller"][name] for end in (p.lo, p.hi))
+    assert (lo, hi) == (p.lo, p.hi)
+
+
+def test_the_new_params_act_only_where_they_act():
+    assert tune.PARAMS["dob_hz"].modes is None  # inner loop: every mode
+    for name in ("valve_gain_memory_s", "delay_accel_limit_per_s", "slow_zone_rate"):
+        assert tune.PARAMS[name].drsc_only
+        with pytest.raises(ConfigError, match="only in the drsc"):
+            tune.parse_params(name, "cross-coupled") if name != "valve_gain_memory_s" else tune.Tuner(
+                "path1", controller="cross-coupled", params=tune.parse_params(name, "cross-coupled"), trials=1
+            )
+    for name in COUPLING:
+        with pytest.raises(ConfigError, match="only in the cross-coupled"):
+            tune.parse_params(name, "drsc")
+    # the valve-gain estimate also feeds load_feedforward, in every mode: tunable there with the switch on
+    data = S.load("path1")
+    data["controller"].update(mode="independent", load_feedforward=True, valve_gain_memory_s=0.1)
+    tuner = tune.Tuner(data, params=tune.parse_params("valve_gain_memory_s", "independent"), trials=1)
+    assert tuner.params[0].name == "valve_gain_memory_s"
+    with pytest.raises(ConfigError, match="load_feedforward"):
+        tune.Tuner("path1", controller="independent", params=tune.parse_params("valve_gain_memory_s", "independent"))
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ("dob_hz=0:1e5", "dob_hz"),  # above the field's 1e4 Hz
+        ("dob_hz=-1:5", "dob_hz"),
+        ("slow_zone_rate=0:1", "slow_zone_rate"),  # 0 is outside (0, 1]: the reference would stop for good
+        ("slow_zone_rate=0.5:2", "slow_zone_rate"),
+        ("valve_gain_memory_s=log:0.02:1e7", "valve_gain_memory_s"),
+        ("delay_accel_limit_per_s=-5:10", "delay_accel_limit_per_s"),
+        ("valve_gain_max=0.5:2", "valve_gain_max"),  # below its [1, 10]
+    ],
+)
+def test_new_params_out_of_range_are_refused_before_any_run(text, needle, monkeypatch):
+    def no_run(*a, **k):
+        raise AssertionError("a run started")
+
+    monkeypatch.setattr(_worker, "run_batch", no_run)
+    with pytest.raises(ConfigError, match=f"--params {needle}=.*refused.*{needle}"):
+        tune.Tuner("path1", controller="drsc", params=tune.parse_params(text, "drsc"), trials=4)
+
+
+def test_cross_coupling_ranges_are_refused_out_of_range():
+    for text in ("cross_coupling_kp_per_s=-1:10", "cross_coupling_ki_per_s2=0:1e8"):
+        with pytest.raises(ConfigError, match="refused"):
+            tune.Tuner("path1", controller="cross-coupled", params=tune.parse_params(text, "cross-coupled"))
+
+
+def test_the_help_lists_every_default_range(capsys):
+    assert main(["tune", "--help"]) == 0
+    text = capsys.readouterr().out
+    for name in tune.PARAMS:
+        assert name in text, name
+    assert "cross-coupled" in text

@@ -115,10 +115,31 @@ class Param:
     log: bool
     unit: str
     reason: str
-    drsc_only: bool = False
+    #: the controller modes the key acts in (None: every mode); ``also_with``: a [controller] switch of the
+    #: scenario with which it acts in every mode (valve_gain_memory_s feeds load_feedforward's estimate)
+    modes: tuple[str, ...] | None = None
+    also_with: str | None = None
+
+    @property
+    def drsc_only(self) -> bool:
+        return self.modes == ("drsc",)
+
+    def acts_in(self, controller: str, ctrl: dict | None = None) -> bool:
+        """Whether the key does anything in ``controller`` (with the switches of ``ctrl``, a [controller] table,
+        when given; without it a key acting through a switch is allowed)."""
+        if self.modes is None or controller in self.modes:
+            return True
+        return self.also_with is not None and (ctrl is None or bool(ctrl.get(self.also_with)))
 
 
-#: name -> default range (the module docstring says how a name maps to scenario keys).
+DRSC = ("drsc",)
+CROSS_COUPLED = ("cross-coupled",)
+
+#: name -> default range (the module docstring says how a name maps to scenario keys). The options beyond
+#: the paper (issue 12, docs/options.md) follow the paper's; each is off at the scenario's value, and a
+#: range starts at off where off is a number of the range (dob_hz 0, slow_zone_rate 1). The switches
+#: (sign_aware, load_feedforward) and the slow zone's positions are not sampled: set them in the scenario
+#: (the positions are the rig's, e.g. its known contact), or give NAME=LO:HI.
 PARAMS: dict[str, Param] = {
     "k": Param(
         0.01,
@@ -126,7 +147,7 @@ PARAMS: dict[str, Param] = {
         True,
         "1/(mm^2 s)",
         "the paper's 0.25 to 4 with more than a decade either side; log: its effect is multiplicative",
-        drsc_only=True,
+        modes=DRSC,
     ),
     "deadband_mm": Param(
         0.0,
@@ -134,7 +155,7 @@ PARAMS: dict[str, Param] = {
         False,
         "mm",
         "0 (none) to 10x the 0.05 mm default, about the max sync error of path1: a wider band ignores it",
-        drsc_only=True,
+        modes=DRSC,
     ),
     "chi_filter_s": Param(
         0.0,
@@ -143,10 +164,10 @@ PARAMS: dict[str, Param] = {
         "s",
         "0 (the paper's law) to 10x the 0.01 s default; 0.1 s is path1's acceleration phase, a slower "
         "filter acts after the error it should correct",
-        drsc_only=True,
+        modes=DRSC,
     ),
     "delta_x_forget_s": Param(
-        0.05, 5.0, True, "s", "a decade either side of the 0.5 s default; log: a time constant", drsc_only=True
+        0.05, 5.0, True, "s", "a decade either side of the 0.5 s default; log: a time constant", modes=DRSC
     ),
     "axis.kp_per_s": Param(
         5.0,
@@ -167,18 +188,87 @@ PARAMS: dict[str, Param] = {
         0.8, 1.2, False, "1", "+/- 20 % around the nominal valve gain: a valve's tolerance and the oil's warming"
     ),
     "axis.kffa_s": Param(0.0, 0.01, False, "s", "0 to about 3x the 0.003 s default acceleration feed-forward"),
+    # ---- beyond the paper (issue 12, items 1-3)
+    "dob_hz": Param(
+        0.0,
+        20.0,
+        False,
+        "Hz",
+        "0 (off) to 4x issue 12's 5 Hz; measured on path1 (independent axes): 20 Hz already doubles the "
+        "command's saturation (0.16 s), 40 Hz triples it, 100 Hz never settles: the inner loop's velocity "
+        "estimate is too slow for a faster observer. An inner-loop option: every mode",
+    ),
+    "valve_gain_memory_s": Param(
+        0.02,
+        1.0,
+        True,
+        "s",
+        "20 samples (shorter follows the sensor's noise, not the load) to 1 s, twice path1's move (longer "
+        "averages free motion into contact, where the gain falls from 1.07 to 0.52 of nominal); issue 12's "
+        "100 ms inside; log: a time constant. 0 (off) is not on a log range: leave the key out to keep it off. "
+        "It scales DRSC's delta_x; in the other modes it acts only through load_feedforward",
+        modes=DRSC,
+        also_with="load_feedforward",
+    ),
+    "delay_accel_limit_per_s": Param(
+        1.0,
+        1000.0,
+        True,
+        "1/s",
+        "1/s (a stop of the reference from full speed takes 1 s, longer than path1's 0.4 s move) to 1000/s "
+        "(dl/dt may change by 1 in one 1 ms sample: as good as the unlimited 0, which a log range cannot "
+        "hold); log: a rate",
+        modes=DRSC,
+    ),
+    "slow_zone_rate": Param(
+        0.1,
+        1.0,
+        False,
+        "s/s",
+        "issue 12's pinned-timing bound (10 % of full speed where x_ref >= -31 mm: 0.17 mm for 1.6 s) to 1 "
+        "(off); acts where slow_zone_from_mm..slow_zone_to_mm (set them: the rig's contact) says",
+        modes=DRSC,
+    ),
+    "cross_coupling_kp_per_s": Param(
+        1.0,
+        200.0,
+        True,
+        "1/s",
+        "1/25 of the 25/s default to 8x; measured on path1: 50/s 0.45 mm, 100/s already saturates 0.23 s "
+        "(3.7 mm), 250/s never settles; log: a loop gain",
+        modes=CROSS_COUPLED,
+    ),
+    "cross_coupling_ki_per_s2": Param(
+        0.0,
+        2000.0,
+        False,
+        "1/s^2",
+        "0 (the default, P only) to 25x the inner loop's 80/s^2; measured on path1 at kp 50/s: 1000/s^2 "
+        "0.37 mm, 10000/s^2 saturates 0.24 s (4.9 mm)",
+        modes=CROSS_COUPLED,
+    ),
 }
 
 #: The parameters tuned without --params, per controller. For DRSC the paper's two (k, the dead-band) and
 #: the inner loop's position and integral gains: with k and the dead-band alone path1's added move time
 #: stays above 1.1 s (the axes' slow creep into the 0.05 mm band is the inner loop's; measured: 32 trials
 #: reach 1.14 s at best, the paper's k 1.47 to 2.27 s), with the inner gains it comes down to about
-#: 0.2 s. For the others the inner gains only (k and the dead-band do nothing there).
+#: 0.2 s. For master-slave and independent the inner gains only (k and the dead-band do nothing there);
+#: for cross-coupled its coupling gains and the inner ones. The options beyond the paper are not among
+#: the defaults (the paper's law stays what `drsc tune` tunes): name them, as the trade study's DRSC+
+#: does (drsc_rt.report.BEYOND_ENTRIES).
 DEFAULT_PARAMS = {
     "drsc": ("k", "deadband_mm", "axis.kp_per_s", "axis.ki_per_s2"),
     "master-slave": ("axis.kp_per_s", "axis.ki_per_s2"),
     "independent": ("axis.kp_per_s", "axis.ki_per_s2"),
+    # Koren's coupling gains and the inner ones: four, as DRSC's, so the two get the same kind of budget
+    "cross-coupled": ("cross_coupling_kp_per_s", "cross_coupling_ki_per_s2", "axis.kp_per_s", "axis.ki_per_s2"),
 }
+
+
+def _modes_text(p: Param) -> str:
+    modes = " or ".join(p.modes or ())
+    return f"{modes} controller" + (f" (or with {p.also_with} on)" if p.also_with else "")
 
 
 def _echo(text: str) -> str:
@@ -232,6 +322,8 @@ def _range(name: str, text: str) -> tuple[float, float, bool]:
 def parse_params(text: str | None, controller: str) -> list[TuneParam]:
     """``k,deadband_mm=0:0.2,axis.ki_per_s2`` -> TuneParams (the syntax and the table only: ``Tuner`` checks
     the names against the scenario and both ends of every range as variants). None: DEFAULT_PARAMS."""
+    if text is None and controller not in DEFAULT_PARAMS:
+        raise ConfigError(f"no default --params for the controller {_echo(controller)}; name them with --params")
     items = DEFAULT_PARAMS[controller] if text is None else [i.strip() for i in text.split(",")]
     if len(items) > len(PARAMS) + 50:
         raise ConfigError(f"--params: {len(items)} names, more than any scenario has")
@@ -246,8 +338,8 @@ def parse_params(text: str | None, controller: str) -> list[TuneParam]:
         if any(p.name == name for p in out):
             raise ConfigError(f"--params: {_echo(name)} is given twice")
         default = PARAMS.get(name)
-        if default is not None and default.drsc_only and controller != "drsc":
-            raise ConfigError(f"--params: {name} acts only in the drsc controller, not in {controller}")
+        if default is not None and not default.acts_in(controller):
+            raise ConfigError(f"--params: {name} acts only in the {_modes_text(default)}, not in {controller}")
         if sep:
             lo, hi, log = _range(name, rng)
         elif default is not None:
@@ -339,6 +431,7 @@ class Tuner:
         sampler: str = "tpe",
         storage: str | None = None,
         settle_tolerance_mm: float = scenario.SETTLE_TOLERANCE_MM,
+        paper_references: bool = True,
     ):
         raw = scenario.load(base) if isinstance(base, str) else base
         resolved = engine.resolve_base(raw)
@@ -357,6 +450,7 @@ class Tuner:
         self.batch = int(batch)
         self.seed = int(seed)
         self.settle_tolerance_mm = float(settle_tolerance_mm)
+        self.paper_references = bool(paper_references)
         self.n_axes = len(resolved["plant"])
         self.move_s = float(sum(m["duration_s"] for m in resolved["path"]["move"]))
         self.saturation_limit_s = SATURATION_SHARE * self.move_s
@@ -372,6 +466,11 @@ class Tuner:
 
     def _check_params(self) -> None:
         for p in self.params:
+            default = PARAMS.get(p.name)
+            if default is not None and not default.acts_in(self.controller, self.base["controller"]):
+                raise ConfigError(
+                    f"--params: {p.name} acts only in the {_modes_text(default)}, not in {self.controller}"
+                )
             for key in p.keys(self.n_axes):
                 try:
                     _spec.check_key(self.base, key)
@@ -480,10 +579,11 @@ class Tuner:
         return [self._score(rows[i * m : (i + 1) * m]) for i in range(len(points))]
 
     def references(self) -> list[tuple[str, dict]]:
-        """(label, point) of the untuned defaults and, for DRSC, the paper's gains (other values: the scenario's)."""
+        """(label, point) of the untuned defaults and, for DRSC, the paper's gains (other values: the scenario's;
+        none with ``paper_references`` off, for a base whose other values are not the paper's law)."""
         defaults = {p.name: _spec.get_key(self.base, p.keys(self.n_axes)[0]) for p in self.params}
         out = [("defaults", defaults)]
-        if self.controller == "drsc":
+        if self.controller == "drsc" and self.paper_references:
             out += [(f"paper k = {k:g}", {**defaults, "k": k}) for k in PAPER_GAINS]
         return out
 
