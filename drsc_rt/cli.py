@@ -243,14 +243,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-trade-study",
         dest="trade_study",
         action="store_false",
-        help="skip the trade study (the tuned Pareto fronts of every controller, fig16, trade_study.json)",
+        help="skip the trade study (the tuned Pareto fronts of every controller, fig16, trade_study.json) and "
+        "the section beyond the paper (fig17, beyond_the_paper.json)",
     )
     rep.add_argument(
         "--trials",
         metavar="N",
         type=number(1, 100_000, integer=True),
         default=None,
-        help=f"trade-study trials per controller and path (default: {report.DEFAULT_TRADE_TRIALS})",
+        help=f"trade-study trials per controller and path, the same for all (default: {report.DEFAULT_TRADE_TRIALS})",
     )
     rep.add_argument(
         "--no-robust",
