@@ -31,11 +31,12 @@ FAULT_TAU_RATE = 256
 REACTION_NONE = 0
 REACTION_HOLD = 1
 REACTION_SAFE = 2
+ILC_POINTS = 512
 
 
 def _record(rec) -> dict:
     """One numpy structured record -> {field: Python float or int}."""
-    return {name: rec[name].item() for name in rec.dtype.names}
+    return {name: rec[name].tolist() for name in rec.dtype.names}  # a float, an int, or a list (a table)
 
 
 def clip(v, lo, hi):
@@ -132,6 +133,7 @@ class PlainController:
         n = cp["n_axes"]
         dt = cp["dt_s"]
         short = len(x_meas) < n or len(y_cmd) < n or len(self.axis_params) < n or len(self.axes) < n
+        short = short or (cp["ilc_dl_s"] > 0.0 and (cp["ilc_n"] < 2 or cp["ilc_n"] > ILC_POINTS))
         if short or cp["n_segments"] < 1 or len(self.segments) < cp["n_segments"]:
             st["fault"] |= FAULT_BAD_ARGUMENT
             st["reaction"] = REACTION_SAFE
@@ -208,6 +210,11 @@ class PlainController:
         else:
             l_s = st["t_s"] - st["tau_s"] - st["hold_s"]
         st["l_s"] = l_s
+        ilc_frac = 0.0
+        if cp["ilc_dl_s"] > 0.0:  # learned feed-forward: the table cell that holds l
+            while st["ilc_idx"] < cp["ilc_n"] - 2 and l_s >= cp["ilc_l0_s"] + (st["ilc_idx"] + 1) * cp["ilc_dl_s"]:
+                st["ilc_idx"] += 1
+            ilc_frac = clip((l_s - cp["ilc_l0_s"]) / cp["ilc_dl_s"] - st["ilc_idx"], 0.0, 1.0)
         xr, dxr, ddxr = self.reference(l_s)
         if dxr == 0.0 and ddxr == 0.0:
             for a in self.axes:
@@ -296,6 +303,10 @@ class PlainController:
             )
             if cp["dob_gain"] > 0.0:
                 u += a["dob_mm_s"]
+            if cp["ilc_dl_s"] > 0.0:
+                tab = p["ilc_ff_mm_s"]
+                k = st["ilc_idx"]
+                u += tab[k] + ilc_frac * (tab[k + 1] - tab[k])
             if cc:  # cross-coupling: the mean of the others (or the two ring neighbours) minus x_i
                 if cp["cc_adjacent"] != 0:
                     xp = self.axes[i - 1 if i > 0 else n - 1]["x_mm"]

@@ -35,6 +35,7 @@ from drsc_rt.layout import (
     AXIS_STATE,
     CTRL_PARAMS,
     CTRL_STATE,
+    ILC_POINTS,
     MODE_CROSS_COUPLED,
     MODE_DRSC,
     MODE_MASTER_SLAVE,
@@ -150,6 +151,7 @@ def reset(params, ap, seg, state, ax, x_meas, y0):
     cs.warning = 0
     cs.tau_rate_count = 0
     cs.seg_idx_ahead = 0
+    cs.ilc_idx = 0
     for i in range(params[0].n_axes):
         p = ap[i]
         a = ax[i]
@@ -301,6 +303,7 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
     n = cp.n_axes
     dt = cp.dt_s
     short = x_meas.shape[0] < n or y_cmd.shape[0] < n or ap.shape[0] < n or ax.shape[0] < n
+    short = short or (cp.ilc_dl_s > 0.0 and (cp.ilc_n < 2 or cp.ilc_n > ILC_POINTS))
     if short or cp.n_segments < 1 or seg.shape[0] < cp.n_segments:
         # arrays too short to touch safely: nothing is read or written
         cs.fault |= FAULT_BAD_ARGUMENT
@@ -385,6 +388,12 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
     else:
         l_s = cs.t_s - cs.tau_s - cs.hold_s  # tau = 0 outside DRSC; hold_s = 0 until a hold or a fault
     cs.l_s = l_s
+    # learned feed-forward: the table cell [k, k + 1] that holds l, and where l lies in it
+    ilc_frac = 0.0
+    if cp.ilc_dl_s > 0.0:
+        while cs.ilc_idx < cp.ilc_n - 2 and l_s >= cp.ilc_l0_s + (cs.ilc_idx + 1) * cp.ilc_dl_s:
+            cs.ilc_idx += 1
+        ilc_frac = _clip((l_s - cp.ilc_l0_s) / cp.ilc_dl_s - cs.ilc_idx, 0.0, 1.0)
     idx, xr, dxr, ddxr = path_eval(seg, cp.n_segments, cs.seg_idx, l_s)
     cs.seg_idx = idx
     path_at_rest = dxr == 0.0 and ddxr == 0.0
@@ -485,6 +494,9 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
         )
         if cp.dob_gain > 0.0:
             u += a.dob_mm_s
+        if cp.ilc_dl_s > 0.0:
+            k = cs.ilc_idx
+            u += p.ilc_ff_mm_s[k] + ilc_frac * (p.ilc_ff_mm_s[k + 1] - p.ilc_ff_mm_s[k])
         if cc:
             # synchronisation error of axis i: the mean of the others minus x_i, or of its two ring neighbours
             if cp.cc_adjacent != 0:

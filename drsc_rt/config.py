@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from drsc_rt.errors import ConfigError
-from drsc_rt.layout import AXIS_PARAMS, CTRL_PARAMS, MODE_NAMES, REACTION_NAMES
+from drsc_rt.layout import AXIS_PARAMS, CTRL_PARAMS, ILC_POINTS, MODE_NAMES, REACTION_NAMES
 from drsc_rt.planner import build_segments
 from plant.model import Field, check_value
 
@@ -308,6 +308,7 @@ def build_params(ctrl: dict, path: dict, n_axes: int, dt_s: float) -> tuple[np.n
     c["cc_kp_per_s"] = ctrl["cross_coupling_kp_per_s"]
     c["cc_ki_per_s2"] = ctrl["cross_coupling_ki_per_s2"]
     c["cc_adjacent"] = int(ctrl["cross_coupling"] == "adjacent")
+    c["ilc_n"] = ILC_POINTS  # the learned table is off (ilc_dl_s = 0) until drsc_rt.learning sets it
     ap = np.zeros(n_axes, AXIS_PARAMS)
     filt = zoh_second_order(2.0 * math.pi * ctrl["accel_filter_hz"], ctrl["accel_filter_damping"], dt_s)
     for i in range(n_axes):

@@ -21,7 +21,7 @@ from drsc_rt import _kernels
 from drsc_rt.config import build_params, resolve_controller
 from drsc_rt.errors import ConfigError
 from drsc_rt.faults import fault_message
-from drsc_rt.layout import AXIS_STATE, CTRL_STATE, MODE_NAMES, REACTION_NAMES
+from drsc_rt.layout import AXIS_STATE, CTRL_STATE, ILC_POINTS, MODE_NAMES, REACTION_NAMES
 from drsc_rt.planner import build_segments, resolve_path
 
 try:  # the C extension behind Controller.bind (built at install when a C compiler is there)
@@ -200,6 +200,35 @@ class Controller:
     def warning_message(self) -> str | None:
         """One line naming the status-only detections, or None."""
         return fault_message(self.warning, dt_s=self.dt_s, reaction=0)
+
+    def set_feedforward(self, table_mm_s, l0_s: float, dl_s: float) -> None:
+        """Load a learned velocity feed-forward per axis over l (drsc_rt.learning). Not RT-safe.
+
+        ``table_mm_s`` is (n_axes, n) with 2 <= n <= layout.ILC_POINTS: axis i's inner loop adds
+        table[i, k] (mm/s of demanded velocity, linearly interpolated) at l = l0_s + k dl_s, the first
+        value before l0_s and the last after the table's end. In DRSC it is indexed by the delayed l,
+        so it follows the path, not the clock. ``clear_feedforward`` switches it off.
+        """
+        tab = np.asarray(table_mm_s, dtype=np.float64)
+        if tab.ndim != 2 or tab.shape[0] != self.n_axes or not 2 <= tab.shape[1] <= ILC_POINTS:
+            raise ConfigError(
+                f"set_feedforward: the table must be ({self.n_axes}, n) with 2 <= n <= {ILC_POINTS}, got {tab.shape}"
+            )
+        if not np.all(np.isfinite(tab)):
+            raise ConfigError("set_feedforward: every table value must be finite (mm/s)")
+        for name, v, lo in (("l0_s", l0_s, -np.inf), ("dl_s", dl_s, 0.0)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v <= lo:
+                raise ConfigError(f"set_feedforward: {name} = {v!r} must be a finite number of seconds > {lo:g}")
+        self.axis_params["ilc_ff_mm_s"][:] = 0.0
+        self.axis_params["ilc_ff_mm_s"][:, : tab.shape[1]] = tab
+        p = self.params[0]
+        p["ilc_n"] = tab.shape[1]
+        p["ilc_l0_s"] = float(l0_s)
+        p["ilc_dl_s"] = float(dl_s)
+
+    def clear_feedforward(self) -> None:
+        """Switch the learned feed-forward off (the table is kept, unused). Not RT-safe."""
+        self.params[0]["ilc_dl_s"] = 0.0
 
     def reset_fault(self) -> None:
         """Clear the latched faults and warnings, and resume from the last good state. Not RT-safe.

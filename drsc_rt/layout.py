@@ -30,6 +30,7 @@ __all__ = [
     "REACTION_HOLD",
     "REACTION_SAFE",
     "REACTION_NAMES",
+    "ILC_POINTS",
     "CTRL_PARAMS",
     "AXIS_PARAMS",
     "CTRL_STATE",
@@ -48,6 +49,9 @@ MODE_NAMES = {
     MODE_DRSC: "drsc",
     MODE_CROSS_COUPLED: "cross-coupled",
 }
+
+#: Points of the per-axis learned feed-forward table (AXIS_PARAMS.ilc_ff_mm_s, drsc_rt.learning), uniform in l.
+ILC_POINTS = 512
 
 #: Reactions of the supervision (``CTRL_STATE.reaction`` and the ``*_reaction`` params), graded as
 #: Delta RMC's halts: a higher one overrides a lower one, and only reset() or reset_fault() lowers it.
@@ -100,6 +104,10 @@ CTRL_PARAMS = np.dtype(
         ("cc_kp_per_s", "f8"),  # cross-coupled mode: mm/s of command per mm of synchronisation error
         ("cc_ki_per_s2", "f8"),  # ... and its integral, mm/s per mm s
         ("cc_adjacent", "i8"),  # 1: couple to the neighbours (ring), 0: to the mean of the others
+        # learned feed-forward (drsc_rt.learning): AXIS_PARAMS.ilc_ff_mm_s at l = ilc_l0_s + k ilc_dl_s
+        ("ilc_l0_s", "f8"),
+        ("ilc_dl_s", "f8"),  # grid step in l (0 = the table is off)
+        ("ilc_n", "i8"),  # points used, 2 to ILC_POINTS
     ],
     align=True,
 )
@@ -147,6 +155,7 @@ AXIS_PARAMS = np.dtype(
         ("filt_gam1", "f8"),
         ("filt_gam2", "f8"),
         ("vg_norm_per_mm", "f8"),  # 1 / (kvy_ext y_max dt): the valve-gain estimate's regressor scale (derived)
+        ("ilc_ff_mm_s", "f8", (ILC_POINTS,)),  # learned velocity feed-forward over l, mm/s (drsc_rt.learning)
     ],
     align=True,
 )
@@ -169,6 +178,7 @@ CTRL_STATE = np.dtype(
         ("warning", "i8"),  # latched fault bits of status-only checks (no effect on the outputs)
         ("tau_rate_count", "i8"),  # consecutive samples with chi >= tau_rate_limit
         ("seg_idx_ahead", "i8"),  # path segment of the look-ahead point l + slow_zone_lead_s
+        ("ilc_idx", "i8"),  # cell of the learned feed-forward table that holds l (l never decreases)
     ],
     align=True,
 )

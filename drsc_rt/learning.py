@@ -1,14 +1,32 @@
-"""Learning over repeated cycles: run-to-run adaptation of the look-ahead slow zone. Not RT-safe.
+"""Learning over repeated cycles. Not RT-safe.
 
 A press or a test rig repeats the same path thousands of times, and between two cycles there is
 time to look at the last one. ``[learning] repeat = N`` runs the scenario N times from rest (each
 cycle a complete run from the same rest state, as a press restarts its stroke) and, after each
-cycle, updates the kernel's look-ahead slow zone (``controller.slow_zone_*``, docs/options.md)
-from that cycle's record. The controller within a cycle is unchanged; what is learned is *where*
-the reference slows and *how much*: a delay-rate feed-forward chi_ff(l) = 1 - rate on the part
-of the path where x_ref lies in the zone, 0 elsewhere, on top of the DRSC feedback.
+cycle, updates what the controller is given for the next from that cycle's record. Two methods
+(``method``):
 
-The update after cycle j (e_j its max sync error, e* = ``target_error_mm``):
+**ilc** (iterative learning control, the default): a velocity feed-forward per axis over the path
+parameter l, u_ff,i(l), in the kernel's table (AXIS_PARAMS.ilc_ff_mm_s, ``Controller.set_feedforward``:
+ILC_POINTS points, linear interpolation, indexed by the delayed l so it follows the path in DRSC).
+After cycle j, with e_i,j(l) axis i's tracking error x_ref_i - x_i averaged over each cell of the
+table (a cell where l stood still averages all its samples):
+
+    u_ff,i,j+1(l) = Q[ u_ff,i,j(l) + ilc_gain_per_s e_i,j(l + ilc_lead_s) ]
+
+Q is a zero-phase moving average over ``ilc_q_s`` of l (forward, then backward), the classic
+robustness filter: it keeps the update from learning what the loop cannot follow. |u_ff| is kept
+within the axis's integral_limit_mm_s, and a sample at which the axis's valve was saturated in the
+direction of its error is not learned from (the iteration-domain anti-windup: more feed-forward
+cannot open a valve that is fully open). The table spans the path from its first move to one second
+after its end (or the run's end), so the settling into the target is learned too. The errors this
+rig repeats, the valve gain under the contact load, are what it removes; the DRSC feedback (or any
+other mode) keeps acting on what is not repeatable.
+
+**zone**: the kernel's look-ahead slow zone (``controller.slow_zone_*``, docs/options.md):
+*where* the reference slows and *how much*, a delay-rate feed-forward chi_ff(l) = 1 - rate on the
+part of the path where x_ref lies in the zone, 0 elsewhere, on top of the DRSC feedback. The
+update after cycle j (e_j its max sync error, e* = ``target_error_mm``):
 
 * **where** (x_a, the zone's start in the direction of motion): the reference position at the
   first sample of the move where the sync error exceeded ``onset_fraction`` e*, moved back by
@@ -19,10 +37,10 @@ The update after cycle j (e_j its max sync error, e* = ``target_error_mm``):
   learning gain ``gain`` is the exponent: 0 learns nothing, 1 corrects the rate in proportion to the
   error ratio (a sync error roughly proportional to the speed at which the axes meet the load).
 
-This is a two-parameter profile, not a free chi_ff(l) table: the kernel holds no per-sample
-profile (its memory is fixed records), and the measured error budget (docs/error_budget.md) puts
-the floor at the braking into the contact, which a zone with its start and rate addresses. The
-first cycle runs the scenario's own zone (off by default).
+This is a two-parameter delay-rate profile; the measured error budget (docs/error_budget.md)
+puts the reactive law's floor at the braking into the contact, which a zone addresses, but the
+error then falls only as fast as the contact is crossed slowly (the added time grows). The first
+cycle runs the scenario's own zone (off by default).
 """
 
 from __future__ import annotations
@@ -33,12 +51,18 @@ import math
 import numpy as np
 
 from drsc_rt.errors import ConfigError
+from drsc_rt.layout import ILC_POINTS
 from plant.model import Field, check_value
 
-__all__ = ["LEARNING_FIELDS", "resolve_learning", "run_cycles", "next_zone"]
+__all__ = ["LEARNING_FIELDS", "METHODS", "resolve_learning", "run_cycles", "next_zone", "ilc_grid", "next_feedforward"]
 
-LEARNING_FIELDS: dict[str, Field] = {
-    "repeat": Field(1, "1", 1, 10000, "cycles run back to back from rest, the zone learned after each (1 = off)"),
+METHODS = ("ilc", "zone")
+LEARNING_FIELDS: dict[str, Field | str] = {
+    "repeat": Field(1, "1", 1, 10000, "cycles run back to back from rest, learning after each (1 = off)"),
+    "method": "ilc | zone: learn a feed-forward per axis over l, or the look-ahead slow zone",
+    "ilc_gain_per_s": Field(40.0, "1/s", 0.0, 1e4, "ilc: mm/s of feed-forward learned per mm of tracking error"),
+    "ilc_lead_s": Field(0.02, "s", 0.0, 1.0, "ilc: the error at l + lead updates the feed-forward at l"),
+    "ilc_q_s": Field(0.01, "s", 0.0, 1.0, "ilc: Q-filter, zero-phase moving average over this much of l"),
     "target_error_mm": Field(0.15, "mm", 0.0, 1e3, "max sync error the learning aims at per cycle", True),
     "gain": Field(0.5, "1", 0.0, 10.0, "learning gain: exponent of (target / error) in the rate update"),
     "margin_mm": Field(2.0, "mm", 0.0, 1e4, "the zone starts this far before where the error set in"),
@@ -54,7 +78,13 @@ def resolve_learning(table: dict) -> dict:
     unknown = sorted(set(table) - set(LEARNING_FIELDS))
     if unknown:
         raise ConfigError(f"learning: unknown key {unknown[0]!r}; allowed: {', '.join(LEARNING_FIELDS)}")
-    out = {k: check_value("learning", k, table.get(k, f.default), f) for k, f in LEARNING_FIELDS.items()}
+    method = table.get("method", "ilc")
+    if method not in METHODS:
+        raise ConfigError(f"learning.method = {method!r} is not allowed; allowed: {', '.join(METHODS)}")
+    out = {
+        k: method if k == "method" else check_value("learning", k, table.get(k, f.default), f)
+        for k, f in LEARNING_FIELDS.items()
+    }
     if not float(out["repeat"]).is_integer():
         raise ConfigError(f"learning.repeat = {out['repeat']!r} must be an integer")
     out["repeat"] = int(out["repeat"])
@@ -98,36 +128,99 @@ def next_zone(resolved: dict, result, summary: dict) -> dict:
     return {"slow_zone_from_mm": max(lo, -1e5), "slow_zone_to_mm": min(hi, 1e5), "slow_zone_rate": rate}
 
 
-def run_cycles(resolved: dict, simulate, summarize) -> tuple[object, dict]:
+def ilc_grid(resolved: dict) -> tuple[float, float]:
+    """(l0_s, dl_s) of the feed-forward table: from the first move to 1 s after the path's end (or the run's end)."""
+    from drsc_rt.planner import build_segments
+
+    path = resolved["path"]
+    seg = build_segments(path["start_mm"], path["start_delay_s"], path["move"])
+    l0 = max(0.0, path["start_delay_s"] - 0.05)
+    l1 = max(l0 + 0.1, min(resolved["scenario"]["duration_s"], float(seg[-1]["l1_s"]) + 1.0))
+    return l0, (l1 - l0) / (ILC_POINTS - 1)
+
+
+def _moving_average(v: np.ndarray, width: int) -> np.ndarray:
+    if width <= 1:
+        return v
+    kernel = np.ones(width) / width
+    pad = width // 2
+    out = np.convolve(np.pad(v, pad, mode="edge"), kernel, mode="same")[pad : pad + len(v)]
+    return out
+
+
+def next_feedforward(resolved: dict, result, table: np.ndarray, l0_s: float, dl_s: float) -> np.ndarray:
+    """The ILC update (module docstring): the next cycle's table from this cycle's ``result``."""
+    learn = resolved["learning"]
+    n_points = table.shape[1]
+    cell = np.clip(np.floor((result.l_s - l0_s) / dl_s + 0.5).astype(np.int64), 0, n_points - 1)
+    lead = int(round(learn["ilc_lead_s"] / dl_s))
+    width = max(1, int(round(learn["ilc_q_s"] / dl_s)))
+    out = np.empty_like(table)
+    counts = np.bincount(cell, minlength=n_points)
+    y_max = result.controller.axis_params["y_max_v"]
+    for i in range(table.shape[0]):
+        e = result.x_ref_mm[:, i] - result.x_mm[:, i]
+        # no learning from a sample whose valve was at its limit pushing the error's way (anti-windup)
+        pushing = (np.abs(result.command_v[:, i]) >= y_max[i] - 1e-9) & (np.sign(result.command_v[:, i]) == np.sign(e))
+        e = np.where(pushing, 0.0, e)
+        mean = np.bincount(cell, weights=e, minlength=n_points) / np.maximum(counts, 1)
+        shifted = np.concatenate([mean[lead:], np.repeat(mean[-1:], lead)]) if lead else mean
+        upd = table[i] + learn["ilc_gain_per_s"] * shifted
+        q = _moving_average(_moving_average(upd, width)[::-1], width)[::-1]  # zero phase: forward, backward
+        limit = resolved["controller"][f"axis{i + 1}"]["integral_limit_mm_s"]
+        out[i] = np.clip(q, -limit, limit)
+    return out
+
+
+def run_cycles(resolved: dict, simulate=None, summarize=None) -> tuple[object, dict]:
     """Run ``learning.repeat`` cycles; return the last cycle's result and its summary with ``cycles``.
 
-    ``simulate(resolved) -> result`` and ``summarize(result) -> dict`` are scenario.simulate and
-    scenario.summary (passed in, so this module does not import the simulation). ``cycles`` lists per
-    cycle: its max sync error, added time, final delay, fault and the zone it ran with.
+    ``cycles`` lists per cycle: its max sync error, added time, final delay, fault, and what it ran
+    with (the zone, or the largest |u_ff| of the table). ``simulate`` and ``summarize`` default to
+    drsc_rt.scenario's.
     """
+    from drsc_rt import scenario
+    from drsc_rt.simulation import run_closed_loop
+
+    summarize = summarize or scenario.summary
     n = resolved["learning"]["repeat"]
+    ilc = resolved["learning"]["method"] == "ilc"
+    n_axes = len(resolved["plant"])
+    l0, dl = ilc_grid(resolved)
+    table = np.zeros((n_axes, ILC_POINTS))
     current = copy.deepcopy(resolved)
     cycles = []
     for j in range(1, n + 1):
-        result = simulate(current)
+        if ilc:
+            scenario.check_memory(current)
+            ctrl, plant = scenario.build(current)
+            ctrl.set_feedforward(table, l0, dl)
+            sc = current["scenario"]
+            result = run_closed_loop(ctrl, plant, sc["duration_s"], sc["substeps"])
+            result.meta = current
+        else:
+            result = (simulate or scenario.simulate)(current)
         s = summarize(result)
         c = current["controller"]
-        cycles.append(
-            {
-                "cycle": j,
-                "max_sync_error_mm": s["max_sync_error_mm"],
-                "added_time_s": s["added_time_s"],
-                "final_delay_s": s["final_delay_s"],
-                "fault": s["fault"],
-                "slow_zone_from_mm": c["slow_zone_from_mm"],
-                "slow_zone_to_mm": c["slow_zone_to_mm"],
-                "slow_zone_rate": c["slow_zone_rate"],
-            }
-        )
-        if j < n and not s["fault"]:
-            current = copy.deepcopy(current)
-            current["controller"].update(next_zone(current, result, s))
-        elif s["fault"]:
+        entry = {
+            "cycle": j,
+            "max_sync_error_mm": s["max_sync_error_mm"],
+            "added_time_s": s["added_time_s"],
+            "final_delay_s": s["final_delay_s"],
+            "fault": s["fault"],
+        }
+        if ilc:
+            entry["max_feedforward_mm_s"] = float(np.abs(table).max())
+        else:
+            entry.update({k: c[k] for k in ("slow_zone_from_mm", "slow_zone_to_mm", "slow_zone_rate")})
+        cycles.append(entry)
+        if s["fault"]:
             break  # a faulted cycle is not learned from: the machine stops
+        if j < n:
+            if ilc:
+                table = next_feedforward(current, result, table, l0, dl)
+            else:
+                current = copy.deepcopy(current)
+                current["controller"].update(next_zone(current, result, s))
     s["cycles"] = cycles
     return result, s

@@ -224,7 +224,7 @@ def run_case(resolved: dict) -> tuple[SimResult, dict]:
             f"scenario.duration_s = {sc['duration_s']!r} s is shorter than one sample period dt_s = {sc['dt_s']!r} s"
         )
     if resolved.get("learning", {}).get("repeat", 1) > 1:
-        return learning.run_cycles(resolved, scenario.simulate, scenario.summary)
+        return learning.run_cycles(resolved)
     result = scenario.simulate(resolved)
     return result, scenario.summary(result)
 
@@ -284,11 +284,12 @@ def _cycle_lines(cycles: list[dict]) -> list[str]:
     """One line per learned cycle ([learning] repeat > 1): its error, added time and the zone it ran with."""
     lines = []
     for c in cycles:
-        zone = (
-            "no zone"
-            if c["slow_zone_rate"] >= 1.0
-            else f"zone from {c['slow_zone_from_mm']:.2f} mm at {c['slow_zone_rate']:.3f}"
-        )
+        if "max_feedforward_mm_s" in c:
+            zone = f"learned feed-forward up to {c['max_feedforward_mm_s']:.1f} mm/s"
+        elif c["slow_zone_rate"] >= 1.0:
+            zone = "no zone"
+        else:
+            zone = f"zone from {c['slow_zone_from_mm']:.2f} mm at {c['slow_zone_rate']:.3f}"
         lines.append(
             f"  cycle {c['cycle']:<4}         max sync error {_num(c['max_sync_error_mm'], 'mm', 4)}, "
             f"added time {_num(c['added_time_s'], 's', 3)}, {zone}"

@@ -80,31 +80,59 @@ def test_look_ahead_reaches_below_the_reactive_floor(independent_error):
 
 
 @pytest.fixture(scope="module")
-def learned():
+def learned_zone():
     # start from the improved DRSC with a smooth delay rate and no zone: the learning finds the contact
     ctrl = {**IMPROVED, "delay_accel_limit_per_s": 10.0}
-    return run("path1", ctrl, learn={"repeat": 10})[1]
+    return run("path1", ctrl, learn={"repeat": 10, "method": "zone"})[1]
 
 
-def test_learning_finds_the_contact_and_reaches_015x_within_10_cycles(learned, independent_error):
-    cycles = learned["cycles"]
+def test_zone_learning_finds_the_contact_and_reaches_015x_within_10_cycles(learned_zone, independent_error):
+    cycles = learned_zone["cycles"]
     assert len(cycles) == 10 and all(c["fault"] is None for c in cycles)
     assert cycles[0]["slow_zone_rate"] == 1.0  # cycle 1 runs without a zone
     # the zone learned starts just before the contact at -30 mm (where the error sets in)
     assert -35.0 < cycles[-1]["slow_zone_from_mm"] < -30.0
     assert cycles[-1]["max_sync_error_mm"] <= 0.15 * independent_error["path1"]  # measured 0.149 mm
     assert cycles[-1]["max_sync_error_mm"] < 0.5 * cycles[0]["max_sync_error_mm"]
-    assert learned["max_sync_error_mm"] == cycles[-1]["max_sync_error_mm"]  # the summary is the last cycle's
+    assert learned_zone["max_sync_error_mm"] == cycles[-1]["max_sync_error_mm"]  # the summary is the last cycle's
+    assert cycles[-1]["added_time_s"] > 0.5  # what it costs: the contact crossed slowly (0.73 s)
+
+
+@pytest.fixture(scope="module")
+def learned_ilc():
+    return run("path1", IMPROVED, learn={"repeat": 10})[1]  # the default method: ilc
+
+
+def test_ilc_removes_most_of_the_added_time_and_part_of_the_error(learned_ilc, independent_error):
+    cycles = learned_ilc["cycles"]
+    assert len(cycles) == 10 and all(c["fault"] is None for c in cycles)
+    assert cycles[0]["max_feedforward_mm_s"] == 0.0 and cycles[-1]["max_feedforward_mm_s"] > 1.0
+    last = cycles[-1]
+    assert last["added_time_s"] <= 0.1  # measured 0.035 s (cycle 1: 0.61 s)
+    assert last["final_delay_s"] < 0.25 * cycles[0]["final_delay_s"]  # 0.034 s against 0.27 s
+    assert last["max_sync_error_mm"] <= 0.2 * independent_error["path1"]  # 0.228 mm, 0.18x (cycle 1: 0.325)
 
 
 @pytest.mark.xfail(
     strict=True,
-    reason="target missed: after 10 learned cycles 0.149 mm (0.12x) but 0.73 s of added time; the learned "
-    "zone slows the reference through the whole contact phase (0.54 s of delay), target <= 0.1 s",
+    reason="target missed: after 10 cycles the ILC gives 0.228 mm (0.18x) at 0.035 s of added time, the zone "
+    "learning 0.149 mm (0.12x) at 0.73 s; neither reaches <= 0.15x with <= 0.1 s (the ILC reaches 0.205 mm "
+    "after 20 cycles at a lower gain; see docs/options.md)",
 )
-def test_target_path1_learning_015x_within_01s(learned, independent_error):
-    assert learned["cycles"][-1]["max_sync_error_mm"] <= 0.15 * independent_error["path1"]
-    assert learned["cycles"][-1]["added_time_s"] <= 0.1
+def test_target_path1_learning_015x_within_01s(learned_ilc, learned_zone, independent_error):
+    ok = [
+        c
+        for c in (learned_ilc["cycles"][-1], learned_zone["cycles"][-1])
+        if c["max_sync_error_mm"] <= 0.15 * independent_error["path1"] and c["added_time_s"] <= 0.1
+    ]
+    assert ok
+
+
+def test_ilc_does_not_help_independent_axes_when_one_valve_saturates():
+    # measured, and kept as a warning: better tracking of axis 1 while axis 2 is at its valve's limit
+    # widens the gap (the mechanism of a stiffer kp, docs/error_budget.md): 1.26 -> 2.3 mm in 10 cycles
+    _, s = run("path1", {"mode": "independent"}, learn={"repeat": 4})
+    assert s["cycles"][-1]["max_sync_error_mm"] > s["cycles"][0]["max_sync_error_mm"]
 
 
 def test_cross_coupled_baseline_beats_independent_axes_without_delay(independent_error):
@@ -189,7 +217,14 @@ def test_slow_zone_must_be_ordered():
 
 @pytest.mark.parametrize(
     "table,what",
-    [({"repeat": 0}, "repeat"), ({"repeat": 2.5}, "integer"), ({"gain": -1}, "gain"), ({"cycles": 3}, "unknown")],
+    [
+        ({"repeat": 0}, "repeat"),
+        ({"repeat": 2.5}, "integer"),
+        ({"gain": -1}, "gain"),
+        ({"cycles": 3}, "unknown"),
+        ({"method": "magic"}, "method"),
+        ({"ilc_q_s": 2.0}, "ilc_q_s"),
+    ],
 )
 def test_bad_learning_tables_are_refused(table, what):
     with pytest.raises(ConfigError, match=what):
@@ -198,12 +233,13 @@ def test_bad_learning_tables_are_refused(table, what):
 
 def test_learning_table_round_trips_through_the_scenario_file():
     data = S.load("path1")
-    data["learning"] = {"repeat": 4, "target_error_mm": 0.2}
+    data["learning"] = {"repeat": 4, "target_error_mm": 0.2, "method": "zone"}
     resolved = S.resolve(data)
     import tomllib
 
     again = S.resolve(tomllib.loads(S.dumps(resolved)))
     assert again["learning"] == resolved["learning"] and again["learning"]["repeat"] == 4
+    assert again["learning"]["method"] == "zone"
 
 
 def test_zone_update_only_grows_and_the_rate_follows_the_error():

@@ -25,6 +25,8 @@ import numpy as np
 import pytest
 
 from drsc_rt import _kernels as K
+from drsc_rt import layout
+from drsc_rt.errors import ConfigError
 from drsc_rt.export import build, header
 from drsc_rt.faults import (
     FAULT_BAD_ARGUMENT,
@@ -305,6 +307,57 @@ def test_c_and_plain_python_match_numba_for_every_option(golden, clib, variant):
             np.testing.assert_array_equal(out[name], ref[name], err_msg=f"{variant} {who}: {name}")
         np.testing.assert_array_equal(state, ref_state, err_msg=f"{variant} {who}")
         np.testing.assert_array_equal(axes, ref_axes, err_msg=f"{variant} {who}")
+
+
+def test_the_learned_feedforward_table_is_bit_exact_everywhere(golden, clib):
+    # the table of drsc_rt.learning (Controller.set_feedforward): a shape with every slope, a grid that
+    # ends inside the replay (the last value then holds), in DRSC (indexed by the delayed l)
+    g = golden_case(golden, "drsc")
+    n_pts = 300
+    k = np.arange(n_pts)
+    table = np.vstack([8.0 * np.sin(k / 17.0), -5.0 * np.cos(k / 11.0) + 0.01 * k])
+    outs = {}
+    for who, step in (("numba", K.step), ("C", c_step(clib)), ("cfunc", cfunc_step()), ("plain", plain_step_factory())):
+        ctrl = make_golden.controller(g["resolved"], g["x0"], g["y0"])
+        ctrl.set_feedforward(table, 0.08, 0.0002)
+        ctrl.reset(g["x0"], g["y0"])
+        out = make_golden.replay(ctrl.arrays, g["x_meas"], step)
+        outs[who] = (out, ctrl.state.copy(), ctrl.axis_state.copy())
+    ref, ref_state, ref_axes = outs["numba"]
+    assert np.abs(ref["y_cmd"] - g["y_cmd"]).max() > 0.01  # the table acts
+    assert ref_state[0]["ilc_idx"] == n_pts - 2  # and l ran past its end
+    for who in ("C", "cfunc", "plain"):
+        out, state, axes = outs[who]
+        for name in make_golden.OUTPUTS:
+            np.testing.assert_array_equal(out[name], ref[name], err_msg=f"{who}: {name}")
+        np.testing.assert_array_equal(state, ref_state, err_msg=who)
+        np.testing.assert_array_equal(axes, ref_axes, err_msg=who)
+
+
+def test_a_table_longer_than_its_storage_is_a_bad_argument(golden):
+    g = golden_case(golden, "drsc")
+    ctrl = make_golden.controller(g["resolved"], g["x0"], g["y0"])
+    ctrl.set_feedforward(np.zeros((2, 4)), 0.0, 0.01)
+    ctrl.params[0]["ilc_n"] = layout.ILC_POINTS + 1  # what a C caller could write
+    y = np.zeros(2)
+    assert K.step(*ctrl.arrays, np.ascontiguousarray(g["x_meas"][0]), y) & FAULT_BAD_ARGUMENT
+
+
+@pytest.mark.parametrize(
+    "table,l0,dl,what",
+    [
+        (np.zeros((3, 10)), 0.0, 0.01, "table"),
+        (np.zeros((2, 1)), 0.0, 0.01, "table"),
+        (np.full((2, 10), np.nan), 0.0, 0.01, "finite"),
+        (np.zeros((2, 10)), 0.0, 0.0, "dl_s"),
+        (np.zeros((2, 10)), float("inf"), 0.01, "l0_s"),
+    ],
+)
+def test_set_feedforward_refuses_bad_tables(golden, table, l0, dl, what):
+    g = golden_case(golden, "drsc")
+    ctrl = make_golden.controller(g["resolved"], g["x0"], g["y0"])
+    with pytest.raises(ConfigError, match=what):
+        ctrl.set_feedforward(table, l0, dl)
 
 
 @pytest.mark.parametrize("variant", BEYOND_THE_PAPER)

@@ -144,7 +144,10 @@ def _record(dt: np.dtype, rec, indent: str) -> list[str]:
     lines = []
     for name in dt.names:
         value = rec[name]
-        if dt.fields[name][0].kind == "f":
+        if dt.fields[name][0].subdtype is not None:  # a table of doubles: {0} when it is all zero
+            body = ", ".join(c_double(v) for v in value) if np.any(value != 0.0) or np.signbit(value).any() else "0"
+            lines.append(f"{indent}.{name} = {{{body}}},")
+        elif dt.fields[name][0].kind == "f":
             lines.append(f"{indent}.{name} = {c_double(value)}, /* {float(value)!r} */")
         else:
             lines.append(f"{indent}.{name} = {_c_int(value)},")

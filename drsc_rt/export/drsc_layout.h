@@ -14,6 +14,7 @@
 #define DRSC_MODE_MASTER_SLAVE 1
 #define DRSC_MODE_DRSC 2
 #define DRSC_MODE_CROSS_COUPLED 3
+#define DRSC_ILC_POINTS 512
 #define DRSC_FAULT_NONFINITE_MEASUREMENT 1
 #define DRSC_FAULT_OUT_OF_STROKE 2
 #define DRSC_FAULT_SYNC_ERROR 4
@@ -67,9 +68,12 @@ typedef struct drsc_ctrl_params {
     double cc_kp_per_s;
     double cc_ki_per_s2;
     int64_t cc_adjacent;
+    double ilc_l0_s;
+    double ilc_dl_s;
+    int64_t ilc_n;
 } drsc_ctrl_params;
 
-DRSC_LAYOUT_CHECK(drsc_ctrl_params, sizeof(drsc_ctrl_params) == 312);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params, sizeof(drsc_ctrl_params) == 336);
 DRSC_LAYOUT_CHECK(drsc_ctrl_params_dt_s, offsetof(drsc_ctrl_params, dt_s) == 0);
 DRSC_LAYOUT_CHECK(drsc_ctrl_params_n_axes, offsetof(drsc_ctrl_params, n_axes) == 8);
 DRSC_LAYOUT_CHECK(drsc_ctrl_params_mode, offsetof(drsc_ctrl_params, mode) == 16);
@@ -109,6 +113,9 @@ DRSC_LAYOUT_CHECK(drsc_ctrl_params_load_feedforward, offsetof(drsc_ctrl_params, 
 DRSC_LAYOUT_CHECK(drsc_ctrl_params_cc_kp_per_s, offsetof(drsc_ctrl_params, cc_kp_per_s) == 288);
 DRSC_LAYOUT_CHECK(drsc_ctrl_params_cc_ki_per_s2, offsetof(drsc_ctrl_params, cc_ki_per_s2) == 296);
 DRSC_LAYOUT_CHECK(drsc_ctrl_params_cc_adjacent, offsetof(drsc_ctrl_params, cc_adjacent) == 304);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_ilc_l0_s, offsetof(drsc_ctrl_params, ilc_l0_s) == 312);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_ilc_dl_s, offsetof(drsc_ctrl_params, ilc_dl_s) == 320);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_ilc_n, offsetof(drsc_ctrl_params, ilc_n) == 328);
 
 typedef struct drsc_axis_params {
     double kp_per_s;
@@ -146,9 +153,10 @@ typedef struct drsc_axis_params {
     double filt_gam1;
     double filt_gam2;
     double vg_norm_per_mm;
+    double ilc_ff_mm_s[512];
 } drsc_axis_params;
 
-DRSC_LAYOUT_CHECK(drsc_axis_params, sizeof(drsc_axis_params) == 280);
+DRSC_LAYOUT_CHECK(drsc_axis_params, sizeof(drsc_axis_params) == 4376);
 DRSC_LAYOUT_CHECK(drsc_axis_params_kp_per_s, offsetof(drsc_axis_params, kp_per_s) == 0);
 DRSC_LAYOUT_CHECK(drsc_axis_params_ka_s, offsetof(drsc_axis_params, ka_s) == 8);
 DRSC_LAYOUT_CHECK(drsc_axis_params_ki_per_s2, offsetof(drsc_axis_params, ki_per_s2) == 16);
@@ -184,6 +192,7 @@ DRSC_LAYOUT_CHECK(drsc_axis_params_filt_phi22, offsetof(drsc_axis_params, filt_p
 DRSC_LAYOUT_CHECK(drsc_axis_params_filt_gam1, offsetof(drsc_axis_params, filt_gam1) == 256);
 DRSC_LAYOUT_CHECK(drsc_axis_params_filt_gam2, offsetof(drsc_axis_params, filt_gam2) == 264);
 DRSC_LAYOUT_CHECK(drsc_axis_params_vg_norm_per_mm, offsetof(drsc_axis_params, vg_norm_per_mm) == 272);
+DRSC_LAYOUT_CHECK(drsc_axis_params_ilc_ff_mm_s, offsetof(drsc_axis_params, ilc_ff_mm_s) == 280);
 
 typedef struct drsc_segment {
     double l0_s;
@@ -221,9 +230,10 @@ typedef struct drsc_ctrl_state {
     int64_t warning;
     int64_t tau_rate_count;
     int64_t seg_idx_ahead;
+    int64_t ilc_idx;
 } drsc_ctrl_state;
 
-DRSC_LAYOUT_CHECK(drsc_ctrl_state, sizeof(drsc_ctrl_state) == 128);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state, sizeof(drsc_ctrl_state) == 136);
 DRSC_LAYOUT_CHECK(drsc_ctrl_state_tick, offsetof(drsc_ctrl_state, tick) == 0);
 DRSC_LAYOUT_CHECK(drsc_ctrl_state_t_s, offsetof(drsc_ctrl_state, t_s) == 8);
 DRSC_LAYOUT_CHECK(drsc_ctrl_state_tau_s, offsetof(drsc_ctrl_state, tau_s) == 16);
@@ -240,6 +250,7 @@ DRSC_LAYOUT_CHECK(drsc_ctrl_state_reaction, offsetof(drsc_ctrl_state, reaction) 
 DRSC_LAYOUT_CHECK(drsc_ctrl_state_warning, offsetof(drsc_ctrl_state, warning) == 104);
 DRSC_LAYOUT_CHECK(drsc_ctrl_state_tau_rate_count, offsetof(drsc_ctrl_state, tau_rate_count) == 112);
 DRSC_LAYOUT_CHECK(drsc_ctrl_state_seg_idx_ahead, offsetof(drsc_ctrl_state, seg_idx_ahead) == 120);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_ilc_idx, offsetof(drsc_ctrl_state, ilc_idx) == 128);
 
 typedef struct drsc_axis_state {
     double x_mm;
@@ -290,7 +301,7 @@ DRSC_LAYOUT_CHECK(drsc_axis_state_vg_p, offsetof(drsc_axis_state, vg_p) == 152);
 DRSC_LAYOUT_CHECK(drsc_axis_state_dob_mm_s, offsetof(drsc_axis_state, dob_mm_s) == 160);
 DRSC_LAYOUT_CHECK(drsc_axis_state_cc_integral_mm_s, offsetof(drsc_axis_state, cc_integral_mm_s) == 168);
 
-#define DRSC_LAYOUT_N_OFFSETS 124
+#define DRSC_LAYOUT_N_OFFSETS 129
 
 /* sizeof then every offsetof, struct by struct: lets a test read the layout back */
 static inline void drsc_layout_offsets_fill(int64_t *out)
@@ -336,6 +347,9 @@ static inline void drsc_layout_offsets_fill(int64_t *out)
     out[k++] = (int64_t)offsetof(drsc_ctrl_params, cc_kp_per_s);
     out[k++] = (int64_t)offsetof(drsc_ctrl_params, cc_ki_per_s2);
     out[k++] = (int64_t)offsetof(drsc_ctrl_params, cc_adjacent);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, ilc_l0_s);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, ilc_dl_s);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, ilc_n);
     out[k++] = (int64_t)sizeof(drsc_axis_params);
     out[k++] = (int64_t)offsetof(drsc_axis_params, kp_per_s);
     out[k++] = (int64_t)offsetof(drsc_axis_params, ka_s);
@@ -372,6 +386,7 @@ static inline void drsc_layout_offsets_fill(int64_t *out)
     out[k++] = (int64_t)offsetof(drsc_axis_params, filt_gam1);
     out[k++] = (int64_t)offsetof(drsc_axis_params, filt_gam2);
     out[k++] = (int64_t)offsetof(drsc_axis_params, vg_norm_per_mm);
+    out[k++] = (int64_t)offsetof(drsc_axis_params, ilc_ff_mm_s);
     out[k++] = (int64_t)sizeof(drsc_segment);
     out[k++] = (int64_t)offsetof(drsc_segment, l0_s);
     out[k++] = (int64_t)offsetof(drsc_segment, l1_s);
@@ -397,6 +412,7 @@ static inline void drsc_layout_offsets_fill(int64_t *out)
     out[k++] = (int64_t)offsetof(drsc_ctrl_state, warning);
     out[k++] = (int64_t)offsetof(drsc_ctrl_state, tau_rate_count);
     out[k++] = (int64_t)offsetof(drsc_ctrl_state, seg_idx_ahead);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, ilc_idx);
     out[k++] = (int64_t)sizeof(drsc_axis_state);
     out[k++] = (int64_t)offsetof(drsc_axis_state, x_mm);
     out[k++] = (int64_t)offsetof(drsc_axis_state, x_ref_mm);

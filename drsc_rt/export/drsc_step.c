@@ -150,6 +150,7 @@ DRSC_API void drsc_reset(const drsc_ctrl_params *params, const drsc_axis_params 
     cs->warning = 0;
     cs->tau_rate_count = 0;
     cs->seg_idx_ahead = 0;
+    cs->ilc_idx = 0;
     for (i = 0; i < params[0].n_axes; i++) {
         p = &ap[i];
         a = &ax[i];
@@ -236,6 +237,7 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     double deficit = 0;
     int held = 0;
     double l_s = 0;
+    double ilc_frac = 0;
     int64_t idx = 0;
     double xr = 0;
     double dxr = 0;
@@ -265,6 +267,7 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     int64_t j = 0;
     double g = 0;
     double ffv = 0;
+    int64_t k = 0;
     int64_t i_prev = 0;
     int64_t i_next = 0;
     double es = 0;
@@ -279,6 +282,7 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     n = cp->n_axes;
     dt = cp->dt_s;
     short_ = ((n_x < n) || (n_y < n) || (n_ap < n) || (n_ax < n));
+    short_ = (short_ || ((cp->ilc_dl_s > 0.0) && ((cp->ilc_n < 2) || (cp->ilc_n > DRSC_ILC_POINTS))));
     if (short_ || (cp->n_segments < 1) || (n_seg < cp->n_segments)) {
         /* arrays too short to touch safely: nothing is read or written */
         cs->fault |= DRSC_FAULT_BAD_ARGUMENT;
@@ -369,6 +373,14 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
         l_s = ((cs->t_s - cs->tau_s) - cs->hold_s); /* tau = 0 outside DRSC; hold_s = 0 until a hold or a fault */
     }
     cs->l_s = l_s;
+    /* learned feed-forward: the table cell [k, k + 1] that holds l, and where l lies in it */
+    ilc_frac = 0.0;
+    if (cp->ilc_dl_s > 0.0) {
+        while ((cs->ilc_idx < (cp->ilc_n - 2)) && (l_s >= (cp->ilc_l0_s + ((cs->ilc_idx + 1) * cp->ilc_dl_s)))) {
+            cs->ilc_idx += 1;
+        }
+        ilc_frac = clip((((l_s - cp->ilc_l0_s) / cp->ilc_dl_s) - cs->ilc_idx), 0.0, 1.0);
+    }
     idx = path_eval(seg, cp->n_segments, cs->seg_idx, l_s, &xr, &dxr, &ddxr);
     cs->seg_idx = idx;
     path_at_rest = ((dxr == 0.0) && (ddxr == 0.0));
@@ -479,6 +491,10 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
         u = ((((((p->kp_per_s * g) * e) + ((p->ka_s / g) * (a->a_ref_mm_s2 - a->a_hat_mm_s2))) + a->integral_mm_s) + ffv) + (p->kffa_s * a->a_ref_mm_s2));
         if (cp->dob_gain > 0.0) {
             u += a->dob_mm_s;
+        }
+        if (cp->ilc_dl_s > 0.0) {
+            k = cs->ilc_idx;
+            u += (p->ilc_ff_mm_s[k] + (ilc_frac * (p->ilc_ff_mm_s[(k + 1)] - p->ilc_ff_mm_s[k])));
         }
         if (cc) {
             /* synchronisation error of axis i: the mean of the others minus x_i, or of its two ring neighbours */

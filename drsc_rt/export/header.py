@@ -39,6 +39,7 @@ CONSTANTS: tuple[tuple[str, int], ...] = (
     ("DRSC_MODE_MASTER_SLAVE", layout.MODE_MASTER_SLAVE),
     ("DRSC_MODE_DRSC", layout.MODE_DRSC),
     ("DRSC_MODE_CROSS_COUPLED", layout.MODE_CROSS_COUPLED),
+    ("DRSC_ILC_POINTS", layout.ILC_POINTS),
     ("DRSC_FAULT_NONFINITE_MEASUREMENT", faults.FAULT_NONFINITE_MEASUREMENT),
     ("DRSC_FAULT_OUT_OF_STROKE", faults.FAULT_OUT_OF_STROKE),
     ("DRSC_FAULT_SYNC_ERROR", faults.FAULT_SYNC_ERROR),
@@ -71,7 +72,11 @@ def _struct(name: str, dt: np.dtype) -> list[str]:
         fdt, off = dt.fields[field][:2]
         if off != pos:  # align=True with f8/i8 only never pads, but say so if it ever does
             raise TypeError(f"{name}.{field}: padding before offset {off}; emit it explicitly")
-        lines.append(f"    {c_type(fdt)} {field};")
+        if fdt.subdtype is not None:  # a fixed table: base type and length
+            base, shape = fdt.subdtype
+            lines.append(f"    {c_type(base)} {field}[{shape[0]}];")
+        else:
+            lines.append(f"    {c_type(fdt)} {field};")
         pos = off + fdt.itemsize
     lines.append(f"}} {name};")
     lines.append("")

@@ -109,7 +109,17 @@ def _value(dtype: np.dtype, field: str, value, what: str) -> str:
 
 def _assignments(target: str, record, what: str) -> list[str]:
     dt = record.dtype
-    return [f"    {target}.{f} := {_value(dt, f, record[f], f'{what}.{f}')};" for f in dt.names]
+    out = []
+    for f in dt.names:
+        if dt.fields[f][0].subdtype is not None:  # a table: its non-zero entries (ST initialises to 0)
+            out += [
+                f"    {target}.{f}[{k}] := {st_real(float(v), f'{what}.{f}[{k}]')};"
+                for k, v in enumerate(record[f])
+                if v != 0.0 or np.signbit(v)
+            ]
+        else:
+            out.append(f"    {target}.{f} := {_value(dt, f, record[f], f'{what}.{f}')};")
+    return out
 
 
 def _load_function(fb: str, params, ap, seg, x0, y0) -> str:

@@ -46,6 +46,8 @@ import tokenize
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from drsc_rt import _kernels, faults, layout
 from drsc_rt.export.header import STRUCTS
 
@@ -136,6 +138,7 @@ ORDER = ("_clip", "path_eval", "_schedule", "_kvy", "_trip", "_measurement_ok", 
 CONSTANTS = {
     **{n: f"DRSC_{n}" for n in dir(faults) if n.startswith("FAULT_") and n != "FAULT_NONE"},
     **{n: f"DRSC_{n}" for n in dir(layout) if n.startswith(("MODE_", "REACTION_")) and not n.endswith("NAMES")},
+    "ILC_POINTS": "DRSC_ILC_POINTS",
 }
 _CONSTANT_VALUES = {n: getattr(faults, n, getattr(layout, n, None)) for n in CONSTANTS}
 
@@ -173,8 +176,10 @@ def _field_type(struct: str, name: str, node) -> str:
     dt = dict(STRUCTS)[struct]
     if name not in dt.names:
         raise TranslationError(f"line {node.lineno}: {struct} has no field {name!r}")
-    kind = dt.fields[name][0].kind
-    return DOUBLE if kind == "f" else INT
+    fdt = dt.fields[name][0]
+    if fdt.subdtype is not None:  # a fixed table of doubles inside the record
+        return Ptr(DOUBLE, True)
+    return DOUBLE if fdt.kind == "f" else INT
 
 
 # ----------------------------------------------------------------- comments of the source
@@ -602,6 +607,7 @@ END_FUNCTION
 #: named array types (matiec has no structural equivalence for anonymous arrays): per array argument
 _ST_ARRAY_TYPES = {"ap": "DRSC_AXIS_PARAMS_N", "ax": "DRSC_AXIS_STATE_N", "seg": "DRSC_SEGMENT_S"}
 _ST_LREAL_ARRAY = "DRSC_LREAL_N"
+_ST_TABLE = "DRSC_ILC_TABLE"  # the learned feed-forward table inside DRSC_AXIS_PARAMS
 
 
 def _st_struct(name: str) -> str:
@@ -922,11 +928,17 @@ def _st_comment(text: str) -> str:
 
 def _st_types(n_axes: int, n_segments: int) -> str:
     """One TYPE ... END_TYPE per type (blark, the TwinCAT parser, takes one type per block)."""
-    out = []
+    out = ["TYPE", f"    {_ST_TABLE} : ARRAY[0..{layout.ILC_POINTS - 1}] OF LREAL;", "END_TYPE", ""]
     for name, dt in STRUCTS:
         out += ["TYPE", f"    {_st_struct(name)} : STRUCT"]
         for f in dt.names:
-            out.append(f"        {f} : {'LREAL' if dt.fields[f][0].kind == 'f' else 'LINT'};")
+            fdt = dt.fields[f][0]
+            if fdt.subdtype is not None:  # the one table field: a named type (matiec needs names for arrays)
+                if fdt.subdtype != (np.dtype("f8"), (layout.ILC_POINTS,)):
+                    raise TranslationError(f"{name}.{f}: only tables of ILC_POINTS doubles have an ST type")
+                out.append(f"        {f} : {_ST_TABLE};")
+            else:
+                out.append(f"        {f} : {'LREAL' if fdt.kind == 'f' else 'LINT'};")
         out += ["    END_STRUCT;", "END_TYPE", ""]
     for name, text in (
         ("DRSC_AXIS_PARAMS_N", f"ARRAY[0..{n_axes - 1}] OF DRSC_AXIS_PARAMS"),
