@@ -15,7 +15,11 @@ table (a cell where l stood still averages all its samples):
     u_ff,i,j+1(l) = Q[ u_ff,i,j(l) + ilc_gain_per_s e_i,j(l + ilc_lead_s) ]
 
 Q is a zero-phase moving average over ``ilc_q_s`` of l (forward, then backward), the classic
-robustness filter: it keeps the update from learning what the loop cannot follow. |u_ff| is kept
+robustness filter: it keeps the update from learning what the loop cannot follow. Whether a gain
+converges depends on the inner loop it learns through (on path1 40 1/s converges with the shipped
+kp 25 and diverges with a tuned kp 57), so a guard watches it: a cycle more than DIVERGENCE_RATIO
+worse than the best so far is not learned from, and the next cycle runs the best table with half the
+gain (each cycle's entry in ``cycles`` says which gain it ran with). |u_ff| is kept
 within the axis's integral_limit_mm_s, and a sample at which the axis's valve was saturated in the
 direction of its error is not learned from (the iteration-domain anti-windup: more feed-forward
 cannot open a valve that is fully open). The table spans the path from its first move to one second
@@ -57,6 +61,9 @@ from plant.model import Field, check_value
 __all__ = ["LEARNING_FIELDS", "METHODS", "resolve_learning", "run_cycles", "next_zone", "ilc_grid", "next_feedforward"]
 
 METHODS = ("ilc", "zone")
+#: ILC: a cycle whose max sync error exceeds the best cycle's by this factor is not learned from; the
+#: next cycle runs the best cycle's table with half the learning gain (a guard, not part of the law)
+DIVERGENCE_RATIO = 1.2
 LEARNING_FIELDS: dict[str, Field | str] = {
     "repeat": Field(1, "1", 1, 10000, "cycles run back to back from rest, learning after each (1 = off)"),
     "method": "ilc | zone: learn a feed-forward per axis over l, or the look-ahead slow zone",
@@ -148,9 +155,12 @@ def _moving_average(v: np.ndarray, width: int) -> np.ndarray:
     return out
 
 
-def next_feedforward(resolved: dict, result, table: np.ndarray, l0_s: float, dl_s: float) -> np.ndarray:
+def next_feedforward(
+    resolved: dict, result, table: np.ndarray, l0_s: float, dl_s: float, gain: float | None = None
+) -> np.ndarray:
     """The ILC update (module docstring): the next cycle's table from this cycle's ``result``."""
     learn = resolved["learning"]
+    gain = learn["ilc_gain_per_s"] if gain is None else gain
     n_points = table.shape[1]
     cell = np.clip(np.floor((result.l_s - l0_s) / dl_s + 0.5).astype(np.int64), 0, n_points - 1)
     lead = int(round(learn["ilc_lead_s"] / dl_s))
@@ -165,7 +175,7 @@ def next_feedforward(resolved: dict, result, table: np.ndarray, l0_s: float, dl_
         e = np.where(pushing, 0.0, e)
         mean = np.bincount(cell, weights=e, minlength=n_points) / np.maximum(counts, 1)
         shifted = np.concatenate([mean[lead:], np.repeat(mean[-1:], lead)]) if lead else mean
-        upd = table[i] + learn["ilc_gain_per_s"] * shifted
+        upd = table[i] + gain * shifted
         q = _moving_average(_moving_average(upd, width)[::-1], width)[::-1]  # zero phase: forward, backward
         limit = resolved["controller"][f"axis{i + 1}"]["integral_limit_mm_s"]
         out[i] = np.clip(q, -limit, limit)
@@ -188,6 +198,8 @@ def run_cycles(resolved: dict, simulate=None, summarize=None) -> tuple[object, d
     n_axes = len(resolved["plant"])
     l0, dl = ilc_grid(resolved)
     table = np.zeros((n_axes, ILC_POINTS))
+    gain = resolved["learning"]["ilc_gain_per_s"]
+    best = (math.inf, table)  # (max sync error, table) of the best cycle so far
     current = copy.deepcopy(resolved)
     cycles = []
     for j in range(1, n + 1):
@@ -211,6 +223,7 @@ def run_cycles(resolved: dict, simulate=None, summarize=None) -> tuple[object, d
         }
         if ilc:
             entry["max_feedforward_mm_s"] = float(np.abs(table).max())
+            entry["ilc_gain_per_s"] = gain
         else:
             entry.update({k: c[k] for k in ("slow_zone_from_mm", "slow_zone_to_mm", "slow_zone_rate")})
         cycles.append(entry)
@@ -218,7 +231,14 @@ def run_cycles(resolved: dict, simulate=None, summarize=None) -> tuple[object, d
             break  # a faulted cycle is not learned from: the machine stops
         if j < n:
             if ilc:
-                table = next_feedforward(current, result, table, l0, dl)
+                err = s["max_sync_error_mm"]
+                if err > DIVERGENCE_RATIO * best[0]:  # diverging: back to the best table, half the gain
+                    table = best[1]
+                    gain *= 0.5
+                else:
+                    if err < best[0]:
+                        best = (err, table)
+                    table = next_feedforward(current, result, table, l0, dl, gain)
             else:
                 current = copy.deepcopy(current)
                 current["controller"].update(next_zone(current, result, s))

@@ -31,7 +31,11 @@ LOOK_AHEAD = {
 
 def run(name: str, ctrl: dict | None = None, *, swap: bool = False, n_axes: int = 2, learn: dict | None = None):
     r = copy.deepcopy(S.resolve(S.load(name)))
-    r["controller"].update(ctrl or {})
+    for key, value in (ctrl or {}).items():
+        if isinstance(value, dict):  # an axis table: only the keys given change
+            r["controller"][key].update(value)
+        else:
+            r["controller"][key] = value
     if swap:  # the perturbation on axis 1 instead of axis 2
         r["plant"]["axis1"], r["plant"]["axis2"] = r["plant"]["axis2"], r["plant"]["axis1"]
     for i in range(3, n_axes + 1):  # more axes: copies of axis 1
@@ -59,16 +63,36 @@ def test_improved_drsc_cuts_the_error_and_most_of_the_delay(independent_error):
     assert s["added_time_s"] < 0.5 * paper["added_time_s"]  # 0.61 s against 2.27 s
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="target missed: the best DRSC configuration found, IMPROVED, gives 0.258x the independent error "
-    "with 0.61 s of added time (0.27 s of it the delay, the rest the inner loop's settling into 0.05 mm: "
-    "independent axes themselves add 1.12 s); the target is <= 0.25x with <= 0.35 s",
-)
+#: DRSC+ as `drsc reproduce`'s beyond-the-paper tuning found it (path1 nominal front, 64 trials, seed 0;
+#: beyond_the_paper.json), rounded to 4 digits: the point of that front at the least added time within 0.35 s
+TUNED = {
+    "sign_aware": True,
+    "slow_zone_from_mm": -32.0,
+    "k": 16.57,
+    "dob_hz": 5.722,
+    "valve_gain_memory_s": 0.1368,
+    "delay_accel_limit_per_s": 145.5,
+    "slow_zone_rate": 0.9901,
+}
+TUNED_AXES = {"kp_per_s": 57.34, "ki_per_s2": 587.3}
+
+
+def tuned(n_axes: int = 2) -> dict:
+    return {**TUNED, **{f"axis{i}": TUNED_AXES for i in range(1, n_axes + 1)}}
+
+
 def test_target_path1_quarter_error_within_035s(independent_error):
-    _, s = run("path1", IMPROVED)
-    assert s["max_sync_error_mm"] <= 0.25 * independent_error["path1"]
-    assert s["added_time_s"] <= 0.35
+    # issue 12: the best DRSC configuration at most 0.25x the independent error with at most 0.35 s added
+    _, s = run("path1", tuned())
+    assert s["fault"] is None
+    assert s["max_sync_error_mm"] <= 0.25 * independent_error["path1"]  # measured 0.2615 mm, 0.21x
+    assert s["added_time_s"] <= 0.35  # 0.346 s
+
+
+def test_tuned_drsc_holds_l_on_path2_too():
+    _, s = run("path2", tuned())
+    assert s["fault"] is None
+    assert 1.0 - s["final_delay_rate"] <= 0.01 and s["max_sync_error_mm"] <= 0.5  # 0.372 mm
 
 
 def test_look_ahead_reaches_below_the_reactive_floor(independent_error):
@@ -173,7 +197,9 @@ def test_path2_paper_law_does_not_hold_l():
 # ------------------------------------------------------------------ symmetry and more axes
 
 
-@pytest.mark.parametrize("name,ctrl", [("path1", IMPROVED), ("path1", LOOK_AHEAD), ("path2", LOOK_AHEAD)])
+@pytest.mark.parametrize(
+    "name,ctrl", [("path1", IMPROVED), ("path1", LOOK_AHEAD), ("path2", LOOK_AHEAD), ("path1", tuned())]
+)
 def test_perturbation_on_axis1_gives_the_same_figures(name, ctrl):
     _, a = run(name, ctrl)
     _, b = run(name, ctrl, swap=True)
@@ -187,6 +213,7 @@ def test_perturbation_on_axis1_gives_the_same_figures(name, ctrl):
     [
         (IMPROVED, 0.3),  # measured 0.315 / 0.306 mm (N = 3 / 4)
         (LOOK_AHEAD, 0.15),  # 0.141 / 0.138 mm
+        (tuned(), 0.3),
         ({"mode": "cross-coupled"}, 0.7),  # kp 25, relative: 0.66 / 0.77 / 0.82 mm (N = 2 / 3 / 4)
         ({"mode": "cross-coupled", "cross_coupling": "adjacent"}, 1.0),  # 0.91 mm at N = 3: a ring couples less
     ],
@@ -271,3 +298,13 @@ def test_drsc_simulate_runs_the_learning_cycles_from_a_scenario_file(tmp_path):
         [sys.executable, "-m", "drsc_rt", "simulate", str(path)], capture_output=True, text=True, check=True
     ).stdout
     assert text.count("  cycle ") == 3
+
+
+def test_ilc_guard_stops_a_diverging_learning():
+    # the ILC gain that converges through the shipped inner loop diverges through the tuned, stiffer one
+    # (without the guard: 0.26 -> 1.28 mm in 10 cycles); the guard falls back to the best table, halving the gain
+    _, s = run("path1", tuned(), learn={"repeat": 10})
+    cycles = s["cycles"]
+    assert any(c["ilc_gain_per_s"] < cycles[0]["ilc_gain_per_s"] for c in cycles)
+    assert max(c["max_sync_error_mm"] for c in cycles) < 1.6 * cycles[0]["max_sync_error_mm"]
+    assert min(c["max_sync_error_mm"] for c in cycles) < cycles[0]["max_sync_error_mm"]
