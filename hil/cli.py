@@ -548,14 +548,16 @@ def _resolved(args) -> dict:
     from drsc_rt.cli import _load
     from hil.run import prepare
 
-    return prepare(
-        report.resolve_case(
-            _load(args.scenario),
-            controller=getattr(args, "controller", None),
-            k=getattr(args, "k", None),
-            duration_s=args.duration,
-        )
+    resolved = report.resolve_case(
+        _load(args.scenario),
+        controller=getattr(args, "controller", None),
+        k=getattr(args, "k", None),
+        duration_s=args.duration,
     )
+    repeat = resolved.get("learning", {}).get("repeat", 1)
+    if repeat > 1:  # learning over cycles is drsc simulate's; a bus run is one cycle
+        print(f"drsc hil: [learning] repeat = {repeat} is ignored: a HIL run is one cycle", file=sys.stderr)
+    return prepare(resolved)
 
 
 def _node_ids(args, n_axes: int):
