@@ -137,19 +137,27 @@ def test_ilc_removes_most_of_the_added_time_and_part_of_the_error(learned_ilc, i
     assert last["max_sync_error_mm"] <= 0.2 * independent_error["path1"]  # 0.228 mm, 0.18x (cycle 1: 0.325)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="target missed: after 10 cycles the ILC gives 0.228 mm (0.18x) at 0.035 s of added time, the zone "
-    "learning 0.149 mm (0.12x) at 0.73 s; neither reaches <= 0.15x with <= 0.1 s (the ILC reaches 0.205 mm "
-    "after 20 cycles at a lower gain; see docs/options.md)",
-)
-def test_target_path1_learning_015x_within_01s(learned_ilc, learned_zone, independent_error):
-    ok = [
-        c
-        for c in (learned_ilc["cycles"][-1], learned_zone["cycles"][-1])
-        if c["max_sync_error_mm"] <= 0.15 * independent_error["path1"] and c["added_time_s"] <= 0.1
-    ]
-    assert ok
+#: the learning configuration of the target: the improved DRSC with a 5 Hz observer and a mild look-ahead at the
+#: known contact (dl/dt <= 0.8 from -32 mm, 10/s), then ILC at its defaults. Chosen from a 12-point hand grid
+#: (zone rate 0.6/0.8/0.9 x delay-acceleration limit 10/30 1/s x observer 5/10 Hz, docs/options.md): the only
+#: point of it that meets both figures; its neighbours reach 0.156x at 0.037 s (rate 0.9) and 0.17x at 0.06 s.
+LEARNED = {
+    **IMPROVED,
+    "dob_hz": 5.0,
+    "slow_zone_from_mm": -32.0,
+    "slow_zone_rate": 0.8,
+    "delay_accel_limit_per_s": 10.0,
+}
+
+
+def test_target_path1_learning_015x_within_01s(independent_error):
+    # issue 12: at most 0.15x the independent error with learning after at most 10 cycles, <= 0.1 s added
+    _, s = run("path1", LEARNED, learn={"repeat": 10})
+    first, last = s["cycles"][0], s["cycles"][-1]
+    assert all(c["fault"] is None for c in s["cycles"])
+    assert last["max_sync_error_mm"] <= 0.15 * independent_error["path1"]  # measured 0.167 mm, 0.133x
+    assert last["added_time_s"] <= 0.1  # 0.062 s
+    assert first["max_sync_error_mm"] > 0.3 and first["added_time_s"] > 0.5  # cycle 1: 0.410 mm, 0.72 s
 
 
 def test_ilc_does_not_help_independent_axes_when_one_valve_saturates():
