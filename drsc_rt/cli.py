@@ -293,8 +293,10 @@ exit status:
 """
 
 #: Below this many runs, ``drsc sweep`` without --workers runs in this process: a pool's start (about 1.5 s
-#: for two spawned workers importing numba) costs more than it saves on 6-15 ms runs.
+#: for two spawned workers importing numba) costs more than it saves on 6-15 ms runs. A pool forked from
+#: this process (study.backends.fork_is_safe(): about 0.02 s to start) pays off from a few dozen runs.
 SWEEP_SERIAL_BELOW = 200
+SWEEP_SERIAL_BELOW_FORK = 50
 
 
 def _add_backend_arguments(p: argparse.ArgumentParser, what: str) -> None:
@@ -304,7 +306,7 @@ def _add_backend_arguments(p: argparse.ArgumentParser, what: str) -> None:
         metavar="N",
         type=number(1, 4096, integer=True),
         help="local processes; 1 = in this process (default: every CPU, or in this process below "
-        f"{SWEEP_SERIAL_BELOW} runs)",
+        f"{SWEEP_SERIAL_BELOW_FORK} runs, {SWEEP_SERIAL_BELOW} where the pool cannot fork)",
     )
     p.add_argument(
         "--scheduler",
@@ -315,11 +317,13 @@ def _add_backend_arguments(p: argparse.ArgumentParser, what: str) -> None:
 
 
 def _study_backend(args: argparse.Namespace, runs: int):
-    """The backend of --workers/--scheduler; without either, in this process below SWEEP_SERIAL_BELOW runs."""
+    """The backend of --workers/--scheduler; without either, in this process below SWEEP_SERIAL_BELOW(_FORK) runs."""
     from drsc_rt.study import backends
 
-    if args.scheduler is None and args.workers is None and runs < SWEEP_SERIAL_BELOW:
-        return backends.SerialBackend()
+    if args.scheduler is None and args.workers is None:
+        below = SWEEP_SERIAL_BELOW_FORK if backends.fork_is_safe() else SWEEP_SERIAL_BELOW
+        if runs < below:
+            return backends.SerialBackend()
     return backends.make_backend(workers=args.workers, scheduler=args.scheduler)
 
 
