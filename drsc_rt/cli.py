@@ -888,9 +888,11 @@ def _format_sweep(s: dict, out_dir, files: list[str]) -> str:
 
 
 def _scenario_list(args: argparse.Namespace) -> int:
-    for name in scenario.builtin_names():
+    names = scenario.builtin_names()
+    width = max(len(n) for n in names)
+    for name in names:
         description = scenario.load(name).get("scenario", {}).get("description", "")
-        print(f"{name:<10} {description}")
+        print(f"{name:<{width}}  {description}")
     return EXIT_OK
 
 

@@ -316,3 +316,12 @@ def test_ilc_guard_stops_a_diverging_learning():
     assert any(c["ilc_gain_per_s"] < cycles[0]["ilc_gain_per_s"] for c in cycles)
     assert max(c["max_sync_error_mm"] for c in cycles) < 1.6 * cycles[0]["max_sync_error_mm"]
     assert min(c["max_sync_error_mm"] for c in cycles) < cycles[0]["max_sync_error_mm"]
+
+
+def test_the_shipped_learned_scenario_is_the_learned_configuration():
+    # drsc_rt/scenarios/path1_learned.toml: `drsc simulate path1_learned` is the learning target's run
+    r = S.resolve(S.load("path1_learned"))
+    base = S.resolve(S.load("path1"))
+    assert all(r["controller"][k] == v for k, v in LEARNED.items())
+    assert r["learning"]["repeat"] == 10 and r["learning"]["method"] == "ilc"
+    assert r["plant"] == base["plant"] and r["path"] == base["path"]  # the paper's rig, unchanged

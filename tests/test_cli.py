@@ -165,7 +165,9 @@ def test_scenario_show_runs_unchanged(name, tmp_path, capsys):
     assert from_file["max_sync_error_mm"] == pytest.approx(builtin["max_sync_error_mm"], abs=1e-12)
     assert from_file.keys() == builtin.keys()
     for key, value in builtin.items():
-        if isinstance(value, list):
+        if isinstance(value, list) and value and isinstance(value[0], dict):  # the learned cycles
+            assert from_file[key] == value, key
+        elif isinstance(value, list):
             assert from_file[key] == pytest.approx(value, abs=1e-12), key
         elif isinstance(value, float):
             assert from_file[key] == pytest.approx(value, abs=1e-12), key
