@@ -167,7 +167,8 @@ class PlainController:
                 y2 = 0.0
             a["y_hat_v"] = y1
             a["ydot_hat_v_s"] = y2
-            flow = 0.5 * (self.kvy(p, y_prev) * y_prev + self.kvy(p, y1) * y1)
+            v_model = self.kvy(p, y1) * y1
+            flow = 0.5 * (self.kvy(p, y_prev) * y_prev + v_model)
             theta = a["vg_theta"]
             dx = cp["delta_x_decay"] * a["delta_x_mm"] + theta * flow * dt - (x - a["x_mm"])
             a["delta_x_mm"] = clip(dx, -cp["delta_x_limit_mm"], cp["delta_x_limit_mm"])
@@ -186,7 +187,7 @@ class PlainController:
             a["a_hat_mm_s2"] = (a["filt_z2"] - z2) / dt
             a["x_mm"] = x
             if cp["dob_gain"] > 0.0:  # disturbance observer on the velocity deficit
-                deficit = self.kvy(p, y1) * y1 - a["v_hat_mm_s"]
+                deficit = v_model - a["v_hat_mm_s"]
                 a["dob_mm_s"] = clip(
                     a["dob_mm_s"] + cp["dob_gain"] * (deficit - a["dob_mm_s"]),
                     -p["integral_limit_mm_s"],

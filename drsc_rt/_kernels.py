@@ -122,6 +122,20 @@ def _trip(state, bit, axis, reaction):
 
 
 @rt_jit(inline="always")
+def _clear_faults(state):
+    """Unlatch every fault and warning, and restart the outer loop's rate (reset and reset_fault)."""
+    cs = state[0]
+    cs.fault = 0
+    cs.fault_axis = -1
+    cs.fault_tick = -1
+    cs.reaction = REACTION_NONE
+    cs.warning = 0
+    cs.tau_rate_count = 0
+    cs.chi = 0.0
+    cs.chi_raw = 0.0
+
+
+@rt_jit(inline="always")
 def _measurement_ok(p, x):
     return math.isfinite(x) and p.x_min_mm <= x <= p.x_max_mm
 
@@ -140,16 +154,9 @@ def reset(params, ap, seg, state, ax, x_meas, y0):
     cs.tau_s = 0.0
     cs.hold_s = 0.0
     cs.l_s = 0.0
-    cs.chi = 0.0
-    cs.chi_raw = 0.0
     cs.seg_idx = 0
     cs.sync_error_mm = 0.0
-    cs.fault = 0
-    cs.fault_axis = -1
-    cs.fault_tick = -1
-    cs.reaction = REACTION_NONE
-    cs.warning = 0
-    cs.tau_rate_count = 0
+    _clear_faults(state)
     cs.seg_idx_ahead = 0
     cs.ilc_idx = 0
     for i in range(params[0].n_axes):
@@ -192,15 +199,7 @@ def reset_fault(params, ap, seg, state, ax):
     persists (a sample still out of stroke, tau still above tau_limit_s)
     latches again at once; only reset() starts afresh from given positions.
     """
-    cs = state[0]
-    cs.fault = 0
-    cs.fault_axis = -1
-    cs.fault_tick = -1
-    cs.reaction = REACTION_NONE
-    cs.warning = 0
-    cs.tau_rate_count = 0
-    cs.chi = 0.0
-    cs.chi_raw = 0.0
+    _clear_faults(state)
     n = params[0].n_axes
     if ax.shape[0] < n:
         return
@@ -341,7 +340,8 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
         a.ydot_hat_v_s = y2
         # disturbance estimate, eq. 24 (trapezoidal integral of k_vy y_hat), the model's motion scaled by
         # the estimated valve-gain ratio theta (1 unless the estimate is on)
-        flow = 0.5 * (_kvy(p, y_prev) * y_prev + _kvy(p, y1) * y1)
+        v_model = _kvy(p, y1) * y1  # the modelled valve velocity now, mm/s
+        flow = 0.5 * (_kvy(p, y_prev) * y_prev + v_model)
         theta = a.vg_theta
         dx = cp.delta_x_decay * a.delta_x_mm + theta * flow * dt - (x - a.x_mm)
         a.delta_x_mm = _clip(dx, -cp.delta_x_limit_mm, cp.delta_x_limit_mm)
@@ -365,7 +365,7 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
         a.x_mm = x
         # disturbance observer: low-pass of the velocity deficit, modelled valve velocity minus measured
         if cp.dob_gain > 0.0:
-            deficit = _kvy(p, y1) * y1 - a.v_hat_mm_s
+            deficit = v_model - a.v_hat_mm_s
             a.dob_mm_s = _clip(
                 a.dob_mm_s + cp.dob_gain * (deficit - a.dob_mm_s), -p.integral_limit_mm_s, p.integral_limit_mm_s
             )

@@ -120,6 +120,21 @@ static void trip(drsc_ctrl_state *state, int64_t bit, int64_t axis, int64_t reac
     }
 }
 
+/* _clear_faults: Unlatch every fault and warning, and restart the outer loop's rate (reset and reset_fault). */
+static void clear_faults(drsc_ctrl_state *state)
+{
+    drsc_ctrl_state *cs = 0;
+    cs = &state[0];
+    cs->fault = 0;
+    cs->fault_axis = (-1);
+    cs->fault_tick = (-1);
+    cs->reaction = DRSC_REACTION_NONE;
+    cs->warning = 0;
+    cs->tau_rate_count = 0;
+    cs->chi = 0.0;
+    cs->chi_raw = 0.0;
+}
+
 /* _measurement_ok */
 static int measurement_ok(const drsc_axis_params *p, double x)
 {
@@ -139,16 +154,9 @@ DRSC_API void drsc_reset(const drsc_ctrl_params *params, const drsc_axis_params 
     cs->tau_s = 0.0;
     cs->hold_s = 0.0;
     cs->l_s = 0.0;
-    cs->chi = 0.0;
-    cs->chi_raw = 0.0;
     cs->seg_idx = 0;
     cs->sync_error_mm = 0.0;
-    cs->fault = 0;
-    cs->fault_axis = (-1);
-    cs->fault_tick = (-1);
-    cs->reaction = DRSC_REACTION_NONE;
-    cs->warning = 0;
-    cs->tau_rate_count = 0;
+    clear_faults(state);
     cs->seg_idx_ahead = 0;
     cs->ilc_idx = 0;
     for (i = 0; i < params[0].n_axes; i++) {
@@ -182,19 +190,10 @@ DRSC_API void drsc_reset(const drsc_ctrl_params *params, const drsc_axis_params 
 /* reset_fault: Clear the latched faults and warnings and resume from the last good state. Not RT-safe in spirit. */
 DRSC_API void drsc_reset_fault(const drsc_ctrl_params *params, drsc_ctrl_state *state, drsc_axis_state *ax, int64_t n_ax)
 {
-    drsc_ctrl_state *cs = 0;
     int64_t n = 0;
     int64_t i = 0;
     drsc_axis_state *a = 0;
-    cs = &state[0];
-    cs->fault = 0;
-    cs->fault_axis = (-1);
-    cs->fault_tick = (-1);
-    cs->reaction = DRSC_REACTION_NONE;
-    cs->warning = 0;
-    cs->tau_rate_count = 0;
-    cs->chi = 0.0;
-    cs->chi_raw = 0.0;
+    clear_faults(state);
     n = params[0].n_axes;
     if (n_ax < n) {
         return;
@@ -225,6 +224,7 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     double u = 0;
     double y1 = 0;
     double y2 = 0;
+    double v_model = 0;
     double flow = 0;
     double theta = 0;
     double dx = 0;
@@ -324,7 +324,8 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
         a->ydot_hat_v_s = y2;
         /* disturbance estimate, eq. 24 (trapezoidal integral of k_vy y_hat), the model's motion scaled by */
         /* the estimated valve-gain ratio theta (1 unless the estimate is on) */
-        flow = (0.5 * ((kvy(p, y_prev) * y_prev) + (kvy(p, y1) * y1)));
+        v_model = (kvy(p, y1) * y1); /* the modelled valve velocity now, mm/s */
+        flow = (0.5 * ((kvy(p, y_prev) * y_prev) + v_model));
         theta = a->vg_theta;
         dx = (((cp->delta_x_decay * a->delta_x_mm) + ((theta * flow) * dt)) - (x - a->x_mm));
         a->delta_x_mm = clip(dx, (-cp->delta_x_limit_mm), cp->delta_x_limit_mm);
@@ -349,7 +350,7 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
         a->x_mm = x;
         /* disturbance observer: low-pass of the velocity deficit, modelled valve velocity minus measured */
         if (cp->dob_gain > 0.0) {
-            deficit = ((kvy(p, y1) * y1) - a->v_hat_mm_s);
+            deficit = (v_model - a->v_hat_mm_s);
             a->dob_mm_s = clip((a->dob_mm_s + (cp->dob_gain * (deficit - a->dob_mm_s))), (-p->integral_limit_mm_s), p->integral_limit_mm_s);
         }
     }

@@ -115,6 +115,7 @@ SIGNATURES: dict[str, Sig] = {
     "_kvy": Sig("kvy", (DOUBLE,), {"p": AP, "y_v": DOUBLE}),
     "_trip": Sig("trip", (VOID,), {"state": CS, "bit": INT, "axis": INT, "reaction": INT}),
     "_measurement_ok": Sig("measurement_ok", (BOOL,), {"p": AP, "x": DOUBLE}),
+    "_clear_faults": Sig("clear_faults", (VOID,), {"state": CS}),
     "reset": Sig(
         "drsc_reset",
         (VOID,),
@@ -132,7 +133,18 @@ SIGNATURES: dict[str, Sig] = {
 }
 
 #: the functions written out, in this order (helpers first: C needs them declared before use)
-ORDER = ("_clip", "path_eval", "_schedule", "_kvy", "_trip", "_measurement_ok", "reset", "reset_fault", "step")
+ORDER = (
+    "_clip",
+    "path_eval",
+    "_schedule",
+    "_kvy",
+    "_trip",
+    "_clear_faults",
+    "_measurement_ok",
+    "reset",
+    "reset_fault",
+    "step",
+)
 
 #: module constants and their C names (drsc_layout.h defines them)
 CONSTANTS = {
@@ -588,6 +600,7 @@ _ST_NAMES = {
     "_schedule": "DRSC_SCHEDULE",
     "_kvy": "DRSC_KVY",
     "_trip": "DRSC_TRIP",
+    "_clear_faults": "DRSC_CLEAR_FAULTS",
     "_measurement_ok": "DRSC_MEASUREMENT_OK",
     "reset": "DRSC_RESET",
     "reset_fault": "DRSC_RESET_FAULT",
