@@ -182,17 +182,14 @@ def next_feedforward(
     return out
 
 
-def run_cycles(resolved: dict, simulate=None, summarize=None) -> tuple[object, dict]:
+def run_cycles(resolved: dict) -> tuple[object, dict]:
     """Run ``learning.repeat`` cycles; return the last cycle's result and its summary with ``cycles``.
 
     ``cycles`` lists per cycle: its max sync error, added time, final delay, fault, and what it ran
-    with (the zone, or the largest |u_ff| of the table). ``simulate`` and ``summarize`` default to
-    drsc_rt.scenario's.
+    with (the zone, or the largest |u_ff| of the table).
     """
     from drsc_rt import scenario
-    from drsc_rt.simulation import run_closed_loop
 
-    summarize = summarize or scenario.summary
     n = resolved["learning"]["repeat"]
     ilc = resolved["learning"]["method"] == "ilc"
     n_axes = len(resolved["plant"])
@@ -203,16 +200,9 @@ def run_cycles(resolved: dict, simulate=None, summarize=None) -> tuple[object, d
     current = copy.deepcopy(resolved)
     cycles = []
     for j in range(1, n + 1):
-        if ilc:
-            scenario.check_memory(current)
-            ctrl, plant = scenario.build(current)
-            ctrl.set_feedforward(table, l0, dl)
-            sc = current["scenario"]
-            result = run_closed_loop(ctrl, plant, sc["duration_s"], sc["substeps"])
-            result.meta = current
-        else:
-            result = (simulate or scenario.simulate)(current)
-        s = summarize(result)
+        load = (lambda ctrl, t=table: ctrl.set_feedforward(t, l0, dl)) if ilc else None
+        result = scenario.simulate(current, configure=load)
+        s = scenario.summary(result)
         c = current["controller"]
         entry = {
             "cycle": j,

@@ -445,15 +445,19 @@ def apply_overrides(data: dict, **overrides) -> dict:
     return out
 
 
-def simulate(resolved: dict, *, memory_checked: bool = False) -> SimResult:
+def simulate(resolved: dict, *, memory_checked: bool = False, configure=None) -> SimResult:
     """Run a resolved scenario; ``result.meta`` holds the resolved scenario.
 
     ``memory_checked``: the caller has run ``check_memory`` for this run
     already (a study's worker checks once per batch, not per run).
+    ``configure(controller)``: called on the built controller before the
+    run, for what a scenario table does not hold (a learned feed-forward).
     """
     if not memory_checked:
         check_memory(resolved)
     ctrl, plant = build(resolved)
+    if configure is not None:
+        configure(ctrl)
     sc = resolved["scenario"]
     result = run_closed_loop(ctrl, plant, sc["duration_s"], sc["substeps"])
     result.meta = resolved
