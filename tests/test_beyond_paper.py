@@ -325,3 +325,12 @@ def test_the_shipped_learned_scenario_is_the_learned_configuration():
     assert all(r["controller"][k] == v for k, v in LEARNED.items())
     assert r["learning"]["repeat"] == 10 and r["learning"]["method"] == "ilc"
     assert r["plant"] == base["plant"] and r["path"] == base["path"]  # the paper's rig, unchanged
+
+
+@pytest.mark.parametrize("method", ["ilc", "zone"])
+def test_a_faulted_cycle_ends_the_learning_with_the_valves_safe(method):
+    # a sync limit the first cycle exceeds: the machine stops, nothing is learned from the faulted cycle
+    res, s = run("path1", {**IMPROVED, "sync_error_limit_mm": 0.1}, learn={"repeat": 5, "method": method})
+    assert len(s["cycles"]) == 1 and s["cycles"][0]["fault"] and s["fault"]
+    k = int(np.flatnonzero(res.fault)[0])
+    assert np.all(res.command_v[k:] == res.controller.axis_params["safe_command_v"])
