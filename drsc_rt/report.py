@@ -275,7 +275,8 @@ def format_summary(s: dict) -> str:
             f"  max |command|      {_num(s['max_abs_command_v'], 'V')}",
             f"  added move time    {_added(s)}",
             f"  fault              {s['fault'] or 'none'}",
-            *_cycle_lines(s.get("cycles", [])),
+            # a learning run's "cycles" is its list of cycles; a HIL summary's is a count of bus cycles
+            *(_cycle_lines(s["cycles"]) if isinstance(s.get("cycles"), list) else []),
         ]
     )
 

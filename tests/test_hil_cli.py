@@ -395,3 +395,20 @@ def test_progress_only_for_long_realtime_runs_without_json():
     assert _progress(long_rt, resolved(2.0)) is None
     assert _progress(parser.parse_args(["hil", "run", "path1", "--mode", "realtime", "--json"]), resolved(10.0)) is None
     assert _progress(parser.parse_args(["hil", "run", "path1"]), resolved(10.0)) is None
+
+
+# ----------------------------------------------------------------- default text output
+
+
+def test_hil_run_prints_its_text_summary_and_exits_0(capsys):
+    """The default output (no --json): the run's summary lines, then the bus line; no traceback."""
+    code = cli.main(["hil", "run", "path1", *SHORT])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    assert err == ""
+    lines = out.splitlines()
+    assert lines[0].startswith("scenario path1: drsc")
+    assert any(ln.lstrip().startswith("max sync error") for ln in lines)
+    hil_line = next(ln for ln in lines if ln.lstrip().startswith("hil "))
+    assert "lockstep" in hil_line and "100 cycles" in hil_line
+    assert not any(ln.lstrip().startswith("cycle ") for ln in lines)  # a bus run's count is no learning cycle

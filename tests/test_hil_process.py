@@ -66,7 +66,7 @@ def _reap(*procs: subprocess.Popen) -> None:
     for p in procs:
         if p.poll() is None:
             p.kill()
-            p.communicate()
+        p.communicate()  # also when it had ended: closes its pipes
 
 
 def _bus() -> list[str]:
@@ -176,3 +176,23 @@ def test_a_drive_process_on_udp_multicast_idles_out_despite_its_own_echoed_frame
         timeout=TIMEOUT_S,
     )
     assert proc.returncode == 2 and "idle for 2 s" in proc.stderr, proc.stderr
+
+
+def test_hil_controller_prints_its_text_summary_against_a_drive_process():
+    """``drsc hil controller`` without --json: the text summary, exit 0 (it crashed with a TypeError)."""
+    bus = _bus()
+    drive = _start(["drive", "path1", *bus, "--idle-timeout", "60"])
+    try:
+        ctl = subprocess.run(
+            [*DRSC, "controller", "path1", *bus, "--duration", "0.3", "--wait-nodes", "60"],
+            capture_output=True,
+            text=True,
+            timeout=TIMEOUT_S,
+        )
+    finally:
+        _reap(drive)
+    assert ctl.returncode == 0, ctl.stderr
+    assert "Traceback" not in ctl.stderr and "internal error" not in ctl.stderr
+    lines = ctl.stdout.splitlines()
+    assert lines[0].startswith("scenario path1: drsc"), ctl.stdout
+    assert any(ln.lstrip().startswith("hil ") and "300 cycles" in ln for ln in lines), ctl.stdout
