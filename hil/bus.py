@@ -4,6 +4,8 @@ Bus specs (``--bus``):
 
     virtual              python-can's in-process virtual bus (a private channel per run)
     virtual:NAME         the virtual bus channel NAME (in-process only)
+    drsc_inproc[:NAME]   the same contract without a deep copy per frame and receiver (hil/inproc.py);
+                         the bus of a run given no bus at all
     INTERFACE:CHANNEL    any python-can interface, e.g. socketcan:vcan0, pcan:PCAN_USBBUS1,
                          kvaser:0, udp_multicast:239.74.163.2 (works across processes
                          without kernel CAN support)
@@ -38,6 +40,8 @@ from hil.codec import COB_SYNC
 from hil.errors import BusError
 
 __all__ = [
+    "IN_PROCESS_INTERFACES",
+    "DEFAULT_INTERFACE",
     "parse_bus_spec",
     "open_bus",
     "close_bus",
@@ -54,6 +58,12 @@ __all__ = [
 _OPEN: weakref.WeakSet = weakref.WeakSet()
 _VIRTUAL_SEQ = itertools.count(1)
 
+#: python-can interfaces that exist inside one process only: a channel of theirs cannot join processes
+IN_PROCESS_INTERFACES = ("virtual", "drsc_inproc")
+#: the interface of a run given no bus at all: hil/inproc.py (python-can's virtual deep-copies each frame
+#: once per receiver, about 15 us a copy: a tenth of the 1 kHz period for the frames of two drives)
+DEFAULT_INTERFACE = "drsc_inproc"
+
 
 def parse_bus_spec(spec: str) -> dict:
     """``--bus`` text -> keyword arguments of ``can.Bus``. Raises BusError on a malformed spec."""
@@ -65,7 +75,7 @@ def parse_bus_spec(spec: str) -> dict:
     head, _, rest = spec.partition(",")
     interface, _, channel = head.partition(":")
     kwargs: dict = {"interface": interface}
-    if interface == "virtual" and not channel:
+    if interface in IN_PROCESS_INTERFACES and not channel:
         channel = f"drsc-hil-{os.getpid()}-{next(_VIRTUAL_SEQ)}"
     if channel:
         kwargs["channel"] = channel
@@ -366,8 +376,8 @@ def bus_config_from_args(namespace, *, allow_virtual_default: bool) -> dict:
                 f"CAN channel {channel!r} is configured but no interface: give -i INTERFACE "
                 "(or CAN_INTERFACE / ~/.canrc), or no channel for the in-process virtual bus"
             )
-        given["interface"] = "virtual"
-        given["channel"] = parse_bus_spec("virtual")["channel"]
+        given["interface"] = DEFAULT_INTERFACE
+        given["channel"] = parse_bus_spec(DEFAULT_INTERFACE)["channel"]
     try:
         config = dict(can.util.load_config(config=given))
     except can.CanInterfaceNotImplementedError:
@@ -378,8 +388,8 @@ def bus_config_from_args(namespace, *, allow_virtual_default: bool) -> dict:
         ) from None
     except (ValueError, TypeError) as exc:
         raise BusError(f"cannot open CAN bus: bad configuration: {' '.join(str(exc).split())}") from None
-    if config["interface"] == "virtual" and config.get("channel") in (None, ""):
-        config["channel"] = parse_bus_spec("virtual")["channel"]
+    if config["interface"] in IN_PROCESS_INTERFACES and config.get("channel") in (None, ""):
+        config["channel"] = parse_bus_spec(config["interface"])["channel"]
     timing = config.get("timing")
     for key, hi in (("bitrate", BITRATE_MAX), ("data_bitrate", DATA_BITRATE_MAX)):
         value = config.get(key)

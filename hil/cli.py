@@ -61,7 +61,7 @@ CAN bus: python-can's options and configuration; each setting comes from the fir
 """
 
 HIL_EPILOG = (
-    _BUS_HELP.format(default="With none of them, `hil run` uses the in-process virtual bus (a private channel).")
+    _BUS_HELP.format(default="With none of them, `hil run` uses an in-process bus (-i drsc_inproc, a private channel).")
     + """
 exit status:
   0    the run completed
@@ -80,7 +80,7 @@ exit status:
 )
 
 _DRIVE_EPILOG = (
-    _BUS_HELP.format(default="`hil drive` needs one of them (the virtual bus exists inside one process only).")
+    _BUS_HELP.format(default="`hil drive` needs one of them (the in-process buses exist inside one process only).")
     + """
 exit status:
   0    the controller ran and stopped the drives
@@ -113,7 +113,7 @@ def _bus_args(p, *, controller_side: bool) -> None:
     """python-can's bus options, and ``--bus`` as their deprecated alias."""
     import can.cli
 
-    default = "else the in-process virtual bus" if controller_side else "which must name a bus"
+    default = "else an in-process bus (drsc_inproc)" if controller_side else "which must name a bus"
     can.cli.add_bus_arguments(
         p, group_title=f"CAN bus (python-can's options; none given: its configuration, {default})"
     )
@@ -325,7 +325,7 @@ def register(sub) -> None:
         "controller",
         help="the controller node on a shared bus (drives run elsewhere)",
         epilog=HIL_EPILOG.replace(
-            "With none of them, `hil run` uses the in-process virtual bus (a private channel).",
+            "With none of them, `hil run` uses an in-process bus (-i drsc_inproc, a private channel).",
             "`hil controller` needs one of them (the drives run in other processes).",
         ),
         formatter_class=fmt,
@@ -480,7 +480,7 @@ def _bus_replacement(spec: str) -> str:
         parts.append(f"-b {extra.pop('bitrate')}")
     if extra:
         parts.append("--bus-kwargs " + " ".join(f"{k}={v}" for k, v in extra.items()))
-    hint = " (or no bus option: `hil run` defaults to it)" if spec.strip() == "virtual" else ""
+    hint = " (or no bus option: `hil run` then uses its in-process bus)" if spec.strip() == "virtual" else ""
     return " ".join(parts) + hint
 
 
@@ -766,15 +766,15 @@ def _controller(args) -> int:
 
 
 def _drive(args) -> int:
-    from hil.bus import close_bus, open_bus
+    from hil.bus import IN_PROCESS_INTERFACES, close_bus, open_bus
     from hil.errors import HilError
     from hil.run import _check_node_ids, serve_drives
 
     resolved = _resolved(args)
     config = _bus_config(args, allow_virtual_default=False)
-    if config["interface"] == "virtual":
+    if config["interface"] in IN_PROCESS_INTERFACES:
         raise HilError(
-            "the virtual bus exists inside one process only: use `drsc hil run`, or a shared bus "
+            f"the {config['interface']} bus exists inside one process only: use `drsc hil run`, or a shared bus "
             "(-i socketcan -c vcan0, -i udp_multicast -c 239.74.163.2, a real adapter) for separate processes"
         )
     ids = _check_node_ids(resolved, _node_ids(args, len(resolved["plant"])))

@@ -2,7 +2,7 @@
 
 ``prepare`` adapts a resolved scenario to the frames (position resolution),
 ``run_hil`` runs controller and drives in one process and one thread (on
-``bus_config``, keyword arguments of ``can.Bus``; None: a private virtual channel),
+``bus_config``, keyword arguments of ``can.Bus``; None: a private in-process channel, hil/inproc.py),
 ``run_controller`` / ``serve_drives`` are the two halves for separate
 processes, ``simulate_reference`` is the simulation a lockstep run equals,
 and ``hil_summary`` gives the JSON of ``drsc hil run --json``. Not RT-safe
@@ -32,7 +32,7 @@ from drsc_rt.errors import ConfigError
 from drsc_rt.simulation import SimResult
 from hil import codec as C
 from hil._reference import reference_loop
-from hil.bus import Capture, FaultyTx, TxFaults, bus_info, close_bus, open_bus, parse_bus_spec
+from hil.bus import DEFAULT_INTERFACE, Capture, FaultyTx, TxFaults, bus_info, close_bus, open_bus, parse_bus_spec
 from hil.controller import BusClock, ControllerFaults, ControllerNode, HilFault, HilLog, StopRequested
 from hil.drive import DriveFaults, DriveNode
 from hil.errors import HilError
@@ -299,7 +299,7 @@ def run_hil(
     """Controller and every drive in this process and thread, each on its own handle of the bus ``bus_config``.
 
     ``bus_config``: keyword arguments of ``can.Bus`` (None: a private
-    virtual channel; a str: a deprecated ``--bus`` spec). ``drive_faults``
+    in-process channel of hil/inproc.py; a str: a deprecated ``--bus`` spec). ``drive_faults``
     maps a 0-based axis to DriveFaults, ``drive_tx_faults`` a 0-based axis to
     TxFaults on that drive's sent frames. In lockstep every node runs on the
     simulated bus time (``BusClock``), so watchdogs fire after exact numbers
@@ -307,8 +307,10 @@ def run_hil(
     """
     ids = _check_node_ids(resolved, node_ids)
     n = len(ids)
-    if bus_config is None or bus_config == "virtual":
-        bus_config = parse_bus_spec("virtual")  # one private channel shared by the nodes of this run
+    if bus_config is None:
+        bus_config = parse_bus_spec(DEFAULT_INTERFACE)  # one private in-process channel shared by the nodes of this run
+    elif bus_config == "virtual":
+        bus_config = parse_bus_spec("virtual")
     elif isinstance(bus_config, str):
         bus_config = parse_bus_spec(bus_config)
     clock = BusClock() if mode == "lockstep" else time.perf_counter

@@ -51,10 +51,10 @@ def one_line_error(err: str) -> str:
 # ----------------------------------------------------------------- bus configuration
 
 
-def test_default_is_the_virtual_bus_at_a_nominal_bitrate(capsys):
+def test_default_is_the_in_process_bus_at_a_nominal_bitrate(capsys):
     code, s, err = run_json(capsys, "run", "path1", *SHORT)
     assert code == 0 and err == ""
-    assert s["interface"] == "virtual" and s["channel"].startswith("drsc-hil-")
+    assert s["interface"] == "drsc_inproc" and s["channel"].startswith("drsc-hil-")
     assert s["bitrate_nominal"] is True and s["bitrate_bit_s"] == 1e6
 
 
@@ -344,7 +344,7 @@ def test_run_options_reach_the_run(capsys, monkeypatch, short_result):
     capsys.readouterr()
     assert (seen["rpdo_timeout_ms"], seen["heartbeat_ms"], seen["max_misses"]) == (250, 50, 5)
     assert seen["tpdo_timeout_s"] == pytest.approx(2e-3) and seen["progress"] is None
-    assert seen["bus_config"]["interface"] == "virtual"
+    assert seen["bus_config"]["interface"] == "drsc_inproc"
 
 
 def test_help_documents_defaults_exit_codes_and_the_bus(capsys):
