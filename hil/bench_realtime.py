@@ -3,7 +3,8 @@
     python3 -m hil.bench_realtime [--rate-khz 1,2,4] [--duration 10] [--priority 0,80]
                                   [--scenario path1] [--rpdo-timeout-ms 100] [--tpdo-timeout-us US]
                                   [--max-misses 3] [--bare-work-us 0] [--no-bare] [--json]
-    python3 -m hil.bench_realtime --profile [--rate-khz 1] [--duration 20] [--priority 0]
+                                  [--interface drsc_inproc|virtual]
+    python3 -m hil.bench_realtime --profile [--rate-khz 1] [--duration 20] [--priority 0] [--interface ...]
 
 For each rate and each priority (0: SCHED_OTHER; N > 0: SCHED_FIFO N +
 mlockall, through ``run_hil(..., rt_priority=N)``), it first runs
@@ -11,7 +12,7 @@ mlockall, through ``run_hil(..., rt_priority=N)``), it first runs
 folder) at the same period, for the same duration, with the same
 scheduling and the same wait as the HIL (sleep to the deadline minus the
 HIL's spin, then spin), then ``hil.run.run_hil`` in realtime mode on a
-private virtual bus, drives in-process (one thread). It prints both side
+private in-process bus (``--interface``, drsc_inproc by default), drives in-process (one thread). It prints both side
 by side:
 
 * SYNC lateness (sent minus its absolute deadline t_0 + k dt) against the
@@ -34,7 +35,7 @@ to a loop that uses the CPU as much. No compiler: the baseline is skipped
 with the reason.
 
 ``--profile`` runs the HIL instead with a timer around each function of the
-cyclic path (python-can's virtual bus, the drives' ``_on_sync``, the
+cyclic path (the in-process bus's send and recv, the drives' ``_on_sync``, the
 master's ``_on_frame``, the numba step, ...) and prints the mean time per
 cycle of each (inclusive), with the timers' own cost.
 
@@ -43,7 +44,7 @@ derives from it (filters, integrators, the path's sample times) follows
 (``drsc_rt.config.build_params``); the plant's RK4 sub-steps are scaled so
 its step stays at most the scenario's (``scaled_substeps``). The HIL's
 frame counts per cycle do not change, so the nominal bus load grows with
-the rate (reported; the virtual bus has no bitrate); its TPDO deadline is
+the rate (reported; an in-process bus has no bitrate); its TPDO deadline is
 dt/2 and its miss limit counts cycles, both per period.
 """
 
@@ -65,6 +66,7 @@ import can
 import numpy as np
 
 from drsc_rt import scenario as S
+from hil.bus import DEFAULT_INTERFACE, IN_PROCESS_INTERFACES, parse_bus_spec
 from hil.controller import ControllerNode
 from hil.errors import HilError, RealtimeError
 from hil.run import hil_summary, prepare, run_hil
@@ -239,6 +241,7 @@ def measure(
     tpdo_timeout_s: float | None = None,
     max_misses: int = 3,
     concurrent: bool = False,
+    interface: str = DEFAULT_INTERFACE,
 ) -> dict:
     """One configuration: the bare loop (when ``bare_exe``), then the HIL, same period and duration. Not RT-safe.
 
@@ -249,12 +252,13 @@ def measure(
     with the other's in time (``row["concurrent"]``): a stall both saw is the
     host's. Returns ``{"bare": ..., "hil": ..., "load_before", "load_after",
     "steal_ms", ...}``; ``hil`` is None with ``hil_error`` when SCHED_FIFO is
-    not permitted.
+    not permitted. ``interface``: the in-process python-can interface the nodes share (a private channel).
     """
     sc = resolved["scenario"]
     dt_s, duration_s = sc["dt_s"], sc["duration_s"]
     spin_s = hil_spin_s()
     row = {
+        "interface": interface,
         "rate_khz": 1e-3 / dt_s,
         "period_us": dt_s * 1e6,
         "duration_s": duration_s,
@@ -297,7 +301,7 @@ def measure(
     try:
         result = run_hil(
             resolved,
-            None,
+            parse_bus_spec(interface),
             mode="realtime",
             rt_priority=priority or None,
             rpdo_timeout_ms=rpdo_timeout_ms,
@@ -380,6 +384,7 @@ def _profile_targets():
     from hil import codec
     from hil import controller as hc
     from hil.drive import DriveNode
+    from hil.inproc import InprocBus
     from plant.model import Plant
 
     return [
@@ -397,7 +402,8 @@ def _profile_targets():
         (ControllerNode, "_master_heartbeat", "  master _master_heartbeat"),
         (ControllerNode, "_send", "master _send (SYNC, RPDOs)"),
         (ControllerNode, "_account", "  master _account (bits, capture; rx and tx)"),
-        (virtual.VirtualBus, "send", "python-can VirtualBus.send (all nodes)"),
+        (InprocBus, "send", "drsc_inproc InprocBus.send (all nodes)"),
+        (virtual.VirtualBus, "send", "python-can VirtualBus.send (all nodes, -i virtual)"),
         (virtual, "deepcopy", "  deepcopy(Message) per receiver"),
         (can.BusABC, "recv", "python-can BusABC.recv (all nodes, empty polls included)"),
         (_kernels, "step", "numba step (drsc_rt kernel)"),
@@ -441,7 +447,7 @@ def _wrapper_cost_ns(n: int = 200_000) -> float:
     return best
 
 
-def profile(resolved: dict, priority: int = 0, rpdo_timeout_ms: int = 100) -> dict:
+def profile(resolved: dict, priority: int = 0, rpdo_timeout_ms: int = 100, interface: str = DEFAULT_INTERFACE) -> dict:
     """One realtime HIL run with a timer around each function of the cyclic path (``_profile_targets``).
 
     Returns per-cycle means (us, inclusive) and calls per cycle, the wrapper's
@@ -458,7 +464,13 @@ def profile(resolved: dict, priority: int = 0, rpdo_timeout_ms: int = 100) -> di
         setattr(owner, attr, _timed(original, acc))
         accs.append(acc)
     try:
-        result = run_hil(resolved, None, mode="realtime", rt_priority=priority or None, rpdo_timeout_ms=rpdo_timeout_ms)
+        result = run_hil(
+            resolved,
+            parse_bus_spec(interface),
+            mode="realtime",
+            rt_priority=priority or None,
+            rpdo_timeout_ms=rpdo_timeout_ms,
+        )
     finally:
         for owner, attr, original in reversed(saved):
             setattr(owner, attr, original)
@@ -518,11 +530,11 @@ def _steal(r: dict, which: str) -> str:
     return "" if v is None else f", steal {v:.0f} ms"
 
 
-def format_header(scenario: str) -> str:
+def format_header(scenario: str, interface: str = DEFAULT_INTERFACE) -> str:
     """The table's title and column heads."""
     return "\n".join(
         [
-            f"{scenario}, virtual bus, drives in-process (one thread); bare loop = hil/bare_loop.c with the same "
+            f"{scenario}, {interface} bus, drives in-process (one thread); bare loop = hil/bare_loop.c with the same "
             "period, duration and wait (sleep to deadline - spin, then spin); times in us; stalls = runs of "
             "consecutive cycles > 1 ms late",
             f"  {'':22} {'p50':>9} {'p99':>9} {'p99.9':>9} {'max':>9} {'>1ms':>6} {'>period':>7} {'stalls':>6} "
@@ -619,6 +631,12 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--no-bare", action="store_true", help="skip the bare C loop")
     ap.add_argument(
+        "--interface",
+        choices=IN_PROCESS_INTERFACES,
+        default=DEFAULT_INTERFACE,
+        help=f"the in-process python-can bus the nodes share (default {DEFAULT_INTERFACE}; virtual: python-can's)",
+    )
+    ap.add_argument(
         "--concurrent",
         action="store_true",
         help="run the bare loop alongside the HIL (not before it) and match their stalls in time",
@@ -639,7 +657,7 @@ def main(argv=None) -> int:
             resolved = scenario_at_rate(args.scenario, rate, args.duration)
             for prio in args.priority:
                 load = _load()
-                p = profile(resolved, prio, args.rpdo_timeout_ms)
+                p = profile(resolved, prio, args.rpdo_timeout_ms, args.interface)
                 p.update(rate_khz=1e-3 / resolved["scenario"]["dt_s"], priority=prio, load_before=load)
                 p["load_after"] = _load()
                 profiles.append(p)
@@ -673,12 +691,13 @@ def main(argv=None) -> int:
                     None if args.tpdo_timeout_us is None else args.tpdo_timeout_us * 1e-6,
                     args.max_misses,
                     args.concurrent,
+                    args.interface,
                 )
                 if exe is None:
                     row["bare_error"] = bare_reason
                 if not args.json:
                     if not rows:
-                        print(format_header(args.scenario))
+                        print(format_header(args.scenario, args.interface))
                     print(format_row(row), flush=True)
                 rows.append(row)
     if args.json:
