@@ -321,11 +321,12 @@ def measure(
     if result is not None:
         s = hil_summary(result)
         lat, work = s["lateness_us"], s["cycle_time_us"]
+        # the summary counts in periods; the table also counts > 1 ms, as the bare loop does
         if lat is not None:
-            lat["over_period"] = _over(result.log.lateness_s, dt_s)
+            lat["over_1ms"] = _over(result.log.lateness_s, 1e-3)
             lat["stalls"] = stalls(result.log.lateness_s)
         if work is not None:
-            work["over_period"] = _over(result.log.cycle_time_s, dt_s)
+            work["over_1ms"] = _over(result.log.cycle_time_s, 1e-3)
         row["hil"] = {
             "cycles": s["cycles"],
             "cycles_planned": int(round(duration_s / dt_s)),

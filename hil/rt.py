@@ -93,16 +93,22 @@ class RealtimeScope:
         return False
 
 
-def lateness_stats(lateness_s: np.ndarray) -> dict | None:
-    """p50, p99, p99.9 and max of the per-cycle lateness, in us; None for no data."""
+def lateness_stats(lateness_s: np.ndarray, period_s: float) -> dict | None:
+    """p50, p99, p99.9 and max of per-cycle times (s) in us, and how many exceed one and two periods; None for none.
+
+    The counts are relative to the loop's period (``over_period``, ``over_2_periods``): a cycle 1.5 ms
+    late is a missed period at 1 kHz and within it at 500 Hz.
+    """
     if lateness_s is None or len(lateness_s) == 0:
         return None
-    us = np.asarray(lateness_s) * 1e6
+    s = np.asarray(lateness_s)
+    us = s * 1e6
     p50, p99, p999 = np.percentile(us, [50.0, 99.0, 99.9])
     return {
         "p50": float(p50),
         "p99": float(p99),
         "p99.9": float(p999),
         "max": float(us.max()),
-        "over_1ms": int(np.count_nonzero(us > 1000.0)),
+        "over_period": int(np.count_nonzero(s > period_s)),
+        "over_2_periods": int(np.count_nonzero(s > 2.0 * period_s)),
     }

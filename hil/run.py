@@ -463,7 +463,8 @@ def hil_summary(result: HilResult) -> dict:
         out["fault"] = result.fault.message()
         out["reaction"] = "fault"  # every fault of the HIL ends in the bus's safe stop, whatever the kernel's was
     out["hil_fault"] = result.fault.as_dict() if result.fault is not None else None
-    bus_time_s = max(n, 1) * result.sim.controller.dt_s
+    dt_s = result.sim.controller.dt_s
+    bus_time_s = max(n, 1) * dt_s
     out.update(
         {
             "mode": result.mode,
@@ -480,8 +481,8 @@ def hil_summary(result: HilResult) -> dict:
             "tpdo_bad": c["tpdo_bad"],
             "emcy": c["emcy"],
             "deadline_misses": c["deadline_misses"],
-            "lateness_us": lateness_stats(log.lateness_s) if result.mode == "realtime" else None,
-            "cycle_time_us": lateness_stats(log.cycle_time_s),
+            "lateness_us": lateness_stats(log.lateness_s, dt_s) if result.mode == "realtime" else None,
+            "cycle_time_us": lateness_stats(log.cycle_time_s, dt_s),
             "bitrate_bit_s": bitrate_bit_s,
             "bitrate_nominal": not result.bus.get("bitrate"),
             "bus_load_percent": 100.0 * c["bits"] / (bus_time_s * bitrate_bit_s),

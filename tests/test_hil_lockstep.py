@@ -110,7 +110,18 @@ def test_cli_realtime_short_run(capsys):
     code = cli.main(["hil", "run", "path1", "--duration", "0.05", "--mode", "realtime", "--json"])
     out = json.loads(capsys.readouterr().out)
     assert code == 0 and out["cycles"] == 50
-    assert set(out["lateness_us"]) >= {"p50", "p99", "p99.9", "max"}
+    assert set(out["lateness_us"]) == {"p50", "p99", "p99.9", "max", "over_period", "over_2_periods"}
+    assert set(out["cycle_time_us"]) == set(out["lateness_us"])
+
+
+def test_lateness_counts_are_in_periods_not_a_fixed_millisecond():
+    from hil.rt import lateness_stats
+
+    late_s = np.array([0.0, 0.4e-3, 1.5e-3, 2.5e-3, 4.5e-3])
+    at_1khz, at_500hz = lateness_stats(late_s, 1e-3), lateness_stats(late_s, 2e-3)
+    assert (at_1khz["over_period"], at_1khz["over_2_periods"]) == (3, 2)
+    assert (at_500hz["over_period"], at_500hz["over_2_periods"]) == (2, 1)
+    assert at_1khz["max"] == pytest.approx(4500.0) and lateness_stats(late_s[:0], 1e-3) is None
 
 
 def test_cli_errors_are_one_line(capsys):
