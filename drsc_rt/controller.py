@@ -60,6 +60,7 @@ class Controller:
         self.axis_state = np.zeros(n_axes, AXIS_STATE)
         self.command = np.zeros(n_axes)
         self.n_axes = n_axes
+        self._io_shape = (n_axes,)
         self.dt_s = float(dt_s)
         self.kernel = _kernels.step
         self._arrays = (self.params, self.axis_params, self.segments, self.state, self.axis_state)
@@ -112,13 +113,21 @@ class Controller:
         what is wrong (numba's dispatcher refuses the call, then the arrays are
         checked to say why; the same array passed as x and y is refused up
         front; overlapping views of one buffer are not checked here, ``bind``
-        checks them). Arrays shorter than N are FAULT_BAD_ARGUMENT, and
-        whatever finite or non-finite values they hold, the kernel never
-        raises: bad samples are fault bits.
+        checks them). An array of another shape than (N,) is refused the
+        same way before the kernel runs (nothing is stepped; the kernel
+        itself, ``ctrl.kernel`` or the C library, makes arrays shorter than N
+        FAULT_BAD_ARGUMENT), and whatever finite or non-finite values the
+        arrays hold, the kernel never raises: bad samples are fault bits.
         """
         y = self.command if y_cmd_v is None else y_cmd_v
         if x_meas_mm is y:
             raise ConfigError("step: x_meas_mm and y_cmd_v must be separate arrays (the same array was given)")
+        try:
+            shaped = x_meas_mm.shape == self._io_shape and y.shape == self._io_shape
+        except AttributeError:  # not an array: _check_io says so
+            shaped = False
+        if not shaped:
+            self._check_io(x_meas_mm, y)
         try:
             return self.kernel(*self.arrays, x_meas_mm, y)
         except TypeError:  # numba found no signature for these arguments: say which and why, in one line

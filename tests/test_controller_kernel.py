@@ -610,6 +610,16 @@ def test_step_refuses_a_read_only_command_and_aliasing():
         ctrl.step(xy, xy)  # bind refuses this too
 
 
-def test_step_with_too_short_arrays_is_a_fault_not_an_exception():
+@pytest.mark.parametrize("nx, ny", [(1, 2), (3, 2), (2, 3), (2, 1)])
+def test_step_refuses_arrays_of_another_length_and_steps_nothing(nx, ny):
     ctrl = _fault_controller("drsc")
-    assert ctrl.step(np.zeros(1), np.zeros(2)) & FAULT_BAD_ARGUMENT  # the kernel's own check: a fault bit
+    before = ctrl.state.tobytes(), ctrl.axis_state.tobytes()
+    with pytest.raises(ConfigError, match=r"shape \(2,\), got float64 \(\d,\)") as info:
+        ctrl.step(np.full(nx, -55.0), np.zeros(ny))
+    assert "\n" not in str(info.value)
+    assert (ctrl.state.tobytes(), ctrl.axis_state.tobytes()) == before  # nothing stepped
+
+
+def test_the_kernel_itself_makes_too_short_arrays_a_fault_not_an_exception():
+    ctrl = _fault_controller("drsc")
+    assert ctrl.kernel(*ctrl.arrays, np.zeros(1), np.zeros(2)) & FAULT_BAD_ARGUMENT  # a fault bit
