@@ -44,7 +44,7 @@ import sys
 import time
 from pathlib import Path
 
-from drsc_rt import _extras, _interrupt, report, scenario
+from drsc_rt import _extras, _interrupt, report, runs, scenario
 from drsc_rt._argtypes import number, text
 from drsc_rt.config import MODES as CONTROLLER_MODES
 from drsc_rt.errors import DrscError, OutputError, ScenarioError
@@ -647,7 +647,7 @@ def _export_c(args: argparse.Namespace) -> int:
     from drsc_rt.export import bundle
 
     bundle.check_prefix(args.name)  # before the scenario and the run
-    resolved = report.resolve_case(_load(args.scenario))
+    resolved = runs.resolve_case(_load(args.scenario))
     summary = bundle.export_c(resolved, args.out, prefix=args.name)
     if args.json:
         print(report.to_json(summary))
@@ -668,7 +668,7 @@ def _export_st(args: argparse.Namespace) -> int:
 
     name = args.name if args.name is not None else Path(args.scenario).stem
     fb = st.fb_name(name)  # before the scenario and the run
-    resolved = report.resolve_case(_load(args.scenario))
+    resolved = runs.resolve_case(_load(args.scenario))
     summary = st.export_st(resolved, args.out, name)
     if args.json:
         print(report.to_json(summary))
@@ -742,7 +742,7 @@ def _load(name_or_path: str) -> dict:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    resolved = report.resolve_case(
+    resolved = runs.resolve_case(
         _load(args.scenario),
         controller=args.controller,
         k=args.k,
@@ -755,7 +755,7 @@ def _simulate(args: argparse.Namespace) -> int:
     summary = None
     try:
         with _interrupt.sigterm_raises():
-            result, summary = report.run_case(resolved)
+            result, summary = runs.run_case(resolved)
             if out_dir is not None:
                 report.write_run(result, summary, out_dir, fmt=args.format)  # summary.json last
     except OutputError:
@@ -765,7 +765,7 @@ def _simulate(args: argparse.Namespace) -> int:
     except KeyboardInterrupt as exc:  # SIGINT, or SIGTERM as _interrupt.Terminated
         name = _interrupt.signal_name(exc)
         if summary is None:  # during the run: write_run marked and wrote it otherwise
-            summary = report.interrupted_summary(resolved, name)
+            summary = runs.interrupted_summary(resolved, name)
             if out_dir is not None:
                 try:
                     report.write_json(summary, out_dir / "summary.json")
@@ -785,7 +785,7 @@ def _print_summary(args: argparse.Namespace, summary: dict, out_dir) -> None:
     """The summary on stdout: JSON with --json, else the text lines (one for a run that never completed)."""
     if args.json:
         print(report.to_json(summary))
-    elif "max_sync_error_mm" not in summary:  # report.interrupted_summary
+    elif "max_sync_error_mm" not in summary:  # runs.interrupted_summary
         print(f"scenario {summary['scenario']}: {summary['fault']}")
     else:
         print(report.format_summary(summary))

@@ -1,4 +1,4 @@
-"""Learning over repeated cycles. Not RT-safe.
+"""Learning over repeated cycles: the laws; drsc_rt.runs.run_cycles runs the cycles. Not RT-safe.
 
 A press or a test rig repeats the same path thousands of times, and between two cycles there is
 time to look at the last one. ``[learning] repeat = N`` runs the scenario N times from rest (each
@@ -49,7 +49,6 @@ cycle runs the scenario's own zone (off by default).
 
 from __future__ import annotations
 
-import copy
 import math
 
 import numpy as np
@@ -58,7 +57,7 @@ from drsc_rt.errors import ConfigError
 from drsc_rt.layout import ILC_POINTS
 from plant.model import Field, check_value
 
-__all__ = ["LEARNING_FIELDS", "METHODS", "resolve_learning", "run_cycles", "next_zone", "ilc_grid", "next_feedforward"]
+__all__ = ["LEARNING_FIELDS", "METHODS", "resolve_learning", "next_zone", "ilc_grid", "next_feedforward"]
 
 METHODS = ("ilc", "zone")
 #: ILC: a cycle whose max sync error exceeds the best cycle's by this factor is not learned from; the
@@ -180,57 +179,3 @@ def next_feedforward(
         limit = resolved["controller"][f"axis{i + 1}"]["integral_limit_mm_s"]
         out[i] = np.clip(q, -limit, limit)
     return out
-
-
-def run_cycles(resolved: dict) -> tuple[object, dict]:
-    """Run ``learning.repeat`` cycles; return the last cycle's result and its summary with ``cycles``.
-
-    ``cycles`` lists per cycle: its max sync error, added time, final delay, fault, and what it ran
-    with (the zone, or the largest |u_ff| of the table).
-    """
-    from drsc_rt import scenario
-
-    n = resolved["learning"]["repeat"]
-    ilc = resolved["learning"]["method"] == "ilc"
-    n_axes = len(resolved["plant"])
-    l0, dl = ilc_grid(resolved)
-    table = np.zeros((n_axes, ILC_POINTS))
-    gain = resolved["learning"]["ilc_gain_per_s"]
-    best = (math.inf, table)  # (max sync error, table) of the best cycle so far
-    current = copy.deepcopy(resolved)
-    cycles = []
-    for j in range(1, n + 1):
-        load = (lambda ctrl, t=table: ctrl.set_feedforward(t, l0, dl)) if ilc else None
-        result = scenario.simulate(current, configure=load)
-        s = scenario.summary(result)
-        c = current["controller"]
-        entry = {
-            "cycle": j,
-            "max_sync_error_mm": s["max_sync_error_mm"],
-            "added_time_s": s["added_time_s"],
-            "final_delay_s": s["final_delay_s"],
-            "fault": s["fault"],
-        }
-        if ilc:
-            entry["max_feedforward_mm_s"] = float(np.abs(table).max())
-            entry["ilc_gain_per_s"] = gain
-        else:
-            entry.update({k: c[k] for k in ("slow_zone_from_mm", "slow_zone_to_mm", "slow_zone_rate")})
-        cycles.append(entry)
-        if s["fault"]:
-            break  # a faulted cycle is not learned from: the machine stops
-        if j < n:
-            if ilc:
-                err = s["max_sync_error_mm"]
-                if err > DIVERGENCE_RATIO * best[0]:  # diverging: back to the best table, half the gain
-                    table = best[1]
-                    gain *= 0.5
-                else:
-                    if err < best[0]:
-                        best = (err, table)
-                    table = next_feedforward(current, result, table, l0, dl, gain)
-            else:
-                current = copy.deepcopy(current)
-                current["controller"].update(next_zone(current, result, s))
-    s["cycles"] = cycles
-    return result, s

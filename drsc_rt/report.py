@@ -67,7 +67,8 @@ from pathlib import Path
 
 import numpy as np
 
-from drsc_rt import learning, scenario
+from drsc_rt import runs as case_runs
+from drsc_rt import scenario
 from drsc_rt._atomic import atomic_write
 from drsc_rt._interrupt import signal_name
 from drsc_rt.errors import ConfigError, OutputError
@@ -80,10 +81,7 @@ __all__ = [
     "write_json",
     "write_outputs",
     "prepare_output_dir",
-    "resolve_case",
-    "run_case",
     "format_summary",
-    "interrupted_summary",
     "write_run",
     "run_figures",
     "FORMATS",
@@ -192,53 +190,7 @@ def prepare_output_dir(path: str | Path) -> Path:
     return folder
 
 
-# --------------------------------------------------------------------------- running
-
-
-def resolve_case(data: dict, *, paper_law: bool = False, **overrides) -> dict:
-    """Apply CLI-style overrides (see ``scenario.apply_overrides``) to raw scenario data and resolve it.
-
-    ``paper_law=True`` also sets ``controller.chi_filter_s = 0`` and
-    ``controller.deadband_mm = 0``: the paper's DRSC law without the
-    package's smoothing of dtau/dt and without the dead-band.
-    """
-    try:
-        data = scenario.apply_overrides(data, **overrides)
-        if paper_law:
-            data["controller"]["chi_filter_s"] = 0.0
-            data["controller"]["deadband_mm"] = 0.0
-        return scenario.resolve(data)
-    except TypeError as exc:
-        # scenario.resolve assumes the right TOML types where it expects a table (e.g. `controller = 5`
-        # or `mode = [1]` raise TypeError); report that as the input error it is, not as a crash.
-        raise ConfigError(
-            f"the scenario has a value of the wrong type (a number where a table belongs?): {exc}"
-        ) from None
-
-
-def run_case(resolved: dict) -> tuple[SimResult, dict]:
-    """Simulate a resolved scenario; return the result and its summary dict."""
-    sc = resolved["scenario"]
-    if int(round(sc["duration_s"] / sc["dt_s"])) < 1:
-        raise ConfigError(
-            f"scenario.duration_s = {sc['duration_s']!r} s is shorter than one sample period dt_s = {sc['dt_s']!r} s"
-        )
-    if resolved.get("learning", {}).get("repeat", 1) > 1:
-        return learning.run_cycles(resolved)
-    result = scenario.simulate(resolved)
-    return result, scenario.summary(result)
-
-
-def interrupted_summary(resolved: dict, signame: str) -> dict:
-    """The summary of a run stopped by ``signame`` before it completed: what it was, and ``fault`` saying so."""
-    mode = resolved["controller"]["mode"]
-    return {
-        "scenario": resolved["scenario"]["name"],
-        "controller": mode,
-        "k": resolved["controller"]["k"] if mode == "drsc" else None,
-        "duration_s": resolved["scenario"]["duration_s"],
-        "fault": f"stopped by {signame} before the run completed",
-    }
+# --------------------------------------------------------------------------- the text summary
 
 
 def _num(v, unit: str = "", digits: int = 3) -> str:
@@ -496,7 +448,7 @@ def run_reproduction(
     summaries = [] if summaries is None else summaries
     for index, case in enumerate(CASES, start=1):
         start = time.perf_counter()
-        resolved = resolve_case(
+        resolved = case_runs.resolve_case(
             scenario.load(case.scenario),
             paper_law=case.paper_law,
             controller=case.controller,
@@ -504,7 +456,7 @@ def run_reproduction(
             master=case.master,
             duration_s=duration_s,
         )
-        result, summary = run_case(resolved)
+        result, summary = case_runs.run_case(resolved)
         runs[(case.scenario, case.label)] = result
         summaries.append({"label": case.label, **summary})
         if progress is not None:
@@ -900,7 +852,7 @@ def trade_base(path: str, controller: str, duration_s: float | None = None) -> t
     and the [controller] keys it sets on top of the shipped scenario (dotted: value)."""
     mode = "drsc" if controller == DRSC_PLUS else controller
     master = 2 if mode == "master-slave" else None
-    base = resolve_case(scenario.load(path), controller=mode, master=master, duration_s=duration_s)
+    base = case_runs.resolve_case(scenario.load(path), controller=mode, master=master, duration_s=duration_s)
     fixed: dict = {"controller.mode": mode}
     if master is not None:
         fixed["controller.master_axis"] = master

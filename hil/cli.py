@@ -29,7 +29,7 @@ import signal
 import sys
 import time
 
-from drsc_rt import report
+from drsc_rt import report, runs
 from drsc_rt._argtypes import id_list, number, text
 from drsc_rt.config import MODES
 from drsc_rt.errors import DrscError
@@ -548,7 +548,7 @@ def _resolved(args) -> dict:
     from drsc_rt.cli import _load
     from hil.run import prepare
 
-    resolved = report.resolve_case(
+    resolved = runs.resolve_case(
         _load(args.scenario),
         controller=getattr(args, "controller", None),
         k=getattr(args, "k", None),

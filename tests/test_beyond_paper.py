@@ -13,7 +13,7 @@ import copy
 import numpy as np
 import pytest
 
-from drsc_rt import learning, report
+from drsc_rt import learning, report, runs
 from drsc_rt import scenario as S
 from drsc_rt.errors import ConfigError
 
@@ -42,7 +42,7 @@ def run(name: str, ctrl: dict | None = None, *, swap: bool = False, n_axes: int 
         r["plant"][f"axis{i}"] = copy.deepcopy(r["plant"]["axis1"])
         r["controller"][f"axis{i}"] = copy.deepcopy(r["controller"]["axis1"])
     r["learning"].update(learn or {})
-    return report.run_case(S.resolve(r))
+    return runs.run_case(S.resolve(r))
 
 
 @pytest.fixture(scope="module")

@@ -18,7 +18,7 @@ import sys
 import numpy as np
 import pytest
 
-from drsc_rt import report, scenario
+from drsc_rt import report, runs, scenario
 from drsc_rt.cli import main
 
 SHORT = ["--duration", "0.3"]  # s: enough for the move to start at 0.1 s; keeps every run fast
@@ -127,7 +127,7 @@ def test_output_folder_is_checked_before_simulating(tmp_path, capsys, monkeypatc
     def must_not_run(resolved):
         raise AssertionError("simulated before checking the output folder")
 
-    monkeypatch.setattr(report, "run_case", must_not_run)
+    monkeypatch.setattr(runs, "run_case", must_not_run)
     assert main(["simulate", "path1", "--out", str(blocker / "out")]) == 2
     assert str(blocker / "out") in capsys.readouterr().err
 
@@ -296,7 +296,7 @@ def test_targets_are_computed_from_the_numbers():
 def test_paper_law_case_sets_the_raw_law_without_touching_the_input():
     data = scenario.load("path1")
     before = copy.deepcopy(data)
-    resolved = report.resolve_case(data, paper_law=True, controller="drsc", k=1.0)
+    resolved = runs.resolve_case(data, paper_law=True, controller="drsc", k=1.0)
     assert resolved["controller"]["chi_filter_s"] == 0.0
     assert resolved["controller"]["deadband_mm"] == 0.0
     assert resolved["controller"]["k"] == 1.0

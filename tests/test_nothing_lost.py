@@ -31,7 +31,7 @@ from pathlib import Path
 import can
 import pytest
 
-from drsc_rt import _atomic, report
+from drsc_rt import _atomic, report, runs
 from drsc_rt._atomic import atomic_write
 from drsc_rt._interrupt import Terminated
 from drsc_rt.cli import main
@@ -255,7 +255,7 @@ def test_simulate_interrupted_during_the_run(tmp_path, monkeypatch, capsys, exc,
     def stopped(resolved):
         raise exc
 
-    monkeypatch.setattr(report, "run_case", stopped)
+    monkeypatch.setattr(runs, "run_case", stopped)
     assert main([*SIM, "--out", str(tmp_path), "--json"]) == code
     captured = capsys.readouterr()
     assert _one_line(captured.err) == f"drsc: stopped by {name}"
@@ -281,7 +281,7 @@ def test_simulate_interrupted_while_writing(tmp_path, monkeypatch, capsys):
 
 
 def test_reproduce_interrupted_between_runs(tmp_path, monkeypatch, capsys):
-    real, calls = report.run_case, []
+    real, calls = runs.run_case, []
 
     def run_case(resolved):  # each case 50 ms long (the test is about the exit, not the runs); Ctrl-C in the 3rd
         calls.append(1)
@@ -290,7 +290,7 @@ def test_reproduce_interrupted_between_runs(tmp_path, monkeypatch, capsys):
         resolved["scenario"]["duration_s"] = 0.05
         return real(resolved)
 
-    monkeypatch.setattr(report, "run_case", run_case)
+    monkeypatch.setattr(runs, "run_case", run_case)
     assert main(["reproduce", "--out", str(tmp_path)]) == 130
     err = capsys.readouterr().err
     assert "drsc: stopped by SIGINT after 2 of 12 runs" in err and "Traceback" not in err

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from drsc_rt import report, scenario
+from drsc_rt import report, runs, scenario
 from drsc_rt.cli import main
 from drsc_rt.simulation import timeseries_columns
 from plant.layout import P_AMBIENT_PA
@@ -36,8 +36,8 @@ BY_MODE = {
 @pytest.fixture(scope="module")
 def run():
     """A short path1 DRSC run (result, summary)."""
-    resolved = report.resolve_case(scenario.load("path1"), duration_s=0.2)
-    return report.run_case(resolved)
+    resolved = runs.resolve_case(scenario.load("path1"), duration_s=0.2)
+    return runs.run_case(resolved)
 
 
 def _templates(n_axes: int = 1) -> list[str]:
@@ -75,8 +75,8 @@ def test_pressures_are_absolute_by_the_stalled_axis(tmp_path):
     absolute pressures lie just below 61.325 bar and just above 1.01325 bar.
     Gauge values would be 1.325 bar lower and fail both bounds.
     """
-    resolved = report.resolve_case(scenario.load("path2"), controller="independent", duration_s=1.5)
-    result, _ = report.run_case(resolved)
+    resolved = runs.resolve_case(scenario.load("path2"), controller="independent", duration_s=1.5)
+    result, _ = runs.run_case(resolved)
     assert result.command_v[-200:, 1].min() > 4.99  # stalled, saturated (5 V), for the last 0.2 s
     data = np.genfromtxt(report.write_timeseries(result, tmp_path / "timeseries.csv"), delimiter=",", names=True)
     table = resolved["plant"]["axis2"]

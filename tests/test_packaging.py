@@ -26,7 +26,7 @@ from pathlib import Path
 import pytest
 
 import drsc_rt
-from drsc_rt import _extras, cli, report
+from drsc_rt import _extras, cli, report, runs
 from drsc_rt.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -91,7 +91,7 @@ def test_reproduce_without_matplotlib_names_the_plot_extra(monkeypatch, tmp_path
 
 
 def test_simulate_out_without_matplotlib_names_the_plot_extra_before_simulating(monkeypatch, tmp_path, capsys):
-    monkeypatch.setattr(report, "run_case", must_not_run)
+    monkeypatch.setattr(runs, "run_case", must_not_run)
     hide(monkeypatch, "matplotlib")
     assert main(["simulate", "path1", "--out", str(tmp_path / "out")]) == 2
     err = one_line_error(capsys.readouterr().err)
@@ -138,7 +138,7 @@ def test_an_unforeseen_import_of_an_extra_still_gives_one_line(monkeypatch, caps
     def lazy_import(resolved):
         raise ModuleNotFoundError("No module named 'matplotlib.figure'", name="matplotlib.figure")
 
-    monkeypatch.setattr(report, "run_case", lazy_import)
+    monkeypatch.setattr(runs, "run_case", lazy_import)
     assert main(["simulate", "path1", *SHORT]) == 2
     err = one_line_error(capsys.readouterr().err)
     assert "drsc simulate needs matplotlib" in err and "'drsc_rt[plot]'" in err
@@ -148,7 +148,7 @@ def test_an_import_error_of_anything_else_is_not_disguised(monkeypatch):
     def broken(resolved):
         raise ModuleNotFoundError("No module named 'numpy.linalg'", name="numpy.linalg")
 
-    monkeypatch.setattr(report, "run_case", broken)
+    monkeypatch.setattr(runs, "run_case", broken)
     with pytest.raises(ModuleNotFoundError):
         main(["simulate", "path1", *SHORT])
 

@@ -275,6 +275,21 @@ def test_sweep_grid_writes_the_table_summary_and_figure(tmp_path, capsys):
     assert ks == pytest.approx([0.5, math.sqrt(0.5 * 4), 4.0])
 
 
+def test_a_sweep_runs_what_simulate_runs_learning_included(capsys):
+    # path1_learned has [learning] repeat = 10: a study's worker runs the cycles drsc simulate runs (drsc_rt.runs),
+    # on a pool's worker process too; repeat = 1 is the scenario's first cycle alone
+    assert main(["simulate", "path1_learned", "--json"]) == 0
+    simulated = json.loads(capsys.readouterr().out)
+    assert main(["sweep", "path1_learned", "--vary", "learning.repeat=1,10", "--workers", "1", "--json"]) == 0
+    once, learned = json.loads(capsys.readouterr().out)["rows"]
+    cycles = simulated.pop("cycles")
+    assert len(cycles) == 10 and learned.pop("cycles") == 10 and "cycles" not in once
+    assert {k: learned[k] for k in simulated} == simulated  # every figure, bit for bit
+    assert learned["max_sync_error_mm"] < 0.5 * once["max_sync_error_mm"]  # the learning did happen
+    first = cycles[0]
+    assert (once["max_sync_error_mm"], once["added_time_s"]) == (first["max_sync_error_mm"], first["added_time_s"])
+
+
 def test_sweep_monte_carlo_per_controller(tmp_path, capsys):
     out = tmp_path / "mc"
     argv = [

@@ -11,7 +11,7 @@ import pytest
 pytest.importorskip("optuna")
 pytest.importorskip("matplotlib")
 
-from drsc_rt import report  # noqa: E402
+from drsc_rt import report, runs  # noqa: E402
 from drsc_rt.study import tune  # noqa: E402
 from drsc_rt.study.backends import SerialBackend  # noqa: E402
 
@@ -174,10 +174,10 @@ def test_drsc_plus_zone_comes_from_the_plant_contact():
     }
     moved = report.scenario.load("path1")
     moved["plant"]["axis2"]["environment_contact_mm"] = -40.0  # the first contact of a rising path: the lower one
-    assert report.contact_zone(report.resolve_case(moved))["from_mm"] == -40.0 - report.SLOW_ZONE_MARGIN_MM
+    assert report.contact_zone(runs.resolve_case(moved))["from_mm"] == -40.0 - report.SLOW_ZONE_MARGIN_MM
     short = report.scenario.load("path1")
     short["path"]["move"][0]["to_mm"] = -35.0  # never reaches -30 mm: no zone
-    assert report.contact_zone(report.resolve_case(short))["from_mm"] is None
+    assert report.contact_zone(runs.resolve_case(short))["from_mm"] is None
     assert "controller.slow_zone_from_mm" not in report.trade_base("path1", "drsc")[1]
 
 

@@ -6,7 +6,8 @@ kernels come in on the first ``run_batch`` or ``warm_up``, after
 ``init_worker`` has set NUMBA_CACHE_DIR, so a worker loads the compiled
 kernels from the cache instead of compiling them.
 
-Only the summary of a run is kept (drsc_rt.scenario.summary): its logs
+Each run is drsc_rt.runs.run_case's, the one drsc simulate makes (learning
+included). Only the summary of a run is kept (drsc_rt.scenario.summary): its logs
 are dropped as soon as it has been summarised, so a worker holds one run's
 logs at a time, whatever the number of runs.
 """
@@ -76,20 +77,25 @@ def _samples(resolved: dict) -> float:
 def run_batch(
     batch: list[tuple[int, dict]], settle_tolerance_mm: float, extra: tuple[str, ...] = ()
 ) -> list[tuple[int, dict]]:
-    """Simulate each ``(index, resolved scenario)`` of ``batch``; return ``(index, summary)`` in the same order.
+    """Run each ``(index, resolved scenario)`` of ``batch`` as drsc simulate does; return ``(index, summary)`` in order.
+
+    A scenario with ``[learning] repeat > 1`` runs its cycles (drsc_rt.runs.run_case); its row is the
+    last cycle's summary, with ``cycles`` the number of cycles run (a list of dicts is no table cell).
 
     ``extra``: names of EXTRA_METRICS added to each summary (computed from
     the run's logs before they are dropped).
     """
-    from drsc_rt import scenario
+    from drsc_rt import runs, scenario
 
     warm_up()
     if batch:  # the memory once per batch, for its longest run (a worker holds one run's logs at a time)
         scenario.check_memory(max((r for _, r in batch), key=_samples))
     out = []
     for index, resolved in batch:
-        result = scenario.simulate(resolved, memory_checked=True)
-        summary = scenario.summary(result, settle_tolerance_mm=settle_tolerance_mm)
+        # the run drsc simulate makes, [learning]'s cycles included (drsc_rt.runs)
+        result, summary = runs.run_case(resolved, memory_checked=True, settle_tolerance_mm=settle_tolerance_mm)
+        if "cycles" in summary:  # a row holds scalars: the cycles it ran, the summary is the last one's
+            summary["cycles"] = len(summary["cycles"])
         for name in extra:
             summary[name] = EXTRA_METRICS[name](result)
         out.append((index, summary))

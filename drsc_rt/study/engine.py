@@ -55,7 +55,7 @@ def resolve_base(base) -> dict:
     data = scenario.load(base) if isinstance(base, str) else base
     try:
         return scenario.resolve(copy.deepcopy(data))
-    except TypeError as exc:  # as drsc_rt.report.resolve_case: a value of the wrong TOML type
+    except TypeError as exc:  # as drsc_rt.runs.resolve_case: a value of the wrong TOML type
         raise ConfigError(f"the scenario has a value of the wrong type: {exc}") from None
 
 
