@@ -415,6 +415,22 @@ def rows(f: dict) -> list[tuple[str, str, str, str, str, str]]:
                 f"warm < 2 s: {'met' if warm is not None and warm < 2.0 else 'NOT met'}",
             )
         )
+    if cli and cli.get("help") is not None:
+        yardstick = cli.get("can_logger_help")
+        for impl, text in (("help", "`drsc --help`"), ("simulate_help", "`drsc simulate --help`")):
+            if cli.get(impl) is None:
+                continue
+            ratio = cli[impl] / yardstick if yardstick else None
+            out.append(
+                (
+                    "6",
+                    f"{text} (median)",
+                    _fmt(cli[impl], " s"),
+                    f"`python -m can.logger --help`: {_fmt(yardstick, ' s')}",
+                    _fmt(ratio, "x"),
+                    f"<= 2x can.logger: {'met' if ratio is not None and ratio <= 2.0 else 'NOT met'}",
+                )
+            )
     comp = f.get("compile_s")
     if comp:
         c, w = comp.get("cold", {}), comp.get("warm", {})

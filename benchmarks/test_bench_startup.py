@@ -1,4 +1,8 @@
-"""Figures 6 and 7: CLI start-up (cold and warm numba cache) and the compile time of the kernels.
+"""Figures 6 and 7: CLI start-up (cold and warm numba cache, and ``--help``) and the compile time of the kernels.
+
+``drsc --help`` and ``drsc simulate --help`` are timed next to ``python -m
+can.logger --help`` in the same run (the goal: at most 2x can.logger's; the
+help imports neither numpy nor numba: tests/test_packaging.py checks that).
 
 Each round is a fresh subprocess. "Cold" runs get an empty NUMBA_CACHE_DIR
 made for that round; "warm" runs share one folder filled by a priming run.
@@ -74,6 +78,23 @@ def test_cli_warm(benchmark, fresh_dirs):
     out = benchmark.pedantic(_run, args=(cmd, d), rounds=rounds(7, 3))
     assert json.loads(out)["scenario"] == "path1"
     benchmark.extra_info.update(figure="cli", impl="warm", command=" ".join(cmd[-4:]))
+
+
+@pytest.mark.parametrize(
+    "impl, args",
+    [
+        ("help", ["--help"]),
+        ("simulate_help", ["simulate", "--help"]),
+        ("can_logger_help", None),  # python-can's own command: the yardstick of the same run
+    ],
+)
+def test_cli_help(benchmark, fresh_dirs, impl, args):
+    cmd = [sys.executable, "-m", "can.logger", "--help"] if args is None else [*_drsc_command(), *args]
+    d = fresh_dirs()
+    _run(cmd, d)  # the first start after an install compiles the .pyc files
+    out = benchmark.pedantic(_run, args=(cmd, d), rounds=rounds(7, 3))
+    assert "usage:" in out
+    benchmark.extra_info.update(figure="cli", impl=impl, command=" ".join(cmd[-3:]))
 
 
 def _stages(outputs: list[str]) -> dict:

@@ -44,10 +44,14 @@ import sys
 import time
 from pathlib import Path
 
-from drsc_rt import _extras, _interrupt, report, runs, scenario
+from drsc_rt import _extras, _interrupt
 from drsc_rt._argtypes import number, text
-from drsc_rt.config import MODES as CONTROLLER_MODES
-from drsc_rt.errors import DrscError, OutputError, ScenarioError
+from drsc_rt.errors import DrscError, OutputError
+from drsc_rt.vocabulary import CONTROLLER_MODES, DEFAULT_BATCH, DEFAULT_TRADE_TRIALS, FORMATS, MAX_AXES, SAMPLERS
+from drsc_rt.vocabulary import SETTLE_TOLERANCE_MM
+
+# The parser is built from drsc_rt.vocabulary's constants alone, so `drsc --help` and every `drsc CMD
+# --help` load neither numpy nor numba nor the kernels; each command imports what it runs.
 
 __all__ = ["main", "build_parser", "reproduce_dir", "DEFAULT_REPRODUCE_DIR", "HelpFormatter"]
 
@@ -191,7 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sim.add_argument(
         "--master",
-        type=number(1, scenario.MAX_AXES, integer=True, key="controller.master_axis"),
+        type=number(1, MAX_AXES, integer=True, key="controller.master_axis"),
         metavar="AXIS",
         help="master axis of master-slave, numbered from 1 (default: the scenario's)",
     )
@@ -207,7 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=text("--out folder"),
         help="write timeseries.csv, summary.json and the plots to DIR (plots need the plot extra; default: no files)",
     )
-    sim.add_argument("--format", choices=report.FORMATS, default="png", help="file format of the --out figures")
+    sim.add_argument("--format", choices=FORMATS, default="png", help="file format of the --out figures")
     sim.add_argument("--json", action="store_true", help="print the summary as one JSON object, nothing else")
     sim.set_defaults(func=_simulate)
 
@@ -251,7 +255,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         type=number(1, 100_000, integer=True),
         default=None,
-        help=f"trade-study trials per controller and path, the same for all (default: {report.DEFAULT_TRADE_TRIALS})",
+        help=f"trade-study trials per controller and path, the same for all (default: {DEFAULT_TRADE_TRIALS})",
     )
     rep.add_argument(
         "--no-robust",
@@ -338,7 +342,7 @@ def _vary(value: str):
 
 
 _vary.__name__ = "KEY=SPEC"
-MODES = ("independent", "master-slave", "drsc", "cross-coupled")
+MODES = CONTROLLER_MODES  # sweep's and tune's --controller
 
 
 def _modes(value: str) -> list[str]:
@@ -400,7 +404,7 @@ def _add_sweep(sub, fmt) -> None:
         "--tolerance",
         metavar="MM",
         type=number(0.0, 1e3, lo_open=True),
-        default=scenario.SETTLE_TOLERANCE_MM,
+        default=SETTLE_TOLERANCE_MM,
         help="settle band around the final target for settle_time_s and added_time_s, mm",
     )
     sw.add_argument(
@@ -409,7 +413,7 @@ def _add_sweep(sub, fmt) -> None:
         type=text("--out folder"),
         help="write runs.csv (and runs.parquet with pyarrow), summary.json and the plots to DIR",
     )
-    sw.add_argument("--format", choices=report.FORMATS, default="png", help="file format of the --out figures")
+    sw.add_argument("--format", choices=FORMATS, default="png", help="file format of the --out figures")
     sw.add_argument(
         "--json", action="store_true", help="print summary.json's object (with the rows when there is no --out)"
     )
@@ -442,8 +446,6 @@ exit status:
 
 
 def _add_tune(sub, fmt) -> None:
-    from drsc_rt.study.tune import DEFAULT_BATCH, SAMPLERS  # no Optuna, no scipy: the table and constants
-
     tu = sub.add_parser(
         "tune",
         help="tune controller gains: a Pareto front of sync error and added move time (Optuna)",
@@ -492,12 +494,13 @@ def _add_tune(sub, fmt) -> None:
         type=text("--out folder"),
         help="write front.csv, front.json, trials.csv, front.png and front/point_NN.toml to DIR",
     )
-    tu.add_argument("--format", choices=report.FORMATS, default="png", help="file format of the --out figure")
+    tu.add_argument("--format", choices=FORMATS, default="png", help="file format of the --out figure")
     tu.add_argument("--json", action="store_true", help="print front.json's object")
     tu.set_defaults(func=_tune)
 
 
 def _tune(args: argparse.Namespace) -> int:
+    from drsc_rt import report, scenario
     from drsc_rt.study import tune as study_tune
 
     if args.scheduler and args.workers:
@@ -644,6 +647,7 @@ def _export_parser(targets, name: str, help_text: str, fmt) -> argparse.Argument
 
 
 def _export_c(args: argparse.Namespace) -> int:
+    from drsc_rt import report, runs
     from drsc_rt.export import bundle
 
     bundle.check_prefix(args.name)  # before the scenario and the run
@@ -664,6 +668,7 @@ def _export_c(args: argparse.Namespace) -> int:
 
 
 def _export_st(args: argparse.Namespace) -> int:
+    from drsc_rt import report, runs
     from drsc_rt.export import st
 
     name = args.name if args.name is not None else Path(args.scenario).stem
@@ -735,13 +740,15 @@ def _interface(args: argparse.Namespace) -> str | None:
 
 
 def _load(name_or_path: str) -> dict:
-    try:
-        return scenario.load(name_or_path)
-    except UnicodeDecodeError as exc:  # scenario.load reports OSError, not a file that is not text
-        raise ScenarioError(f"{name_or_path} is not a UTF-8 text file: {exc.reason}") from None
+    """A scenario's raw data (drsc_rt.scenario.load: a built-in name or a TOML file; ScenarioError)."""
+    from drsc_rt import scenario
+
+    return scenario.load(name_or_path)
 
 
 def _simulate(args: argparse.Namespace) -> int:
+    from drsc_rt import report, runs, scenario
+
     resolved = runs.resolve_case(
         _load(args.scenario),
         controller=args.controller,
@@ -783,6 +790,8 @@ def _simulate(args: argparse.Namespace) -> int:
 
 def _print_summary(args: argparse.Namespace, summary: dict, out_dir) -> None:
     """The summary on stdout: JSON with --json, else the text lines (one for a run that never completed)."""
+    from drsc_rt import report
+
     if args.json:
         print(report.to_json(summary))
     elif "max_sync_error_mm" not in summary:  # runs.interrupted_summary
@@ -794,6 +803,7 @@ def _print_summary(args: argparse.Namespace, summary: dict, out_dir) -> None:
 
 
 def _sweep(args: argparse.Namespace) -> int:
+    from drsc_rt import report
     from drsc_rt.study import engine, outputs
     from drsc_rt.study import spec as study_spec
 
@@ -888,6 +898,8 @@ def _format_sweep(s: dict, out_dir, files: list[str]) -> str:
 
 
 def _scenario_list(args: argparse.Namespace) -> int:
+    from drsc_rt import scenario
+
     names = scenario.builtin_names()
     width = max(len(n) for n in names)
     for name in names:
@@ -897,6 +909,8 @@ def _scenario_list(args: argparse.Namespace) -> int:
 
 
 def _scenario_show(args: argparse.Namespace) -> int:
+    from drsc_rt import scenario
+
     sys.stdout.write(scenario.dumps(scenario.resolve(_load(args.name))))
     return EXIT_OK
 
@@ -907,6 +921,8 @@ def reproduce_dir(out: str | None) -> Path:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
+    from drsc_rt import report
+
     start = time.perf_counter()
 
     def progress(index: int, total: int, name: str, elapsed_s: float) -> None:

@@ -73,6 +73,7 @@ from drsc_rt._atomic import atomic_write
 from drsc_rt._interrupt import signal_name
 from drsc_rt.errors import ConfigError, OutputError
 from drsc_rt.simulation import PA_PER_BAR, SimResult, timeseries_columns
+from drsc_rt.vocabulary import DEFAULT_TRADE_TRIALS, FORMATS
 from plant.layout import P_AMBIENT_PA
 
 __all__ = [
@@ -94,7 +95,6 @@ __all__ = [
     "reproduce",
 ]
 
-FORMATS = ("png", "svg", "pdf")  # figure formats of write_run (matplotlib writes each without extra packages)
 PAPER_LAW = " (paper law, unfiltered)"  # label suffix of the runs with chi_filter_s = 0 and deadband_mm = 0
 
 
@@ -788,9 +788,8 @@ def reproduce(
 TRADE_PATHS = ("path1", "path2")
 TRADE_CONTROLLERS = ("drsc", "master-slave", "independent")  # the trade study's section, TRADE_FIGURE and JSON
 TRADE_LIMITS_S = (0.1, 0.2, 0.5)  # s: the added move times of the table's columns
-#: Trials per controller and path of ``drsc reproduce`` (--trials); a shortened reproduction (``duration_s``
-#: given, as in the tests) runs SHORT_TRADE_TRIALS, a smoke test of the outputs rather than a study.
-DEFAULT_TRADE_TRIALS = 64
+#: A shortened reproduction (``duration_s`` given, as in the tests) runs SHORT_TRADE_TRIALS, a smoke test
+#: of the outputs rather than a study (DEFAULT_TRADE_TRIALS otherwise: drsc_rt.vocabulary).
 SHORT_TRADE_TRIALS = 4
 TRADE_ROBUST_PCT = 20.0  # +/- % on every axis's air fraction, leakages and supply pressure
 TRADE_ROBUST_SAMPLES = 8  # plant variants besides the nominal one

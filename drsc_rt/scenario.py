@@ -48,6 +48,7 @@ from drsc_rt.errors import ConfigError, ScenarioError
 from drsc_rt.learning import LEARNING_FIELDS, resolve_learning
 from drsc_rt.planner import MOVE_FIELDS, PATH_FIELDS, resolve_path
 from drsc_rt.simulation import SimResult, check_log_memory, log_bytes_per_sample, run_closed_loop
+from drsc_rt.vocabulary import MAX_AXES, SETTLE_TOLERANCE_MM  # the most axes; the settling band, mm
 from plant.model import AXIS_FIELDS as PLANT_AXIS_FIELDS
 from plant.model import RK4_STEP_BOUND, Field, Plant, axis_params, check_value, fastest_rate, resolve_axis
 
@@ -65,11 +66,6 @@ __all__ = [
     "SETTLE_TOLERANCE_MM",
 ]
 
-#: Most axes a scenario may have: a CANopen bus has drive node ids 1..126 (127 is the controller's), so a
-#: scenario the HIL can run; the simulation's cost grows with the axis count (and DRSC's coupling with its square).
-MAX_AXES = 126
-#: Half-width of the band around the final target in which the axes must settle (``settle_time``), mm.
-SETTLE_TOLERANCE_MM = 0.05
 #: Largest scenario file read (a complete 126-axis file is about 0.6 MB).
 MAX_FILE_BYTES = 16 * 1024**2
 #: Deepest nesting of tables and arrays in a scenario file ([plant.axis1] and [[path.move]] are 2 or 3 deep).

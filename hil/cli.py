@@ -16,6 +16,9 @@
 
 The bus and the exit status are described in ``HIL_EPILOG`` (the commands'
 ``--help``). Nothing here is RT-safe; the cyclic loop is in hil.controller.
+The parsers are built from drsc_rt.vocabulary and hil.bus's constants only (no
+numpy, no numba: ``--help`` stays quick); each command imports what it runs, and
+nothing here imports drsc_rt.cli back.
 """
 
 from __future__ import annotations
@@ -29,10 +32,9 @@ import signal
 import sys
 import time
 
-from drsc_rt import report, runs
 from drsc_rt._argtypes import id_list, number, text
-from drsc_rt.config import MODES
 from drsc_rt.errors import DrscError
+from drsc_rt.vocabulary import CONTROLLER_MODES
 
 __all__ = ["register", "HIL_EPILOG"]
 
@@ -180,7 +182,7 @@ def _controller_args(p) -> None:
         "realtime: SYNC on the wall clock at dt_s (default: %(default)s)",
     )
     p.add_argument(
-        "--controller", choices=list(MODES), help="controller mode (default: scenario's)"
+        "--controller", choices=list(CONTROLLER_MODES), help="controller mode (default: scenario's)"
     )
     p.add_argument(
         "--k",
@@ -545,11 +547,11 @@ def _progress(args, resolved: dict):
 
 
 def _resolved(args) -> dict:
-    from drsc_rt.cli import _load
+    from drsc_rt import runs, scenario
     from hil.run import prepare
 
     resolved = runs.resolve_case(
-        _load(args.scenario),
+        scenario.load(args.scenario),
         controller=getattr(args, "controller", None),
         k=getattr(args, "k", None),
         duration_s=args.duration,
@@ -613,6 +615,7 @@ def hil_bytes_per_cycle(n_axes: int, *, mode: str, check: bool, outputs: bool) -
 
 def _before_run(args, resolved: dict):
     """Checked before a bus is opened: the logs fit in memory, ``--log``'s suffix, ``--out``'s folder (returned)."""
+    from drsc_rt import report
     from drsc_rt.simulation import check_log_memory
 
     sc = resolved["scenario"]
@@ -647,6 +650,7 @@ def _run_options(args) -> dict:
 
 
 def _finish(args, resolved: dict, result, out_dir) -> int:
+    from drsc_rt import report
     from hil.run import hil_summary, simulate_reference
 
     summary = hil_summary(result)

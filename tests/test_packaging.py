@@ -406,3 +406,43 @@ def test_fresh_venv_with_the_core_install_only(tmp_path):
     version = run(python, "-m", "drsc_rt", "--version")
     assert version.returncode == 0 and "extras: plot (missing matplotlib)" in version.stdout
     # `drsc export c` does not exist (the C reference is drsc_rt.export, a library); nothing to run for it
+
+
+def test_help_imports_neither_numpy_nor_numba():
+    """`drsc --help` and every `drsc CMD --help` build their parsers from drsc_rt.vocabulary alone (issue 18 item 7).
+
+    One fresh interpreter prints every command's help (the walk over the parser's subcommands), then reports the
+    modules it loaded; the start-up time is a benchmark (benchmarks/test_bench_startup.py), not asserted here.
+    """
+    code = r"""
+import argparse, contextlib, io, json, sys
+from drsc_rt.cli import build_parser, main
+
+def walk(parser, prefix):
+    yield prefix
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield from walk(sub, prefix + [name])
+
+commands = list(walk(build_parser(), []))
+codes = []
+for argv in commands:
+    with contextlib.redirect_stdout(io.StringIO()) as out:
+        codes.append(main([*argv, "--help"]))
+    assert "usage: drsc" in out.getvalue(), argv
+print(json.dumps({"commands": [" ".join(c) for c in commands], "codes": codes, "modules": sorted(sys.modules)}))
+"""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    seen = json.loads(proc.stdout)
+    assert {"", "simulate", "sweep", "tune", "reproduce", "export c", "hil run", "hil busload"} <= set(seen["commands"])
+    assert set(seen["codes"]) == {0}
+    heavy = ("numba", "numpy", "llvmlite", "scipy", "matplotlib", "drsc_rt._kernels", "plant", "drsc_rt.scenario")
+    loaded = [m for m in seen["modules"] if m.split(".")[0] in heavy or m in heavy]
+    assert loaded == []
+
+
+def test_the_vocabulary_names_the_kernel_modes_in_their_order():
+    from drsc_rt import config, layout, vocabulary
+
+    assert vocabulary.CONTROLLER_MODES == tuple(config.MODES) == tuple(layout.MODE_NAMES[c] for c in sorted(layout.MODE_NAMES))

@@ -64,6 +64,7 @@ from drsc_rt.errors import ConfigError
 from drsc_rt.study import engine
 from drsc_rt.study import spec as _spec
 from drsc_rt.study.backends import Backend, SerialBackend
+from drsc_rt.vocabulary import DEFAULT_BATCH, SAMPLERS  # trials asked together; Optuna's samplers
 
 __all__ = [
     "Param",
@@ -98,9 +99,6 @@ ROBUST_PLANT_KEYS = (
 )
 #: The paper's three DRSC gains k, 1/(mm^2 s) (section 4, Figs. 7-10), marked on the plot.
 PAPER_GAINS = (0.25, 1.0, 4.0)
-SAMPLERS = ("tpe", "nsga2")
-#: Trials asked and evaluated together (module docstring: never the number of workers).
-DEFAULT_BATCH = 16
 #: Added move time counted for a run that never settles, as the run's duration: a bound, and infeasible anyway.
 ADDED_TIME_UNSETTLED = "duration_s"
 ECHO_MAX = 40
