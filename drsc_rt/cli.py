@@ -47,8 +47,15 @@ from pathlib import Path
 from drsc_rt import _extras, _interrupt
 from drsc_rt._argtypes import number, text
 from drsc_rt.errors import DrscError, OutputError
-from drsc_rt.vocabulary import CONTROLLER_MODES, DEFAULT_BATCH, DEFAULT_TRADE_TRIALS, FORMATS, MAX_AXES, SAMPLERS
-from drsc_rt.vocabulary import SETTLE_TOLERANCE_MM
+from drsc_rt.vocabulary import (
+    CONTROLLER_MODES,
+    DEFAULT_BATCH,
+    DEFAULT_TRADE_TRIALS,
+    FORMATS,
+    MAX_AXES,
+    SAMPLERS,
+    SETTLE_TOLERANCE_MM,
+)
 
 # The parser is built from drsc_rt.vocabulary's constants alone, so `drsc --help` and every `drsc CMD
 # --help` load neither numpy nor numba nor the kernels; each command imports what it runs.

@@ -181,9 +181,7 @@ def _controller_args(p) -> None:
         help="lockstep: one plant period per SYNC, as fast as possible, deterministic; "
         "realtime: SYNC on the wall clock at dt_s (default: %(default)s)",
     )
-    p.add_argument(
-        "--controller", choices=list(CONTROLLER_MODES), help="controller mode (default: scenario's)"
-    )
+    p.add_argument("--controller", choices=list(CONTROLLER_MODES), help="controller mode (default: scenario's)")
     p.add_argument(
         "--k",
         type=number(0.0, 1e6, key="controller.k"),

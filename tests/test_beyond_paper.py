@@ -13,7 +13,7 @@ import copy
 import numpy as np
 import pytest
 
-from drsc_rt import learning, report, runs
+from drsc_rt import learning, runs
 from drsc_rt import scenario as S
 from drsc_rt.errors import ConfigError
 

@@ -445,4 +445,5 @@ print(json.dumps({"commands": [" ".join(c) for c in commands], "codes": codes, "
 def test_the_vocabulary_names_the_kernel_modes_in_their_order():
     from drsc_rt import config, layout, vocabulary
 
-    assert vocabulary.CONTROLLER_MODES == tuple(config.MODES) == tuple(layout.MODE_NAMES[c] for c in sorted(layout.MODE_NAMES))
+    in_code_order = tuple(layout.MODE_NAMES[c] for c in sorted(layout.MODE_NAMES))
+    assert vocabulary.CONTROLLER_MODES == tuple(config.MODES) == in_code_order
