@@ -26,7 +26,7 @@ from pathlib import Path
 import pytest
 
 import drsc_rt
-from drsc_rt import _extras, cli, report
+from drsc_rt import _extras, cli, report, runs
 from drsc_rt.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -91,7 +91,7 @@ def test_reproduce_without_matplotlib_names_the_plot_extra(monkeypatch, tmp_path
 
 
 def test_simulate_out_without_matplotlib_names_the_plot_extra_before_simulating(monkeypatch, tmp_path, capsys):
-    monkeypatch.setattr(report, "run_case", must_not_run)
+    monkeypatch.setattr(runs, "run_case", must_not_run)
     hide(monkeypatch, "matplotlib")
     assert main(["simulate", "path1", "--out", str(tmp_path / "out")]) == 2
     err = one_line_error(capsys.readouterr().err)
@@ -138,7 +138,7 @@ def test_an_unforeseen_import_of_an_extra_still_gives_one_line(monkeypatch, caps
     def lazy_import(resolved):
         raise ModuleNotFoundError("No module named 'matplotlib.figure'", name="matplotlib.figure")
 
-    monkeypatch.setattr(report, "run_case", lazy_import)
+    monkeypatch.setattr(runs, "run_case", lazy_import)
     assert main(["simulate", "path1", *SHORT]) == 2
     err = one_line_error(capsys.readouterr().err)
     assert "drsc simulate needs matplotlib" in err and "'drsc_rt[plot]'" in err
@@ -148,7 +148,7 @@ def test_an_import_error_of_anything_else_is_not_disguised(monkeypatch):
     def broken(resolved):
         raise ModuleNotFoundError("No module named 'numpy.linalg'", name="numpy.linalg")
 
-    monkeypatch.setattr(report, "run_case", broken)
+    monkeypatch.setattr(runs, "run_case", broken)
     with pytest.raises(ModuleNotFoundError):
         main(["simulate", "path1", *SHORT])
 
@@ -406,3 +406,44 @@ def test_fresh_venv_with_the_core_install_only(tmp_path):
     version = run(python, "-m", "drsc_rt", "--version")
     assert version.returncode == 0 and "extras: plot (missing matplotlib)" in version.stdout
     # `drsc export c` does not exist (the C reference is drsc_rt.export, a library); nothing to run for it
+
+
+def test_help_imports_neither_numpy_nor_numba():
+    """`drsc --help` and every `drsc CMD --help` build their parsers from drsc_rt.vocabulary alone (issue 18 item 7).
+
+    One fresh interpreter prints every command's help (the walk over the parser's subcommands), then reports the
+    modules it loaded; the start-up time is a benchmark (benchmarks/test_bench_startup.py), not asserted here.
+    """
+    code = r"""
+import argparse, contextlib, io, json, sys
+from drsc_rt.cli import build_parser, main
+
+def walk(parser, prefix):
+    yield prefix
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield from walk(sub, prefix + [name])
+
+commands = list(walk(build_parser(), []))
+codes = []
+for argv in commands:
+    with contextlib.redirect_stdout(io.StringIO()) as out:
+        codes.append(main([*argv, "--help"]))
+    assert "usage: drsc" in out.getvalue(), argv
+print(json.dumps({"commands": [" ".join(c) for c in commands], "codes": codes, "modules": sorted(sys.modules)}))
+"""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    seen = json.loads(proc.stdout)
+    assert {"", "simulate", "sweep", "tune", "reproduce", "export c", "hil run", "hil busload"} <= set(seen["commands"])
+    assert set(seen["codes"]) == {0}
+    heavy = ("numba", "numpy", "llvmlite", "scipy", "matplotlib", "drsc_rt._kernels", "plant", "drsc_rt.scenario")
+    loaded = [m for m in seen["modules"] if m.split(".")[0] in heavy or m in heavy]
+    assert loaded == []
+
+
+def test_the_vocabulary_names_the_kernel_modes_in_their_order():
+    from drsc_rt import config, layout, vocabulary
+
+    in_code_order = tuple(layout.MODE_NAMES[c] for c in sorted(layout.MODE_NAMES))
+    assert vocabulary.CONTROLLER_MODES == tuple(config.MODES) == in_code_order
