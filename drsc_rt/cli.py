@@ -48,6 +48,7 @@ from drsc_rt import _extras, _interrupt
 from drsc_rt._argtypes import number, text
 from drsc_rt.errors import DrscError, OutputError
 from drsc_rt.vocabulary import (
+    CONNECT_TIMEOUT_S,
     CONTROLLER_MODES,
     DEFAULT_BATCH,
     DEFAULT_TRADE_TRIALS,
@@ -299,8 +300,10 @@ exit status:
   0  every run completed
   1  a run ended with a latched controller fault (counted in the summary; outputs are still written)
   2  bad input: unknown scenario, a bad --vary key or SPEC, a variant out of range, a study that would
-     not fit in memory, an unwritable output folder or file, usage error, the study extra missing
-  130  stopped by SIGINT (Ctrl-C), 143 by SIGTERM (nothing written)
+     not fit in memory, an unwritable output folder or file, usage error, the study extra missing,
+     a --scheduler not reached within --connect-timeout
+  130  stopped by SIGINT (Ctrl-C), 143 by SIGTERM: the runs that finished are still summarised and
+       written (summary.json with "interrupted": true, "runs" done of "runs_planned")
 """
 
 #: Below this many runs, ``drsc sweep`` without --workers runs in this process: a pool's start (about 1.5 s
@@ -325,6 +328,13 @@ def _add_backend_arguments(p: argparse.ArgumentParser, what: str) -> None:
         type=text("--scheduler"),
         help=f"run {what} on the Dask cluster of this scheduler (tcp://host:8786) instead of local processes",
     )
+    p.add_argument(
+        "--connect-timeout",
+        metavar="S",
+        type=number(0.1, 3600.0),
+        default=CONNECT_TIMEOUT_S,
+        help=f"seconds to reach the --scheduler before giving up with exit 2 (default {CONNECT_TIMEOUT_S:g})",
+    )
 
 
 def _study_backend(args: argparse.Namespace, runs: int):
@@ -335,7 +345,9 @@ def _study_backend(args: argparse.Namespace, runs: int):
         below = SWEEP_SERIAL_BELOW_FORK if backends.fork_is_safe() else SWEEP_SERIAL_BELOW
         if runs < below:
             return backends.SerialBackend()
-    return backends.make_backend(workers=args.workers, scheduler=args.scheduler)
+    return backends.make_backend(
+        workers=args.workers, scheduler=args.scheduler, connect_timeout_s=getattr(args, "connect_timeout", None)
+    )
 
 
 def _vary(value: str):
@@ -447,8 +459,9 @@ exit status:
   0  the study ran and has a front
   1  no trial was feasible (the outputs are still written, with an empty front)
   2  bad input: unknown scenario, a bad --params name or range, a bad --robust, --storage, usage error,
-     the study extra missing
-  130  stopped by SIGINT (Ctrl-C), 143 by SIGTERM (nothing written)
+     the study extra missing, a --scheduler not reached within --connect-timeout
+  130  stopped by SIGINT (Ctrl-C), 143 by SIGTERM: the trials that finished are still summarised and
+       written (the front of those, "interrupted": true, "trials" done of "trials_planned")
 """
 
 
@@ -493,7 +506,18 @@ def _add_tune(sub, fmt) -> None:
     )
     _add_backend_arguments(tu, "the trials")
     tu.add_argument(
-        "--storage", metavar="sqlite:///FILE", type=text("--storage"), help="Optuna's storage (default: in memory)"
+        "--storage",
+        metavar="sqlite:///FILE",
+        type=text("--storage"),
+        help="Optuna's storage (default: in memory); a study of the same name there is resumed, and the "
+        "outputs cover all of its trials",
+    )
+    tu.add_argument(
+        "--study-name",
+        metavar="NAME",
+        type=text("--study-name"),
+        help="the study's name in --storage (default: drsc-tune-SCENARIO-CONTROLLER-DIGEST, DIGEST a hash of "
+        "the scenario's content, the tuned ranges and the --robust set: another rig never resumes this one)",
     )
     tu.add_argument(
         "--out",
@@ -526,13 +550,20 @@ def _tune(args: argparse.Namespace) -> int:
         robust_samples=args.robust_samples,
         sampler=args.sampler,
         storage=args.storage,
+        study_name=args.study_name,
     )
     runs = args.trials * len(tuner.variants)
     backend = _study_backend(args, runs)
     out_dir = report.prepare_output_dir(args.out) if args.out else None
     bar = None
+    stopped = None  # SIGINT / SIGTERM: the finished trials are still written, exit 130 / 143
+
+    def resumed(name: str, n: int) -> None:
+        print(f"drsc: resuming study {name!r} in {args.storage}: {n} trials already there", file=sys.stderr)
+
     try:
         with _interrupt.sigterm_raises(), backend:
+            backend.start()  # a --scheduler that cannot be reached says so before any bar is drawn
             if not args.json:
                 from tqdm import tqdm
 
@@ -540,15 +571,16 @@ def _tune(args: argparse.Namespace) -> int:
                 bar = tqdm(
                     total=args.trials, unit="trial", file=sys.stderr, desc=f"tune {tuner.base['scenario']['name']}"
                 )
-            result = tuner.run(backend, progress=bar.update if bar is not None else None)
+            result = tuner.run(backend, progress=bar.update if bar is not None else None, on_resume=resumed)
     except KeyboardInterrupt as exc:
-        if bar is not None:
-            bar.close()
-        print(f"drsc: stopped by {_interrupt.signal_name(exc)}; nothing written", file=sys.stderr)
-        return _interrupt.exit_status(exc)
+        stopped, result = exc, getattr(exc, "result", None)
     finally:
         if bar is not None:
             bar.close()
+    if stopped is not None and not (result and result["trials"]):
+        name = _interrupt.signal_name(stopped)
+        print(f"drsc: stopped by {name} before any trial finished; nothing written", file=sys.stderr)
+        return _interrupt.exit_status(stopped)
     files = []
     summary = {k: v for k, v in result.items() if k != "all_trials"}
     if out_dir is not None:
@@ -563,6 +595,14 @@ def _tune(args: argparse.Namespace) -> int:
         print(report.to_json(summary))
     else:
         print(_format_tune(summary, out_dir, files))
+    if stopped is not None:
+        kept = f"; they are in {out_dir}/" if out_dir is not None else ""
+        print(
+            f"drsc: stopped by {_interrupt.signal_name(stopped)} after {result['trials_run']} of "
+            f"{args.trials} trials{kept}",
+            file=sys.stderr,
+        )
+        return _interrupt.exit_status(stopped)
     if not result["front"]:
         print(f"drsc: none of the {result['trials']} trials was feasible", file=sys.stderr)
         return EXIT_FAULT
@@ -576,7 +616,13 @@ def _format_tune(s: dict, out_dir, files) -> str:
     lines = [
         f"tune {s['scenario']} {s['controller']}: {s['trials']} trials ({s['sampler']}, seed {s['seed']}"
         f"{robust}) on {s['backend']} in {s['elapsed_s']:.2f} s; {s['feasible_trials']} feasible, "
-        f"{len(s['front'])} on the front",
+        f"{len(s['front'])} on the front"
+        + (f"; {s['trials_resumed']} of them resumed from the stored study" if s.get("trials_resumed") else "")
+        + (
+            f"; interrupted after {s['trials_run']} new of {s['trials_planned'] - s['trials_resumed']}"
+            if s.get("interrupted")
+            else ""
+        ),
         "  " + "  ".join(f"{p['name']}" for p in s["params"]) + "  ->  error mm  added s",
     ]
     for t in s["front"]:
@@ -841,9 +887,11 @@ def _sweep(args: argparse.Namespace) -> int:
         "settle_tolerance_mm": args.tolerance,
     }
     bar = None
+    stopped = None  # SIGINT / SIGTERM: what finished is still aggregated and written, exit 130 / 143
     start = time.perf_counter()
     try:
         with _interrupt.sigterm_raises(), backend:
+            backend.start()  # a --scheduler that cannot be reached says so before any bar is drawn
             if not args.json:
                 from tqdm import tqdm
 
@@ -858,15 +906,18 @@ def _sweep(args: argparse.Namespace) -> int:
                 progress=bar.update if bar is not None else None,
             )
     except KeyboardInterrupt as exc:
-        if bar is not None:
-            bar.close()
-        print(f"drsc: stopped by {_interrupt.signal_name(exc)}; nothing written", file=sys.stderr)
-        return _interrupt.exit_status(exc)
+        stopped, rows = exc, getattr(exc, "rows", [])
     finally:
         if bar is not None:
             bar.close()
+    if stopped is not None and not rows:
+        name = _interrupt.signal_name(stopped)
+        print(f"drsc: stopped by {name} before any run finished; nothing written", file=sys.stderr)
+        return _interrupt.exit_status(stopped)
     elapsed = time.perf_counter() - start
     study.update(backend=backend.describe(), elapsed_s=elapsed, runs_per_s=len(rows) / elapsed if elapsed else None)
+    if stopped is not None:
+        study.update(interrupted=True, stopped_by=_interrupt.signal_name(stopped), runs_planned=len(runs))
     summary = outputs.aggregate(rows, study)
     files = []
     if out_dir is not None:
@@ -880,6 +931,13 @@ def _sweep(args: argparse.Namespace) -> int:
         print(report.to_json(summary if out_dir is not None else {**summary, "rows": rows}))
     else:
         print(_format_sweep(summary, out_dir, files))
+    if stopped is not None:
+        kept = f"; they are in {out_dir}/" if out_dir is not None else ""
+        print(
+            f"drsc: stopped by {summary['stopped_by']} after {len(rows)} of {len(runs)} runs{kept}",
+            file=sys.stderr,
+        )
+        return _interrupt.exit_status(stopped)
     if summary["faulted"]:
         print(f"drsc: {summary['faulted']} of {summary['runs']} runs ended with a latched fault", file=sys.stderr)
         return EXIT_FAULT
@@ -891,6 +949,11 @@ def _format_sweep(s: dict, out_dir, files: list[str]) -> str:
     lines = [
         f"sweep {s['scenario']}: {s['runs']} runs ({keys}) on {s['backend']} in {s['elapsed_s']:.2f} s "
         f"({s['runs_per_s']:.0f} runs/s)"
+        + (
+            f"; interrupted by {s['stopped_by']} after {s['runs']} of {s['runs_planned']}"
+            if s.get("interrupted")
+            else ""
+        )
     ]
     for mode, c in s["controllers"].items():
         e, a = c["max_sync_error_mm"], c["added_time_s"]

@@ -17,6 +17,7 @@ __all__ = [
     "DEFAULT_TRADE_TRIALS",
     "SAMPLERS",
     "DEFAULT_BATCH",
+    "CONNECT_TIMEOUT_S",
 ]
 
 #: The controller modes by name, in the order of their codes (drsc_rt.layout.MODE_NAMES, drsc_rt.config.MODES).
@@ -35,3 +36,5 @@ DEFAULT_TRADE_TRIALS = 64
 SAMPLERS = ("tpe", "nsga2")
 #: Trials asked and evaluated together by ``drsc tune`` (drsc_rt.study.tune's docstring: never the number of workers).
 DEFAULT_BATCH = 16
+#: How long ``drsc sweep`` and ``drsc tune`` try to reach a --scheduler before one line and exit 2, s.
+CONNECT_TIMEOUT_S = 10.0

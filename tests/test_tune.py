@@ -139,11 +139,46 @@ def test_robust_tuning_on_a_small_monte_carlo_set():
 def test_storage_keeps_the_trials(tmp_path):
     db = f"sqlite:///{tmp_path / 'study.db'}"
     params = tune.parse_params("k", "drsc")
-    tune.Tuner("path1", controller="drsc", params=params, trials=4, storage=db).run()
+    tuner = tune.Tuner("path1", controller="drsc", params=params, trials=4, storage=db)
+    tuner.run()
     import optuna
 
-    loaded = optuna.load_study(study_name="drsc-tune-path1-drsc", storage=db)
+    loaded = optuna.load_study(study_name=tuner.study_name, storage=db)
     assert len(loaded.trials) == 4
+
+
+def test_a_resumed_study_says_so_and_its_outputs_cover_every_trial(tmp_path):
+    db = f"sqlite:///{tmp_path / 'study.db'}"
+    params = tune.parse_params("k", "drsc")
+    first = tune.Tuner("path1", controller="drsc", params=params, trials=4, batch=2, storage=db).run()
+    seen = []
+    second_tuner = tune.Tuner("path1", controller="drsc", params=params, trials=3, batch=2, storage=db)
+    second = second_tuner.run(on_resume=lambda name, n: seen.append((name, n)))
+    assert seen == [(second_tuner.study_name, 4)]
+    assert (second["trials"], second["trials_resumed"], second["trials_run"]) == (7, 4, 3)
+    numbers = [t["trial"] for t in second["all_trials"]]
+    assert numbers == sorted(set(numbers)) and len(numbers) == 7
+    first_points = {t["trial"]: (t["params"], t["error_mm"]) for t in first["all_trials"]}
+    assert {t["trial"]: (t["params"], t["error_mm"]) for t in second["all_trials"][:4]} == first_points
+    (tmp_path / "out").mkdir()
+    files = tune.write_outputs(second_tuner, second, tmp_path / "out")
+    assert "trials.csv" in [p.name for p in files]
+    assert len((tmp_path / "out" / "trials.csv").read_text().splitlines()) == 1 + 7  # header + every trial
+
+
+def test_the_default_study_name_differs_between_rigs_of_the_same_name():
+    params = tune.parse_params("k", "drsc")
+    base = S.load("path1")
+    rig = S.load("path1")
+    rig["plant"]["axis2"]["moving_mass_kg"] = 1.25 * 18.0
+    a = tune.Tuner(base, controller="drsc", params=params, trials=1)
+    b = tune.Tuner(rig, controller="drsc", params=params, trials=1)
+    again = tune.Tuner(S.load("path1"), controller="drsc", params=params, trials=7, seed=3)
+    assert a.base["scenario"]["name"] == b.base["scenario"]["name"]
+    assert a.study_name != b.study_name and a.study_name == again.study_name  # more trials resume, rigs do not
+    assert a.study_name.startswith("drsc-tune-path1-drsc-")
+    named = tune.Tuner(base, controller="drsc", params=params, trials=1, study_name="press-3")
+    assert named.study_name == "press-3"
 
 
 @pytest.mark.parametrize(

@@ -30,9 +30,20 @@ import sys
 import threading
 from collections.abc import Iterator
 
+from drsc_rt.errors import ConfigError
 from drsc_rt.study import _worker
+from drsc_rt.vocabulary import CONNECT_TIMEOUT_S  # how long a DaskBackend tries to reach a scheduler, s
 
-__all__ = ["Backend", "SerialBackend", "PoolBackend", "DaskBackend", "cpu_count", "fork_is_safe", "make_backend"]
+__all__ = [
+    "CONNECT_TIMEOUT_S",
+    "Backend",
+    "SerialBackend",
+    "PoolBackend",
+    "DaskBackend",
+    "cpu_count",
+    "fork_is_safe",
+    "make_backend",
+]
 
 Batch = list[tuple[int, dict]]
 
@@ -180,12 +191,19 @@ class DaskBackend(Backend):
 
     name = "dask"
 
-    def __init__(self, client=None, address: str | None = None, workers: int | None = None):
+    def __init__(
+        self,
+        client=None,
+        address: str | None = None,
+        workers: int | None = None,
+        connect_timeout_s: float | None = None,
+    ):
         from drsc_rt import _extras
 
         _extras.require("distributed", "the Dask backend")
         self._given = client
         self._address = address
+        self._connect_timeout_s = connect_timeout_s
         self._n = int(workers) if workers else None
         self._client = client
         self._cluster = None
@@ -199,7 +217,7 @@ class DaskBackend(Backend):
 
         if self._client is None:
             if self._address is not None:
-                self._client = Client(self._address)
+                self._client = self._connect(Client)
             else:
                 _worker.warm_up()  # the LocalCluster's workers inherit NUMBA_CACHE_DIR: fill it first
                 self._cluster = LocalCluster(
@@ -214,6 +232,37 @@ class DaskBackend(Backend):
         self.workers = sum(w.get("nthreads", 1) for w in self._client.scheduler_info()["workers"].values())
         self._started = True
         return self
+
+    def _connect(self, client_class):
+        """A Client of the scheduler at the address, or ConfigError in one line within the connect timeout.
+
+        A ``tcp://host:port`` (or ``host:port``) address is first tried with a plain TCP connection: a name
+        that does not resolve or a port that refuses says so at once, without starting Dask's IO thread
+        (which a failed Client leaves running)."""
+        timeout = self._connect_timeout_s if self._connect_timeout_s is not None else CONNECT_TIMEOUT_S
+
+        def refuse(exc: BaseException):
+            why = " ".join(str(exc).split()) or type(exc).__name__
+            if len(why) > 160:
+                why = why[:157] + "..."
+            return ConfigError(
+                f"cannot reach the Dask scheduler at {self._address} within {timeout:g} s ({why}); "
+                "check the address (tcp://host:8786) and that the scheduler runs, or use --workers N"
+            )
+
+        scheme, sep, rest = self._address.rpartition("://")
+        host, colon, port = (rest if sep else self._address).rpartition(":")
+        if (not sep or scheme == "tcp") and colon and port.isdigit():
+            import socket
+
+            try:
+                socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+            except OSError as exc:
+                raise refuse(exc) from None
+        try:
+            return client_class(self._address, timeout=timeout)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise refuse(exc) from None
 
     @property
     def local(self) -> bool:
@@ -246,11 +295,14 @@ class DaskBackend(Backend):
         return f"dask ({where}, {self.workers} worker threads)"
 
 
-def make_backend(workers: int | None = None, scheduler: str | None = None, client=None) -> Backend:
-    """The backend for these options: Dask with a client or a scheduler address; else a pool of ``workers``
-    (None: every CPU); ``workers=1``: serial, in this process."""
+def make_backend(
+    workers: int | None = None, scheduler: str | None = None, client=None, connect_timeout_s: float | None = None
+) -> Backend:
+    """The backend for these options: Dask with a client or a scheduler address (reached within
+    ``connect_timeout_s``, default CONNECT_TIMEOUT_S); else a pool of ``workers`` (None: every CPU);
+    ``workers=1``: serial, in this process."""
     if client is not None or scheduler is not None:
-        return DaskBackend(client=client, address=scheduler)
+        return DaskBackend(client=client, address=scheduler, connect_timeout_s=connect_timeout_s)
     if workers == 1:
         return SerialBackend()
     return PoolBackend(workers)

@@ -199,7 +199,10 @@ def run_variants(
     progress: Callable[[int], None] | None = None,
     extra: tuple[str, ...] = (),
 ) -> list[dict]:
-    """``evaluate`` of variants ``build_variants`` already gave (for a caller that checks before it starts)."""
+    """``evaluate`` of variants ``build_variants`` already gave (for a caller that checks before it starts).
+
+    Interrupted (KeyboardInterrupt, or drsc_rt._interrupt.Terminated for SIGTERM), the exception carries
+    the rows of the runs that finished as ``exc.rows`` (in run order) before it propagates."""
     batches = batches_of(list(enumerate(variants)), max(1, backend.workers or 1), batch_size)
     rows: list[dict | None] = [None] * len(variants)
     unknown = [name for name in extra if name not in EXTRA_METRICS]
@@ -210,9 +213,13 @@ def run_variants(
         completed = backend.run_batches(batches, settle_tolerance_mm, tuple(extra))
     else:
         completed = backend.run_batches(batches, settle_tolerance_mm)
-    for results in completed:
-        for index, summary in results:
-            rows[index] = {"index": index, **assignments[index], **summary}
-        if progress is not None:
-            progress(len(results))
+    try:
+        for results in completed:
+            for index, summary in results:
+                rows[index] = {"index": index, **assignments[index], **summary}
+            if progress is not None:
+                progress(len(results))
+    except KeyboardInterrupt as exc:  # SIGINT, or SIGTERM as drsc_rt._interrupt.Terminated
+        exc.rows = [r for r in rows if r is not None]  # the runs that finished, in run order, for the caller to keep
+        raise
     return rows  # type: ignore[return-value]

@@ -402,6 +402,21 @@ def best_within(points: list[dict], limits_s=(0.1, 0.2, 0.5), *, error="error_mm
     return out
 
 
+def _whole_trials(progress: Callable[[int], None], runs_per_trial: int) -> Callable[[int], None]:
+    """A runs-finished callback that reports whole trials: ``progress(k)`` once k more trials' worth of runs are
+    in (a bar then counts 3/200 trials, never 191.82/200)."""
+    done = [0, 0]  # runs, trials reported
+
+    def update(runs: int) -> None:
+        done[0] += runs
+        trials = done[0] // runs_per_trial
+        if trials > done[1]:
+            progress(trials - done[1])
+            done[1] = trials
+
+    return update
+
+
 def _quantile(values: list[float], q: float) -> float:
     return float(np.quantile(np.asarray(values, dtype=float), q)) if len(values) > 1 else float(values[0])
 
@@ -430,6 +445,7 @@ class Tuner:
         storage: str | None = None,
         settle_tolerance_mm: float = scenario.SETTLE_TOLERANCE_MM,
         paper_references: bool = True,
+        study_name: str | None = None,
     ):
         raw = scenario.load(base) if isinstance(base, str) else base
         resolved = engine.resolve_base(raw)
@@ -457,6 +473,9 @@ class Tuner:
         self.robust_samples = int(robust_samples) if robust_pct is not None else 0
         self.variants = self._monte_carlo_set()
         self.storage = self._check_storage(storage)
+        if study_name is not None and (not isinstance(study_name, str) or not study_name.strip()):
+            raise ConfigError(f"--study-name {study_name!r}: give a non-empty name")
+        self.study_name = study_name if study_name is not None else self.default_study_name()
         probe = [self._assignment({p.name: p.lo for p in self.params}, v) for v in self.variants]
         engine.check_study_memory(engine.build_variants(self.base, probe * self.batch), 1)
 
@@ -515,6 +534,22 @@ class Tuner:
             raise ConfigError(f"--storage: the folder {_echo(str(folder))} does not exist")
         return storage
 
+    def default_study_name(self) -> str:
+        """``drsc-tune-NAME-CONTROLLER-DIGEST``: DIGEST hashes what the objectives depend on (the resolved
+        scenario, the tuned names and ranges, the Monte Carlo set, the settle band), so two rigs copied from
+        one scenario (same ``name``) never resume each other's study, while more trials of the same study do."""
+        import hashlib
+        import json
+
+        what = {
+            "base": self.base,
+            "params": [(p.name, p.lo, p.hi, p.log) for p in self.params],
+            "robust": [self.robust_pct, self.robust_samples],
+            "settle_tolerance_mm": self.settle_tolerance_mm,
+        }
+        digest = hashlib.sha256(json.dumps(what, sort_keys=True, default=str).encode()).hexdigest()[:10]
+        return f"drsc-tune-{self.base['scenario']['name']}-{self.controller}-{digest}"
+
     # ------------------------------------------------------------------ the study
 
     def _assignment(self, values: dict, variant: dict) -> dict:
@@ -571,7 +606,7 @@ class Tuner:
             backend=backend,
             settle_tolerance_mm=self.settle_tolerance_mm,
             extra=("saturated_time_s",),
-            progress=(lambda n: progress(n / len(self.variants))) if progress else None,
+            progress=_whole_trials(progress, len(self.variants)) if progress else None,
         )
         m = len(self.variants)
         return [self._score(rows[i * m : (i + 1) * m]) for i in range(len(points))]
@@ -606,8 +641,21 @@ class Tuner:
                 warn_independent_sampling=False,
             )
 
-    def run(self, backend: Backend | None = None, progress: Callable[[float], None] | None = None) -> dict:
-        """The study on ``backend`` (default: serial): every trial, the front, the references; see ``result``."""
+    def run(
+        self,
+        backend: Backend | None = None,
+        progress: Callable[[float], None] | None = None,
+        on_resume: Callable[[str, int], None] | None = None,
+    ) -> dict:
+        """The study on ``backend`` (default: serial): every trial, the front, the references; see ``result``.
+
+        ``self.trials`` new trials are run. A study of the same name already in ``storage`` is resumed:
+        ``on_resume(study_name, trials already there)`` is called first, and the result (front, trials)
+        covers every finished trial of the study, the earlier ones included. Interrupted (SIGINT, or SIGTERM
+        as drsc_rt._interrupt.Terminated), the trials asked and not finished are told FAIL, and the
+        exception carries the result of the finished ones as ``exc.result`` (``"interrupted": true``, no
+        reference points) before it propagates.
+        """
         import optuna
 
         optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -619,25 +667,52 @@ class Tuner:
                 directions=["minimize", "minimize"],
                 sampler=self._sampler(),
                 storage=self.storage,
-                study_name=f"drsc-tune-{self.base['scenario']['name']}-{self.controller}",
+                study_name=self.study_name,
                 load_if_exists=True,
             )
             dists = {p.name: optuna.distributions.FloatDistribution(p.lo, p.hi, log=p.log) for p in self.params}
-            trials: list[dict] = []
-            while len(trials) < self.trials:
-                asked = [study.ask(dists) for _ in range(min(self.batch, self.trials - len(trials)))]
-                points = [{p.name: t.params[p.name] for p in self.params} for t in asked]
-                scores = self.evaluate_points(points, backend, progress)
-                for t, point, score in zip(asked, points, scores, strict=True):
-                    t.set_user_attr("constraints", score["constraints"])
-                    study.tell(t, [score["error_mm"], score["added_time_s"]])
-                    trials.append({"trial": t.number, "params": point, **score})
+            names = [p.name for p in self.params]
+            trials: list[dict] = [
+                {"trial": t.number, "params": {n: t.params[n] for n in names}, **t.user_attrs["score"]}
+                for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+                if "score" in t.user_attrs and all(n in t.params for n in names)
+            ]
+            resumed = len(trials)
+            if resumed and on_resume is not None:
+                on_resume(self.study_name, resumed)
+            asked: list = []
+            try:
+                while len(trials) - resumed < self.trials:
+                    asked = [study.ask(dists) for _ in range(min(self.batch, self.trials - (len(trials) - resumed)))]
+                    points = [{p.name: t.params[p.name] for p in self.params} for t in asked]
+                    scores = self.evaluate_points(points, backend, progress)
+                    for t, point, score in zip(asked, points, scores, strict=True):
+                        t.set_user_attr("constraints", score["constraints"])
+                        t.set_user_attr("score", score)  # what a resumed study reads back
+                        study.tell(t, [score["error_mm"], score["added_time_s"]])
+                        trials.append({"trial": t.number, "params": point, **score})
+                    asked = []
+            except KeyboardInterrupt as exc:
+                for t in asked:  # asked, never finished: not left RUNNING in the storage
+                    try:
+                        study.tell(t, state=optuna.trial.TrialState.FAIL)
+                    except Exception:  # noqa: BLE001 - an interrupted tell must not hide the interruption
+                        pass
+                exc.result = self._finish(trials, [], start, backend, resumed, interrupted=True)
+                raise
         references = self.references()
         ref_scores = self.evaluate_points([p for _, p in references], backend)
         refs = [{"label": label, "params": p, **s} for (label, p), s in zip(references, ref_scores, strict=True)]
+        return self._finish(trials, refs, start, backend, resumed)
+
+    def _finish(self, trials, refs, start: float, backend: Backend, resumed: int, interrupted: bool = False) -> dict:
         feasible = [t for t in trials if t["feasible"]]
         front = [feasible[i] for i in pareto_front([(t["error_mm"], t["added_time_s"]) for t in feasible])]
-        return self.result(trials, front, refs, time.perf_counter() - start, backend)
+        out = self.result(trials, front, refs, time.perf_counter() - start, backend)
+        out.update(study_name=self.study_name, trials_resumed=resumed, trials_run=len(trials) - resumed)
+        if interrupted:
+            out.update(interrupted=True, trials_planned=resumed + self.trials)
+        return out
 
     def result(self, trials, front, refs, elapsed_s: float, backend: Backend) -> dict:
         duration = self.base["scenario"]["duration_s"]
