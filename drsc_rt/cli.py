@@ -22,7 +22,7 @@
 SCENARIO is a built-in name (``drsc scenario list``) or the path of a TOML
 file; ``drsc scenario show NAME > my.toml`` writes a complete file to edit.
 Axes are numbered from 1. The outputs (CSV columns, figures, report.md) are
-described in drsc_rt.report.
+described in drsc_rt.output.
 
 Exit status: 0 when every run completed; 1 when a run ended with a latched
 controller fault (the summary's ``fault`` names it; the outputs are still
@@ -507,7 +507,8 @@ def _add_tune(sub, fmt) -> None:
 
 
 def _tune(args: argparse.Namespace) -> int:
-    from drsc_rt import report, scenario
+    from drsc_rt import scenario
+    from drsc_rt.output.files import prepare_output_dir, to_json
     from drsc_rt.study import tune as study_tune
 
     if args.scheduler and args.workers:
@@ -529,7 +530,7 @@ def _tune(args: argparse.Namespace) -> int:
     )
     runs = args.trials * len(tuner.variants)
     backend = _study_backend(args, runs)
-    out_dir = report.prepare_output_dir(args.out) if args.out else None
+    out_dir = prepare_output_dir(args.out) if args.out else None
     bar = None
     try:
         with _interrupt.sigterm_raises(), backend:
@@ -556,11 +557,11 @@ def _tune(args: argparse.Namespace) -> int:
             files = study_tune.write_outputs(tuner, result, out_dir, fmt=args.format)
         except OutputError:
             if args.json:
-                print(report.to_json(summary))
+                print(to_json(summary))
             raise
         summary = {k: v for k, v in result.items() if k != "all_trials"}  # with each point's toml
     if args.json:
-        print(report.to_json(summary))
+        print(to_json(summary))
     else:
         print(_format_tune(summary, out_dir, files))
     if not result["front"]:
@@ -654,14 +655,15 @@ def _export_parser(targets, name: str, help_text: str, fmt) -> argparse.Argument
 
 
 def _export_c(args: argparse.Namespace) -> int:
-    from drsc_rt import report, runs
+    from drsc_rt import runs
     from drsc_rt.export import bundle
+    from drsc_rt.output.files import to_json
 
     bundle.check_prefix(args.name)  # before the scenario and the run
     resolved = runs.resolve_case(_load(args.scenario))
     summary = bundle.export_c(resolved, args.out, prefix=args.name)
     if args.json:
-        print(report.to_json(summary))
+        print(to_json(summary))
         return EXIT_OK
     kib = summary["total_bytes"] / 1024
     print(
@@ -675,15 +677,16 @@ def _export_c(args: argparse.Namespace) -> int:
 
 
 def _export_st(args: argparse.Namespace) -> int:
-    from drsc_rt import report, runs
+    from drsc_rt import runs
     from drsc_rt.export import st
+    from drsc_rt.output.files import to_json
 
     name = args.name if args.name is not None else Path(args.scenario).stem
     fb = st.fb_name(name)  # before the scenario and the run
     resolved = runs.resolve_case(_load(args.scenario))
     summary = st.export_st(resolved, args.out, name)
     if args.json:
-        print(report.to_json(summary))
+        print(to_json(summary))
         return EXIT_OK
     print(
         f"exported {fb} ({summary['n_axes']} axes, {summary['n_segments']} path segments, "
@@ -754,7 +757,9 @@ def _load(name_or_path: str) -> dict:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from drsc_rt import report, runs, scenario
+    from drsc_rt import runs, scenario
+    from drsc_rt.output.files import prepare_output_dir, write_json
+    from drsc_rt.output.run import write_run
 
     resolved = runs.resolve_case(
         _load(args.scenario),
@@ -765,13 +770,13 @@ def _simulate(args: argparse.Namespace) -> int:
         duration_s=args.duration,
     )
     scenario.check_memory(resolved, outputs=bool(args.out))  # the logs must fit: refused before the run
-    out_dir = report.prepare_output_dir(args.out) if args.out else None  # before the run, not after
+    out_dir = prepare_output_dir(args.out) if args.out else None  # before the run, not after
     summary = None
     try:
         with _interrupt.sigterm_raises():
             result, summary = runs.run_case(resolved)
             if out_dir is not None:
-                report.write_run(result, summary, out_dir, fmt=args.format)  # summary.json last
+                write_run(result, summary, out_dir, fmt=args.format)  # summary.json last
     except OutputError:
         if summary is not None:
             _print_summary(args, summary, None)  # with "output_error"; main() prints the one line, exit 2
@@ -782,7 +787,7 @@ def _simulate(args: argparse.Namespace) -> int:
             summary = runs.interrupted_summary(resolved, name)
             if out_dir is not None:
                 try:
-                    report.write_json(summary, out_dir / "summary.json")
+                    write_json(summary, out_dir / "summary.json")
                 except OutputError:
                     pass
         _print_summary(args, summary, None)
@@ -797,20 +802,21 @@ def _simulate(args: argparse.Namespace) -> int:
 
 def _print_summary(args: argparse.Namespace, summary: dict, out_dir) -> None:
     """The summary on stdout: JSON with --json, else the text lines (one for a run that never completed)."""
-    from drsc_rt import report
+    from drsc_rt.output.files import to_json
+    from drsc_rt.output.text import format_summary
 
     if args.json:
-        print(report.to_json(summary))
+        print(to_json(summary))
     elif "max_sync_error_mm" not in summary:  # runs.interrupted_summary
         print(f"scenario {summary['scenario']}: {summary['fault']}")
     else:
-        print(report.format_summary(summary))
+        print(format_summary(summary))
         if out_dir is not None:
             print(f"  outputs            {out_dir}/")
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from drsc_rt import report
+    from drsc_rt.output.files import prepare_output_dir, to_json
     from drsc_rt.study import engine, outputs
     from drsc_rt.study import spec as study_spec
 
@@ -830,7 +836,7 @@ def _sweep(args: argparse.Namespace) -> int:
     variants = engine.build_variants(base, runs)  # every variant validated before anything starts
     backend = _study_backend(args, len(runs))
     engine.check_study_memory(variants, backend.workers if backend.local else 1)
-    out_dir = report.prepare_output_dir(args.out) if args.out else None
+    out_dir = prepare_output_dir(args.out) if args.out else None
     study = {
         "scenario": base["scenario"]["name"],
         "keys": {k: ("distribution" if s.is_distribution else "grid") for k, s in varies},
@@ -874,10 +880,10 @@ def _sweep(args: argparse.Namespace) -> int:
             files = [p.name for p in outputs.write_study(rows, summary, out_dir, fmt=args.format)]
         except OutputError:
             if args.json:
-                print(report.to_json(summary))  # with "output_error"; main() prints the one line, exit 2
+                print(to_json(summary))  # with "output_error"; main() prints the one line, exit 2
             raise
     if args.json:
-        print(report.to_json(summary if out_dir is not None else {**summary, "rows": rows}))
+        print(to_json(summary if out_dir is not None else {**summary, "rows": rows}))
     else:
         print(_format_sweep(summary, out_dir, files))
     if summary["faulted"]:
@@ -928,19 +934,19 @@ def reproduce_dir(out: str | None) -> Path:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
-    from drsc_rt import report
+    from drsc_rt.reproduce import paper
 
     start = time.perf_counter()
 
     def progress(index: int, total: int, name: str, elapsed_s: float) -> None:
-        if total == 0:  # a trade-study study (report.reproduce)
+        if total == 0:  # a trade-study study (paper.reproduce)
             print(f"{name}: {elapsed_s:.2f} s", file=sys.stderr, flush=True)
         else:
             print(f"[{index:2d}/{total}] {name}: {elapsed_s:.2f} s", file=sys.stderr, flush=True)
 
     out_dir = reproduce_dir(args.out)
     summaries: list[dict] = []
-    # only the options given are passed: report.reproduce's defaults are the command's
+    # only the options given are passed: paper.reproduce's defaults are the command's
     options = {"trade": False} if not getattr(args, "trade_study", True) else {}
     if getattr(args, "trials", None) is not None:
         options["trade_trials"] = args.trials
@@ -948,11 +954,11 @@ def _reproduce(args: argparse.Namespace) -> int:
         options["trade_robust"] = False
     try:
         with _interrupt.sigterm_raises():
-            report.reproduce(out_dir, progress=progress, summaries=summaries, **options)
-    except KeyboardInterrupt as exc:  # report.reproduce wrote summary.json, if it could
+            paper.reproduce(out_dir, progress=progress, summaries=summaries, **options)
+    except KeyboardInterrupt as exc:  # paper.reproduce wrote summary.json, if it could
         done = sum(1 for s in summaries if "max_sync_error_mm" in s)
         print(
-            f"drsc: stopped by {_interrupt.signal_name(exc)} after {done} of {len(report.CASES)} runs; "
+            f"drsc: stopped by {_interrupt.signal_name(exc)} after {done} of {len(paper.CASES)} runs; "
             f"their summaries are in {out_dir / 'summary.json'}",
             file=sys.stderr,
         )

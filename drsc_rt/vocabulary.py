@@ -4,7 +4,7 @@ Only constants, and no import beyond the standard library: ``drsc --help``
 and every ``drsc CMD --help`` build their parsers from these without loading
 numpy, numba or the kernels (drsc_rt.cli imports the rest inside each
 command). Each constant keeps its public name where it belongs too
-(``scenario.MAX_AXES``, ``report.FORMATS``, ...), imported from here.
+(``scenario.MAX_AXES``, ``output.run.FORMATS``, ...), imported from here.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ MAX_AXES = 126
 #: Half-width of the band around the final target in which the axes must settle (``scenario.settle_time``), mm.
 SETTLE_TOLERANCE_MM = 0.05
 #: Trials per controller and path of ``drsc reproduce`` (--trials); a shortened reproduction (``duration_s``
-#: given, as in the tests) runs report.SHORT_TRADE_TRIALS, a smoke test of the outputs rather than a study.
+#: given, as in the tests) runs reproduce.trade.SHORT_TRADE_TRIALS, a smoke test of the outputs rather than a study.
 DEFAULT_TRADE_TRIALS = 64
 #: Optuna's samplers of ``drsc tune`` (drsc_rt.study.tune).
 SAMPLERS = ("tpe", "nsga2")

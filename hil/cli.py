@@ -105,7 +105,7 @@ BUSLOAD_BITRATE_MIN, BUSLOAD_BITRATE_MAX = 5_000, 1_000_000
 class _Terminated(BaseException):
     """SIGTERM outside a run's own handling (raised by ``_raise_terminated``, so buses are closed on the way out)."""
 
-    signame = "SIGTERM"  # drsc_rt._interrupt.signal_name: report.write_outputs notes it in the summary
+    signame = "SIGTERM"  # drsc_rt._interrupt.signal_name: drsc_rt.output.files.write_outputs notes it in the summary
 
 
 # ----------------------------------------------------------------- arguments
@@ -613,7 +613,7 @@ def hil_bytes_per_cycle(n_axes: int, *, mode: str, check: bool, outputs: bool) -
 
 def _before_run(args, resolved: dict):
     """Checked before a bus is opened: the logs fit in memory, ``--log``'s suffix, ``--out``'s folder (returned)."""
-    from drsc_rt import report
+    from drsc_rt.output.files import prepare_output_dir
     from drsc_rt.simulation import check_log_memory
 
     sc = resolved["scenario"]
@@ -629,7 +629,7 @@ def _before_run(args, resolved: dict):
         from hil.bus import check_capture_path
 
         check_capture_path(args.log)
-    return report.prepare_output_dir(args.out) if args.out else None
+    return prepare_output_dir(args.out) if args.out else None
 
 
 def _run_options(args) -> dict:
@@ -648,7 +648,8 @@ def _run_options(args) -> dict:
 
 
 def _finish(args, resolved: dict, result, out_dir) -> int:
-    from drsc_rt import report
+    from drsc_rt.output.files import to_json
+    from drsc_rt.output.text import format_summary
     from hil.run import hil_summary, simulate_reference
 
     summary = hil_summary(result)
@@ -671,10 +672,10 @@ def _finish(args, resolved: dict, result, out_dir) -> int:
                 raise
             failed, out_dir = exc, None
     if args.json:
-        print(report.to_json(summary))  # the same text as summary.json
+        print(to_json(summary))  # the same text as summary.json
     else:
         if len(result.log.tau_s) >= 2:
-            print(report.format_summary(summary))
+            print(format_summary(summary))
         where, rate = _describe_bus(summary)
         print(
             f"  hil                {summary['mode']} on {where}, {summary['cycles']} cycles, "

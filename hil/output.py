@@ -1,8 +1,8 @@
 """Outputs of ``drsc hil run|controller --out DIR``: what ``drsc simulate --out`` writes, plus timing plots.
 
-``write_hil_run`` writes, through drsc_rt.report:
+``write_hil_run`` writes, through drsc_rt.output:
 
-    timeseries.csv     the columns of drsc_rt.report (one row per SYNC cycle). ``pa{i}_bar_abs`` and
+    timeseries.csv     the columns of drsc_rt.output.files (one row per SYNC cycle). ``pa{i}_bar_abs`` and
                        ``pb{i}_bar_abs`` are ``nan``: the pressures stay inside the drives (the TPDO
                        carries status, position and spool only); numpy and pandas read them as NaN.
     summary.json       the summary, identical to what ``--json`` prints
@@ -23,7 +23,7 @@ that faulted before two cycles gets timeseries.csv and summary.json only
 
 Every file is written atomically (drsc_rt._atomic) and summary.json last:
 when a file cannot be written, summary.json still gets the summary with
-``"output_error"`` naming it and the OS reason (``report.write_outputs``).
+``"output_error"`` naming it and the OS reason (``drsc_rt.output.files.write_outputs``).
 """
 
 from __future__ import annotations
@@ -32,8 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-from drsc_rt import report
 from drsc_rt._atomic import atomic_write
+from drsc_rt.output.files import write_outputs, write_timeseries
+from drsc_rt.output.run import run_files
 
 __all__ = ["write_hil_run", "HOST_NOTE"]
 
@@ -48,19 +49,19 @@ def write_hil_run(result, summary: dict, out_dir: str | Path) -> list[Path]:
 
     ``result`` is a hil.run.HilResult, ``summary`` its ``hil_summary`` (plus
     any keys the CLI added, such as ``max_deviation_mm``), ``out_dir`` a
-    folder ``report.prepare_output_dir`` made. Raises OutputError (after
+    folder ``drsc_rt.output.files.prepare_output_dir`` made. Raises OutputError (after
     summary.json with ``"output_error"``, if that can be written).
     """
     out_dir = Path(out_dir)
-    return report.write_outputs(summary, out_dir / "summary.json", lambda: _files(result, summary, out_dir))
+    return write_outputs(summary, out_dir / "summary.json", lambda: _files(result, summary, out_dir))
 
 
 def _files(result, summary: dict, out_dir: Path) -> list[Path]:
     """Every file of ``write_hil_run`` but summary.json."""
     if len(result.log.tau_s) >= 2:
-        paths = report.run_files(result.sim, summary, out_dir)
+        paths = run_files(result.sim, summary, out_dir)
     else:  # run_files' plots (and its title's "k") need a core summary of two or more samples
-        paths = [report.write_timeseries(result.sim, out_dir / "timeseries.csv")]
+        paths = [write_timeseries(result.sim, out_dir / "timeseries.csv")]
     if result.mode == "realtime":
         dt_us = result.sim.controller.dt_s * 1e6
         paths.append(
@@ -96,7 +97,7 @@ def _histogram(values_us: np.ndarray, path: Path, *, title: str, xlabel: str, ma
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    # Same headless Figure + Agg canvas as drsc_rt.report (no pyplot, no backend switch).
+    # Same headless Figure + Agg canvas as drsc_rt.output.figures (no pyplot, no backend switch).
     fig = Figure(figsize=(8.0, 4.2), layout="constrained")
     FigureCanvasAgg(fig)
     ax = fig.subplots()

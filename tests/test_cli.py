@@ -1,4 +1,4 @@
-"""The ``drsc`` command line and its outputs (drsc_rt.cli, drsc_rt.report).
+"""The ``drsc`` command line and its outputs (drsc_rt.cli, drsc_rt.output).
 
 Runs ``main([...])`` in-process with short simulations; one test runs the
 installed ``drsc`` script and ``python -m drsc_rt.cli`` to prove the entry points.
@@ -18,8 +18,10 @@ import sys
 import numpy as np
 import pytest
 
-from drsc_rt import report, runs, scenario
+from drsc_rt import runs, scenario
 from drsc_rt.cli import main
+from drsc_rt.output import files as output_files
+from drsc_rt.reproduce import paper as reproduction
 
 SHORT = ["--duration", "0.3"]  # s: enough for the move to start at 0.1 s; keeps every run fast
 
@@ -102,7 +104,7 @@ def test_out_writes_csv_json_and_plots(tmp_path, capsys):
 
     with open(out_dir / "timeseries.csv", newline="") as f:
         header = next(csv.reader(f))
-    assert header == CSV_HEADER_2_AXES == report.csv_columns(2)
+    assert header == CSV_HEADER_2_AXES == output_files.csv_columns(2)
     data = np.loadtxt(out_dir / "timeseries.csv", delimiter=",", skiprows=1)
     col = {name: data[:, i] for i, name in enumerate(header)}
     assert data.shape == (300, len(header))  # 0.3 s at dt = 1 ms
@@ -267,7 +269,7 @@ def _passing_summaries():
         _summary("path2", "independent", max_sync_error_mm=7.0, final_sync_error_mm=6.0),
         _summary("path2", "master-slave", max_sync_error_mm=5.0),
     ]
-    for suffix in ("", report.PAPER_LAW):
+    for suffix in ("", reproduction.PAPER_LAW):
         for k, err, tau in ((0.25, 0.3, 0.1), (1.0, 0.2, 0.2), (4.0, 0.05, 0.4)):
             out.append(_summary("path1", f"drsc k={k:g}{suffix}", max_sync_error_mm=err, final_delay_s=tau))
         out.append(_summary("path2", f"drsc k=4{suffix}", max_sync_error_mm=0.12, final_delay_rate=1.0))
@@ -276,19 +278,19 @@ def _passing_summaries():
 
 def test_targets_are_computed_from_the_numbers():
     passing = _passing_summaries()
-    assert [ok for _, _, ok in report.targets(passing)] == [True] * 6 + [None, True]
+    assert [ok for _, _, ok in reproduction.targets(passing)] == [True] * 6 + [None, True]
 
     worse = copy.deepcopy(passing)
     for s in worse:
-        if (s["scenario"], s["label"]) == ("path1", "drsc k=4" + report.PAPER_LAW):
+        if (s["scenario"], s["label"]) == ("path1", "drsc k=4" + reproduction.PAPER_LAW):
             s["max_sync_error_mm"] = 0.5  # > 0.1 x independent, and no longer below k=1
-    assert [ok for _, _, ok in report.targets(worse)] == [True] * 6 + [None, True]  # default runs unchanged
-    verdicts = {name: ok for name, _, ok in report.targets(worse, paper_law=True)}
+    assert [ok for _, _, ok in reproduction.targets(worse)] == [True] * 6 + [None, True]  # default runs unchanged
+    verdicts = {name: ok for name, _, ok in reproduction.targets(worse, paper_law=True)}
     assert verdicts["Path1: DRSC k=4 max error <= 0.1 x independent"] is False
     assert verdicts["Path1: error falls and delay grows as k rises (0.25, 1, 4)"] is False
     assert verdicts["Path1: master/slave max error < independent"] is True
 
-    text = report.report_markdown(worse)
+    text = reproduction.report_markdown(worse)
     assert text.count("FAIL") == 2
     assert "| Path1 DRSC k=4: max sync error | 0.06 mm | 0.05 mm | 0.5 mm |" in text
 
@@ -305,26 +307,26 @@ def test_paper_law_case_sets_the_raw_law_without_touching_the_input():
 
 def test_reproduce_writes_figures_summary_and_report(tmp_path, capsys, monkeypatch):
     # the full 3 s runs take a few seconds; 0.5 s covers the start of every move
-    monkeypatch.setattr(report, "reproduce", functools.partial(report.reproduce, duration_s=0.5))
+    monkeypatch.setattr(reproduction, "reproduce", functools.partial(reproduction.reproduce, duration_s=0.5))
     out_dir = tmp_path / "results"
     assert main(["reproduce", "--out", str(out_dir)]) == 0
     err = capsys.readouterr().err
-    n = len(report.CASES)
+    n = len(reproduction.CASES)
     assert n == 12
     assert sum(line.startswith("[") for line in err.splitlines()) == n
     assert f"[ 1/{n}]" in err and f"[{n}/{n}]" in err
 
-    assert sorted(p.name for p in out_dir.glob("*.png")) == sorted(report.FIGURES)
+    assert sorted(p.name for p in out_dir.glob("*.png")) == sorted(reproduction.FIGURES)
     summaries = json.loads((out_dir / "summary.json").read_text())
-    assert [(s["scenario"], s["label"]) for s in summaries] == [(c.scenario, c.label) for c in report.CASES]
+    assert [(s["scenario"], s["label"]) for s in summaries] == [(c.scenario, c.label) for c in reproduction.CASES]
     assert "drsc k=4 (paper law, unfiltered)" in {s["label"] for s in summaries}
     assert all(s["duration_s"] == 0.5 for s in summaries)
 
     text = (out_dir / "report.md").read_text()
     assert "| case | paper | this package (default) | this package (paper law) |" in text
-    for case, paper, *_ in report.PAPER_ROWS:
+    for case, paper, *_ in reproduction.PAPER_ROWS:
         assert f"| {case} | {paper} |" in text
-    for name, _, _ in report.targets(summaries):
+    for name, _, _ in reproduction.targets(summaries):
         assert f"| {name} |" in text
     assert text.endswith("## Why the numbers differ\n\nSee docs/calibration.md.\n")
 

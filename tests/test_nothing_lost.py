@@ -31,11 +31,14 @@ from pathlib import Path
 import can
 import pytest
 
-from drsc_rt import _atomic, report, runs
+from drsc_rt import _atomic, runs
 from drsc_rt._atomic import atomic_write
 from drsc_rt._interrupt import Terminated
 from drsc_rt.cli import main
 from drsc_rt.errors import OutputError
+from drsc_rt.output import files as output_files
+from drsc_rt.output import run as output_run
+from drsc_rt.reproduce import paper as reproduction
 from hil import codec as C
 from hil.bus import Capture
 
@@ -265,13 +268,13 @@ def test_simulate_interrupted_during_the_run(tmp_path, monkeypatch, capsys, exc,
 
 
 def test_simulate_interrupted_while_writing(tmp_path, monkeypatch, capsys):
-    real = report.write_timeseries
+    real = output_files.write_timeseries
 
     def interrupted(result, path):
         real(result, path)
         raise Terminated
 
-    monkeypatch.setattr(report, "write_timeseries", interrupted)
+    monkeypatch.setattr(output_run, "write_timeseries", interrupted)
     assert main([*SIM, "--out", str(tmp_path), "--json"]) == 143
     summary = json.loads(capsys.readouterr().out)
     assert summary["output_error"] == "interrupted by SIGTERM while writing the outputs"
@@ -297,7 +300,7 @@ def test_reproduce_interrupted_between_runs(tmp_path, monkeypatch, capsys):
     summaries = json.loads((tmp_path / "summary.json").read_text())
     assert len(summaries) == 3 and all("max_sync_error_mm" in s for s in summaries[:2])
     assert summaries[2]["fault"] == "stopped by SIGINT before this run completed"
-    assert summaries[2]["label"] == report.CASES[2].label
+    assert summaries[2]["label"] == reproduction.CASES[2].label
     assert not (tmp_path / "report.md").exists()  # it needs every run
 
 

@@ -15,8 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from drsc_rt import report, runs, scenario
+from drsc_rt import runs, scenario
 from drsc_rt.cli import main
+from drsc_rt.output import files as output_files
+from drsc_rt.output import run as output_run
 from drsc_rt.simulation import timeseries_columns
 from plant.layout import P_AMBIENT_PA
 
@@ -51,7 +53,7 @@ def _templates(n_axes: int = 1) -> list[str]:
 def test_every_column_name_carries_its_unit():
     cols = timeseries_columns(3)
     assert len(cols) == 1 + 3 * 6 + 5 and len(set(cols)) == len(cols)
-    assert report.csv_columns(3) == cols
+    assert output_files.csv_columns(3) == cols
     for name in cols:
         assert name == "fault" or re.search(r"_(mm|v|s|bar_abs)$", name), name
     assert [c for c in cols if "bar" in c] == [f"p{c}{i}_bar_abs" for i in (1, 2, 3) for c in "ab"]
@@ -63,7 +65,7 @@ def test_readme_and_docstring_document_every_column():
     assert "x{i}_mm" in templates and "pa{i}_bar_abs" in templates
     for name in templates:
         assert re.search(rf"^\| `{re.escape(name)}` \|", readme, re.M), f"README's CSV table lacks {name}"
-        assert re.search(rf"^    {re.escape(name)} ", report.__doc__, re.M), f"report's docstring lacks {name}"
+        assert re.search(rf"^    {re.escape(name)} ", output_files.__doc__, re.M), f"report's docstring lacks {name}"
     assert "gauge" in readme and "absolute" in readme
 
 
@@ -78,7 +80,7 @@ def test_pressures_are_absolute_by_the_stalled_axis(tmp_path):
     resolved = runs.resolve_case(scenario.load("path2"), controller="independent", duration_s=1.5)
     result, _ = runs.run_case(resolved)
     assert result.command_v[-200:, 1].min() > 4.99  # stalled, saturated (5 V), for the last 0.2 s
-    data = np.genfromtxt(report.write_timeseries(result, tmp_path / "timeseries.csv"), delimiter=",", names=True)
+    data = np.genfromtxt(output_files.write_timeseries(result, tmp_path / "timeseries.csv"), delimiter=",", names=True)
     table = resolved["plant"]["axis2"]
     ambient_bar = P_AMBIENT_PA / 1e5
     supply_abs = table["supply_pressure_bar"] + ambient_bar
@@ -93,8 +95,8 @@ def test_pressures_are_absolute_by_the_stalled_axis(tmp_path):
 def test_csv_holds_what_as_columns_holds(run, tmp_path):
     result, _ = run
     cols = result.as_columns()
-    assert list(cols) == report.csv_columns(2)
-    path = report.write_timeseries(result, tmp_path / "timeseries.csv")
+    assert list(cols) == output_files.csv_columns(2)
+    path = output_files.write_timeseries(result, tmp_path / "timeseries.csv")
     data = np.genfromtxt(path, delimiter=",", names=True)
     for name, values in cols.items():
         np.testing.assert_allclose(data[name], values, rtol=1e-11, atol=1e-12, err_msg=name)
@@ -108,10 +110,10 @@ def test_to_pandas_is_the_csv_table(run, tmp_path):
     pd = pytest.importorskip("pandas")
     result, _ = run
     df = result.to_pandas()
-    assert list(df.columns) == report.csv_columns(2)
+    assert list(df.columns) == output_files.csv_columns(2)
     assert len(df) == len(result.t_s) == 200
     assert df["fault"].dtype == np.int64 and df["x1_mm"].dtype == np.float64
-    from_csv = pd.read_csv(report.write_timeseries(result, tmp_path / "timeseries.csv"))
+    from_csv = pd.read_csv(output_files.write_timeseries(result, tmp_path / "timeseries.csv"))
     pd.testing.assert_frame_equal(from_csv, df, check_exact=False, rtol=1e-11, atol=1e-12)
 
 
@@ -168,8 +170,8 @@ def test_svg_and_pdf_bytes_depend_on_the_run_only(run, tmp_path):
         a, b = tmp_path / f"{fmt}_a", tmp_path / f"{fmt}_b"
         a.mkdir()
         b.mkdir()
-        report.write_run(result, summary, a, fmt=fmt)
-        report.write_run(result, summary, b, fmt=fmt)
+        output_run.write_run(result, summary, a, fmt=fmt)
+        output_run.write_run(result, summary, b, fmt=fmt)
         assert (a / f"tau_l.{fmt}").read_bytes() == (b / f"tau_l.{fmt}").read_bytes(), fmt
 
 
@@ -177,8 +179,8 @@ def test_no_pressure_figure_when_the_pressures_are_unknown(run, tmp_path):
     result, summary = run
     nan = np.full_like(result.pa_pa, np.nan)  # as in a HIL run: the pressures stay in the drives
     blind = dataclasses.replace(result, pa_pa=nan, pb_pa=nan.copy())
-    assert "pressures" not in report.run_figures(blind, "drsc")
-    paths = report.write_run(blind, summary, tmp_path)
+    assert "pressures" not in output_run.run_figures(blind, "drsc")
+    paths = output_run.write_run(blind, summary, tmp_path)
     assert not (tmp_path / "pressures.png").exists()
     assert {p.stem for p in paths if p.suffix == ".png"} == BY_MODE["drsc"] - {"pressures"}
     data = np.genfromtxt(tmp_path / "timeseries.csv", delimiter=",", names=True)

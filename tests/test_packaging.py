@@ -26,8 +26,9 @@ from pathlib import Path
 import pytest
 
 import drsc_rt
-from drsc_rt import _extras, cli, report, runs
+from drsc_rt import _extras, cli, runs
 from drsc_rt.cli import main
+from drsc_rt.reproduce import paper as reproduction
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = ["--duration", "0.05"]  # s: a few periods; the kernels are compiled (cached) either way
@@ -82,7 +83,7 @@ def test_extras_in_pyproject_match_the_modules_the_code_asks_for():
 
 
 def test_reproduce_without_matplotlib_names_the_plot_extra(monkeypatch, tmp_path, capsys):
-    monkeypatch.setattr(report, "reproduce", must_not_run)
+    monkeypatch.setattr(reproduction, "reproduce", must_not_run)
     hide(monkeypatch, "matplotlib")
     assert main(["reproduce", "--out", str(tmp_path / "out")]) == 2
     err = one_line_error(capsys.readouterr().err)
@@ -158,7 +159,8 @@ def test_the_package_and_the_cli_import_with_the_core_only(tmp_path):
     code = f"""
 import sys
 sys.modules.update(dict.fromkeys({EXTRA_MODULES!r}))  # None: `import matplotlib` raises ImportError
-import drsc_rt, drsc_rt.controller, drsc_rt.simulation, drsc_rt.report, drsc_rt.cli, plant, hil.cli, hil.bus
+import drsc_rt, drsc_rt.controller, drsc_rt.simulation, drsc_rt.output.run, drsc_rt.reproduce.paper
+import drsc_rt.cli, plant, hil.cli, hil.bus
 import drsc_rt.study, drsc_rt.study.engine, drsc_rt.study.backends, drsc_rt.study.spec, drsc_rt.study._worker
 from drsc_rt import Controller
 assert all(sys.modules[m] is None for m in {EXTRA_MODULES!r}), "an extra was imported"
@@ -302,7 +304,7 @@ def test_reproduce_writes_to_drsc_results_in_the_current_folder(monkeypatch, tmp
         seen.append(out_dir)
         return []
 
-    monkeypatch.setattr(report, "reproduce", fake_reproduce)
+    monkeypatch.setattr(reproduction, "reproduce", fake_reproduce)
     monkeypatch.chdir(tmp_path)
     assert main(["reproduce"]) == 0
     assert main(["reproduce", "--out", "sub/dir"]) == 0
@@ -329,7 +331,7 @@ def test_a_run_never_writes_into_the_installed_package(monkeypatch, tmp_path, ca
 
     packages = [Path(m.__file__).parent for m in (drsc_rt, plant, hil)]
     before = _snapshot(packages)
-    monkeypatch.setattr(report, "reproduce", lambda out_dir, progress=None, summaries=None: [])
+    monkeypatch.setattr(reproduction, "reproduce", lambda out_dir, progress=None, summaries=None: [])
     monkeypatch.chdir(tmp_path)
     assert main(["simulate", "path1", *SHORT, "--out", "out", "--json"]) == 0
     assert main(["reproduce"]) == 0

@@ -41,7 +41,7 @@ from drsc_rt import faults, layout, scenario
 from drsc_rt._atomic import atomic_write
 from drsc_rt.errors import DrscError
 from drsc_rt.export import HEADER_PATH, SOURCE_PATH, header
-from drsc_rt.report import prepare_output_dir
+from drsc_rt.output.files import prepare_output_dir
 
 __all__ = [
     "ExportError",

@@ -10,8 +10,8 @@
     max_sync_error.png  Monte Carlo: histogram and CDF of max sync error, per controller
     sensitivity.png     Monte Carlo: Spearman rank correlation of max sync error with each varied key
 
-Every file through drsc_rt._atomic.atomic_write (via drsc_rt.report's
-writers), summary.json last (drsc_rt.report.write_outputs).
+Every file through drsc_rt._atomic.atomic_write (via drsc_rt.output's
+writers), summary.json last (drsc_rt.output.files.write_outputs).
 """
 
 from __future__ import annotations
@@ -23,8 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from drsc_rt import report
 from drsc_rt._atomic import atomic_write
+from drsc_rt.output import files as output_files
+from drsc_rt.output.figures import new_figure, save
 
 __all__ = ["flat_row", "columns", "write_table", "aggregate", "figures", "write_study"]
 
@@ -138,21 +139,6 @@ def aggregate(rows: list[dict], study: dict) -> dict:
     }
 
 
-def _save(fig, path: Path, xlabel: str) -> Path:
-    """As drsc_rt.report._save, with this figure's own x label (report's is time)."""
-    for ax in fig.axes:
-        ax.grid(True, alpha=0.3)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize="small")
-    fig.axes[-1].set_xlabel(xlabel)
-    fmt = path.suffix[1:]
-    from matplotlib import rc_context
-
-    with atomic_write(path, "wb") as f, rc_context(report._SVG_SALT):
-        fig.savefig(f, format=fmt, dpi=110, metadata=report._NO_DATE[fmt])
-    return path
-
-
 def _nan(v) -> float:
     return math.nan if v is None else float(v)
 
@@ -166,7 +152,7 @@ def figures(rows: list[dict], study: dict, out_dir: Path, fmt: str = "png") -> l
     paths = []
     if len(grid_keys) == 1 and not dist_keys:
         key = grid_keys[0]
-        fig, (a, b) = report._figure(2)
+        fig, (a, b) = new_figure(2)
         for mode, group in groups.items():
             group = sorted(group, key=lambda r: r[key])
             x = [r[key] for r in group]
@@ -176,9 +162,9 @@ def figures(rows: list[dict], study: dict, out_dir: Path, fmt: str = "png") -> l
         b.set(ylabel="added move time (s)")
         if study.get("log_keys") and key in study["log_keys"]:
             a.set_xscale("log")
-        paths.append(_save(fig, out_dir / f"grid.{fmt}", key))
+        paths.append(save(fig, out_dir / f"grid.{fmt}", key))
     if dist_keys:
-        fig, (a, b) = report._figure(2)
+        fig, (a, b) = new_figure(2)
         for mode, group in groups.items():
             e = np.sort(_numbers(group, "max_sync_error_mm"))
             if len(e) == 0:
@@ -187,9 +173,9 @@ def figures(rows: list[dict], study: dict, out_dir: Path, fmt: str = "png") -> l
             b.plot(e, np.arange(1, len(e) + 1) / len(e), label=mode)
         a.set(ylabel="runs", title=f"{name}: max sync error over {len(rows)} Monte Carlo runs")
         b.set(ylabel="share of runs <= x (CDF)")
-        paths.append(_save(fig, out_dir / f"max_sync_error.{fmt}", "max sync error (mm)"))
+        paths.append(save(fig, out_dir / f"max_sync_error.{fmt}", "max sync error (mm)"))
 
-        fig, (ax,) = report._figure(1, height_in=0.5 + 0.45 * len(dist_keys) * len(groups))
+        fig, (ax,) = new_figure(1, height_in=0.5 + 0.45 * len(dist_keys) * len(groups))
         labels, values = [], []
         for mode, group in groups.items():
             for key, rho in sensitivity(group, dist_keys).items():
@@ -199,7 +185,7 @@ def figures(rows: list[dict], study: dict, out_dir: Path, fmt: str = "png") -> l
         ax.set_yticks(range(len(values)), labels, fontsize="small")
         ax.axvline(0.0, color="k", lw=0.8)
         ax.set(xlim=(-1, 1), title=f"{name}: sensitivity of max sync error (Spearman rank correlation)")
-        paths.append(_save(fig, out_dir / f"sensitivity.{fmt}", "rank correlation with max sync error"))
+        paths.append(save(fig, out_dir / f"sensitivity.{fmt}", "rank correlation with max sync error"))
     return paths
 
 
@@ -210,4 +196,4 @@ def write_study(rows: list[dict], summary: dict, out_dir: Path, fmt: str = "png"
     def others() -> list[Path]:
         return [*write_table(rows, out_dir), *figures(rows, summary, out_dir, fmt)]
 
-    return report.write_outputs(summary, out_dir / "summary.json", others)
+    return output_files.write_outputs(summary, out_dir / "summary.json", others)

@@ -254,7 +254,7 @@ PARAMS: dict[str, Param] = {
 #: 0.2 s. For master-slave and independent the inner gains only (k and the dead-band do nothing there);
 #: for cross-coupled its coupling gains and the inner ones. The options beyond the paper are not among
 #: the defaults (the paper's law stays what `drsc tune` tunes): name them, as the trade study's DRSC+
-#: does (drsc_rt.report.BEYOND_ENTRIES).
+#: does (drsc_rt.reproduce.trade.DRSC_PLUS_PARAMS).
 DEFAULT_PARAMS = {
     "drsc": ("k", "deadband_mm", "axis.kp_per_s", "axis.ki_per_s2"),
     "master-slave": ("axis.kp_per_s", "axis.ki_per_s2"),
@@ -689,8 +689,8 @@ def write_outputs(tuner: Tuner, result: dict, out_dir, fmt: str = "png") -> list
     import io
     from pathlib import Path
 
-    from drsc_rt import report
     from drsc_rt._atomic import atomic_write
+    from drsc_rt.output import files as output_files
 
     out_dir = Path(out_dir)
     names = [p.name for p in tuner.params]
@@ -750,15 +750,14 @@ def write_outputs(tuner: Tuner, result: dict, out_dir, fmt: str = "png") -> list
         return paths
 
     summary = {k: v for k, v in result.items() if k != "all_trials"}
-    return report.write_outputs(summary, out_dir / "front.json", others)
+    return output_files.write_outputs(summary, out_dir / "front.json", others)
 
 
 def plot(result: dict, path) -> object:
     """Error against added time: every trial (feasible dots, infeasible crosses), the front, the references."""
-    from drsc_rt import report
-    from drsc_rt.study import outputs
+    from drsc_rt.output.figures import new_figure, save
 
-    fig, (ax,) = report._figure(1, height_in=4.5)
+    fig, (ax,) = new_figure(1, height_in=4.5)
     trials = result["all_trials"]
     ok = [t for t in trials if t["feasible"]]
     bad = [t for t in trials if not t["feasible"]]
@@ -815,4 +814,4 @@ def plot(result: dict, path) -> object:
         title=f"{result['scenario']} {result['controller']}: {result['trials']} trials over "
         f"{', '.join(p['name'] for p in result['params'])}{robust}",
     )
-    return outputs._save(fig, path, f"added move time{q} (s)")
+    return save(fig, path, f"added move time{q} (s)")
