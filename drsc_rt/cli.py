@@ -40,6 +40,7 @@ says which to install before doing anything.
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -586,7 +587,7 @@ def _tune(args: argparse.Namespace) -> int:
     summary = {k: v for k, v in result.items() if k != "all_trials"}
     if out_dir is not None:
         try:
-            files = study_tune.write_outputs(tuner, result, out_dir, fmt=args.format)
+            files = study_tune.write_outputs(tuner, result, out_dir, fmt=args.format, command=args.command_line)
         except OutputError:
             if args.json:
                 print(to_json(summary))
@@ -596,6 +597,13 @@ def _tune(args: argparse.Namespace) -> int:
         print(to_json(summary))
     else:
         print(_format_tune(summary, out_dir, files))
+    for w in result.get("bound_warnings", []):
+        print(
+            f"drsc: warning: {w['name']} = {w['value']:.6g} on front point {w['point']:02d} (trial {w['trial']}) is "
+            f"within {100 * study_tune.BOUND_WARNING_SHARE:g} % of its {w['bound']} bound {w['bound_value']:g}: "
+            f"the optimum may lie outside; widen it with --params {w['name']}=LO:HI",
+            file=sys.stderr,
+        )
     if stopped is not None:
         kept = f"; they are in {out_dir}/" if out_dir is not None else ""
         print(
@@ -624,18 +632,23 @@ def _format_tune(s: dict, out_dir, files) -> str:
             if s.get("interrupted")
             else ""
         ),
-        "  " + "  ".join(f"{p['name']}" for p in s["params"]) + "  ->  error mm  added s",
+        "  point  trial  "
+        + "  ".join(f"{p['name']:>{max(len(p['name']), 9)}}" for p in s["params"])
+        + "  ->  error mm  added s",
     ]
-    for t in s["front"]:
-        values = "  ".join(f"{t['params'][p['name']]:.4g}" for p in s["params"])
-        lines.append(f"  {values}  ->  {t['error_mm']:.4f}  {t['added_time_s']:.3f}")
+    for i, t in enumerate(s["front"]):  # the point's index is its TOML's: front/point_NN.toml
+        values = "  ".join(f"{t['params'][p['name']]:>{max(len(p['name']), 9)}.4g}" for p in s["params"])
+        lines.append(f"  {i:02d}     {t['trial']:<5}  {values}  ->  {t['error_mm']:8.4f}  {t['added_time_s']:7.3f}")
     for r in s["references"]:
         lines.append(
             f"  {r['label']:<14} {r['error_mm']:.4f} mm  {r['added_time_s']:.3f} s"
             + ("" if r["feasible"] else "  (infeasible)")
         )
     if out_dir is not None:
-        lines.append(f"  outputs            {out_dir}/ ({len(files)} files: front.csv, front.json, front/*.toml, ...)")
+        lines.append(
+            f"  outputs            {out_dir}/ ({len(files)} files: front.csv, front.json, front/point_NN.toml "
+            "for point NN, ...)"
+        )
     return "\n".join(lines)
 
 
@@ -1043,6 +1056,7 @@ def main(argv: list[str] | None = None) -> int:
     args = None
     try:
         args = parser.parse_args(argv)
+        args.command_line = shlex.join(["drsc", *(sys.argv[1:] if argv is None else argv)])  # for provenance
         for module, what in _needs(args):
             _extras.require(module, what)
         return args.func(args)

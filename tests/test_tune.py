@@ -332,3 +332,52 @@ def test_the_help_lists_every_default_range(capsys):
     for name in tune.PARAMS:
         assert name in text, name
     assert "cross-coupled" in text
+
+
+# ----------------------------------------------------------------- outputs a user can act on (issue 18 item 11)
+
+
+def test_the_text_front_names_each_point_and_its_toml_carries_its_provenance(tmp_path, capsys):
+    out = tmp_path / "tuned"
+    argv = ["tune", "path1", "--params", "k,deadband_mm", "--trials", "8", "--batch", "4", "--workers", "1"]
+    assert main([*argv, "--out", str(out)]) in (0, 1)
+    text = capsys.readouterr().out
+    front = json.loads((out / "front.json").read_text())
+    rows = [ln.split() for ln in text.splitlines() if ln.startswith("  ") and "->" in ln and ln.split()[0].isdigit()]
+    assert [(int(r[0]), int(r[1])) for r in rows] == [(i, t["trial"]) for i, t in enumerate(front["front"])]
+    assert "front/point_NN.toml for point NN" in text
+    for i, t in enumerate(front["front"]):
+        path = out / f"front/point_{i:02d}.toml"
+        head = path.read_text().splitlines()[:5]
+        assert head[0].startswith(f"# drsc tune: point {i:02d} of {len(front['front'])} on the front")
+        assert f"trial {t['trial']} of study '{front['study_name']}'" in head[0]
+        assert f"max sync error {t['error_mm']:.6g} mm" in head[1]
+        assert head[2] == f"# tuned: k = {t['params']['k']!r}, deadband_mm = {t['params']['deadband_mm']!r}"
+        assert head[3] == "# command: drsc " + " ".join([*argv, "--out", str(out)])
+        assert head[4].startswith("# drsc_rt ")
+        loaded = S.resolve(S.load(str(path)))  # the header is a comment: the file still runs as a scenario
+        assert loaded["controller"]["k"] == t["params"]["k"]
+
+
+def test_values_piled_at_a_range_bound_are_reported():
+    params = tune.parse_params("k=1:100,axis.kp_per_s=log:5:100", "drsc")
+    front = [
+        {"trial": 3, "params": {"k": 99.5, "axis.kp_per_s": 20.0}},  # k at 99.5 % of its range: upper
+        {"trial": 7, "params": {"k": 50.0, "axis.kp_per_s": 5.2}},  # log range: 1.3 % of the way up: lower
+        {"trial": 9, "params": {"k": 50.0, "axis.kp_per_s": 20.0}},  # nothing near a bound
+    ]
+    warned = tune.bound_warnings(params, front)
+    assert [(w["point"], w["trial"], w["name"], w["bound"], w["bound_value"]) for w in warned] == [
+        (0, 3, "k", "upper", 100.0),
+        (1, 7, "axis.kp_per_s", "lower", 5.0),
+    ]
+
+
+def test_paper_reference_points_only_for_the_papers_rigs():
+    params = tune.parse_params("k", "drsc")
+    labels = [label for label, _ in tune.Tuner("path1", controller="drsc", params=params, trials=1).references()]
+    assert labels == ["defaults", "paper k = 0.25", "paper k = 1", "paper k = 4"]
+    rig = S.load("path1")
+    rig["plant"]["axis2"]["moving_mass_kg"] = 22.5  # a rig of the user's, still named path1
+    labels = [label for label, _ in tune.Tuner(rig, controller="drsc", params=params, trials=1).references()]
+    assert labels == ["defaults"]

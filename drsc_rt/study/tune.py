@@ -82,6 +82,10 @@ __all__ = [
     "ROBUST_QUANTILE",
     "ROBUST_PLANT_KEYS",
     "PAPER_GAINS",
+    "PAPER_SCENARIOS",
+    "BOUND_WARNING_SHARE",
+    "bound_warnings",
+    "point_header",
     "SAMPLERS",
 ]
 
@@ -99,6 +103,11 @@ ROBUST_PLANT_KEYS = (
 )
 #: The paper's three DRSC gains k, 1/(mm^2 s) (section 4, Figs. 7-10), marked on the plot.
 PAPER_GAINS = (0.25, 1.0, 4.0)
+#: The shipped scenarios of the paper's two tests: their rigs get the paper's gains as reference points
+PAPER_SCENARIOS = ("path1", "path2")
+#: A tuned value this close to an end of its range (a share of the range; of its logarithm for a log range)
+#: is reported: the optimum may lie outside the range
+BOUND_WARNING_SHARE = 0.02
 #: Added move time counted for a run that never settles, as the run's duration: a bound, and infeasible anyway.
 ADDED_TIME_UNSETTLED = "duration_s"
 ECHO_MAX = 40
@@ -402,6 +411,40 @@ def best_within(points: list[dict], limits_s=(0.1, 0.2, 0.5), *, error="error_mm
     return out
 
 
+def _is_paper_rig(resolved: dict) -> bool:
+    """True for the paper's rigs: a shipped paper scenario's plant and path, whatever else was changed."""
+    name = resolved["scenario"]["name"]
+    if name not in PAPER_SCENARIOS:
+        return False
+    shipped = scenario.resolve(scenario.load(name))
+    return shipped["plant"] == resolved["plant"] and shipped["path"] == resolved["path"]
+
+
+def bound_warnings(params: list, front: list[dict]) -> list[dict]:
+    """Each front point's tuned value within BOUND_WARNING_SHARE of an end of its range."""
+    out = []
+    for i, t in enumerate(front):
+        for p in params:
+            v = t["params"][p.name]
+            if p.log:
+                u = (math.log(v) - math.log(p.lo)) / (math.log(p.hi) - math.log(p.lo))
+            else:
+                u = (v - p.lo) / (p.hi - p.lo)
+            if u <= BOUND_WARNING_SHARE or u >= 1.0 - BOUND_WARNING_SHARE:
+                low = u <= BOUND_WARNING_SHARE
+                out.append(
+                    {
+                        "point": i,
+                        "trial": t["trial"],
+                        "name": p.name,
+                        "value": v,
+                        "bound": "lower" if low else "upper",
+                        "bound_value": p.lo if low else p.hi,
+                    }
+                )
+    return out
+
+
 def _whole_trials(progress: Callable[[int], None], runs_per_trial: int) -> Callable[[int], None]:
     """A runs-finished callback that reports whole trials: ``progress(k)`` once k more trials' worth of runs are
     in (a bar then counts 3/200 trials, never 191.82/200)."""
@@ -444,7 +487,7 @@ class Tuner:
         sampler: str = "tpe",
         storage: str | None = None,
         settle_tolerance_mm: float = scenario.SETTLE_TOLERANCE_MM,
-        paper_references: bool = True,
+        paper_references: bool | None = None,
         study_name: str | None = None,
     ):
         raw = scenario.load(base) if isinstance(base, str) else base
@@ -464,7 +507,8 @@ class Tuner:
         self.batch = int(batch)
         self.seed = int(seed)
         self.settle_tolerance_mm = float(settle_tolerance_mm)
-        self.paper_references = bool(paper_references)
+        # the paper's k = 0.25 / 1 / 4 are reference points of the paper's rigs only (None: decide from the base)
+        self.paper_references = _is_paper_rig(resolved) if paper_references is None else bool(paper_references)
         self.n_axes = len(resolved["plant"])
         self.move_s = float(sum(m["duration_s"] for m in resolved["path"]["move"]))
         self.saturation_limit_s = SATURATION_SHARE * self.move_s
@@ -710,6 +754,7 @@ class Tuner:
         front = [feasible[i] for i in pareto_front([(t["error_mm"], t["added_time_s"]) for t in feasible])]
         out = self.result(trials, front, refs, time.perf_counter() - start, backend)
         out.update(study_name=self.study_name, trials_resumed=resumed, trials_run=len(trials) - resumed)
+        out["bound_warnings"] = bound_warnings(self.params, front)
         if interrupted:
             out.update(interrupted=True, trials_planned=resumed + self.trials)
         return out
@@ -758,8 +803,33 @@ class Tuner:
         }
 
 
-def write_outputs(tuner: Tuner, result: dict, out_dir, fmt: str = "png") -> list:
-    """front.csv, front.json, trials.csv, the plot and front/point_NN.toml in ``out_dir``; front.json last."""
+def point_header(tuner: Tuner, result: dict, i: int, command: str | None = None) -> str:
+    """The comment lines a front TOML starts with: where it came from (trial, objectives, command, version)."""
+    from drsc_rt import __version__
+
+    t = result["front"][i]
+    how = (
+        f"the {100 * ROBUST_QUANTILE:g}th percentile of {result['runs_per_trial']} runs (nominal and "
+        f"+/-{result['robust_pct']:g} % plants)"
+        if result["robust_pct"]
+        else "the nominal plant"
+    )
+    lines = [
+        f"drsc tune: point {i:02d} of {len(result['front'])} on the front (front/point_{i:02d}.toml), "
+        f"trial {t['trial']} of study {tuner.study_name!r}",
+        f"objectives ({how}): max sync error {t['error_mm']:.6g} mm, added move time {t['added_time_s']:.6g} s",
+        "tuned: " + ", ".join(f"{p.name} = {t['params'][p.name]!r}" for p in tuner.params),
+    ]
+    if command:
+        lines.append(f"command: {command}")
+    lines.append(f"drsc_rt {__version__}")
+    return "".join(f"# {line}\n" for line in lines) + "\n"
+
+
+def write_outputs(tuner: Tuner, result: dict, out_dir, fmt: str = "png", command: str | None = None) -> list:
+    """front.csv, front.json, trials.csv, the plot and front/point_NN.toml in ``out_dir``; front.json last.
+
+    Each point's TOML starts with ``point_header`` (``command``: the command line that ran the study)."""
     import csv
     import io
     from pathlib import Path
@@ -817,7 +887,7 @@ def write_outputs(tuner: Tuner, result: dict, out_dir, fmt: str = "png") -> list
             name = f"front/point_{i:02d}.toml"
             t["toml"] = name
             with atomic_write(out_dir / name) as f:
-                f.write(scenario.dumps(tuner.scenario_of(t["params"])))
+                f.write(point_header(tuner, result, i, command) + scenario.dumps(tuner.scenario_of(t["params"])))
             paths.append(out_dir / name)
         paths.append(table(result["front"], out_dir / "front.csv", toml=True))
         paths.append(table(result["all_trials"], out_dir / "trials.csv", toml=False))
