@@ -1009,16 +1009,50 @@ def reproduce_dir(out: str | None) -> Path:
     return Path(DEFAULT_REPRODUCE_DIR if out is None else out).absolute()
 
 
+def _duration(s: float) -> str:
+    return f"{s:.0f} s" if s < 90 else f"{s / 60:.1f} min"
+
+
+def _eta(took: dict[str, list[float]], names: list[str], index: int) -> str:
+    """What is left of ``drsc reproduce`` after step ``index`` of ``names`` (every step, in order): each kind
+    of step (the runs, the nominal studies, the robust ones) at its own mean so far. A kind not started yet
+    is named, not guessed: a robust study runs every trial on 17 plants and takes several times a nominal one."""
+    left, unknown = 0.0, {}
+    for name in names[index:]:
+        kind = _step_kind(name)
+        if took.get(kind):
+            left += sum(took[kind]) / len(took[kind])
+        else:
+            unknown[kind] = unknown.get(kind, 0) + 1
+    if not left and not unknown:
+        return "done"
+    text = f"about {_duration(left)} left"
+    if unknown:
+        text += " for what is known, then " + ", ".join(f"{n} {k} (not timed yet)" for k, n in unknown.items())
+    return text
+
+
+def _step_kind(name: str) -> str:
+    """``run``, or ``nominal studies`` / ``robust studies`` for a step of the trade study."""
+    words = name.split()
+    return f"{words[2]} studies" if name.startswith("trade study") and len(words) > 2 else "runs"
+
+
 def _reproduce(args: argparse.Namespace) -> int:
     from drsc_rt.reproduce import paper
 
     start = time.perf_counter()
+    took: dict[str, list[float]] = {}  # each finished step's time, by kind
+    names = paper.step_names(trade=getattr(args, "trade_study", True), robust=getattr(args, "trade_robust", True))
 
     def progress(index: int, total: int, name: str, elapsed_s: float) -> None:
-        if total == 0:  # a trade-study study (paper.reproduce)
-            print(f"{name}: {elapsed_s:.2f} s", file=sys.stderr, flush=True)
-        else:
-            print(f"[{index:2d}/{total}] {name}: {elapsed_s:.2f} s", file=sys.stderr, flush=True)
+        took.setdefault(_step_kind(name), []).append(elapsed_s)
+        print(
+            f"[{index:{len(str(total))}d}/{total}] {name}: {elapsed_s:.2f} s; "
+            f"{_duration(time.perf_counter() - start)} so far, {_eta(took, names, index)}",
+            file=sys.stderr,
+            flush=True,
+        )
 
     out_dir = reproduce_dir(args.out)
     summaries: list[dict] = []

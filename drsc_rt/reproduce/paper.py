@@ -32,6 +32,8 @@ from drsc_rt.reproduce.trade import (
     beyond_markdown,
     beyond_view,
     has_beyond,
+    study_count,
+    study_names,
     trade_figure,
     trade_markdown,
     trade_study,
@@ -42,6 +44,7 @@ from drsc_rt.simulation import SimResult
 from drsc_rt.vocabulary import DEFAULT_TRADE_TRIALS
 
 __all__ = [
+    "step_names",
     "Case",
     "CASES",
     "PAPER_LAW",
@@ -361,6 +364,14 @@ def report_markdown(summaries: list[dict], trade: dict | None = None) -> str:
     return "\n".join(lines)
 
 
+def step_names(trade: bool = True, robust: bool = True) -> list[str]:
+    """The name of every step ``reproduce`` reports to its ``progress``, in order (the runs, then the studies)."""
+    names = [f"{c.scenario} {c.label}" for c in CASES]
+    if trade:
+        names += [f"trade study {name}" for name in study_names(robust)]
+    return names
+
+
 def reproduce(
     out_dir: str | Path,
     duration_s: float | None = None,
@@ -381,8 +392,9 @@ def reproduce(
     adds TRADE_FIGURE, TRADE_JSON (the
     fronts: summary.json stays the list of the runs' summaries) and a section of report.md, and from the
     same studies the section "beyond the paper" (every controller of BEYOND_CONTROLLERS: BEYOND_FIGURE,
-    BEYOND_JSON, BEYOND_POINTS/ and a section of report.md). ``progress`` is
-    also called after each of its studies, with ``index = total = 0`` and ``elapsed_s`` that study's.
+    BEYOND_JSON, BEYOND_POINTS/ and a section of report.md). ``progress(index, total, name, elapsed_s)``
+    is called after each run and each study of the trade study, numbered over all of them (``total``: the
+    runs and the studies), ``elapsed_s`` that step's own time.
 
     Returns the summaries (also appended to ``summaries`` as the runs
     complete, when given). Interrupted during the runs (KeyboardInterrupt,
@@ -400,15 +412,24 @@ def reproduce(
 
         trade_backend = SerialBackend()
     study = None
+    # the steps numbered over the whole reproduction: the runs, then each study of the trade study
+    total = len(CASES) + (study_count(trade_robust) if trade else 0)  # = len(step_names(trade, trade_robust))
+    done = [0]
+
+    def step_done(name: str, elapsed_s: float) -> None:
+        done[0] += 1
+        if progress is not None:
+            progress(done[0], total, name, elapsed_s)
+
     try:
-        runs, _ = run_reproduction(duration_s, progress, summaries)
+        runs, _ = run_reproduction(duration_s, lambda _i, _n, name, elapsed: step_done(name, elapsed), summaries)
         if trade:
             study = trade_study(
                 trade_trials,
                 duration_s=duration_s,
                 robust=trade_robust,
                 backend=trade_backend,
-                progress=(lambda name, elapsed: progress(0, 0, f"trade study {name}", elapsed)) if progress else None,
+                progress=lambda name, elapsed: step_done(f"trade study {name}", elapsed),
             )
     except KeyboardInterrupt as exc:
         if len(summaries) == len(CASES):  # after the last run, before the outputs

@@ -22,6 +22,7 @@ from drsc_rt.output.text import format_number
 from drsc_rt.vocabulary import DEFAULT_TRADE_TRIALS
 
 __all__ = [
+    "study_names",
     "trade_study",
     "trade_base",
     "trade_params",
@@ -134,6 +135,17 @@ def trade_point_scenario(path: str, controller: str, params: dict, duration_s: f
     n_axes = len(base["plant"])
     assignment = {k: float(v) for name, v in params.items() for k in tune.TuneParam(name, 0.0, 1.0, False).keys(n_axes)}
     return engine.build_variants(engine.resolve_base(base), [assignment])[0]
+
+
+def study_names(robust: bool = True, controllers: tuple[str, ...] = STUDY_CONTROLLERS) -> list[str]:
+    """The tuning studies ``trade_study`` runs, in order, as its ``progress`` names them: "SET PATH CONTROLLER"."""
+    sets = ("nominal", "robust") if robust else ("nominal",)
+    return [f"{s} {path} {c}" for s in sets for path in TRADE_PATHS for c in controllers]
+
+
+def study_count(robust: bool = True, controllers: tuple[str, ...] = STUDY_CONTROLLERS) -> int:
+    """How many tuning studies ``trade_study`` runs: per set (nominal, and robust), path and controller."""
+    return len(study_names(robust, controllers))
 
 
 def trade_study(
