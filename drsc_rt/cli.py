@@ -197,17 +197,19 @@ def build_parser() -> argparse.ArgumentParser:
         help="DRSC gain k, 1/(mm^2 s) (paper: 0.25, 1, 4; default: the scenario's)",
     )
     sim.add_argument(
-        "--deadband",
+        "--deadband-mm",
         type=number(0.0, 1e3, key="controller.deadband_mm"),
         metavar="MM",
         help="dead-band e_w on the tracking error, mm (default: the scenario's)",
     )
     sim.add_argument(
-        "--master",
+        "--master-axis",
         type=number(1, MAX_AXES, integer=True, key="controller.master_axis"),
         metavar="AXIS",
         help="master axis of master-slave, numbered from 1 (default: the scenario's)",
     )
+    _hidden_alias(sim, "--deadband", "deadband_mm", number(0.0, 1e3, key="controller.deadband_mm"))
+    _hidden_alias(sim, "--master", "master_axis", number(1, MAX_AXES, integer=True, key="controller.master_axis"))
     sim.add_argument(
         "--duration",
         type=number(0.0, 1e5, lo_open=True, key="scenario.duration_s"),
@@ -228,9 +230,11 @@ def build_parser() -> argparse.ArgumentParser:
         "scenario", help="list or show the built-in scenarios", epilog=SCENARIO_EPILOG, formatter_class=fmt
     )
     scen_sub = scen.add_subparsers(dest="action", required=True, metavar="ACTION")
-    scen_sub.add_parser(
+    lst = scen_sub.add_parser(
         "list", help="one line per built-in scenario: name and description", epilog=SCENARIO_EPILOG
-    ).set_defaults(func=_scenario_list)
+    )
+    lst.add_argument("--json", action="store_true", help="print a JSON list of {name, description}")
+    lst.set_defaults(func=_scenario_list)
     show = scen_sub.add_parser(
         "show", help="print a scenario as a complete TOML file (runs with `drsc simulate`)", epilog=SCENARIO_EPILOG
     )
@@ -272,6 +276,9 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_false",
         help="trade study on the nominal plant only (no +/- 20 %% Monte Carlo set)",
     )
+    rep.add_argument(
+        "--json", action="store_true", help="print summary.json's runs and the outputs as one JSON object at the end"
+    )
     rep.set_defaults(func=_reproduce)
 
     _add_sweep(sub, fmt)
@@ -312,6 +319,12 @@ exit status:
 #: this process (study.backends.fork_is_safe(): about 0.02 s to start) pays off from a few dozen runs.
 SWEEP_SERIAL_BELOW = 200
 SWEEP_SERIAL_BELOW_FORK = 50
+
+
+def _hidden_alias(p: argparse.ArgumentParser, old: str, dest: str, kind) -> None:
+    """The old spelling ``old`` of an option renamed to the vocabulary (units in the name, as the scenario's
+    keys), kept for scripts that use it and left out of the help."""
+    p.add_argument(old, dest=dest, type=kind, help=argparse.SUPPRESS)
 
 
 def _add_backend_arguments(p: argparse.ArgumentParser, what: str) -> None:
@@ -421,12 +434,13 @@ def _add_sweep(sub, fmt) -> None:
         help="runs per task (default: about 4 tasks per worker, at most 50 runs each)",
     )
     sw.add_argument(
-        "--tolerance",
+        "--settle-tolerance-mm",
         metavar="MM",
         type=number(0.0, 1e3, lo_open=True),
         default=SETTLE_TOLERANCE_MM,
         help="settle band around the final target for settle_time_s and added_time_s, mm",
     )
+    _hidden_alias(sw, "--tolerance", "settle_tolerance_mm", number(0.0, 1e3, lo_open=True))
     sw.add_argument(
         "--out",
         metavar="DIR",
@@ -824,8 +838,8 @@ def _simulate(args: argparse.Namespace) -> int:
         _load(args.scenario),
         controller=args.controller,
         k=args.k,
-        deadband_mm=args.deadband,
-        master=args.master,
+        deadband_mm=args.deadband_mm,
+        master=args.master_axis,
         duration_s=args.duration,
     )
     scenario.check_memory(resolved, outputs=bool(args.out))  # the logs must fit: refused before the run
@@ -903,7 +917,7 @@ def _sweep(args: argparse.Namespace) -> int:
         "log_keys": [k for k, s in varies if s.log],
         "samples": (args.samples or 100) if has_dist else None,
         "seed": args.seed if has_dist else None,
-        "settle_tolerance_mm": args.tolerance,
+        "settle_tolerance_mm": args.settle_tolerance_mm,
     }
     bar = None
     stopped = None  # SIGINT / SIGTERM: what finished is still aggregated and written, exit 130 / 143
@@ -921,7 +935,7 @@ def _sweep(args: argparse.Namespace) -> int:
                 runs,
                 backend=backend,
                 batch_size=args.batch_size,
-                settle_tolerance_mm=args.tolerance,
+                settle_tolerance_mm=args.settle_tolerance_mm,
                 progress=bar.update if bar is not None else None,
             )
     except KeyboardInterrupt as exc:
@@ -990,10 +1004,15 @@ def _scenario_list(args: argparse.Namespace) -> int:
     from drsc_rt import scenario
 
     names = scenario.builtin_names()
+    rows = [{"name": n, "description": scenario.load(n).get("scenario", {}).get("description", "")} for n in names]
+    if args.json:
+        from drsc_rt.output.files import to_json
+
+        print(to_json(rows))
+        return EXIT_OK
     width = max(len(n) for n in names)
-    for name in names:
-        description = scenario.load(name).get("scenario", {}).get("description", "")
-        print(f"{name:<{width}}  {description}")
+    for row in rows:
+        print(f"{row['name']:<{width}}  {row['description']}")
     return EXIT_OK
 
 
@@ -1073,11 +1092,16 @@ def _reproduce(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return _interrupt.exit_status(exc)
-    print(
-        f"wrote figures, summary.json and report.md to {out_dir}/ in {time.perf_counter() - start:.1f} s",
-        file=sys.stderr,
-    )
+    elapsed = time.perf_counter() - start
+    print(f"wrote figures, summary.json and report.md to {out_dir}/ in {elapsed:.1f} s", file=sys.stderr)
     faulted = [f"{s['scenario']} {s['label']}" for s in summaries if s["fault"]]
+    if args.json:
+        from drsc_rt.output.files import to_json
+
+        files = sorted(str(p.relative_to(out_dir)) for p in out_dir.rglob("*") if p.is_file())
+        print(
+            to_json({"out": str(out_dir), "elapsed_s": elapsed, "runs": summaries, "faulted": faulted, "files": files})
+        )
     if faulted:
         print(f"drsc: controller fault latched in: {', '.join(faulted)}", file=sys.stderr)
         return EXIT_FAULT

@@ -350,12 +350,14 @@ def register(sub) -> None:
         help="control period, s (default: %(default)s)",
     )
     bl.add_argument(
+        "-b",
         "--bitrate",
         type=number(BUSLOAD_BITRATE_MIN, BUSLOAD_BITRATE_MAX),
         default=1e6,
         metavar="BIT_S",
         help="bit/s (default: %(default)g)",
     )
+    bl.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     bl.set_defaults(func=_busload)
 
     files = hsub.add_parser("files", help="write the drive's EDS and the bus's DBC (hil/files.py) into a folder")
@@ -814,6 +816,11 @@ def _busload(args) -> int:
     from hil.codec import RPDO1_DLC, SYNC_DLC, TPDO1_DLC, bus_load, cycle_frames, frame_bits
 
     load = bus_load(cycle_frames(args.drives), args.period, args.bitrate)
+    if args.json:
+        from drsc_rt.output.files import to_json
+
+        print(to_json({"drives": args.drives, "period_s": args.period, "bitrate_bit_s": args.bitrate, **load}))
+        return EXIT_OK
     print(
         f"per period: SYNC ({frame_bits(SYNC_DLC)} bits) + {args.drives} x (TPDO1 {frame_bits(TPDO1_DLC)} + RPDO1 "
         f"{frame_bits(RPDO1_DLC)} bits) = {load['bits']} bits, {load['bits_worst']} with worst-case stuffing"

@@ -313,8 +313,10 @@ def test_reproduce_writes_figures_summary_and_report(tmp_path, capsys, monkeypat
     err = capsys.readouterr().err
     n = len(reproduction.CASES)
     assert n == 12
-    assert sum(line.startswith("[") for line in err.splitlines()) == n
-    assert f"[ 1/{n}]" in err and f"[{n}/{n}]" in err
+    steps = len(reproduction.step_names())  # the runs, then the trade study's 20 studies, numbered together
+    assert steps == 32
+    assert sum(line.startswith("[") for line in err.splitlines()) == steps
+    assert f"[ 1/{steps}]" in err and f"[{n}/{steps}]" in err and f"[{steps}/{steps}]" in err
 
     assert sorted(p.name for p in out_dir.glob("*.png")) == sorted(reproduction.FIGURES)
     summaries = json.loads((out_dir / "summary.json").read_text())
@@ -349,3 +351,29 @@ def test_installed_entry_points():
 
     module = subprocess.run([sys.executable, "-m", "drsc_rt.cli", "scenario", "list"], capture_output=True, text=True)
     assert module.returncode == 0 and module.stdout.split()[0] == scenario.builtin_names()[0]
+
+
+# ----------------------------------------------------------------- one vocabulary (issue 18 item 10)
+
+
+def test_renamed_options_keep_their_old_spelling_hidden(capsys):
+    main(["simulate", "--help"])
+    help_text = capsys.readouterr().out
+    assert "--deadband-mm MM" in help_text and "--master-axis AXIS" in help_text
+    assert "--deadband " not in help_text and "--master " not in help_text
+    new = main(["simulate", "path1", "--deadband-mm", "0.1", "--master-axis", "1", "--duration", "0.5", "--json"])
+    new_out = capsys.readouterr().out
+    old = main(["simulate", "path1", "--deadband", "0.1", "--master", "1", "--duration", "0.5", "--json"])
+    assert new == old == 0 and capsys.readouterr().out == new_out
+    main(["sweep", "--help"])
+    assert "--settle-tolerance-mm MM" in capsys.readouterr().out
+
+
+def test_scenario_list_json_and_busload_short_bitrate(capsys):
+    assert main(["scenario", "list", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert {"path1", "path2", "path1_learned"} <= {r["name"] for r in rows} and all(r["description"] for r in rows)
+    assert main(["hil", "busload", "-b", "500000", "--json"]) == 0
+    a = json.loads(capsys.readouterr().out)
+    assert main(["hil", "busload", "--bitrate", "500000", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == a and a["bitrate_bit_s"] == 500000 and a["percent"] > 0

@@ -39,3 +39,13 @@ def test_reproduce_prints_numbered_steps_with_the_time_so_far(tmp_path, capsys):
     assert [int(re.match(r"\[ *(\d+)/(\d+)\]", ln).group(1)) for ln in steps] == list(range(1, n + 1))
     assert all(f"/{n}]" in ln and " so far, " in ln for ln in steps)
     assert steps[-1].endswith("so far, done") and "left" in steps[0]
+
+
+def test_reproduce_json_lists_the_runs_and_the_files(tmp_path, capsys):
+    import json
+
+    assert cli.main(["reproduce", "--out", str(tmp_path / "r"), "--no-trade-study", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert [r["label"] for r in out["runs"]] == [c.label for c in paper.CASES] and out["faulted"] == []
+    assert "summary.json" in out["files"] and "report.md" in out["files"]
+    assert all((tmp_path / "r" / f).is_file() for f in out["files"])
