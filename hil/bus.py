@@ -330,7 +330,14 @@ def _configured(given: dict, key: str):
     """``key`` from ``given``, else from python-can's configuration sources (as ``load_config`` reads them)."""
     if given.get(key) not in (None, ""):
         return given[key]
-    for source in (can.rc, can.util.load_environment_config(), can.util.load_file_config()):
+    try:
+        sources = (can.rc, can.util.load_environment_config(), can.util.load_file_config())
+    except ValueError as exc:  # python-can parses CAN_CONFIG as JSON (json.JSONDecodeError is a ValueError)
+        raise BusError(
+            f"cannot read python-can's configuration: CAN_CONFIG or a config file is malformed ({exc}); "
+            'CAN_CONFIG must be a JSON object, e.g. \'{"bitrate": 500000}\''
+        ) from None
+    for source in sources:
         value = source.get(key)
         if value in (None, "") and key == "interface":
             value = source.get("bustype")  # python-can's legacy name, still honoured by load_config

@@ -412,3 +412,12 @@ def test_hil_run_prints_its_text_summary_and_exits_0(capsys):
     hil_line = next(ln for ln in lines if ln.lstrip().startswith("hil "))
     assert "lockstep" in hil_line and "100 cycles" in hil_line
     assert not any(ln.lstrip().startswith("cycle ") for ln in lines)  # a bus run's count is no learning cycle
+
+
+def test_a_malformed_can_config_is_one_line_and_exit_2(capsys, monkeypatch):
+    monkeypatch.setenv("CAN_CONFIG", "{bad json")
+    code = cli.main(["hil", "run", "path1", *SHORT])
+    _, err = capsys.readouterr()
+    assert code == 2
+    one_line_error(err)
+    assert "CAN_CONFIG" in err and "JSON object" in err
