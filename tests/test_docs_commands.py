@@ -252,3 +252,15 @@ def test_documented_command_runs_as_written(cmd, scratch):
 def _iec2c() -> bool:
     home = os.environ.get("DRSC_MATIEC_HOME")
     return bool(shutil.which("iec2c") or (home and any(Path(home).rglob("iec2c"))))
+
+
+def test_the_documents_send_no_reader_where_they_cannot_follow():
+    """No tracker issue numbers, commit ids or folders outside the repository in what users read."""
+    unfollowable = re.compile(r"\bissue \d+|\bissue's\b|\.\./shared|\bat commit\b|\bcommit [0-9a-f]{7}\b", re.I)
+    found = [
+        f"{doc.relative_to(ROOT)}:{no}: {line.strip()[:100]}"
+        for doc in DOCS
+        for no, line in enumerate(doc.read_text().splitlines(), start=1)
+        if unfollowable.search(line)
+    ]
+    assert not found, "\n".join(found)
