@@ -77,7 +77,7 @@ def _files(result, summary: dict, out_dir: Path) -> list[Path]:
             _histogram(
                 np.asarray(result.log.cycle_time_s) * 1e6,
                 out_dir / "cycle_time.png",
-                title=f"{_name(summary)}: cycle time, SYNC to the last RPDO (TPDO wait included)",
+                title=f"{_name(summary)}: cycle time\nSYNC to the last RPDO (TPDO wait included)",
                 xlabel="cycle time (us)",
                 marks={"period": dt_us},
             )

@@ -72,8 +72,16 @@ def plot_positions(ax, r: SimResult, title: str) -> None:
 
 def plot_references(ax, r: SimResult, title: str) -> None:
     ax.plot(r.t_s, r.x_ref_undelayed_mm, "k:", label="x_ref(t), undelayed")
+    mode = r.controller.mode
+    master = int(r.controller.params[0]["master_axis"])  # 0-based
     for i in range(r.x_ref_mm.shape[1]):
-        ax.plot(r.t_s, r.x_ref_mm[:, i], label=f"x_ref{i + 1}, delayed (used)")
+        if mode == "drsc":
+            label = f"x_ref{i + 1} = x_ref(l), delayed (tracked by axis {i + 1})"
+        elif mode == "master-slave" and i != master:
+            label = f"x_ref{i + 1} = x{master + 1} measured (axis {i + 1} follows the master)"
+        else:
+            label = f"x_ref{i + 1} = x_ref(t) (tracked by axis {i + 1})"
+        ax.plot(r.t_s, r.x_ref_mm[:, i], label=label)
     ax.set(ylabel="reference (mm)", title=title)
 
 

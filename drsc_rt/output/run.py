@@ -64,6 +64,8 @@ def run_files(result: SimResult, summary: dict, out_dir: Path, fmt: str = "png")
     name = f"{summary['scenario']} {mode}"
     if mode == "drsc":
         name += f" k={summary['k']:g}"
+    if summary.get("interface") is not None:  # a HIL run's summary: say so in every title
+        name += f", HIL {summary.get('mode', '')} on {summary['interface']}".replace("  ", " ")
     paths = [write_timeseries(r, out_dir / "timeseries.csv")]
 
     for figure in run_figures(r, mode):

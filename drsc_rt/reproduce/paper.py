@@ -125,14 +125,33 @@ def run_reproduction(
 
 
 def _variants(ax, runs: Runs, path: str, labels: list[str], field: str, ylabel: str) -> None:
-    """Plot ``field`` of each labelled run; DRSC runs also in their paper-law variant (dashed, same colour)."""
+    """Plot ``field`` of each labelled run; DRSC runs also in their paper-law variant (dashed, same colour,
+    thin and pale beneath the solid curves: the unfiltered law chatters, and must not hide them)."""
     for label in labels:
         r = runs[(path, label)]
-        (line,) = ax.plot(r.t_s, getattr(r, field), label=label)
+        (line,) = ax.plot(r.t_s, getattr(r, field), label=label, linewidth=1.8, zorder=3)
         paper = runs.get((path, label + PAPER_LAW))
         if paper is not None:
-            ax.plot(paper.t_s, getattr(paper, field), "--", color=line.get_color(), label=label + PAPER_LAW)
+            ax.plot(
+                paper.t_s,
+                getattr(paper, field),
+                "--",
+                color=line.get_color(),
+                label=label + PAPER_LAW,
+                linewidth=0.8,
+                alpha=0.45,
+                zorder=2,
+            )
     ax.set(ylabel=ylabel)
+
+
+def _signed_sync_error(ax, runs: Runs, path: str, labels: list[str]) -> None:
+    """The paper's signed e_s = x1 - x2 (eq. 31) of each labelled run (the other panel: max |x_i - x_j|)."""
+    for label in labels:
+        r = runs[(path, label)]
+        ax.plot(r.t_s, r.x_mm[:, 0] - r.x_mm[:, 1], label=label, linewidth=1.5)
+    ax.axhline(0.0, color="0.5", linewidth=0.6)
+    ax.set(ylabel="e_s = x1 - x2 (mm)")
 
 
 # The files reproduction_figures writes, in the paper's order, and last the trade study's and the beyond-the-paper
@@ -168,9 +187,10 @@ def reproduction_figures(runs: Runs, out_dir: Path) -> list[Path]:
     plot_positions(b, runs[(p1, "drsc k=4")], "path1 positions, DRSC k=4")
     paths.append(save(fig, out_dir / "fig03_positions.png"))
 
-    fig, (ax,) = new_figure()
-    _variants(ax, runs, p1, ["independent", "master-slave", "drsc k=4"], "sync_error_mm", "sync error (mm)")
+    fig, (ax, signed) = new_figure(2)
+    _variants(ax, runs, p1, ["independent", "master-slave", "drsc k=4"], "sync_error_mm", "max |x_i - x_j| (mm)")
     ax.set_title("Fig. 4 (paper): path1 synchronisation error, independent / master-slave / DRSC k=4")
+    _signed_sync_error(signed, runs, p1, ["independent", "master-slave", "drsc k=4"])
     paths.append(save(fig, out_dir / "fig04_sync_error.png"))
 
     fig, (ax,) = new_figure()
@@ -184,7 +204,7 @@ def reproduction_figures(runs: Runs, out_dir: Path) -> list[Path]:
     paths.append(save(fig, out_dir / "fig06_tau_l.png"))
 
     fig, (ax,) = new_figure()
-    _variants(ax, runs, p1, k_labels, "sync_error_mm", "sync error (mm)")
+    _variants(ax, runs, p1, k_labels, "sync_error_mm", "max |x_i - x_j| (mm)")
     ax.set_title("Fig. 7 (paper): path1 synchronisation error for k = 0.25, 1, 4")
     paths.append(save(fig, out_dir / "fig07_sync_error_k.png"))
 
@@ -211,9 +231,10 @@ def reproduction_figures(runs: Runs, out_dir: Path) -> list[Path]:
     plot_positions(b, runs[(p2, "drsc k=4")], "path2 positions, DRSC k=4")
     paths.append(save(fig, out_dir / "fig11_path2_positions.png"))
 
-    fig, (ax,) = new_figure()
-    _variants(ax, runs, p2, ["independent", "master-slave", "drsc k=4"], "sync_error_mm", "sync error (mm)")
+    fig, (ax, signed) = new_figure(2)
+    _variants(ax, runs, p2, ["independent", "master-slave", "drsc k=4"], "sync_error_mm", "max |x_i - x_j| (mm)")
     ax.set_title("Fig. 12 (paper): path2 synchronisation error, independent / master-slave / DRSC k=4")
+    _signed_sync_error(signed, runs, p2, ["independent", "master-slave", "drsc k=4"])
     paths.append(save(fig, out_dir / "fig12_path2_sync_error.png"))
 
     fig, (a, b) = new_figure(2)
