@@ -44,12 +44,15 @@ def _run_until(argv: list[str], pattern: str, at_least: int, signum: int) -> tup
             proc.kill()
             pytest.fail(f"no progress of {at_least} in {TIMEOUT_S} s: {b''.join(err_chunks)[-2000:]!r}")
         proc.send_signal(signum)
-        out, _ = proc.communicate(timeout=TIMEOUT_S)
+        out = proc.stdout.read()  # stderr is the reader's: communicate() would take the rest of it
+        proc.wait(timeout=TIMEOUT_S)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    reader.join(10)
+    reader.join(30)
+    proc.stdout.close()
+    proc.stderr.close()
     return proc.returncode, out.decode(), b"".join(err_chunks).decode(errors="replace")
 
 

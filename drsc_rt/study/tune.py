@@ -644,15 +644,24 @@ class Tuner:
     def evaluate_points(self, points: list[dict], backend: Backend, progress: Callable[[int], None] | None = None):
         """Score each point (``{name: value}``) on the Monte Carlo set, in one engine call on ``backend``."""
         assignments = [self._assignment(p, v) for p in points for v in self.variants]
-        rows = engine.evaluate(
-            self.base,
-            assignments,
-            backend=backend,
-            settle_tolerance_mm=self.settle_tolerance_mm,
-            extra=("saturated_time_s",),
-            progress=_whole_trials(progress, len(self.variants)) if progress else None,
-        )
         m = len(self.variants)
+        try:
+            rows = engine.evaluate(
+                self.base,
+                assignments,
+                backend=backend,
+                settle_tolerance_mm=self.settle_tolerance_mm,
+                extra=("saturated_time_s",),
+                progress=_whole_trials(progress, m) if progress else None,
+            )
+        except KeyboardInterrupt as exc:  # keep the points whose every run finished: (point index, score)
+            done: dict[int, list] = {}
+            for r in getattr(exc, "rows", []):
+                done.setdefault(r["index"] // m, []).append(r)
+            exc.scores = [
+                (i, self._score(sorted(g, key=lambda r: r["index"]))) for i, g in sorted(done.items()) if len(g) == m
+            ]
+            raise
         return [self._score(rows[i * m : (i + 1) * m]) for i in range(len(points))]
 
     def references(self) -> list[tuple[str, dict]]:
@@ -737,6 +746,16 @@ class Tuner:
                         trials.append({"trial": t.number, "params": point, **score})
                     asked = []
             except KeyboardInterrupt as exc:
+                finished = dict(getattr(exc, "scores", []))  # points of the batch whose every run had finished
+                for i, t in enumerate(asked):
+                    if i in finished:
+                        score = finished[i]
+                        point = {p.name: t.params[p.name] for p in self.params}
+                        t.set_user_attr("constraints", score["constraints"])
+                        t.set_user_attr("score", score)
+                        study.tell(t, [score["error_mm"], score["added_time_s"]])
+                        trials.append({"trial": t.number, "params": point, **score})
+                asked = [t for i, t in enumerate(asked) if i not in finished]
                 for t in asked:  # asked, never finished: not left RUNNING in the storage
                     try:
                         study.tell(t, state=optuna.trial.TrialState.FAIL)
