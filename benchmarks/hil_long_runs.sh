@@ -19,7 +19,7 @@ BP=$!
 python -m drsc_rt.cli hil controller path1 -i udp_multicast -c $G --mode realtime --rt-priority 80 --duration 600 \
    --max-misses 1000000 --json --wait-nodes 60 > ${OUT:-hil-long-runs}/sep_600s.json 2> ${OUT:-hil-long-runs}/sep_600s.err
 echo "controller rc=$?" >> ${OUT:-hil-long-runs}/sep_600s.err
-wait $DP; echo "drive rc=$?" >> ${OUT:-hil-long-runs}/sep_drive.err
+kill -TERM $DP; wait $DP; echo "drive rc=$?" >> ${OUT:-hil-long-runs}/sep_drive.err  # the drive stays on the bus until signalled
 wait $BP
 uptime >> ${OUT:-hil-long-runs}/uptime_start.txt
 # 3. highest rate without a miss: 60 s at 1, 2, 4 kHz, in-process, SCHED_FIFO 80, bare loop concurrently

@@ -30,6 +30,7 @@ import json
 import os
 import platform
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -124,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         drive_err = open(out / "drive.err", "w", encoding="utf-8")  # noqa: SIM115 - closed below
         ctrl_err = open(out / "controller.err", "w", encoding="utf-8")  # noqa: SIM115
         drive = subprocess.Popen(
-            [*prio, *py, "hil", "drive", str(scen), *bus, "--idle-timeout", "120"],
+            [*prio, *py, "hil", "drive", str(scen), *bus, "--idle-timeout", "300"],
             stdout=subprocess.DEVNULL, stderr=drive_err, env=env,
         )  # fmt: skip
         time.sleep(3.0)  # the drive compiles and listens before the master looks for it
@@ -147,6 +148,8 @@ def main(argv: list[str] | None = None) -> int:
             mem["drive"].append((t, rss_kib(drive.pid)))
             time.sleep(5.0)
         ctrl_out = ctrl.stdout.read()
+        ctrl.wait()
+        drive.send_signal(signal.SIGTERM)  # the drive stays on the bus after the run (issue 21) until signalled
         try:
             drive_rc = drive.wait(timeout=150)
         except subprocess.TimeoutExpired:

@@ -3,7 +3,8 @@
     drsc hil run SCENARIO [BUS] [--mode lockstep|realtime] [--controller MODE] [--k K] [--duration S]
                           [--log FILE] [--out DIR] [--json] [--check] [--rt-priority N] [--node-ids 1,2]
                           [--inject AXIS:SPEC] [--frame-loss RATE] [timeouts]
-    drsc hil drive SCENARIO [BUS] [--node N ...] [--idle-timeout S]
+    drsc hil drive SCENARIO [BUS] [--node N ...] [--mode lockstep|realtime] [--idle-timeout S]
+                           [--identity VENDOR:PRODUCT:REVISION] [--eds FILE]
     drsc hil controller SCENARIO [BUS] [--mode ...] [--log FILE] [--out DIR] [--json] [--check] [timeouts]
     drsc hil busload [--drives N] [--period S] [--bitrate B]
     drsc hil files --out DIR [--node-ids 1,2]
@@ -84,11 +85,15 @@ exit status:
 _DRIVE_EPILOG = (
     _BUS_HELP.format(default="`hil drive` needs one of them (the in-process buses exist inside one process only).")
     + """
+The drives stay on the bus like powered devices through every NMT state and command (a master may
+stop, reconfigure, reset and start them again) until the process is signalled, or --idle-timeout
+seconds pass without a frame from another node. At the end each drive's line on stderr says its
+SYNC cycles, state, spool demand, NMT state and EMCYs.
 exit status:
-  0    the controller ran and stopped the drives
-  1    a drive ended in a fault state (e.g. its RPDO timer expired: the controller vanished);
-       each drive's last line on stderr says its state, spool demand, NMT state and EMCYs
-  2    bad input, a bus error, or no frame from a controller for --idle-timeout seconds
+  0    ended by --idle-timeout, no drive in a fault state
+  1    ended by --idle-timeout with a drive in a fault state (e.g. its RPDO timer expired: the
+       master vanished)
+  2    bad input (a bad --identity or --eds) or a bus error
   3    an internal error (one line on stderr; DRSC_TRACEBACK=1 prints the traceback)
   130  stopped by SIGINT (Ctrl-C), 143 by SIGTERM (the bus is closed first)
 """
@@ -300,7 +305,7 @@ def register(sub) -> None:
 
     drive = hsub.add_parser(
         "drive",
-        help="emulated drive node(s) on a shared bus, until the controller stops them",
+        help="emulated drive node(s) on a shared bus, until signalled (or --idle-timeout)",
         epilog=_DRIVE_EPILOG,
         formatter_class=fmt,
     )
@@ -315,9 +320,29 @@ def register(sub) -> None:
     drive.add_argument(
         "--idle-timeout",
         type=number(0.0, 3600.0, lo_open=True),
-        default=30.0,
         metavar="S",
-        help="give up after S seconds without any frame (default: %(default)s)",
+        help="end after S seconds without a frame from another node (default: never, until signalled)",
+    )
+    drive.add_argument(
+        "--mode",
+        choices=["lockstep", "realtime"],
+        default="lockstep",
+        help="lockstep: the plant advances the cycle period 0x1006 per SYNC (the scenario's dt_s while 0x1006 "
+        "= 0); realtime: the time elapsed between SYNCs (default: %(default)s)",
+    )
+    drive.add_argument(
+        "--identity",
+        metavar="VENDOR:PRODUCT:REVISION",
+        type=text("--identity"),
+        help="0x1018 vendor-ID, product code and revision number the drives answer (integers, 0x.. allowed; "
+        "default: 0:0x408:0x30000)",
+    )
+    drive.add_argument(
+        "--eds",
+        metavar="FILE",
+        type=text("--eds file"),
+        help="an EDS/DCF of the device to emulate: its identity 0x1018 and the defaults of the objects this "
+        "emulator has (refused in one line where it needs what the emulator cannot do)",
     )
     drive.set_defaults(func=_drive)
 
@@ -773,7 +798,8 @@ def _controller(args) -> int:
 def _drive(args) -> int:
     from hil.bus import IN_PROCESS_INTERFACES, close_bus, open_bus
     from hil.errors import HilError
-    from hil.run import _check_node_ids, serve_drives
+    from hil.identity import eds_defaults, parse_identity
+    from hil.run import _check_node_ids, make_drives, serve
 
     resolved = _resolved(args)
     config = _bus_config(args, allow_virtual_default=False)
@@ -788,21 +814,32 @@ def _drive(args) -> int:
     if unknown:
         given = "--node-ids" if args.node_ids else f"the default 1..{len(ids)}"
         raise HilError(f"--node {unknown[0]} is not one of the scenario's {len(ids)} node ids ({given})")
+    identity, defaults = None, None
+    if args.eds:
+        identity, defaults = eds_defaults(args.eds)
+    if args.identity:
+        identity = parse_identity(args.identity, base=identity)
 
     bus = open_bus(config)
+    drives = []
     try:
-        drives = serve_drives(
+        drives = make_drives(
             bus,
             resolved,
+            ids,
             [ids.index(v) for v in wanted],
-            node_ids=ids,
-            idle_timeout_s=args.idle_timeout,
-            heartbeat_ms=args.heartbeat_ms,
+            args.heartbeat_ms,
+            timing="elapsed" if args.mode == "realtime" else "period",
+            identity=identity,
+            defaults=defaults,
         )
+        ended = serve(bus, drives, idle_timeout_s=args.idle_timeout)
     finally:
         close_bus(bus)
-    for d in drives:
-        print(d.describe(), file=sys.stderr)
+        for d in drives:  # also on a signal: what each drive was doing when it ended
+            print(d.describe(), file=sys.stderr)
+    if ended == "idle":
+        print(f"drsc: hil drive: idle for {args.idle_timeout:g} s (no frame from another node): ended", file=sys.stderr)
     return EXIT_FAULT if any(d.faulted for d in drives) else EXIT_OK
 
 

@@ -1,7 +1,20 @@
 """The emulated hydraulic axis drive: one CiA 408 valve + cylinder axis of the numba plant behind a CANopen node.
 
 What a master sees is what CiA 301 and CiA 408 specify, with the object
-dictionary of hil/od.py (the EDS is generated from it):
+dictionary of hil/od.py (the EDS is generated from it). docs/hil.md has the
+table of clauses, objects, behaviour and tests; in short:
+
+**NMT (CiA 301 7.3.2)**: boot-up message 0x700+n [00], then pre-operational.
+The node stays on the bus through every NMT state: start -> OPERATIONAL,
+stop -> STOPPED (NMT and heartbeat only), enter pre-operational; reset node
+restarts the node's electronics (every object to its reset value, device
+state NOT_READY -> INIT, boot-up message) and keeps the physical state of
+the axis (position, pressures, spool: a cylinder does not move because its
+electronics restart); reset communication resets the communication objects
+0x1000-0x1FFF only (boot-up message, pre-operational). Leaving OPERATIONAL
+by any command (or by the 0x1029 reaction) puts an ACTIVE drive in HOLD at
+once (the hold setpoint 0x6314:01): a drive that no longer receives PDOs
+does not keep the last bus setpoint.
 
 **CiA 408 device state machine** (control word 0x6040, status word 0x6041,
 bits 0-3 R M H D; the Moog ACV manual's table). Every transition between
@@ -14,7 +27,7 @@ TR1     NOT_READY -> INIT           initialisation done (at boot)
 TR2     INIT -> DISABLED            D = 1
 TR3     DISABLED -> HOLD            H = D = 1
 TR4     HOLD -> ACTIVE              M = H = D = 1
-TR5     ACTIVE -> HOLD              M = 0
+TR5     ACTIVE -> HOLD              M = 0 (also: the node leaves NMT OPERATIONAL)
 TR6     HOLD -> DISABLED            M = H = 0
 TR7     DISABLED -> INIT            M = H = D = 0
 TR8/9   any -> FAULT_REACTION       a fault (EMCY sent on entering); the reaction is
@@ -32,47 +45,75 @@ FAULT_DISABLED the hydraulic fail-safe position (spool centred: 0). A
 setpoint beyond +/-16384 (100 %) is limited to it and sets status bit 10
 (limit touched); status bit 11 (control deviation) is set while the spool
 actual has been more than 10 % away from its demand for over 10 SYNCs.
-The hold setpoint 0x6314:01 is refused (0x08000022) in NMT OPERATIONAL: the
-hold a fault falls back on cannot be changed in operation by another node.
 0x6042 device mode accepts only 1 (setpoint via bus), 0x6043 control mode
 1 or 2 (spool position open / closed loop: the same spool model here); both
 only in NOT_READY, INIT, DISABLED or FAULT_DISABLED (else abort 0x08000022).
 
-**PDOs** (CiA 301): two RPDOs and two TPDOs, mapped and configured through
-SDO with the CiA 301 procedure (COB-ID bit 31 = 1, sub 0 = 0, entries,
-sub 0 = n, COB-ID bit 31 = 0); entries are checked when written and the
-whole map when sub 0 is set; the abort codes are CiA 301's (0x08000022
-while the PDO exists or sub 0 != 0, 0x06020000 no such object, 0x06040041
-not mappable, 0x06040042 longer than 64 bits, 0x06090030 CAN-ID change of
-an existing PDO or an unsupported transmission type). RPDO transmission
-types 0..240 are synchronous (a frame received between SYNC k and k+1 is
-applied at SYNC k+1), 254/255 act at once; TPDO types 1..240 send on every
-n-th SYNC. An RPDO shorter than its mapping: EMCY 0x8210 and a fault.
+**Safety-related objects** are writable in NMT pre-operational only (abort
+0x08000022 in OPERATIONAL; no SDO at all in STOPPED): the consumer
+heartbeat 0x1016, the error behaviour 0x1029, every RPDO's communication
+parameters 0x1400+n (COB-ID, transmission type, event timer) and every PDO
+mapping 0x1600+n / 0x1A00+n, the hold setpoint 0x6314, device and control
+mode 0x6042/0x6043. CiA 301 allows a device to refuse a mapping change in
+OPERATIONAL; the rest is this emulator's choice: in operation no node can
+switch a watchdog off or give another node the valve's setpoint.
+
+**SDO** (CiA 301 7.2.4, hil/sdo_server.py): expedited and segmented
+transfers; an object that does not exist aborts 0x06020000, a sub-index
+outside the object's declared entries 0x06090011 (read and write, without
+effect); writes to ro/const objects 0x06010002; a size indicated that is not
+the object's 0x06070012 / 0x06070013; an expedited download without size
+indication is taken where the object's type fits in it; every abort names
+the object the request addressed.
+
+**PDOs** (CiA 301 7.2.2): two RPDOs and two TPDOs, mapped and configured
+through SDO with the CiA 301 procedure (COB-ID bit 31 = 1, sub 0 = 0,
+entries, sub 0 = n, COB-ID bit 31 = 0); entries are checked when written
+and the whole map when sub 0 is set (0x08000022 while the PDO exists or sub
+0 != 0, 0x06020000 no such object, 0x06040041 not mappable, 0x06040042
+longer than 64 bits, 0x06090030 CAN-ID change of an existing PDO, a 29-bit
+identifier (bit 29) or an unsupported transmission type). COB-ID bits 31
+and 30 read back as written (RTR frames are never answered, whatever bit 30
+says). RPDO transmission types 0..240: the data received last before a SYNC
+acts at that SYNC (one pending value per RPDO, overwritten by a newer
+frame); 254/255 act on reception. TPDO types: 0 at a SYNC when the mapped
+data changed since the last transmission; 1..240 every n-th SYNC (sub 6
+SYNC start value); 254/255 when the mapped data changed, no sooner than the
+inhibit time (sub 3, 100 us) after the previous transmission, and at the
+latest when the event timer (sub 5, ms; 0 = off) expires. An RPDO shorter
+than its mapping: EMCY 0x8210 and a fault.
 
 **Watchdogs**, checked on every SYNC and every ``poll`` against the drive's
-clock: the consumer heartbeat 0x1016:01 (producer node << 16 | ms; armed by
-the first heartbeat from that producer; expiry: EMCY 0x8130) and the RPDO1
-event timer 0x1400:05 (ms; armed by the first RPDO1 in OPERATIONAL;
-expiry: EMCY 0x8250). Either is a fault (FAULT_HOLD, spool on the hold
-setpoint; error register bits 0 and 4) and changes the NMT state per
-0x1029:01 (0 pre-operational, the default; 1 no change; 2 stopped). A
-timeout of T ms is detected at the first check more than T ms after the
-last frame: with SYNC every dt, T / dt + 1 periods after it.
+clock, on by default (reset values in hil/od.py, so a reset never leaves the
+valve unwatched): the consumer heartbeat 0x1016:01 (producer node << 16 |
+ms, default node 127, 300 ms; armed by the first heartbeat from that
+producer; expiry: EMCY 0x8130) and the event timer of every valid RPDO
+0x1400+n:05 (ms, default 100; armed by the first reception of that RPDO in
+OPERATIONAL; expiry: EMCY 0x8250). Either is a fault (FAULT_HOLD, spool on
+the hold setpoint; error register bits 0 and 4) and changes the NMT state
+per 0x1029:01 (0 pre-operational, the default; 1 no change; 2 stopped). A
+heartbeat fault's cause ends with the next heartbeat of that producer; an
+RPDO timeout's with the master's return: any RPDO, the consumed heartbeat,
+or an SDO request (the master that writes the reset bit is there). Then the
+reset bit clears the fault (TR10/TR11), without a power cycle. A timeout of
+T ms is detected at the first check more than T ms after the last frame.
 
-**The plant** advances only on SYNC in OPERATIONAL, one control period per
-SYNC period since the previous SYNC (a gap in the SYNC counter means lost
-SYNCs: the plant advances over them too, so its time stays right; none on
-the first SYNC after NMT start: that is t = 0). At SYNC k+1 the drive first
-applies the synchronous RPDO received in period k, then integrates the
-plant over that period under the resulting spool demand, samples the
-position (plant.measure, rounded to 0.1 um) and sends its TPDOs: the valve
-sees command k over [t_k, t_k+1], the zero-latency hold of the simulation
-(hil/_reference.py), so a lockstep run equals it sample for sample.
+**The plant** advances only on SYNC in OPERATIONAL (none on the first SYNC
+after NMT start: that is t = 0). ``timing="period"`` (lockstep, the
+default): by the communication cycle period 0x1006 per SYNC (the
+scenario's period while 0x1006 = 0), over lost SYNCs too (a gap in the SYNC
+counter); ``timing="elapsed"`` (realtime): by the drive clock's time since
+the previous SYNC (at most ``MAX_ADVANCE_S``). Either way the plant
+integrates in its own substeps of the scenario's dt_s / substeps, so a
+2 ms or 10 ms master moves the axis at the right speed. At SYNC k+1 the
+drive first applies the synchronous RPDOs received in period k, then
+integrates the plant over that period under the resulting spool demand,
+samples the position (plant.measure, rounded to 0.1 um) and sends its
+TPDOs: with 0x1006 = dt_s a lockstep run equals hil/_reference.py's loop
+sample for sample.
 
-SDO requests are served by canopen's LocalNode; every live object comes
-from a read callback and every write goes through a write callback that
-checks and applies it, so the cyclic path never touches canopen. One thread
-calls ``poll`` (or ``handle`` and ``tick``); nothing here starts a thread.
+One thread calls ``poll`` (or ``handle`` and ``tick``); nothing here starts
+a thread, and no canopen object is involved at run time.
 """
 
 from __future__ import annotations
@@ -84,28 +125,36 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
-import canopen
 import numpy as np
-from canopen.sdo import SdoAbortedError
 
 from hil import codec as C
 from hil import od as OD
+from hil.sdo_server import ABORT, SdoAbort, SdoServer
 from plant.model import Plant
 
-__all__ = ["DriveNode", "DriveFaults", "eds_path", "dbc_path"]
+__all__ = ["DriveNode", "DriveFaults", "Identity", "eds_path", "dbc_path", "PRE_OPERATIONAL_ONLY", "TIMINGS"]
 
-ABORT_STATE = 0x08000022  # data cannot be transferred or stored because of the present device state
-ABORT_RANGE = 0x06090030  # value range of parameter exceeded
-ABORT_NO_OBJECT = 0x06020000  # object does not exist in the object dictionary
-ABORT_NOT_MAPPABLE = 0x06040041  # object cannot be mapped to the PDO
-ABORT_PDO_LENGTH = 0x06040042  # number and length of the objects to be mapped would exceed PDO length
-ABORT_READ_ONLY = 0x06010002
-
-_FMT = {"U8": "B", "U16": "H", "U32": "I", "I8": "b", "I16": "h", "I32": "i"}
+_FMT = {"U8": "B", "U16": "H", "U32": "I", "I8": "b", "I16": "h", "I32": "i", "BOOLEAN": "?"}
 SPOOL_DEVIATION_COUNTS = C.SETPOINT_FULL_SCALE // 10  # bit 11: more than 10 % away ...
 SPOOL_DEVIATION_SYNCS = 10  # ... for more than this many SYNCs
+MAX_ADVANCE_S = 1.0  # timing "elapsed": the most the plant advances at one SYNC (a master paused for longer)
+MAX_LOST_SYNCS = 16  # timing "period": the most SYNC periods one SYNC stands for (a counter gap)
+TIMINGS = ("period", "elapsed")
 _CONFIGURABLE_STATES = (C.NOT_READY, C.INIT, C.DISABLED, C.FAULT_DISABLED)
 _FAULT_STATES = (C.FAULT_DISABLED, C.FAULT_HOLD, C.FAULT_REACTION)
+
+
+def _pre_operational_only(index: int) -> bool:
+    """Objects writable in NMT pre-operational only (abort 0x08000022 in OPERATIONAL)."""
+    return (
+        index in (0x1016, 0x1029, 0x6042, 0x6043, 0x6314)
+        or 0x1400 <= index < 0x1400 + OD.N_RPDO
+        or 0x1600 <= index < 0x1600 + OD.N_RPDO
+        or 0x1A00 <= index < 0x1A00 + OD.N_TPDO
+    )
+
+
+PRE_OPERATIONAL_ONLY = tuple(o.index for o in OD.OBJECTS if _pre_operational_only(o.index))
 
 
 def eds_path() -> str:
@@ -116,6 +165,22 @@ def eds_path() -> str:
 def dbc_path() -> str:
     """Path of the shipped DBC file (frame layout for cantools / SavvyCAN)."""
     return str(Path(__file__).with_name("drsc_drive.dbc"))
+
+
+@dataclass(frozen=True)
+class Identity:
+    """0x1018 identity object: what the user's PLC project expects of the real device (CiA 301 7.5.2.21)."""
+
+    vendor_id: int = 0
+    product_code: int = OD.PRODUCT_CODE
+    revision: int = OD.REVISION_NUMBER
+    serial: int = 0
+
+    def __post_init__(self):
+        for name in ("vendor_id", "product_code", "revision", "serial"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 0xFFFFFFFF:
+                raise ValueError(f"identity {name} {v!r} is not an UNSIGNED32 (0..0xFFFFFFFF)")
 
 
 @dataclass
@@ -152,7 +217,8 @@ class _Pdo:
     """One PDO's communication and mapping parameters, and what they compile to."""
 
     number: int  # 1-based
-    cob_id: int  # with bit 31 (not valid)
+    tx: bool
+    cob_id: int  # as written: bit 31 (not valid), bit 30 (no RTR), the 11-bit CAN-ID
     trans_type: int
     event_timer_ms: int = 0
     inhibit_100us: int = 0
@@ -164,9 +230,13 @@ class _Pdo:
     objects: tuple = ()
     getters: tuple = ()  # TPDO: one callable per mapped object, giving its value
     msg: can.Message | None = None
+    # run time
     sync_count: int = 0
     started: bool = False  # the SYNC start value was seen
-    pending: tuple | None = None  # a synchronous RPDO's values, applied at the next SYNC
+    pending: tuple | None = None  # a synchronous RPDO's values received last, applied at the next SYNC
+    seen: float | None = None  # RPDO: the last reception in OPERATIONAL (None: its watchdog is not armed)
+    last_data: bytes | None = None  # TPDO: what was sent last (types 0, 254, 255: sent on a change)
+    last_tx: float | None = None  # TPDO: when (the drive's clock)
 
     @property
     def valid(self) -> bool:
@@ -176,14 +246,57 @@ class _Pdo:
     def can_id(self) -> int:
         return self.cob_id & 0x7FF
 
+    def restart(self) -> None:
+        """Run-time state back to its start (NMT start, a new mapping or COB-ID)."""
+        self.sync_count = 0
+        self.started = False
+        self.pending = None
+        self.seen = None
+        self.last_data = None
+        self.last_tx = None
+
+
+#: (index, sub) of the objects kept as attributes of DriveNode (the rest is in ``_const``)
+_ATTR = {
+    (0x1001, 0): "error_register",
+    (0x1005, 0): "sync_cob_id",
+    (0x1006, 0): "cycle_period_us",
+    (0x1014, 0): "emcy_cob_id",
+    (0x1016, 1): "consumer_hb",
+    (0x1017, 0): "heartbeat_ms",
+    (0x1029, 1): "comm_error_behavior",
+    (0x6040, 0): "control_word",
+    (0x6041, 0): "status_word",
+    (0x6042, 0): "device_mode",
+    (0x6043, 0): "control_mode",
+    (0x6300, 1): "setpoint",
+    (0x6301, 1): "spool_actual",
+    (0x6314, 1): "hold_setpoint",
+    (0x6601, 1): "position",
+}
+#: objects whose value is the device's live state, not a parameter with a reset value
+_LIVE = {(0x1001, 0), (0x6040, 0), (0x6041, 0), (0x6300, 1), (0x6301, 1), (0x6601, 1)}
+
+
+def _is_pdo_comm(index: int) -> bool:
+    return 0x1400 <= index < 0x1400 + OD.N_RPDO or 0x1800 <= index < 0x1800 + OD.N_TPDO
+
+
+def _is_pdo_map(index: int) -> bool:
+    return 0x1600 <= index < 0x1600 + OD.N_RPDO or 0x1A00 <= index < 0x1A00 + OD.N_TPDO
+
 
 class DriveNode:
     """One emulated axis drive on ``bus`` (injected; the node never opens or closes it). Not RT-safe to construct.
 
-    ``heartbeat_ms`` is the power-on value of 0x1017 (0: only the boot-up
-    message, until a master writes 0x1017). ``clock`` (seconds) times the
-    heartbeats and the watchdogs: the monotonic wall clock by default; a
-    lockstep run in one process passes its simulated bus time.
+    ``heartbeat_ms`` is the reset value of 0x1017 (None: hil/od.py's, 100 ms;
+    0: only the boot-up message, until a master writes 0x1017). ``clock``
+    (seconds) times the heartbeats, the watchdogs and, with ``timing =
+    "elapsed"``, the plant: the monotonic wall clock by default; a lockstep
+    run in one process passes its simulated bus time. ``identity`` is what
+    0x1018 answers; ``defaults`` maps ``(index, sub)`` to reset values other
+    than hil/od.py's (from a user's EDS), each checked as an SDO write in
+    pre-operational would be (ValueError naming the object otherwise).
     """
 
     def __init__(
@@ -196,91 +309,170 @@ class DriveNode:
         dt_s: float,
         substeps: int,
         full_scale_v: float,
-        heartbeat_ms: int = 0,
+        heartbeat_ms: int | None = None,
         faults: DriveFaults | None = None,
         clock=time.monotonic,
+        timing: str = "period",
+        identity: Identity | None = None,
+        defaults: dict | None = None,
     ):
         if not 1 <= node_id <= 127:
             raise ValueError(f"node id {node_id} must be 1..127")
+        if timing not in TIMINGS:
+            raise ValueError(f"timing {timing!r}: give one of {', '.join(TIMINGS)}")
         self.bus = bus
         self.node_id = node_id
         self.dt_s = float(dt_s)
         self.substeps = int(substeps)
+        self.substep_s = self.dt_s / self.substeps
+        self.timing = timing
         self.full_scale_v = float(full_scale_v)
         self.lsb_v = C.setpoint_lsb_v(self.full_scale_v)
         self.faults = faults or DriveFaults()
         self.clock = clock
-        self._plant_params = plant_params
-        self._x0_mm = float(x0_mm)
-        self._power_on_heartbeat_ms = int(heartbeat_ms)
-        self._half_stroke_mm = 0.5 * float(plant_params["stroke_m"]) * 1e3
-        # canopen: the object dictionary and SDO server; fed by hand from handle(), no notifier thread
-        self.network = canopen.Network(bus)
-        self.local = canopen.LocalNode(node_id, OD.build_od(node_id))
-        self.local._write_callbacks.remove(self.local.nmt.on_write)  # its heartbeat would start a thread
-        self.local.add_read_callback(self._on_sdo_read)
-        self.local.add_write_callback(self._on_sdo_write)
-        self.network.add_node(self.local)
         self._hb = can.Message(arbitration_id=C.COB_HEARTBEAT + node_id, data=bytearray(1), is_extended_id=False)
         self._emcy = can.Message(arbitration_id=C.COB_EMCY + node_id, data=bytearray(C.EMCY_DLC), is_extended_id=False)
-        self.exit_requested = False
+        self._sdo_tx = can.Message(arbitration_id=C.COB_SDO_TX + node_id, data=bytearray(8), is_extended_id=False)
+        self._sdo = SdoServer(self._sdo_read, self._sdo_write, self._size_of)
         self.dead = False
         self._late: can.Message | None = None  # a TPDO held back by DriveFaults.late_at
         self._lagged: list[bytes] = []  # TPDO1 data held back by DriveFaults.lag_cycles
-        self._power_on()
-
-    # ------------------------------------------------------------ state
-    def _power_on(self) -> None:
-        """Power-on / NMT reset node: defaults of the object dictionary, plant at rest, NOT_READY -> INIT."""
-        self.local.data_store.clear()
-        self._reset_communication()
-        self.plant = Plant([self._plant_params], [self._x0_mm], substeps=self.substeps, seed=0)
+        self.cycles = 0  # SYNCs answered (the emulator's count: kept through NMT resets)
+        self.rpdo_rx = self.rpdo_bad = self.rpdo_dup = 0
+        self.tpdo_tx = 0
+        self.emcy_tx: list[int] = []  # error codes sent, in order
+        self.boots = 0  # boot-up messages sent (power-on and every NMT reset)
+        self._reset = self._reset_values(identity or Identity(), heartbeat_ms)
+        # power-on: the axis at rest at x0, the electronics starting
+        self.plant = Plant([plant_params], [float(x0_mm)], substeps=self.substeps, seed=0)
         self._u = np.zeros(1)  # spool demand applied over the current period, V
         self._x = np.zeros(1)
         self.nmt_state = C.STATE_PRE_OPERATIONAL
+        self._reset_communication()
+        self._reset_application()
+        if defaults:
+            self._apply_defaults(defaults)
+
+    # ------------------------------------------------------------ reset values
+    def _reset_values(self, identity: Identity, heartbeat_ms: int | None) -> dict:
+        values = {}
+        for obj in OD.OBJECTS:
+            for e in obj.entries:
+                if (obj.index, e.sub) in _LIVE:
+                    continue
+                values[(obj.index, e.sub)] = e.default + self.node_id if e.node_offset else e.default
+        values[(0x1018, 1)], values[(0x1018, 2)] = identity.vendor_id, identity.product_code
+        values[(0x1018, 3)], values[(0x1018, 4)] = identity.revision, identity.serial
+        if heartbeat_ms is not None:
+            values[(0x1017, 0)] = int(heartbeat_ms)
+        return values
+
+    def _apply_defaults(self, defaults: dict) -> None:
+        """Reset values from outside (a user's EDS): written as a master would in pre-operational, then kept.
+
+        A PDO's are written the CiA 301 way (COB-ID not valid, mapping, the
+        other parameters, the COB-ID); ``"$NODEID+n"`` is node-relative. A
+        ValueError names the first object refused.
+        """
+        d = {}
+        for (index, sub), value in defaults.items():
+            if isinstance(value, str) and value.upper().startswith("$NODEID+"):
+                value = int(value[8:], 0) + self.node_id
+            if OD.entry(index, sub) is None:
+                raise ValueError(f"0x{index:04X}:{sub:02X} is not an object of this drive")
+            d[(index, sub)] = value
+
+        def put(index: int, sub: int, value) -> None:
+            try:
+                self._write(index, sub, int(value))
+            except SdoAbort as exc:
+                raise ValueError(
+                    f"0x{index:04X}:{sub:02X} = {value}: this drive refuses it (SDO abort 0x{exc.code:08X})"
+                ) from None
+
+        touched = set()
+        for p in (*self.rpdos, *self.tpdos):
+            comm, mapping = (0x1800 if p.tx else 0x1400) + p.number - 1, (0x1A00 if p.tx else 0x1600) + p.number - 1
+            keys = [k for k in d if k[0] in (comm, mapping)]
+            if not keys:
+                continue
+            cob = d.get((comm, 1), p.cob_id)
+            put(comm, 1, p.cob_id | OD.PDO_DISABLED)
+            if any(k[0] == mapping for k in keys):
+                n = d.get((mapping, 0), p.n_mapped)
+                put(mapping, 0, 0)
+                for i in range(1, 9):
+                    put(mapping, i, d.get((mapping, i), p.entries[i - 1]))
+                put(mapping, 0, n)
+            for sub in (2, 3, 5, 6):
+                if (comm, sub) in d:
+                    put(comm, sub, d[(comm, sub)])
+            put(comm, 1, cob)
+            touched |= {(comm, e.sub) for e in OD.find(comm).entries if e.sub}
+            touched |= {(mapping, e.sub) for e in OD.find(mapping).entries}
+        for (index, sub), value in d.items():
+            if not (_is_pdo_comm(index) or _is_pdo_map(index)):
+                put(index, sub, value)
+                touched.add((index, sub))
+        for key in touched:
+            self._reset[key] = self._value(*key)
+        self._reset_communication()
+        self._reset_application()
+
+    def _reset_communication(self) -> None:
+        """NMT reset communication (and power-on): the communication objects 0x1000-0x1FFF to their reset values."""
+        r = self._reset
+        self._const = {
+            k: v for k, v in r.items() if k not in _ATTR and not ((_is_pdo_comm(k[0]) and k[1]) or _is_pdo_map(k[0]))
+        }
+        for key, name in _ATTR.items():
+            if key[0] < 0x2000 and key in r:
+                setattr(self, name, r[key])
+        self._emcy.arbitration_id = self.emcy_cob_id & 0x7FF
+        self._hb_seen: float | None = None  # last heartbeat of the consumed producer (None: not armed)
+        self.last_sync = 0  # SYNC counter of the previous SYNC; 0: none yet since NMT start
+        self._last_sync_t = 0.0
+        self.rpdos = [self._pdo_from_reset(n, False) for n in range(1, OD.N_RPDO + 1)]
+        self.tpdos = [self._pdo_from_reset(n, True) for n in range(1, OD.N_TPDO + 1)]
+        self._sdo.reset()
+        self._next_hb = self.clock()
+
+    def _pdo_from_reset(self, n: int, tx: bool) -> _Pdo:
+        r, comm, mapping = self._reset, (0x1800 if tx else 0x1400) + n - 1, (0x1A00 if tx else 0x1600) + n - 1
+        p = _Pdo(n, tx, r[(comm, 1)], r[(comm, 2)], event_timer_ms=r[(comm, 5)])
+        if tx:
+            p.inhibit_100us, p.sync_start = r[(comm, 3)], r[(comm, 6)]
+        p.n_mapped = r[(mapping, 0)]
+        for i in range(8):
+            p.entries[i] = r[(mapping, i + 1)]
+        self._compile(p)
+        return p
+
+    def _reset_application(self) -> None:
+        """Power-on / NMT reset node, after the communication objects: the device's electronics restart.
+
+        The device objects to their reset values, device state NOT_READY ->
+        INIT (spool demand at the fail-safe position), faults and their
+        causes cleared. The plant (position, pressures, spool) is physics, not
+        electronics: it is kept as it is.
+        """
+        r = self._reset
+        for key, name in _ATTR.items():
+            if key[0] >= 0x6000 and key in r:
+                setattr(self, name, r[key])
         self.state = C.NOT_READY
         self.control_word = 0
         self.setpoint = 0  # 0x6300:01, counts (limited)
         self.limit_touched = False
-        self.hold_setpoint = 0  # 0x6314:01, counts
-        self.device_mode = 1  # 0x6042
-        self.control_mode = 2  # 0x6043
         self.error_register = 0
         self.causes: set[str] = set()  # faults whose cause persists (a reset is refused while any is set)
         self._deviation_syncs = 0
-        self.cycles = 0  # SYNCs answered
-        self.rpdo_rx = self.rpdo_bad = self.rpdo_dup = 0
-        self.tpdo_tx = 0
-        self.emcy_tx: list[int] = []  # error codes sent, in order
-        self._next_hb = self.clock()
         self._update_position()
         self._spool_counts = self.spool_actual
         self._settled = None  # (control word, state) after the last evaluation of the state machine
         self.state = C.INIT  # TR1: initialisation done
 
-    def _reset_communication(self) -> None:
-        """NMT reset communication (and power-on): the communication objects 0x1000-0x1FFF to their defaults."""
-        for index in list(self.local.data_store):
-            if index < 0x2000:
-                del self.local.data_store[index]
-        self.heartbeat_ms = self._power_on_heartbeat_ms  # 0x1017
-        self.comm_error_behavior = 0  # 0x1029:01
-        self.cycle_period_us = 0  # 0x1006
-        self.sync_cob_id = C.COB_SYNC  # 0x1005
-        self.consumer_hb = 0  # 0x1016:01: node << 16 | ms
-        self._hb_seen: float | None = None  # last heartbeat of the monitored producer (None: not armed)
-        self._rpdo_seen: float | None = None  # last RPDO1 in OPERATIONAL (None: not armed)
-        self.last_sync = 0  # SYNC counter of the previous SYNC; 0: none yet since NMT start
-        self.rpdos = [_Pdo(n, OD.entry(0x1400 + n - 1, 1).default + self.node_id, 1) for n in range(1, OD.N_RPDO + 1)]
-        self.tpdos = [_Pdo(n, OD.entry(0x1800 + n - 1, 1).default + self.node_id, 1) for n in range(1, OD.N_TPDO + 1)]
-        for pdos, map_base in ((self.rpdos, 0x1600), (self.tpdos, 0x1A00)):
-            for p in pdos:
-                n = OD.entry(map_base + p.number - 1, 0).default
-                p.n_mapped = n
-                for i in range(n):
-                    p.entries[i] = OD.entry(map_base + p.number - 1, i + 1).default
-                self._compile(p, p in self.tpdos)
-
+    # ------------------------------------------------------------ state
     def _update_position(self) -> None:
         self.plant.measure(self._x)
         x = self._x[0]
@@ -310,7 +502,7 @@ class DriveNode:
     def own_cob_ids(self) -> set[int]:
         """COB-IDs this node sends (TPDOs as mapped now, EMCY, heartbeat, SDO answers). Not RT-safe."""
         nid = self.node_id
-        return {p.can_id for p in self.tpdos} | {C.COB_EMCY + nid, C.COB_HEARTBEAT + nid, C.COB_SDO_TX + nid}
+        return {p.can_id for p in self.tpdos} | {self._emcy.arbitration_id, C.COB_HEARTBEAT + nid, C.COB_SDO_TX + nid}
 
     @property
     def faulted(self) -> bool:
@@ -387,31 +579,31 @@ class DriveNode:
             self.error_register |= C.ERROR_REGISTER_GENERIC | (C.ERROR_REGISTER_COMMUNICATION if communication else 0)
             self._send_emcy(code)
         if communication and self.nmt_state == C.STATE_OPERATIONAL:
-            if self.comm_error_behavior == 0:
-                self._nmt_to(C.STATE_PRE_OPERATIONAL)
+            if self.comm_error_behavior == 0:  # CiA 301 0x1029: 0 pre-operational, 1 no change, 2 stopped
+                self._leave_operational(C.STATE_PRE_OPERATIONAL)
             elif self.comm_error_behavior == 2:
-                self._nmt_to(C.STATE_STOPPED)
+                self._leave_operational(C.STATE_STOPPED)
 
     def _send_emcy(self, code: int) -> None:
-        C.encode_emcy(self._emcy.data, code, self.error_register)
         self.emcy_tx.append(code)
+        if self.emcy_cob_id & OD.PDO_DISABLED:
+            return  # 0x1014 bit 31: the EMCY object does not exist (CiA 301 7.5.2.17)
+        C.encode_emcy(self._emcy.data, code, self.error_register)
         self.bus.send(self._emcy)
 
     # ------------------------------------------------------------ PDO mapping
-    def _compile(self, p: _Pdo, tx: bool) -> None:
+    def _compile(self, p: _Pdo) -> None:
         """Compile a PDO's mapping into a struct layout (checked when written: never fails here)."""
         fmt, objects = "<", []
         for raw in p.entries[: p.n_mapped]:
-            index, sub, _bits = raw >> 16, (raw >> 8) & 0xFF, raw & 0xFF
+            index, sub = raw >> 16, (raw >> 8) & 0xFF
             fmt += _FMT[OD.entry(index, sub).dtype]
             objects.append((index, sub))
         p.layout = struct.Struct(fmt)
         p.objects = tuple(objects)
-        p.getters = tuple(self._getter(index, sub) for index, sub in objects) if tx else ()
-        p.pending = None
-        p.sync_count = 0
-        p.started = False
-        if tx:
+        p.getters = tuple(self._getter(index, sub) for index, sub in objects) if p.tx else ()
+        p.restart()
+        if p.tx:
             p.msg = can.Message(arbitration_id=p.can_id, data=bytearray(p.layout.size), is_extended_id=False)
 
     def _check_entry(self, raw: int, tx: bool) -> int:
@@ -419,10 +611,10 @@ class DriveNode:
         index, sub, bits = raw >> 16, (raw >> 8) & 0xFF, raw & 0xFF
         e = OD.entry(index, sub)
         if e is None:
-            raise SdoAbortedError(ABORT_NO_OBJECT)
+            raise SdoAbort(ABORT["no-object"])
         direction_ok = e.access in ("ro", "rw", "const") if tx else e.access in ("rw", "wo")
         if not e.pdo or not direction_ok or OD.BITS.get(e.dtype) != bits:
-            raise SdoAbortedError(ABORT_NOT_MAPPABLE)
+            raise SdoAbort(ABORT["not-mappable"])
         return bits
 
     def _getter(self, index: int, sub: int):
@@ -458,7 +650,12 @@ class DriveNode:
     # ------------------------------------------------------------ bus
     def start(self) -> None:
         """Announce the node (boot-up message, NMT state 0x00). Not RT-safe."""
+        self._boot_up()
+
+    def _boot_up(self) -> None:
+        self.boots += 1
         self._send_heartbeat(C.STATE_BOOTUP)
+        self._next_hb = self.clock() + self.heartbeat_ms * 1e-3
 
     def poll(self, timeout: float = 0.0) -> int:
         """Handle every frame waiting (the first with ``timeout`` s), then the timers; return frames handled.
@@ -475,11 +672,12 @@ class DriveNode:
         return n
 
     def tick(self) -> None:
-        """Watchdogs and the heartbeat producer, at the drive's clock. RT-safe."""
+        """Watchdogs, event-driven TPDOs and the heartbeat producer, at the drive's clock. RT-safe."""
         if self.dead:
             return
         now = self.clock()
         self._watchdogs(now)
+        self._event_tpdos(now)
         self._heartbeat_due(now)
 
     def handle(self, msg) -> None:
@@ -488,7 +686,7 @@ class DriveNode:
         cob = msg.arbitration_id
         nid = self.node_id
         operational = self.nmt_state == C.STATE_OPERATIONAL
-        if cob == self.sync_cob_id:
+        if cob == self.sync_cob_id & 0x7FF:
             if operational:
                 self._on_sync(C.decode_sync(msg.data))
             return
@@ -503,11 +701,22 @@ class DriveNode:
                 if target in (0, nid):
                     self._on_nmt(cmd)
         elif cob == C.COB_SDO_RX + nid:
-            if self.nmt_state != C.STATE_STOPPED:
-                self.network.notify(cob, msg.data, msg.timestamp)
-        elif self.consumer_hb and cob == C.COB_HEARTBEAT + (self.consumer_hb >> 16):
+            if self.nmt_state != C.STATE_STOPPED and len(msg.data) == 8:  # CiA 301: an SDO frame has DLC 8
+                self._master_back()
+                answer = self._sdo.on_request(msg.data)
+                if answer is not None:
+                    self._sdo_tx.data[:] = answer
+                    self.bus.send(self._sdo_tx)
+                if operational:
+                    self._event_tpdos(self.clock())  # an SDO write may have changed what they carry
+        elif self.consumer_hb & 0xFFFF and cob == C.COB_HEARTBEAT + ((self.consumer_hb >> 16) & 0x7F):
             self._hb_seen = self.clock()
             self.causes.discard("heartbeat")
+            self._master_back()
+
+    def _master_back(self) -> None:
+        """A frame of the master: an RPDO timeout's cause is gone (the reset bit may clear the fault)."""
+        self.causes.discard("rpdo-timeout")
 
     def _on_sync(self, counter: int) -> None:
         f = self.faults
@@ -518,16 +727,15 @@ class DriveNode:
         self._watchdogs(now)
         if self.nmt_state != C.STATE_OPERATIONAL:
             return  # a watchdog's reaction (0x1029) took the node out of OPERATIONAL: no PDOs any more
-        for p in self.rpdos:  # synchronous RPDOs of the past period take effect now
+        for p in self.rpdos:  # synchronous RPDOs of the past period: the data received last acts now
             if p.pending is not None:
                 values, p.pending = p.pending, None
                 self._apply_rpdo(p, values)
         if self.last_sync:
-            gap = C.sync_gap(self.last_sync, counter) if counter else 1
             self._u[0] = C.setpoint_v(self.valve_counts(), self.lsb_v)
-            for _ in range(min(gap, 16)):
-                self.plant.advance(self._u, self.dt_s, self.substeps)
+            self._advance(counter, now)
         self.last_sync = counter or 1
+        self._last_sync_t = now
         self._update_position()
         self._spool_counts = spool = self.spool_actual
         if abs(self.valve_counts() - spool) > SPOOL_DEVIATION_COUNTS:
@@ -538,16 +746,20 @@ class DriveNode:
             self._fault(C.EMCY_GENERIC)
         muted = f.mute_at is not None and f.mute_at <= self.cycles < f.mute_at + f.mute_cycles
         for p in self.tpdos:
-            if not p.valid or not p.n_mapped:
+            if not p.valid or not p.n_mapped or p.trans_type > 240:
                 continue
-            if p.sync_start and not p.started:
+            if p.trans_type == 0:  # synchronous acyclic: at this SYNC if the data changed (CiA 301 7.2.2.2)
+                p.layout.pack_into(p.msg.data, 0, *[g() for g in p.getters])
+                if p.last_data == bytes(p.msg.data):
+                    continue
+            elif p.sync_start and not p.started:
                 if counter and counter != p.sync_start:
                     continue  # CiA 301 SYNC start value: the first transmission waits for this counter
                 p.started = True
                 p.sync_count = p.trans_type
             else:
                 p.sync_count += 1
-            if p.sync_count < p.trans_type:
+            if p.trans_type and p.sync_count < p.trans_type:
                 continue
             p.sync_count = 0
             if muted:
@@ -556,6 +768,7 @@ class DriveNode:
                 self.bus.send(can.Message(arbitration_id=p.can_id, data=b"\x01\x02\x03", is_extended_id=False))
                 continue
             p.layout.pack_into(p.msg.data, 0, *[g() for g in p.getters])
+            p.last_data, p.last_tx = bytes(p.msg.data), now
             if p.number == 1 and f.lag_cycles > 0:
                 self._lagged.append(bytes(p.msg.data))
                 if len(self._lagged) <= f.lag_cycles:
@@ -572,7 +785,44 @@ class DriveNode:
                     self.bus.send(late)
             self.bus.send(p.msg)
             self.tpdo_tx += 1
+        self._event_tpdos(now)
         self.cycles += 1
+
+    def _advance(self, counter: int, now: float) -> None:
+        """Integrate the plant from the previous SYNC to this one under ``self._u``. RT-safe."""
+        if self.timing == "elapsed":
+            span = now - self._last_sync_t
+            span = MAX_ADVANCE_S if span > MAX_ADVANCE_S else span
+            if span > 0.0:
+                self.plant.advance(self._u, span, max(1, math.ceil(span / self.substep_s - 1e-6)))
+            return
+        gap = C.sync_gap(self.last_sync, counter) if counter else 1
+        period = self.cycle_period_us * 1e-6 if self.cycle_period_us else self.dt_s
+        if period == self.dt_s:
+            n = self.substeps
+        else:
+            n = max(1, math.ceil(period / self.substep_s - 1e-6))
+        for _ in range(min(gap, MAX_LOST_SYNCS)):
+            self.plant.advance(self._u, period, n)
+
+    def _event_tpdos(self, now: float) -> None:
+        """TPDOs of type 254/255: on a change of their data after the inhibit time, or when the event timer expires."""
+        if self.nmt_state != C.STATE_OPERATIONAL:
+            return
+        for p in self.tpdos:
+            if p.trans_type < 254 or not p.valid or not p.n_mapped:
+                continue
+            if p.last_tx is not None:
+                since = now - p.last_tx
+                if since < p.inhibit_100us * 1e-4:
+                    continue  # CiA 301 inhibit time: not again before it has passed
+            p.layout.pack_into(p.msg.data, 0, *[g() for g in p.getters])
+            changed = p.last_data != bytes(p.msg.data)
+            timer = p.event_timer_ms and p.last_tx is not None and since >= p.event_timer_ms * 1e-3
+            if changed or timer:
+                p.last_data, p.last_tx = bytes(p.msg.data), now
+                self.bus.send(p.msg)
+                self.tpdo_tx += 1
 
     def _on_rpdo(self, p: _Pdo, data) -> None:
         if len(data) < p.layout.size:
@@ -580,76 +830,74 @@ class DriveNode:
             self._fault(C.EMCY_PDO_LENGTH, communication=True)
             return
         self.rpdo_rx += 1
-        if p.number == 1:
-            self._rpdo_seen = self.clock()
-            self.causes.discard("rpdo-timeout")
+        p.seen = self.clock()
+        self._master_back()
         values = p.layout.unpack_from(data, 0)
         if p.trans_type <= 240:
-            if p.pending is not None:  # a second RPDO in one SYNC period
-                if values == p.pending:
-                    self.rpdo_dup += 1  # the same frame again: harmless, counted
-                    return
-                if self._stop_request(p, values):
-                    p.pending = values  # a request to stop always wins (the master's safe stop, mid-period)
-                    return
-                # different motion for the same period: a second producer of this COB-ID. CAN has no
-                # authentication, so the drive cannot tell which one is its master: it stops.
-                p.pending = None
-                self._fault(C.EMCY_CAN_ID_COLLISION, communication=True)
-                return
-            p.pending = values  # synchronous: applied at the next SYNC
+            if values == p.pending:
+                self.rpdo_dup += 1  # the same frame again in one period (a repeating bridge): counted
+            p.pending = values  # CiA 301: the data received last before the SYNC acts at the SYNC
         else:
             self._apply_rpdo(p, values)
 
-    @staticmethod
-    def _stop_request(p: _Pdo, values: tuple) -> bool:
-        """The RPDO's control word asks for less than ACTIVE (no M bit: HOLD, DISABLED, a reset)."""
-        for (index, _sub), v in zip(p.objects, values, strict=True):
-            if index == 0x6040:
-                return not v & C.CW_M
-        return False
-
     def _watchdogs(self, now: float) -> None:
-        if self.consumer_hb and self._hb_seen is not None and "heartbeat" not in self.causes:
+        if self.consumer_hb & 0xFFFF and self._hb_seen is not None and "heartbeat" not in self.causes:
             limit_us = (self.consumer_hb & 0xFFFF) * 1000
-            if limit_us and round((now - self._hb_seen) * 1e6) > limit_us:
+            if round((now - self._hb_seen) * 1e6) > limit_us:
                 self._hb_seen = None  # re-armed by the next heartbeat
                 self._fault(C.EMCY_HEARTBEAT, "heartbeat", communication=True)
-        timer_ms = self.rpdos[0].event_timer_ms
-        if (
-            timer_ms
-            and self._rpdo_seen is not None
-            and self.nmt_state == C.STATE_OPERATIONAL
-            and round((now - self._rpdo_seen) * 1e6) > timer_ms * 1000
-        ):
-            self._rpdo_seen = None  # re-armed by the next RPDO1
-            self._fault(C.EMCY_RPDO_TIMEOUT, "rpdo-timeout", communication=True)
+        if self.nmt_state != C.STATE_OPERATIONAL:
+            return
+        for p in self.rpdos:
+            if (
+                p.event_timer_ms
+                and p.seen is not None
+                and p.valid
+                and round((now - p.seen) * 1e6) > p.event_timer_ms * 1000
+            ):
+                p.seen = None  # re-armed by the next reception
+                self._fault(C.EMCY_RPDO_TIMEOUT, "rpdo-timeout", communication=True)
+                if self.nmt_state != C.STATE_OPERATIONAL:
+                    return
 
-    def _nmt_to(self, state: int) -> None:
-        was_running = self.nmt_state == C.STATE_OPERATIONAL
-        self.nmt_state = state
-        if state != C.STATE_OPERATIONAL and was_running:
-            self.exit_requested = True  # `drsc hil drive` ends once a run is over
-        self._send_heartbeat(state)
+    # ------------------------------------------------------------ NMT (CiA 301 7.3.2)
+    def _leave_operational(self, state: int) -> None:
+        """Any way out of OPERATIONAL: no PDOs any more, so an ACTIVE drive holds (TR5) at once."""
+        if self.nmt_state == C.STATE_OPERATIONAL:
+            for p in self.rpdos:
+                p.pending = None
+                p.seen = None
+            if self.state == C.ACTIVE:
+                self.state = C.HOLD
+                self._settled = None
+        if state != self.nmt_state:
+            self.nmt_state = state
+            self._send_heartbeat(state)
 
     def _on_nmt(self, cmd: int) -> None:
         if cmd == C.NMT_START:
             if self.nmt_state != C.STATE_OPERATIONAL:
                 self.last_sync = 0
-                self._rpdo_seen = None
+                for p in (*self.rpdos, *self.tpdos):
+                    p.restart()
                 self.nmt_state = C.STATE_OPERATIONAL
             self._send_heartbeat(C.STATE_OPERATIONAL)  # at once: the master waits for it before SYNC
         elif cmd == C.NMT_STOP:
-            self._nmt_to(C.STATE_STOPPED)
+            self._leave_operational(C.STATE_STOPPED)
         elif cmd == C.NMT_PRE_OPERATIONAL:
-            self._nmt_to(C.STATE_PRE_OPERATIONAL)
+            self._leave_operational(C.STATE_PRE_OPERATIONAL)
         elif cmd == C.NMT_RESET_NODE:
-            self._power_on()
-            self._send_heartbeat(C.STATE_BOOTUP)
-        elif cmd == C.NMT_RESET_COMMUNICATION:
-            self._reset_communication()
             self.nmt_state = C.STATE_PRE_OPERATIONAL
-            self._send_heartbeat(C.STATE_BOOTUP)
+            self._reset_communication()
+            self._reset_application()
+            self._boot_up()
+        elif cmd == C.NMT_RESET_COMMUNICATION:
+            if self.nmt_state == C.STATE_OPERATIONAL and self.state == C.ACTIVE:
+                self.state = C.HOLD
+                self._settled = None
+            self.nmt_state = C.STATE_PRE_OPERATIONAL
+            self._reset_communication()
+            self._boot_up()
 
     def _send_heartbeat(self, state: int) -> None:
         C.encode_heartbeat(self._hb.data, state)
@@ -665,66 +913,72 @@ class DriveNode:
             if self._next_hb < now:  # far behind (a slow machine): do not send a burst
                 self._next_hb = now + period
 
-    # ------------------------------------------------------------ SDO (canopen LocalNode callbacks)
-    def _on_sdo_read(self, index: int, subindex: int, od):
-        if 0x1400 <= index < 0x1400 + OD.N_RPDO or 0x1800 <= index < 0x1800 + OD.N_TPDO:
-            p = self.rpdos[index - 0x1400] if index < 0x1800 else self.tpdos[index - 0x1800]
-            return {1: p.cob_id, 2: p.trans_type, 3: p.inhibit_100us, 5: p.event_timer_ms, 6: p.sync_start}.get(
-                subindex
-            )
-        if 0x1600 <= index < 0x1600 + OD.N_RPDO or 0x1A00 <= index < 0x1A00 + OD.N_TPDO:
-            p = self.rpdos[index - 0x1600] if index < 0x1A00 else self.tpdos[index - 0x1A00]
-            return p.n_mapped if subindex == 0 else p.entries[subindex - 1]
-        if subindex == 0 or index in (0x6300, 0x6301, 0x6314, 0x6601, 0x1016, 0x1029):
-            value = {
-                0x6601: self.position,
-                0x6041: self.status_word,
-                0x6040: self.control_word,
-                0x6042: self.device_mode,
-                0x6043: self.control_mode,
-                0x6300: self.setpoint,
-                0x6301: self.spool_actual,
-                0x6314: self.hold_setpoint,
-                0x1001: self.error_register,
-                0x1005: self.sync_cob_id,
-                0x1006: self.cycle_period_us,
-                0x1016: self.consumer_hb,
-                0x1017: self.heartbeat_ms,
-                0x1029: self.comm_error_behavior,
-            }.get(index)
-            if subindex == 0 and index in (0x6300, 0x6301, 0x6314, 0x6601, 0x1016, 0x1029):
-                return None  # highest sub-index: the dictionary's constant
-            return value
-        return None
+    # ------------------------------------------------------------ SDO: object access (hil/sdo_server.py)
+    def _entry(self, index: int, sub: int) -> OD.Entry:
+        obj = OD.find(index)
+        if obj is None:
+            raise SdoAbort(ABORT["no-object"])
+        for e in obj.entries:
+            if e.sub == sub:
+                return e
+        raise SdoAbort(ABORT["no-sub-index"])  # also for sub 0 of none, and the sub of a VAR other than 0
 
-    def _on_sdo_write(self, index: int, subindex: int, od, data: bytes):
-        """Check and apply an SDO write; raise SdoAbortedError (CiA 301 codes) to refuse it."""
-        if od.data_type in (canopen.objectdictionary.VISIBLE_STRING,):
-            raise SdoAbortedError(ABORT_READ_ONLY)
-        value = od.decode_raw(data)
-        if 0x1400 <= index < 0x1400 + OD.N_RPDO or 0x1800 <= index < 0x1800 + OD.N_TPDO:
+    def _size_of(self, index: int, sub: int) -> int | None:
+        e = self._entry(index, sub)
+        return None if e.dtype == "VSTR" else OD.BITS[e.dtype] // 8
+
+    def _value(self, index: int, sub: int):
+        """The present value of an object (the entry exists)."""
+        if _is_pdo_comm(index) and sub:
+            p = self.rpdos[index - 0x1400] if index < 0x1800 else self.tpdos[index - 0x1800]
+            return {1: p.cob_id, 2: p.trans_type, 3: p.inhibit_100us, 5: p.event_timer_ms, 6: p.sync_start}[sub]
+        if _is_pdo_map(index):
+            p = self.rpdos[index - 0x1600] if index < 0x1A00 else self.tpdos[index - 0x1A00]
+            return p.n_mapped if sub == 0 else p.entries[sub - 1]
+        name = _ATTR.get((index, sub))
+        return getattr(self, name) if name is not None else self._const[(index, sub)]
+
+    def _sdo_read(self, index: int, sub: int) -> bytes:
+        e = self._entry(index, sub)
+        if e.access == "wo":
+            raise SdoAbort(ABORT["write-only"])
+        value = self._value(index, sub)
+        if e.dtype == "VSTR":
+            return str(value).encode("ascii")
+        return struct.pack("<" + _FMT[e.dtype], value)
+
+    def _sdo_write(self, index: int, sub: int, data: bytes, size_indicated: bool) -> None:
+        e = self._entry(index, sub)
+        if e.access in ("ro", "const"):
+            raise SdoAbort(ABORT["read-only"])
+        size = OD.BITS[e.dtype] // 8
+        if len(data) != size and (size_indicated or len(data) < size):
+            raise SdoAbort(ABORT["too-long"] if len(data) > size else ABORT["too-short"])
+        if self.nmt_state == C.STATE_OPERATIONAL and _pre_operational_only(index):
+            raise SdoAbort(ABORT["device-state"])
+        self._write(index, sub, struct.unpack_from("<" + _FMT[e.dtype], data)[0])
+
+    def _write(self, index: int, sub: int, value: int) -> None:
+        """Check and apply a value for a writable object; raise SdoAbort (CiA 301 codes) to refuse it."""
+        if _is_pdo_comm(index):
             tx = index >= 0x1800
-            p = self.tpdos[index - 0x1800] if tx else self.rpdos[index - 0x1400]
-            self._write_pdo_comm(p, tx, subindex, value)
-        elif 0x1600 <= index < 0x1600 + OD.N_RPDO or 0x1A00 <= index < 0x1A00 + OD.N_TPDO:
+            self._write_pdo_comm(self.tpdos[index - 0x1800] if tx else self.rpdos[index - 0x1400], sub, value)
+        elif _is_pdo_map(index):
             tx = index >= 0x1A00
-            p = self.tpdos[index - 0x1A00] if tx else self.rpdos[index - 0x1600]
-            self._write_pdo_map(p, tx, subindex, value)
+            self._write_pdo_map(self.tpdos[index - 0x1A00] if tx else self.rpdos[index - 0x1600], sub, value)
         elif index == 0x6040:
             self._control(value)
         elif index == 0x6300:
             self._set_setpoint(value)
         elif index == 0x6314:
-            if self.nmt_state == C.STATE_OPERATIONAL:
-                raise SdoAbortedError(ABORT_STATE)  # the hold a fault falls back on cannot change in operation
             if not -C.SETPOINT_FULL_SCALE <= value <= C.SETPOINT_FULL_SCALE:
-                raise SdoAbortedError(ABORT_RANGE)
+                raise SdoAbort(ABORT["value-range"])
             self.hold_setpoint = value
         elif index in (0x6042, 0x6043):
             if value not in ((1,) if index == 0x6042 else (1, 2)):
-                raise SdoAbortedError(ABORT_RANGE)
+                raise SdoAbort(ABORT["value-range"])
             if self.state not in _CONFIGURABLE_STATES:
-                raise SdoAbortedError(ABORT_STATE)
+                raise SdoAbort(ABORT["device-state"])
             if index == 0x6042:
                 self.device_mode = value
             else:
@@ -733,69 +987,76 @@ class DriveNode:
             self.heartbeat_ms = value
             self._next_hb = self.clock()
         elif index == 0x1016:
+            node = (value >> 16) & 0xFF
+            if value >> 24 or (value & 0xFFFF and not 1 <= node <= 127):
+                raise SdoAbort(ABORT["value-range"])  # bits 24-31 reserved; node id 1..127
             self.consumer_hb = value
             self._hb_seen = None  # armed by the first heartbeat of that producer
             self.causes.discard("heartbeat")
         elif index == 0x1029:
             if value > 2:
-                raise SdoAbortedError(ABORT_RANGE)
+                raise SdoAbort(ABORT["value-range"])
             self.comm_error_behavior = value
         elif index == 0x1006:
-            if value not in (0, int(round(self.dt_s * 1e6))):
-                # the plant's period is the scenario's: a SYNC is one period of it
-                raise SdoAbortedError(ABORT_RANGE)
+            if value and not OD.CYCLE_PERIOD_MIN_US <= value <= OD.CYCLE_PERIOD_MAX_US:
+                raise SdoAbort(ABORT["value-range"])
             self.cycle_period_us = value
         elif index == 0x1005:
             if value & 0x40000000 or value & 0x7FF == 0 or value & 0xBFFFF800:
-                raise SdoAbortedError(ABORT_RANGE)  # this device consumes SYNC, it cannot produce it
-            self.sync_cob_id = value & 0x7FF
+                raise SdoAbort(ABORT["value-range"])  # this device consumes SYNC, it cannot produce it
+            self.sync_cob_id = value
+        elif index == 0x1014:
+            if value & 0x7FFFF800 or value & 0x7FF == 0:
+                raise SdoAbort(ABORT["value-range"])  # bits 29/30 (29-bit id, reserved) not supported; id 0
+            if not self.emcy_cob_id & OD.PDO_DISABLED and (value & 0x7FF) != (self.emcy_cob_id & 0x7FF):
+                raise SdoAbort(ABORT["value-range"])  # CiA 301: the CAN-ID cannot change while EMCY exists
+            self.emcy_cob_id = value
+            self._emcy.arbitration_id = value & 0x7FF
+        else:  # pragma: no cover - every rw object of od.py has its branch above
+            raise SdoAbort(ABORT["general"])
 
-    def _write_pdo_comm(self, p: _Pdo, tx: bool, sub: int, value: int) -> None:
+    def _write_pdo_comm(self, p: _Pdo, sub: int, value: int) -> None:
         if sub == 1:
             if p.valid and not value & OD.PDO_DISABLED and (value & 0x7FF) != p.can_id:
-                raise SdoAbortedError(ABORT_RANGE)  # CAN-ID of an existing PDO cannot change
-            if value & 0x3FFFF800 or not 1 <= value & 0x7FF <= 0x7FF:
-                raise SdoAbortedError(ABORT_RANGE)  # 29-bit ids and id 0 are not supported
-            p.cob_id = value & (OD.PDO_DISABLED | 0x7FF)
-            p.pending = None
-            p.sync_count = 0
-            p.started = False
-            if tx and p.msg is not None:
+                raise SdoAbort(ABORT["value-range"])  # CAN-ID of an existing PDO cannot change
+            if value & OD.PDO_EXTENDED or value & 0x1FFFF800 or not 1 <= value & 0x7FF <= 0x7FF:
+                raise SdoAbort(ABORT["value-range"])  # 29-bit ids (bit 29) and id 0 are not supported
+            p.cob_id = value
+            p.restart()
+            if p.tx and p.msg is not None:
                 p.msg.arbitration_id = p.can_id
         elif sub == 2:
-            if tx and not 1 <= value <= 240:
-                raise SdoAbortedError(ABORT_RANGE)  # only synchronous cyclic TPDOs here
-            if not tx and 240 < value < 254:
-                raise SdoAbortedError(ABORT_RANGE)
+            if value not in (OD.TPDO_TRANSMISSION_TYPES if p.tx else OD.RPDO_TRANSMISSION_TYPES):
+                raise SdoAbort(ABORT["value-range"])  # RTR-only (252/253) and reserved types
             p.trans_type = value
-            p.sync_count = 0
+            p.restart()
         elif sub == 3:
             if p.valid:
-                raise SdoAbortedError(ABORT_STATE)
+                raise SdoAbort(ABORT["device-state"])  # CiA 301: not while the PDO exists
             p.inhibit_100us = value
         elif sub == 5:
             p.event_timer_ms = value
-            if not tx and p.number == 1 and value == 0:
-                self._rpdo_seen = None
+            if not p.tx and value == 0:
+                p.seen = None
         elif sub == 6:
             if p.valid:
-                raise SdoAbortedError(ABORT_STATE)
+                raise SdoAbort(ABORT["device-state"])
             p.sync_start = value
 
-    def _write_pdo_map(self, p: _Pdo, tx: bool, sub: int, value: int) -> None:
+    def _write_pdo_map(self, p: _Pdo, sub: int, value: int) -> None:
         if p.valid:
-            raise SdoAbortedError(ABORT_STATE)  # CiA 301: mapping changes only while the PDO does not exist
+            raise SdoAbort(ABORT["device-state"])  # CiA 301: mapping changes only while the PDO does not exist
         if sub == 0:
             if value > 8:
-                raise SdoAbortedError(ABORT_PDO_LENGTH)
-            total = sum(self._check_entry(p.entries[i], tx) for i in range(value))
+                raise SdoAbort(ABORT["pdo-length"])
+            total = sum(self._check_entry(p.entries[i], p.tx) for i in range(value))
             if total > 64:
-                raise SdoAbortedError(ABORT_PDO_LENGTH)
+                raise SdoAbort(ABORT["pdo-length"])
             p.n_mapped = value
-            self._compile(p, tx)
+            self._compile(p)
         else:
             if p.n_mapped != 0:
-                raise SdoAbortedError(ABORT_STATE)  # sub 0 must be 0 while entries are written
+                raise SdoAbort(ABORT["device-state"])  # sub 0 must be 0 while entries are written
             if value:
-                self._check_entry(value, tx)
+                self._check_entry(value, p.tx)
             p.entries[sub - 1] = value

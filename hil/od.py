@@ -55,12 +55,30 @@ __all__ = [
     "entry",
 ]
 
+#: 0x1018:03 (major << 16 | minor): 3 = the device of issue 21 (lives through NMT, any cycle, CiA 301 PDOs)
+REVISION_NUMBER = 0x00030000
+PRODUCT_CODE = 0x408
 DEVICE_TYPE = 0x00000198  # CiA 408 in the low 16 bits (device profile number), no additional information
 SETPOINT_100_PERCENT = 16384  # INT16 counts for 100 % (CiA 408)
 POSITION_INCREMENT_MM = 1e-4  # 0x6601: one increment = 0.1 um
 N_RPDO = 2
 N_TPDO = 2
 PDO_DISABLED = 0x80000000  # COB-ID bit 31: the PDO does not exist (CiA 301)
+PDO_NO_RTR = 0x40000000  # COB-ID bit 30: no RTR allowed (TPDO; reserved in an RPDO)
+PDO_EXTENDED = 0x20000000  # COB-ID bit 29: 29-bit CAN identifier (not supported here)
+MASTER_NODE_ID = 127  # the node whose heartbeat the drive consumes by default (hil.codec.MASTER_NODE_ID)
+#: reset values of the watchdogs (CiA 301 leaves them to the device; on here, so a reset never leaves the
+#: valve unwatched): RPDO event timer 0x1400+n:05, consumer heartbeat 0x1016:01 (node 127, 3 master periods)
+RPDO_EVENT_TIMER_MS = 100
+CONSUMER_HEARTBEAT_MS = 300
+PRODUCER_HEARTBEAT_MS = 100  # 0x1017 reset value (`drsc hil drive --heartbeat-ms` sets another)
+#: 0x1006 communication cycle period: the range accepted (0 = none set: the scenario's period), us
+CYCLE_PERIOD_MIN_US = 100
+CYCLE_PERIOD_MAX_US = 100_000
+#: TPDO transmission types supported (CiA 301): 0 synchronous acyclic, 1-240 every n-th SYNC,
+#: 254/255 event-driven (inhibit time sub 3, event timer sub 5); 252/253 (RTR) are not
+TPDO_TRANSMISSION_TYPES = (0, *range(1, 241), 254, 255)
+RPDO_TRANSMISSION_TYPES = (*range(0, 241), 254, 255)
 
 _TYPES = {
     "BOOLEAN": cod.BOOLEAN,
@@ -141,14 +159,14 @@ def _rpdo_comm(n: int) -> Obj:
             "U8",
             "rw",
             1,
-            description="0..240 synchronous (acts on the next SYNC), 254/255 asynchronous (acts at once)",
+            description="0..240 synchronous (the data received last acts at the next SYNC), 254/255 at once",
         ),
         Entry(
             5,
             "Event timer",
             "U16",
             "rw",
-            0,
+            RPDO_EVENT_TIMER_MS,
             unit="ms",
             description="receive deadline: no RPDO for this long -> EMCY 0x8250, FAULT_HOLD (0 = off)",
         ),
@@ -162,7 +180,14 @@ def _tpdo_comm(n: int) -> Obj:
         0x1800 + n - 1,
         f"TPDO{n} communication parameter",
         Entry(1, "COB-ID used by TPDO", "U32", "rw", cob if enabled else PDO_DISABLED | cob, node_offset=True),
-        Entry(2, "Transmission type", "U8", "rw", 1, description="1..240: sent on every n-th SYNC"),
+        Entry(
+            2,
+            "Transmission type",
+            "U8",
+            "rw",
+            1,
+            description="0 on the next SYNC after a change, 1..240 every n-th SYNC, 254/255 on a change",
+        ),
         Entry(3, "Inhibit time", "U16", "rw", 0, unit="100 us"),
         Entry(5, "Event timer", "U16", "rw", 0, unit="ms"),
         Entry(6, "SYNC start value", "U8", "rw", 0),
@@ -188,11 +213,11 @@ OBJECTS: tuple[Obj, ...] = (
         "rw",
         0,
         unit="us",
-        description="0 or the scenario's period: the emulated plant advances one period per SYNC",
+        description="0 (the scenario's period) or 100..100000: lockstep, the plant advances this per SYNC",
     ),
     _var(0x1008, "Manufacturer device name", "VSTR", "const", "drsc_rt axis drive emulator"),
-    _var(0x100A, "Manufacturer software version", "VSTR", "const", "drsc_rt hil 2"),
-    _var(0x1014, "COB-ID EMCY", "U32", "ro", 0x80, description="bit 31 = 0: EMCY exists", node_offset=True),
+    _var(0x100A, "Manufacturer software version", "VSTR", "const", "drsc_rt hil 3"),
+    _var(0x1014, "COB-ID EMCY", "U32", "rw", 0x80, description="bit 31 = 0: EMCY exists", node_offset=True),
     _record(
         0x1016,
         "Consumer heartbeat time",
@@ -201,18 +226,18 @@ OBJECTS: tuple[Obj, ...] = (
             "Consumer heartbeat time 1",
             "U32",
             "rw",
-            0,
+            MASTER_NODE_ID << 16 | CONSUMER_HEARTBEAT_MS,
             description="node id << 16 | time in ms; no heartbeat for this long -> EMCY 0x8130, FAULT_HOLD",
         ),
         kind="ARRAY",
     ),
-    _var(0x1017, "Producer heartbeat time", "U16", "rw", 0, unit="ms"),
+    _var(0x1017, "Producer heartbeat time", "U16", "rw", PRODUCER_HEARTBEAT_MS, unit="ms"),
     _record(
         0x1018,
         "Identity object",
         Entry(1, "Vendor-ID", "U32", "ro", 0),
-        Entry(2, "Product code", "U32", "ro", 0x408),
-        Entry(3, "Revision number", "U32", "ro", 0x00020000),
+        Entry(2, "Product code", "U32", "ro", PRODUCT_CODE),
+        Entry(3, "Revision number", "U32", "ro", REVISION_NUMBER),
         Entry(4, "Serial number", "U32", "ro", 0),
     ),
     _record(
@@ -303,6 +328,9 @@ def _make_var(e: Entry, index: int, node_id: int | None) -> cod.ODVariable:
     elif e.dtype == "VSTR":
         var.default = e.default
         var.default_raw = e.default
+    elif (0x1600 <= index < 0x1800 or 0x1A00 <= index < 0x1C00) and e.sub:
+        var.default = int(e.default)
+        var.default_raw = f"0x{int(e.default):08X}"  # a mapping entry in 8 hex digits (eds-utils reads no other)
     else:
         var.default = int(e.default)
         var.default_raw = f"0x{int(e.default):X}" if e.dtype.startswith("U") and int(e.default) > 9 else str(e.default)
@@ -317,8 +345,8 @@ def build_od(node_id: int | None = None) -> canopen.ObjectDictionary:
     info.vendor_name = "drsc_rt"
     info.vendor_number = 0
     info.product_name = "DRSC emulated axis drive"
-    info.product_number = 0x408
-    info.revision_number = 0x00020000
+    info.product_number = PRODUCT_CODE
+    info.revision_number = REVISION_NUMBER
     info.order_code = "hil"
     info.simple_boot_up_master = False
     info.simple_boot_up_slave = True

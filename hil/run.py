@@ -39,7 +39,16 @@ from hil.errors import HilError
 from hil.rt import RealtimeScope, lateness_stats
 from plant.model import axis_params
 
-__all__ = ["prepare", "run_hil", "run_controller", "serve_drives", "simulate_reference", "hil_summary", "HilResult"]
+__all__ = [
+    "prepare",
+    "run_hil",
+    "run_controller",
+    "serve_drives",
+    "serve",
+    "simulate_reference",
+    "hil_summary",
+    "HilResult",
+]
 
 
 def prepare(resolved: dict) -> dict:
@@ -77,11 +86,17 @@ def make_drives(
     resolved: dict,
     node_ids: list[int],
     axes: list[int],
-    heartbeat_ms: int = 0,
+    heartbeat_ms: int | None = 0,
     faults: dict | None = None,
     clock=time.monotonic,
+    timing: str = "period",
+    identity=None,
+    defaults: dict | None = None,
 ) -> list[DriveNode]:
-    """Drive nodes of the 0-based ``axes`` on ``bus``; ``faults`` maps axis -> DriveFaults. Not RT-safe."""
+    """Drive nodes of the 0-based ``axes`` on ``bus``; ``faults`` maps axis -> DriveFaults. Not RT-safe.
+
+    ``heartbeat_ms``, ``timing``, ``identity`` and ``defaults``: DriveNode's.
+    """
     sc = resolved["scenario"]
     fs = full_scale_v(resolved)
     drives = []
@@ -98,6 +113,9 @@ def make_drives(
                 heartbeat_ms=heartbeat_ms,
                 faults=(faults or {}).get(a),
                 clock=clock,
+                timing=timing,
+                identity=identity,
+                defaults=defaults,
             )
         )
     return drives
@@ -357,32 +375,53 @@ def run_hil(
 
 
 def serve_drives(
-    bus, resolved: dict, axes: list[int], *, node_ids=None, idle_timeout_s: float = 30.0, heartbeat_ms: int = 0
+    bus,
+    resolved: dict,
+    axes: list[int],
+    *,
+    node_ids=None,
+    idle_timeout_s: float | None = None,
+    heartbeat_ms: int | None = 0,
+    stop=None,
+    timing: str = "period",
 ) -> list[DriveNode]:
-    """Run the drives of the 0-based ``axes`` until a run is over (a master took them out of OPERATIONAL).
+    """The drives of the 0-based ``axes`` on ``bus``, served until ``stop`` is set or the bus is idle. Not RT-safe.
 
-    ``heartbeat_ms`` is the drives' power-on 0x1017 (a master writes its own).
-    Raises HilError when nothing arrives for ``idle_timeout_s``. Not RT-safe.
+    ``serve(bus, drives, ...)`` of ``make_drives(...)``; ``heartbeat_ms`` is the
+    drives' reset value of 0x1017 (a master writes its own).
     """
     ids = _check_node_ids(resolved, node_ids)
-    drives = make_drives(bus, resolved, ids, axes, heartbeat_ms)
+    drives = make_drives(bus, resolved, ids, axes, heartbeat_ms, timing=timing)
+    serve(bus, drives, idle_timeout_s=idle_timeout_s, stop=stop)
+    return drives
+
+
+def serve(bus, drives: list[DriveNode], *, idle_timeout_s: float | None = None, stop=None) -> str:
+    """Boot the drives and serve every frame on ``bus`` to them, through every NMT state and command.
+
+    A powered device never leaves the bus because its master stopped it:
+    this returns only when ``stop`` (a ``threading.Event``) is set ("stop")
+    or, with ``idle_timeout_s``, when no other node has sent a frame for
+    that long ("idle"). Frames the drives send themselves (a bus that hands
+    them back, udp_multicast) do not count as activity. Signals end it by
+    their exception (KeyboardInterrupt, the CLI's SIGTERM). Not RT-safe.
+    """
     for d in drives:
         d.start()
-    # frames the drives send themselves: a bus that hands them back (udp_multicast) must not keep them alive
-    own = {cob for d in drives for cob in (d.own_cob_ids())}
     last = time.monotonic()
-    while not all(d.exit_requested for d in drives):
+    while True:
         msg = bus.recv(0.005)
         now = time.monotonic()
-        if msg is not None and msg.arbitration_id not in own:
+        if msg is not None and not any(msg.arbitration_id in d.own_cob_ids() for d in drives):
             last = now
             for d in drives:  # each drive ignores the frames of other nodes
                 d.handle(msg)
-        elif now - last > idle_timeout_s:
-            raise HilError(f"drive(s) idle for {idle_timeout_s:g} s: no frame from a controller on the bus")
+        elif idle_timeout_s is not None and now - last > idle_timeout_s:
+            return "idle"
         for d in drives:
             d.tick()
-    return drives
+        if stop is not None and stop.is_set():
+            return "stop"
 
 
 def simulate_reference(resolved: dict) -> SimResult:

@@ -391,6 +391,7 @@ def check_rpdo_timeout(
     for longer than ``event_timer_ms`` -> EMCY 0x8250 (error register bits 0 and 4), FAULT_HOLD (read back by SDO
     if ``read_state``), and with 0x1029:01 at its default 0 NMT pre-operational (seen in the heartbeats, so 0x1017
     must be set)."""
+    master.nmt(NMT_PRE_OPERATIONAL)  # the event timer is a safety object: writable in pre-operational only
     master.write(0x1400, 5, U16, event_timer_ms)
     master.nmt(NMT_START)
     for _ in range(5):
@@ -493,10 +494,13 @@ def valve():
         raise drive.error
 
 
-def heartbeat_fault(v: Master, time_ms: int = 200) -> Frame:
-    """Consumer heartbeat 0x1016:01 = PRODUCER << 16 | time_ms, one heartbeat to start the monitoring, then none:
-    the EMCY 0x8130 frame."""
-    v.write(0x1016, 1, U32, PRODUCER << 16 | time_ms)
+def heartbeat_fault(v: Master, time_ms: int = 200, configured: bool = False) -> Frame:
+    """Consumer heartbeat 0x1016:01 = PRODUCER << 16 | time_ms (written here unless ``configured``: it is writable
+    in pre-operational only), one heartbeat to start the monitoring, then none: the EMCY 0x8130 frame."""
+    if configured:
+        assert v.read(0x1016, 1, U32) == PRODUCER << 16 | time_ms
+    else:
+        v.write(0x1016, 1, U32, PRODUCER << 16 | time_ms)
     mark = v.frames.mark()
     v.heartbeat()
     emcy = v.emcy(EMCY_HEARTBEAT, since=mark, timeout=WAIT_S + time_ms / 1e3)
@@ -727,12 +731,13 @@ def test_hold_setpoint_is_refused_in_operational(valve):
 def test_spool_in_fault_hold_follows_the_hold_setpoint_and_fault_disabled_is_fail_safe(valve):
     valve.write(0x1029, 1, U8, 1)  # no NMT change on the fault: the plant goes on with the SYNCs
     valve.write(0x6314, 1, I16, 3000)
+    valve.write(0x1016, 1, U32, PRODUCER << 16 | 200)  # safety objects: configured in pre-operational
     valve.nmt(NMT_START)
     valve.control(*PATH_TO["ACTIVE"])
     valve.write(0x6300, 1, I16, -3000)
     valve.sync(SETTLE_SYNCS)
     assert _near(valve.spool(), -3000)
-    heartbeat_fault(valve)
+    heartbeat_fault(valve, configured=True)
     assert valve.state() == "FAULT_HOLD"
     valve.sync(SETTLE_SYNCS)
     assert _near(valve.spool(), 3000), valve.spool()
@@ -1079,16 +1084,17 @@ def test_can_id_of_a_valid_pdo_cannot_change(valve):
     assert valve.read(0x1800, 1, U32) == cob
 
 
-@pytest.mark.parametrize("trans_type", [0, 241, 252, 253, 254, 255])
+@pytest.mark.parametrize("trans_type", [241, 251, 252, 253])
 def test_unsupported_tpdo_transmission_types_are_refused(valve, trans_type):
+    # CiA 301: 241-251 reserved, 252/253 RTR only (the emulator answers no RTR)
     cob = valve.read(0x1800, 1, U32)
     valve.write(0x1800, 1, U32, cob | PDO_NOT_VALID)
     expect_abort(ABORT_VALUE_RANGE, valve.write, 0x1800, 2, U8, trans_type)
     assert valve.read(0x1800, 2, U8) == 1
 
 
-@pytest.mark.parametrize("trans_type", [1, 2, 240])
-def test_synchronous_tpdo_transmission_types_are_accepted(valve, trans_type):
+@pytest.mark.parametrize("trans_type", [0, 1, 2, 240, 254, 255])
+def test_tpdo_transmission_types_of_cia301_are_accepted(valve, trans_type):
     cob = valve.read(0x1800, 1, U32)
     valve.write(0x1800, 1, U32, cob | PDO_NOT_VALID)
     valve.write(0x1800, 2, U8, trans_type)
@@ -1135,12 +1141,14 @@ ERROR_BEHAVIOUR = [(0, HB_PRE_OPERATIONAL), (1, HB_OPERATIONAL), (2, HB_STOPPED)
 def test_communication_error_nmt_reaction(valve, cause, behaviour, nmt_state):
     valve.write(0x1017, 0, U16, 20)
     valve.write(0x1029, 1, U8, behaviour)
+    # the watchdogs are safety objects: configured in pre-operational
+    valve.write(0x1016, 1, U32, PRODUCER << 16 | 50)
+    valve.write(0x1400, 5, U16, 50)
     valve.nmt(NMT_START)
     if cause == "heartbeat":
         valve.control(*PATH_TO["ACTIVE"])
-        emcy = heartbeat_fault(valve, time_ms=50)
+        emcy = heartbeat_fault(valve, time_ms=50, configured=True)
     else:
-        valve.write(0x1400, 5, U16, 50)
         mark = valve.frames.mark()
         valve.rpdo1(0x7, 0)
         valve.sync(1, barrier=False)

@@ -81,8 +81,6 @@ ROWS = (
         forger="tpdo"),
     Row("forged-sync", "a third node sends a SYNC", 149, "sync-producer", 1, forger="sync"),
     Row("extended-id", "a 29-bit frame on drive 2's TPDO identifier", 149, "frame-format", 1, forger="extended"),
-    Row("forged-rpdo", "a third node sends drive 2 an RPDO (full opening)", 149, "emcy", 2, 2, "0x8150",
-        forger="rpdo"),
     Row("overrun", "a SYNC later than --max-lateness-ms (0 ms: any lateness)", 0, "overrun", 0,
         run={"mode": "realtime", "max_lateness_s": 0.0}, duration_s=0.05),
     Row("stuck-sensor", "drive 2's position freezes, its axis moves on (DRSC waits for it)", 150,

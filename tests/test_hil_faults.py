@@ -243,12 +243,12 @@ def test_a_third_node_is_not_believed(short, what, first, kind):
     assert all(d.state == C.HOLD and d.valve_counts() == 0 for d in drives)
 
 
-def test_a_second_rpdo_in_one_period_stops_the_drive(short):
-    """A forged RPDO for drive 2 next to the master's, in one SYNC period: the drive takes neither.
+def test_a_second_rpdo_in_one_period_the_one_received_last_acts(short, reference):
+    """A forged RPDO for drive 2 before the master's, in one SYNC period: the master's, received last, acts.
 
-    CAN has no authentication: a drive that receives two different synchronous RPDOs for one period
-    cannot know which is its master's, so it goes to FAULT_HOLD with EMCY 0x8150 (CiA 301: CAN-ID
-    collision) and NMT pre-operational (0x1029); the master latches `emcy` at the next cycle.
+    CiA 301 (synchronous RPDO): the data received last before the SYNC is what acts at that SYNC. A master
+    whose PDO task runs faster than its SYNC sends several; the drive does not fault on it (it did, EMCY 0x8150,
+    before issue 21). The forged full opening never acts: the run equals the simulation sample for sample.
     """
     from hil.bus import close_bus, open_bus, parse_bus_spec
     from hil.run import make_drives, run_controller
@@ -264,13 +264,12 @@ def test_a_second_rpdo_in_one_period_stops_the_drive(short):
     finally:
         for b in buses:
             close_bus(b)
-    f = res.fault
-    assert f is not None and f.kind == "emcy" and f.node == 2 and "0x8150" in f.reason, f
-    assert f.cycle in (149, 150, 151), f
-    d2 = drives[1]
-    assert d2.state == C.FAULT_HOLD and d2.valve_counts() == d2.hold_setpoint == 0  # the forged opening never acted
-    assert d2.nmt_state == C.STATE_PRE_OPERATIONAL
-    assert drives[0].state == C.HOLD
+    assert forger.syncs >= 150  # the forged frame went out
+    assert res.fault is None, res.fault
+    assert drives[1].rpdo_rx == drives[0].rpdo_rx + 1  # drive 2 received it, next to the master's
+    assert not any(d.emcy_tx for d in drives)
+    np.testing.assert_array_equal(res.sim.x_mm, reference.x_mm)
+    assert all(d.state == C.HOLD for d in drives)
 
 
 def test_the_same_rpdo_twice_changes_nothing(short, reference):

@@ -124,7 +124,7 @@ def test_eds_reads_back_as_build_od(tmp_path, node_id):
             where = f"0x{index:04X}:{gv.subindex}"
             for attr in ("name", "data_type", "access_type", "default", "default_raw", "relative", "pdo_mappable"):
                 assert getattr(gv, attr) == getattr(wv, attr), f"{where} {attr}"
-            assert (gv.unit, gv.description) == (wv.unit, wv.description), where
+            assert (gv.unit, gv.description) == ("", ""), where  # Unit=, Description=: not CiA 306 keywords
     # the node-id relative COB-IDs, resolved for this node
     assert got[0x1400][1].default == C.COB_RPDO1 + node_id and got[0x1800][1].default == C.COB_TPDO1 + node_id
     assert got[0x1401][1].default == OD.PDO_DISABLED | (C.COB_RPDO2 + node_id)
@@ -135,6 +135,111 @@ def test_eds_reads_back_as_build_od(tmp_path, node_id):
     for attr in ("vendor_name", "product_name", "product_number", "revision_number", "nr_of_RXPDO", "nr_of_TXPDO"):
         assert getattr(gi, attr) == getattr(wi, attr), attr
     assert gi.allowed_baudrates == wi.allowed_baudrates
+
+
+# CiA 306 section 4.6.3 (object descriptions) and 4.6.2 (object lists): the keywords of an object section of an
+# EDS (a DCF adds ParameterValue, Denotation; domains UploadFile/DownloadFile), the access types, the object codes
+CIA306_OBJECT_KEYS = {
+    "ParameterName", "ObjectType", "DataType", "AccessType", "DefaultValue", "PDOMapping", "SubNumber",
+    "CompactSubObj", "LowLimit", "HighLimit", "ObjFlags",
+}  # fmt: skip
+CIA306_ACCESS = {"ro", "wo", "rw", "rwr", "rww", "const"}
+CIA306_OBJECT_CODES = {0x7: "VAR", 0x8: "ARRAY", 0x9: "RECORD"}
+CIA306_LISTS = ("MandatoryObjects", "OptionalObjects", "ManufacturerObjects")
+
+
+def test_eds_is_strict_cia306():
+    """Only CiA 306 keywords in object sections, 0/1 booleans, no '=' inside a value, lists that match the sections."""
+    text = F.eds_text()
+    ini = configparser.RawConfigParser(strict=True)  # a key or section twice is an error
+    ini.optionxform = str
+    ini.read_string(text)
+    for line in text.splitlines():
+        if "=" in line:
+            assert "=" not in line.split("=", 1)[1], f"'=' inside a value: {line}"
+    objects = [sec for sec in ini.sections() if re.fullmatch(r"[0-9A-F]{4}", sec)]
+    subs = [sec for sec in ini.sections() if re.fullmatch(r"[0-9A-F]{4}sub[0-9A-F]{1,2}", sec)]
+    assert objects and subs
+    for sec in objects + subs:
+        keys = set(ini.options(sec))
+        assert keys <= CIA306_OBJECT_KEYS, f"[{sec}] has {sorted(keys - CIA306_OBJECT_KEYS)}"
+        code = int(ini.get(sec, "ObjectType"), 0)
+        assert code in CIA306_OBJECT_CODES, sec
+        if CIA306_OBJECT_CODES[code] == "VAR":
+            assert ini.get(sec, "AccessType") in CIA306_ACCESS, sec
+            assert ini.get(sec, "PDOMapping") in ("0", "1"), sec
+            assert re.fullmatch(r"0x[0-9A-F]{4}", ini.get(sec, "DataType")), sec
+            assert ini.get(sec, "DefaultValue") != "", sec
+        else:
+            present = [s for s in subs if s.startswith(f"{sec}sub")]
+            assert int(ini.get(sec, "SubNumber"), 0) == len(present), sec
+            highest = max(int(s[7:], 16) for s in present)
+            if not (0x1600 <= int(sec, 16) < 0x1800 or 0x1A00 <= int(sec, 16) < 0x1C00):  # there: objects mapped
+                assert int(ini.get(f"{sec}sub0", "DefaultValue"), 0) == highest, sec  # sub 0: highest sub-index
+    listed = []
+    for name in CIA306_LISTS:
+        n = int(ini.get(name, "SupportedObjects"))
+        entries = [int(ini.get(name, str(i)), 0) for i in range(1, n + 1)]
+        assert len(ini.options(name)) == n + 1, name
+        listed += entries
+    assert sorted(listed) == sorted(int(sec, 16) for sec in objects)  # each object in exactly one list
+    mandatory = {int(ini.get("MandatoryObjects", str(i)), 0) for i in range(1, 4)}
+    assert mandatory == {0x1000, 0x1001, 0x1018}
+
+
+def test_eds_passes_eds_utils_reader(tmp_path):
+    """eds-utils' reader (an EDS editor's own parser, not canopen's) finds nothing to fix."""
+    from eds_utils.core.file_io.read_eds import read_eds
+
+    path = tmp_path / F.EDS_NAME
+    path.write_text(F.eds_text(), encoding="ascii")
+    eds, errors = read_eds(str(path))
+    # eds-utils 0.3.1 tests `if manufacturer_objs:`, so an empty list ([ManufacturerObjects] SupportedObjects=0,
+    # which CiA 306 allows and this EDS has) reads as "missing": that one message is its bug, not the file's
+    assert errors == ["AUTO-FIXED: Section [ManufacturerObjects] was missing"], errors
+    assert sorted(eds.indexes) == sorted(o.index for o in OD.OBJECTS)
+
+
+def test_eds_defaults_are_the_live_devices_reset_values():
+    """Every object's DefaultValue, resolved for the node, is what the device answers over SDO after a reset."""
+    import threading
+
+    from drsc_rt import scenario as S
+    from hil.bus import close_bus, open_bus, parse_bus_spec
+    from hil.run import make_drives, prepare
+
+    node_id = 3
+    r = prepare(S.resolve(S.load("path1")))
+    spec = parse_bus_spec("virtual")
+    dbus = open_bus(spec)
+    (drive,) = make_drives(dbus, r, [1, node_id], [1], heartbeat_ms=None)
+    stop = threading.Event()
+    t = threading.Thread(target=lambda: [drive.poll(0.005) for _ in iter(stop.is_set, True)], name="drive")
+    t.start()
+    net = canopen.Network()
+    try:
+        net.connect(interface="virtual", channel=spec["channel"])
+        path = Path(os.environ.get("TMPDIR", "/tmp")) / f"drsc-eds-{os.getpid()}.eds"
+        path.write_text(F.eds_text(), encoding="ascii")
+        node = net.add_node(node_id, str(path))
+        path.unlink()
+        checked = 0
+        for index in node.object_dictionary:
+            for var in _variables(node.object_dictionary[index]):
+                raw = node.sdo.upload(index, var.subindex)
+                if index in (0x6301, 0x6601) and var.subindex == 1:
+                    continue  # measured values of the plant (the axis at its start), not parameters
+                if index == 0x6041:
+                    assert var.decode_raw(raw) & 0xF == C.INIT  # the status word after initialisation
+                    continue
+                assert var.decode_raw(raw) == var.default, f"0x{index:04X}:{var.subindex}"
+                checked += 1
+        assert checked > 80
+    finally:
+        net.disconnect()
+        stop.set()
+        t.join(timeout=5.0)
+        close_bus(dbus)
 
 
 def test_eds_uses_node_id_relative_cob_ids():

@@ -151,11 +151,12 @@ def test_controller_and_drive_halves_on_a_shared_bus():
     spec = parse_bus_spec("virtual")
     cbus, dbus = open_bus(spec), open_bus(spec)
     done = {}
+    stop = threading.Event()
 
     def drives():
         from hil.run import serve_drives
 
-        done["drives"] = serve_drives(dbus, r, [0, 1], idle_timeout_s=10.0)
+        done["drives"] = serve_drives(dbus, r, [0, 1], stop=stop)
 
     t = threading.Thread(target=drives, name="drives")
     t.start()
@@ -164,6 +165,7 @@ def test_controller_and_drive_halves_on_a_shared_bus():
 
         res = run_controller(cbus, r, wait_nodes_s=10.0)
     finally:
+        stop.set()  # the drives stay on the bus after the run (pre-operational, holding) until stopped
         t.join(timeout=20.0)
         close_bus(cbus)
         close_bus(dbus)
@@ -246,8 +248,10 @@ def test_a_canopen_master_reads_the_drive_over_sdo():
         assert drive.hold_setpoint == 120
         with pytest.raises(canopen.SdoAbortedError):
             node.sdo[0x6314][1].raw = 20000  # beyond +/-100 %
+        node.sdo[0x1006].raw = 2000  # a 2 ms master: any period in 100 us .. 100 ms (hil/od.py)
+        assert node.sdo[0x1006].raw == 2000
         with pytest.raises(canopen.SdoAbortedError):
-            node.sdo[0x1006].raw = 2000  # the plant's period is the scenario's
+            node.sdo[0x1006].raw = 99  # below the documented range
         assert node.sdo[0x6041].raw & C.SW_STATE_MASK == C.INIT  # at power-on, until a master enables it
     finally:
         net.disconnect()

@@ -16,7 +16,9 @@ detection time in cycles, never a wall-clock time:
   missing TPDO, then the safe stop.
 - the controller killed with SIGKILL: the drives' RPDO1 event timer
   (0x1400:05, written at configure) expires: EMCY 0x8250, FAULT_HOLD with
-  the spool on the hold setpoint, NMT pre-operational (0x1029:01 = 0).
+  the spool on the hold setpoint, NMT pre-operational (0x1029:01 = 0); the
+  drive process stays on the bus (a powered valve does not leave it) until
+  it is signalled: SIGTERM, exit 143, each drive's last state on stderr.
 """
 
 from __future__ import annotations
@@ -143,10 +145,27 @@ def test_a_drive_process_killed_is_detected_in_four_cycles(tmp_path):
     assert "Traceback" not in err
 
 
-def test_the_controller_killed_leaves_the_drives_holding(tmp_path):
+def _listener(bus: list[str]) -> can.BusABC:
+    """A python-can handle of the private udp_multicast bus ``bus`` (from ``_bus()``), for this test process."""
+    return can.Bus(interface="udp_multicast", channel=bus[3], port=int(bus[5].split("=")[1]))
+
+
+def _wait_for_emcy(listener: can.BusABC, code: int, nodes: set[int], timeout_s: float = TIMEOUT_S) -> None:
+    """Read ``listener`` until each of ``nodes`` has sent EMCY ``code``."""
+    end, waiting = time.monotonic() + timeout_s, set(nodes)
+    while waiting and time.monotonic() < end:
+        msg = listener.recv(0.1)
+        if msg is not None and msg.arbitration_id - C.COB_EMCY in waiting and len(msg.data) == C.EMCY_DLC:
+            if C.decode_emcy(msg.data)[0] == code:
+                waiting.discard(msg.arbitration_id - C.COB_EMCY)
+    assert not waiting, f"no EMCY 0x{code:04X} from node(s) {sorted(waiting)} within {timeout_s} s"
+
+
+def test_the_controller_killed_leaves_the_drives_holding_on_the_bus(tmp_path):
     bus = _bus()
     cap = tmp_path / "cap.log"
-    drive = _start(["drive", "path1", *bus, "--idle-timeout", "60"])
+    listener = _listener(bus)
+    drive = _start(["drive", "path1", *bus])
     ctl = _start(
         ["controller", "path1", *bus, "--duration", "60", "--json", "--log", str(cap), "--wait-nodes", "60"]
         + ["--rpdo-timeout-ms", "100"]
@@ -155,15 +174,20 @@ def test_the_controller_killed_leaves_the_drives_holding(tmp_path):
         _wait_for_syncs(cap, 500, ctl)
         ctl.send_signal(signal.SIGKILL)
         ctl.communicate(timeout=TIMEOUT_S)
+        _wait_for_emcy(listener, C.EMCY_RPDO_TIMEOUT, {1, 2})
+        time.sleep(0.5)
+        assert drive.poll() is None, "the drive process left the bus"
+        drive.send_signal(signal.SIGTERM)
         _, drive_err = drive.communicate(timeout=TIMEOUT_S)
     finally:
+        listener.shutdown()
         _reap(drive, ctl)
     # each drive: RPDO1 event timer expired -> EMCY 0x8250, FAULT_HOLD on the hold setpoint, pre-operational
     for node in (1, 2):
         line = next((ln for ln in drive_err.splitlines() if ln.startswith(f"drive node {node}:")), "")
         assert "FAULT_HOLD" in line and "EMCY 0x8250" in line and "spool demand 0" in line, drive_err
         assert "pre-operational" in line, line
-    assert drive.returncode == 1, drive_err  # the drive process says a fault ended its run
+    assert drive.returncode == 143, drive_err  # ended by SIGTERM, after its last lines
     assert os.path.getsize(cap) > 0
 
 
@@ -175,7 +199,9 @@ def test_a_drive_process_on_udp_multicast_idles_out_despite_its_own_echoed_frame
         text=True,
         timeout=TIMEOUT_S,
     )
-    assert proc.returncode == 2 and "idle for 2 s" in proc.stderr, proc.stderr
+    # --idle-timeout is the end asked for: exit 0 (no drive in a fault), each drive's line, then the reason
+    assert proc.returncode == 0 and "idle for 2 s" in proc.stderr, proc.stderr
+    assert "drive node 1: 0 SYNC cycles" in proc.stderr and "INIT" in proc.stderr, proc.stderr
 
 
 def test_hil_controller_prints_its_text_summary_against_a_drive_process():

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 
@@ -40,7 +41,7 @@ def test_drives_and_controller_as_separate_processes(tmp_path):
     bus = ["-i", "socketcan", "-c", CHANNEL, "--duration", DURATION_S, "--heartbeat-ms", "500" if SLOW else "100"]
     # one process emulating both drive nodes (one numba import less in the slow VM), one controller process
     drive = subprocess.Popen(
-        [*drsc, "drive", "path1", *bus, "--node", "1", "--node", "2", "--idle-timeout", str(TIMEOUT_S)],
+        [*drsc, "drive", "path1", *bus, "--node", "1", "--node", "2"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -50,16 +51,15 @@ def test_drives_and_controller_as_separate_processes(tmp_path):
     controller += ["--rpdo-timeout-ms", "20000" if SLOW else "1000"]  # the drives' receive deadline (wall time)
     try:
         ctl = subprocess.run(controller, capture_output=True, text=True, timeout=TIMEOUT_S)
-        try:
-            _, drive_err = drive.communicate(timeout=120)
-        except subprocess.TimeoutExpired:
-            pytest.fail(f"the drive process did not end after the controller (exit {ctl.returncode}): {ctl.stderr}")
+        assert drive.poll() is None, "the drive process left the bus after the run"  # a powered device stays
+        drive.send_signal(signal.SIGTERM)
+        _, drive_err = drive.communicate(timeout=120)
     finally:
         if drive.poll() is None:
             drive.kill()
             drive.communicate()
     assert ctl.returncode == 0, ctl.stderr
-    assert drive.returncode == 0, drive_err
+    assert drive.returncode == 143, drive_err  # ended by the SIGTERM, after each drive's line
     summary = json.loads(ctl.stdout)
     assert summary["cycles"] == 200 and summary["frames_lost"] == 0 and summary["fault"] is None
     # --check: the controller process ran the reference simulation (frames' rounding, no bus) and compared
@@ -83,7 +83,7 @@ def _cia408_subset_against_a_drive_process(interface: str, channel: str, tmp_pat
     event_timer_ms, rpdo_period_s = (3000, 0.3) if slow else (300, 0.05)
     master = K.Master(can.Bus(interface=interface, channel=channel), node_id=node, sdo_timeout_s=30 if slow else 5)
     cmd = [sys.executable, "-m", "drsc_rt.cli", "hil", "drive", "path1", "-i", interface, "-c", channel]
-    cmd += ["--node", str(node), "--heartbeat-ms", "500" if slow else "100", "--idle-timeout", str(timeout_s)]
+    cmd += ["--node", str(node), "--heartbeat-ms", "500" if slow else "100"]
     err_path = tmp_path / "drive.err"
     drive = None
     try:
@@ -95,8 +95,9 @@ def _cia408_subset_against_a_drive_process(interface: str, channel: str, tmp_pat
         master.nmt(K.NMT_START)
         # first SYNCs in OPERATIONAL: any slow first plant step happens here, before the RPDO deadline is armed
         K.check_tpdo1_carries_position_only(master, timeout_s=timeout_s)
-        # the reaction takes the drive out of OPERATIONAL, which ends `hil drive`: no SDO after it
-        K.check_rpdo_timeout(master, event_timer_ms, rpdo_period_s, timeout_s=timeout_s, read_state=False)
+        # the reaction takes the drive to pre-operational; it stays on the bus and answers SDO (FAULT_HOLD)
+        K.check_rpdo_timeout(master, event_timer_ms, rpdo_period_s, timeout_s=timeout_s)
+        drive.send_signal(signal.SIGTERM)
         drive.wait(timeout=timeout_s)
     finally:
         if drive is not None and drive.poll() is None:
@@ -104,7 +105,7 @@ def _cia408_subset_against_a_drive_process(interface: str, channel: str, tmp_pat
             drive.wait()
         master.close()
     err = err_path.read_text()
-    assert drive.returncode == 1, err  # exit status 1: a drive ended in a fault state
+    assert drive.returncode == 143, err  # ended by the SIGTERM
     last = err.strip().splitlines()[-1]
     assert last.startswith(f"drive node {node}:") and "FAULT_HOLD" in last and "0x8250" in last, last
 

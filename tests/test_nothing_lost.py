@@ -396,7 +396,7 @@ def test_sigkill_loses_at_most_the_bound(tmp_path, suffix, bound):
     cap = tmp_path / f"cap{suffix}"
     drsc = [sys.executable, "-m", "drsc_rt", "hil"]
     pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True}
-    drive = subprocess.Popen([*drsc, "drive", "path1", *bus, "--idle-timeout", "60"], **pipes)
+    drive = subprocess.Popen([*drsc, "drive", "path1", *bus], **pipes)
     ctl = subprocess.Popen(
         [*drsc, "controller", "path1", *bus, "--duration", "600", "--log", str(cap), "--wait-nodes", "60"]
         + ["--rpdo-timeout-ms", "100"],
@@ -411,6 +411,8 @@ def test_sigkill_loses_at_most_the_bound(tmp_path, suffix, bound):
         time.sleep(random.uniform(0.0, 0.05))  # not in step with the flushes that made the file grow
         ctl.send_signal(signal.SIGKILL)
         ctl.communicate(timeout=TIMEOUT_S)
+        time.sleep(0.5)  # the drives' RPDO timers (100 ms) expire; they stay on the bus until signalled
+        drive.send_signal(signal.SIGTERM)
         _, drive_err = drive.communicate(timeout=TIMEOUT_S)
     finally:
         for p in (drive, ctl):
