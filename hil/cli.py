@@ -798,7 +798,7 @@ def _controller(args) -> int:
 def _drive(args) -> int:
     from hil.bus import IN_PROCESS_INTERFACES, close_bus, open_bus
     from hil.errors import HilError
-    from hil.identity import eds_defaults, parse_identity
+    from hil.identity import eds_defaults, not_emulated, parse_identity
     from hil.run import _check_node_ids, make_drives, serve
 
     resolved = _resolved(args)
@@ -817,22 +817,33 @@ def _drive(args) -> int:
     identity, defaults = None, None
     if args.eds:
         identity, defaults = eds_defaults(args.eds)
+        missing = not_emulated(args.eds)
+        if missing:
+            shown = ", ".join(f"0x{i:04X}" for i in missing[:8]) + (", ..." if len(missing) > 8 else "")
+            print(
+                f"drsc: hil drive: --eds {args.eds}: {len(missing)} object(s) not emulated, an SDO to them aborts "
+                f"0x06020000: {shown}",
+                file=sys.stderr,
+            )
     if args.identity:
         identity = parse_identity(args.identity, base=identity)
 
     bus = open_bus(config)
     drives = []
     try:
-        drives = make_drives(
-            bus,
-            resolved,
-            ids,
-            [ids.index(v) for v in wanted],
-            args.heartbeat_ms,
-            timing="elapsed" if args.mode == "realtime" else "period",
-            identity=identity,
-            defaults=defaults,
-        )
+        try:
+            drives = make_drives(
+                bus,
+                resolved,
+                ids,
+                [ids.index(v) for v in wanted],
+                args.heartbeat_ms,
+                timing="elapsed" if args.mode == "realtime" else "period",
+                identity=identity,
+                defaults=defaults,
+            )
+        except ValueError as exc:  # a default of the user's EDS this drive refuses (DriveNode names the object)
+            raise HilError(f"--eds {args.eds}: {exc}") from None
         ended = serve(bus, drives, idle_timeout_s=args.idle_timeout)
     finally:
         close_bus(bus)

@@ -387,7 +387,7 @@ class DriveNode:
                 self._write(index, sub, int(value))
             except SdoAbort as exc:
                 raise ValueError(
-                    f"0x{index:04X}:{sub:02X} = {value}: this drive refuses it (SDO abort 0x{exc.code:08X})"
+                    f"0x{index:04X}:{sub:02X} = 0x{int(value):X}: this drive refuses it (SDO abort 0x{exc.code:08X})"
                 ) from None
 
         touched = set()

@@ -112,3 +112,15 @@ def _cia408_subset_against_a_drive_process(interface: str, channel: str, tmp_pat
 
 def test_cia408_conformance_subset_against_a_drive_process(tmp_path):
     _cia408_subset_against_a_drive_process("socketcan", CHANNEL, tmp_path, SLOW)
+
+
+def test_a_foreign_master_commissions_the_drive_process_on_vcan(tmp_path):
+    """tests/test_foreign_master.py's PLC-like walk (python-canopen only on the master side) on vcan0."""
+    import test_foreign_master as M  # canopen, no numba: light in the VM
+
+    M.commission(
+        {"interface": "socketcan", "channel": CHANNEL},
+        M.drive_command("socketcan", CHANNEL, None),
+        tmp_path,
+        slow=SLOW,
+    )
