@@ -32,9 +32,11 @@ DBC layout choices:
 * Value tables come from codec's own name tables (NMT commands and states,
   EMCY error codes), so a code added there shows up here.
 * Besides the brief's frames the controller's own heartbeat 0x77F is
-  described (the drives consume it, 0x1016). SDO frames are not: their
-  layout depends on the command specifier (segments), which a DBC cannot
-  express.
+  described (the drives consume it, 0x1016), and the SDO frames of each
+  drive in the layout of an initiate / expedited / abort frame (command
+  byte, index, sub-index, 4 data bytes): a DBC cannot switch layouts on the
+  command specifier, so a segment frame decodes in that layout too, and
+  every frame of a capture decodes.
 
 Not RT-safe (configuration / build time only).
 """
@@ -82,7 +84,7 @@ REGENERATE_COMMAND = "drsc hil files --out hil"  # from the repository root: rew
 # ----------------------------------------------------------------- [FileInfo] (CiA 306), bumped by hand
 FILE_VERSION = 3  # Unsigned8; 2: TPDO1/RPDO1 without sync counter, 16384 = 100 %, CiA 408 0x6301/0x6601;
 # 3: watchdogs on by default, 0x1017 = 100 ms, 0x1014 rw, revision 3, CiA 306 keywords only (issue 21)
-FILE_REVISION = 1  # Unsigned8
+FILE_REVISION = 2  # Unsigned8; 2: the DBC describes the SDO frames
 CREATION_DATE, CREATION_TIME = "12-13-2026", "01:30PM"  # CiA 306: mm-dd-yyyy, hh:mm(AM|PM)
 MODIFICATION_DATE, MODIFICATION_TIME = "12-18-2026", "11:30PM"
 #: sha256 of the EDS without its [FileInfo] section: a change of the description fails the test
@@ -392,7 +394,30 @@ def _drive_messages(n: int) -> list[Message]:
         comment=f"heartbeat of node {n} (period 0x1017)",
         signals=[_signal("NmtState", 0, 8, ctrl, maximum=0x7F, choices=C.NMT_STATE_NAMES, comment="NMT state")],
     )
-    return [emcy, tpdo1, rpdo1, heartbeat]
+    sdo = [
+        Message(
+            frame_id=cob + n,
+            name=f"SDO_{kind}_{drive}",
+            length=8,
+            senders=[sender],
+            comment=(
+                f"SDO {'requests to' if kind == 'rx' else 'answers of'} node {n} (CiA 301), in the layout of an "
+                "initiate / expedited / abort frame: command specifier, index, sub-index, 4 data bytes (in an "
+                "abort the abort code; a segment frame carries 7 data bytes after its command byte)"
+            ),
+            signals=[
+                _signal("SdoCommand", 0, 8, [receiver], comment="command specifier (bits 7-5), n, e, s bits"),
+                _signal("SdoIndex", 8, 16, [receiver], comment="object index"),
+                _signal("SdoSubIndex", 24, 8, [receiver], comment="sub-index"),
+                _signal("SdoData", 32, 32, [receiver], comment="expedited data, size or abort code"),
+            ],
+        )
+        for cob, kind, sender, receiver in (
+            (C.COB_SDO_TX, "tx", drive, "Controller"),
+            (C.COB_SDO_RX, "rx", "Controller", drive),
+        )
+    ]
+    return [emcy, tpdo1, rpdo1, *sdo, heartbeat]
 
 
 def _nmt_commands() -> dict[int, str]:
@@ -409,7 +434,7 @@ def dbc_database(node_ids: Iterable[int] = DEFAULT_NODE_IDS) -> Database:
     """The frames of a bus with the controller (node 127) and drives ``node_ids``, as a cantools database.
 
     Nodes ``Controller`` and ``Drive<n>``; messages NMT, SYNC, the
-    controller's heartbeat and, per drive, EMCY, TPDO1, RPDO1 and heartbeat,
+    controller's heartbeat and, per drive, EMCY, TPDO1, RPDO1, SDO tx/rx and heartbeat,
     in the order of their COB-IDs. Bad node ids: ``HilError``.
     """
     ids = check_node_ids(node_ids)

@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import can
 import canopen
 import cantools
 import pytest
@@ -250,6 +251,23 @@ def test_eds_uses_node_id_relative_cob_ids():
 
 
 # ----------------------------------------------------------------- DBC
+def test_dbc_decodes_every_frame_of_a_capture(tmp_path):
+    """A `drsc hil run --log` capture (configuration by SDO, NMT, SYNC, PDOs, heartbeats, the safe stop): every
+    frame decodes with cantools and the shipped DBC, the SDO ones in their initiate layout."""
+    capture = tmp_path / "cap.log"
+    assert main(["hil", "run", "path1", "--duration", "0.05", "--json", "--log", str(capture)]) == 0
+    db = cantools.database.load_file(str(HIL / F.DBC_NAME))
+    frames = list(can.LogReader(str(capture)))
+    kinds = set()
+    for m in frames:
+        decoded = db.decode_message(m.arbitration_id, bytes(m.data))
+        assert decoded, hex(m.arbitration_id)
+        kinds.add(db.get_message_by_frame_id(m.arbitration_id).name.split("_")[0])
+    assert kinds == {"NMT", "SYNC", "Heartbeat", "TPDO1", "RPDO1", "SDO"}, kinds  # no EMCY in a clean run
+    sdo = [db.decode_message(m.arbitration_id, bytes(m.data)) for m in frames if m.arbitration_id == 0x601]
+    assert {"SdoIndex": 0x1000, "SdoSubIndex": 0} in [{k: d[k] for k in ("SdoIndex", "SdoSubIndex")} for d in sdo]
+
+
 def test_dbc_nodes_and_messages(db):
     assert [n.name for n in db.nodes] == ["Controller", "Drive1", "Drive2", "Drive3"]
     expected = {"NMT": (0x000, 2), "SYNC": (0x080, 1), "Heartbeat_Controller": (0x77F, 1)}
@@ -259,6 +277,8 @@ def test_dbc_nodes_and_messages(db):
             f"TPDO1_Drive{n}": (0x180 + n, 8),
             f"RPDO1_Drive{n}": (0x200 + n, 4),
             f"Heartbeat_Drive{n}": (0x700 + n, 1),
+            f"SDO_tx_Drive{n}": (0x580 + n, 8),
+            f"SDO_rx_Drive{n}": (0x600 + n, 8),
         }
     assert {m.name: (m.frame_id, m.length) for m in db.messages} == expected
     assert db.get_message_by_name("TPDO1_Drive3").senders == ["Drive3"]
