@@ -2,8 +2,10 @@
 
     hil.codec        pure frame encode/decode, scaling, bus-load arithmetic (no bus)
     hil.drive        DriveNode: one axis of the numba plant behind a CANopen node
+    hil.sdo_server   the drive's CiA 301 SDO server (expedited, segmented; pure protocol)
+    hil.identity     --identity / --eds: the identity and defaults of the device to emulate
     hil.controller   ControllerNode: SYNC producer, TPDO collection, drsc_rt step, RPDOs
-    hil.run          run_hil (one process), run_controller / serve_drives (separate processes),
+    hil.run          run_hil (one process), run_controller / serve / serve_drives (separate processes),
                      simulate_reference (the simulation a lockstep run equals), hil_summary
     hil.bus          --bus specs, fault injection on send, capture logs
     hil.rt           absolute-deadline waits, SCHED_FIFO + mlockall

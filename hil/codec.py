@@ -14,7 +14,7 @@ EMCY                  0x080+n    8    u16 error code, u8 error register (0x1001)
 TPDO1 drive -> ctrl   0x180+n    8    u16 status word 0x6041, i32 axis position actual 0x6601:01
                                       (0.1 um), i16 spool position actual 0x6301:01
 RPDO1 ctrl -> drive   0x200+n    4    u16 control word 0x6040, i16 spool setpoint 0x6300:01
-SDO tx / rx           0x580+n /  8    CiA 301 SDO (served by canopen's LocalNode)
+SDO tx / rx           0x580+n /  8    CiA 301 SDO (served by hil/sdo_server.py)
                       0x600+n
 heartbeat             0x700+n    1    u8 NMT state (0x00 boot-up, 0x04 stopped,
                                       0x05 operational, 0x7F pre-operational)
