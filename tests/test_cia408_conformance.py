@@ -28,8 +28,11 @@ Sources of every expectation:
 The emulator's documented choices where the standards leave one: FAULT_REACTION
 is instantaneous; the fail-safe spool position is 0; only device mode 1 and
 control modes 1/2 exist; 0x1029:01 = 0 by default; the TPDO transmission
-types 0, 241..255 are refused (0x06090030); the plant advances one control
-period per SYNC in NMT OPERATIONAL only.
+types 241..253 are refused (0x06090030; 0, 1..240, 254, 255 are CiA 301's
+and supported); the plant advances the communication cycle period 0x1006
+(the scenario's period while it is 0) per SYNC in NMT OPERATIONAL only; the
+watchdogs and the mapping are written in pre-operational (refused in
+OPERATIONAL, tests/test_cia301_device.py).
 
 The drive runs on python-can's in-process virtual bus, polled by one
 background thread (the drive is single-threaded); the master's SDO round trip

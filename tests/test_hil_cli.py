@@ -308,7 +308,7 @@ def test_a_signal_during_a_realtime_run_stops_it_safely(capsys, monkeypatch, tmp
     log = tmp_path / "c.asc"
     code = cli.main(["hil", "run", "path1", "--mode", "realtime", "--duration", "5", "--json", "--log", str(log)])
     s = json.loads(capsys.readouterr().out)
-    assert code == status
+    assert code == status, s["hil_fault"]
     assert s["hil_fault"]["kind"] == signal.Signals(signum).name.lower() and 0 < s["cycles"] < 5000
     assert log.stat().st_size > 0
 
