@@ -432,3 +432,67 @@ def test_the_plant_advances_the_configured_period_per_sync():
     assert abs(slow - fast) <= 0.01 * abs(fast), (slow, fast)
     two_ms = _position_after(2_000, 101)
     assert abs(two_ms - fast) <= 0.01 * abs(fast), (two_ms, fast)
+
+
+class _Bus:
+    """Frames a DriveNode sends, kept (the drive is driven by hand: ``handle``)."""
+
+    def __init__(self):
+        self.sent = []
+
+    def send(self, msg):
+        self.sent.append(msg)
+
+
+def _drive_by_hand(timing: str, clock):
+    from hil.drive import DriveNode
+
+    a = K._drive_args()
+    return DriveNode(
+        _Bus(),
+        NODE,
+        a["plant_params"],
+        a["x0_mm"],
+        dt_s=a["dt_s"],
+        substeps=a["substeps"],
+        full_scale_v=a["full_scale_v"],
+        clock=clock,
+        timing=timing,
+    )
+
+
+def _frame(cob: int, data: bytes):
+    import can
+
+    return can.Message(arbitration_id=cob, data=data, is_extended_id=False)
+
+
+def _sdo_write(drive, index: int, sub: int, fmt: str, value: int) -> None:
+    size = struct.calcsize(fmt)
+    request = struct.pack("<BHB", 0x23 | (4 - size) << 2, index, sub) + struct.pack(fmt, value).ljust(4, b"\0")
+    drive.handle(_frame(COB_SDO_RX + NODE, request))
+    assert drive.bus.sent[-1].data[0] == 0x60, bytes(drive.bus.sent[-1].data).hex()
+
+
+def test_realtime_timing_advances_the_plant_by_the_time_between_syncs():
+    """timing="elapsed" (`hil drive --mode realtime`): SYNCs at irregular times over 0.2 s move the axis as 200
+    lockstep SYNCs of 1 ms do; a drive clock that is only read, so the test is deterministic."""
+    now = [0.0]
+    ends = {}
+    for timing in ("elapsed", "period"):
+        now[0] = 0.0
+        d = _drive_by_hand(timing, lambda: now[0])
+        _sdo_write(d, 0x1400, 5, U16, 0)
+        start = d.position
+        d.handle(_frame(0, bytes([NMT_START, NODE])))
+        for cw in PATH_TO["ACTIVE"]:
+            _sdo_write(d, 0x6040, 0, U16, cw)
+        _sdo_write(d, 0x6300, 1, I16, 4096)
+        steps = [0.001] * 201 if timing == "period" else [0.0005, 0.004, 0.0025, 0.003] * 20 + [0.0]  # 0.2 s
+        for k, step in enumerate(steps):
+            d.handle(_frame(0x80, bytes([k % 240 + 1])))
+            now[0] += step
+        ends[timing] = d.position - start
+    print(f"0.2 s at 25 %: lockstep {ends['period'] * 1e-4:.4f} mm, realtime {ends['elapsed'] * 1e-4:.4f} mm")
+    assert abs(ends["period"]) > 50_000  # > 5 mm moved
+    assert abs(ends["elapsed"] - ends["period"]) <= 0.01 * abs(ends["period"]), ends

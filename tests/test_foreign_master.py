@@ -191,7 +191,9 @@ def commission(master_bus_kwargs: dict, drive_cmd: list[str], tmp_path: Path, sl
         assert refused == ABORT_DEVICE_STATE, refused
         v_10ms = positions.velocity(*window)
         print(f"axis velocity at a 2 ms SYNC {v_2ms * 1e-4:.2f} mm/s, at 10 ms {v_10ms * 1e-4:.2f} mm/s")  # pytest -s
-        # the plant advanced by the time between SYNCs: the same speed at 10 ms as at 2 ms (it was 5x slower)
+        # the plant advanced by the time between SYNCs: the same speed at 10 ms as at 2 ms (it was 5x slower).
+        # Measured -9.09 and -8.50 mm/s: the plant's own speeds where the axis is then (path1 axis 1 in lockstep
+        # at 1 ms: -9.09 mm/s over -57..-62 mm, -8.49 over -65..-71 mm), hence 15 % and not less
         assert abs(v_10ms - v_2ms) <= 0.15 * abs(v_2ms), (v_2ms, v_10ms)
         # ---------------------------------------------------------------- fault: the master's RPDOs stop
         mark = len(node.emcy.log)

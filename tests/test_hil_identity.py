@@ -143,3 +143,23 @@ def test_a_file_that_is_not_an_eds(tmp_path):
         eds_defaults(str(path))
     with pytest.raises(HilError, match="no such file"):
         eds_defaults(str(tmp_path / "missing.eds"))
+
+
+def test_hil_drive_with_an_eds_says_what_it_does_not_emulate(tmp_path):
+    """`drsc hil drive --eds FILE` (the default text output): the objects not emulated, then each drive's line."""
+    import random
+    import subprocess
+    import sys
+
+    path = _eds(tmp_path, _other_device)
+    group, port = f"239.74.{random.randint(1, 250)}.{random.randint(1, 250)}", random.randint(20000, 60000)
+    cmd = [sys.executable, "-m", "drsc_rt", "hil", "drive", "path1", "-i", "udp_multicast", "-c", group]
+    cmd += ["--bus-kwargs", f"port={port}", "--node", "2", "--eds", path, "--idle-timeout", "1"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stderr.splitlines()
+    assert lines[0] == (
+        f"drsc: hil drive: --eds {path}: 1 object(s) not emulated, an SDO to them aborts 0x06020000: 0x2000"
+    ), lines
+    assert lines[1].startswith("drive node 2: 0 SYNC cycles") and "INIT" in lines[1], lines
+    assert lines[2] == "drsc: hil drive: idle for 1 s (no frame from another node): ended", lines
