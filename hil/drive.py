@@ -578,10 +578,10 @@ class DriveNode:
         else:
             self.error_register |= C.ERROR_REGISTER_GENERIC | (C.ERROR_REGISTER_COMMUNICATION if communication else 0)
             self._send_emcy(code)
-        if communication and self.nmt_state == C.STATE_OPERATIONAL:
-            if self.comm_error_behavior == 0:  # CiA 301 0x1029: 0 pre-operational, 1 no change, 2 stopped
+        if communication:  # CiA 301 0x1029: 0 pre-operational (from OPERATIONAL only), 1 no change, 2 stopped
+            if self.comm_error_behavior == 0 and self.nmt_state == C.STATE_OPERATIONAL:
                 self._leave_operational(C.STATE_PRE_OPERATIONAL)
-            elif self.comm_error_behavior == 2:
+            elif self.comm_error_behavior == 2 and self.nmt_state != C.STATE_STOPPED:
                 self._leave_operational(C.STATE_STOPPED)
 
     def _send_emcy(self, code: int) -> None:

@@ -496,3 +496,18 @@ def test_realtime_timing_advances_the_plant_by_the_time_between_syncs():
     print(f"0.2 s at 25 %: lockstep {ends['period'] * 1e-4:.4f} mm, realtime {ends['elapsed'] * 1e-4:.4f} mm")
     assert abs(ends["period"]) > 50_000  # > 5 mm moved
     assert abs(ends["elapsed"] - ends["period"]) <= 0.01 * abs(ends["period"]), ends
+
+
+@pytest.mark.parametrize(("behaviour", "state"), [(0, HB_PRE_OPERATIONAL), (2, 0x04)])
+def test_error_behaviour_stopped_applies_from_pre_operational_too(valve, behaviour, state):
+    """CiA 301 0x1029: 0 = to pre-operational only if OPERATIONAL; 2 = to stopped from any state."""
+    valve.write(0x1017, 0, U16, 20)
+    valve.write(0x1029, 1, U8, behaviour)
+    valve.write(0x1016, 1, U32, PRODUCER << 16 | 50)
+    valve.control(*PATH_TO["HOLD"])
+    mark = valve.frames.mark()
+    valve.heartbeat()
+    assert valve.emcy(0x8130, since=mark) is not None  # the master's heartbeat lost, in pre-operational
+    after = valve.frames.mark()
+    time.sleep(0.1)
+    assert set(valve.heartbeat_states(after)) == {state}
