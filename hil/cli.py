@@ -89,6 +89,7 @@ The drives stay on the bus like powered devices through every NMT state and comm
 stop, reconfigure, reset and start them again) until the process is signalled, or --idle-timeout
 seconds pass without a frame from another node. At the end each drive's line on stderr says its
 SYNC cycles, state, spool demand, NMT state and EMCYs.
+
 exit status:
   0    ended by --idle-timeout, no drive in a fault state
   1    ended by --idle-timeout with a drive in a fault state (e.g. its RPDO timer expired: the
