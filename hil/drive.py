@@ -870,9 +870,8 @@ class DriveNode:
             if self.state == C.ACTIVE:
                 self.state = C.HOLD
                 self._settled = None
-        if state != self.nmt_state:
-            self.nmt_state = state
-            self._send_heartbeat(state)
+        self.nmt_state = state
+        self._send_heartbeat(state)  # at once, also when the state does not change (the master sees it)
 
     def _on_nmt(self, cmd: int) -> None:
         if cmd == C.NMT_START:
