@@ -29,6 +29,7 @@ import random
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -145,26 +146,42 @@ def test_a_drive_process_killed_is_detected_in_four_cycles(tmp_path):
     assert "Traceback" not in err
 
 
-def _listener(bus: list[str]) -> can.BusABC:
-    """A python-can handle of the private udp_multicast bus ``bus`` (from ``_bus()``), for this test process."""
-    return can.Bus(interface="udp_multicast", channel=bus[3], port=int(bus[5].split("=")[1]))
+class _Listener:
+    """This test process on the private udp_multicast bus ``bus`` (from ``_bus()``): a thread reads every frame
+    (a socket not read for seconds overflows and drops the newest datagrams), kept for ``wait_for_emcy``."""
 
+    def __init__(self, bus: list[str]):
+        self.bus = can.Bus(interface="udp_multicast", channel=bus[3], port=int(bus[5].split("=")[1]))
+        self.emcy: list[tuple[int, int]] = []  # (node, error code)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="udp-listener", daemon=True)
+        self._thread.start()
 
-def _wait_for_emcy(listener: can.BusABC, code: int, nodes: set[int], timeout_s: float = TIMEOUT_S) -> None:
-    """Read ``listener`` until each of ``nodes`` has sent EMCY ``code``."""
-    end, waiting = time.monotonic() + timeout_s, set(nodes)
-    while waiting and time.monotonic() < end:
-        msg = listener.recv(0.1)
-        if msg is not None and msg.arbitration_id - C.COB_EMCY in waiting and len(msg.data) == C.EMCY_DLC:
-            if C.decode_emcy(msg.data)[0] == code:
-                waiting.discard(msg.arbitration_id - C.COB_EMCY)
-    assert not waiting, f"no EMCY 0x{code:04X} from node(s) {sorted(waiting)} within {timeout_s} s"
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            msg = self.bus.recv(0.05)
+            if msg is not None and 0x81 <= msg.arbitration_id <= 0xFF and len(msg.data) == C.EMCY_DLC:
+                self.emcy.append((msg.arbitration_id - C.COB_EMCY, C.decode_emcy(msg.data)[0]))
+
+    def wait_for_emcy(self, code: int, nodes: set[int], timeout_s: float = TIMEOUT_S) -> None:
+        """Until each of ``nodes`` has sent EMCY ``code`` (since the listener started)."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if nodes <= {n for n, c in list(self.emcy) if c == code}:
+                return
+            time.sleep(0.05)
+        pytest.fail(f"no EMCY 0x{code:04X} from each of node(s) {sorted(nodes)} within {timeout_s} s: {self.emcy}")
+
+    def shutdown(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        self.bus.shutdown()
 
 
 def test_the_controller_killed_leaves_the_drives_holding_on_the_bus(tmp_path):
     bus = _bus()
     cap = tmp_path / "cap.log"
-    listener = _listener(bus)
+    listener = _Listener(bus)
     drive = _start(["drive", "path1", *bus])
     ctl = _start(
         ["controller", "path1", *bus, "--duration", "60", "--json", "--log", str(cap), "--wait-nodes", "60"]
@@ -174,7 +191,7 @@ def test_the_controller_killed_leaves_the_drives_holding_on_the_bus(tmp_path):
         _wait_for_syncs(cap, 500, ctl)
         ctl.send_signal(signal.SIGKILL)
         ctl.communicate(timeout=TIMEOUT_S)
-        _wait_for_emcy(listener, C.EMCY_RPDO_TIMEOUT, {1, 2})
+        listener.wait_for_emcy(C.EMCY_RPDO_TIMEOUT, {1, 2})
         time.sleep(0.5)
         assert drive.poll() is None, "the drive process left the bus"
         drive.send_signal(signal.SIGTERM)
@@ -222,3 +239,36 @@ def test_hil_controller_prints_its_text_summary_against_a_drive_process():
     lines = ctl.stdout.splitlines()
     assert lines[0].startswith("scenario path1: drsc"), ctl.stdout
     assert any(ln.lstrip().startswith("hil ") and "300 cycles" in ln for ln in lines), ctl.stdout
+
+
+def test_one_drive_process_serves_two_controller_runs(tmp_path):
+    """The drives stay on the bus after a run (issue 21): the master gone, their heartbeat consumer (0x1016)
+    faults them (EMCY 0x8130, FAULT_HOLD, pre-operational); the next `hil controller` resets the fault at
+    configure and runs again from where the axes are (they did not go back to the start: --start-from-measured;
+    without it the start check refuses, one line)."""
+    bus = _bus()
+    listener = _Listener(bus)
+    drive = _start(["drive", "path1", *bus])
+    runs = []
+    try:
+        for k in range(3):
+            cmd = [*DRSC, "controller", "path1", *bus, "--duration", "0.3", "--json", "--wait-nodes", "60"]
+            ctl = subprocess.run(
+                cmd + (["--start-from-measured"] if k == 2 else []), capture_output=True, text=True, timeout=TIMEOUT_S
+            )
+            if k == 1:  # the axes are where the first run left them, 10 mm from the path's start
+                assert ctl.returncode == 2 and "from the path's start" in ctl.stderr, ctl.stderr
+                continue
+            assert ctl.returncode == 0, ctl.stderr
+            runs.append(json.loads(ctl.stdout))
+            if k == 0:
+                listener.wait_for_emcy(C.EMCY_HEARTBEAT, {1, 2})  # the master's heartbeat is gone
+        assert drive.poll() is None
+        drive.send_signal(signal.SIGTERM)
+        _, drive_err = drive.communicate(timeout=TIMEOUT_S)
+    finally:
+        listener.shutdown()
+        _reap(drive)
+    for s in runs:
+        assert s["cycles"] == 300 and s["fault"] is None, s
+    assert "drive node 1: 602 SYNC cycles" in drive_err, drive_err  # 2 x (300 + the safe stop's SYNC)
