@@ -15,6 +15,9 @@
                                         the controller as a C99 library (drsc_rt.export.bundle)
     drsc export st SCENARIO --out DIR [--name NAME] [--json]
                                         an IEC 61131-3 ST function block (drsc_rt.export.st)
+    drsc identify fit LOG --scenario BASE --out RIG.toml [--fit KEY[,KEY...]] [--json] [--workers N]
+    drsc identify plan SCENARIO --out PLAN.toml
+                                        a grey-box fit of the plant to a logged run (drsc_rt.identify)
     drsc hil ...                        (hil/cli.py)
     drsc --version                      version, bind's fast path, C compiler, extras installed
     python -m drsc_rt ...               the same as drsc
@@ -285,6 +288,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_tune(sub, fmt)
     _add_export(sub, fmt)
 
+    from drsc_rt.identify.cli import register as register_identify  # argparse only; the fit imports when it runs
+
+    register_identify(sub)
     from hil.cli import register  # `drsc hil run|drive|controller|busload|files` (hil/cli.py)
 
     register(sub)

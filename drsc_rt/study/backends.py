@@ -93,6 +93,11 @@ class Backend:
         """Run every batch; yield each one's ``(index, summary)`` list as it completes (``extra``: _worker's)."""
         raise NotImplementedError
 
+    def map(self, fn, items: list) -> list:
+        """``[fn(item) for item in items]`` on the workers, in order (a picklable module-level ``fn``): work that
+        is not a batch of scenario runs (drsc_rt.identify's per-axis fits)."""
+        raise NotImplementedError
+
     def close(self) -> None:
         """Stop what this backend started."""
 
@@ -110,6 +115,9 @@ class SerialBackend(Backend):
     """Every run in this process, one after the other."""
 
     name = "serial"
+
+    def map(self, fn, items):
+        return [fn(item) for item in items]
 
     def run_batches(self, batches, settle_tolerance_mm, extra=()):
         for batch in batches:
@@ -157,6 +165,10 @@ class PoolBackend(Backend):
             for f in [self._executor.submit(_worker.warm_up) for _ in range(self.workers)]:
                 f.result()
         return self
+
+    def map(self, fn, items):
+        self.start()
+        return list(self._executor.map(fn, items))
 
     def run_batches(self, batches, settle_tolerance_mm, extra=()):
         self.start()
@@ -271,6 +283,10 @@ class DaskBackend(Backend):
     @property
     def client(self):
         return self.start()._client
+
+    def map(self, fn, items):
+        client = self.client
+        return client.gather(client.map(fn, items, pure=False))
 
     def run_batches(self, batches, settle_tolerance_mm, extra=()):
         from distributed import as_completed
