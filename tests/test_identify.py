@@ -378,3 +378,59 @@ def test_fit_bad_arguments_exit_2(plan_run, tmp_path, capsys):
         assert err.count("\n") == 1 and words in err, err
     assert cli.main(["identify", "fit", str(tmp_path / "missing.csv"), "--scenario", "path1", "--out", "r.toml"]) == 2
     assert "cannot read log" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------- a CAN capture with the DBC
+
+
+def _capture(result, path, dbc_path) -> None:
+    """Write ``result`` as the bus carries it (hil/drive.py): SYNC k, each drive's TPDO1 with x_k, then the
+    controller's RPDO1 with command k (it acts over [t_k, t_k+1], applied at SYNC k+1)."""
+    can = pytest.importorskip("can")
+    cantools = pytest.importorskip("cantools")
+    db = cantools.database.load_file(str(dbc_path))
+    sync = db.get_message_by_name("SYNC")
+    n_axes = result.x_mm.shape[1]
+    tpdo = [db.get_message_by_name(f"TPDO1_Drive{i}") for i in range(1, n_axes + 1)]
+    rpdo = [db.get_message_by_name(f"RPDO1_Drive{i}") for i in range(1, n_axes + 1)]
+    status = {s.name: 0 for s in tpdo[0].signals}
+    with can.ASCWriter(str(path)) as writer:
+        for k, t in enumerate(result.t_s):
+            frames = [(sync, {"SyncCounter": k % 240 + 1}, 0.0)]
+            for i in range(n_axes):
+                values = dict(status, PositionActual=round(result.x_mm[k, i], 4), SpoolActual=0.0)
+                frames.append((tpdo[i], values, 1e-4 * (i + 1)))
+            for i in range(n_axes):
+                pct = result.command_v[k, i] / 5.0 * 100.0
+                values = {"SpoolSetpoint": pct, "ControlWord_Bits4to15": 0}
+                values.update({s.name: 0 for s in rpdo[i].signals if s.name not in values})
+                frames.append((rpdo[i], values, 5e-4 + 1e-4 * i))
+            for msg, values, delay in frames:
+                data = msg.encode(values, strict=False)
+                writer.on_message_received(
+                    can.Message(
+                        timestamp=float(t) + delay, arbitration_id=msg.frame_id, data=data, is_extended_id=False
+                    )
+                )
+
+
+def test_fit_reads_a_python_can_capture_with_the_dbc(plan_run, tmp_path, capsys):
+    from pathlib import Path
+
+    dbc = Path(__file__).resolve().parents[1] / "hil" / "drsc_drive.dbc"
+    result = S.simulate(plan.make_plan(S.resolve(S.load("path1"))))
+    capture = tmp_path / "run.asc"
+    _capture(result, capture, dbc)
+    log = logs.read_capture(capture, dbc, [5.0, 5.0])
+    assert log.pa_bar_abs is None and log.n_axes == 2
+    assert len(log.t_s) == len(result.t_s) - 1  # the last cycle has no SYNC after it
+    assert np.abs(log.x_mm - result.x_mm[:-1]).max() <= 0.5e-4 + 1e-9  # PositionActual: 0.1 um
+    assert np.abs(log.command_v - result.command_v[:-1]).max() <= 0.5 * 5.0 / 16384 + 1e-9  # one count
+    rig = tmp_path / "rig.toml"
+    argv = ["identify", "fit", str(capture), "--dbc", str(dbc), "--scenario", "path1", "--out", str(rig)]
+    assert cli.main([*argv, "--fit", "max_velocity_mm_s,air_fraction_percent", "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert not s["pressures_used"] and s["converged"]
+    for a in s["axes"]:
+        for p in a["parameters"]:
+            assert p["identified"] and p["value"] == pytest.approx(p["base"], rel=0.01)
