@@ -320,7 +320,12 @@ def test_fit_default_output_writes_a_complete_scenario(plan_run, tmp_path, capsy
             assert resolved["plant"][axis][key] == pytest.approx(
                 table[key], rel=0.01, abs=1.0 if "coulomb" in key else 0
             )
+    assert resolved["scenario"]["name"] == "rig"
     assert cli.main(["simulate", str(rig), "--json"]) == 0
+    pytest.importorskip("optuna")
+    capsys.readouterr()
+    assert cli.main(["tune", str(rig), "--trials", "16", "--workers", "1", "--json"]) == 0  # tuning starts from it
+    assert json.loads(capsys.readouterr().out)["feasible_trials"] > 0
 
 
 def test_fit_json_validation_and_pool(plan_run, tmp_path, capsys):

@@ -13,6 +13,7 @@ import argparse
 import math
 import shlex
 import sys
+from pathlib import Path
 
 from drsc_rt._argtypes import number, text
 
@@ -126,8 +127,6 @@ def register(sub) -> None:
 
 
 def _write_text(path: str, body: str) -> None:
-    from pathlib import Path
-
     from drsc_rt._atomic import atomic_write
     from drsc_rt.errors import OutputError
 
@@ -228,6 +227,7 @@ def _fit(args: argparse.Namespace) -> int:
     summary = _summary(args, result, log, keys, validation, backend.describe())
     rig = dict(result.resolved)
     rig["scenario"] = dict(rig["scenario"])
+    rig["scenario"]["name"] = Path(args.out).stem or base["scenario"]["name"]
     rig["scenario"]["description"] = (
         f"{base['scenario']['name']}'s scenario with the plant identified from {args.log} (drsc identify fit)"
     )
@@ -312,7 +312,8 @@ def format_fit(s: dict) -> str:
     ]
     for a in s["axes"]:
         state = "converged" if a["converged"] else f"NOT converged: {a['message']}"
-        out.append(f"axis {a['axis']}: {state} ({a['evaluations']} evaluations, {a['seconds']:.1f} s)")
+        runs = f"{a['evaluations']} evaluations, {a['replays']} replays of the log, {a['seconds']:.1f} s"
+        out.append(f"axis {a['axis']}: {state} ({runs})")
         out.append(f"  {'key':34s} {'base':>10s} {'fitted':>10s}  95 % interval")
         for p in a["parameters"]:
             key = p["key"].split(".")[-1]

@@ -94,6 +94,7 @@ IDENTIFIED_FACTOR = 1.5  # 95 % interval within [value / 1.5, value * 1.5]
 IDENTIFIED_LINEAR_FRACTION = 0.5  # linear keys: 95 % half-width within half their scale
 LINEAR_START = 0.1  # a linear key at its lower bound starts this far above it (theta, in its scale)
 PENALTY = 1e4  # residual of every sample when a candidate cannot be simulated (no rest state, non-finite)
+DIFF_STEP = 1e-3  # finite-difference step in theta: 0.1 % of a log-scaled value, 0.1 N of Coulomb friction
 MAX_NFEV = 60  # evaluations per parameter and stage
 
 
@@ -205,6 +206,7 @@ class _AxisModel:
         self._ubuf = np.zeros(1)
         self._pp = np.zeros(1, PLANT_PARAMS)
         self._ps = np.zeros(1, PLANT_STATE)
+        self.runs = 0  # replays of the whole log (function and Jacobian evaluations)
 
     @property
     def n_signals(self) -> int:
@@ -217,6 +219,7 @@ class _AxisModel:
             pa0, pb0, y0 = equilibrium(rec, float(self.x_start_m[0]))
         except ConfigError:
             return None
+        self.runs += 1
         self._pp[0] = rec
         self._ps[0] = (self.x_start_m[0], 0.0, pa0, pb0, y0, 0.0)
         n_sub = max(self.substeps, math.ceil(self.dt_s * fastest_rate(rec)[0] / RK4_STEP_BOUND))
@@ -330,6 +333,7 @@ class AxisFit:
     converged: bool
     message: str
     nfev: int
+    runs: int  # replays of the whole log, the Jacobian's included
     seconds: float
 
     def correlated_pairs(self, limit: float = CORRELATION_LIMIT) -> list[tuple[str, str, float]]:
@@ -368,6 +372,7 @@ class AxisFit:
             "converged": self.converged,
             "message": self.message,
             "evaluations": self.nfev,
+            "replays": self.runs,
             "seconds": self.seconds,
         }
 
@@ -400,9 +405,25 @@ def _least_squares(model: _AxisModel, params: list[_Param], base: dict):
         bounds=(np.array([p.lo for p in params]), np.array([p.hi for p in params])),
         method="trf",
         x_scale=1.0,
-        diff_step=1e-3,
+        diff_step=DIFF_STEP,
         max_nfev=max(1, int(MAX_NFEV * len(params))),
     )
+
+
+def _jacobian(model: _AxisModel, params: list[_Param], base: dict, theta: np.ndarray, r0: np.ndarray) -> np.ndarray:
+    """Forward differences of the residual at ``theta`` (step DIFF_STEP in theta, inward at an upper bound).
+
+    Not least_squares' ``jac``: for a parameter on an active bound trust-region reflective returns a
+    column scaled by its bound handling (measured: 4.3e6 against 187 for a Coulomb friction at 0), which
+    would make that parameter look identified to 1e-4 N.
+    """
+    jac = np.empty((len(r0), len(params)))
+    for j, p in enumerate(params):
+        h = DIFF_STEP if theta[j] + DIFF_STEP <= p.hi else -DIFF_STEP
+        t = theta.copy()
+        t[j] += h
+        jac[:, j] = (model.residuals(_table_with(base, params, t)) - r0) / h
+    return jac
 
 
 def _joint_z(n_params: int) -> float:
@@ -424,7 +445,7 @@ def fit_axis(task: dict) -> AxisFit:
     r0 = model.residuals(base)
     cost_before = 0.5 * float(r0 @ r0)
     sol = _least_squares(model, params, base)
-    cov, _ = _covariance(sol.jac, sol.fun, model)
+    cov, _ = _covariance(_jacobian(model, params, base, sol.x, sol.fun), sol.fun, model)
     sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(sd, sd)
@@ -471,6 +492,7 @@ def fit_axis(task: dict) -> AxisFit:
         converged=bool(sol.status > 0 and final.status > 0),
         message=str(final.message if final.status <= 0 else sol.message),
         nfev=int(sol.nfev + (final.nfev if final is not sol else 0)),
+        runs=model.runs,
         seconds=time.perf_counter() - start,
     )
 
