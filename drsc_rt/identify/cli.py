@@ -165,10 +165,18 @@ def _plan(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _fmt(v: float) -> str:
+def _fmt(v: float, digits: int = 4) -> str:
     if not math.isfinite(v):
         return "inf" if v > 0 else ("-inf" if v < 0 else "nan")
-    return f"{v:.4g}"
+    return f"{v:.{digits}g}"
+
+
+def _digits(value: float, lo: float, hi: float) -> int:
+    """Significant digits that show an interval's width next to its value (4 at least, 9 at most)."""
+    width = hi - lo
+    if not (math.isfinite(width) and width > 0.0 and math.isfinite(value) and value != 0.0):
+        return 4
+    return int(min(9, max(4, math.ceil(math.log10(abs(value) / width)) + 2)))
 
 
 def _read(path: str, dbc: str | None, resolved: dict):
@@ -291,11 +299,12 @@ def _header(command: str, s: dict) -> str:
     for a in s["axes"]:
         for p in a["parameters"]:
             lo, hi = p["interval_95"]
+            d = _digits(p["value"] if p["identified"] else p["estimate"], lo, hi)
             what = (
-                f"{_fmt(p['value'])} (95 % {_fmt(lo)} to {_fmt(hi)})"
+                f"{_fmt(p['value'], d)} (95 % {_fmt(lo, d)} to {_fmt(hi, d)})"
                 if p["identified"]
-                else f"{_fmt(p['value'])} = BASE's: not identified (estimate {_fmt(p['estimate'])}, 95 % "
-                f"{_fmt(lo)} to {_fmt(hi)})"
+                else f"{_fmt(p['value'])} = BASE's: not identified (estimate {_fmt(p['estimate'], d)}, 95 % "
+                f"{_fmt(lo, d)} to {_fmt(hi, d)})"
             )
             lines.append(f"{p['key']} = {what}")
         rms = ", ".join(f"{k} {_fmt(a['rms_before'][k])} -> {_fmt(a['rms_after'][k])}" for k in a["rms_after"])
@@ -322,7 +331,9 @@ def format_fit(s: dict) -> str:
             if p["at_bound"]:
                 note += " (estimate at its bound)"
             shown = p["value"] if p["identified"] else p["estimate"]
-            out.append(f"  {key:34s} {_fmt(p['base']):>10s} {_fmt(shown):>10s}  [{_fmt(lo)}, {_fmt(hi)}]{note}")
+            d = _digits(shown, lo, hi)
+            interval = f"[{_fmt(lo, d)}, {_fmt(hi, d)}]"
+            out.append(f"  {key:34s} {_fmt(p['base']):>10s} {_fmt(shown, d):>10s}  {interval}{note}")
         for pair in a["correlated_pairs"]:
             k1, k2 = (k.split(".")[-1] for k in pair["keys"])
             out.append(f"  correlated {pair['correlation']:+.2f}: {k1} and {k2} cannot be told apart from this log")

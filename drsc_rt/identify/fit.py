@@ -9,8 +9,9 @@ parallel on the study engine's backends (``fit(..., backend=...)``).
 
 Objective, per axis: the prediction error of the position (and of the two
 chamber pressures where logged), weighted by POSITION_SCALE_MM and
-PRESSURE_SCALE_BAR, with a prediction horizon: every ``horizon_s`` the
-model's position is re-initialised to the logged one (smoothed over
+PRESSURE_SCALE_BAR in a first pass, then each signal by its own residual RMS
+of that pass in a second (from the first's optimum), with a prediction horizon: every ``horizon_s`` the
+model's position is re-initialised to the logged one (a quadratic fitted over
 RESET_SMOOTHING samples each side), so an integrating axis whose velocity is
 a little off does not drift the objective over the whole log; velocity,
 pressures and spool carry on (they are not integrating). The optimiser is
@@ -19,11 +20,12 @@ theta = log(value / BASE's) for positive parameters (so a leakage moves in
 decades and a relative step is the same for every key) and value / scale
 for those that may be 0 (Coulomb friction), started from BASE.
 
-What it reports: each value with a 95 % interval from the Jacobian at the
-optimum, cov = (J^T W J)^-1 with each signal weighted by its own residual
-variance, inflated by (1 + rho) / (1 - rho) for the residual's lag-1
-autocorrelation rho (the AR(1) variance factor: a prediction error need not
-be white). The half-width is the projection of the joint 95 % confidence
+What it reports: each value with a 95 % interval from a forward-difference
+Jacobian at the optimum, cov = A^-1 B A^-1 (``_covariance``: A the
+information with each signal weighted by its own residual variance, B its
+Newey-West estimate from the scores with residual correlation up to
+HAC_LAG_S, so a prediction error that is not white widens the interval
+instead of being counted as independent samples). The half-width is the projection of the joint 95 % confidence
 ellipsoid of the axis's parameters (``_joint_z``: chi-square with p degrees
 of freedom), so the intervals of an axis hold together, not each alone. A
 direction of the parameters the log does not inform gets an infinite
@@ -86,10 +88,12 @@ LOG_RANGE = {
 LOG_RANGE_DEFAULT = 30.0
 
 DEFAULT_HORIZON_S = 0.5
-RESET_SMOOTHING = 5  # samples each side of a horizon's start averaged for its initial position
-POSITION_SCALE_MM = 0.01  # residual weights: 10 um of position counts as 1 bar of pressure
+RESET_SMOOTHING = 5  # samples each side of a horizon's start fitted (a quadratic) for its initial position
+POSITION_SCALE_MM = 0.01  # first pass's residual weights: 10 um of position counts as 1 bar of pressure
 PRESSURE_SCALE_BAR = 1.0
+SCALE_FLOOR = (1e-6, 1e-5)  # smallest weight scale of the second pass: position mm, pressure bar
 CORRELATION_LIMIT = 0.9
+HAC_LAG_S = 0.1  # the Newey-West meat counts residual correlation up to this lag, s
 IDENTIFIED_FACTOR = 1.5  # 95 % interval within [value / 1.5, value * 1.5]
 IDENTIFIED_LINEAR_FRACTION = 0.5  # linear keys: 95 % half-width within half their scale
 LINEAR_START = 0.1  # a linear key at its lower bound starts this far above it (theta, in its scale)
@@ -178,11 +182,13 @@ def _param(key: str, base: float) -> _Param:
 
 
 def _smoothed(x_m: np.ndarray, w: int) -> np.ndarray:
-    """Centred moving average over 2w+1 samples (shorter at the ends)."""
-    kernel = np.ones(2 * w + 1)
-    num = np.convolve(x_m, kernel, mode="same")
-    den = np.convolve(np.ones_like(x_m), kernel, mode="same")
-    return num / den
+    """The position at each sample from a quadratic fitted over 2w+1 samples around it (Savitzky-Golay):
+    the noise averaged, and no bias while the axis accelerates (a moving average lags by a dt^2 w^2 / 6)."""
+    from scipy.signal import savgol_filter
+
+    if len(x_m) < 2 * w + 1:
+        return x_m.copy()
+    return savgol_filter(x_m, 2 * w + 1, 2, mode="interp")
 
 
 class _AxisModel:
@@ -207,6 +213,7 @@ class _AxisModel:
         self._pp = np.zeros(1, PLANT_PARAMS)
         self._ps = np.zeros(1, PLANT_STATE)
         self.runs = 0  # replays of the whole log (function and Jacobian evaluations)
+        self.scales = [POSITION_SCALE_MM] + [PRESSURE_SCALE_BAR] * (self.n_signals - 1)  # per signal, its unit
 
     @property
     def n_signals(self) -> int:
@@ -234,11 +241,11 @@ class _AxisModel:
     def signals(self, pred) -> list[tuple[str, np.ndarray, np.ndarray, float]]:
         """[(name, measured, predicted, weight scale)] of the signals this log has."""
         x, pa, pb = pred
-        out = [(f"x{self.axis + 1}_mm", self.x_mm, x, POSITION_SCALE_MM)]
+        out = [(f"x{self.axis + 1}_mm", self.x_mm, x, self.scales[0])]
         if self.pa is not None:
-            out.append((f"pa{self.axis + 1}_bar_abs", self.pa, pa, PRESSURE_SCALE_BAR))
+            out.append((f"pa{self.axis + 1}_bar_abs", self.pa, pa, self.scales[1]))
         if self.pb is not None:
-            out.append((f"pb{self.axis + 1}_bar_abs", self.pb, pb, PRESSURE_SCALE_BAR))
+            out.append((f"pb{self.axis + 1}_bar_abs", self.pb, pb, self.scales[-1]))
         return out
 
     def _position_error(self, x_pred: np.ndarray, x_meas: np.ndarray) -> np.ndarray:
@@ -278,39 +285,42 @@ def _table_with(base: dict, params: list[_Param], theta: np.ndarray) -> dict:
     return table
 
 
-def _lag1(r: np.ndarray) -> float:
-    r = r - r.mean()
-    den = float(np.dot(r, r))
-    return 0.0 if den == 0.0 else float(np.dot(r[1:], r[:-1]) / den)
+def _covariance(jac: np.ndarray, resid: np.ndarray, model: _AxisModel) -> np.ndarray:
+    """cov(theta): the sandwich A^-1 B A^-1 with a Newey-West (Bartlett, HAC_LAG_S) meat; see the module docstring.
 
-
-def _covariance(jac: np.ndarray, resid: np.ndarray, model: _AxisModel) -> tuple[np.ndarray, list[dict]]:
-    """cov(theta) and the residual figures per signal (see the module docstring)."""
+    A = sum_g J_g^T J_g / var_g is the information with each signal g weighted by its own residual
+    variance; B = sum_|k|<=L w_k sum_t S_t S_t+k^T over the scores S_t = sum_g J_g[t] r_g[t] / var_g,
+    w_k = 1 - |k| / (L + 1). With white residuals B = A and this is the textbook (J^T W J)^-1; a
+    residual correlated over time (a prediction error that is not only the sensor's noise) widens it.
+    """
     n = len(model.u)
-    rows = []
-    stats = []
+    p = jac.shape[1]
+    info = np.zeros((p, p))
+    scores = np.zeros((n, p))
     for g in range(model.n_signals):
         sl = slice(g * n, (g + 1) * n)
         r = resid[sl]
         var = max(float(np.mean(r * r)), 1e-30)
-        rho = min(max(_lag1(r), 0.0), 0.999)
-        inflation = (1.0 + rho) / (1.0 - rho)
-        rows.append(jac[sl] / math.sqrt(var * inflation))
-        stats.append({"rho": rho, "inflation": inflation})
-    jw = np.vstack(rows)
-    info = jw.T @ jw
-    # (J^T W J)^-1 by its eigenvectors; a direction the log does not inform (eigenvalue ~ 0) has an
-    # infinite variance, never the 0 a pseudo-inverse would give it (a "precise" unidentified parameter)
+        info += jac[sl].T @ jac[sl] / var
+        scores += jac[sl] * (r / var)[:, None]
+    lag = max(1, min(n // 10, int(round(HAC_LAG_S / model.dt_s))))
+    meat = scores.T @ scores
+    for k in range(1, lag + 1):
+        c = scores[:-k].T @ scores[k:]
+        meat += (1.0 - k / (lag + 1.0)) * (c + c.T)
+    # A^-1 by its eigenvectors; a direction the log does not inform (eigenvalue ~ 0) has an infinite
+    # variance, never the 0 a pseudo-inverse would give it (a "precise" unidentified parameter)
     try:
         lam, vec = np.linalg.eigh(info)
     except np.linalg.LinAlgError:
-        return np.full(info.shape, np.inf), stats
+        return np.full(info.shape, np.inf)
     flat = lam <= max(float(lam.max()), 0.0) * 1e-12
     inv = np.where(flat, 0.0, 1.0 / np.where(flat, 1.0, lam))
-    cov = (vec * inv) @ vec.T
+    a_inv = (vec * inv) @ vec.T
+    cov = a_inv @ meat @ a_inv
     blind = (vec[:, flat] ** 2).sum(axis=1) > 1e-9  # parameters with a share in an uninformed direction
-    cov[blind, :] = np.where(np.eye(len(lam), dtype=bool)[blind, :], np.inf, cov[blind, :])
-    return cov, stats
+    cov[blind, :] = np.where(np.eye(p, dtype=bool)[blind, :], np.inf, cov[blind, :])
+    return cov
 
 
 @dataclass
@@ -387,8 +397,11 @@ def _rms(model: _AxisModel, table: dict) -> dict[str, float]:
     return out
 
 
-def _least_squares(model: _AxisModel, params: list[_Param], base: dict):
-    from scipy.optimize import least_squares
+def _least_squares(model: _AxisModel, params: list[_Param], base: dict, theta0: np.ndarray | None = None):
+
+    if theta0 is not None:
+        theta0 = np.clip(theta0, [p.lo + 1e-9 for p in params], [p.hi - 1e-9 for p in params])
+        return _solve(model, params, base, theta0)
 
     # from BASE's value; inside the bounds by a little (trust-region reflective stalls on a start at a bound,
     # e.g. BASE's Coulomb friction 0: started at LINEAR_START of its scale)
@@ -398,7 +411,12 @@ def _least_squares(model: _AxisModel, params: list[_Param], base: dict):
         if p.linear:
             t = max(t, p.lo + LINEAR_START)
         theta0.append(min(max(t, p.lo + 1e-6), p.hi - 1e-6))
-    theta0 = np.array(theta0)
+    return _solve(model, params, base, np.array(theta0))
+
+
+def _solve(model: _AxisModel, params: list[_Param], base: dict, theta0: np.ndarray):
+    from scipy.optimize import least_squares
+
     return least_squares(
         lambda th: model.residuals(_table_with(base, params, th)),
         theta0,
@@ -442,10 +460,17 @@ def fit_axis(task: dict) -> AxisFit:
     base = dict(task["table"])
     keys = list(task["keys"])
     params = [_param(k, base[k]) for k in keys]
+    first = _least_squares(model, params, base)  # with the fixed scales
+    # then each signal weighted by its own residual RMS (the efficient weights, and the ones the intervals assume)
+    n = len(model.u)
+    model.scales = [
+        max(float(np.sqrt(np.mean(first.fun[g * n : (g + 1) * n] ** 2))) * model.scales[g], SCALE_FLOOR[g > 0])
+        for g in range(model.n_signals)
+    ]
+    sol = _least_squares(model, params, base, first.x)
     r0 = model.residuals(base)
     cost_before = 0.5 * float(r0 @ r0)
-    sol = _least_squares(model, params, base)
-    cov, _ = _covariance(_jacobian(model, params, base, sol.x, sol.fun), sol.fun, model)
+    cov = _covariance(_jacobian(model, params, base, sol.x, sol.fun), sol.fun, model)
     sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(sd, sd)
@@ -469,7 +494,7 @@ def fit_axis(task: dict) -> AxisFit:
     kept = [p for p in params if identified[p.key]]
     value = {p.key: p.base for p in params}
     if kept and len(kept) < len(params):  # refit with the others at BASE's
-        final = _least_squares(model, kept, base)
+        final = _least_squares(model, kept, base, np.array([sol.x[params.index(p)] for p in kept]))
         value.update({p.key: p.value(float(t)) for p, t in zip(kept, final.x, strict=True)})
     elif kept:
         value.update(estimate)
@@ -489,9 +514,9 @@ def fit_axis(task: dict) -> AxisFit:
         rms_after=_rms(model, fitted),
         cost_before=cost_before,
         cost_after=0.5 * float(r1 @ r1),
-        converged=bool(sol.status > 0 and final.status > 0),
+        converged=bool(first.status > 0 and sol.status > 0 and final.status > 0),
         message=str(final.message if final.status <= 0 else sol.message),
-        nfev=int(sol.nfev + (final.nfev if final is not sol else 0)),
+        nfev=int(first.nfev + sol.nfev + (final.nfev if final is not sol else 0)),
         runs=model.runs,
         seconds=time.perf_counter() - start,
     )
