@@ -439,3 +439,31 @@ def test_fit_reads_a_python_can_capture_with_the_dbc(plan_run, tmp_path, capsys)
     for a in s["axes"]:
         for p in a["parameters"]:
             assert p["identified"] and p["value"] == pytest.approx(p["base"], rel=0.01)
+
+
+def test_rest_state_is_plant_models_equilibrium_bit_for_bit():
+    """The fit's numba rest state (identify._replay.rest_state) gives plant.model.equilibrium's numbers."""
+    from drsc_rt.identify._replay import rest_state
+    from plant.layout import PLANT_PARAMS
+    from plant.model import axis_params, equilibrium
+
+    out = np.zeros(3)
+    refused = 0
+    no_leak = {k: 0.0 for k in ("internal_leakage_lpm_per_bar", "external_leakage_a_lpm_per_bar",
+                                "external_leakage_b_lpm_per_bar")}  # fmt: skip
+    for name in ("path1", "path2"):
+        for table in S.resolve(S.load(name))["plant"].values():
+            for change in ({}, no_leak, {"supply_pressure_bar": 20.0}, {"air_fraction_percent": 0.0}):
+                pp = np.array([axis_params("plant.axis1", dict(table, **change))], dtype=PLANT_PARAMS)
+                for x_mm in (-55.0, -30.0, -10.0, 0.0, 40.0):
+                    try:
+                        expected = equilibrium(pp[0], x_mm * 1e-3)
+                    except ConfigError:
+                        expected = None
+                    found = rest_state(pp, x_mm * 1e-3, out)
+                    if expected is None:
+                        refused += 1
+                        assert found == 0
+                    else:
+                        assert found == 1 and tuple(out) == expected
+    assert refused > 0  # the no-rest-state branch is exercised (20 bar cannot hold path2's environment)

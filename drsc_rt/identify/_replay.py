@@ -12,6 +12,7 @@ import math
 
 from drsc_rt._jit import rt_jit
 from plant import _kernels as plant_kernels
+from plant.layout import P_AMBIENT_PA
 
 
 @rt_jit
@@ -41,3 +42,79 @@ def replay(pp, ps, command_v, x_start_m, horizon, period_s, n_sub, u_buf, x_out_
         u_buf[0] = command_v[k]
         plant_kernels.advance(pp, ps, u_buf, period_s, n_sub)
     return n
+
+
+@rt_jit
+def _solve_y(p, f_ext, pb):
+    """plant.model._equilibrium's solve_y: (p_A, y) that balance the force and chamber A at p_B."""
+    aa = p.area_a_m2
+    ab = p.area_b_m2
+    ci = p.leak_int_m3_s_pa
+    if ci == 0.0 and p.leak_ext_a_m3_s_pa == 0.0 and p.leak_ext_b_m3_s_pa == 0.0:
+        ci = 1e-18
+    pa = (f_ext + pb * ab + P_AMBIENT_PA * (aa - ab)) / aa
+    leak_a = p.leak_ext_a_m3_s_pa * (pa - p.tank_pa) + ci * (pa - pb)
+    if leak_a >= 0.0:
+        y = leak_a / (p.valve_c * plant_kernels.orifice(p.supply_pa - pa, p.dp_transition_pa))
+    else:
+        y = leak_a / (p.valve_c * plant_kernels.orifice(pa - p.tank_pa, p.dp_transition_pa))
+    return pa, y
+
+
+@rt_jit
+def _rest_residual(p, f_ext, pb):
+    ci = p.leak_int_m3_s_pa
+    if ci == 0.0 and p.leak_ext_a_m3_s_pa == 0.0 and p.leak_ext_b_m3_s_pa == 0.0:
+        ci = 1e-18
+    pa, y = _solve_y(p, f_ext, pb)
+    qa, qb = plant_kernels.valve_flows(p, y, pa, pb)
+    return qb - (p.leak_ext_b_m3_s_pa * (pb - p.tank_pa) - ci * (pa - pb))
+
+
+@rt_jit
+def rest_state(pp, x_m, out):
+    """plant.model.equilibrium of the record pp[0] at x_m, in numba: out = (p_A, p_B, y); returns 1, or 0 when
+    there is no rest state. The same grid, bracket and 200 bisections in the same float operations, so the
+    same numbers (tests/test_identify.py compares them bit for bit); 17 ms of Python per call there."""
+    p = pp[0]
+    pt = p.tank_pa
+    ps = p.supply_pa
+    f_ext = plant_kernels.external_force(p, x_m)
+    step = (ps - pt) / 401.0  # np.linspace(pt, ps, 402): i * step + pt; interior points 1..400
+    have_prev = False
+    prev_pb = 0.0
+    prev_r = 0.0
+    lo = 0.0
+    hi = 0.0
+    found = False
+    for i in range(1, 401):
+        pb = i * step + pt
+        pa, _ = _solve_y(p, f_ext, pb)
+        if not (pt < pa < ps):
+            continue
+        r = _rest_residual(p, f_ext, pb)
+        if have_prev and prev_r * r < 0.0:
+            lo = prev_pb
+            hi = pb
+            found = True
+            break
+        have_prev = True
+        prev_pb = pb
+        prev_r = r
+    if not found:
+        return 0
+    r_lo = _rest_residual(p, f_ext, lo)
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        r_mid = _rest_residual(p, f_ext, mid)
+        if r_lo * r_mid <= 0.0:
+            hi = mid
+        else:
+            lo = mid
+            r_lo = r_mid
+    pb = 0.5 * (lo + hi)
+    pa, y = _solve_y(p, f_ext, pb)
+    out[0] = pa
+    out[1] = pb
+    out[2] = y
+    return 1

@@ -50,7 +50,7 @@ from drsc_rt.errors import ConfigError
 from drsc_rt.identify import _replay
 from drsc_rt.identify.logs import Log
 from plant.layout import PLANT_PARAMS, PLANT_STATE
-from plant.model import AXIS_FIELDS, RK4_STEP_BOUND, axis_params, equilibrium, fastest_rate
+from plant.model import AXIS_FIELDS, RK4_STEP_BOUND, axis_params, fastest_rate
 
 __all__ = [
     "DEFAULT_FIT",
@@ -212,6 +212,7 @@ class _AxisModel:
         self._ubuf = np.zeros(1)
         self._pp = np.zeros(1, PLANT_PARAMS)
         self._ps = np.zeros(1, PLANT_STATE)
+        self._rest = np.zeros(3)  # p_A, p_B, y of the rest state at the log's start
         self.runs = 0  # replays of the whole log (function and Jacobian evaluations)
         self.scales = [POSITION_SCALE_MM] + [PRESSURE_SCALE_BAR] * (self.n_signals - 1)  # per signal, its unit
 
@@ -223,12 +224,14 @@ class _AxisModel:
         """(x_mm, pa_bar, pb_bar) predicted with ``table``, or None when it cannot be simulated."""
         try:
             rec = axis_params(f"plant.axis{self.axis + 1}", table)
-            pa0, pb0, y0 = equilibrium(rec, float(self.x_start_m[0]))
         except ConfigError:
             return None
         self.runs += 1
         self._pp[0] = rec
-        self._ps[0] = (self.x_start_m[0], 0.0, pa0, pb0, y0, 0.0)
+        # plant.model.equilibrium's rest state, the same numbers in numba (17 ms of Python a call there)
+        if not _replay.rest_state(self._pp, float(self.x_start_m[0]), self._rest):
+            return None
+        self._ps[0] = (self.x_start_m[0], 0.0, self._rest[0], self._rest[1], self._rest[2], 0.0)
         n_sub = max(self.substeps, math.ceil(self.dt_s * fastest_rate(rec)[0] / RK4_STEP_BOUND))
         k = _replay.replay(
             self._pp, self._ps, self.u, self.x_start_m, self.horizon, self.dt_s, n_sub, self._ubuf,
