@@ -227,6 +227,20 @@ def test_plan_stays_within_the_path_range_and_the_valve():
     assert s["duration_s"] == pytest.approx(p["scenario"]["duration_s"])
 
 
+def test_plan_shrinks_where_the_full_range_does_not_run_clean(tmp_path, capsys):
+    """path2's axis 2 stalls against its environment: the plan over path2's whole range stops the DRSC
+    reference (a supervision trip); the plan given is the largest share that runs clean on path2's plant."""
+    base = S.resolve(S.load("path2"))
+    full = plan._plan(base, 1.0)
+    assert S.summary(S.simulate(full))["fault"] is not None  # the check has something to catch
+    p = plan.make_plan(base)
+    s = plan.plan_summary(p, base)
+    assert s["range_share"] == 0.9 and s["range_mm"] == [-55.0, -10.0]
+    assert S.summary(S.simulate(p))["fault"] is None
+    assert cli.main(["identify", "plan", "path2", "--out", str(tmp_path / "p2.toml")]) == 0
+    assert "  90 % of the path's range: the full range does not run clean on its plant\n" in capsys.readouterr().out
+
+
 # ------------------------------------------------------------------------- the log's limits
 
 

@@ -152,7 +152,7 @@ def _plan(args: argparse.Namespace) -> int:
         f"#         drsc identify fit DIR/timeseries.csv --scenario {args.scenario} --out RIG.toml\n"
     )
     _write_text(args.out, header + scenario.dumps(planned))
-    s = plan.plan_summary(planned)
+    s = plan.plan_summary(planned, resolved)
     s["out"] = args.out
     if args.json:
         print(to_json(s))
@@ -161,6 +161,10 @@ def _plan(args: argparse.Namespace) -> int:
         speeds = " and ".join(f"{v:.3g}" for v in s["speeds_mm_s"])
         print(f"plan {s['scenario']}: {s['moves']} moves from {lo:g} to {hi:g} mm at {speeds} mm/s both ways,")
         print(f"  two steps, {s['dwell_s']:g} s dwells; expected duration {s['duration_s']:g} s")
+        if s["range_share"] != 1.0:
+            print(
+                f"  {100 * s['range_share']:.0f} % of the path's range: the full range does not run clean on its plant"
+            )
         print(f"  written            {args.out}")
     return EXIT_OK
 
