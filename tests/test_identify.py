@@ -349,8 +349,14 @@ def test_fit_json_validation_and_pool(plan_run, tmp_path, capsys):
     capsys.readouterr()
     argv = ["identify", "fit", log, "--scenario", "path1", "--out", str(rig), "--json", "--workers", "2"]
     argv += ["--validate", str(tmp_path / "p1" / "timeseries.csv"), "--fit", "max_velocity_mm_s,supply_pressure_bar"]
+    pytest.importorskip("matplotlib")
+    argv += ["--plots", str(tmp_path / "plots")]
     assert cli.main(argv) == 0
     s = json.loads(capsys.readouterr().out)
+    assert s["plots"] == [str(tmp_path / "plots" / "fit.png"), str(tmp_path / "plots" / "correlation.png")]
+    for path in s["plots"]:
+        with open(path, "rb") as f:
+            assert f.read(8) == b"\x89PNG\r\n\x1a\n"
     assert s["backend"].startswith("pool (2 workers")
     assert s["converged"] and s["pressures_used"] and s["samples"] == 7629
     assert s["fitted_keys"] == [
