@@ -487,3 +487,17 @@ def test_rest_state_is_plant_models_equilibrium_bit_for_bit():
                     else:
                         assert found == 1 and tuple(out) == expected
     assert refused > 0  # the no-rest-state branch is exercised (20 bar cannot hold path2's environment)
+
+
+def test_a_hil_log_without_pressures_is_read_as_positions_only(tmp_path):
+    """drsc hil run --out writes the pressure columns as nan (they stay in the drives): not used, not refused."""
+    result = S.simulate(S.resolve(S.load("path1")))
+    result.pa_pa[:] = np.nan
+    result.pb_pa[:] = np.nan
+    log = logs.read_csv(write_timeseries(result, tmp_path / "hil.csv"))
+    assert log.pa_bar_abs is None and log.pb_bar_abs is None
+    assert np.allclose(log.x_mm, result.x_mm, rtol=1e-11, atol=0)  # the CSV's 12 significant digits
+    assert np.allclose(log.command_v, result.command_v, rtol=1e-11, atol=1e-15)
+    result.pa_pa[5, 1] = 1e6  # one logged pressure among nan: a non-finite sample, refused
+    with pytest.raises(ConfigError, match=r"sample 1 has a non-finite pa1_bar_abs \(nan\)"):
+        logs.read_csv(write_timeseries(result, tmp_path / "partial.csv"))
