@@ -39,6 +39,8 @@ from drsc_rt.layout import (
     MODE_CROSS_COUPLED,
     MODE_DRSC,
     MODE_MASTER_SLAVE,
+    MV_BISECT,
+    MV_PHASES,
     REACTION_HOLD,
     REACTION_NONE,
     REACTION_SAFE,
@@ -88,6 +90,187 @@ def path_eval(seg, n_segments, idx, l_s):
         return idx, x, s.v_peak_mm_s, 0.0
     r = T - u  # decelerating, written from the end so x(l1) = x1 exactly
     return idx, s.x1_mm - 0.5 * s.acc_mm_s2 * r * r, s.acc_mm_s2 * r, -s.acc_mm_s2
+
+
+# ----------------------------------------------------------------- commanded motion: the planner
+#
+# A command's profile is planned in l (DRSC's action parameter; l = t outside DRSC) from the reference's
+# state (x, v = dx/dl, a = d2x/dl2) to rest at the target, piecewise-constant jerk, under v_max, a_max
+# (|v| growing), d_max (|v| shrinking) and j_max. Every member of the family below is a velocity change
+# to a peak velocity vp (at most 4 phases: a beyond the limit brought back, ramp, hold, ramp back to 0),
+# a cruise at vp, and a brake to rest (3 phases); the member whose distance is the target's is found by
+# MV_BISECT bisection steps on one parameter sigma (fixed work, the same bits on every target):
+#   sigma in [0, 1) ("gap", only while already braking toward the target: a < 0 with the velocity at a = 0
+#     still > 0): a is first raised toward 0 by sigma of the way, then the brake;
+#   sigma in [1, 2]: vp = vlo + (sigma - 1) (v_max - vlo), vlo = max(0, the velocity at which a reaches 0);
+#   beyond sigma = 2 the remaining distance is a cruise at v_max.
+# Written in the frame where the target lies ahead of the point a brake from the state would stop at
+# (dirn = +1 or -1), so a target behind, or too close to stop before, is a brake, a reversal and a move
+# back. At sigma = lo the member is that brake; the distance grows with sigma. After the bisection the
+# residual (below the bisection's resolution) is a cruise at vp, and the last phase is evaluated from the
+# end, so x_ref ends at the target exactly. The phases' start states are stored at plan time.
+
+
+@rt_jit(inline="always")
+def _mv_advance(x, v, a, j, t):
+    """The state (x, v, a) after t (s of l) at constant jerk j (mm/s^3)."""
+    x1 = x + t * (v + t * (0.5 * a + t * (j / 6.0)))
+    v1 = v + t * (a + 0.5 * j * t)
+    a1 = a + j * t
+    return x1, v1, a1
+
+
+@rt_jit
+def _mv_phase(state, write, x, v, a, j, t):
+    """One phase of t seconds at jerk j from (x, v, a): stored in the profile if write, and the end state."""
+    if t <= 0.0:
+        return x, v, a
+    if write != 0:
+        cs = state[0]
+        k = cs.mv_n
+        if k < MV_PHASES:
+            cs.mv_t_s[k] = cs.mv_dur_s
+            cs.mv_x_mm[k] = x
+            cs.mv_v_mm_s[k] = v
+            cs.mv_a_mm_s2[k] = a
+            cs.mv_j_mm_s3[k] = j
+            cs.mv_n = k + 1
+            cs.mv_dur_s = cs.mv_dur_s + t
+    x1, v1, a1 = _mv_advance(x, v, a, j, t)
+    return x1, v1, a1
+
+
+@rt_jit
+def _mv_vel_change(state, write, x, v, a, vt, amax, jmax):
+    """Time-optimal jerk-limited change from (v, a) to (vt, 0) with |a| <= amax; returns the end state.
+
+    At most 4 phases: an a beyond +/- amax brought back at jmax, a ramp to the peak acceleration, a hold
+    there (when amax is reached), a ramp back to 0. The velocity and the acceleration end exactly at vt, 0.
+    """
+    if a > amax:
+        x, v, a = _mv_phase(state, write, x, v, a, -jmax, (a - amax) / jmax)
+        a = amax
+    elif a < -amax:
+        x, v, a = _mv_phase(state, write, x, v, a, jmax, (-amax - a) / jmax)
+        a = -amax
+    vz = v + a * abs(a) / (2.0 * jmax)  # the velocity when a is ramped straight to 0
+    sgn = 1.0 if vt >= vz else -1.0
+    w = sgn * (vt - v)  # velocity to gain in the direction sgn
+    b = sgn * a
+    ap2 = jmax * w + 0.5 * b * b
+    ap = math.sqrt(ap2) if ap2 > 0.0 else 0.0
+    t2 = 0.0
+    if ap > amax:
+        ap = amax
+        t2 = (w - (ap * ap - 0.5 * b * b) / jmax) / ap
+        if t2 < 0.0:
+            t2 = 0.0
+    t1 = (ap - b) / jmax
+    if t1 < 0.0:
+        t1 = 0.0
+    x, v, a = _mv_phase(state, write, x, v, a, sgn * jmax, t1)
+    a = sgn * ap
+    x, v, a = _mv_phase(state, write, x, v, a, 0.0, t2)
+    x, v, a = _mv_phase(state, write, x, v, a, -sgn * jmax, ap / jmax)
+    return x, vt, 0.0
+
+
+@rt_jit
+def _mv_member(state, write, x, v, a, dirn, sigma, vlo, vmax, amax, dmax, jmax, cruise_s):
+    """End position of the family's member sigma (see above), stored in the profile if write."""
+    w = dirn * v
+    b = dirn * a
+    if sigma < 1.0:  # already braking: raise a toward 0 by sigma of the way, then brake
+        x, v, a = _mv_phase(state, write, x, v, a, dirn * jmax, sigma * (-b) / jmax)
+        x, v, a = _mv_vel_change(state, write, x, v, a, 0.0, dmax, jmax)
+        return x
+    vp = vmax if sigma >= 2.0 else vlo + (sigma - 1.0) * (vmax - vlo)
+    lim = min(amax, dmax)  # a velocity change through 0 (a reversal): the lower of the two
+    if w >= 0.0:
+        lim = amax if vp >= w else dmax
+    x, v, a = _mv_vel_change(state, write, x, v, a, dirn * vp, lim, jmax)
+    x, v, a = _mv_phase(state, write, x, v, a, 0.0, cruise_s)
+    x, v, a = _mv_vel_change(state, write, x, v, a, 0.0, dmax, jmax)
+    return x
+
+
+@rt_jit
+def _mv_plan(state, l_s, x, v, a, xt, vmax, amax, dmax, jmax):
+    """Plan the time-optimal profile from (x, v, a) at l to rest at xt into the state's profile. RT-safe.
+
+    Fixed work: one brake, one member at sigma = 2 and MV_BISECT bisection steps (each a member: at most
+    8 phases and 2 square roots). The limits must be finite and > 0 (the caller checks them).
+    """
+    cs = state[0]
+    cs.mv_n = 0
+    cs.mv_dur_s = 0.0
+    cs.mv_l0_s = l_s
+    cs.mv_target_mm = xt
+    xs, vs, as_ = _mv_vel_change(state, 0, x, v, a, 0.0, dmax, jmax)  # where a brake would stop
+    dirn = 1.0 if xt > xs else -1.0
+    w = dirn * v
+    b = dirn * a
+    vz = w + b * abs(b) / (2.0 * jmax)
+    vlo = max(0.0, vz)
+    lo = 0.0 if (b < 0.0 and vz > 0.0) else 1.0
+    hi = 2.0
+    dist = dirn * (xt - x)
+    cruise = 0.0
+    d_hi = dirn * (_mv_member(state, 0, x, v, a, dirn, hi, vlo, vmax, amax, dmax, jmax, 0.0) - x)
+    if d_hi <= dist:
+        sigma = hi
+        cruise = (dist - d_hi) / vmax
+    else:
+        for it in range(MV_BISECT):  # noqa: B007 (a fixed count; the translator needs a named loop variable)
+            mid = 0.5 * (lo + hi)
+            d = dirn * (_mv_member(state, 0, x, v, a, dirn, mid, vlo, vmax, amax, dmax, jmax, 0.0) - x)
+            if d <= dist:
+                lo = mid
+            else:
+                hi = mid
+        sigma = lo
+        if sigma >= 1.0:
+            vp = vlo + (sigma - 1.0) * (vmax - vlo)
+            if vp > 0.0:
+                d_lo = dirn * (_mv_member(state, 0, x, v, a, dirn, sigma, vlo, vmax, amax, dmax, jmax, 0.0) - x)
+                if dist > d_lo:
+                    cruise = (dist - d_lo) / vp
+    xe = _mv_member(state, 1, x, v, a, dirn, sigma, vlo, vmax, amax, dmax, jmax, cruise)
+    return xe
+
+
+@rt_jit
+def _mv_brake(state, l_s, x, v, a, dmax, jmax):
+    """Plan the time-optimal brake from (x, v, a) at l to standstill (halt, stop). RT-safe."""
+    cs = state[0]
+    cs.mv_n = 0
+    cs.mv_dur_s = 0.0
+    cs.mv_l0_s = l_s
+    xs, vs, as_ = _mv_vel_change(state, 1, x, v, a, 0.0, dmax, jmax)
+    cs.mv_target_mm = xs
+    return xs
+
+
+@rt_jit(inline="always")
+def _mv_eval(state, l_s):
+    """(x_ref, dx_ref/dl, d2x_ref/dl2) of the commanded profile at l: the start state before it, the target after."""
+    cs = state[0]
+    n = cs.mv_n
+    u = l_s - cs.mv_l0_s
+    if n == 0 or u >= cs.mv_dur_s:
+        return cs.mv_target_mm, 0.0, 0.0
+    if u <= 0.0:
+        return cs.mv_x_mm[0], cs.mv_v_mm_s[0], cs.mv_a_mm_s2[0]
+    k = 0
+    for i in range(1, MV_PHASES):
+        if i < n and u >= cs.mv_t_s[i]:
+            k = i
+    j = cs.mv_j_mm_s3[k]
+    if k == n - 1:  # the last phase, written from its end (at rest): x_ref ends at the target exactly
+        r = cs.mv_dur_s - u
+        return cs.mv_target_mm - r * r * (r * (j / 6.0)), 0.5 * j * r * r, -j * r
+    x, v, a = _mv_advance(cs.mv_x_mm[k], cs.mv_v_mm_s[k], cs.mv_a_mm_s2[k], j, u - cs.mv_t_s[k])
+    return x, v, a
 
 
 @rt_jit(inline="always")

@@ -309,6 +309,8 @@ def build_params(ctrl: dict, path: dict, n_axes: int, dt_s: float) -> tuple[np.n
     c["cc_ki_per_s2"] = ctrl["cross_coupling_ki_per_s2"]
     c["cc_adjacent"] = int(ctrl["cross_coupling"] == "adjacent")
     c["ilc_n"] = ILC_POINTS  # the learned table is off (ilc_dl_s = 0) until drsc_rt.learning sets it
+    c["mv_soft_min_mm"] = -1e5  # commanded motion: no soft limits beyond the strokes until set_soft_limits
+    c["mv_soft_max_mm"] = 1e5
     ap = np.zeros(n_axes, AXIS_PARAMS)
     filt = zoh_second_order(2.0 * math.pi * ctrl["accel_filter_hz"], ctrl["accel_filter_damping"], dt_s)
     for i in range(n_axes):

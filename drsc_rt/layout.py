@@ -31,6 +31,22 @@ __all__ = [
     "REACTION_SAFE",
     "REACTION_NAMES",
     "ILC_POINTS",
+    "MV_PHASES",
+    "MV_QUEUE",
+    "MV_BISECT",
+    "MV_CMD_NONE",
+    "MV_CMD_MOVE",
+    "MV_CMD_HALT",
+    "MV_CMD_STOP",
+    "MV_CMD_RELEASE",
+    "MV_ERROR_NONE",
+    "MV_ERROR_LIMIT",
+    "MV_ERROR_POSITION",
+    "MV_ERROR_STROKE",
+    "MV_ERROR_SOFT_LIMIT",
+    "MV_ERROR_STOPPED",
+    "MV_ERROR_FAULT",
+    "MV_ERROR_QUEUE_FULL",
     "CTRL_PARAMS",
     "AXIS_PARAMS",
     "CTRL_STATE",
@@ -52,6 +68,27 @@ MODE_NAMES = {
 
 #: Points of the per-axis learned feed-forward table (AXIS_PARAMS.ilc_ff_mm_s, drsc_rt.learning), uniform in l.
 ILC_POINTS = 512
+
+#: Commanded motion (drsc_rt.motion): phases of one jerk-limited profile (a velocity change of at most 4,
+#: a cruise, a brake of 3), commands a buffered queue holds, and the planner's fixed bisection count.
+MV_PHASES = 8
+MV_QUEUE = 4
+MV_BISECT = 60
+#: Commands in the mailbox (CTRL_STATE.mv_cmd) and of the profile in control (CTRL_STATE.mv_kind).
+MV_CMD_NONE = 0
+MV_CMD_MOVE = 1  # move_absolute: to a position at rest
+MV_CMD_HALT = 2  # halt: to standstill, moves accepted afterwards
+MV_CMD_STOP = 3  # stop: to standstill, then moves refused until release_stop
+MV_CMD_RELEASE = 4  # release_stop
+#: Why a command was refused (CTRL_STATE.mv_error_id; the table with the texts is drsc_rt.motion.ERRORS).
+MV_ERROR_NONE = 0
+MV_ERROR_LIMIT = 1  # a velocity, acceleration, deceleration or jerk limit NaN, infinite, zero or negative
+MV_ERROR_POSITION = 2  # the target position NaN or infinite
+MV_ERROR_STROKE = 3  # the target outside an axis's stroke (-stroke/2 .. +stroke/2)
+MV_ERROR_SOFT_LIMIT = 4  # the target outside the soft limits (CTRL_PARAMS.mv_soft_min_mm .. mv_soft_max_mm)
+MV_ERROR_STOPPED = 5  # a move or halt while stopped (release_stop first)
+MV_ERROR_FAULT = 6  # a command while a fault or a hold is latched (reset_fault first)
+MV_ERROR_QUEUE_FULL = 7  # a buffered move with MV_QUEUE moves already queued (or one waiting in the mailbox)
 
 #: Reactions of the supervision (``CTRL_STATE.reaction`` and the ``*_reaction`` params), graded as
 #: Delta RMC's halts: a higher one overrides a lower one, and only reset() or reset_fault() lowers it.
@@ -108,6 +145,9 @@ CTRL_PARAMS = np.dtype(
         ("ilc_l0_s", "f8"),
         ("ilc_dl_s", "f8"),  # grid step in l (0 = the table is off)
         ("ilc_n", "i8"),  # points used, 2 to ILC_POINTS
+        # commanded motion (drsc_rt.motion): the window a move's target must lie in (every axis's stroke too)
+        ("mv_soft_min_mm", "f8"),
+        ("mv_soft_max_mm", "f8"),
     ],
     align=True,
 )
@@ -179,6 +219,45 @@ CTRL_STATE = np.dtype(
         ("tau_rate_count", "i8"),  # consecutive samples with chi >= tau_rate_limit
         ("seg_idx_ahead", "i8"),  # path segment of the look-ahead point l + slow_zone_lead_s
         ("ilc_idx", "i8"),  # cell of the learned feed-forward table that holds l (l never decreases)
+        # commanded motion (drsc_rt.motion). The mailbox: written by the command functions, taken by step
+        ("mv_cmd", "i8"),  # MV_CMD_* waiting for the next step (MV_CMD_NONE = empty)
+        ("mv_cmd_id", "i8"),  # its id (ids count up from 1 in the order the commands are given)
+        ("mv_cmd_buffered", "i8"),  # 1: start when the motion in progress is done (queued), 0: abort it
+        ("mv_cmd_pos_mm", "f8"),  # target position (move)
+        ("mv_cmd_vel_mm_s", "f8"),  # velocity limit (move)
+        ("mv_cmd_acc_mm_s2", "f8"),  # acceleration limit, |v| growing (move)
+        ("mv_cmd_dec_mm_s2", "f8"),  # deceleration limit, |v| shrinking (move, halt, stop)
+        ("mv_cmd_jerk_mm_s3", "f8"),  # jerk limit
+        ("mv_last_id", "i8"),  # id of the last command given (0 = none yet)
+        # the profile in control of the reference: x_ref(l) for l >= mv_l0_s, phase k from mv_t_s[k] (in l,
+        # relative to mv_l0_s) with the jerk mv_j_mm_s3[k] from the state (mv_x_mm, mv_v_mm_s, mv_a_mm_s2)[k]
+        ("mv_mode", "i8"),  # 0: the pre-planned path (SEGMENT), 1: the commanded profile
+        ("mv_id", "i8"),  # id of the command the profile belongs to (0 = none)
+        ("mv_kind", "i8"),  # its MV_CMD_*
+        ("mv_l0_s", "f8"),
+        ("mv_dur_s", "f8"),  # its duration in l
+        ("mv_target_mm", "f8"),  # where it ends at rest
+        ("mv_n", "i8"),  # phases used, 0 to MV_PHASES
+        ("mv_t_s", "f8", (MV_PHASES,)),
+        ("mv_x_mm", "f8", (MV_PHASES,)),
+        ("mv_v_mm_s", "f8", (MV_PHASES,)),  # dx/dl, mm/s of l
+        ("mv_a_mm_s2", "f8", (MV_PHASES,)),
+        ("mv_j_mm_s3", "f8", (MV_PHASES,)),
+        ("mv_stopped", "i8"),  # 1: stop was commanded: moves and halts are refused until release_stop
+        # the queue of buffered moves (first in, first out), mv_q_n of MV_QUEUE used
+        ("mv_q_n", "i8"),
+        ("mv_q_id", "i8", (MV_QUEUE,)),
+        ("mv_q_pos_mm", "f8", (MV_QUEUE,)),
+        ("mv_q_vel_mm_s", "f8", (MV_QUEUE,)),
+        ("mv_q_acc_mm_s2", "f8", (MV_QUEUE,)),
+        ("mv_q_dec_mm_s2", "f8", (MV_QUEUE,)),
+        ("mv_q_jerk_mm_s3", "f8", (MV_QUEUE,)),
+        # status of the commands by id (motion_status): the last one done, the last range aborted, the last refused
+        ("mv_done_id", "i8"),
+        ("mv_abort_from_id", "i8"),
+        ("mv_abort_to_id", "i8"),
+        ("mv_error_cmd_id", "i8"),
+        ("mv_error_id", "i8"),  # MV_ERROR_* (drsc_rt.motion) of that refusal
     ],
     align=True,
 )

@@ -27,6 +27,22 @@
 #define DRSC_REACTION_NONE 0
 #define DRSC_REACTION_HOLD 1
 #define DRSC_REACTION_SAFE 2
+#define DRSC_MV_PHASES 8
+#define DRSC_MV_QUEUE 4
+#define DRSC_MV_BISECT 60
+#define DRSC_MV_CMD_NONE 0
+#define DRSC_MV_CMD_MOVE 1
+#define DRSC_MV_CMD_HALT 2
+#define DRSC_MV_CMD_STOP 3
+#define DRSC_MV_CMD_RELEASE 4
+#define DRSC_MV_ERROR_NONE 0
+#define DRSC_MV_ERROR_LIMIT 1
+#define DRSC_MV_ERROR_POSITION 2
+#define DRSC_MV_ERROR_STROKE 3
+#define DRSC_MV_ERROR_SOFT_LIMIT 4
+#define DRSC_MV_ERROR_STOPPED 5
+#define DRSC_MV_ERROR_FAULT 6
+#define DRSC_MV_ERROR_QUEUE_FULL 7
 
 typedef struct drsc_ctrl_params {
     double dt_s;
@@ -71,9 +87,11 @@ typedef struct drsc_ctrl_params {
     double ilc_l0_s;
     double ilc_dl_s;
     int64_t ilc_n;
+    double mv_soft_min_mm;
+    double mv_soft_max_mm;
 } drsc_ctrl_params;
 
-DRSC_LAYOUT_CHECK(drsc_ctrl_params, sizeof(drsc_ctrl_params) == 336);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params, sizeof(drsc_ctrl_params) == 352);
 DRSC_LAYOUT_CHECK(drsc_ctrl_params_dt_s, offsetof(drsc_ctrl_params, dt_s) == 0);
 DRSC_LAYOUT_CHECK(drsc_ctrl_params_n_axes, offsetof(drsc_ctrl_params, n_axes) == 8);
 DRSC_LAYOUT_CHECK(drsc_ctrl_params_mode, offsetof(drsc_ctrl_params, mode) == 16);
@@ -116,6 +134,8 @@ DRSC_LAYOUT_CHECK(drsc_ctrl_params_cc_adjacent, offsetof(drsc_ctrl_params, cc_ad
 DRSC_LAYOUT_CHECK(drsc_ctrl_params_ilc_l0_s, offsetof(drsc_ctrl_params, ilc_l0_s) == 312);
 DRSC_LAYOUT_CHECK(drsc_ctrl_params_ilc_dl_s, offsetof(drsc_ctrl_params, ilc_dl_s) == 320);
 DRSC_LAYOUT_CHECK(drsc_ctrl_params_ilc_n, offsetof(drsc_ctrl_params, ilc_n) == 328);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_mv_soft_min_mm, offsetof(drsc_ctrl_params, mv_soft_min_mm) == 336);
+DRSC_LAYOUT_CHECK(drsc_ctrl_params_mv_soft_max_mm, offsetof(drsc_ctrl_params, mv_soft_max_mm) == 344);
 
 typedef struct drsc_axis_params {
     double kp_per_s;
@@ -231,9 +251,43 @@ typedef struct drsc_ctrl_state {
     int64_t tau_rate_count;
     int64_t seg_idx_ahead;
     int64_t ilc_idx;
+    int64_t mv_cmd;
+    int64_t mv_cmd_id;
+    int64_t mv_cmd_buffered;
+    double mv_cmd_pos_mm;
+    double mv_cmd_vel_mm_s;
+    double mv_cmd_acc_mm_s2;
+    double mv_cmd_dec_mm_s2;
+    double mv_cmd_jerk_mm_s3;
+    int64_t mv_last_id;
+    int64_t mv_mode;
+    int64_t mv_id;
+    int64_t mv_kind;
+    double mv_l0_s;
+    double mv_dur_s;
+    double mv_target_mm;
+    int64_t mv_n;
+    double mv_t_s[8];
+    double mv_x_mm[8];
+    double mv_v_mm_s[8];
+    double mv_a_mm_s2[8];
+    double mv_j_mm_s3[8];
+    int64_t mv_stopped;
+    int64_t mv_q_n;
+    int64_t mv_q_id[4];
+    double mv_q_pos_mm[4];
+    double mv_q_vel_mm_s[4];
+    double mv_q_acc_mm_s2[4];
+    double mv_q_dec_mm_s2[4];
+    double mv_q_jerk_mm_s3[4];
+    int64_t mv_done_id;
+    int64_t mv_abort_from_id;
+    int64_t mv_abort_to_id;
+    int64_t mv_error_cmd_id;
+    int64_t mv_error_id;
 } drsc_ctrl_state;
 
-DRSC_LAYOUT_CHECK(drsc_ctrl_state, sizeof(drsc_ctrl_state) == 136);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state, sizeof(drsc_ctrl_state) == 832);
 DRSC_LAYOUT_CHECK(drsc_ctrl_state_tick, offsetof(drsc_ctrl_state, tick) == 0);
 DRSC_LAYOUT_CHECK(drsc_ctrl_state_t_s, offsetof(drsc_ctrl_state, t_s) == 8);
 DRSC_LAYOUT_CHECK(drsc_ctrl_state_tau_s, offsetof(drsc_ctrl_state, tau_s) == 16);
@@ -251,6 +305,40 @@ DRSC_LAYOUT_CHECK(drsc_ctrl_state_warning, offsetof(drsc_ctrl_state, warning) ==
 DRSC_LAYOUT_CHECK(drsc_ctrl_state_tau_rate_count, offsetof(drsc_ctrl_state, tau_rate_count) == 112);
 DRSC_LAYOUT_CHECK(drsc_ctrl_state_seg_idx_ahead, offsetof(drsc_ctrl_state, seg_idx_ahead) == 120);
 DRSC_LAYOUT_CHECK(drsc_ctrl_state_ilc_idx, offsetof(drsc_ctrl_state, ilc_idx) == 128);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_cmd, offsetof(drsc_ctrl_state, mv_cmd) == 136);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_cmd_id, offsetof(drsc_ctrl_state, mv_cmd_id) == 144);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_cmd_buffered, offsetof(drsc_ctrl_state, mv_cmd_buffered) == 152);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_cmd_pos_mm, offsetof(drsc_ctrl_state, mv_cmd_pos_mm) == 160);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_cmd_vel_mm_s, offsetof(drsc_ctrl_state, mv_cmd_vel_mm_s) == 168);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_cmd_acc_mm_s2, offsetof(drsc_ctrl_state, mv_cmd_acc_mm_s2) == 176);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_cmd_dec_mm_s2, offsetof(drsc_ctrl_state, mv_cmd_dec_mm_s2) == 184);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_cmd_jerk_mm_s3, offsetof(drsc_ctrl_state, mv_cmd_jerk_mm_s3) == 192);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_last_id, offsetof(drsc_ctrl_state, mv_last_id) == 200);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_mode, offsetof(drsc_ctrl_state, mv_mode) == 208);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_id, offsetof(drsc_ctrl_state, mv_id) == 216);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_kind, offsetof(drsc_ctrl_state, mv_kind) == 224);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_l0_s, offsetof(drsc_ctrl_state, mv_l0_s) == 232);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_dur_s, offsetof(drsc_ctrl_state, mv_dur_s) == 240);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_target_mm, offsetof(drsc_ctrl_state, mv_target_mm) == 248);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_n, offsetof(drsc_ctrl_state, mv_n) == 256);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_t_s, offsetof(drsc_ctrl_state, mv_t_s) == 264);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_x_mm, offsetof(drsc_ctrl_state, mv_x_mm) == 328);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_v_mm_s, offsetof(drsc_ctrl_state, mv_v_mm_s) == 392);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_a_mm_s2, offsetof(drsc_ctrl_state, mv_a_mm_s2) == 456);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_j_mm_s3, offsetof(drsc_ctrl_state, mv_j_mm_s3) == 520);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_stopped, offsetof(drsc_ctrl_state, mv_stopped) == 584);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_q_n, offsetof(drsc_ctrl_state, mv_q_n) == 592);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_q_id, offsetof(drsc_ctrl_state, mv_q_id) == 600);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_q_pos_mm, offsetof(drsc_ctrl_state, mv_q_pos_mm) == 632);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_q_vel_mm_s, offsetof(drsc_ctrl_state, mv_q_vel_mm_s) == 664);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_q_acc_mm_s2, offsetof(drsc_ctrl_state, mv_q_acc_mm_s2) == 696);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_q_dec_mm_s2, offsetof(drsc_ctrl_state, mv_q_dec_mm_s2) == 728);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_q_jerk_mm_s3, offsetof(drsc_ctrl_state, mv_q_jerk_mm_s3) == 760);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_done_id, offsetof(drsc_ctrl_state, mv_done_id) == 792);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_abort_from_id, offsetof(drsc_ctrl_state, mv_abort_from_id) == 800);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_abort_to_id, offsetof(drsc_ctrl_state, mv_abort_to_id) == 808);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_error_cmd_id, offsetof(drsc_ctrl_state, mv_error_cmd_id) == 816);
+DRSC_LAYOUT_CHECK(drsc_ctrl_state_mv_error_id, offsetof(drsc_ctrl_state, mv_error_id) == 824);
 
 typedef struct drsc_axis_state {
     double x_mm;
@@ -301,7 +389,7 @@ DRSC_LAYOUT_CHECK(drsc_axis_state_vg_p, offsetof(drsc_axis_state, vg_p) == 152);
 DRSC_LAYOUT_CHECK(drsc_axis_state_dob_mm_s, offsetof(drsc_axis_state, dob_mm_s) == 160);
 DRSC_LAYOUT_CHECK(drsc_axis_state_cc_integral_mm_s, offsetof(drsc_axis_state, cc_integral_mm_s) == 168);
 
-#define DRSC_LAYOUT_N_OFFSETS 129
+#define DRSC_LAYOUT_N_OFFSETS 165
 
 /* sizeof then every offsetof, struct by struct: lets a test read the layout back */
 static inline void drsc_layout_offsets_fill(int64_t *out)
@@ -350,6 +438,8 @@ static inline void drsc_layout_offsets_fill(int64_t *out)
     out[k++] = (int64_t)offsetof(drsc_ctrl_params, ilc_l0_s);
     out[k++] = (int64_t)offsetof(drsc_ctrl_params, ilc_dl_s);
     out[k++] = (int64_t)offsetof(drsc_ctrl_params, ilc_n);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, mv_soft_min_mm);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_params, mv_soft_max_mm);
     out[k++] = (int64_t)sizeof(drsc_axis_params);
     out[k++] = (int64_t)offsetof(drsc_axis_params, kp_per_s);
     out[k++] = (int64_t)offsetof(drsc_axis_params, ka_s);
@@ -413,6 +503,40 @@ static inline void drsc_layout_offsets_fill(int64_t *out)
     out[k++] = (int64_t)offsetof(drsc_ctrl_state, tau_rate_count);
     out[k++] = (int64_t)offsetof(drsc_ctrl_state, seg_idx_ahead);
     out[k++] = (int64_t)offsetof(drsc_ctrl_state, ilc_idx);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_cmd);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_cmd_id);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_cmd_buffered);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_cmd_pos_mm);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_cmd_vel_mm_s);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_cmd_acc_mm_s2);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_cmd_dec_mm_s2);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_cmd_jerk_mm_s3);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_last_id);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_mode);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_id);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_kind);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_l0_s);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_dur_s);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_target_mm);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_n);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_t_s);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_x_mm);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_v_mm_s);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_a_mm_s2);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_j_mm_s3);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_stopped);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_q_n);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_q_id);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_q_pos_mm);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_q_vel_mm_s);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_q_acc_mm_s2);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_q_dec_mm_s2);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_q_jerk_mm_s3);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_done_id);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_abort_from_id);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_abort_to_id);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_error_cmd_id);
+    out[k++] = (int64_t)offsetof(drsc_ctrl_state, mv_error_id);
     out[k++] = (int64_t)sizeof(drsc_axis_state);
     out[k++] = (int64_t)offsetof(drsc_axis_state, x_mm);
     out[k++] = (int64_t)offsetof(drsc_axis_state, x_ref_mm);

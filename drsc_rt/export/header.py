@@ -52,6 +52,7 @@ CONSTANTS: tuple[tuple[str, int], ...] = (
     ("DRSC_REACTION_NONE", layout.REACTION_NONE),
     ("DRSC_REACTION_HOLD", layout.REACTION_HOLD),
     ("DRSC_REACTION_SAFE", layout.REACTION_SAFE),
+    *((f"DRSC_{n}", getattr(layout, n)) for n in layout.__all__ if n.startswith("MV_")),
 )
 
 _C_TYPES = {np.dtype("f8"): "double", np.dtype("i8"): "int64_t"}

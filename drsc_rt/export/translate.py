@@ -46,8 +46,6 @@ import tokenize
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from drsc_rt import _kernels, faults, layout
 from drsc_rt.export.header import STRUCTS
 
@@ -151,6 +149,7 @@ CONSTANTS = {
     **{n: f"DRSC_{n}" for n in dir(faults) if n.startswith("FAULT_") and n != "FAULT_NONE"},
     **{n: f"DRSC_{n}" for n in dir(layout) if n.startswith(("MODE_", "REACTION_")) and not n.endswith("NAMES")},
     "ILC_POINTS": "DRSC_ILC_POINTS",
+    **{n: f"DRSC_{n}" for n in dir(layout) if n.startswith("MV_")},
 }
 _CONSTANT_VALUES = {n: getattr(faults, n, getattr(layout, n, None)) for n in CONSTANTS}
 
@@ -184,13 +183,13 @@ _BINOPS = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.Mod: "%"
 _CMPOPS = {ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==", ast.NotEq: "!="}
 
 
-def _field_type(struct: str, name: str, node) -> str:
+def _field_type(struct: str, name: str, node, const: bool = True) -> str:
     dt = dict(STRUCTS)[struct]
     if name not in dt.names:
         raise TranslationError(f"line {node.lineno}: {struct} has no field {name!r}")
     fdt = dt.fields[name][0]
-    if fdt.subdtype is not None:  # a fixed table of doubles inside the record
-        return Ptr(DOUBLE, True)
+    if fdt.subdtype is not None:  # a fixed table inside the record: writable where the record is
+        return Ptr(DOUBLE if fdt.subdtype[0].kind == "f" else INT, const)
     return DOUBLE if fdt.kind == "f" else INT
 
 
@@ -293,8 +292,8 @@ class _Function:
             if isinstance(node.value, ast.Name) and node.value.id == "math":
                 self._err(node, "math attribute outside a call")
             base = self.type_of(node.value)
-            if isinstance(base, Ptr) and base.name != DOUBLE:
-                return _field_type(base.name, node.attr, node)
+            if isinstance(base, Ptr) and base.name not in (DOUBLE, INT):
+                return _field_type(base.name, node.attr, node, base.const)
             self._err(node, f"attribute {node.attr!r} of a non-struct")
         if isinstance(node, ast.Subscript):
             if self._is_shape(node):
@@ -302,7 +301,7 @@ class _Function:
             base = self.type_of(node.value)
             if not isinstance(base, Ptr):
                 self._err(node, "indexing a non-array")
-            return DOUBLE if base.name == DOUBLE else Ptr(base.name, base.const)
+            return base.name if base.name in (DOUBLE, INT) else Ptr(base.name, base.const)
         if isinstance(node, ast.BinOp):
             a, b = self.type_of(node.left), self.type_of(node.right)
             if type(node.op) not in _BINOPS:
@@ -623,6 +622,16 @@ _ST_LREAL_ARRAY = "DRSC_LREAL_N"
 _ST_TABLE = "DRSC_ILC_TABLE"  # the learned feed-forward table inside DRSC_AXIS_PARAMS
 
 
+def _st_table(sub) -> str:
+    """The ST type name of a table field (base dtype, (length,)): DRSC_ILC_TABLE, else DRSC_LREAL_8 and the like."""
+    base, shape = sub
+    if len(shape) != 1 or base.kind not in "fi":
+        raise TranslationError(f"a table field of {base} {shape} has no ST type")
+    if base.kind == "f" and shape[0] == layout.ILC_POINTS:
+        return _ST_TABLE
+    return f"DRSC_{'LREAL' if base.kind == 'f' else 'LINT'}_{shape[0]}"
+
+
 def _st_struct(name: str) -> str:
     return name.upper()
 
@@ -941,15 +950,18 @@ def _st_comment(text: str) -> str:
 
 def _st_types(n_axes: int, n_segments: int) -> str:
     """One TYPE ... END_TYPE per type (blark, the TwinCAT parser, takes one type per block)."""
-    out = ["TYPE", f"    {_ST_TABLE} : ARRAY[0..{layout.ILC_POINTS - 1}] OF LREAL;", "END_TYPE", ""]
+    out = []
+    subs = {dt.fields[f][0].subdtype for _, dt in STRUCTS for f in dt.names}
+    tables = sorted((s for s in subs if s is not None), key=str)
+    for sub in tables:
+        base = "LREAL" if sub[0].kind == "f" else "LINT"
+        out += ["TYPE", f"    {_st_table(sub)} : ARRAY[0..{sub[1][0] - 1}] OF {base};", "END_TYPE", ""]
     for name, dt in STRUCTS:
         out += ["TYPE", f"    {_st_struct(name)} : STRUCT"]
         for f in dt.names:
             fdt = dt.fields[f][0]
-            if fdt.subdtype is not None:  # the one table field: a named type (matiec needs names for arrays)
-                if fdt.subdtype != (np.dtype("f8"), (layout.ILC_POINTS,)):
-                    raise TranslationError(f"{name}.{f}: only tables of ILC_POINTS doubles have an ST type")
-                out.append(f"        {f} : {_ST_TABLE};")
+            if fdt.subdtype is not None:  # a table field: a named type (matiec needs names for arrays)
+                out.append(f"        {f} : {_st_table(fdt.subdtype)};")
             else:
                 out.append(f"        {f} : {'LREAL' if fdt.kind == 'f' else 'LINT'};")
         out += ["    END_STRUCT;", "END_TYPE", ""]
