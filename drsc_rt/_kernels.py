@@ -40,7 +40,25 @@ from drsc_rt.layout import (
     MODE_DRSC,
     MODE_MASTER_SLAVE,
     MV_BISECT,
+    MV_CMD_HALT,
+    MV_CMD_MOVE,
+    MV_CMD_NONE,
+    MV_CMD_STOP,
+    MV_ERROR_FAULT,
+    MV_ERROR_LIMIT,
+    MV_ERROR_NONE,
+    MV_ERROR_POSITION,
+    MV_ERROR_QUEUE_FULL,
+    MV_ERROR_SOFT_LIMIT,
+    MV_ERROR_STOPPED,
+    MV_ERROR_STROKE,
     MV_PHASES,
+    MV_QUEUE,
+    MV_STATUS_ABORTED,
+    MV_STATUS_ACTIVE,
+    MV_STATUS_BUSY,
+    MV_STATUS_DONE,
+    MV_STATUS_ERROR,
     REACTION_HOLD,
     REACTION_NONE,
     REACTION_SAFE,
@@ -57,6 +75,12 @@ _F8 = numba.float64[::1]
 STEP_SIGNATURE = numba.int64(_CP, _AP, _SG, _CS, _AS, _F8, _F8)
 RESET_SIGNATURE = numba.void(_CP, _AP, _SG, _CS, _AS, _F8, _F8)
 RESET_FAULT_SIGNATURE = numba.void(_CP, _AP, _SG, _CS, _AS)
+MOVE_SIGNATURE = numba.int64(
+    _CP, _AP, _CS, numba.float64, numba.float64, numba.float64, numba.float64, numba.float64, numba.int64
+)
+BRAKE_SIGNATURE = numba.int64(_CS, numba.float64, numba.float64)
+RELEASE_SIGNATURE = numba.int64(_CS)
+STATUS_SIGNATURE = numba.int64(_CS, numba.int64)
 
 
 @rt_jit(inline="always")
@@ -206,7 +230,7 @@ def _mv_plan(state, l_s, x, v, a, xt, vmax, amax, dmax, jmax):
     cs.mv_dur_s = 0.0
     cs.mv_l0_s = l_s
     cs.mv_target_mm = xt
-    xs, vs, as_ = _mv_vel_change(state, 0, x, v, a, 0.0, dmax, jmax)  # where a brake would stop
+    xs, vs, a_s = _mv_vel_change(state, 0, x, v, a, 0.0, dmax, jmax)  # where a brake would stop
     dirn = 1.0 if xt > xs else -1.0
     w = dirn * v
     b = dirn * a
@@ -222,12 +246,12 @@ def _mv_plan(state, l_s, x, v, a, xt, vmax, amax, dmax, jmax):
         cruise = (dist - d_hi) / vmax
     else:
         for it in range(MV_BISECT):  # noqa: B007 (a fixed count; the translator needs a named loop variable)
-            mid = 0.5 * (lo + hi)
-            d = dirn * (_mv_member(state, 0, x, v, a, dirn, mid, vlo, vmax, amax, dmax, jmax, 0.0) - x)
+            s_mid = 0.5 * (lo + hi)
+            d = dirn * (_mv_member(state, 0, x, v, a, dirn, s_mid, vlo, vmax, amax, dmax, jmax, 0.0) - x)
             if d <= dist:
-                lo = mid
+                lo = s_mid
             else:
-                hi = mid
+                hi = s_mid
         sigma = lo
         if sigma >= 1.0:
             vp = vlo + (sigma - 1.0) * (vmax - vlo)
@@ -236,7 +260,10 @@ def _mv_plan(state, l_s, x, v, a, xt, vmax, amax, dmax, jmax):
                 if dist > d_lo:
                     cruise = (dist - d_lo) / vp
     xe = _mv_member(state, 1, x, v, a, dirn, sigma, vlo, vmax, amax, dmax, jmax, cruise)
-    return xe
+    if not (math.isfinite(xe) and math.isfinite(cs.mv_dur_s)):  # never with checked limits; no NaN ever leaves
+        cs.mv_n = 0
+        cs.mv_dur_s = 0.0
+        cs.mv_target_mm = x
 
 
 @rt_jit
@@ -246,9 +273,8 @@ def _mv_brake(state, l_s, x, v, a, dmax, jmax):
     cs.mv_n = 0
     cs.mv_dur_s = 0.0
     cs.mv_l0_s = l_s
-    xs, vs, as_ = _mv_vel_change(state, 1, x, v, a, 0.0, dmax, jmax)
+    xs, vs, a_s = _mv_vel_change(state, 1, x, v, a, 0.0, dmax, jmax)
     cs.mv_target_mm = xs
-    return xs
 
 
 @rt_jit(inline="always")
@@ -271,6 +297,295 @@ def _mv_eval(state, l_s):
         return cs.mv_target_mm - r * r * (r * (j / 6.0)), 0.5 * j * r * r, -j * r
     x, v, a = _mv_advance(cs.mv_x_mm[k], cs.mv_v_mm_s[k], cs.mv_a_mm_s2[k], j, u - cs.mv_t_s[k])
     return x, v, a
+
+
+# ----------------------------------------------------------------- commanded motion: commands and status
+
+
+@rt_jit(inline="always")
+def _mv_clear(state):
+    """No command waiting, queued or in control: the pre-planned path has the reference (reset)."""
+    cs = state[0]
+    cs.mv_cmd = MV_CMD_NONE
+    cs.mv_mode = 0
+    cs.mv_id = 0
+    cs.mv_kind = MV_CMD_NONE
+    cs.mv_n = 0
+    cs.mv_q_n = 0
+    cs.mv_stopped = 0
+
+
+@rt_jit(inline="always")
+def _mv_refuse(state, cmd_id, error_id):
+    cs = state[0]
+    cs.mv_error_cmd_id = cmd_id
+    cs.mv_error_id = error_id
+
+
+@rt_jit(inline="always")
+def _mv_limit_ok(v):
+    return math.isfinite(v) and v > 0.0
+
+
+@rt_jit(inline="always")
+def _mv_new_id(state):
+    cs = state[0]
+    cs.mv_last_id += 1
+    return cs.mv_last_id
+
+
+@rt_jit(inline="always")
+def _mv_post(state, kind, cmd_id, pos, vel, acc, dec, jerk):
+    """Put a command in the mailbox for the next step; a command still waiting there is aborted unstarted."""
+    cs = state[0]
+    if cs.mv_cmd != MV_CMD_NONE:
+        cs.mv_abort_from_id = cs.mv_cmd_id
+        cs.mv_abort_to_id = cs.mv_cmd_id
+    cs.mv_cmd = kind
+    cs.mv_cmd_id = cmd_id
+    cs.mv_cmd_pos_mm = pos
+    cs.mv_cmd_vel_mm_s = vel
+    cs.mv_cmd_acc_mm_s2 = acc
+    cs.mv_cmd_dec_mm_s2 = dec
+    cs.mv_cmd_jerk_mm_s3 = jerk
+
+
+@rt_jit(MOVE_SIGNATURE)
+def move_absolute(
+    params, ap, state, position_mm, velocity_mm_s, acceleration_mm_s2, deceleration_mm_s2, jerk_mm_s3, buffered
+):
+    """Command a jerk-limited move to rest at position_mm (PLCopen MC_MoveAbsolute). RT-safe. Returns its id.
+
+    Checked here, in this order (the first that fails refuses the command: CTRL_STATE.mv_error_cmd_id = its
+    id, mv_error_id = MV_ERROR_*; the motion in progress is unchanged): a fault or hold latched, stopped,
+    a limit NaN, infinite or <= 0, the position NaN or infinite, outside an axis's stroke, outside the
+    soft limits, the queue full (buffered). Accepted, it waits in the mailbox and the next step plans it
+    from the reference there (aborting the motion in progress and the queue), or, buffered != 0, it joins
+    the queue and starts when the motion before it is done.
+    """
+    cs = state[0]
+    cmd_id = _mv_new_id(state)
+    n = params[0].n_axes
+    err = MV_ERROR_NONE
+    if ap.shape[0] < n:
+        err = MV_ERROR_LIMIT  # arrays too short to check the strokes: refused, nothing read
+    elif cs.reaction != REACTION_NONE:
+        err = MV_ERROR_FAULT
+    elif cs.mv_stopped != 0:
+        err = MV_ERROR_STOPPED
+    elif not (
+        _mv_limit_ok(velocity_mm_s)
+        and _mv_limit_ok(acceleration_mm_s2)
+        and _mv_limit_ok(deceleration_mm_s2)
+        and _mv_limit_ok(jerk_mm_s3)
+    ):
+        err = MV_ERROR_LIMIT
+    elif not math.isfinite(position_mm):
+        err = MV_ERROR_POSITION
+    else:
+        for i in range(n):
+            if position_mm < -0.5 * ap[i].stroke_mm or position_mm > 0.5 * ap[i].stroke_mm:
+                err = MV_ERROR_STROKE
+        if err == MV_ERROR_NONE and (position_mm < params[0].mv_soft_min_mm or position_mm > params[0].mv_soft_max_mm):
+            err = MV_ERROR_SOFT_LIMIT
+    if err == MV_ERROR_NONE and buffered != 0:
+        k = cs.mv_q_n
+        if k >= MV_QUEUE:
+            err = MV_ERROR_QUEUE_FULL
+        else:
+            cs.mv_q_id[k] = cmd_id
+            cs.mv_q_pos_mm[k] = position_mm
+            cs.mv_q_vel_mm_s[k] = velocity_mm_s
+            cs.mv_q_acc_mm_s2[k] = acceleration_mm_s2
+            cs.mv_q_dec_mm_s2[k] = deceleration_mm_s2
+            cs.mv_q_jerk_mm_s3[k] = jerk_mm_s3
+            cs.mv_q_n = k + 1
+            return cmd_id
+    if err != MV_ERROR_NONE:
+        _mv_refuse(state, cmd_id, err)
+        return cmd_id
+    _mv_post(state, MV_CMD_MOVE, cmd_id, position_mm, velocity_mm_s, acceleration_mm_s2, deceleration_mm_s2, jerk_mm_s3)
+    return cmd_id
+
+
+@rt_jit(BRAKE_SIGNATURE)
+def halt(state, deceleration_mm_s2, jerk_mm_s3):
+    """Command a jerk-limited brake to standstill (PLCopen MC_Halt): moves stay accepted. RT-safe. Returns its id.
+
+    Refused (as move_absolute) with a fault or hold latched, while stopped, or a limit NaN, infinite or <= 0.
+    """
+    cs = state[0]
+    cmd_id = _mv_new_id(state)
+    if cs.reaction != REACTION_NONE:
+        _mv_refuse(state, cmd_id, MV_ERROR_FAULT)
+    elif cs.mv_stopped != 0:
+        _mv_refuse(state, cmd_id, MV_ERROR_STOPPED)
+    elif not (_mv_limit_ok(deceleration_mm_s2) and _mv_limit_ok(jerk_mm_s3)):
+        _mv_refuse(state, cmd_id, MV_ERROR_LIMIT)
+    else:
+        _mv_post(state, MV_CMD_HALT, cmd_id, 0.0, 0.0, 0.0, deceleration_mm_s2, jerk_mm_s3)
+    return cmd_id
+
+
+@rt_jit(BRAKE_SIGNATURE)
+def stop(state, deceleration_mm_s2, jerk_mm_s3):
+    """Command a brake to standstill, then refuse moves and halts until release_stop (PLCopen MC_Stop). RT-safe.
+
+    Refused with a fault or hold latched or a limit NaN, infinite or <= 0; accepted while stopped.
+    Returns its id.
+    """
+    cs = state[0]
+    cmd_id = _mv_new_id(state)
+    if cs.reaction != REACTION_NONE:
+        _mv_refuse(state, cmd_id, MV_ERROR_FAULT)
+    elif not (_mv_limit_ok(deceleration_mm_s2) and _mv_limit_ok(jerk_mm_s3)):
+        _mv_refuse(state, cmd_id, MV_ERROR_LIMIT)
+    else:
+        cs.mv_stopped = 1
+        _mv_post(state, MV_CMD_STOP, cmd_id, 0.0, 0.0, 0.0, deceleration_mm_s2, jerk_mm_s3)
+    return cmd_id
+
+
+@rt_jit(RELEASE_SIGNATURE)
+def release_stop(state):
+    """Accept moves and halts again after a stop (the stop's brake runs to its end). RT-safe. Returns 0."""
+    cs = state[0]
+    cs.mv_stopped = 0
+    return 0
+
+
+@rt_jit(STATUS_SIGNATURE)
+def motion_status(state, cmd_id):
+    """The status bits of command cmd_id (MV_STATUS_*: busy, active, done, aborted, error; 0 = unknown). RT-safe.
+
+    Exact for the last command given and for every command on the step its state changes (a function
+    block that reads its status each cycle latches it); an older command's done may read as 0.
+    """
+    cs = state[0]
+    if cmd_id <= 0 or cmd_id > cs.mv_last_id:
+        return 0
+    if cmd_id == cs.mv_error_cmd_id:
+        return MV_STATUS_ERROR
+    if cs.mv_abort_from_id <= cmd_id and cmd_id <= cs.mv_abort_to_id:
+        return MV_STATUS_ABORTED
+    if cmd_id == cs.mv_done_id:
+        return MV_STATUS_DONE
+    if cmd_id == cs.mv_id and cs.mv_mode != 0:
+        return MV_STATUS_BUSY | MV_STATUS_ACTIVE
+    if cmd_id == cs.mv_cmd_id and cs.mv_cmd != MV_CMD_NONE:
+        return MV_STATUS_BUSY
+    for k in range(MV_QUEUE):
+        if k < cs.mv_q_n and cs.mv_q_id[k] == cmd_id:
+            return MV_STATUS_BUSY
+    return 0
+
+
+@rt_jit(inline="always")
+def _mv_reference(params, seg, state, l_s):
+    """(x, dx/dl, d2x/dl2) to plan from at l: the commanded profile's, or the pre-planned path's with d2x/dl2 = 0.
+
+    The path's acceleration is piecewise constant with jumps (infinite jerk): a profile planned from it
+    takes its position and velocity and starts at zero acceleration (at its end it is at rest anyway;
+    carried over, the trapezoid's -a of the sample before its end would make a jerk-limited profile
+    overshoot by a^3 / (6 j^2)).
+    """
+    if state[0].mv_mode != 0:
+        x, v, a = _mv_eval(state, l_s)
+        return x, v, a
+    idx, x, v, a = path_eval(seg, params[0].n_segments, state[0].seg_idx, l_s)
+    state[0].seg_idx = idx  # (l_s is never before the step's l: the index stays where the step put it)
+    return x, v, 0.0
+
+
+@rt_jit(inline="always")
+def _mv_queue_move(state, dst, src):
+    """Copy queue entry src to dst."""
+    cs = state[0]
+    cs.mv_q_id[dst] = cs.mv_q_id[src]
+    cs.mv_q_pos_mm[dst] = cs.mv_q_pos_mm[src]
+    cs.mv_q_vel_mm_s[dst] = cs.mv_q_vel_mm_s[src]
+    cs.mv_q_acc_mm_s2[dst] = cs.mv_q_acc_mm_s2[src]
+    cs.mv_q_dec_mm_s2[dst] = cs.mv_q_dec_mm_s2[src]
+    cs.mv_q_jerk_mm_s3[dst] = cs.mv_q_jerk_mm_s3[src]
+
+
+@rt_jit
+def _mv_take(params, seg, state, l_s):
+    """Step's part of commanded motion at l (RT-safe): the profile's end, the next queued move, the mailbox."""
+    cp = params[0]
+    cs = state[0]
+    # the motion in control is over: the profile (or the pre-planned path) has ended at rest
+    over = False
+    l_end = l_s
+    if cs.mv_mode != 0:
+        l_end = cs.mv_l0_s + cs.mv_dur_s
+        over = l_s - cs.mv_l0_s >= cs.mv_dur_s
+        if over and cs.mv_id > 0 and cs.mv_done_id != cs.mv_id:
+            cs.mv_done_id = cs.mv_id  # done (an aborted one never gets here: mv_id moved on)
+    else:
+        l_end = cp.path_end_s
+        over = l_s >= cp.path_end_s
+    if cs.mv_cmd == MV_CMD_NONE and not (over and cs.mv_q_n > 0):
+        return
+    if cs.mv_cmd != MV_CMD_NONE:
+        # a new command takes over from where the reference is now, aborting the motion and the queue
+        x, v, a = _mv_reference(params, seg, state, l_s)
+        first = cs.mv_cmd_id
+        if cs.mv_mode != 0 and cs.mv_id > 0 and not over:
+            first = cs.mv_id
+        elif cs.mv_q_n > 0:
+            first = cs.mv_q_id[0]
+        if first != cs.mv_cmd_id:
+            cs.mv_abort_from_id = first
+            cs.mv_abort_to_id = cs.mv_cmd_id - 1
+        # the queue loses the moves given before this command; those given after it (buffered behind it) stay
+        kept = 0
+        for k in range(MV_QUEUE):
+            if k < cs.mv_q_n and cs.mv_q_id[k] > cs.mv_cmd_id:
+                _mv_queue_move(state, kept, k)
+                kept += 1
+        cs.mv_q_n = kept
+        kind = cs.mv_cmd
+        cs.mv_cmd = MV_CMD_NONE
+        cs.mv_mode = 1
+        cs.mv_id = cs.mv_cmd_id
+        cs.mv_kind = kind
+        if kind == MV_CMD_MOVE:
+            _mv_plan(
+                state,
+                l_s,
+                x,
+                v,
+                a,
+                cs.mv_cmd_pos_mm,
+                cs.mv_cmd_vel_mm_s,
+                cs.mv_cmd_acc_mm_s2,
+                cs.mv_cmd_dec_mm_s2,
+                cs.mv_cmd_jerk_mm_s3,
+            )
+        else:
+            _mv_brake(state, l_s, x, v, a, cs.mv_cmd_dec_mm_s2, cs.mv_cmd_jerk_mm_s3)
+        return
+    # the next buffered move, from the end (at rest) of the motion before it
+    x, v, a = _mv_reference(params, seg, state, l_end)
+    cs.mv_mode = 1
+    cs.mv_id = cs.mv_q_id[0]
+    cs.mv_kind = MV_CMD_MOVE
+    _mv_plan(
+        state,
+        l_end,
+        x,
+        0.0,
+        0.0,
+        cs.mv_q_pos_mm[0],
+        cs.mv_q_vel_mm_s[0],
+        cs.mv_q_acc_mm_s2[0],
+        cs.mv_q_dec_mm_s2[0],
+        cs.mv_q_jerk_mm_s3[0],
+    )
+    for k in range(MV_QUEUE - 1):
+        _mv_queue_move(state, k, k + 1)
+    cs.mv_q_n -= 1
 
 
 @rt_jit(inline="always")
@@ -342,6 +657,7 @@ def reset(params, ap, seg, state, ax, x_meas, y0):
     _clear_faults(state)
     cs.seg_idx_ahead = 0
     cs.ilc_idx = 0
+    _mv_clear(state)
     for i in range(params[0].n_axes):
         p = ap[i]
         a = ax[i]
@@ -466,6 +782,13 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
     6. Sync check: max_ij |x_i - x_j| > sync_error_limit_mm latches a fault
        (always the safe state), as does a non-finite tau or command.
 
+    Commanded motion (docs/motion.md): in 3, right after x_ref(l) of the path, a command waiting in the
+    mailbox is planned from the reference at l (aborting the motion in progress), a profile that has
+    ended is marked done and the next buffered move starts; from the first command on, x_ref(l),
+    dx_ref/dl, d2x_ref/dl2 are the commanded profile's (sign-aware and the slow zone's look-ahead read
+    it too). A command waiting while a fault or a hold is latched is refused. Without a command nothing
+    of this runs (the path's bits are unchanged).
+
     Options beyond the paper (docs/options.md has the equations), each off at
     its default so that the paper's law is computed bit for bit:
     in 2, the valve-gain estimate theta (scalar RLS, vg_forget > 0) scales the
@@ -501,6 +824,11 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
                 _trip(state, FAULT_NONFINITE_MEASUREMENT, i, REACTION_SAFE)
             elif x < ap[i].x_min_mm or x > ap[i].x_max_mm:
                 _trip(state, FAULT_OUT_OF_STROKE, i, REACTION_SAFE)
+
+    # a command waiting while a fault or a hold is latched is refused (the motion, frozen, stays as it was)
+    if cs.reaction != REACTION_NONE and cs.mv_cmd != MV_CMD_NONE:
+        _mv_refuse(state, cs.mv_cmd_id, MV_ERROR_FAULT)
+        cs.mv_cmd = MV_CMD_NONE
 
     # 2. estimators (these run in a fault too, so the valve model stays true)
     for i in range(n):
@@ -579,6 +907,12 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
         ilc_frac = _clip((l_s - cp.ilc_l0_s) / cp.ilc_dl_s - cs.ilc_idx, 0.0, 1.0)
     idx, xr, dxr, ddxr = path_eval(seg, cp.n_segments, cs.seg_idx, l_s)
     cs.seg_idx = idx
+    # commanded motion: a new command, the end of a profile or the next queued move; once a command has
+    # taken over, the reference is its profile (drsc_rt.motion)
+    if cs.mv_cmd != MV_CMD_NONE or cs.mv_mode != 0 or cs.mv_q_n > 0:
+        _mv_take(params, seg, state, l_s)
+        if cs.mv_mode != 0:
+            xr, dxr, ddxr = _mv_eval(state, l_s)
     path_at_rest = dxr == 0.0 and ddxr == 0.0
     if path_at_rest:
         for i in range(n):
@@ -593,7 +927,9 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
     elif cp.mode == MODE_DRSC:
         # sign-aware: the direction of motion of the current segment (0 in a dwell)
         dirn = 0.0
-        if cp.sign_aware != 0:
+        if cp.sign_aware != 0 and cs.mv_mode != 0:
+            dirn = 1.0 if dxr > 0.0 else (-1.0 if dxr < 0.0 else 0.0)  # a profile: the sign of its velocity
+        elif cp.sign_aware != 0:
             s = seg[idx]
             dirn = 1.0 if s.x1_mm > s.x0_mm else (-1.0 if s.x1_mm < s.x0_mm else 0.0)
         chi_raw = 0.0
@@ -618,6 +954,8 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
         if cp.slow_zone_rate < 1.0:
             ia, xa, dxa, ddxa = path_eval(seg, cp.n_segments, cs.seg_idx_ahead, l_s + cp.slow_zone_lead_s)
             cs.seg_idx_ahead = ia
+            if cs.mv_mode != 0:
+                xa, dxa, ddxa = _mv_eval(state, l_s + cp.slow_zone_lead_s)
             ahead = dxa != 0.0 and cp.slow_zone_lo_mm <= xa <= cp.slow_zone_hi_mm
             here = dxr != 0.0 and cp.slow_zone_lo_mm <= xr <= cp.slow_zone_hi_mm
             if ahead or here:

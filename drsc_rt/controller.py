@@ -13,6 +13,7 @@ function and ``ctrl.arrays`` its first five arguments:
 
 from __future__ import annotations
 
+import math
 import operator
 
 import numpy as np
@@ -21,7 +22,8 @@ from drsc_rt import _kernels
 from drsc_rt.config import build_params, resolve_controller
 from drsc_rt.errors import ConfigError
 from drsc_rt.faults import fault_message
-from drsc_rt.layout import AXIS_STATE, CTRL_STATE, ILC_POINTS, MODE_NAMES, REACTION_NAMES
+from drsc_rt.layout import AXIS_STATE, CTRL_STATE, ILC_POINTS, MODE_MASTER_SLAVE, MODE_NAMES, REACTION_NAMES
+from drsc_rt.motion import MotionStatus
 from drsc_rt.planner import build_segments, resolve_path
 
 try:  # the C extension behind Controller.bind (built at install when a C compiler is there)
@@ -64,6 +66,7 @@ class Controller:
         self.dt_s = float(dt_s)
         self.kernel = _kernels.step
         self._arrays = (self.params, self.axis_params, self.segments, self.state, self.axis_state)
+        self._targets = [0, math.nan]  # the position of the last command given (NaN for a halt or stop)
         self.reset(np.full(n_axes, self.path["start_mm"]))
 
     @property
@@ -239,6 +242,103 @@ class Controller:
         """Switch the learned feed-forward off (the table is kept, unused). Not RT-safe."""
         self.params[0]["ilc_dl_s"] = 0.0
 
+    # ------------------------------------------------------------- commanded motion (drsc_rt.motion)
+
+    def move_absolute(
+        self,
+        position_mm: float,
+        velocity_mm_s: float,
+        acceleration_mm_s2: float,
+        deceleration_mm_s2: float,
+        jerk_mm_s3: float,
+        buffered: bool = False,
+    ) -> int:
+        """Command a jerk-limited, time-optimal move of the group to rest at ``position_mm`` (PLCopen
+        MC_MoveAbsolute). RT-safe in the kernel (it writes the command into the state); takes effect at the
+        next step, planned in l from the reference there, aborting the motion in progress (``buffered``:
+        queued, started when the motion before it is done; at most layout.MV_QUEUE queued). Returns the
+        command's id. A bad command (a limit NaN, infinite or <= 0, a target outside a stroke or the soft
+        limits, while stopped or with a fault latched) is refused: ``motion.error``, ``motion.error_id``
+        (drsc_rt.motion.ERRORS), the motion in progress unchanged. A non-number raises ConfigError.
+        """
+        args = [
+            _real("move_absolute", n, v)
+            for n, v in (
+                ("position_mm", position_mm),
+                ("velocity_mm_s", velocity_mm_s),
+                ("acceleration_mm_s2", acceleration_mm_s2),
+                ("deceleration_mm_s2", deceleration_mm_s2),
+                ("jerk_mm_s3", jerk_mm_s3),
+            )
+        ]
+        if not isinstance(buffered, (bool, np.bool_)):
+            raise ConfigError(f"move_absolute: buffered must be True or False, got {buffered!r}")
+        self._targets[1] = args[0]
+        return int(_kernels.move_absolute(self.params, self.axis_params, self.state, *args, int(buffered)))
+
+    def halt(self, deceleration_mm_s2: float, jerk_mm_s3: float) -> int:
+        """Brake the group to standstill, jerk-limited (PLCopen MC_Halt); later moves are accepted. Returns its id.
+
+        RT-safe in the kernel; takes effect at the next step. Refused (``motion.error``) while stopped, with a
+        fault latched, or with a limit NaN, infinite or <= 0.
+        """
+        d = _real("halt", "deceleration_mm_s2", deceleration_mm_s2)
+        j = _real("halt", "jerk_mm_s3", jerk_mm_s3)
+        self._targets[1] = math.nan
+        return int(_kernels.halt(self.state, d, j))
+
+    def stop(self, deceleration_mm_s2: float, jerk_mm_s3: float) -> int:
+        """As ``halt``, then moves and halts are refused until ``release_stop()`` (PLCopen MC_Stop). Returns its id."""
+        d = _real("stop", "deceleration_mm_s2", deceleration_mm_s2)
+        j = _real("stop", "jerk_mm_s3", jerk_mm_s3)
+        self._targets[1] = math.nan
+        return int(_kernels.stop(self.state, d, j))
+
+    def release_stop(self) -> int:
+        """Accept moves and halts again after ``stop`` (its brake runs to its end). RT-safe. Returns 0."""
+        return int(_kernels.release_stop(self.state))
+
+    def motion_status(self, cmd_id: int) -> MotionStatus:
+        """The PLCopen status of command ``cmd_id`` (an id a command method returned). Not RT-safe.
+
+        Exact for the last command and for any command on the step its state changes; an older command's
+        done may read as all False (the kernel keeps the last done, aborted range and refused id only).
+        """
+        s = self.state[0]
+        bits = int(_kernels.motion_status(self.state, int(cmd_id)))
+        target = math.nan
+        if cmd_id == int(s["mv_id"]) and int(s["mv_mode"]) != 0:
+            target = float(s["mv_target_mm"])
+        elif cmd_id == int(s["mv_last_id"]):
+            target = self._targets[1]
+        return MotionStatus.from_bits(int(cmd_id), bits, int(s["mv_error_id"]), target)
+
+    @property
+    def motion(self) -> MotionStatus:
+        """The status of the last command given (busy, active, done, command_aborted, error, error_id, target_mm)."""
+        return self.motion_status(int(self.state[0]["mv_last_id"]))
+
+    def reference(self) -> tuple[float, float, float, float]:
+        """(l_s, x_ref_mm, v_ref_mm_s, a_ref_mm_s2) of the last step: the group's reference (the master's in
+        master/slave), its velocity and acceleration in time (dx/dl dl/dt, d2x/dl2 (dl/dt)^2)."""
+        m = int(self.params[0]["master_axis"]) if int(self.params[0]["mode"]) == MODE_MASTER_SLAVE else 0
+        a = self.axis_state[m]
+        return (
+            float(self.state[0]["l_s"]),
+            float(a["x_ref_mm"]),
+            float(a["v_ref_mm_s"]),
+            float(a["a_ref_mm_s2"]),
+        )
+
+    def set_soft_limits(self, min_mm: float, max_mm: float) -> None:
+        """Refuse move targets outside [min_mm, max_mm] (besides every axis's stroke). Not RT-safe."""
+        lo = _real("set_soft_limits", "min_mm", min_mm)
+        hi = _real("set_soft_limits", "max_mm", max_mm)
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+            raise ConfigError(f"set_soft_limits: min_mm = {min_mm!r}, max_mm = {max_mm!r}: finite, min <= max")
+        self.params[0]["mv_soft_min_mm"] = lo
+        self.params[0]["mv_soft_max_mm"] = hi
+
     def reset_fault(self) -> None:
         """Clear the latched faults and warnings, and resume from the last good state. Not RT-safe.
 
@@ -249,6 +349,13 @@ class Controller:
         at once. To start afresh from given positions, call ``reset``.
         """
         _kernels.reset_fault(*self.arrays)
+
+
+def _real(method: str, name: str, v) -> float:
+    """v as a float for a command (NaN and inf pass: the kernel refuses them with an error_id)."""
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
+        raise ConfigError(f"{method}: {name} must be a number, got {v!r}")
+    return float(v)
 
 
 def _position(i: int, v) -> float:

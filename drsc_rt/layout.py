@@ -39,6 +39,11 @@ __all__ = [
     "MV_CMD_HALT",
     "MV_CMD_STOP",
     "MV_CMD_RELEASE",
+    "MV_STATUS_BUSY",
+    "MV_STATUS_ACTIVE",
+    "MV_STATUS_DONE",
+    "MV_STATUS_ABORTED",
+    "MV_STATUS_ERROR",
     "MV_ERROR_NONE",
     "MV_ERROR_LIMIT",
     "MV_ERROR_POSITION",
@@ -80,6 +85,12 @@ MV_CMD_MOVE = 1  # move_absolute: to a position at rest
 MV_CMD_HALT = 2  # halt: to standstill, moves accepted afterwards
 MV_CMD_STOP = 3  # stop: to standstill, then moves refused until release_stop
 MV_CMD_RELEASE = 4  # release_stop
+#: Status bits of one command (motion_status; PLCopen's Busy, Active, Done, CommandAborted, Error).
+MV_STATUS_BUSY = 1  # accepted, not yet done nor aborted (waiting, queued or in control)
+MV_STATUS_ACTIVE = 2  # its profile is in control of the reference
+MV_STATUS_DONE = 4  # its profile has ended at its target (a halt or stop: at standstill)
+MV_STATUS_ABORTED = 8  # another command (or a later one in the mailbox) took over before it was done
+MV_STATUS_ERROR = 16  # refused (CTRL_STATE.mv_error_id says why)
 #: Why a command was refused (CTRL_STATE.mv_error_id; the table with the texts is drsc_rt.motion.ERRORS).
 MV_ERROR_NONE = 0
 MV_ERROR_LIMIT = 1  # a velocity, acceleration, deceleration or jerk limit NaN, infinite, zero or negative

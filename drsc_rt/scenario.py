@@ -46,6 +46,7 @@ from drsc_rt.config import CONTROLLER_FIELDS, MODES, Choice, Switch, resolve_con
 from drsc_rt.controller import Controller
 from drsc_rt.errors import ConfigError, ScenarioError
 from drsc_rt.learning import LEARNING_FIELDS, resolve_learning
+from drsc_rt.motion import COMMAND_FIELDS, CommandScript, resolve_commands
 from drsc_rt.planner import MOVE_FIELDS, PATH_FIELDS, resolve_path
 from drsc_rt.simulation import SimResult, check_log_memory, log_bytes_per_sample, run_closed_loop
 from drsc_rt.vocabulary import MAX_AXES, SETTLE_TOLERANCE_MM  # the most axes; the settling band, mm
@@ -193,9 +194,11 @@ def _scenario_table(table: dict) -> dict:
 
 def resolve(data: dict) -> dict:
     """Validate a scenario and return it complete (every default explicit)."""
-    unknown = sorted(set(data) - {"scenario", "controller", "path", "plant", "learning"})
+    unknown = sorted(set(data) - {"scenario", "controller", "path", "plant", "learning", "commands"})
     if unknown:
-        raise ConfigError(f"unknown table [{unknown[0]}]; allowed: scenario, controller, path, plant, learning")
+        raise ConfigError(
+            f"unknown table [{unknown[0]}]; allowed: scenario, controller, path, plant, learning, commands"
+        )
     n = _axis_count(data)
     plant = {}
     for i in range(1, n + 1):
@@ -210,6 +213,8 @@ def resolve(data: dict) -> dict:
         "plant": plant,
         "learning": resolve_learning(_table_of(data, "learning")),
     }
+    if "commands" in data:  # a command script (drsc_rt.motion): given at run time, after the path's start
+        out["commands"] = resolve_commands(data["commands"])
     _check_path_in_stroke(out)
     _check_timing(out)
     return out
@@ -406,6 +411,18 @@ def dumps(resolved: dict) -> str:
                 LEARNING_FIELDS,
             ),
         )
+    if "commands" in resolved:
+        cmds = tomlkit.aot()
+        for n, c in enumerate(resolved["commands"], start=1):
+            shown = {k: v for k, v in c.items() if v is not None and not (k == "after_done" and not v)}
+            notes = {
+                "command": "move_absolute | halt | stop | release_stop (drsc_rt.motion)",
+                "after_done": "true: given when the command before it is done, aborted or refused",
+                "buffered": "move_absolute: true = start when the motion before it is done (queued)",
+                **COMMAND_FIELDS,
+            }
+            cmds.append(_toml_table(f"command {n}", shown, notes))
+        doc.add("commands", cmds)
     return tomlkit.dumps(doc)
 
 
@@ -455,7 +472,8 @@ def simulate(resolved: dict, *, memory_checked: bool = False, configure=None) ->
     if configure is not None:
         configure(ctrl)
     sc = resolved["scenario"]
-    result = run_closed_loop(ctrl, plant, sc["duration_s"], sc["substeps"])
+    script = CommandScript(resolved["commands"], sc["dt_s"]) if resolved.get("commands") else None
+    result = run_closed_loop(ctrl, plant, sc["duration_s"], sc["substeps"], script)
     result.meta = resolved
     return result
 
@@ -498,6 +516,8 @@ def summary(result: SimResult, *, settle_tolerance_mm: float = SETTLE_TOLERANCE_
     rate = float((tau[-1] - tau[-1 - n_tail]) / (n_tail * ctrl.dt_s))
     mode = resolved["controller"]["mode"]
     target = float(ctrl.params[0]["x_final_mm"])
+    if int(ctrl.state[0]["mv_mode"]) != 0:  # a command script took over: the last profile's target
+        target = float(ctrl.state[0]["mv_target_mm"])
     settle = settle_time(result.t_s, result.x_mm, target, settle_tolerance_mm)
     settle_ref = settle_time(result.t_s, result.x_ref_undelayed_mm, target, settle_tolerance_mm)
     return {

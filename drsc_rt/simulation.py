@@ -79,7 +79,8 @@ def simulate_loop(
     for k in range(log_tau.shape[0]):
         plant_kernels.measure(pp, ps, x_meas)
         status = _kernels.step(cp, ap, seg, cs, ax, x_meas, y_cmd)
-        idx_t, xr_t, _, _ = _kernels.path_eval(seg, cp[0].n_segments, idx_t, k * dt)
+        # the path's x_ref(t) at this sample's time (tick - 1 after the step: k in a run from reset, chunked too)
+        idx_t, xr_t, _, _ = _kernels.path_eval(seg, cp[0].n_segments, idx_t, (cs[0].tick - 1) * dt)
         log_ref_t[k] = xr_t
         for i in range(n):
             log_x[k, i] = x_meas[i]
@@ -247,14 +248,29 @@ def check_log_memory(n_samples: int, n_axes: int, bytes_per_sample: int, dt_s: f
     )
 
 
-def run_closed_loop(ctrl: Controller, plant: Plant, duration_s: float, substeps: int) -> SimResult:
-    """Simulate ``duration_s`` from the current states (reset both before). Not RT-safe."""
+def run_closed_loop(ctrl: Controller, plant: Plant, duration_s: float, substeps: int, script=None) -> SimResult:
+    """Simulate ``duration_s`` from the current states (reset both before). Not RT-safe.
+
+    ``script`` (a drsc_rt.motion.CommandScript): its commands are given before the step of the tick they
+    are due at; the loop then runs in chunks from one command to the next (one tick at a time while a
+    command waits for the one before it to be done).
+    """
     n = int(round(duration_s / ctrl.dt_s))
     N = ctrl.n_axes
     logs = {name: np.zeros((n, N) if per_axis else n, dtype=dtype) for name, per_axis, dtype in _LOGS}
     x_meas = np.zeros(N)
     y_cmd = ctrl.command
-    simulate_loop(*ctrl.arrays, plant.params, plant.state, int(substeps), x_meas, y_cmd, *logs.values())
+    if script is None:
+        simulate_loop(*ctrl.arrays, plant.params, plant.state, int(substeps), x_meas, y_cmd, *logs.values())
+    else:
+        k = 0
+        while k < n:
+            script.give(ctrl, k)
+            due = script.next_tick(k)
+            end = n if due is None else min(n, max(due, k + 1))
+            chunk = [v[k:end] for v in logs.values()]
+            simulate_loop(*ctrl.arrays, plant.params, plant.state, int(substeps), x_meas, y_cmd, *chunk)
+            k = end
     return SimResult(
         t_s=np.arange(n) * ctrl.dt_s,
         x_mm=logs["x"],

@@ -141,6 +141,555 @@ static int measurement_ok(const drsc_axis_params *p, double x)
     return (isfinite(x) && ((p->x_min_mm <= x) && (x <= p->x_max_mm)));
 }
 
+/* _mv_advance: The state (x, v, a) after t (s of l) at constant jerk j (mm/s^3). */
+static double mv_advance(double x, double v, double a, double j, double t, double *out1, double *out2)
+{
+    double x1 = 0;
+    double v1 = 0;
+    double a1 = 0;
+    x1 = (x + (t * (v + (t * ((0.5 * a) + (t * (j / 6.0)))))));
+    v1 = (v + (t * (a + ((0.5 * j) * t))));
+    a1 = (a + (j * t));
+    *out1 = v1;
+    *out2 = a1;
+    return x1;
+}
+
+/* _mv_phase: One phase of t seconds at jerk j from (x, v, a): stored in the profile if write, and the end state. */
+static double mv_phase(drsc_ctrl_state *state, int64_t write, double x, double v, double a, double j, double t, double *out1, double *out2)
+{
+    drsc_ctrl_state *cs = 0;
+    int64_t k = 0;
+    double x1 = 0;
+    double v1 = 0;
+    double a1 = 0;
+    if (t <= 0.0) {
+        *out1 = v;
+        *out2 = a;
+        return x;
+    }
+    if (write != 0) {
+        cs = &state[0];
+        k = cs->mv_n;
+        if (k < DRSC_MV_PHASES) {
+            cs->mv_t_s[k] = cs->mv_dur_s;
+            cs->mv_x_mm[k] = x;
+            cs->mv_v_mm_s[k] = v;
+            cs->mv_a_mm_s2[k] = a;
+            cs->mv_j_mm_s3[k] = j;
+            cs->mv_n = (k + 1);
+            cs->mv_dur_s = (cs->mv_dur_s + t);
+        }
+    }
+    x1 = mv_advance(x, v, a, j, t, &v1, &a1);
+    *out1 = v1;
+    *out2 = a1;
+    return x1;
+}
+
+/* _mv_vel_change: Time-optimal jerk-limited change from (v, a) to (vt, 0) with |a| <= amax; returns the end state. */
+static double mv_vel_change(drsc_ctrl_state *state, int64_t write, double x, double v, double a, double vt, double amax, double jmax, double *out1, double *out2)
+{
+    double vz = 0;
+    double sgn = 0;
+    double w = 0;
+    double b = 0;
+    double ap2 = 0;
+    double ap = 0;
+    double t2 = 0;
+    double t1 = 0;
+    if (a > amax) {
+        x = mv_phase(state, write, x, v, a, (-jmax), ((a - amax) / jmax), &v, &a);
+        a = amax;
+    } else if (a < (-amax)) {
+        x = mv_phase(state, write, x, v, a, jmax, (((-amax) - a) / jmax), &v, &a);
+        a = (-amax);
+    }
+    vz = (v + ((a * fabs(a)) / (2.0 * jmax))); /* the velocity when a is ramped straight to 0 */
+    sgn = ((vt >= vz) ? 1.0 : (-1.0));
+    w = (sgn * (vt - v)); /* velocity to gain in the direction sgn */
+    b = (sgn * a);
+    ap2 = ((jmax * w) + ((0.5 * b) * b));
+    ap = ((ap2 > 0.0) ? sqrt(ap2) : 0.0);
+    t2 = 0.0;
+    if (ap > amax) {
+        ap = amax;
+        t2 = ((w - (((ap * ap) - ((0.5 * b) * b)) / jmax)) / ap);
+        if (t2 < 0.0) {
+            t2 = 0.0;
+        }
+    }
+    t1 = ((ap - b) / jmax);
+    if (t1 < 0.0) {
+        t1 = 0.0;
+    }
+    x = mv_phase(state, write, x, v, a, (sgn * jmax), t1, &v, &a);
+    a = (sgn * ap);
+    x = mv_phase(state, write, x, v, a, 0.0, t2, &v, &a);
+    x = mv_phase(state, write, x, v, a, ((-sgn) * jmax), (ap / jmax), &v, &a);
+    *out1 = vt;
+    *out2 = 0.0;
+    return x;
+}
+
+/* _mv_member: End position of the family's member sigma (see above), stored in the profile if write. */
+static double mv_member(drsc_ctrl_state *state, int64_t write, double x, double v, double a, double dirn, double sigma, double vlo, double vmax, double amax, double dmax, double jmax, double cruise_s)
+{
+    double w = 0;
+    double b = 0;
+    double vp = 0;
+    double lim = 0;
+    w = (dirn * v);
+    b = (dirn * a);
+    if (sigma < 1.0) { /* already braking: raise a toward 0 by sigma of the way, then brake */
+        x = mv_phase(state, write, x, v, a, (dirn * jmax), ((sigma * (-b)) / jmax), &v, &a);
+        x = mv_vel_change(state, write, x, v, a, 0.0, dmax, jmax, &v, &a);
+        return x;
+    }
+    vp = ((sigma >= 2.0) ? vmax : (vlo + ((sigma - 1.0) * (vmax - vlo))));
+    lim = (dmax < amax ? dmax : amax); /* a velocity change through 0 (a reversal): the lower of the two */
+    if (w >= 0.0) {
+        lim = ((vp >= w) ? amax : dmax);
+    }
+    x = mv_vel_change(state, write, x, v, a, (dirn * vp), lim, jmax, &v, &a);
+    x = mv_phase(state, write, x, v, a, 0.0, cruise_s, &v, &a);
+    x = mv_vel_change(state, write, x, v, a, 0.0, dmax, jmax, &v, &a);
+    return x;
+}
+
+/* _mv_plan: Plan the time-optimal profile from (x, v, a) at l to rest at xt into the state's profile. RT-safe. */
+static void mv_plan(drsc_ctrl_state *state, double l_s, double x, double v, double a, double xt, double vmax, double amax, double dmax, double jmax)
+{
+    drsc_ctrl_state *cs = 0;
+    double xs = 0;
+    double vs = 0;
+    double a_s = 0;
+    double dirn = 0;
+    double w = 0;
+    double b = 0;
+    double vz = 0;
+    double vlo = 0;
+    double lo = 0;
+    double hi = 0;
+    double dist = 0;
+    double cruise = 0;
+    double d_hi = 0;
+    double sigma = 0;
+    int64_t it = 0;
+    double s_mid = 0;
+    double d = 0;
+    double vp = 0;
+    double d_lo = 0;
+    double xe = 0;
+    cs = &state[0];
+    cs->mv_n = 0;
+    cs->mv_dur_s = 0.0;
+    cs->mv_l0_s = l_s;
+    cs->mv_target_mm = xt;
+    xs = mv_vel_change(state, 0, x, v, a, 0.0, dmax, jmax, &vs, &a_s); /* where a brake would stop */
+    dirn = ((xt > xs) ? 1.0 : (-1.0));
+    w = (dirn * v);
+    b = (dirn * a);
+    vz = (w + ((b * fabs(b)) / (2.0 * jmax)));
+    vlo = (vz > 0.0 ? vz : 0.0);
+    lo = (((b < 0.0) && (vz > 0.0)) ? 0.0 : 1.0);
+    hi = 2.0;
+    dist = (dirn * (xt - x));
+    cruise = 0.0;
+    d_hi = (dirn * (mv_member(state, 0, x, v, a, dirn, hi, vlo, vmax, amax, dmax, jmax, 0.0) - x));
+    if (d_hi <= dist) {
+        sigma = hi;
+        cruise = ((dist - d_hi) / vmax);
+    } else {
+        for (it = 0; it < DRSC_MV_BISECT; it++) { /* noqa: B007 (a fixed count; the translator needs a named loop variable) */
+            s_mid = (0.5 * (lo + hi));
+            d = (dirn * (mv_member(state, 0, x, v, a, dirn, s_mid, vlo, vmax, amax, dmax, jmax, 0.0) - x));
+            if (d <= dist) {
+                lo = s_mid;
+            } else {
+                hi = s_mid;
+            }
+        }
+        sigma = lo;
+        if (sigma >= 1.0) {
+            vp = (vlo + ((sigma - 1.0) * (vmax - vlo)));
+            if (vp > 0.0) {
+                d_lo = (dirn * (mv_member(state, 0, x, v, a, dirn, sigma, vlo, vmax, amax, dmax, jmax, 0.0) - x));
+                if (dist > d_lo) {
+                    cruise = ((dist - d_lo) / vp);
+                }
+            }
+        }
+    }
+    xe = mv_member(state, 1, x, v, a, dirn, sigma, vlo, vmax, amax, dmax, jmax, cruise);
+    if (!(isfinite(xe) && isfinite(cs->mv_dur_s))) { /* never with checked limits; no NaN ever leaves */
+        cs->mv_n = 0;
+        cs->mv_dur_s = 0.0;
+        cs->mv_target_mm = x;
+    }
+}
+
+/* _mv_brake: Plan the time-optimal brake from (x, v, a) at l to standstill (halt, stop). RT-safe. */
+static void mv_brake(drsc_ctrl_state *state, double l_s, double x, double v, double a, double dmax, double jmax)
+{
+    drsc_ctrl_state *cs = 0;
+    double xs = 0;
+    double vs = 0;
+    double a_s = 0;
+    cs = &state[0];
+    cs->mv_n = 0;
+    cs->mv_dur_s = 0.0;
+    cs->mv_l0_s = l_s;
+    xs = mv_vel_change(state, 1, x, v, a, 0.0, dmax, jmax, &vs, &a_s);
+    cs->mv_target_mm = xs;
+}
+
+/* _mv_eval: (x_ref, dx_ref/dl, d2x_ref/dl2) of the commanded profile at l: the start state before it, the target after. */
+static double mv_eval(drsc_ctrl_state *state, double l_s, double *out1, double *out2)
+{
+    drsc_ctrl_state *cs = 0;
+    int64_t n = 0;
+    double u = 0;
+    int64_t k = 0;
+    int64_t i = 0;
+    double j = 0;
+    double r = 0;
+    double x = 0;
+    double v = 0;
+    double a = 0;
+    cs = &state[0];
+    n = cs->mv_n;
+    u = (l_s - cs->mv_l0_s);
+    if ((n == 0) || (u >= cs->mv_dur_s)) {
+        *out1 = 0.0;
+        *out2 = 0.0;
+        return cs->mv_target_mm;
+    }
+    if (u <= 0.0) {
+        *out1 = cs->mv_v_mm_s[0];
+        *out2 = cs->mv_a_mm_s2[0];
+        return cs->mv_x_mm[0];
+    }
+    k = 0;
+    for (i = 1; i < DRSC_MV_PHASES; i++) {
+        if ((i < n) && (u >= cs->mv_t_s[i])) {
+            k = i;
+        }
+    }
+    j = cs->mv_j_mm_s3[k];
+    if (k == (n - 1)) { /* the last phase, written from its end (at rest): x_ref ends at the target exactly */
+        r = (cs->mv_dur_s - u);
+        *out1 = (((0.5 * j) * r) * r);
+        *out2 = ((-j) * r);
+        return (cs->mv_target_mm - ((r * r) * (r * (j / 6.0))));
+    }
+    x = mv_advance(cs->mv_x_mm[k], cs->mv_v_mm_s[k], cs->mv_a_mm_s2[k], j, (u - cs->mv_t_s[k]), &v, &a);
+    *out1 = v;
+    *out2 = a;
+    return x;
+}
+
+/* _mv_clear: No command waiting, queued or in control: the pre-planned path has the reference (reset). */
+static void mv_clear(drsc_ctrl_state *state)
+{
+    drsc_ctrl_state *cs = 0;
+    cs = &state[0];
+    cs->mv_cmd = DRSC_MV_CMD_NONE;
+    cs->mv_mode = 0;
+    cs->mv_id = 0;
+    cs->mv_kind = DRSC_MV_CMD_NONE;
+    cs->mv_n = 0;
+    cs->mv_q_n = 0;
+    cs->mv_stopped = 0;
+}
+
+/* _mv_refuse */
+static void mv_refuse(drsc_ctrl_state *state, int64_t cmd_id, int64_t error_id)
+{
+    drsc_ctrl_state *cs = 0;
+    cs = &state[0];
+    cs->mv_error_cmd_id = cmd_id;
+    cs->mv_error_id = error_id;
+}
+
+/* _mv_limit_ok */
+static int mv_limit_ok(double v)
+{
+    return (isfinite(v) && (v > 0.0));
+}
+
+/* _mv_new_id */
+static int64_t mv_new_id(drsc_ctrl_state *state)
+{
+    drsc_ctrl_state *cs = 0;
+    cs = &state[0];
+    cs->mv_last_id += 1;
+    return cs->mv_last_id;
+}
+
+/* _mv_post: Put a command in the mailbox for the next step; a command still waiting there is aborted unstarted. */
+static void mv_post(drsc_ctrl_state *state, int64_t kind, int64_t cmd_id, double pos, double vel, double acc, double dec, double jerk)
+{
+    drsc_ctrl_state *cs = 0;
+    cs = &state[0];
+    if (cs->mv_cmd != DRSC_MV_CMD_NONE) {
+        cs->mv_abort_from_id = cs->mv_cmd_id;
+        cs->mv_abort_to_id = cs->mv_cmd_id;
+    }
+    cs->mv_cmd = kind;
+    cs->mv_cmd_id = cmd_id;
+    cs->mv_cmd_pos_mm = pos;
+    cs->mv_cmd_vel_mm_s = vel;
+    cs->mv_cmd_acc_mm_s2 = acc;
+    cs->mv_cmd_dec_mm_s2 = dec;
+    cs->mv_cmd_jerk_mm_s3 = jerk;
+}
+
+/* _mv_reference: (x, dx/dl, d2x/dl2) to plan from at l: the commanded profile's, or the pre-planned path's with d2x/dl2 = 0. */
+static double mv_reference(const drsc_ctrl_params *params, const drsc_segment *seg, drsc_ctrl_state *state, double l_s, double *out1, double *out2)
+{
+    double x = 0;
+    double v = 0;
+    double a = 0;
+    int64_t idx = 0;
+    if (state[0].mv_mode != 0) {
+        x = mv_eval(state, l_s, &v, &a);
+        *out1 = v;
+        *out2 = a;
+        return x;
+    }
+    idx = path_eval(seg, params[0].n_segments, state[0].seg_idx, l_s, &x, &v, &a);
+    state[0].seg_idx = idx; /* (l_s is never before the step's l: the index stays where the step put it) */
+    *out1 = v;
+    *out2 = 0.0;
+    return x;
+}
+
+/* _mv_queue_move: Copy queue entry src to dst. */
+static void mv_queue_move(drsc_ctrl_state *state, int64_t dst, int64_t src)
+{
+    drsc_ctrl_state *cs = 0;
+    cs = &state[0];
+    cs->mv_q_id[dst] = cs->mv_q_id[src];
+    cs->mv_q_pos_mm[dst] = cs->mv_q_pos_mm[src];
+    cs->mv_q_vel_mm_s[dst] = cs->mv_q_vel_mm_s[src];
+    cs->mv_q_acc_mm_s2[dst] = cs->mv_q_acc_mm_s2[src];
+    cs->mv_q_dec_mm_s2[dst] = cs->mv_q_dec_mm_s2[src];
+    cs->mv_q_jerk_mm_s3[dst] = cs->mv_q_jerk_mm_s3[src];
+}
+
+/* _mv_take: Step's part of commanded motion at l (RT-safe): the profile's end, the next queued move, the mailbox. */
+static void mv_take(const drsc_ctrl_params *params, const drsc_segment *seg, drsc_ctrl_state *state, double l_s)
+{
+    const drsc_ctrl_params *cp = 0;
+    drsc_ctrl_state *cs = 0;
+    int over = 0;
+    double l_end = 0;
+    double x = 0;
+    double v = 0;
+    double a = 0;
+    int64_t first = 0;
+    int64_t kept = 0;
+    int64_t k = 0;
+    int64_t kind = 0;
+    cp = &params[0];
+    cs = &state[0];
+    /* the motion in control is over: the profile (or the pre-planned path) has ended at rest */
+    over = 0;
+    l_end = l_s;
+    if (cs->mv_mode != 0) {
+        l_end = (cs->mv_l0_s + cs->mv_dur_s);
+        over = ((l_s - cs->mv_l0_s) >= cs->mv_dur_s);
+        if (over && (cs->mv_id > 0) && (cs->mv_done_id != cs->mv_id)) {
+            cs->mv_done_id = cs->mv_id; /* done (an aborted one never gets here: mv_id moved on) */
+        }
+    } else {
+        l_end = cp->path_end_s;
+        over = (l_s >= cp->path_end_s);
+    }
+    if ((cs->mv_cmd == DRSC_MV_CMD_NONE) && (!(over && (cs->mv_q_n > 0)))) {
+        return;
+    }
+    if (cs->mv_cmd != DRSC_MV_CMD_NONE) {
+        /* a new command takes over from where the reference is now, aborting the motion and the queue */
+        x = mv_reference(params, seg, state, l_s, &v, &a);
+        first = cs->mv_cmd_id;
+        if ((cs->mv_mode != 0) && (cs->mv_id > 0) && (!over)) {
+            first = cs->mv_id;
+        } else if (cs->mv_q_n > 0) {
+            first = cs->mv_q_id[0];
+        }
+        if (first != cs->mv_cmd_id) {
+            cs->mv_abort_from_id = first;
+            cs->mv_abort_to_id = (cs->mv_cmd_id - 1);
+        }
+        /* the queue loses the moves given before this command; those given after it (buffered behind it) stay */
+        kept = 0;
+        for (k = 0; k < DRSC_MV_QUEUE; k++) {
+            if ((k < cs->mv_q_n) && (cs->mv_q_id[k] > cs->mv_cmd_id)) {
+                mv_queue_move(state, kept, k);
+                kept += 1;
+            }
+        }
+        cs->mv_q_n = kept;
+        kind = cs->mv_cmd;
+        cs->mv_cmd = DRSC_MV_CMD_NONE;
+        cs->mv_mode = 1;
+        cs->mv_id = cs->mv_cmd_id;
+        cs->mv_kind = kind;
+        if (kind == DRSC_MV_CMD_MOVE) {
+            mv_plan(state, l_s, x, v, a, cs->mv_cmd_pos_mm, cs->mv_cmd_vel_mm_s, cs->mv_cmd_acc_mm_s2, cs->mv_cmd_dec_mm_s2, cs->mv_cmd_jerk_mm_s3);
+        } else {
+            mv_brake(state, l_s, x, v, a, cs->mv_cmd_dec_mm_s2, cs->mv_cmd_jerk_mm_s3);
+        }
+        return;
+    }
+    /* the next buffered move, from the end (at rest) of the motion before it */
+    x = mv_reference(params, seg, state, l_end, &v, &a);
+    cs->mv_mode = 1;
+    cs->mv_id = cs->mv_q_id[0];
+    cs->mv_kind = DRSC_MV_CMD_MOVE;
+    mv_plan(state, l_end, x, 0.0, 0.0, cs->mv_q_pos_mm[0], cs->mv_q_vel_mm_s[0], cs->mv_q_acc_mm_s2[0], cs->mv_q_dec_mm_s2[0], cs->mv_q_jerk_mm_s3[0]);
+    for (k = 0; k < (DRSC_MV_QUEUE - 1); k++) {
+        mv_queue_move(state, k, (k + 1));
+    }
+    cs->mv_q_n -= 1;
+}
+
+/* move_absolute: Command a jerk-limited move to rest at position_mm (PLCopen MC_MoveAbsolute). RT-safe. Returns its id. */
+DRSC_API int64_t drsc_move_absolute(const drsc_ctrl_params *params, const drsc_axis_params *ap, int64_t n_ap, drsc_ctrl_state *state, double position_mm, double velocity_mm_s, double acceleration_mm_s2, double deceleration_mm_s2, double jerk_mm_s3, int64_t buffered)
+{
+    drsc_ctrl_state *cs = 0;
+    int64_t cmd_id = 0;
+    int64_t n = 0;
+    int64_t err = 0;
+    int64_t i = 0;
+    int64_t k = 0;
+    cs = &state[0];
+    cmd_id = mv_new_id(state);
+    n = params[0].n_axes;
+    err = DRSC_MV_ERROR_NONE;
+    if (n_ap < n) {
+        err = DRSC_MV_ERROR_LIMIT; /* arrays too short to check the strokes: refused, nothing read */
+    } else if (cs->reaction != DRSC_REACTION_NONE) {
+        err = DRSC_MV_ERROR_FAULT;
+    } else if (cs->mv_stopped != 0) {
+        err = DRSC_MV_ERROR_STOPPED;
+    } else if (!(mv_limit_ok(velocity_mm_s) && mv_limit_ok(acceleration_mm_s2) && mv_limit_ok(deceleration_mm_s2) && mv_limit_ok(jerk_mm_s3))) {
+        err = DRSC_MV_ERROR_LIMIT;
+    } else if (!isfinite(position_mm)) {
+        err = DRSC_MV_ERROR_POSITION;
+    } else {
+        for (i = 0; i < n; i++) {
+            if ((position_mm < ((-0.5) * ap[i].stroke_mm)) || (position_mm > (0.5 * ap[i].stroke_mm))) {
+                err = DRSC_MV_ERROR_STROKE;
+            }
+        }
+        if ((err == DRSC_MV_ERROR_NONE) && ((position_mm < params[0].mv_soft_min_mm) || (position_mm > params[0].mv_soft_max_mm))) {
+            err = DRSC_MV_ERROR_SOFT_LIMIT;
+        }
+    }
+    if ((err == DRSC_MV_ERROR_NONE) && (buffered != 0)) {
+        k = cs->mv_q_n;
+        if (k >= DRSC_MV_QUEUE) {
+            err = DRSC_MV_ERROR_QUEUE_FULL;
+        } else {
+            cs->mv_q_id[k] = cmd_id;
+            cs->mv_q_pos_mm[k] = position_mm;
+            cs->mv_q_vel_mm_s[k] = velocity_mm_s;
+            cs->mv_q_acc_mm_s2[k] = acceleration_mm_s2;
+            cs->mv_q_dec_mm_s2[k] = deceleration_mm_s2;
+            cs->mv_q_jerk_mm_s3[k] = jerk_mm_s3;
+            cs->mv_q_n = (k + 1);
+            return cmd_id;
+        }
+    }
+    if (err != DRSC_MV_ERROR_NONE) {
+        mv_refuse(state, cmd_id, err);
+        return cmd_id;
+    }
+    mv_post(state, DRSC_MV_CMD_MOVE, cmd_id, position_mm, velocity_mm_s, acceleration_mm_s2, deceleration_mm_s2, jerk_mm_s3);
+    return cmd_id;
+}
+
+/* halt: Command a jerk-limited brake to standstill (PLCopen MC_Halt): moves stay accepted. RT-safe. Returns its id. */
+DRSC_API int64_t drsc_halt(drsc_ctrl_state *state, double deceleration_mm_s2, double jerk_mm_s3)
+{
+    drsc_ctrl_state *cs = 0;
+    int64_t cmd_id = 0;
+    cs = &state[0];
+    cmd_id = mv_new_id(state);
+    if (cs->reaction != DRSC_REACTION_NONE) {
+        mv_refuse(state, cmd_id, DRSC_MV_ERROR_FAULT);
+    } else if (cs->mv_stopped != 0) {
+        mv_refuse(state, cmd_id, DRSC_MV_ERROR_STOPPED);
+    } else if (!(mv_limit_ok(deceleration_mm_s2) && mv_limit_ok(jerk_mm_s3))) {
+        mv_refuse(state, cmd_id, DRSC_MV_ERROR_LIMIT);
+    } else {
+        mv_post(state, DRSC_MV_CMD_HALT, cmd_id, 0.0, 0.0, 0.0, deceleration_mm_s2, jerk_mm_s3);
+    }
+    return cmd_id;
+}
+
+/* stop: Command a brake to standstill, then refuse moves and halts until release_stop (PLCopen MC_Stop). RT-safe. */
+DRSC_API int64_t drsc_stop(drsc_ctrl_state *state, double deceleration_mm_s2, double jerk_mm_s3)
+{
+    drsc_ctrl_state *cs = 0;
+    int64_t cmd_id = 0;
+    cs = &state[0];
+    cmd_id = mv_new_id(state);
+    if (cs->reaction != DRSC_REACTION_NONE) {
+        mv_refuse(state, cmd_id, DRSC_MV_ERROR_FAULT);
+    } else if (!(mv_limit_ok(deceleration_mm_s2) && mv_limit_ok(jerk_mm_s3))) {
+        mv_refuse(state, cmd_id, DRSC_MV_ERROR_LIMIT);
+    } else {
+        cs->mv_stopped = 1;
+        mv_post(state, DRSC_MV_CMD_STOP, cmd_id, 0.0, 0.0, 0.0, deceleration_mm_s2, jerk_mm_s3);
+    }
+    return cmd_id;
+}
+
+/* release_stop: Accept moves and halts again after a stop (the stop's brake runs to its end). RT-safe. Returns 0. */
+DRSC_API int64_t drsc_release_stop(drsc_ctrl_state *state)
+{
+    drsc_ctrl_state *cs = 0;
+    cs = &state[0];
+    cs->mv_stopped = 0;
+    return 0;
+}
+
+/* motion_status: The status bits of command cmd_id (MV_STATUS_*: busy, active, done, aborted, error; 0 = unknown). RT-safe. */
+DRSC_API int64_t drsc_motion_status_bits(const drsc_ctrl_state *state, int64_t cmd_id)
+{
+    const drsc_ctrl_state *cs = 0;
+    int64_t k = 0;
+    cs = &state[0];
+    if ((cmd_id <= 0) || (cmd_id > cs->mv_last_id)) {
+        return 0;
+    }
+    if (cmd_id == cs->mv_error_cmd_id) {
+        return DRSC_MV_STATUS_ERROR;
+    }
+    if ((cs->mv_abort_from_id <= cmd_id) && (cmd_id <= cs->mv_abort_to_id)) {
+        return DRSC_MV_STATUS_ABORTED;
+    }
+    if (cmd_id == cs->mv_done_id) {
+        return DRSC_MV_STATUS_DONE;
+    }
+    if ((cmd_id == cs->mv_id) && (cs->mv_mode != 0)) {
+        return (DRSC_MV_STATUS_BUSY | DRSC_MV_STATUS_ACTIVE);
+    }
+    if ((cmd_id == cs->mv_cmd_id) && (cs->mv_cmd != DRSC_MV_CMD_NONE)) {
+        return DRSC_MV_STATUS_BUSY;
+    }
+    for (k = 0; k < DRSC_MV_QUEUE; k++) {
+        if ((k < cs->mv_q_n) && (cs->mv_q_id[k] == cmd_id)) {
+            return DRSC_MV_STATUS_BUSY;
+        }
+    }
+    return 0;
+}
+
 /* reset: Initialise the state for a start at rest at positions ``x_meas`` (mm). */
 DRSC_API void drsc_reset(const drsc_ctrl_params *params, const drsc_axis_params *ap, drsc_ctrl_state *state, drsc_axis_state *ax, const double *x_meas, const double *y0)
 {
@@ -159,6 +708,7 @@ DRSC_API void drsc_reset(const drsc_ctrl_params *params, const drsc_axis_params 
     clear_faults(state);
     cs->seg_idx_ahead = 0;
     cs->ilc_idx = 0;
+    mv_clear(state);
     for (i = 0; i < params[0].n_axes; i++) {
         p = &ap[i];
         a = &ax[i];
@@ -301,6 +851,11 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
             }
         }
     }
+    /* a command waiting while a fault or a hold is latched is refused (the motion, frozen, stays as it was) */
+    if ((cs->reaction != DRSC_REACTION_NONE) && (cs->mv_cmd != DRSC_MV_CMD_NONE)) {
+        mv_refuse(state, cs->mv_cmd_id, DRSC_MV_ERROR_FAULT);
+        cs->mv_cmd = DRSC_MV_CMD_NONE;
+    }
     /* 2. estimators (these run in a fault too, so the valve model stays true) */
     for (i = 0; i < n; i++) {
         p = &ap[i];
@@ -384,6 +939,14 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     }
     idx = path_eval(seg, cp->n_segments, cs->seg_idx, l_s, &xr, &dxr, &ddxr);
     cs->seg_idx = idx;
+    /* commanded motion: a new command, the end of a profile or the next queued move; once a command has */
+    /* taken over, the reference is its profile (drsc_rt.motion) */
+    if ((cs->mv_cmd != DRSC_MV_CMD_NONE) || (cs->mv_mode != 0) || (cs->mv_q_n > 0)) {
+        mv_take(params, seg, state, l_s);
+        if (cs->mv_mode != 0) {
+            xr = mv_eval(state, l_s, &dxr, &ddxr);
+        }
+    }
     path_at_rest = ((dxr == 0.0) && (ddxr == 0.0));
     if (path_at_rest) {
         for (i = 0; i < n; i++) {
@@ -399,7 +962,9 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     } else if (cp->mode == DRSC_MODE_DRSC) {
         /* sign-aware: the direction of motion of the current segment (0 in a dwell) */
         dirn = 0.0;
-        if (cp->sign_aware != 0) {
+        if ((cp->sign_aware != 0) && (cs->mv_mode != 0)) {
+            dirn = ((dxr > 0.0) ? 1.0 : ((dxr < 0.0) ? (-1.0) : 0.0)); /* a profile: the sign of its velocity */
+        } else if (cp->sign_aware != 0) {
             s = &seg[idx];
             dirn = ((s->x1_mm > s->x0_mm) ? 1.0 : ((s->x1_mm < s->x0_mm) ? (-1.0) : 0.0));
         }
@@ -430,6 +995,9 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
         if (cp->slow_zone_rate < 1.0) {
             ia = path_eval(seg, cp->n_segments, cs->seg_idx_ahead, (l_s + cp->slow_zone_lead_s), &xa, &dxa, &ddxa);
             cs->seg_idx_ahead = ia;
+            if (cs->mv_mode != 0) {
+                xa = mv_eval(state, (l_s + cp->slow_zone_lead_s), &dxa, &ddxa);
+            }
             ahead = ((dxa != 0.0) && ((cp->slow_zone_lo_mm <= xa) && (xa <= cp->slow_zone_hi_mm)));
             here = ((dxr != 0.0) && ((cp->slow_zone_lo_mm <= xr) && (xr <= cp->slow_zone_hi_mm)));
             if (ahead || here) {

@@ -83,6 +83,7 @@ CP = Ptr(_struct(layout.CTRL_PARAMS), True)
 AP = Ptr(_struct(layout.AXIS_PARAMS), True)
 SG = Ptr(_struct(layout.SEGMENT), True)
 CS = Ptr(_struct(layout.CTRL_STATE), False)
+CSR = Ptr(_struct(layout.CTRL_STATE), True)  # the state, read only
 AS = Ptr(_struct(layout.AXIS_STATE), False)
 XIN = Ptr(DOUBLE, True)
 YOUT = Ptr(DOUBLE, False)
@@ -114,6 +115,78 @@ SIGNATURES: dict[str, Sig] = {
     "_trip": Sig("trip", (VOID,), {"state": CS, "bit": INT, "axis": INT, "reaction": INT}),
     "_measurement_ok": Sig("measurement_ok", (BOOL,), {"p": AP, "x": DOUBLE}),
     "_clear_faults": Sig("clear_faults", (VOID,), {"state": CS}),
+    "_mv_advance": Sig(
+        "mv_advance", (DOUBLE, DOUBLE, DOUBLE), {"x": DOUBLE, "v": DOUBLE, "a": DOUBLE, "j": DOUBLE, "t": DOUBLE}
+    ),
+    "_mv_phase": Sig(
+        "mv_phase",
+        (DOUBLE, DOUBLE, DOUBLE),
+        {"state": CS, "write": INT, "x": DOUBLE, "v": DOUBLE, "a": DOUBLE, "j": DOUBLE, "t": DOUBLE},
+    ),
+    "_mv_vel_change": Sig(
+        "mv_vel_change",
+        (DOUBLE, DOUBLE, DOUBLE),
+        {
+            "state": CS,
+            "write": INT,
+            "x": DOUBLE,
+            "v": DOUBLE,
+            "a": DOUBLE,
+            "vt": DOUBLE,
+            "amax": DOUBLE,
+            "jmax": DOUBLE,
+        },
+    ),
+    "_mv_member": Sig(
+        "mv_member",
+        (DOUBLE,),
+        {
+            "state": CS,
+            "write": INT,
+            **{k: DOUBLE for k in ("x", "v", "a", "dirn", "sigma", "vlo", "vmax", "amax", "dmax", "jmax", "cruise_s")},
+        },
+    ),
+    "_mv_plan": Sig(
+        "mv_plan",
+        (VOID,),
+        {"state": CS, **{k: DOUBLE for k in ("l_s", "x", "v", "a", "xt", "vmax", "amax", "dmax", "jmax")}},
+    ),
+    "_mv_brake": Sig("mv_brake", (VOID,), {"state": CS, **{k: DOUBLE for k in ("l_s", "x", "v", "a", "dmax", "jmax")}}),
+    "_mv_eval": Sig("mv_eval", (DOUBLE, DOUBLE, DOUBLE), {"state": CS, "l_s": DOUBLE}),
+    "_mv_clear": Sig("mv_clear", (VOID,), {"state": CS}),
+    "_mv_refuse": Sig("mv_refuse", (VOID,), {"state": CS, "cmd_id": INT, "error_id": INT}),
+    "_mv_limit_ok": Sig("mv_limit_ok", (BOOL,), {"v": DOUBLE}),
+    "_mv_new_id": Sig("mv_new_id", (INT,), {"state": CS}),
+    "_mv_post": Sig(
+        "mv_post",
+        (VOID,),
+        {"state": CS, "kind": INT, "cmd_id": INT, **{k: DOUBLE for k in ("pos", "vel", "acc", "dec", "jerk")}},
+    ),
+    "_mv_reference": Sig(
+        "mv_reference", (DOUBLE, DOUBLE, DOUBLE), {"params": CP, "seg": SG, "state": CS, "l_s": DOUBLE}
+    ),
+    "_mv_queue_move": Sig("mv_queue_move", (VOID,), {"state": CS, "dst": INT, "src": INT}),
+    "_mv_take": Sig("mv_take", (VOID,), {"params": CP, "seg": SG, "state": CS, "l_s": DOUBLE}),
+    "move_absolute": Sig(
+        "drsc_move_absolute",
+        (INT,),
+        {
+            "params": CP,
+            "ap": AP,
+            "state": CS,
+            **{
+                k: DOUBLE
+                for k in ("position_mm", "velocity_mm_s", "acceleration_mm_s2", "deceleration_mm_s2", "jerk_mm_s3")
+            },
+            "buffered": INT,
+        },
+        {"ap": "n_ap"},
+        True,
+    ),
+    "halt": Sig("drsc_halt", (INT,), {"state": CS, "deceleration_mm_s2": DOUBLE, "jerk_mm_s3": DOUBLE}, public=True),
+    "stop": Sig("drsc_stop", (INT,), {"state": CS, "deceleration_mm_s2": DOUBLE, "jerk_mm_s3": DOUBLE}, public=True),
+    "release_stop": Sig("drsc_release_stop", (INT,), {"state": CS}, public=True),
+    "motion_status": Sig("drsc_motion_status_bits", (INT,), {"state": CSR, "cmd_id": INT}, public=True),
     "reset": Sig(
         "drsc_reset",
         (VOID,),
@@ -139,6 +212,26 @@ ORDER = (
     "_trip",
     "_clear_faults",
     "_measurement_ok",
+    "_mv_advance",
+    "_mv_phase",
+    "_mv_vel_change",
+    "_mv_member",
+    "_mv_plan",
+    "_mv_brake",
+    "_mv_eval",
+    "_mv_clear",
+    "_mv_refuse",
+    "_mv_limit_ok",
+    "_mv_new_id",
+    "_mv_post",
+    "_mv_reference",
+    "_mv_queue_move",
+    "_mv_take",
+    "move_absolute",
+    "halt",
+    "stop",
+    "release_stop",
+    "motion_status",
     "reset",
     "reset_fault",
     "step",
@@ -601,6 +694,12 @@ _ST_NAMES = {
     "_trip": "DRSC_TRIP",
     "_clear_faults": "DRSC_CLEAR_FAULTS",
     "_measurement_ok": "DRSC_MEASUREMENT_OK",
+    **{n: "DRSC_" + n.lstrip("_").upper() for n in ("_mv_advance", "_mv_phase", "_mv_vel_change", "_mv_member")},
+    **{n: "DRSC_" + n.lstrip("_").upper() for n in ("_mv_plan", "_mv_brake", "_mv_eval", "_mv_clear", "_mv_refuse")},
+    **{n: "DRSC_" + n.lstrip("_").upper() for n in ("_mv_limit_ok", "_mv_new_id", "_mv_post", "_mv_reference")},
+    "_mv_queue_move": "DRSC_MV_QUEUE_MOVE",
+    **{n: "DRSC_" + n.lstrip("_").upper() for n in ("_mv_take", "move_absolute", "halt", "stop", "release_stop")},
+    "motion_status": "DRSC_MOTION_STATUS",
     "reset": "DRSC_RESET",
     "reset_fault": "DRSC_RESET_FAULT",
     "step": "DRSC_STEP",

@@ -136,6 +136,47 @@ int64_t drsc_instance_step(drsc_instance *c, const double *x_mm, double *y_v);
 /* Clear the latched faults and resume (drsc_reset_fault). */
 void drsc_instance_reset_fault(drsc_instance *c);
 
+/* ------------------------------------------------------------------ commanded motion (drsc_rt.motion)
+ *
+ * Commands are RT-safe (no allocation, bounded work) and take effect at the next step: the step plans a
+ * time-optimal jerk-limited profile in l from where the reference is (continuous in position, velocity
+ * and acceleration, aborting the motion in progress), or, buffered, queues it (at most DRSC_MV_QUEUE)
+ * to start when the motion before it is done. Each returns the command's id (> 0; release_stop: 0).
+ * A bad command is refused: drsc_instance_motion(c, id).error with error_id DRSC_MV_ERROR_*
+ * (1 a limit NaN, infinite or <= 0; 2 the position NaN or infinite; 3 outside a stroke; 4 outside the
+ * soft limits; 5 stopped; 6 a fault or hold latched; 7 the queue full); the motion goes on unchanged. */
+int64_t drsc_move_absolute(const drsc_ctrl_params *params, const drsc_axis_params *ap, int64_t n_ap,
+                           drsc_ctrl_state *state, double position_mm, double velocity_mm_s,
+                           double acceleration_mm_s2, double deceleration_mm_s2, double jerk_mm_s3,
+                           int64_t buffered);
+int64_t drsc_halt(drsc_ctrl_state *state, double deceleration_mm_s2, double jerk_mm_s3);
+int64_t drsc_stop(drsc_ctrl_state *state, double deceleration_mm_s2, double jerk_mm_s3);
+int64_t drsc_release_stop(drsc_ctrl_state *state);
+/* DRSC_MV_STATUS_* bits of command cmd_id: exact for the last command and on the step a command's state
+ * changes (poll each cycle and latch, as a PLCopen FB does); 0 for an unknown id. */
+int64_t drsc_motion_status_bits(const drsc_ctrl_state *state, int64_t cmd_id);
+
+/* PLCopen status of one command (drsc_instance_motion). */
+typedef struct drsc_motion_status {
+    int64_t id;
+    int busy;            /* accepted, not yet done nor aborted */
+    int active;          /* its profile has the reference */
+    int done;            /* at its target (halt, stop: at standstill) */
+    int command_aborted; /* another command took over first */
+    int error;           /* refused: error_id (DRSC_MV_ERROR_*) says why */
+    int64_t error_id;
+    double target_mm; /* where it goes, once it is in control (NAN before) */
+} drsc_motion_status;
+
+/* The same on the convenience instance. */
+int64_t drsc_instance_move_absolute(drsc_instance *c, double position_mm, double velocity_mm_s,
+                                    double acceleration_mm_s2, double deceleration_mm_s2, double jerk_mm_s3,
+                                    int buffered);
+int64_t drsc_instance_halt(drsc_instance *c, double deceleration_mm_s2, double jerk_mm_s3);
+int64_t drsc_instance_stop(drsc_instance *c, double deceleration_mm_s2, double jerk_mm_s3);
+int64_t drsc_instance_release_stop(drsc_instance *c);
+drsc_motion_status drsc_instance_motion(const drsc_instance *c, int64_t cmd_id);
+
 /* The meaning of one fault bit (DRSC_FAULT_*), or NULL for 0, several bits or an unknown one. */
 const char *drsc_fault_text(int64_t bit);
 

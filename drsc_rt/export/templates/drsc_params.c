@@ -52,6 +52,44 @@ void drsc_instance_reset_fault(drsc_instance *c)
     drsc_reset_fault(c->params, &c->state, c->axis_state, DRSC_N_AXES);
 }
 
+int64_t drsc_instance_move_absolute(drsc_instance *c, double position_mm, double velocity_mm_s,
+                                    double acceleration_mm_s2, double deceleration_mm_s2, double jerk_mm_s3,
+                                    int buffered)
+{
+    return drsc_move_absolute(c->params, c->axis_params, DRSC_N_AXES, &c->state, position_mm, velocity_mm_s,
+                              acceleration_mm_s2, deceleration_mm_s2, jerk_mm_s3, buffered != 0);
+}
+
+int64_t drsc_instance_halt(drsc_instance *c, double deceleration_mm_s2, double jerk_mm_s3)
+{
+    return drsc_halt(&c->state, deceleration_mm_s2, jerk_mm_s3);
+}
+
+int64_t drsc_instance_stop(drsc_instance *c, double deceleration_mm_s2, double jerk_mm_s3)
+{
+    return drsc_stop(&c->state, deceleration_mm_s2, jerk_mm_s3);
+}
+
+int64_t drsc_instance_release_stop(drsc_instance *c)
+{
+    return drsc_release_stop(&c->state);
+}
+
+drsc_motion_status drsc_instance_motion(const drsc_instance *c, int64_t cmd_id)
+{
+    drsc_motion_status m;
+    int64_t bits = drsc_motion_status_bits(&c->state, cmd_id);
+    m.id = cmd_id;
+    m.busy = (bits & DRSC_MV_STATUS_BUSY) != 0;
+    m.active = (bits & DRSC_MV_STATUS_ACTIVE) != 0;
+    m.done = (bits & DRSC_MV_STATUS_DONE) != 0;
+    m.command_aborted = (bits & DRSC_MV_STATUS_ABORTED) != 0;
+    m.error = (bits & DRSC_MV_STATUS_ERROR) != 0;
+    m.error_id = m.error ? c->state.mv_error_id : 0;
+    m.target_mm = (cmd_id == c->state.mv_id && c->state.mv_mode != 0) ? c->state.mv_target_mm : NAN;
+    return m;
+}
+
 const char *drsc_fault_text(int64_t bit)
 {
     switch (bit) {
