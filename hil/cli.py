@@ -175,6 +175,12 @@ def _common(p, *, controller_side: bool) -> None:
 
 def _controller_args(p) -> None:
     p.add_argument(
+        "--commands",
+        metavar="FILE",
+        help="a command script for the run, instead of the scenario's [[commands]]: TOML ([[commands]]) or JSON "
+        "lines, one command a line, keys as in `drsc scenario show path1_commands` (docs/motion.md)",
+    )
+    p.add_argument(
         "--mode",
         choices=["lockstep", "realtime"],
         default="lockstep",
@@ -556,6 +562,10 @@ def _resolved(args) -> dict:
         k=getattr(args, "k", None),
         duration_s=args.duration,
     )
+    if getattr(args, "commands", None) is not None:  # a command script kept apart from the scenario
+        from drsc_rt.motion import load_commands
+
+        resolved["commands"] = load_commands(args.commands)
     repeat = resolved.get("learning", {}).get("repeat", 1)
     if repeat > 1:  # learning over cycles is drsc simulate's; a bus run is one cycle
         print(f"drsc hil: [learning] repeat = {repeat} is ignored: a HIL run is one cycle", file=sys.stderr)

@@ -255,6 +255,7 @@ class ControllerNode:
             raise NodeError(f"the master's node id {master_node_id} must be 1..127 and not a drive's")
         self.bus = bus
         self.ctrl = ctrl
+        self.script = None  # a drsc_rt.motion.CommandScript whose commands the cyclic loop gives (run_controller)
         self.node_ids = list(node_ids)
         self.n = len(node_ids)
         self.dt_s = ctrl.dt_s
@@ -771,6 +772,7 @@ class ControllerNode:
         ctrl = self.ctrl
         kernel = ctrl.kernel
         arrays = ctrl.arrays
+        script = self.script
         ax = ctrl.axis_state
         cs = ctrl.state
         x, y = self._x, self._y
@@ -890,6 +892,8 @@ class ControllerNode:
             self._check_heartbeats()
             if self.fault is not None:
                 return k
+            if script is not None:  # a command script (drsc_rt.motion): its commands due now, before the step
+                script.give(ctrl, k)
             code = kernel(*arrays, x, y)
             for i in range(N):
                 log.x_mm[k, i] = x[i]

@@ -234,6 +234,10 @@ def run_controller(
         start_from_measured=start_from_measured,
         echoes_own_frames=info["interface"] == "udp_multicast",
     )
+    if resolved.get("commands"):  # the scenario's (or --commands FILE's) command script, given cycle by cycle
+        from drsc_rt.motion import CommandScript
+
+        node.script = CommandScript(resolved["commands"], resolved["scenario"]["dt_s"])
     start = time.perf_counter()
     log = None
     try:

@@ -7,6 +7,7 @@ Ruckig trajectory with the same limits, so they are states a controller can be i
 
 from __future__ import annotations
 
+import json
 import re
 
 import numpy as np
@@ -593,3 +594,43 @@ def test_commands_through_the_c_reference_bit_for_bit():
     (y1, t1, s1, a1), (y2, t2, s2, a2) = faces
     assert np.array_equal(y1, result.command_v)  # the replay is the simulation's controller, to the bit
     assert np.array_equal(y1, y2) and np.array_equal(t1, t2) and s1 == s2 and a1 == a2
+
+
+# ----------------------------------------------------------------- the HIL faces: drsc hil run|controller
+
+
+def test_hil_run_gives_the_scenarios_commands_over_the_bus():
+    pytest.importorskip("canopen")
+    from drsc_rt import scenario as S
+    from hil.run import prepare, run_hil
+
+    resolved = prepare(S.resolve(S.load("path1_commands")))
+    resolved["scenario"]["duration_s"] = 1.75  # the first move, the aborting one back, the halt to standstill
+    hil = run_hil(resolved)
+    assert hil.fault is None
+    plain = S.simulate(resolved)
+    for r in (hil.sim, plain):  # up past the contact, reversed mid-way, halted: continuous throughout
+        x_ref = r.x_ref_mm[:, 0]
+        assert x_ref.max() > -30.0 and x_ref[-1] < x_ref.max() - 5.0
+        assert np.abs(np.diff(x_ref)).max() <= 60.0 * 1e-3 * 1.0001
+    # the bus rounds positions to 0.1 um and commands to the setpoint's LSB; in the contact at -30 mm DRSC's
+    # delay then differs by ms and the later commands are planned from slightly different references
+    # (measured: 0.55 mm apart at most, the turning point 0.075 mm)
+    assert np.abs(plain.x_ref_mm - hil.sim.x_ref_mm).max() < 1.0
+
+
+def test_cli_hil_run_with_a_command_file(tmp_path, capsys):
+    pytest.importorskip("canopen")
+    from drsc_rt import cli
+
+    script = tmp_path / "cmds.jsonl"
+    script.write_text(
+        '{"command": "move_absolute", "at_s": 0.05, "position_mm": -45.0, "velocity_mm_s": 40.0, '
+        '"acceleration_mm_s2": 200.0}\n'
+    )
+    assert cli.main(["hil", "run", "path1", "--duration", "1.5", "--commands", str(script), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["fault"] is None
+    assert out["final_positions_mm"][0] == pytest.approx(-45.0, abs=0.05)
+    assert cli.main(["hil", "run", "path1", "--duration", "1.0", "--commands", str(tmp_path / "none.jsonl")]) == 2
+    assert "--commands" in capsys.readouterr().err

@@ -145,6 +145,117 @@ def _load_function(fb: str, params, ap, seg, x0, y0) -> str:
     return "\n".join(lines)
 
 
+def _bit(var: str, bit: int) -> str:
+    return f"(LWORD_TO_LINT(LINT_TO_LWORD({var}) AND LINT_TO_LWORD({bit})) <> 0)"
+
+
+def _motion_fb(name: str, doc: str, inputs: list[str], call: str) -> str:
+    """A PLCopen-shaped command FB on the group (params, ap, state): the command on Execute's rising edge;
+    Busy, Active, Done, CommandAborted, Error from DRSC_MOTION_STATUS; a result is held until Execute is low,
+    and at least one cycle when Execute fell before it came (PLCopen's general rules)."""
+    decl = "\n".join(f"    {i}" for i in inputs)
+    return f"""\
+FUNCTION_BLOCK {name}
+(* {doc}
+   Parameters are read on the rising edge of Execute. Busy, Done, CommandAborted and Error are mutually
+   exclusive; Done, CommandAborted and Error stay until Execute is FALSE, and for one cycle at least when
+   Execute fell earlier. ErrorID: 1 a limit NaN, infinite or <= 0; 2 the position NaN or infinite;
+   3 outside a stroke; 4 outside the soft limits; 5 stopped; 6 a fault or hold latched; 7 the queue full
+   (docs/motion.md). *)
+VAR_INPUT
+    Execute : BOOL;
+{decl}
+END_VAR
+VAR_IN_OUT
+    params : DRSC_CTRL_PARAMS;
+    ap : {AP_TYPE};
+    state : DRSC_CTRL_STATE;
+END_VAR
+VAR_OUTPUT
+    Done : BOOL;
+    Busy : BOOL;
+    Active : BOOL;
+    CommandAborted : BOOL;
+    Error : BOOL;
+    ErrorID : LINT;
+END_VAR
+VAR
+    execute_prev : BOOL := FALSE;
+    id : LINT := 0;
+    bits : LINT;
+    ended : BOOL := FALSE;
+    shown : BOOL := FALSE;
+    buf : LINT;
+END_VAR
+    IF Execute AND NOT execute_prev THEN
+        Done := FALSE;
+        Busy := FALSE;
+        Active := FALSE;
+        CommandAborted := FALSE;
+        Error := FALSE;
+        ErrorID := 0;
+        ended := FALSE;
+        shown := FALSE;
+{call}
+    END_IF;
+    IF id > 0 AND NOT ended THEN
+        bits := DRSC_MOTION_STATUS(cmd_id := id, state := state);
+        Error := {_bit("bits", 16)};
+        CommandAborted := {_bit("bits", 8)};
+        Done := {_bit("bits", 4)};
+        ended := Done OR CommandAborted OR Error;
+        Active := {_bit("bits", 2)} AND NOT ended;
+        Busy := {_bit("bits", 1)} AND NOT ended;
+        IF Error THEN
+            ErrorID := state.mv_error_id;
+        END_IF;
+    ELSIF ended THEN
+        IF NOT Execute AND shown THEN
+            Done := FALSE;
+            CommandAborted := FALSE;
+            Error := FALSE;
+            ErrorID := 0;
+            ended := FALSE;
+            id := 0;
+        END_IF;
+        shown := TRUE;
+    END_IF;
+    execute_prev := Execute;
+END_FUNCTION_BLOCK
+"""
+
+
+def _motion_fbs() -> str:
+    move = _motion_fb(
+        "DRSC_MoveAbsolute",
+        "PLCopen MC_MoveAbsolute on the DRSC axes group: a time-optimal jerk-limited move to Position (mm) at rest.",
+        [
+            "Position : LREAL;  (* mm *)",
+            "Velocity : LREAL;  (* mm/s *)",
+            "Acceleration : LREAL;  (* mm/s^2, while |v| grows *)",
+            "Deceleration : LREAL;  (* mm/s^2, while |v| shrinks *)",
+            "Jerk : LREAL;  (* mm/s^3 *)",
+            "Buffered : BOOL;  (* BufferMode: FALSE mcAborting, TRUE mcBuffered (start when the one before is done) *)",
+        ],
+        """        IF Buffered THEN
+            buf := 1;
+        ELSE
+            buf := 0;
+        END_IF;
+        id := DRSC_CMD_MOVE_ABSOLUTE(position_mm := Position, velocity_mm_s := Velocity,
+                                     acceleration_mm_s2 := Acceleration, deceleration_mm_s2 := Deceleration,
+                                     jerk_mm_s3 := Jerk, buffered := buf,
+                                     params := params, ap := ap, state := state);""",
+    )
+    halt = _motion_fb(
+        "DRSC_Halt",
+        "PLCopen MC_Halt on the DRSC axes group: a jerk-limited brake to standstill; later moves are accepted.",
+        ["Deceleration : LREAL;  (* mm/s^2 *)", "Jerk : LREAL;  (* mm/s^3 *)"],
+        """        id := DRSC_CMD_HALT(deceleration_mm_s2 := Deceleration, jerk_mm_s3 := Jerk, state := state);""",
+    )
+    return move + "\n" + halt
+
+
 def _function_block(fb: str, n: int, dt_s: float) -> str:
     return f"""\
 FUNCTION_BLOCK {fb}
@@ -156,6 +267,17 @@ VAR_INPUT
     x_mm : {N_TYPE};  (* measured positions, mm *)
     enable : BOOL;
     reset : BOOL;
+    (* commanded motion (docs/motion.md): one DRSC_MoveAbsolute and one DRSC_Halt on this group *)
+    move_execute : BOOL;
+    move_position_mm : LREAL;
+    move_velocity_mm_s : LREAL;
+    move_acceleration_mm_s2 : LREAL;
+    move_deceleration_mm_s2 : LREAL;
+    move_jerk_mm_s3 : LREAL;
+    move_buffered : BOOL;
+    halt_execute : BOOL;
+    halt_deceleration_mm_s2 : LREAL;
+    halt_jerk_mm_s3 : LREAL;
 END_VAR
 VAR_OUTPUT
     y_v : {N_TYPE};  (* valve commands, V *)
@@ -164,6 +286,17 @@ VAR_OUTPUT
     l_s : LREAL;  (* action reference parameter l = t - tau - hold, s *)
     active : BOOL;  (* enabled and no reaction (hold or fault) latched *)
     error : BOOL;  (* fault <> 0 *)
+    move_done : BOOL;  (* the move's PLCopen outputs (DRSC_MoveAbsolute) *)
+    move_busy : BOOL;
+    move_active : BOOL;
+    move_aborted : BOOL;
+    move_error : BOOL;
+    move_error_id : LINT;
+    halt_done : BOOL;  (* the halt's (DRSC_Halt) *)
+    halt_busy : BOOL;
+    halt_aborted : BOOL;
+    halt_error : BOOL;
+    halt_error_id : LINT;
 END_VAR
 VAR
     params : DRSC_CTRL_PARAMS;
@@ -175,6 +308,8 @@ VAR
     y0_v : {N_TYPE};  (* rest state: commands, V *)
     x_in : {N_TYPE};
     loaded : BOOL := FALSE;
+    move_fb : DRSC_MoveAbsolute;  (* MOVE is a standard function's name: the instances have suffixes *)
+    halt_fb : DRSC_Halt;
     enable_prev : BOOL := FALSE;
     reset_prev : BOOL := FALSE;
     done : BOOL;
@@ -192,6 +327,22 @@ END_VAR
     enable_prev := enable;
     reset_prev := reset;
     IF enable THEN
+        move_fb(Execute := move_execute, Position := move_position_mm, Velocity := move_velocity_mm_s,
+             Acceleration := move_acceleration_mm_s2, Deceleration := move_deceleration_mm_s2,
+             Jerk := move_jerk_mm_s3, Buffered := move_buffered, params := params, ap := ap, state := state);
+        halt_fb(Execute := halt_execute, Deceleration := halt_deceleration_mm_s2, Jerk := halt_jerk_mm_s3,
+             params := params, ap := ap, state := state);
+        move_done := move_fb.Done;
+        move_busy := move_fb.Busy;
+        move_active := move_fb.Active;
+        move_aborted := move_fb.CommandAborted;
+        move_error := move_fb.Error;
+        move_error_id := move_fb.ErrorID;
+        halt_done := halt_fb.Done;
+        halt_busy := halt_fb.Busy;
+        halt_aborted := halt_fb.CommandAborted;
+        halt_error := halt_fb.Error;
+        halt_error_id := halt_fb.ErrorID;
         x_in := x_mm;
         fault := DRSC_STEP(params := params, ap := ap, seg := seg, state := state, ax := ax,
                            x_meas := x_in, y_cmd := y_v);
@@ -227,6 +378,8 @@ def st_source(fb: str, params, ap, seg, x0, y0) -> str:
         + _kernel_st(n, s)
         + "\n"
         + _load_function(fb, params, ap, seg, x0, y0)
+        + "\n"
+        + _motion_fbs()
         + "\n"
         + _function_block(fb, n, dt_s)
     )

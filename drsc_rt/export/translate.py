@@ -698,7 +698,9 @@ _ST_NAMES = {
     **{n: "DRSC_" + n.lstrip("_").upper() for n in ("_mv_plan", "_mv_brake", "_mv_eval", "_mv_clear", "_mv_refuse")},
     **{n: "DRSC_" + n.lstrip("_").upper() for n in ("_mv_limit_ok", "_mv_new_id", "_mv_post", "_mv_reference")},
     "_mv_queue_move": "DRSC_MV_QUEUE_MOVE",
-    **{n: "DRSC_" + n.lstrip("_").upper() for n in ("_mv_take", "move_absolute", "halt", "stop", "release_stop")},
+    "_mv_take": "DRSC_MV_TAKE",
+    # DRSC_CMD_*: ST is case-insensitive, and DRSC_Halt is the PLCopen FB's name (drsc_rt.export.st)
+    **{n: "DRSC_CMD_" + n.upper() for n in ("move_absolute", "halt", "stop", "release_stop")},
     "motion_status": "DRSC_MOTION_STATUS",
     "reset": "DRSC_RESET",
     "reset_fault": "DRSC_RESET_FAULT",
