@@ -634,3 +634,28 @@ def test_cli_hil_run_with_a_command_file(tmp_path, capsys):
     assert out["final_positions_mm"][0] == pytest.approx(-45.0, abs=0.05)
     assert cli.main(["hil", "run", "path1", "--duration", "1.0", "--commands", str(tmp_path / "none.jsonl")]) == 2
     assert "--commands" in capsys.readouterr().err
+
+
+def test_commands_through_the_st_export_bit_for_bit(tmp_path):
+    """path1_commands (the buffered move two ticks after the move it follows: one FB instance gives one
+    command per tick, and Execute must fall in between) exported to ST with its commanded golden, run by
+    MATIEC's iec2c through the controller FB's DRSC_MoveAbsolute and DRSC_Halt: bit for bit."""
+    import subprocess
+
+    from drsc_rt import scenario as S
+    from drsc_rt.export import st
+
+    tools = st.HARNESS_DIR / "st_tools.sh"
+    r = subprocess.run(["bash", str(tools), "iec2c"], capture_output=True, text=True, timeout=900)
+    if r.returncode != 0:
+        pytest.skip(f"iec2c cannot be built here: {r.stderr.strip().splitlines()[-1:] or r.returncode}")
+    data = S.load("path1_commands")
+    data["commands"][5]["at_s"] = 3.502
+    data["scenario"]["duration_s"] = 4.5
+    out = tmp_path / "cmds"
+    summary = st.export_st(S.resolve(data), out, "cmds")
+    rows = (out / "test" / "golden_commands.csv").read_text().splitlines()
+    assert len(rows) == 1 + 6 and rows[3].split(",")[8] == "1"  # the halt, through DRSC_Halt
+    r = subprocess.run(["bash", str(tools), "golden", str(out)], capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "bit for bit" in r.stdout and f"{summary['golden_ticks']} ticks x 2 axes" in r.stdout

@@ -428,7 +428,18 @@ def make_golden(resolved: dict) -> dict:
     g = {"x0": x0, "y0": y0, "x": x_meas, "y": np.zeros((ticks, n)), "tau": np.zeros(ticks), "l": np.zeros(ticks)}
     g["fault"] = np.zeros(ticks, dtype=np.int64)
     y = np.zeros(n)
+    script = None
+    if resolved.get("commands"):  # the replay gives the script's commands at the ticks the simulation did
+        from drsc_rt.motion import CommandScript
+
+        script = CommandScript(resolved["commands"], resolved["scenario"]["dt_s"])
+        g["commands"] = {}
     for k in range(ticks):
+        if script is not None:
+            given = len(script.ids)
+            script.give(ctrl, k)
+            if len(script.ids) > given:
+                g["commands"][k] = script.commands[given : len(script.ids)]
         g["fault"][k] = _kernels.step(*arrays, np.ascontiguousarray(x_meas[k]), y)
         g["y"][k] = y
         g["tau"][k] = state[0]["tau_s"]
@@ -454,11 +465,52 @@ def golden_csvs(g: dict) -> dict[str, str]:
             + f",{_hex(g['tau'][k])},{_hex(g['l'][k])},{int(g['fault'][k])}"
         )
     rows_reset = ["axis,x0_mm,y0_v"] + [f"{i + 1},{_hex(g['x0'][i])},{_hex(g['y0'][i])}" for i in range(n)]
-    return {
+    out = {
         "golden_in.csv": "\n".join(rows_in) + "\n",
         "golden_out.csv": "\n".join(rows_out) + "\n",
         "golden_reset.csv": "\n".join(rows_reset) + "\n",
     }
+    if "commands" in g:
+        out["golden_commands.csv"] = _commands_csv(g["commands"])
+    return out
+
+
+#: golden_commands.csv: the FB's move_* and halt_* inputs at the ticks a command was given (Execute high
+#: that tick only: the harness lowers it at the next)
+COMMAND_COLUMNS = (
+    "tick,move_execute,move_position_mm,move_velocity_mm_s,move_acceleration_mm_s2,move_deceleration_mm_s2,"
+    "move_jerk_mm_s3,move_buffered,halt_execute,halt_deceleration_mm_s2,halt_jerk_mm_s3"
+)
+
+
+def _commands_csv(commands: dict) -> str:
+    from drsc_rt.errors import ConfigError
+
+    rows = [COMMAND_COLUMNS]
+    prev = {"move": -2, "halt": -2}
+    for k in sorted(commands):
+        move = [c for c in commands[k] if c["command"] == "move_absolute"]
+        halt = [c for c in commands[k] if c["command"] == "halt"]
+        other = [c for c in commands[k] if c["command"] not in ("move_absolute", "halt")]
+        if other or len(move) > 1 or len(halt) > 1 or (move and halt):
+            raise ConfigError(
+                f"the ST golden gives one move or one halt per tick through the FB's inputs (no stop or "
+                f"release_stop), tick {k} has {', '.join(c['command'] for c in commands[k])}"
+            )
+        for name, cs in (("move", move), ("halt", halt)):
+            if cs and prev[name] == k - 1:
+                raise ConfigError(f"the ST golden needs a tick between two {name} commands (Execute falls): tick {k}")
+            if cs:
+                prev[name] = k
+        m = move[0] if move else None
+        h = halt[0] if halt else None
+        cells = [str(k), "1" if m else "0"]
+        cells += [_hex(m[f] if m else 0.0) for f in ("position_mm", "velocity_mm_s", "acceleration_mm_s2")]
+        cells += [_hex(m[f] if m else 0.0) for f in ("deceleration_mm_s2", "jerk_mm_s3")]
+        cells += ["1" if m and m["buffered"] else "0", "1" if h else "0"]
+        cells += [_hex(h[f] if h else 0.0) for f in ("deceleration_mm_s2", "jerk_mm_s3")]
+        rows.append(",".join(cells))
+    return "\n".join(rows) + "\n"
 
 
 def export_st(resolved: dict, out_dir: str | Path, name: str) -> dict:

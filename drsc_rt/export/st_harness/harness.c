@@ -3,7 +3,10 @@
  *
  *   cc -std=gnu99 -ffp-contract=off -fno-fast-math -DDRSC_FB=DRSC_PATH1 -DDRSC_N_AXES=2 \
  *      -I MATIEC/lib/C -I IEC2C_OUT harness.c -lm -o harness
- *   ./harness test/golden_in.csv test/golden_out.csv
+ *   ./harness test/golden_in.csv test/golden_out.csv [test/golden_commands.csv]
+ *
+ * golden_commands.csv (a commanded golden, drsc_rt.export.st): at its ticks the FB's move_* and halt_*
+ * inputs, Execute high that tick and low from the next (the FB gives the command before its step).
  *
  * Per tick: the positions of golden_in.csv into x_mm, enable TRUE, one call of the FB body, then
  * y_v, tau_s, l_s and fault compared with golden_out.csv as bit patterns (a NaN only equals the
@@ -65,9 +68,27 @@ int main(int argc, char **argv)
     FILE *fin, *fout;
     int i;
 
-    if (argc != 3) {
-        fprintf(stderr, "usage: %s golden_in.csv golden_out.csv\n", argv[0]);
+    FILE *fcmd = NULL;
+    char lcmd[LINE_MAX_CHARS];
+    double cmd[10];
+    long cmd_tick = -1;
+    if (argc != 3 && argc != 4) {
+        fprintf(stderr, "usage: %s golden_in.csv golden_out.csv [golden_commands.csv]\n", argv[0]);
         return 2;
+    }
+    if (argc == 4) {
+        fcmd = fopen(argv[3], "r");
+        if (fcmd == NULL || !fgets(lcmd, sizeof lcmd, fcmd)) {
+            fprintf(stderr, "harness: cannot read %s\n", argv[3]);
+            return 2;
+        }
+        if (fgets(lcmd, sizeof lcmd, fcmd)) {
+            cmd_tick = strtol(lcmd, NULL, 10);
+            if (row(lcmd, cmd, 10) != 10) {
+                fprintf(stderr, "harness: golden_commands.csv: expected 10 values after the tick\n");
+                return 2;
+            }
+        }
     }
     fin = fopen(argv[1], "r");
     fout = fopen(argv[2], "r");
@@ -93,6 +114,28 @@ int main(int argc, char **argv)
             fb.X_MM.value.table[i] = x[i];
         fb.ENABLE.value = 1;
         fb.RESET.value = 0;
+        fb.MOVE_EXECUTE.value = 0;
+        fb.HALT_EXECUTE.value = 0;
+        if (ticks == cmd_tick) { /* this tick's command: the inputs, Execute high */
+            fb.MOVE_EXECUTE.value = cmd[0] != 0.0;
+            fb.MOVE_POSITION_MM.value = cmd[1];
+            fb.MOVE_VELOCITY_MM_S.value = cmd[2];
+            fb.MOVE_ACCELERATION_MM_S2.value = cmd[3];
+            fb.MOVE_DECELERATION_MM_S2.value = cmd[4];
+            fb.MOVE_JERK_MM_S3.value = cmd[5];
+            fb.MOVE_BUFFERED.value = cmd[6] != 0.0;
+            fb.HALT_EXECUTE.value = cmd[7] != 0.0;
+            fb.HALT_DECELERATION_MM_S2.value = cmd[8];
+            fb.HALT_JERK_MM_S3.value = cmd[9];
+            cmd_tick = -1;
+            if (fgets(lcmd, sizeof lcmd, fcmd)) {
+                cmd_tick = strtol(lcmd, NULL, 10);
+                if (row(lcmd, cmd, 10) != 10) {
+                    fprintf(stderr, "harness: golden_commands.csv: expected 10 values after the tick\n");
+                    return 2;
+                }
+            }
+        }
         CAT(DRSC_FB, _body__)(&fb);
         {
             double got[NCOL_OUT];

@@ -52,7 +52,11 @@ golden() {
     "$CC" -std=gnu99 -O2 -ffp-contract=off -fno-fast-math -DDRSC_FB="$fb" -DDRSC_N_AXES="$n" \
         -I "$lib/C" -I "$build/c" "$here/harness.c" -lm -o "$build/harness" 2> "$build/cc.log" || {
         echo "st_tools: the C of iec2c did not compile:" >&2; head -n 20 "$build/cc.log" >&2; exit 1; }
-    "$build/harness" "$dir/test/golden_in.csv" "$dir/test/golden_out.csv"
+    if [ -f "$dir/test/golden_commands.csv" ]; then  # a commanded golden: the FB's move_* and halt_* inputs
+        "$build/harness" "$dir/test/golden_in.csv" "$dir/test/golden_out.csv" "$dir/test/golden_commands.csv"
+    else
+        "$build/harness" "$dir/test/golden_in.csv" "$dir/test/golden_out.csv"
+    fi
 }
 
 case "${1:-}" in
