@@ -632,8 +632,12 @@ def test_cli_hil_run_with_a_command_file(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["fault"] is None
     assert out["final_positions_mm"][0] == pytest.approx(-45.0, abs=0.05)
+    assert cli.main(["hil", "run", "path1", "--duration", "1.5", "--commands", str(script)]) == 0
+    text = capsys.readouterr().out  # the default output: the text summary, the target the command's
+    assert "final positions    -45.0" in text and "(target -45.000 mm)" in text and "fault              none" in text
     assert cli.main(["hil", "run", "path1", "--duration", "1.0", "--commands", str(tmp_path / "none.jsonl")]) == 2
-    assert "--commands" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "--commands" in err and len(err.strip().splitlines()) == 1
 
 
 def test_commands_through_the_st_export_bit_for_bit(tmp_path):
