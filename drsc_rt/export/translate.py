@@ -46,8 +46,6 @@ import tokenize
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from drsc_rt import _kernels, faults, layout
 from drsc_rt.export.header import STRUCTS
 
@@ -85,6 +83,7 @@ CP = Ptr(_struct(layout.CTRL_PARAMS), True)
 AP = Ptr(_struct(layout.AXIS_PARAMS), True)
 SG = Ptr(_struct(layout.SEGMENT), True)
 CS = Ptr(_struct(layout.CTRL_STATE), False)
+CSR = Ptr(_struct(layout.CTRL_STATE), True)  # the state, read only
 AS = Ptr(_struct(layout.AXIS_STATE), False)
 XIN = Ptr(DOUBLE, True)
 YOUT = Ptr(DOUBLE, False)
@@ -116,6 +115,78 @@ SIGNATURES: dict[str, Sig] = {
     "_trip": Sig("trip", (VOID,), {"state": CS, "bit": INT, "axis": INT, "reaction": INT}),
     "_measurement_ok": Sig("measurement_ok", (BOOL,), {"p": AP, "x": DOUBLE}),
     "_clear_faults": Sig("clear_faults", (VOID,), {"state": CS}),
+    "_mv_advance": Sig(
+        "mv_advance", (DOUBLE, DOUBLE, DOUBLE), {"x": DOUBLE, "v": DOUBLE, "a": DOUBLE, "j": DOUBLE, "t": DOUBLE}
+    ),
+    "_mv_phase": Sig(
+        "mv_phase",
+        (DOUBLE, DOUBLE, DOUBLE),
+        {"state": CS, "write": INT, "x": DOUBLE, "v": DOUBLE, "a": DOUBLE, "j": DOUBLE, "t": DOUBLE},
+    ),
+    "_mv_vel_change": Sig(
+        "mv_vel_change",
+        (DOUBLE, DOUBLE, DOUBLE),
+        {
+            "state": CS,
+            "write": INT,
+            "x": DOUBLE,
+            "v": DOUBLE,
+            "a": DOUBLE,
+            "vt": DOUBLE,
+            "amax": DOUBLE,
+            "jmax": DOUBLE,
+        },
+    ),
+    "_mv_member": Sig(
+        "mv_member",
+        (DOUBLE,),
+        {
+            "state": CS,
+            "write": INT,
+            **{k: DOUBLE for k in ("x", "v", "a", "dirn", "sigma", "vlo", "vmax", "amax", "dmax", "jmax", "cruise_s")},
+        },
+    ),
+    "_mv_plan": Sig(
+        "mv_plan",
+        (VOID,),
+        {"state": CS, **{k: DOUBLE for k in ("l_s", "x", "v", "a", "xt", "vmax", "amax", "dmax", "jmax")}},
+    ),
+    "_mv_brake": Sig("mv_brake", (VOID,), {"state": CS, **{k: DOUBLE for k in ("l_s", "x", "v", "a", "dmax", "jmax")}}),
+    "_mv_eval": Sig("mv_eval", (DOUBLE, DOUBLE, DOUBLE), {"state": CS, "l_s": DOUBLE}),
+    "_mv_clear": Sig("mv_clear", (VOID,), {"state": CS}),
+    "_mv_refuse": Sig("mv_refuse", (VOID,), {"state": CS, "cmd_id": INT, "error_id": INT}),
+    "_mv_limit_ok": Sig("mv_limit_ok", (BOOL,), {"v": DOUBLE}),
+    "_mv_new_id": Sig("mv_new_id", (INT,), {"state": CS}),
+    "_mv_post": Sig(
+        "mv_post",
+        (VOID,),
+        {"state": CS, "kind": INT, "cmd_id": INT, **{k: DOUBLE for k in ("pos", "vel", "acc", "dec", "jerk")}},
+    ),
+    "_mv_reference": Sig(
+        "mv_reference", (DOUBLE, DOUBLE, DOUBLE), {"params": CP, "seg": SG, "state": CS, "l_s": DOUBLE}
+    ),
+    "_mv_queue_move": Sig("mv_queue_move", (VOID,), {"state": CS, "dst": INT, "src": INT}),
+    "_mv_take": Sig("mv_take", (VOID,), {"params": CP, "seg": SG, "state": CS, "l_s": DOUBLE}),
+    "move_absolute": Sig(
+        "drsc_move_absolute",
+        (INT,),
+        {
+            "params": CP,
+            "ap": AP,
+            "state": CS,
+            **{
+                k: DOUBLE
+                for k in ("position_mm", "velocity_mm_s", "acceleration_mm_s2", "deceleration_mm_s2", "jerk_mm_s3")
+            },
+            "buffered": INT,
+        },
+        {"ap": "n_ap"},
+        True,
+    ),
+    "halt": Sig("drsc_halt", (INT,), {"state": CS, "deceleration_mm_s2": DOUBLE, "jerk_mm_s3": DOUBLE}, public=True),
+    "stop": Sig("drsc_stop", (INT,), {"state": CS, "deceleration_mm_s2": DOUBLE, "jerk_mm_s3": DOUBLE}, public=True),
+    "release_stop": Sig("drsc_release_stop", (INT,), {"state": CS}, public=True),
+    "motion_status": Sig("drsc_motion_status_bits", (INT,), {"state": CSR, "cmd_id": INT}, public=True),
     "reset": Sig(
         "drsc_reset",
         (VOID,),
@@ -141,6 +212,26 @@ ORDER = (
     "_trip",
     "_clear_faults",
     "_measurement_ok",
+    "_mv_advance",
+    "_mv_phase",
+    "_mv_vel_change",
+    "_mv_member",
+    "_mv_plan",
+    "_mv_brake",
+    "_mv_eval",
+    "_mv_clear",
+    "_mv_refuse",
+    "_mv_limit_ok",
+    "_mv_new_id",
+    "_mv_post",
+    "_mv_reference",
+    "_mv_queue_move",
+    "_mv_take",
+    "move_absolute",
+    "halt",
+    "stop",
+    "release_stop",
+    "motion_status",
     "reset",
     "reset_fault",
     "step",
@@ -151,6 +242,7 @@ CONSTANTS = {
     **{n: f"DRSC_{n}" for n in dir(faults) if n.startswith("FAULT_") and n != "FAULT_NONE"},
     **{n: f"DRSC_{n}" for n in dir(layout) if n.startswith(("MODE_", "REACTION_")) and not n.endswith("NAMES")},
     "ILC_POINTS": "DRSC_ILC_POINTS",
+    **{n: f"DRSC_{n}" for n in dir(layout) if n.startswith("MV_")},
 }
 _CONSTANT_VALUES = {n: getattr(faults, n, getattr(layout, n, None)) for n in CONSTANTS}
 
@@ -184,13 +276,13 @@ _BINOPS = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.Mod: "%"
 _CMPOPS = {ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==", ast.NotEq: "!="}
 
 
-def _field_type(struct: str, name: str, node) -> str:
+def _field_type(struct: str, name: str, node, const: bool = True) -> str:
     dt = dict(STRUCTS)[struct]
     if name not in dt.names:
         raise TranslationError(f"line {node.lineno}: {struct} has no field {name!r}")
     fdt = dt.fields[name][0]
-    if fdt.subdtype is not None:  # a fixed table of doubles inside the record
-        return Ptr(DOUBLE, True)
+    if fdt.subdtype is not None:  # a fixed table inside the record: writable where the record is
+        return Ptr(DOUBLE if fdt.subdtype[0].kind == "f" else INT, const)
     return DOUBLE if fdt.kind == "f" else INT
 
 
@@ -293,8 +385,8 @@ class _Function:
             if isinstance(node.value, ast.Name) and node.value.id == "math":
                 self._err(node, "math attribute outside a call")
             base = self.type_of(node.value)
-            if isinstance(base, Ptr) and base.name != DOUBLE:
-                return _field_type(base.name, node.attr, node)
+            if isinstance(base, Ptr) and base.name not in (DOUBLE, INT):
+                return _field_type(base.name, node.attr, node, base.const)
             self._err(node, f"attribute {node.attr!r} of a non-struct")
         if isinstance(node, ast.Subscript):
             if self._is_shape(node):
@@ -302,7 +394,7 @@ class _Function:
             base = self.type_of(node.value)
             if not isinstance(base, Ptr):
                 self._err(node, "indexing a non-array")
-            return DOUBLE if base.name == DOUBLE else Ptr(base.name, base.const)
+            return base.name if base.name in (DOUBLE, INT) else Ptr(base.name, base.const)
         if isinstance(node, ast.BinOp):
             a, b = self.type_of(node.left), self.type_of(node.right)
             if type(node.op) not in _BINOPS:
@@ -602,6 +694,14 @@ _ST_NAMES = {
     "_trip": "DRSC_TRIP",
     "_clear_faults": "DRSC_CLEAR_FAULTS",
     "_measurement_ok": "DRSC_MEASUREMENT_OK",
+    **{n: "DRSC_" + n.lstrip("_").upper() for n in ("_mv_advance", "_mv_phase", "_mv_vel_change", "_mv_member")},
+    **{n: "DRSC_" + n.lstrip("_").upper() for n in ("_mv_plan", "_mv_brake", "_mv_eval", "_mv_clear", "_mv_refuse")},
+    **{n: "DRSC_" + n.lstrip("_").upper() for n in ("_mv_limit_ok", "_mv_new_id", "_mv_post", "_mv_reference")},
+    "_mv_queue_move": "DRSC_MV_QUEUE_MOVE",
+    "_mv_take": "DRSC_MV_TAKE",
+    # DRSC_CMD_*: ST is case-insensitive, and DRSC_Halt is the PLCopen FB's name (drsc_rt.export.st)
+    **{n: "DRSC_CMD_" + n.upper() for n in ("move_absolute", "halt", "stop", "release_stop")},
+    "motion_status": "DRSC_MOTION_STATUS",
     "reset": "DRSC_RESET",
     "reset_fault": "DRSC_RESET_FAULT",
     "step": "DRSC_STEP",
@@ -621,6 +721,16 @@ END_FUNCTION
 _ST_ARRAY_TYPES = {"ap": "DRSC_AXIS_PARAMS_N", "ax": "DRSC_AXIS_STATE_N", "seg": "DRSC_SEGMENT_S"}
 _ST_LREAL_ARRAY = "DRSC_LREAL_N"
 _ST_TABLE = "DRSC_ILC_TABLE"  # the learned feed-forward table inside DRSC_AXIS_PARAMS
+
+
+def _st_table(sub) -> str:
+    """The ST type name of a table field (base dtype, (length,)): DRSC_ILC_TABLE, else DRSC_LREAL_8 and the like."""
+    base, shape = sub
+    if len(shape) != 1 or base.kind not in "fi":
+        raise TranslationError(f"a table field of {base} {shape} has no ST type")
+    if base.kind == "f" and shape[0] == layout.ILC_POINTS:
+        return _ST_TABLE
+    return f"DRSC_{'LREAL' if base.kind == 'f' else 'LINT'}_{shape[0]}"
 
 
 def _st_struct(name: str) -> str:
@@ -941,15 +1051,18 @@ def _st_comment(text: str) -> str:
 
 def _st_types(n_axes: int, n_segments: int) -> str:
     """One TYPE ... END_TYPE per type (blark, the TwinCAT parser, takes one type per block)."""
-    out = ["TYPE", f"    {_ST_TABLE} : ARRAY[0..{layout.ILC_POINTS - 1}] OF LREAL;", "END_TYPE", ""]
+    out = []
+    subs = {dt.fields[f][0].subdtype for _, dt in STRUCTS for f in dt.names}
+    tables = sorted((s for s in subs if s is not None), key=str)
+    for sub in tables:
+        base = "LREAL" if sub[0].kind == "f" else "LINT"
+        out += ["TYPE", f"    {_st_table(sub)} : ARRAY[0..{sub[1][0] - 1}] OF {base};", "END_TYPE", ""]
     for name, dt in STRUCTS:
         out += ["TYPE", f"    {_st_struct(name)} : STRUCT"]
         for f in dt.names:
             fdt = dt.fields[f][0]
-            if fdt.subdtype is not None:  # the one table field: a named type (matiec needs names for arrays)
-                if fdt.subdtype != (np.dtype("f8"), (layout.ILC_POINTS,)):
-                    raise TranslationError(f"{name}.{f}: only tables of ILC_POINTS doubles have an ST type")
-                out.append(f"        {f} : {_ST_TABLE};")
+            if fdt.subdtype is not None:  # a table field: a named type (matiec needs names for arrays)
+                out.append(f"        {f} : {_st_table(fdt.subdtype)};")
             else:
                 out.append(f"        {f} : {'LREAL' if fdt.kind == 'f' else 'LINT'};")
         out += ["    END_STRUCT;", "END_TYPE", ""]
