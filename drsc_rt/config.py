@@ -17,14 +17,13 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from drsc_rt.errors import ConfigError
+from drsc_rt.fields import Choice, Field, Switch, check_choice, check_switch, check_value
 from drsc_rt.layout import AXIS_PARAMS, CTRL_PARAMS, ILC_POINTS, MODE_NAMES, REACTION_NAMES
 from drsc_rt.planner import build_segments
-from plant.model import Field, check_value
 
 __all__ = [
     "CONTROLLER_FIELDS",
@@ -41,39 +40,6 @@ __all__ = [
 
 MODES = {name: code for code, name in MODE_NAMES.items()}
 REACTIONS = {name: code for code, name in REACTION_NAMES.items()}
-
-
-@dataclass(frozen=True)
-class Switch:
-    """An on/off parameter: ``true``/``false`` in a scenario file; 0 and 1 (int or float) still accepted."""
-
-    default: bool
-    doc: str
-    unit: str = "on/off"
-
-
-def check_switch(table: str, name: str, value) -> bool:
-    """Return ``value`` as bool: true/false, or 0/1 as written by older files; raise ConfigError otherwise."""
-    if isinstance(value, bool):
-        return value
-    if isinstance(value, (int, float)) and value in (0, 1):
-        return bool(value)
-    raise ConfigError(f"{table}.{name} is a switch: true or false (0 or 1 accepted), got {value!r}")
-
-
-@dataclass(frozen=True)
-class Choice:
-    """A parameter that takes one of a few words (a TOML string)."""
-
-    default: str
-    choices: tuple[str, ...]
-    doc: str
-
-
-def check_choice(table: str, name: str, value, f: Choice) -> str:
-    if isinstance(value, str) and value in f.choices:
-        return value
-    raise ConfigError(f"{table}.{name} = {value!r} is not allowed; allowed: {', '.join(f.choices)}")
 
 
 _REACTION_DOC = "on a trip: warn only, stop the reference and hold in closed loop, or fault (valves safe)"

@@ -54,8 +54,8 @@ import math
 import numpy as np
 
 from drsc_rt.errors import ConfigError
+from drsc_rt.fields import Field, check_value
 from drsc_rt.layout import ILC_POINTS
-from plant.model import Field, check_value
 
 __all__ = ["LEARNING_FIELDS", "METHODS", "resolve_learning", "next_zone", "ilc_grid", "next_feedforward"]
 

@@ -16,8 +16,8 @@ import math
 import numpy as np
 
 from drsc_rt.errors import ConfigError
+from drsc_rt.fields import Field
 from drsc_rt.layout import SEGMENT
-from plant.model import Field
 
 __all__ = ["build_segments", "resolve_path", "PATH_FIELDS", "MOVE_FIELDS", "MOVE_KEYS"]
 

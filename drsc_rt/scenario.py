@@ -42,15 +42,16 @@ import numpy as np
 import tomlkit
 
 from drsc_rt.config import AXIS_FIELDS as CTRL_AXIS_FIELDS
-from drsc_rt.config import CONTROLLER_FIELDS, MODES, Choice, Switch, resolve_controller
+from drsc_rt.config import CONTROLLER_FIELDS, MODES, resolve_controller
 from drsc_rt.controller import Controller
 from drsc_rt.errors import ConfigError, ScenarioError
+from drsc_rt.fields import Choice, Field, Switch, check_value
 from drsc_rt.learning import LEARNING_FIELDS, resolve_learning
 from drsc_rt.planner import MOVE_FIELDS, PATH_FIELDS, resolve_path
 from drsc_rt.simulation import SimResult, check_log_memory, log_bytes_per_sample, run_closed_loop
 from drsc_rt.vocabulary import MAX_AXES, SETTLE_TOLERANCE_MM  # the most axes; the settling band, mm
 from plant.model import AXIS_FIELDS as PLANT_AXIS_FIELDS
-from plant.model import RK4_STEP_BOUND, Field, Plant, axis_params, check_value, fastest_rate, resolve_axis
+from plant.model import RK4_STEP_BOUND, Plant, axis_params, fastest_rate, resolve_axis
 
 __all__ = [
     "builtin_names",

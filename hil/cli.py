@@ -773,7 +773,7 @@ def _controller(args) -> int:
 def _drive(args) -> int:
     from hil.bus import IN_PROCESS_INTERFACES, close_bus, open_bus
     from hil.errors import HilError
-    from hil.run import _check_node_ids, serve_drives
+    from hil.run import check_node_ids, serve_drives
 
     resolved = _resolved(args)
     config = _bus_config(args, allow_virtual_default=False)
@@ -782,7 +782,7 @@ def _drive(args) -> int:
             f"the {config['interface']} bus exists inside one process only: use `drsc hil run`, or a shared bus "
             "(-i socketcan -c vcan0, -i udp_multicast -c 239.74.163.2, a real adapter) for separate processes"
         )
-    ids = _check_node_ids(resolved, _node_ids(args, len(resolved["plant"])))
+    ids = check_node_ids(resolved, _node_ids(args, len(resolved["plant"])))
     wanted = args.node or ids
     unknown = [v for v in wanted if v not in ids]
     if unknown:

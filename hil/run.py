@@ -59,7 +59,8 @@ def default_node_ids(n_axes: int) -> list[int]:
     return list(range(1, n_axes + 1))
 
 
-def _check_node_ids(resolved: dict, node_ids) -> list[int]:
+def check_node_ids(resolved: dict, node_ids) -> list[int]:
+    """The drives' node ids of ``resolved``'s axes (default 1..N), or a one-line ConfigError."""
     n = len(resolved["plant"])
     ids = default_node_ids(n) if not node_ids else [int(v) for v in node_ids]
     if len(ids) != n or len(set(ids)) != n or not all(1 <= v <= 127 for v in ids):
@@ -203,7 +204,7 @@ def run_controller(
     pre-operational to all); everything during the run is a fault in the
     result, never an exception.
     """
-    ids = _check_node_ids(resolved, node_ids)
+    ids = check_node_ids(resolved, node_ids)
     ctrl, _plant = S.build(resolved)  # the plant only gives the bumpless start command y_rest
     info = bus_info(bus_config)
     capture = Capture(capture_path, channel=info["channel"]) if capture_path else None
@@ -305,7 +306,7 @@ def run_hil(
     simulated bus time (``BusClock``), so watchdogs fire after exact numbers
     of cycles; in realtime on the wall clock. Not RT-safe.
     """
-    ids = _check_node_ids(resolved, node_ids)
+    ids = check_node_ids(resolved, node_ids)
     n = len(ids)
     if bus_config is None:
         bus_config = parse_bus_spec(DEFAULT_INTERFACE)  # one private in-process channel shared by the nodes of this run
@@ -364,7 +365,7 @@ def serve_drives(
     ``heartbeat_ms`` is the drives' power-on 0x1017 (a master writes its own).
     Raises HilError when nothing arrives for ``idle_timeout_s``. Not RT-safe.
     """
-    ids = _check_node_ids(resolved, node_ids)
+    ids = check_node_ids(resolved, node_ids)
     drives = make_drives(bus, resolved, ids, axes, heartbeat_ms)
     for d in drives:
         d.start()

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from drsc_rt.errors import ConfigError
+from drsc_rt.fields import Field, check_value  # the schema of AXIS_FIELDS
 from plant import _kernels
 from plant.layout import P_AMBIENT_PA, PLANT_PARAMS, PLANT_STATE
 
@@ -32,18 +32,6 @@ __all__ = [
 
 BAR = 1e5
 LPM_PER_BAR = 1e-3 / 60.0 / BAR  # (L/min)/bar -> m^3/(s Pa)
-
-
-@dataclass(frozen=True)
-class Field:
-    """One scenario parameter: default, unit, allowed range, and what it is."""
-
-    default: float
-    unit: str
-    lo: float
-    hi: float
-    doc: str
-    lo_open: bool = False  # True: the value must be > lo (not >=)
 
 
 AXIS_FIELDS: dict[str, Field] = {
@@ -82,21 +70,6 @@ AXIS_FIELDS: dict[str, Field] = {
     "sensor_resolution_mm": Field(0.0, "mm", 0.0, 10.0, "position quantisation step (0 = ideal sensor)"),
     "sensor_noise_mm": Field(0.0, "mm", 0.0, 10.0, "position noise standard deviation (0 = off)"),
 }
-
-
-def check_value(table: str, name: str, value, field: Field) -> float:
-    """Return ``value`` as float or raise ConfigError naming table, field, unit and range."""
-    where = f"{table}.{name}"
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"{where} must be a number in {field.unit}, got {value!r}")
-    v = float(value)
-    low_bad = v <= field.lo if field.lo_open else v < field.lo
-    if not math.isfinite(v) or low_bad or v > field.hi:
-        lo = f"> {field.lo:g}" if field.lo_open else f">= {field.lo:g}"
-        raise ConfigError(
-            f"{where} = {value!r} {field.unit} is out of range: allowed {lo} and <= {field.hi:g} {field.unit}"
-        )
-    return v
 
 
 def resolve_axis(table: str, given: dict) -> dict[str, float]:
