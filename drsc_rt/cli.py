@@ -1,6 +1,6 @@
 """The ``drsc`` command: simulate a scenario, list or show scenarios, reproduce the paper's figures.
 
-    drsc simulate SCENARIO [--controller independent|master-slave|drsc] [--k K] [--deadband MM]
+    drsc simulate SCENARIO [--controller independent|master-slave|drsc|cross-coupled] [--k K] [--deadband MM]
                            [--master AXIS] [--duration S] [--out DIR] [--json]
     drsc scenario list
     drsc scenario show NAME

@@ -291,8 +291,6 @@ class Capture:
 #: ``argparse.SUPPRESS``), in the order ``can.cli.create_bus_from_namespace`` reads them.
 BUS_ARGUMENTS = ("channel", "interface", "bitrate", "fd", "data_bitrate", "can_filters", "timing", "bus_kwargs")
 
-#: Bitrate the bus-load figure assumes when none is configured (the virtual bus has none), bit/s.
-NOMINAL_BITRATE_BIT_S = 1_000_000
 #: Bit rates accepted from any source (-b, CAN_BITRATE, ~/.canrc, --bus ...,bitrate=, --bus-kwargs), bit/s:
 #: classical CAN and CAN FD's nominal phase run 5 kbit/s (the slowest transceivers) to 1 Mbit/s (ISO 11898-1);
 #: CAN FD's data phase up to 20 Mbit/s (CAN XL's top; FD transceivers reach 5 to 8 Mbit/s).

@@ -83,8 +83,6 @@ COB_SDO_TX = 0x580  # + node id (server -> client)
 COB_SDO_RX = 0x600  # + node id (client -> server)
 COB_HEARTBEAT = 0x700  # + node id
 
-FUNCTION_MASK = 0x780  # COB-ID = function code | node id
-NODE_MASK = 0x07F
 MASTER_NODE_ID = 127  # the controller's own node id (heartbeat 0x77F), by default
 
 # ----------------------------------------------------------------- NMT

@@ -108,8 +108,6 @@ PAPER_SCENARIOS = ("path1", "path2")
 #: A tuned value this close to an end of its range (a share of the range; of its logarithm for a log range)
 #: is reported: the optimum may lie outside the range
 BOUND_WARNING_SHARE = 0.02
-#: Added move time counted for a run that never settles, as the run's duration: a bound, and infeasible anyway.
-ADDED_TIME_UNSETTLED = "duration_s"
 ECHO_MAX = 40
 
 
