@@ -42,7 +42,18 @@ def _sim_args(resolved, n_periods: int, substeps: int):
     logs = [np.zeros((n_periods, N)), np.zeros((n_periods, N)), np.zeros(n_periods)]
     logs += [np.zeros((n_periods, N)) for _ in range(4)] + [np.zeros(n_periods) for _ in range(3)]
     logs.append(np.zeros(n_periods, dtype=np.int64))
-    args = (*ctrl.arrays, plant.params, plant.state, substeps, np.zeros(N), ctrl.command, *logs)
+    no_frames = (0.0, np.zeros(N), 0, False)  # no fieldbus rounding, every period (as drsc simulate)
+    args = (
+        *ctrl.arrays,
+        plant.params,
+        plant.state,
+        substeps,
+        *no_frames,
+        np.zeros(N),
+        ctrl.command,
+        ctrl.command,
+        *logs,
+    )
     return args, ctrl
 
 
@@ -79,7 +90,7 @@ def _numba_run(resolved, n_periods: int, substeps: int):
     """Closed loop with simulate_loop; returns (x_mm, p_A) per period."""
     args, _ = _sim_args(resolved, n_periods, substeps)
     simulate_loop(*args)
-    logs = args[10:]
+    logs = args[15:]
     return logs[0].copy(), logs[4].copy()
 
 

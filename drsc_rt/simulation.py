@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from drsc_rt import _kernels
+from drsc_rt import _kernels, quantise
 from drsc_rt._jit import rt_jit
 from drsc_rt.controller import Controller
 from drsc_rt.errors import ConfigError
@@ -48,6 +48,9 @@ def timeseries_columns(n_axes: int) -> list[str]:
     return cols + ["x_ref_undelayed_mm", "tau_s", "l_s", "sync_error_mm", "fault"]
 
 
+_to_counts = rt_jit(quantise.to_counts)  # the frames' rounding, compiled for the loop (one definition)
+
+
 @rt_jit
 def simulate_loop(
     cp,
@@ -58,8 +61,13 @@ def simulate_loop(
     pp,
     ps,
     n_sub,
+    pos_lsb_mm,
+    cmd_lsb_v,
+    cmd_max_counts,
+    stop_on_fault,
     x_meas,
     y_cmd,
+    y_applied,
     log_x,
     log_ref,
     log_ref_t,
@@ -72,13 +80,32 @@ def simulate_loop(
     log_sync,
     log_fault,
 ):
-    """Run len(log_tau) periods; fill the logs in place. Returns the number of samples run."""
+    """Run len(log_tau) periods; fill the logs in place. Returns the number of samples run.
+
+    The frames between controller and plant, where a fieldbus carries them (the reference a
+    lockstep HIL run equals, hil.run.simulate_reference): ``pos_lsb_mm`` > 0 rounds each measured
+    position to 32-bit counts of that size before ``step`` sees it; ``cmd_lsb_v[i]`` > 0 rounds axis
+    i's command to counts of that size within +/- ``cmd_max_counts`` before the plant gets it in
+    ``y_applied`` (drsc_rt.quantise.to_counts, as hil.codec). 0 passes the values unchanged (a plain
+    simulation: ``y_applied`` may then be ``y_cmd`` itself). The logs hold the command ``step``
+    computed. ``stop_on_fault``: return after the sample at which a fault latched (a HIL run's
+    safe stop ends its cycles) instead of running every period.
+    """
     n = cp[0].n_axes
     dt = cp[0].dt_s
     idx_t = 0
     for k in range(log_tau.shape[0]):
         plant_kernels.measure(pp, ps, x_meas)
+        if pos_lsb_mm > 0.0:  # TPDO: position counts, rounded half up, saturated to int32
+            for i in range(n):
+                c = _to_counts(x_meas[i], pos_lsb_mm, quantise.INT32_MIN, quantise.INT32_MAX, quantise.INT32_MAX)
+                x_meas[i] = c * pos_lsb_mm
         status = _kernels.step(cp, ap, seg, cs, ax, x_meas, y_cmd)
+        for i in range(n):  # RPDO: the setpoint counts, rounded half up, clamped (or the command itself)
+            if cmd_lsb_v[i] > 0.0:
+                y_applied[i] = _to_counts(y_cmd[i], cmd_lsb_v[i], -cmd_max_counts, cmd_max_counts, 0) * cmd_lsb_v[i]
+            else:
+                y_applied[i] = y_cmd[i]
         idx_t, xr_t, _, _ = _kernels.path_eval(seg, cp[0].n_segments, idx_t, k * dt)
         log_ref_t[k] = xr_t
         for i in range(n):
@@ -92,7 +119,9 @@ def simulate_loop(
         log_l[k] = cs[0].l_s
         log_sync[k] = cs[0].sync_error_mm
         log_fault[k] = status
-        plant_kernels.advance(pp, ps, y_cmd, dt, n_sub)
+        if stop_on_fault and status != 0:
+            return k + 1
+        plant_kernels.advance(pp, ps, y_applied, dt, n_sub)
     return log_tau.shape[0]
 
 
@@ -254,7 +283,10 @@ def run_closed_loop(ctrl: Controller, plant: Plant, duration_s: float, substeps:
     logs = {name: np.zeros((n, N) if per_axis else n, dtype=dtype) for name, per_axis, dtype in _LOGS}
     x_meas = np.zeros(N)
     y_cmd = ctrl.command
-    simulate_loop(*ctrl.arrays, plant.params, plant.state, int(substeps), x_meas, y_cmd, *logs.values())
+    no_frames = (0.0, np.zeros(N), 0, False)  # positions and commands pass unrounded; every period runs
+    simulate_loop(
+        *ctrl.arrays, plant.params, plant.state, int(substeps), *no_frames, x_meas, y_cmd, y_cmd, *logs.values()
+    )
     return SimResult(
         t_s=np.arange(n) * ctrl.dt_s,
         x_mm=logs["x"],

@@ -52,8 +52,9 @@ caller's to reject (``*_DLC`` constants).
 
 from __future__ import annotations
 
-import math
 import struct
+
+from drsc_rt.quantise import INT32_MAX, INT32_MIN, to_counts
 
 __all__ = [
     "COB_NMT",
@@ -166,7 +167,6 @@ ERROR_REGISTER_COMMUNICATION = 0x10
 POSITION_LSB_MM = 1e-4  # one position increment of 0x6601, mm (0.1 um)
 SETPOINT_FULL_SCALE = 16384  # CiA 408: INT16 counts for 100 % of the valve's opening
 SYNC_COUNTER_MAX = 240  # SYNC counter runs 1..240 (CiA 301 synchronous counter overflow value)
-INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 
 # ----------------------------------------------------------------- frame layouts
 SYNC_DLC = 1
@@ -197,11 +197,12 @@ def sync_gap(previous: int, current: int) -> int:
 
 # ----------------------------------------------------------------- scaling functions
 def position_counts(x_mm: float) -> int:
-    """Position (mm) -> TPDO counts (0.1 um), rounded half up, saturated to int32. RT-safe."""
-    if not math.isfinite(x_mm):
-        return INT32_MAX  # a non-finite reading becomes an out-of-stroke value, never a crash
-    c = math.floor(x_mm / POSITION_LSB_MM + 0.5)
-    return INT32_MIN if c < INT32_MIN else (INT32_MAX if c > INT32_MAX else c)
+    """Position (mm) -> TPDO counts (0.1 um), rounded half up, saturated to int32. RT-safe.
+
+    A non-finite reading becomes an out-of-stroke value (INT32_MAX), never a crash
+    (drsc_rt.quantise.to_counts: the rounding the simulated reference compiles too).
+    """
+    return to_counts(x_mm, POSITION_LSB_MM, INT32_MIN, INT32_MAX, INT32_MAX)
 
 
 def position_mm(counts: int) -> float:
@@ -218,12 +219,9 @@ def setpoint_counts(y_v: float, lsb_v: float) -> int:
     """Valve command (V) -> RPDO counts, rounded half up, clamped to +/-16384 (100 %). RT-safe.
 
     A non-finite command becomes 0 (spool centred): the controller's kernel
-    never outputs one, this is the codec's own guard.
+    never outputs one, this is the codec's own guard (drsc_rt.quantise.to_counts).
     """
-    if not math.isfinite(y_v):
-        return 0
-    c = math.floor(y_v / lsb_v + 0.5)
-    return -SETPOINT_FULL_SCALE if c < -SETPOINT_FULL_SCALE else (SETPOINT_FULL_SCALE if c > SETPOINT_FULL_SCALE else c)
+    return to_counts(y_v, lsb_v, -SETPOINT_FULL_SCALE, SETPOINT_FULL_SCALE, 0)
 
 
 def setpoint_v(counts: int, lsb_v: float) -> float:

@@ -67,7 +67,7 @@ applies the synchronous RPDO received in period k, then integrates the
 plant over that period under the resulting spool demand, samples the
 position (plant.measure, rounded to 0.1 um) and sends its TPDOs: the valve
 sees command k over [t_k, t_k+1], the zero-latency hold of the simulation
-(hil/_reference.py), so a lockstep run equals it sample for sample.
+(hil.run.simulate_reference), so a lockstep run equals it sample for sample.
 
 SDO requests are served by canopen's LocalNode; every live object comes
 from a read callback and every write goes through a write callback that

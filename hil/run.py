@@ -29,9 +29,8 @@ import numpy as np
 from drsc_rt import _kernels
 from drsc_rt import scenario as S
 from drsc_rt.errors import ConfigError
-from drsc_rt.simulation import SimResult
+from drsc_rt.simulation import SimResult, simulate_loop
 from hil import codec as C
-from hil._reference import reference_loop
 from hil.bus import DEFAULT_INTERFACE, Capture, FaultyTx, TxFaults, bus_info, close_bus, open_bus, parse_bus_spec
 from hil.controller import BusClock, ControllerFaults, ControllerNode, HilFault, HilLog, StopRequested
 from hil.drive import DriveFaults, DriveNode
@@ -387,52 +386,56 @@ def serve_drives(
 
 
 def simulate_reference(resolved: dict) -> SimResult:
-    """The closed loop with the frames' rounding and no bus (see hil._reference). Not RT-safe."""
+    """The closed loop with the frames' rounding and no bus: what a lockstep HIL run equals. Not RT-safe.
+
+    drsc_rt.simulation.simulate_loop with the codec's scaling: the position in TPDO counts
+    (POSITION_LSB_MM), the command in RPDO setpoint counts (setpoint_lsb_v of each axis's full
+    scale, +/- SETPOINT_FULL_SCALE), stopping after the sample a fault latches, as the HIL's safe
+    stop does. The drives keep their pressures, so the result has none (NaN), as a HIL run's.
+    """
     ctrl, plant = S.build(resolved)
     n = _n_cycles(resolved)
     N = ctrl.n_axes
-    logs = [
-        np.zeros((n, N)),
-        np.zeros((n, N)),
-        np.zeros((n, N)),
-        np.zeros((n, N)),
-        np.zeros(n),
-        np.zeros(n),
-        np.zeros(n),
-        np.zeros(n, dtype=np.int64),
-    ]
+    per_axis = {name: np.zeros((n, N)) for name in ("x", "ref", "y", "pa", "pb", "dx")}
+    ref_t, tau, lp, sync = (np.zeros(n) for _ in range(4))
+    fault = np.zeros(n, dtype=np.int64)
     lsb = np.array([C.setpoint_lsb_v(v) for v in full_scale_v(resolved)])
-    m = reference_loop(
+    frames = (C.POSITION_LSB_MM, lsb, C.SETPOINT_FULL_SCALE, True)
+    m = simulate_loop(
         *ctrl.arrays,
         plant.params,
         plant.state,
         int(resolved["scenario"]["substeps"]),
-        C.POSITION_LSB_MM,
-        lsb,
-        float(C.SETPOINT_FULL_SCALE),
+        *frames,
         np.zeros(N),
         ctrl.command,
         np.zeros(N),
-        *logs,
+        per_axis["x"],
+        per_axis["ref"],
+        ref_t,
+        per_axis["y"],
+        per_axis["pa"],
+        per_axis["pb"],
+        per_axis["dx"],
+        tau,
+        lp,
+        sync,
+        fault,
     )
-    x, ref, y, dx, tau, lp, sync, fault = (a[:m] for a in logs)
-    ref_t = np.zeros(m)
-    idx = 0
-    for k in range(m):
-        idx, ref_t[k], _, _ = _kernels.path_eval(ctrl.segments, int(ctrl.params[0]["n_segments"]), idx, k * ctrl.dt_s)
+    x = per_axis["x"][:m]
     return SimResult(
         t_s=np.arange(m) * ctrl.dt_s,
         x_mm=x,
-        x_ref_mm=ref,
-        x_ref_undelayed_mm=ref_t,
-        command_v=y,
+        x_ref_mm=per_axis["ref"][:m],
+        x_ref_undelayed_mm=ref_t[:m],
+        command_v=per_axis["y"][:m],
         pa_pa=np.full_like(x, np.nan),
         pb_pa=np.full_like(x, np.nan),
-        delta_x_mm=dx,
-        tau_s=tau,
-        l_s=lp,
-        sync_error_mm=sync,
-        fault=fault,
+        delta_x_mm=per_axis["dx"][:m],
+        tau_s=tau[:m],
+        l_s=lp[:m],
+        sync_error_mm=sync[:m],
+        fault=fault[:m],
         controller=ctrl,
         plant=plant,
         meta=resolved,

@@ -2,7 +2,8 @@
 
 The reference (hil.simulate_reference) is drsc_rt's step and the plant's
 kernels, unchanged, with the TPDO's 0.1 um position counts and the RPDO's
-integer setpoint applied between them (hil/_reference.py); the sensor
+integer setpoint applied between them (drsc_rt.simulation.simulate_loop with the
+codec's scaling, rounded by drsc_rt.quantise.to_counts as hil.codec is); the sensor
 resolution is the frame's (0.0001 mm) in both runs.
 """
 

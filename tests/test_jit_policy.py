@@ -15,11 +15,10 @@ import pytest
 
 from drsc_rt import _kernels, simulation
 from drsc_rt._jit import rt_jit
-from hil import _reference
 from plant import _kernels as plant_kernels
 
 #: the modules whose numba functions all run inside the real-time loop
-RT_MODULES = (_kernels, plant_kernels, simulation, _reference)
+RT_MODULES = (_kernels, plant_kernels, simulation)
 
 
 def _body_of(ir: str, name: str) -> str:
@@ -62,9 +61,11 @@ def test_every_rt_kernel_is_compiled_with_the_policy():
     found = []
     for module in RT_MODULES:
         for name, obj in vars(module).items():
-            if isinstance(obj, numba.core.registry.CPUDispatcher) and obj.py_func.__module__ == module.__name__:
+            # a module's own kernels, and what it compiles of another's plain function (simulation's
+            # _to_counts: drsc_rt.quantise.to_counts, the frames' rounding hil.codec runs in Python)
+            if isinstance(obj, numba.core.registry.CPUDispatcher) and obj.py_func.__module__.startswith("drsc_rt"):
                 found.append(f"{module.__name__}.{name}")
                 options = obj.targetoptions
                 assert options.get("_nrt") is False, f"{module.__name__}.{name} is compiled with NRT"
                 assert options.get("error_model") == "numpy", f"{module.__name__}.{name}: not the numpy error model"
-    assert "drsc_rt._kernels.step" in found and "hil._reference.reference_loop" in found, found
+    assert {"drsc_rt._kernels.step", "drsc_rt.simulation.simulate_loop", "drsc_rt.simulation._to_counts"} <= set(found)
