@@ -1,5 +1,9 @@
 """Controller configuration: the parameter tables, their units and ranges, and the builders.
 
+RT-safety: not RT-safe; it runs when a controller is configured and refuses bad values there
+(one-line ConfigError), never inside the loop. What it builds, the CTRL_PARAMS / AXIS_PARAMS
+records, is what the RT-safe kernel (drsc_rt._kernels.step) reads.
+
 A controller is configured from two TOML-shaped tables:
 
 * ``[controller]`` with the keys of ``CONTROLLER_FIELDS`` and one sub-table

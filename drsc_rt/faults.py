@@ -21,6 +21,8 @@ not in it).
 from __future__ import annotations
 
 __all__ = [
+    "FAULT_TEXT",
+    "REACTION_TEXT",
     "FAULT_NONE",
     "FAULT_NONFINITE_MEASUREMENT",
     "FAULT_OUT_OF_STROKE",
@@ -45,7 +47,8 @@ FAULT_STANDSTILL = 64  # commanded motion, no measured motion for standstill_tim
 FAULT_TAU_LIMIT = 128  # the delay tau went above tau_limit_s
 FAULT_TAU_RATE = 256  # dtau/dt stayed at or above tau_rate_limit for tau_rate_time_s (the reference stalled)
 
-_TEXT = {
+#: The message of each fault bit (fault_message joins those of a code; the C export's header lists them).
+FAULT_TEXT = {
     FAULT_NONFINITE_MEASUREMENT: "measured position is not finite (NaN or inf)",
     FAULT_OUT_OF_STROKE: "measured position is outside the stroke window",
     FAULT_SYNC_ERROR: "synchronisation error exceeded sync_error_limit_mm",
@@ -57,7 +60,8 @@ _TEXT = {
     FAULT_TAU_RATE: "delay rate dtau/dt at or above tau_rate_limit for tau_rate_time_s (reference stalled)",
 }
 
-_REACTION_TEXT = {
+#: What each reaction of the supervision does (the C export's header lists them too).
+REACTION_TEXT = {
     0: "status only, the run goes on",
     1: "reference stopped, axes held in closed loop",
     2: "all valves commanded to their safe position",
@@ -73,11 +77,11 @@ def fault_message(code: int, axis: int = -1, tick: int = -1, dt_s: float = 0.0, 
     """
     if code == FAULT_NONE:
         return None
-    parts = [text for bit, text in _TEXT.items() if code & bit]
-    unknown = code & ~sum(_TEXT)
+    parts = [text for bit, text in FAULT_TEXT.items() if code & bit]
+    unknown = code & ~sum(FAULT_TEXT)
     if unknown:
         parts.append(f"unknown fault bits 0x{unknown:x}")
     where = f"axis {axis + 1}: " if axis >= 0 else ""
     when = f" at t = {tick * dt_s:.3f} s" if tick >= 0 and dt_s > 0 else ""
-    then = _REACTION_TEXT.get(reaction, f"unknown reaction {reaction}")
+    then = REACTION_TEXT.get(reaction, f"unknown reaction {reaction}")
     return f"{where}{'; '.join(parts)}{when}; {then}"

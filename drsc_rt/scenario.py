@@ -1,5 +1,9 @@
 """Scenarios: TOML files holding everything one simulation needs, and their runner.
 
+RT-safety: nothing here is RT-safe; it all runs before a loop starts (load, resolve, check,
+build) or after it ends (summary). ``simulate`` hands one run to the RT-safe loop
+(drsc_rt.simulation.simulate_loop); a run with learning cycles is drsc_rt.runs'.
+
 Layout of a scenario file (every key has a unit in its name or its comment):
 
     [scenario]            name, description, duration_s, dt_s, substeps

@@ -1,6 +1,9 @@
 """Closed-loop simulation: the controller kernel against the numba plant, at a fixed period.
 
-Compiled with drsc_rt._jit.rt_jit: cached, no numba runtime (NRT), so nothing here may allocate.
+RT-safety: ``simulate_loop`` (and the frames' rounding it compiles) is RT-safe: compiled with
+drsc_rt._jit.rt_jit (cached, no numba runtime, NRT), it allocates nothing and raises nothing.
+Everything else here (``run_closed_loop``, which allocates the logs, ``SimResult``, the memory
+checks) is not RT-safe and runs before or after the loop.
 
 Each control period k: the plant's sensor gives x_k (mm), ``step`` computes
 the commands y_k (V), the logs record sample k, and the plant advances one

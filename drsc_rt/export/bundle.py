@@ -190,7 +190,7 @@ def _fault_bits() -> list[tuple[str, int, str]]:
     bits = []
     for macro, value in header.CONSTANTS:
         if macro.startswith("DRSC_FAULT_"):
-            bits.append((macro, value, faults._TEXT[value]))  # the messages Controller.fault_message shows
+            bits.append((macro, value, faults.FAULT_TEXT[value]))  # the messages Controller.fault_message shows
     return bits
 
 
@@ -203,7 +203,7 @@ def _reaction_docs() -> str:
     lines = []
     for macro, value in header.CONSTANTS:
         if macro.startswith("DRSC_REACTION_"):
-            lines.append(f" *   {macro:<20} {value}  {faults._REACTION_TEXT[value]}")
+            lines.append(f" *   {macro:<20} {value}  {faults.REACTION_TEXT[value]}")
     return "\n".join(lines)
 
 
