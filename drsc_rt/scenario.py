@@ -1,5 +1,9 @@
 """Scenarios: TOML files holding everything one simulation needs, and their runner.
 
+RT-safety: nothing here is RT-safe; it all runs before a loop starts (load, resolve, check,
+build) or after it ends (summary). ``simulate`` hands one run to the RT-safe loop
+(drsc_rt.simulation.simulate_loop); a run with learning cycles is drsc_rt.runs'.
+
 Layout of a scenario file (every key has a unit in its name or its comment):
 
     [scenario]            name, description, duration_s, dt_s, substeps
@@ -42,16 +46,17 @@ import numpy as np
 import tomlkit
 
 from drsc_rt.config import AXIS_FIELDS as CTRL_AXIS_FIELDS
-from drsc_rt.config import CONTROLLER_FIELDS, MODES, Choice, Switch, resolve_controller
+from drsc_rt.config import CONTROLLER_FIELDS, MODES, resolve_controller
 from drsc_rt.controller import Controller
 from drsc_rt.errors import ConfigError, ScenarioError
+from drsc_rt.fields import Choice, Field, Switch, check_value
 from drsc_rt.learning import LEARNING_FIELDS, resolve_learning
 from drsc_rt.motion import COMMAND_FIELDS, CommandScript, resolve_commands
 from drsc_rt.planner import MOVE_FIELDS, PATH_FIELDS, resolve_path
 from drsc_rt.simulation import SimResult, check_log_memory, log_bytes_per_sample, run_closed_loop
 from drsc_rt.vocabulary import MAX_AXES, SETTLE_TOLERANCE_MM  # the most axes; the settling band, mm
 from plant.model import AXIS_FIELDS as PLANT_AXIS_FIELDS
-from plant.model import RK4_STEP_BOUND, Field, Plant, axis_params, check_value, fastest_rate, resolve_axis
+from plant.model import RK4_STEP_BOUND, Plant, axis_params, fastest_rate, resolve_axis
 
 __all__ = [
     "builtin_names",

@@ -109,8 +109,8 @@ integrates in its own substeps of the scenario's dt_s / substeps, so a
 drive first applies the synchronous RPDOs received in period k, then
 integrates the plant over that period under the resulting spool demand,
 samples the position (plant.measure, rounded to 0.1 um) and sends its
-TPDOs: with 0x1006 = dt_s a lockstep run equals hil/_reference.py's loop
-sample for sample.
+TPDOs: with 0x1006 = dt_s a lockstep run equals the simulation's loop with the
+codec's rounding (hil.run.simulate_reference) sample for sample.
 
 One thread calls ``poll`` (or ``handle`` and ``tick``); nothing here starts
 a thread, and no canopen object is involved at run time.
