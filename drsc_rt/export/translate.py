@@ -30,8 +30,12 @@ them of finite values). Comments of the Python source are carried over.
 ``to_st(n_axes, n_segments)`` writes the same functions in Structured Text, for fixed array sizes
 (ST has no pointers nor open arrays in the subset CODESYS, TwinCAT 3 and matiec share): one-record
 arrays (params, state) become single structs, a local naming one record becomes its array and an index
-local, ``a if c else b`` becomes SEL(c, b, a) (both operands are evaluated: the kernel's are pure),
-``math.isfinite`` DRSC_ISFINITE ((x = x) AND ABS(x) <= the largest LREAL), an int operand of a float
+local, ``v = a if c else b`` (and a return of one) becomes IF c THEN v := a ELSE v := b, ``v = p and q``
+nested IFs (SEL and IEC's AND/OR evaluate every operand, and an operand the condition guards may trap:
+``isfinite(x) and x <= hi`` compares a NaN; a conditional or and/or inside a larger expression is
+refused, in if/while conditions and/or are IEC's AND/OR, so the kernel keeps guarded operands out of
+them), ``math.isfinite`` DRSC_ISFINITE (x = x, then |x| against the largest LREAL inside an IF: comparisons
+and an exact subtraction, no floating-point exception on any input), an int operand of a float
 operation LINT_TO_LREAL, a scalar argument the body assigns an input ``NAME_in`` copied into a local,
 a function without a result returns BOOL TRUE; names ST reserves (case-insensitive) get a suffix.
 """
@@ -606,16 +610,35 @@ _ST_NAMES = {
     "reset_fault": "DRSC_RESET_FAULT",
     "step": "DRSC_STEP",
 }
-ST_ISFINITE = """\
+def _st_isfinite() -> str:
+    """DRSC_ISFINITE: math.isfinite with comparisons and an exact subtraction, which raise no floating-point
+    exception on any IEEE input (x - x would: inf - inf signals invalid, and a PLC runtime may stop on it)."""
+    from drsc_rt.export.st import st_real
+
+    half = st_real(sys.float_info.max / 2.0, "half the largest LREAL")
+    return f"""\
 FUNCTION DRSC_ISFINITE : BOOL
-(* math.isfinite: x - x is +0.0 for every finite x, NaN for NaN and +/-inf (no literal needed: matiec reads
-   real literals through strtof, so the largest LREAL cannot be written) *)
+(* math.isfinite without an exception on any input: x = x (a quiet comparison) is FALSE only for NaN; the
+   ordered comparisons, which signal invalid on a NaN (ABS's own x < 0 too), run only inside the IF.
+   There a <= half (half the largest LREAL: MATIEC refuses the largest itself, as a literal through
+   strtof and as a folded product) or a - half <= half (exact for a in (half, largest], +inf for +inf,
+   no exception either) is FALSE only for +/-inf. *)
 VAR_INPUT
     x : LREAL;
 END_VAR
-    DRSC_ISFINITE := (x - x) = 0.0;
+VAR
+    a : LREAL;
+    half : LREAL;
+END_VAR
+    DRSC_ISFINITE := FALSE;
+    IF x = x THEN
+        a := ABS(x);
+        half := {half};
+        DRSC_ISFINITE := (a <= half) OR ((a - half) <= half);
+    END_IF;
 END_FUNCTION
 """
+
 
 #: named array types (matiec has no structural equivalence for anonymous arrays): per array argument
 _ST_ARRAY_TYPES = {"ap": "DRSC_AXIS_PARAMS_N", "ax": "DRSC_AXIS_STATE_N", "seg": "DRSC_SEGMENT_S"}
@@ -759,8 +782,7 @@ class _StFunction(_Function):
                 left = right
             return parts[0] if len(parts) == 1 else "(" + " AND ".join(parts) + ")"
         if isinstance(node, ast.IfExp):
-            dbl = self.type_of(node) == DOUBLE
-            return f"SEL({self.expr(node.test)}, {self._operand(node.orelse, dbl)}, {self._operand(node.body, dbl)})"
+            self._err(node, "a conditional expression inside a larger expression (ST: assign or return it)")
         if isinstance(node, ast.Call):
             name = self._call_name(node)
             if name == "math.isfinite":
@@ -842,6 +864,8 @@ class _StFunction(_Function):
                 self.alias[tgt.id] = (v.value.id, idx)
                 return [f"{pad}{idx} := {self.expr(v.slice)};{self._trailing(st)}"]
             ttype = self.type_of(tgt)
+            if isinstance(st.value, (ast.IfExp, ast.BoolOp)):
+                return self._guarded(self.expr(tgt), ttype, st.value, indent, self._trailing(st), tgt)
             return [f"{pad}{self.expr(tgt)} := {self._assign_value(ttype, st.value)};{self._trailing(st)}"]
         if isinstance(st, ast.AugAssign):
             ttype = self.type_of(tgt := st.target)
@@ -874,10 +898,48 @@ class _StFunction(_Function):
                     for k, (e, t) in enumerate(zip(st.value.elts[1:], rets[1:], strict=True), start=1)
                 ]
                 return out + [f"{pad}{name} := {self.expr(st.value.elts[0])};{self._trailing(st)}", f"{pad}RETURN;"]
+            if isinstance(st.value, (ast.IfExp, ast.BoolOp)):
+                return [*self._guarded(name, rets[0], st.value, indent, self._trailing(st)), f"{pad}RETURN;"]
             return [f"{pad}{name} := {self._assign_value(rets[0], st.value)};{self._trailing(st)}", f"{pad}RETURN;"]
         if isinstance(st, ast.Pass):
             return []
         self._err(st, f"statement {type(st).__name__}")
+
+    def _guarded(self, target: str, ttype, value, indent: int, trailing: str = "", tgt_node=None) -> list[str]:
+        """``target := value`` for a conditional expression or an and/or, as IF statements that compute
+        only the operand that is taken (SEL and IEC's AND/OR evaluate every operand: ``isfinite(x) and
+        x <= hi`` would compare a NaN, which signals invalid). Nested conditionals become ELSIF, nested
+        and/or nested IFs; the target is the running value of an and/or, so it may not be an operand."""
+        pad = "    " * indent
+        if isinstance(value, ast.IfExp):
+            out = [f"{pad}IF {self.expr(value.test)} THEN{trailing}"]
+            out += self._guarded(target, ttype, value.body, indent + 1)
+            orelse = value.orelse
+            while isinstance(orelse, ast.IfExp):
+                out.append(f"{pad}ELSIF {self.expr(orelse.test)} THEN")
+                out += self._guarded(target, ttype, orelse.body, indent + 1)
+                orelse = orelse.orelse
+            out.append(f"{pad}ELSE")
+            out += self._guarded(target, ttype, orelse, indent + 1)
+            return out + [f"{pad}END_IF;"]
+        if isinstance(value, ast.BoolOp):
+            if tgt_node is not None and isinstance(tgt_node, ast.Name):
+                later = [n for v in value.values[1:] for n in ast.walk(v)]
+                if any(isinstance(n, ast.Name) and n.id == tgt_node.id for n in later):
+                    self._err(value, f"{tgt_node.id!r} assigned an and/or that reads it after the first operand")
+            out = self._guarded(target, BOOL, value.values[0], indent)
+            out[0] += trailing
+            test = target if isinstance(value.op, ast.And) else f"NOT {target}"
+            inner = out
+            depth = indent
+            for v in value.values[1:]:
+                depth += 1
+                inner.append(f"{'    ' * (depth - 1)}IF {test} THEN")
+                inner += self._guarded(target, BOOL, v, depth)
+            for d in range(depth, indent, -1):
+                inner.append(f"{'    ' * (d - 1)}END_IF;")
+            return inner
+        return [f"{pad}{target} := {self._assign_value(ttype, value)};{trailing}"]
 
     def st(self) -> str:
         sig = self.sig
@@ -977,7 +1039,7 @@ def to_st(n_axes: int, n_segments: int) -> str:
         "(* IEC 61131-3 Structured Text, the subset CODESYS, TwinCAT 3 and OpenPLC (matiec) accept. *)",
         "",
         _st_types(n_axes, n_segments),
-        ST_ISFINITE,
+        _st_isfinite(),
     ]
     for name in ORDER:
         parts.append(_StFunction(_TREES[name], SIGNATURES[name], comments, n_axes, n_segments).st())
