@@ -15,7 +15,8 @@ What the folder holds (``FILES``; the README written into it says the same):
 * ``CMakeLists.txt`` (static library, example, ``ctest`` golden), ``cmake/arm-none-eabi.cmake``
   (a toolchain file for a Cortex-M7), ``Makefile`` (lib, example, test).
 * ``example/main.c``: a fixed-period POSIX loop with two stub I/O functions.
-* ``test/golden_in.csv``, ``test/golden_out.csv``, ``test/test_golden.c``: a closed-loop run of the
+* ``test/golden_in.csv``, ``test/golden_out.csv``, ``test/test_golden.c`` (and ``test/drsc_fpe.h``, its
+  floating-point exception check around every step): a closed-loop run of the
   scenario with the simulated plant (drsc_rt.scenario.simulate), its measured positions replayed
   through a fresh Python controller (the numba kernel), which gives the commands, tau, l and the
   fault bits of every tick; doubles as hex floats (``float.hex``, read back exactly by strtod). The C
@@ -80,6 +81,7 @@ FILES = (
     "Makefile",
     "example/main.c",
     "test/test_golden.c",
+    "test/drsc_fpe.h",
     "test/golden_in.csv",
     "test/golden_out.csv",
     "scenario.toml",
@@ -353,6 +355,7 @@ def export_c(resolved: dict, out_dir: str | Path, *, prefix: str = "drsc") -> di
         contents[rel] = _render(rel, values).encode("utf-8")
     contents["drsc_layout.h"] = HEADER_PATH.read_bytes()
     contents["drsc_step.c"] = SOURCE_PATH.read_bytes()
+    contents["test/drsc_fpe.h"] = (TEMPLATES / "test" / "drsc_fpe.h").read_bytes()
     contents["test/golden_in.csv"] = golden_in.encode("ascii")
     contents["test/golden_out.csv"] = golden_out.encode("ascii")
     contents["scenario.toml"] = toml_text.encode("utf-8")

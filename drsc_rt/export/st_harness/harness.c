@@ -8,7 +8,13 @@
  * Per tick: the positions of golden_in.csv into x_mm, enable TRUE, one call of the FB body, then
  * y_v, tau_s, l_s and fault compared with golden_out.csv as bit patterns (a NaN only equals the
  * same NaN). Prints one verdict line; exit 0 when every value matched, 1 on a mismatch, 2 on bad
- * input. */
+ * input. Every call of the FB is also checked for the floating-point exceptions invalid, division by
+ * zero and overflow (drsc_fpe.h, from drsc_rt/export/templates/test): with -DDRSC_FPE_TRAP on x86
+ * glibc (st_tools.sh builds so) they trap, and a call that raises one stops with SIGFPE, as a PLC
+ * runtime stops the program on it; elsewhere their flags are read after each call. */
+#if defined(DRSC_FPE_TRAP) && !defined(_GNU_SOURCE)
+#define _GNU_SOURCE /* feenableexcept */
+#endif
 #include "POUS.h"
 #include "POUS.c"
 
@@ -16,6 +22,8 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+
+#include "drsc_fpe.h"
 
 TIME __CURRENT_TIME;
 BOOL __DEBUG;
@@ -60,10 +68,10 @@ int main(int argc, char **argv)
     static DRSC_FB fb;
     char lin[LINE_MAX_CHARS], lout[LINE_MAX_CHARS];
     double x[N], ref[NCOL_OUT];
-    long ticks = 0, mismatches = 0;
+    long ticks = 0, mismatches = 0, fpe_ticks = 0;
     double max_abs = 0.0;
     FILE *fin, *fout;
-    int i;
+    int i, trapped;
 
     if (argc != 3) {
         fprintf(stderr, "usage: %s golden_in.csv golden_out.csv\n", argv[0]);
@@ -80,6 +88,7 @@ int main(int argc, char **argv)
         return 2;
     }
     CAT(DRSC_FB, _init__)(&fb, 0);
+    trapped = drsc_fpe_trap();
     while (fgets(lin, sizeof lin, fin)) {
         if (!fgets(lout, sizeof lout, fout)) {
             fprintf(stderr, "harness: golden_out.csv is shorter than golden_in.csv\n");
@@ -93,7 +102,16 @@ int main(int argc, char **argv)
             fb.X_MM.value.table[i] = x[i];
         fb.ENABLE.value = 1;
         fb.RESET.value = 0;
+        drsc_fpe_clear();
         CAT(DRSC_FB, _body__)(&fb);
+        {
+            int raised = drsc_fpe_raised();
+            if (raised) {
+                if (fpe_ticks++ < 10)
+                    fprintf(stderr, "tick %ld: the FB raised %s\n", ticks, drsc_fpe_name(raised));
+                mismatches++;
+            }
+        }
         {
             double got[NCOL_OUT];
             static const char *what[3] = {"tau_s", "l_s", "fault"};
@@ -124,10 +142,13 @@ int main(int argc, char **argv)
         return 2;
     }
     if (mismatches) {
-        printf("golden: %s, %ld ticks x %d axes: %ld values differ (max |diff| %.3g)\n", STR(DRSC_FB), ticks, N,
-               mismatches, max_abs);
+        printf("golden: %s, %ld ticks x %d axes: %ld values differ (max |diff| %.3g), %ld ticks raised a "
+               "floating-point exception\n", STR(DRSC_FB), ticks, N, mismatches - fpe_ticks, max_abs, fpe_ticks);
         return 1;
     }
     printf("golden: %s, %ld ticks x %d axes: bit for bit (commands, tau, l, fault bits)\n", STR(DRSC_FB), ticks, N);
+    if (DRSC_FPE_HOW[0] != '\0')
+        printf("golden: no call raised FE_INVALID, FE_DIVBYZERO or FE_OVERFLOW (%s%s)\n", DRSC_FPE_HOW,
+               trapped ? ", trapped" : "");
     return 0;
 }

@@ -49,10 +49,15 @@ golden() {
         echo "st_tools: iec2c refused $st:" >&2; grep -i error "$build/iec2c.log" | head -n 20 >&2; exit 1; }
     # -ffp-contract=off: no fused multiply-add (gcc contracts a*b+c on FMA targets by default),
     # -fno-fast-math: IEEE semantics; both as for the C library, so the golden can hold bit for bit
-    "$CC" -std=gnu99 -O2 -ffp-contract=off -fno-fast-math -DDRSC_FB="$fb" -DDRSC_N_AXES="$n" \
-        -I "$lib/C" -I "$build/c" "$here/harness.c" -lm -o "$build/harness" 2> "$build/cc.log" || {
+    # -DDRSC_FPE_TRAP: invalid, division by zero and overflow trap (x86 glibc) or are checked (drsc_fpe.h)
+    "$CC" -std=gnu99 -O2 -ffp-contract=off -fno-fast-math -DDRSC_FPE_TRAP -DDRSC_FB="$fb" -DDRSC_N_AXES="$n" \
+        -I "$lib/C" -I "$build/c" -I "$here/../templates/test" "$here/harness.c" -lm -o "$build/harness" \
+        2> "$build/cc.log" || {
         echo "st_tools: the C of iec2c did not compile:" >&2; head -n 20 "$build/cc.log" >&2; exit 1; }
-    "$build/harness" "$dir/test/golden_in.csv" "$dir/test/golden_out.csv"
+    local rc=0
+    "$build/harness" "$dir/test/golden_in.csv" "$dir/test/golden_out.csv" || rc=$?
+    [ "$rc" -ne 136 ] || echo "st_tools: SIGFPE: a call of the FB raised a trapped floating-point exception" >&2
+    return "$rc"
 }
 
 case "${1:-}" in

@@ -109,8 +109,12 @@ def _run(cmd: list[str], **kw) -> subprocess.CompletedProcess:
     return subprocess.run(cmd, capture_output=True, text=True, **kw)
 
 
+#: drsc_fpe.h, the floating-point exception check of the golden tests (the copy every export gets)
+FPE_DIR = TARGET_DIR.parent / "templates" / "test"
+
+
 def _includes(export_dir: Path) -> list[str]:
-    inc = ["-I", str(export_dir), "-I", str(TARGET_DIR)]
+    inc = ["-I", str(export_dir), "-I", str(TARGET_DIR), "-I", str(FPE_DIR)]
     if (export_dir / "include").is_dir():
         inc += ["-I", str(export_dir / "include")]
     return inc

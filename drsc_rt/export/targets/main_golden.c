@@ -10,12 +10,19 @@
  * -DGOLDEN_TICKS=K runs only the first K ticks (0: init and reset only), for instruction counts.
  * -DGOLDEN_STACK_PAINT=BYTES paints that many bytes below main's stack frame before the loop and
  *   reports the deepest word the steps wrote (bare metal: the measured stack of the steps).
+ * Every step is checked for the floating-point exceptions invalid, division by zero and overflow
+ * (drsc_fpe.h: fenv flags on Linux, the FPSCR's cumulative flags bare metal; -DDRSC_FPE_TRAP on x86
+ * glibc unmasks them too); a step that raises one fails its tick.
  * Part of drsc_rt/export/targets (not generated). */
+#if defined(DRSC_FPE_TRAP) && !defined(_GNU_SOURCE)
+#define _GNU_SOURCE /* feenableexcept */
+#endif
 #include <stdint.h>
 #include <stdio.h>
 #include <string.h>
 
 #include "drsc.h"
+#include "drsc_fpe.h"
 #include "golden_data.h"
 
 #ifndef DRSC_GOLDEN_TAU
@@ -73,7 +80,7 @@ static uintptr_t deepest_written(void)
 
 int main(void)
 {
-    int n_ticks = golden_n_ticks, bad_ticks = 0, first_bad = -1;
+    int n_ticks = golden_n_ticks, bad_ticks = 0, first_bad = -1, fpe_ticks = 0, trapped;
     const int n = golden_n_axes;
     double y[DRSC_N_AXES];
     if (n != DRSC_N_AXES) {
@@ -90,9 +97,19 @@ int main(void)
     uintptr_t main_sp = stack_pointer();
     paint();
 #endif
+    trapped = drsc_fpe_trap();
     for (int k = 0; k < n_ticks; k++) {
-        int64_t fault = drsc_instance_step(&inst, &golden_x[k * n], y);
-        int bad = 0;
+        int64_t fault;
+        int bad = 0, raised;
+        drsc_fpe_clear();
+        fault = drsc_instance_step(&inst, &golden_x[k * n], y);
+        raised = drsc_fpe_raised();
+        if (raised) {
+            if (bad_ticks < 10)
+                printf("golden: tick %d: the step raised %s\n", k, drsc_fpe_name(raised));
+            bad = 1;
+            fpe_ticks++;
+        }
         for (int i = 0; i < n; i++)
             if (bits(y[i]) != bits(golden_y[k * n + i]))
                 bad |= report(k, "y", i, y[i], golden_y[k * n + i], bad_ticks);
@@ -113,9 +130,13 @@ int main(void)
     printf("golden: stack below main used by the steps: %lu bytes\n", (unsigned long)(main_sp - deepest_written()));
 #endif
     if (bad_ticks) {
-        printf("golden: FAIL: %d of %d ticks differ (first at tick %d)\n", bad_ticks, n_ticks, first_bad);
+        printf("golden: FAIL: %d of %d ticks differ (first at tick %d), %d raised a floating-point exception\n",
+               bad_ticks, n_ticks, first_bad, fpe_ticks);
         return 1;
     }
     printf("golden: PASS: %d ticks, %d axes, bit-exact (commands, tau, l, fault bits)\n", n_ticks, n);
+    if (DRSC_FPE_HOW[0] != '\0')
+        printf("golden: no step raised FE_INVALID, FE_DIVBYZERO or FE_OVERFLOW (%s%s)\n", DRSC_FPE_HOW,
+               trapped ? ", trapped" : "");
     return 0;
 }

@@ -13,13 +13,22 @@
  * Prints one verdict line, "golden: PASS ..." or "golden: FAIL ...", and exits 0 or 1 (2 when a file
  * cannot be read). No heap: the line buffer and the instance are static. For a bit-exact result build
  * with IEEE double arithmetic, without -ffast-math and with -ffp-contract=off (no fused multiply-add).
+ *
+ * Every step is also checked for the floating-point exceptions invalid, division by zero and overflow
+ * (test/drsc_fpe.h: their flags, cleared before and read after the step); one raised is a failure.
+ * Built with -DDRSC_FPE_TRAP on x86 glibc they are unmasked as well: a step raising one stops with
+ * SIGFPE, as a PLC runtime stops the program.
  */
+#if defined(DRSC_FPE_TRAP) && !defined(_GNU_SOURCE)
+#define _GNU_SOURCE /* feenableexcept */
+#endif
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "drsc.h"
+#include "drsc_fpe.h"
 
 /* one CSV line: the tick, then up to DRSC_N_AXES + 3 numbers of at most ~25 characters each */
 #define LINE_CHARS (64 + 32 * (DRSC_N_AXES + 3))
@@ -84,8 +93,8 @@ int main(int argc, char **argv)
     const char *out_path = argc > 2 ? argv[2] : "test/golden_out.csv";
     FILE *fin = open_or_die(in_path);
     FILE *fout = open_or_die(out_path);
-    long lineno = 1, ticks = 0, mismatches = 0;
-    int i;
+    long lineno = 1, ticks = 0, mismatches = 0, fpe_ticks = 0;
+    int i, trapped;
 
     /* the headers */
     if (!read_line(fin, line_in, in_path, lineno) || !read_line(fout, line_out, out_path, lineno)) {
@@ -97,6 +106,7 @@ int main(int argc, char **argv)
         fprintf(stderr, "golden: FAIL: the rest state was refused by drsc_instance_reset\n");
         return 1;
     }
+    trapped = drsc_fpe_trap();
     while (++lineno, read_line(fin, line_in, in_path, lineno)) {
         char *p = line_in, *q = line_out;
         int64_t tick_in, tick_out, want_fault, fault;
@@ -119,7 +129,16 @@ int main(int argc, char **argv)
             fprintf(stderr, "golden: %s:%ld: tau_s, l_s and fault expected after the commands\n", out_path, lineno);
             return 2;
         }
+        drsc_fpe_clear();
         fault = drsc_instance_step(&c, x, y);
+        {
+            int raised = drsc_fpe_raised();
+            if (raised) {
+                if (fpe_ticks++ < 5)
+                    printf("golden: tick %ld: the step raised %s\n", ticks, drsc_fpe_name(raised));
+                mismatches++;
+            }
+        }
         for (i = 0; i < DRSC_N_AXES; i++) {
             if (!same_bits(y[i], want_y[i])) {
                 if (mismatches++ < 5)
@@ -145,11 +164,15 @@ int main(int argc, char **argv)
         return 2;
     }
     if (mismatches) {
-        printf("golden: FAIL %ld of %ld values differ (%ld ticks x (%d commands + tau + l + fault)); scenario %s\n",
-               mismatches, ticks * (DRSC_N_AXES + 3), ticks, DRSC_N_AXES, DRSC_SCENARIO);
+        printf("golden: FAIL %ld of %ld values differ (%ld ticks x (%d commands + tau + l + fault)), %ld ticks "
+               "raised a floating-point exception; scenario %s\n",
+               mismatches - fpe_ticks, ticks * (DRSC_N_AXES + 3), ticks, DRSC_N_AXES, fpe_ticks, DRSC_SCENARIO);
         return 1;
     }
     printf("golden: PASS %ld ticks x %d axes, bit for bit (commands, tau, l, fault bits); scenario %s, drsc_rt %s\n",
            ticks, DRSC_N_AXES, DRSC_SCENARIO, DRSC_VERSION);
+    if (DRSC_FPE_HOW[0] != '\0')
+        printf("golden: no step raised FE_INVALID, FE_DIVBYZERO or FE_OVERFLOW (%s%s)\n", DRSC_FPE_HOW,
+               trapped ? ", trapped" : "");
     return 0;
 }

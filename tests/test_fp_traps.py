@@ -1,0 +1,178 @@
+"""No floating-point exception for any input, in every face (issue 23, item 1).
+
+The golden harnesses of the C library (test/test_golden.c, on x86 with gcc and clang, and
+drsc_rt/export/targets/main_golden.c on aarch64, armhf and a Cortex-M7 under qemu) and of the ST
+function block (MATIEC's iec2c, drsc_rt/export/st_harness/harness.c) replay a fault trace: path1's
+closed-loop positions, then subnormals and signed zeros, then NaN, +/-inf and the largest doubles
+(drsc_rt.export.fault_trace). Each step is checked for FE_INVALID, FE_DIVBYZERO and FE_OVERFLOW
+(test/drsc_fpe.h: trapped with feenableexcept on x86, their flags read on the ARM targets, where qemu
+has no FP traps, the M7 through its FPSCR), and every output must still be the numba kernel's, bit
+for bit. The negative controls put the old checks back (x - x: inf - inf signals invalid) and must
+fail, so a PASS is not a harness that cannot see an exception.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from drsc_rt import faults
+from drsc_rt import scenario as S
+from drsc_rt.export import bundle, fault_trace, st
+from drsc_rt.export import targets as T
+
+STRICT = "-std=c99 -O2 -Wall -Wextra -Werror -pedantic -ffp-contract=off"
+TOOLS = st.HARNESS_DIR / "st_tools.sh"
+NO_FPE = "no step raised FE_INVALID, FE_DIVBYZERO or FE_OVERFLOW"
+
+
+def _need(tool: str) -> str:
+    path = shutil.which(tool)
+    if path is None:
+        pytest.skip(f"{tool} is not installed here (.ci/toolchains.sh installs it from apt)")
+    return path
+
+
+def _run(cmd, timeout=600, **kw):
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, **kw)
+
+
+@pytest.fixture(scope="module")
+def trace():
+    """path1's golden positions with the fault trace from the middle of the first move on."""
+    resolved = S.resolve(S.load("path1"))
+    ticks = bundle.golden_ticks(resolved)
+    x = fault_trace.fault_positions(bundle.golden_run(resolved, ticks)["x_mm"], ticks // 2)
+    ctrl, _ = S.build(resolved)
+    return resolved, fault_trace.replay(ctrl, x)
+
+
+@pytest.fixture(scope="module")
+def c_export(tmp_path_factory, trace):
+    resolved, g = trace
+    out = tmp_path_factory.mktemp("fpe") / "c"
+    bundle.export_c(resolved, out)
+    fault_trace.write_c_golden(out, g)
+    return out
+
+
+def _bad_copy(src, dst):
+    """A copy of the C export whose drsc_step.c checks finiteness with x - x == 0 (inf - inf: invalid)."""
+    shutil.copytree(src, dst)
+    step = dst / "drsc_step.c"
+    text, n = re.subn(r"isfinite\(([^()]*)\)", r"(((\1) - (\1)) == 0.0)", step.read_text())
+    assert n >= 3
+    step.write_text(text)
+    return dst
+
+
+def test_the_trace_has_every_kind_of_bad_value_and_latches_the_fault(trace):
+    _, g = trace
+    x = g["x_mm"]
+    for v in (*fault_trace.TINY_VALUES, *fault_trace.BAD_VALUES):
+        if math.isnan(v):
+            assert np.isnan(x).any()
+        else:
+            assert ((x == v) & (np.signbit(x) == (math.copysign(1.0, v) < 0))).any(), v
+    assert (np.abs(x[np.isfinite(x)]) < 1e-300).sum() >= 16  # the subnormals and zeros, before the fault
+    assert g["fault"][-1] & faults.FAULT_NONFINITE_MEASUREMENT
+    assert np.isfinite(g["y_v"]).all() and np.isfinite(g["tau_s"]).all() and np.isfinite(g["l_s"]).all()
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="feenableexcept is glibc's")
+@pytest.mark.parametrize("compiler", ["gcc", "clang"])
+def test_c_golden_of_the_fault_trace_traps_nothing_on_x86(c_export, tmp_path, compiler):
+    _need("make")
+    cc = _need(compiler)
+    out = tmp_path / "c"
+    shutil.copytree(c_export, out)
+    proc = _run(["make", "-C", str(out), f"CC={cc}", f"CFLAGS={STRICT} -DDRSC_FPE_TRAP", "test"])
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "golden: PASS 3000 ticks x 2 axes, bit for bit" in proc.stdout
+    assert f"{NO_FPE} (fenv flags, trapped)" in proc.stdout
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="feenableexcept is glibc's")
+def test_negative_control_the_old_check_traps_and_fails_on_x86(c_export, tmp_path):
+    _need("make")
+    cc = _need("gcc")
+    bad = _bad_copy(c_export, tmp_path / "bad")
+    trapped = _run(["make", "-C", str(bad), f"CC={cc}", f"CFLAGS={STRICT} -DDRSC_FPE_TRAP", "test"])
+    assert trapped.returncode != 0 and "Floating point exception" in trapped.stderr, trapped.stdout
+    assert "golden: PASS" not in trapped.stdout
+    flags = _run(["make", "-C", str(bad), "BUILD=build-flags", f"CC={cc}", f"CFLAGS={STRICT}", "test"])
+    assert flags.returncode != 0
+    assert "the step raised FE_INVALID" in flags.stdout and "golden: FAIL 0 of 15000 values differ" in flags.stdout
+
+
+def _target(name: str) -> T.Target:
+    t = T.TARGETS[name]
+    missing = T.missing_tools(t)
+    if missing:
+        pytest.skip(f"{name}: missing {', '.join(missing)} (apt-get install {' '.join(t.packages)})")
+    return t
+
+
+@pytest.mark.parametrize("name", sorted(T.TARGETS))
+def test_c_golden_of_the_fault_trace_on_targets(c_export, tmp_path, name):
+    target = _target(name)
+    r = T.run_golden(c_export, target, tmp_path)
+    assert r.passed, f"{name} exit {r.status}:\n{r.output[-3000:]}"
+    how = "FPSCR flags" if target.bare_metal else "fenv flags"
+    assert f"golden: PASS: 3000 ticks" in r.output and f"{NO_FPE} ({how})" in r.output
+
+
+@pytest.mark.parametrize("name", sorted(T.TARGETS))
+def test_negative_control_on_targets(c_export, tmp_path, name):
+    target = _target(name)
+    bad = _bad_copy(c_export, tmp_path / "bad")
+    r = T.run_golden(bad, target, tmp_path / "work")
+    assert not r.passed and r.status == 1, r.output[-2000:]
+    assert "the step raised FE_INVALID" in r.output and "raised a floating-point exception" in r.output
+
+
+def _iec2c():
+    r = _run(["bash", str(TOOLS), "iec2c"], timeout=900)
+    if r.returncode != 0:
+        pytest.skip(f"iec2c cannot be built here: {r.stderr.strip().splitlines()[-1:] or r.returncode}")
+
+
+@pytest.fixture(scope="module")
+def st_export(tmp_path_factory, trace):
+    resolved, g = trace
+    out = tmp_path_factory.mktemp("fpe_st") / "st"
+    st.export_st(resolved, out, "path1")
+    x0 = np.full(g["x_mm"].shape[1], float(resolved["path"]["start_mm"]))
+    y0 = st.make_golden(resolved)["y0"]
+    fault_trace.write_st_golden(out, g, x0, y0)
+    return out
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="feenableexcept is glibc's")
+def test_st_golden_of_the_fault_trace_traps_nothing(st_export):
+    _iec2c()
+    r = _run(["bash", str(TOOLS), "golden", str(st_export)])
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "3000 ticks x 2 axes: bit for bit" in r.stdout
+    assert "no call raised FE_INVALID, FE_DIVBYZERO or FE_OVERFLOW (fenv flags, trapped)" in r.stdout
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="feenableexcept is glibc's")
+def test_negative_control_the_old_st_isfinite_stops_the_fb(st_export, tmp_path):
+    _iec2c()
+    bad = tmp_path / "st"
+    shutil.copytree(st_export, bad)
+    fb = bad / "DRSC_PATH1.st"
+    text = fb.read_text()
+    start = text.index("    DRSC_ISFINITE := FALSE;")
+    end = text.index("END_FUNCTION", start)
+    fb.write_text(text[:start] + "    DRSC_ISFINITE := (x - x) = 0.0;\n" + text[end:])  # the code before issue 23
+    r = _run(["bash", str(TOOLS), "golden", str(bad)])
+    assert r.returncode == 136, r.stdout + r.stderr
+    assert "SIGFPE: a call of the FB raised a trapped floating-point exception" in r.stderr
