@@ -133,7 +133,10 @@ class PlainController:
         n = cp["n_axes"]
         dt = cp["dt_s"]
         short = len(x_meas) < n or len(y_cmd) < n or len(self.axis_params) < n or len(self.axes) < n
-        short = short or (cp["ilc_dl_s"] > 0.0 and (cp["ilc_n"] < 2 or cp["ilc_n"] > ILC_POINTS))
+        short = short or (
+            cp["ilc_dl_s"] > 0.0
+            and (cp["ilc_n"] < 2 or cp["ilc_n"] > ILC_POINTS or cp["ilc_dl_s"] < 1e-6 or abs(cp["ilc_l0_s"]) > 1e6)
+        )
         if short or cp["n_segments"] < 1 or len(self.segments) < cp["n_segments"]:
             st["fault"] |= FAULT_BAD_ARGUMENT
             st["reaction"] = REACTION_SAFE
@@ -212,7 +215,8 @@ class PlainController:
             l_s = st["t_s"] - st["tau_s"] - st["hold_s"]
         st["l_s"] = l_s
         ilc_frac = 0.0
-        if cp["ilc_dl_s"] > 0.0:  # learned feed-forward: the table cell that holds l
+        if cp["ilc_dl_s"] > 0.0:  # learned feed-forward: the table cell that holds l (the kernel computes it
+            # from l; this forward walk is the definition it is tested against, tests/test_export.py)
             while st["ilc_idx"] < cp["ilc_n"] - 2 and l_s >= cp["ilc_l0_s"] + (st["ilc_idx"] + 1) * cp["ilc_dl_s"]:
                 st["ilc_idx"] += 1
             ilc_frac = clip((l_s - cp["ilc_l0_s"]) / cp["ilc_dl_s"] - st["ilc_idx"], 0.0, 1.0)

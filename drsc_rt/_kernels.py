@@ -302,7 +302,11 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
     n = cp.n_axes
     dt = cp.dt_s
     short = x_meas.shape[0] < n or y_cmd.shape[0] < n or ap.shape[0] < n or ax.shape[0] < n
-    short = short or (cp.ilc_dl_s > 0.0 and (cp.ilc_n < 2 or cp.ilc_n > ILC_POINTS))
+    # a learned table's grid: 2 to ILC_POINTS points, dl >= 1e-6 s and |l0| <= 1e6 s (layout.ILC_DL_MIN_S,
+    # ILC_L0_MAX_S), within which the cell computed from l below is the exact one and (l - l0) / dl is finite
+    short = short or (
+        cp.ilc_dl_s > 0.0 and (cp.ilc_n < 2 or cp.ilc_n > ILC_POINTS or cp.ilc_dl_s < 1e-6 or abs(cp.ilc_l0_s) > 1e6)
+    )
     if short or cp.n_segments < 1 or seg.shape[0] < cp.n_segments:
         # arrays too short to touch safely: nothing is read or written
         cs.fault |= FAULT_BAD_ARGUMENT
@@ -388,11 +392,23 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
     else:
         l_s = cs.t_s - cs.tau_s - cs.hold_s  # tau = 0 outside DRSC; hold_s = 0 until a hold or a fault
     cs.l_s = l_s
-    # learned feed-forward: the table cell [k, k + 1] that holds l, and where l lies in it
+    # learned feed-forward: the table cell [k, k + 1] that holds l, and where l lies in it. The cell is
+    # computed from l in constant time: k = floor((l - l0) / dl) within [0, n - 2], then one check against
+    # each neighbouring grid point l0 + k dl as the table defines it (rounding can put k one cell off at a
+    # grid point, never more: with dl >= 1e-6 s and |l0| <= 1e6 s a grid point's rounding is below 2^-12
+    # of a cell), and never behind the last tick's cell (l never decreases, though an ulp of rounding might);
+    # the cell of the forward walk this replaced, bit for bit (tests/test_export.py)
     ilc_frac = 0.0
     if cp.ilc_dl_s > 0.0:
-        while cs.ilc_idx < cp.ilc_n - 2 and l_s >= cp.ilc_l0_s + (cs.ilc_idx + 1) * cp.ilc_dl_s:
-            cs.ilc_idx += 1
+        q = _clip((l_s - cp.ilc_l0_s) / cp.ilc_dl_s, 0.0, cp.ilc_n - 2.0)
+        k = int(q)
+        if k > q:
+            k -= 1  # a conversion that rounds (IEC's LREAL_TO_LINT) instead of truncating (C, numba)
+        if k > cs.ilc_idx and l_s < cp.ilc_l0_s + k * cp.ilc_dl_s:
+            k -= 1
+        if k < cp.ilc_n - 2 and l_s >= cp.ilc_l0_s + (k + 1) * cp.ilc_dl_s:
+            k += 1
+        cs.ilc_idx = max(cs.ilc_idx, k)
         ilc_frac = _clip((l_s - cp.ilc_l0_s) / cp.ilc_dl_s - cs.ilc_idx, 0.0, 1.0)
     idx, xr, dxr, ddxr = path_eval(seg, cp.n_segments, cs.seg_idx, l_s)
     cs.seg_idx = idx

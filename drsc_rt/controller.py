@@ -21,7 +21,7 @@ from drsc_rt import _kernels
 from drsc_rt.config import build_params, resolve_controller
 from drsc_rt.errors import ConfigError
 from drsc_rt.faults import fault_message
-from drsc_rt.layout import AXIS_STATE, CTRL_STATE, ILC_POINTS, MODE_NAMES, REACTION_NAMES
+from drsc_rt.layout import AXIS_STATE, CTRL_STATE, ILC_DL_MIN_S, ILC_L0_MAX_S, ILC_POINTS, MODE_NAMES, REACTION_NAMES
 from drsc_rt.planner import build_segments, resolve_path
 
 try:  # the C extension behind Controller.bind (built at install when a C compiler is there)
@@ -225,9 +225,11 @@ class Controller:
             )
         if not np.all(np.isfinite(tab)):
             raise ConfigError("set_feedforward: every table value must be finite (mm/s)")
-        for name, v, lo in (("l0_s", l0_s, -np.inf), ("dl_s", dl_s, 0.0)):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v <= lo:
-                raise ConfigError(f"set_feedforward: {name} = {v!r} must be a finite number of seconds > {lo:g}")
+        for name, v, lo, hi in (("l0_s", l0_s, -ILC_L0_MAX_S, ILC_L0_MAX_S), ("dl_s", dl_s, ILC_DL_MIN_S, np.inf)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or not lo <= v <= hi:
+                raise ConfigError(
+                    f"set_feedforward: {name} = {v!r} must be a finite number of seconds in [{lo:g}, {hi:g}]"
+                )
         self.axis_params["ilc_ff_mm_s"][:] = 0.0
         self.axis_params["ilc_ff_mm_s"][:, : tab.shape[1]] = tab
         p = self.params[0]

@@ -31,6 +31,8 @@ __all__ = [
     "REACTION_SAFE",
     "REACTION_NAMES",
     "ILC_POINTS",
+    "ILC_DL_MIN_S",
+    "ILC_L0_MAX_S",
     "CTRL_PARAMS",
     "AXIS_PARAMS",
     "CTRL_STATE",
@@ -52,6 +54,10 @@ MODE_NAMES = {
 
 #: Points of the per-axis learned feed-forward table (AXIS_PARAMS.ilc_ff_mm_s, drsc_rt.learning), uniform in l.
 ILC_POINTS = 512
+#: The table's grid: l0 + k dl with dl >= ILC_DL_MIN_S and |l0| <= ILC_L0_MAX_S (the kernel checks both,
+#: FAULT_BAD_ARGUMENT otherwise): the cell is then computed from l, exactly, in constant time.
+ILC_DL_MIN_S = 1e-6
+ILC_L0_MAX_S = 1e6
 
 #: Reactions of the supervision (``CTRL_STATE.reaction`` and the ``*_reaction`` params), graded as
 #: Delta RMC's halts: a higher one overrides a lower one, and only reset() or reset_fault() lowers it.

@@ -334,6 +334,76 @@ def test_the_learned_feedforward_table_is_bit_exact_everywhere(golden, clib):
         np.testing.assert_array_equal(axes, ref_axes, err_msg=who)
 
 
+def _walk(idx: int, l_s: float, l0: float, dl: float, n: int) -> int:
+    """The table cell of the forward walk the kernel had before issue 23 (benchmarks/plain_python.py's)."""
+    while idx < n - 2 and l_s >= l0 + (idx + 1) * dl:
+        idx += 1
+    return idx
+
+
+@pytest.mark.parametrize(
+    "n,l0,dl",
+    [(512, -2.0, 0.0059), (512, 0.0, 0.001), (2, 0.5, 0.25), (3, -0.1, 0.1), (512, 1e6, 1e-6), (512, -1e6, 1e-6),
+     (300, 0.08, 0.0002), (512, 123.456, 0.1 / 3.0)],
+)  # fmt: skip
+def test_the_table_cell_is_computed_from_l_and_is_the_forward_walks(golden, clib, n, l0, dl):
+    # adversarial l: on every grid point and one ulp either side, far before and after the table, jumps
+    # forward across hundreds of cells in one tick, and backwards (the cell never goes back); each face
+    # (numba, C, plain Python with the walk) must answer the walk's cell and the same command, bit for bit
+    g = golden_case(golden, "independent")
+    pts = [l0 + k * dl for k in range(n)]
+    ls = [l0 - 5.0, l0 - dl / 3.0]
+    for k in (1, 2, n // 3, n // 2, n - 3, n - 2, n - 1):
+        if 0 < k < n:
+            t = pts[k]
+            ls += [np.nextafter(t, -np.inf), t, np.nextafter(t, np.inf)]
+    ls += [pts[0], pts[n // 2] - 1e-3 * dl, pts[-1] + 7.0, pts[1], pts[-1] + 1e9]  # backwards, then far out
+    rng = np.random.default_rng(23)
+    ls += list(np.sort(rng.uniform(l0 - dl, pts[-1] + dl, 60)))
+    table = np.vstack([np.sin(np.arange(n) / 7.0), np.cos(np.arange(n) / 5.0)])
+    x = np.ascontiguousarray(g["x_meas"][0])
+    answers = {}
+    for who, make_step in (("numba", lambda: K.step), ("C", lambda: c_step(clib)), ("plain", plain_step_factory)):
+        ctrl = make_golden.controller(g["resolved"], g["x0"], g["y0"])
+        ctrl.set_feedforward(table, l0, dl)
+        ctrl.reset(g["x0"], g["y0"])
+        params, ap, seg, state, ax = ctrl.arrays
+        params[0]["ferr_ticks"] = params[0]["standstill_ticks"] = 0  # the reference jumps: no supervision
+        got, idx = [], 0
+        for l_s in ls:
+            step = make_step()  # plain Python reads the state from the arrays on its first call
+            state[0]["tick"] = 0
+            state[0]["tau_s"] = -l_s  # l = t - tau - hold = 0 - (-l) - 0 = l exactly
+            state[0]["hold_s"] = 0.0
+            y = np.zeros(2)
+            assert step(params, ap, seg, state, ax, x, y) == 0
+            assert state[0]["l_s"] == l_s
+            idx = _walk(idx, l_s, l0, dl, n)
+            assert state[0]["ilc_idx"] == idx, (who, l_s)
+            got.append(y.copy())
+            for a in ax:  # the same starting point for every l: no memory but the table cell
+                a["integral_mm_s"] = 0.0
+        answers[who] = np.array(got)
+    np.testing.assert_array_equal(answers["C"], answers["numba"])
+    np.testing.assert_array_equal(answers["plain"], answers["numba"])
+
+
+@pytest.mark.parametrize("l0,dl", [(0.0, 0.99e-6), (1.01e6, 0.01), (-1.01e6, 0.01)])
+def test_a_grid_outside_the_bounds_is_a_bad_argument(golden, clib, l0, dl):
+    # dl >= layout.ILC_DL_MIN_S and |l0| <= ILC_L0_MAX_S: what set_feedforward refuses, a C caller can write
+    g = golden_case(golden, "drsc")
+    assert (layout.ILC_DL_MIN_S, layout.ILC_L0_MAX_S) == (1e-6, 1e6)  # the kernel's literals
+    for step in (K.step, c_step(clib)):
+        ctrl = make_golden.controller(g["resolved"], g["x0"], g["y0"])
+        ctrl.set_feedforward(np.zeros((2, 4)), 0.0, 0.01)
+        ctrl.params[0]["ilc_l0_s"] = l0
+        ctrl.params[0]["ilc_dl_s"] = dl
+        y = np.zeros(2)
+        assert step(*ctrl.arrays, np.ascontiguousarray(g["x_meas"][0]), y) & FAULT_BAD_ARGUMENT
+        with pytest.raises(ConfigError, match="l0_s" if dl > 1e-6 else "dl_s"):
+            ctrl.set_feedforward(np.zeros((2, 4)), l0, dl)
+
+
 def test_a_table_longer_than_its_storage_is_a_bad_argument(golden):
     g = golden_case(golden, "drsc")
     ctrl = make_golden.controller(g["resolved"], g["x0"], g["y0"])

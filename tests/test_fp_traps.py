@@ -125,7 +125,7 @@ def test_c_golden_of_the_fault_trace_on_targets(c_export, tmp_path, name):
     r = T.run_golden(c_export, target, tmp_path)
     assert r.passed, f"{name} exit {r.status}:\n{r.output[-3000:]}"
     how = "FPSCR flags" if target.bare_metal else "fenv flags"
-    assert f"golden: PASS: 3000 ticks" in r.output and f"{NO_FPE} ({how})" in r.output
+    assert "golden: PASS: 3000 ticks" in r.output and f"{NO_FPE} ({how})" in r.output
 
 
 @pytest.mark.parametrize("name", sorted(T.TARGETS))

@@ -238,6 +238,8 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     int held = 0;
     double l_s = 0;
     double ilc_frac = 0;
+    double q = 0;
+    int64_t k = 0;
     int64_t idx = 0;
     double xr = 0;
     double dxr = 0;
@@ -267,7 +269,6 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     int64_t j = 0;
     double g = 0;
     double ffv = 0;
-    int64_t k = 0;
     int64_t i_prev = 0;
     int64_t i_next = 0;
     double es = 0;
@@ -282,7 +283,9 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     n = cp->n_axes;
     dt = cp->dt_s;
     short_ = ((n_x < n) || (n_y < n) || (n_ap < n) || (n_ax < n));
-    short_ = (short_ || ((cp->ilc_dl_s > 0.0) && ((cp->ilc_n < 2) || (cp->ilc_n > DRSC_ILC_POINTS))));
+    /* a learned table's grid: 2 to ILC_POINTS points, dl >= 1e-6 s and |l0| <= 1e6 s (layout.ILC_DL_MIN_S, */
+    /* ILC_L0_MAX_S), within which the cell computed from l below is the exact one and (l - l0) / dl is finite */
+    short_ = (short_ || ((cp->ilc_dl_s > 0.0) && ((cp->ilc_n < 2) || (cp->ilc_n > DRSC_ILC_POINTS) || (cp->ilc_dl_s < 1e-06) || (fabs(cp->ilc_l0_s) > 1000000.0))));
     if (short_ || (cp->n_segments < 1) || (n_seg < cp->n_segments)) {
         /* arrays too short to touch safely: nothing is read or written */
         cs->fault |= DRSC_FAULT_BAD_ARGUMENT;
@@ -374,12 +377,26 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
         l_s = ((cs->t_s - cs->tau_s) - cs->hold_s); /* tau = 0 outside DRSC; hold_s = 0 until a hold or a fault */
     }
     cs->l_s = l_s;
-    /* learned feed-forward: the table cell [k, k + 1] that holds l, and where l lies in it */
+    /* learned feed-forward: the table cell [k, k + 1] that holds l, and where l lies in it. The cell is */
+    /* computed from l in constant time: k = floor((l - l0) / dl) within [0, n - 2], then one check against */
+    /* each neighbouring grid point l0 + k dl as the table defines it (rounding can put k one cell off at a */
+    /* grid point, never more: with dl >= 1e-6 s and |l0| <= 1e6 s a grid point's rounding is below 2^-12 */
+    /* of a cell), and never behind the last tick's cell (l never decreases, though an ulp of rounding might); */
+    /* the cell of the forward walk this replaced, bit for bit (tests/test_export.py) */
     ilc_frac = 0.0;
     if (cp->ilc_dl_s > 0.0) {
-        while ((cs->ilc_idx < (cp->ilc_n - 2)) && (l_s >= (cp->ilc_l0_s + ((cs->ilc_idx + 1) * cp->ilc_dl_s)))) {
-            cs->ilc_idx += 1;
+        q = clip(((l_s - cp->ilc_l0_s) / cp->ilc_dl_s), 0.0, (cp->ilc_n - 2.0));
+        k = ((int64_t)(q));
+        if (k > q) {
+            k -= 1; /* a conversion that rounds (IEC's LREAL_TO_LINT) instead of truncating (C, numba) */
         }
+        if ((k > cs->ilc_idx) && (l_s < (cp->ilc_l0_s + (k * cp->ilc_dl_s)))) {
+            k -= 1;
+        }
+        if ((k < (cp->ilc_n - 2)) && (l_s >= (cp->ilc_l0_s + ((k + 1) * cp->ilc_dl_s)))) {
+            k += 1;
+        }
+        cs->ilc_idx = (k > cs->ilc_idx ? k : cs->ilc_idx);
         ilc_frac = clip((((l_s - cp->ilc_l0_s) / cp->ilc_dl_s) - cs->ilc_idx), 0.0, 1.0);
     }
     idx = path_eval(seg, cp->n_segments, cs->seg_idx, l_s, &xr, &dxr, &ddxr);

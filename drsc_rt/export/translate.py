@@ -17,7 +17,8 @@ the line number:
 * expressions: float and int literals, names, module constants (FAULT_*, REACTION_*, MODE_*), struct
   field access, array indexing, ``arr.shape[0]`` (the array's length argument), + - * / % | &,
   comparisons (chains too), ``and``/``or``/``not``, ``a if c else b``, ``math.isfinite``,
-  ``math.sqrt``, ``abs``, ``max``/``min`` of two, calls of helpers.
+  ``math.sqrt``, ``abs``, ``max``/``min`` of two, ``int`` of a float (C's truncating conversion; ST's
+  LREAL_TO_LINT, which rounds), calls of helpers.
 
 Evaluation order and rounding are kept: every binary operation is parenthesised as Python parsed it
 (C's left-to-right associativity is then never relied on), ints and floats mix as in numba (an int64
@@ -331,6 +332,8 @@ class _Function:
                 return BOOL
             if name in ("math.sqrt",):
                 return DOUBLE
+            if name == "int":
+                return INT
             if name in ("abs", "max", "min"):
                 ts = {self.type_of(a) for a in node.args}
                 return DOUBLE if DOUBLE in ts else INT
@@ -408,6 +411,8 @@ class _Function:
                 return f"isfinite({args[0]})"
             if name == "math.sqrt":
                 return f"sqrt({args[0]})"
+            if name == "int":  # truncation, as numba's int() of a float (the kernel converts values in range)
+                return f"((int64_t)({args[0]}))"
             if name == "abs":
                 return f"{'fabs' if self.type_of(node) == DOUBLE else 'llabs'}({args[0]})"
             if name in ("max", "min"):
@@ -610,6 +615,8 @@ _ST_NAMES = {
     "reset_fault": "DRSC_RESET_FAULT",
     "step": "DRSC_STEP",
 }
+
+
 def _st_isfinite() -> str:
     """DRSC_ISFINITE: math.isfinite with comparisons and an exact subtraction, which raise no floating-point
     exception on any IEEE input (x - x would: inf - inf signals invalid, and a PLC runtime may stop on it)."""
@@ -789,6 +796,8 @@ class _StFunction(_Function):
                 return f"DRSC_ISFINITE({self.expr(node.args[0])})"
             if name == "math.sqrt":
                 return f"SQRT({self.expr(node.args[0])})"
+            if name == "int":  # IEC's conversion rounds to nearest: the kernel corrects it to a floor
+                return f"LREAL_TO_LINT({self._operand(node.args[0], True)})"
             if name == "abs":
                 return f"ABS({self.expr(node.args[0])})"
             if name in ("max", "min"):

@@ -19,8 +19,12 @@
  * compile-time checks of every size and offset).
  *
  * Real-time: drsc_step and drsc_instance_step allocate nothing, do no I/O, never block, and use only
- * sqrt, fabs and isfinite from <math.h>; their time per call is bounded by DRSC_N_AXES and does not
- * depend on the data. Instances are independent (reentrant); one instance is not thread-safe.
+ * sqrt, fabs and isfinite from <math.h>. Their time per call is bounded: loops over the DRSC_N_AXES
+ * axes, the learned table's cell computed from l in constant time (no search), the path's segment
+ * found from the last call's by moving forward over the segment ends l passed since (one at most per
+ * call unless segments are shorter than a period); which branches run depends on the data (mode,
+ * options, faults): docs/deploy.md gives the measured instructions per step, least and most, on a
+ * Cortex-M7. Instances are independent (reentrant); one instance is not thread-safe.
  *
  * Bit-exactness: with IEEE-754 double arithmetic, no -ffast-math and no fused multiply-add
  * contraction (-ffp-contract=off: gcc contracts a*b+c by default on aarch64 and ARM), the results are
