@@ -11,9 +11,9 @@
     drsc tune SCENARIO [--controller MODE] [--params NAME[=LO:HI],...] [--trials N] [--seed S]
               [--robust pct:P] [--workers N] [--scheduler ADDR] [--storage sqlite:///FILE] [--out DIR] [--json]
                                         a Pareto front of sync error and added move time (drsc_rt.study.tune)
-    drsc export c SCENARIO --out DIR [--name PREFIX] [--json]
+    drsc export c SCENARIO --out DIR [--name PREFIX] [--learned FILE] [--json]
                                         the controller as a C99 library (drsc_rt.export.bundle)
-    drsc export st SCENARIO --out DIR [--name NAME] [--json]
+    drsc export st SCENARIO --out DIR [--name NAME] [--learned FILE] [--json]
                                         an IEC 61131-3 ST function block (drsc_rt.export.st)
     drsc hil ...                        (hil/cli.py)
     drsc --version                      version, bind's fast path, C compiler, extras installed
@@ -722,9 +722,31 @@ def _export_parser(targets, name: str, help_text: str, fmt) -> argparse.Argument
         "--out", metavar="DIR", type=text("--out folder"), required=True, help="output folder (created if missing)"
     )
     p.add_argument(
+        "--learned",
+        metavar="FILE",
+        type=text("--learned file"),
+        default=None,
+        help="a learned feed-forward table to bake (learned.csv: l_s,u1_mm_s,...; what an export of a learning "
+        "scenario writes); a scenario with [learning] repeat > 1 is exported as its learned cycle without it",
+    )
+    p.add_argument(
         "--json", action="store_true", help="print the summary (files, sizes, golden run) as one JSON object"
     )
     return p
+
+
+def _learned_line(summary: dict) -> str | None:
+    """The export's text line of what it carries of a learning run (None: nothing learned)."""
+    learned = summary.get("learned")
+    if not learned:
+        return None
+    if learned["method"] == "ilc":
+        what = f"feed-forward table of {learned['table_points']} points over l, in learned.csv"
+    else:
+        lo, hi, rate = (learned[k] for k in ("slow_zone_from_mm", "slow_zone_to_mm", "slow_zone_rate"))
+        what = f"slow zone {lo:g} to {hi:g} mm at dl/dt {rate:.3g}"
+    source = f"from {learned['file']}" if learned.get("file") else f"cycle {learned['cycles']} of the learning"
+    return f"  learned            {source}: {what}"
 
 
 def _export_c(args: argparse.Namespace) -> int:
@@ -734,7 +756,7 @@ def _export_c(args: argparse.Namespace) -> int:
 
     bundle.check_prefix(args.name)  # before the scenario and the run
     resolved = runs.resolve_case(_load(args.scenario))
-    summary = bundle.export_c(resolved, args.out, prefix=args.name)
+    summary = bundle.export_c(resolved, args.out, prefix=args.name, learned_file=args.learned)
     if args.json:
         print(to_json(summary))
         return EXIT_OK
@@ -743,6 +765,8 @@ def _export_c(args: argparse.Namespace) -> int:
         f"exported scenario {summary['scenario']} ({summary['n_axes']} axes, {summary['n_segments']} path segments, "
         f"{summary['mode']}) to {summary['out']}/: {len(summary['files'])} files, {kib:.0f} KiB"
     )
+    if _learned_line(summary):
+        print(_learned_line(summary))
     print(f"  golden test        {summary['golden_ticks']} ticks, fault bits {summary['golden_fault']}")
     print(f"  build and test     {summary['build']}")
     print(f"  without CMake      make -C {summary['out']} test")
@@ -757,7 +781,7 @@ def _export_st(args: argparse.Namespace) -> int:
     name = args.name if args.name is not None else Path(args.scenario).stem
     fb = st.fb_name(name)  # before the scenario and the run
     resolved = runs.resolve_case(_load(args.scenario))
-    summary = st.export_st(resolved, args.out, name)
+    summary = st.export_st(resolved, args.out, name, learned_file=args.learned)
     if args.json:
         print(to_json(summary))
         return EXIT_OK
@@ -765,6 +789,8 @@ def _export_st(args: argparse.Namespace) -> int:
         f"exported {fb} ({summary['n_axes']} axes, {summary['n_segments']} path segments, "
         f"{summary['st_lines']} lines of ST) to {summary['out']}/: {', '.join(summary['files'])}"
     )
+    if _learned_line(summary):
+        print(_learned_line(summary))
     print(f"  golden test        {summary['golden_ticks']} ticks in {summary['out']}/test/")
     print(f"  compile and run    bash {st.HARNESS_DIR / 'st_tools.sh'} golden {summary['out']}")
     return EXIT_OK

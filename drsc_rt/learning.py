@@ -50,6 +50,7 @@ cycle runs the scenario's own zone (off by default).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -57,7 +58,7 @@ from drsc_rt.errors import ConfigError
 from drsc_rt.layout import ILC_POINTS
 from plant.model import Field, check_value
 
-__all__ = ["LEARNING_FIELDS", "METHODS", "resolve_learning", "next_zone", "ilc_grid", "next_feedforward"]
+__all__ = ["LEARNING_FIELDS", "METHODS", "Learned", "resolve_learning", "next_zone", "ilc_grid", "next_feedforward"]
 
 METHODS = ("ilc", "zone")
 #: ILC: a cycle whose max sync error exceeds the best cycle's by this factor is not learned from; the
@@ -75,6 +76,25 @@ LEARNING_FIELDS: dict[str, Field | str] = {
     "onset_fraction": Field(0.8, "1", 0.0, 1.0, "the error 'sets in' where it exceeds this share of the target", True),
     "rate_min": Field(0.05, "s/s", 0.0, 1.0, "slowest dl/dt the learning may ask for in the zone", True),
 }
+
+
+@dataclass
+class Learned:
+    """What a cycle of a learning run ran with (drsc_rt.runs.learn: the last one): its scenario (zone
+    learning: with the learned slow-zone keys) and, for ILC, its feed-forward table (n_axes, n) over
+    l = l0_s + k dl_s; ``file``: the table file it was read from (drsc export --learned)."""
+
+    resolved: dict
+    table_mm_s: np.ndarray | None = None
+    l0_s: float = 0.0
+    dl_s: float = 0.0
+    cycles: int = 1
+    file: str | None = None
+
+    def configure(self, ctrl) -> None:
+        """Load the table into ``ctrl`` (scenario.simulate's ``configure``); nothing for a zone."""
+        if self.table_mm_s is not None:
+            ctrl.set_feedforward(self.table_mm_s, self.l0_s, self.dl_s)
 
 
 def resolve_learning(table: dict) -> dict:

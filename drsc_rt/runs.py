@@ -71,6 +71,13 @@ def run_case(
     return result, scenario.summary(result, settle_tolerance_mm=settle_tolerance_mm)
 
 
+def learn(resolved: dict) -> tuple[learning.Learned, SimResult]:
+    """Run the learning cycles; return what the last cycle ran with and its result (what an export
+    carries: the learned cycle, reproduced by a fresh controller configured with it)."""
+    result, _, learned = _cycles(resolved)
+    return learned, result
+
+
 def run_cycles(
     resolved: dict,
     *,
@@ -86,6 +93,13 @@ def run_cycles(
     added time, final delay, fault, and what it ran with (the zone, or the
     largest |u_ff| of the table and the learning gain).
     """
+    result, s, _ = _cycles(resolved, memory_checked=memory_checked, settle_tolerance_mm=settle_tolerance_mm)
+    return result, s
+
+
+def _cycles(
+    resolved: dict, *, memory_checked: bool = False, settle_tolerance_mm: float = scenario.SETTLE_TOLERANCE_MM
+) -> tuple[SimResult, dict, learning.Learned]:
     n = resolved["learning"]["repeat"]
     ilc = resolved["learning"]["method"] == "ilc"
     n_axes = len(resolved["plant"])
@@ -96,8 +110,8 @@ def run_cycles(
     current = copy.deepcopy(resolved)
     cycles = []
     for j in range(1, n + 1):
-        load = (lambda ctrl, t=table: ctrl.set_feedforward(t, l0, dl)) if ilc else None
-        result = scenario.simulate(current, memory_checked=memory_checked, configure=load)
+        ran = learning.Learned(current, table if ilc else None, l0, dl, j)
+        result = scenario.simulate(current, memory_checked=memory_checked, configure=ran.configure if ilc else None)
         s = scenario.summary(result, settle_tolerance_mm=settle_tolerance_mm)
         c = current["controller"]
         entry = {
@@ -129,7 +143,7 @@ def run_cycles(
                 current = copy.deepcopy(current)
                 current["controller"].update(learning.next_zone(current, result, s))
     s["cycles"] = cycles
-    return result, s
+    return result, s, ran
 
 
 def interrupted_summary(resolved: dict, signame: str) -> dict:

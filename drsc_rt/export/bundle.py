@@ -229,18 +229,21 @@ def golden_ticks(resolved: dict) -> int:
     return max(2, min(total, budget))
 
 
-def golden_run(resolved: dict, ticks: int) -> dict[str, np.ndarray]:
+def golden_run(resolved: dict, ticks: int, configure=None) -> dict[str, np.ndarray]:
     """The closed loop with the plant for ``ticks``, its positions replayed through a fresh controller.
 
     Returns ``x_mm`` (ticks, N) fed in and ``y_v`` (ticks, N), ``tau_s``, ``l_s``, ``fault`` (ticks,)
     the numba kernel answered: what the C library must give bit for bit. (The replay is what the
     closed loop computed too; replaying keeps the definition to "these inputs, these outputs".)
+    ``configure(controller)`` (a learned table: drsc_rt.learning.Learned.configure) is applied to both.
     """
     res = copy.deepcopy(resolved)
     res["scenario"]["duration_s"] = ticks * res["scenario"]["dt_s"]
-    result = scenario.simulate(res)
+    result = scenario.simulate(res, configure=configure)
     x_mm = np.ascontiguousarray(result.x_mm[:ticks], dtype=np.float64)
     ctrl, _ = scenario.build(res)  # a fresh controller, reset at the rest state like the run's
+    if configure is not None:
+        configure(ctrl)
     n = ctrl.n_axes
     y_v = np.zeros((len(x_mm), n))
     tau = np.zeros(len(x_mm))
@@ -296,6 +299,20 @@ def _check_exportable(resolved: dict, ctrl) -> None:
                 raise ExportError(f"scenario {name}: {field} is NaN; it cannot be baked as a constant")
 
 
+def _learned_summary(learned) -> dict | None:
+    """What the export carries of a learning run (None: nothing learned)."""
+    if learned.table_mm_s is None and learned.cycles <= 1:
+        return None
+    out = {"cycles": learned.cycles, "method": "ilc" if learned.table_mm_s is not None else "zone"}
+    out["file"] = None if learned.file is None else str(learned.file)
+    if learned.table_mm_s is not None:
+        out.update({"table_points": int(learned.table_mm_s.shape[1]), "l0_s": learned.l0_s, "dl_s": learned.dl_s})
+    else:
+        c = learned.resolved["controller"]
+        out.update({k: c[k] for k in ("slow_zone_from_mm", "slow_zone_to_mm", "slow_zone_rate")})
+    return out
+
+
 def _render(template: str, values: dict[str, str]) -> str:
     text = (TEMPLATES / template).read_text(encoding="utf-8")
     for key, value in values.items():
@@ -306,21 +323,30 @@ def _render(template: str, values: dict[str, str]) -> str:
     return text
 
 
-def export_c(resolved: dict, out_dir: str | Path, *, prefix: str = "drsc") -> dict:
+def export_c(resolved: dict, out_dir: str | Path, *, prefix: str = "drsc", learned_file=None) -> dict:
     """Write the C library of the resolved scenario into ``out_dir``; return the summary (``--json``).
 
-    Raises ExportError (a scenario it cannot export, a bad prefix), OutputError (a folder or file that
-    cannot be written), ConfigError (the scenario's own checks). Takes about as long as one simulation.
+    A scenario that learns ([learning] repeat > 1) is exported as its learned cycle, and
+    ``learned_file`` gives a feed-forward table instead (drsc_rt.export.learned): the table is const
+    data, ``learned.csv`` beside the files, and the golden run is the learned cycle.
+    Raises ExportError (a scenario it cannot export, a bad prefix or table), OutputError (a folder or file
+    that cannot be written), ConfigError (the scenario's own checks). Takes about as long as one simulation
+    (and the learning's cycles).
     """
+    from drsc_rt.export.learned import LEARNED_FILE, learned_setup, table_csv
+
     check_prefix(prefix)
     ctrl, plant = scenario.build(resolved)
     _check_exportable(resolved, ctrl)
     out = prepare_output_dir(out_dir)  # before the run: a folder that cannot be written is said first
+    learned = learned_setup(resolved, learned_file)
+    ctrl, plant = scenario.build(learned.resolved)
+    learned.configure(ctrl)
     n = ctrl.n_axes
     x0 = np.full(n, resolved["path"]["start_mm"], dtype=np.float64)
     y0 = np.ascontiguousarray(plant.y_rest, dtype=np.float64)
     ticks = golden_ticks(resolved)
-    g = golden_run(resolved, ticks)
+    g = golden_run(learned.resolved, ticks, configure=learned.configure)
     golden_in, golden_out = golden_csv(g)
     toml_text = scenario.dumps(resolved)
     version = drsc_rt.__version__
@@ -359,7 +385,11 @@ def export_c(resolved: dict, out_dir: str | Path, *, prefix: str = "drsc") -> di
     contents["test/golden_in.csv"] = golden_in.encode("ascii")
     contents["test/golden_out.csv"] = golden_out.encode("ascii")
     contents["scenario.toml"] = toml_text.encode("utf-8")
-    for rel in FILES:
+    files = list(FILES)
+    if learned.table_mm_s is not None:
+        contents[LEARNED_FILE] = table_csv(learned.table_mm_s, learned.l0_s, learned.dl_s).encode("ascii")
+        files.append(LEARNED_FILE)
+    for rel in files:
         path = out / rel
         prepare_output_dir(path.parent)
         with atomic_write(path, "wb") as f:
@@ -378,7 +408,8 @@ def export_c(resolved: dict, out_dir: str | Path, *, prefix: str = "drsc") -> di
         "golden_ticks": ticks,
         "golden_fault": fault_or,
         "golden_fault_message": "; ".join(t for _, v, t in _fault_bits() if fault_or & v) or None,
-        "files": {rel: len(contents[rel]) for rel in FILES},
+        "learned": _learned_summary(learned),
+        "files": {rel: len(contents[rel]) for rel in files},
         "total_bytes": sum(len(v) for v in contents.values()),
         "build": (f"cmake -S {out} -B {out}/build && cmake --build {out}/build && ctest --test-dir {out}/build"),
     }

@@ -252,21 +252,27 @@ END_CONFIGURATION
 """
 
 
-def make_golden(resolved: dict) -> dict:
+def make_golden(resolved: dict, learned=None) -> dict:
     """The golden run (issue 10): the scenario's closed-loop positions replayed into a fresh controller.
 
+    ``learned`` (drsc_rt.learning.Learned): the learned cycle instead, its scenario and table in both.
     Returns x0, y0, x (ticks, N), y (ticks, N), tau, l, fault and the parameter arrays before any step.
     """
     from drsc_rt import _kernels
     from drsc_rt import scenario as S
     from drsc_rt.controller import Controller
 
-    result = S.simulate(resolved)
+    configure = None
+    if learned is not None:
+        resolved, configure = learned.resolved, learned.configure
+    result = S.simulate(resolved, configure=configure)
     n = len(resolved["plant"])
     x0 = np.full(n, float(resolved["path"]["start_mm"]))
     y0 = np.array(result.plant.y_rest, dtype=np.float64)
     x_meas = np.ascontiguousarray(result.x_mm, dtype=np.float64)
     ctrl = Controller(resolved["controller"], resolved["path"], n_axes=n, dt_s=resolved["scenario"]["dt_s"])
+    if configure is not None:
+        configure(ctrl)
     ctrl.reset(x0, y0)
     params, ap, seg = (a.copy() for a in ctrl.arrays[:3])
     arrays = ctrl.arrays
@@ -308,13 +314,18 @@ def golden_csvs(g: dict) -> dict[str, str]:
     }
 
 
-def export_st(resolved: dict, out_dir: str | Path, name: str) -> dict:
-    """Write the ST export of the resolved scenario into ``out_dir``; return a summary (files, FB, sizes)."""
+def export_st(resolved: dict, out_dir: str | Path, name: str, learned_file=None) -> dict:
+    """Write the ST export of the resolved scenario into ``out_dir``; return a summary (files, FB, sizes).
+
+    A scenario that learns, or ``learned_file``, is exported as its learned cycle (drsc_rt.export.learned):
+    the table is written by the LOAD function, ``learned.csv`` beside the FB."""
     from drsc_rt import _atomic
     from drsc_rt.errors import OutputError
+    from drsc_rt.export.learned import LEARNED_FILE, learned_setup, table_csv
 
     fb = fb_name(name)
-    g = make_golden(resolved)
+    learned = learned_setup(resolved, learned_file)
+    g = make_golden(resolved, learned)
     params, ap, seg = g["arrays"]
     text = st_source(fb, params, ap, seg, g["x0"], g["y0"])
     out = Path(out_dir)
@@ -326,6 +337,8 @@ def export_st(resolved: dict, out_dir: str | Path, name: str) -> dict:
     files["test/iec2c_main.st"] = iec2c_main(fb)
     for k, v in golden_csvs(g).items():
         files[f"test/{k}"] = v
+    if learned.table_mm_s is not None:
+        files[LEARNED_FILE] = table_csv(learned.table_mm_s, learned.l0_s, learned.dl_s)
     for rel, content in files.items():
         with _atomic.atomic_write(out / rel) as f:
             f.write(content)
@@ -336,8 +349,15 @@ def export_st(resolved: dict, out_dir: str | Path, name: str) -> dict:
         "n_axes": int(ap.shape[0]),
         "n_segments": int(seg.shape[0]),
         "golden_ticks": int(g["x"].shape[0]),
+        "learned": _learned_summary(learned),
         "st_lines": text.count("\n"),
     }
+
+
+def _learned_summary(learned):
+    from drsc_rt.export.bundle import _learned_summary as summary
+
+    return summary(learned)
 
 
 def readme(fb: str, n: int, s: int, dt_s: float) -> str:
