@@ -400,7 +400,8 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
     # the cell of the forward walk this replaced, bit for bit (tests/test_export.py)
     ilc_frac = 0.0
     if cp.ilc_dl_s > 0.0:
-        q = _clip((l_s - cp.ilc_l0_s) / cp.ilc_dl_s, 0.0, cp.ilc_n - 2.0)
+        r = (l_s - cp.ilc_l0_s) / cp.ilc_dl_s  # l in cells from l0
+        q = _clip(r, 0.0, cp.ilc_n - 2.0)
         k = int(q)
         if k > q:
             k -= 1  # a conversion that rounds (IEC's LREAL_TO_LINT) instead of truncating (C, numba)
@@ -409,7 +410,7 @@ def step(params, ap, seg, state, ax, x_meas, y_cmd):
         if k < cp.ilc_n - 2 and l_s >= cp.ilc_l0_s + (k + 1) * cp.ilc_dl_s:
             k += 1
         cs.ilc_idx = max(cs.ilc_idx, k)
-        ilc_frac = _clip((l_s - cp.ilc_l0_s) / cp.ilc_dl_s - cs.ilc_idx, 0.0, 1.0)
+        ilc_frac = _clip(r - cs.ilc_idx, 0.0, 1.0)
     idx, xr, dxr, ddxr = path_eval(seg, cp.n_segments, cs.seg_idx, l_s)
     cs.seg_idx = idx
     path_at_rest = dxr == 0.0 and ddxr == 0.0

@@ -238,6 +238,7 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     int held = 0;
     double l_s = 0;
     double ilc_frac = 0;
+    double r = 0;
     double q = 0;
     int64_t k = 0;
     int64_t idx = 0;
@@ -385,7 +386,8 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     /* the cell of the forward walk this replaced, bit for bit (tests/test_export.py) */
     ilc_frac = 0.0;
     if (cp->ilc_dl_s > 0.0) {
-        q = clip(((l_s - cp->ilc_l0_s) / cp->ilc_dl_s), 0.0, (cp->ilc_n - 2.0));
+        r = ((l_s - cp->ilc_l0_s) / cp->ilc_dl_s); /* l in cells from l0 */
+        q = clip(r, 0.0, (cp->ilc_n - 2.0));
         k = ((int64_t)(q));
         if (k > q) {
             k -= 1; /* a conversion that rounds (IEC's LREAL_TO_LINT) instead of truncating (C, numba) */
@@ -397,7 +399,7 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
             k += 1;
         }
         cs->ilc_idx = (k > cs->ilc_idx ? k : cs->ilc_idx);
-        ilc_frac = clip((((l_s - cp->ilc_l0_s) / cp->ilc_dl_s) - cs->ilc_idx), 0.0, 1.0);
+        ilc_frac = clip((r - cs->ilc_idx), 0.0, 1.0);
     }
     idx = path_eval(seg, cp->n_segments, cs->seg_idx, l_s, &xr, &dxr, &ddxr);
     cs->seg_idx = idx;

@@ -80,3 +80,94 @@ def write_st_golden(folder, g: dict, x0: np.ndarray, y0: np.ndarray) -> None:
                          "x0": x0, "y0": y0})  # fmt: skip
     for name, text in files.items():
         (Path(folder) / "test" / name).write_text(text)
+
+
+# ----------------------------------------------------------------- the adversarial timing trace
+
+#: the table grid of the timing trace: l = 0 (every start) lies 500 cells into the table, where the
+#: forward walk of the cell (before issue 23) took 500 iterations in one step
+ADVERSARIAL_L0_S = -2.0
+ADVERSARIAL_DL_S = 0.004
+
+
+def adversarial_scenario() -> dict:
+    """path1_learned's rig, path and every option beyond the paper (its own learning off: the table is
+    the timing trace's), resolved."""
+    from drsc_rt import runs
+    from drsc_rt import scenario as S
+
+    data = S.load("path1_learned")
+    data["learning"] = {**data.get("learning", {}), "repeat": 1}
+    return runs.resolve_case(data)
+
+
+def adversarial_export(folder) -> dict:
+    """Write ``drsc export c`` of adversarial_scenario() with a 512-point table at l0 = -2 s into
+    ``folder`` and replace its golden with the timing trace; return the export's summary.
+
+    The trace (3000 ticks, replayed through the numba kernel with the same resets, the golden the
+    targets compare bit for bit, test/golden_resets.csv for the resets): the closed loop with the
+    table from l = 0 (the cell 500 cells in); at 1200 a reset at rest (l and the cell back to 0, the
+    axes mid-move: errors, a hold); at 2000 a fault reset; from 2300 the fault trace's bad values; at
+    2700 another fault reset while they go on."""
+    from pathlib import Path
+
+    from drsc_rt import scenario as S
+    from drsc_rt.export import bundle
+    from drsc_rt.export.learned import table_csv
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    resolved = adversarial_scenario()
+    n_axes = len(resolved["plant"])
+    k = np.arange(512)
+    table = np.vstack([0.5 * np.sin(k / 9.0 + i) for i in range(n_axes)])
+    src = folder.parent / f"{folder.name}_table.csv"
+    src.write_text(table_csv(table, ADVERSARIAL_L0_S, ADVERSARIAL_DL_S))
+    summary = bundle.export_c(resolved, folder, learned_file=src)
+    ticks = summary["golden_ticks"]
+
+    def configure(ctrl):
+        ctrl.set_feedforward(table, ADVERSARIAL_L0_S, ADVERSARIAL_DL_S)
+
+    x = bundle.golden_run(resolved, ticks, configure=configure)["x_mm"]
+    x = fault_positions(x, 2300 * ticks // 3000)
+    resets = np.array([[1200, 1], [2000, 2], [2700, 2]], dtype=np.int64) * [ticks // 3000 or 1, 1]
+    ctrl, _ = S.build(resolved)
+    configure(ctrl)
+    rest_x = np.full(n_axes, float(resolved["path"]["start_mm"]))
+    rest_y = np.ascontiguousarray(S.build(resolved)[1].y_rest, dtype=np.float64)
+    out = {"x_mm": x, "y_v": np.zeros_like(x), "tau_s": np.zeros(ticks), "l_s": np.zeros(ticks)}
+    out["fault"] = np.zeros(ticks, dtype=np.int64)
+    y = np.zeros(n_axes)
+    todo = {int(t): int(kind) for t, kind in resets}
+    for t in range(ticks):
+        if todo.get(t) == 1:
+            ctrl.reset(rest_x, rest_y)
+        elif todo.get(t) == 2:
+            ctrl.reset_fault()
+        out["fault"][t] = ctrl.kernel(*ctrl.arrays, np.ascontiguousarray(x[t]), y)
+        out["y_v"][t] = y
+        out["tau_s"][t] = ctrl.state[0]["tau_s"]
+        out["l_s"][t] = ctrl.state[0]["l_s"]
+    write_c_golden(folder, out)
+    rows = ["tick,kind"] + [f"{int(t)},{int(kind)}" for t, kind in resets]
+    (folder / "test" / "golden_resets.csv").write_text("\n".join(rows) + "\n")
+    src.unlink()
+    return summary
+
+
+def main(argv=None) -> int:
+    """python -m drsc_rt.export.fault_trace --adversarial DIR: write the timing trace's export."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m drsc_rt.export.fault_trace", description=main.__doc__)
+    ap.add_argument("--adversarial", metavar="DIR", required=True, help="the folder to write")
+    a = ap.parse_args(argv)
+    summary = adversarial_export(a.adversarial)
+    print(f"wrote {summary['out']}: the timing trace, {summary['golden_ticks']} ticks (test/golden_resets.csv)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

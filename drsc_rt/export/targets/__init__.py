@@ -45,6 +45,11 @@ TARGET_DIR = Path(__file__).parent
 COMMON_FLAGS = ("-O2", "-std=c99", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror", "-pedantic")
 M7_FLAGS = ("-mcpu=cortex-m7", "-mfpu=fpv5-d16", "-mfloat-abi=hard", "-mthumb")
 RUN_TIMEOUT_S = 120
+#: The documented bound of drsc_instance_step on the Cortex-M7 (gcc 12.2 -O2, fpv5-d16), instructions per
+#: step of any tick of the adversarial timing trace (drsc_rt.export.fault_trace.adversarial_export: a
+#: 512-point table 500 cells ahead of l = 0, resets at rest and of faults, bad values, every option on):
+#: measured 447 to 1565 (docs/deploy.md); the forward walk of the table cell before issue 23 took 15936
+M7_STEP_INSTRUCTIONS_MAX = 1800
 
 
 @dataclass(frozen=True)

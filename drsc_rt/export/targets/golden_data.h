@@ -7,4 +7,8 @@ extern const int golden_n_ticks;
 extern const int golden_n_axes;
 extern const double golden_x[], golden_y[], golden_tau[], golden_l[];
 extern const int64_t golden_fault[];
+/* before the step of tick golden_reset_tick[j]: kind 1 drsc_instance_reset at the rest state, 2
+ * drsc_instance_reset_fault (golden_n_resets of them, in tick order; test/golden_resets.csv) */
+extern const int golden_n_resets;
+extern const int golden_reset_tick[], golden_reset_kind[];
 #endif

@@ -7,6 +7,7 @@
  * last bit, -0.0 != +0.0) and the fault bits with the numba kernel's. Prints one line per
  * mismatching tick (the first 10) and a verdict line; returns 0 only when every tick matches.
  *
+ * golden_reset_tick/kind: resets at rest and fault resets before given ticks (golden_data.h).
  * -DGOLDEN_TICKS=K runs only the first K ticks (0: init and reset only), for instruction counts.
  * -DGOLDEN_STACK_PAINT=BYTES paints that many bytes below main's stack frame before the loop and
  *   reports the deepest word the steps wrote (bare metal: the measured stack of the steps).
@@ -98,9 +99,15 @@ int main(void)
     paint();
 #endif
     trapped = drsc_fpe_trap();
-    for (int k = 0; k < n_ticks; k++) {
+    for (int k = 0, r = 0; k < n_ticks; k++) {
         int64_t fault;
         int bad = 0, raised;
+        for (; r < golden_n_resets && golden_reset_tick[r] == k; r++) {
+            if (golden_reset_kind[r] == 1)
+                drsc_instance_reset(&inst, drsc_scenario_rest_x_mm, drsc_scenario_rest_y_v);
+            else
+                drsc_instance_reset_fault(&inst);
+        }
         drsc_fpe_clear();
         fault = drsc_instance_step(&inst, &golden_x[k * n], y);
         raised = drsc_fpe_raised();
