@@ -121,6 +121,33 @@ def test_c_reference_is_generated_from_the_kernel():
     from drsc_rt.export import translate
 
     assert translate.C_PATH.read_text(encoding="utf-8") == translate.to_c()
+    assert translate.H_PATH.read_text(encoding="utf-8") == translate.to_h()
+
+
+@pytest.mark.parametrize("compiler", ["gcc", "clang"])
+def test_the_step_includes_its_prototypes_and_is_missing_prototypes_clean(tmp_path, compiler):
+    # issue 23 item 6: drsc_step.c includes drsc_step.h (generated with it), so every public definition
+    # has its prototype in view: -Wmissing-prototypes is clean, and a prototype that differs is an error
+    import shutil
+    import subprocess
+
+    from drsc_rt.export import translate
+
+    cc = shutil.which(compiler)
+    if cc is None:
+        pytest.skip(f"{compiler} is not installed here")
+    assert '#include "drsc_step.h"' in translate.C_PATH.read_text()
+    flags = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wmissing-prototypes"]
+    src = translate.C_PATH
+    r = subprocess.run([cc, *flags, "-c", str(src), "-o", str(tmp_path / "s.o")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    for name in ("drsc_step.c", "drsc_layout.h"):
+        shutil.copy(src.parent / name, tmp_path / name)
+    h = translate.H_PATH.read_text().replace("int64_t n_y);", "int64_t n_y, int extra);")  # a prototype that differs
+    (tmp_path / "drsc_step.h").write_text(h)
+    r = subprocess.run([cc, *flags, "-c", str(tmp_path / "drsc_step.c"), "-o", str(tmp_path / "t.o")],
+                       capture_output=True, text=True)  # fmt: skip
+    assert r.returncode != 0 and "drsc_step" in r.stderr
 
 
 @pytest.mark.parametrize(

@@ -94,14 +94,15 @@ def test_the_folder_has_every_file_and_the_summary_says_so(exported):
         '#define DRSC_VERSION "0.1.0"',
         "drsc_instance_init(drsc_instance *c)",
         "int64_t drsc_instance_step(drsc_instance *c, const double *x_mm, double *y_v)",
-        "int64_t drsc_step(",
-        "void drsc_reset(",
-        "void drsc_reset_fault(",
-        "int64_t drsc_run(",
+        '#include "drsc_step.h"',
+        "drsc_reset_fault(params, state, ax, n_ax)",
         "DRSC_FAULT_STANDSTILL              64  commanded motion without measured motion",
         "DRSC_REACTION_HOLD",
     ):
         assert needle in text, needle
+    protos = (out / "drsc_step.h").read_text()  # generated with drsc_step.c, which includes it
+    for needle in ("int64_t drsc_step(", "void drsc_reset(", "void drsc_reset_fault(", "int64_t drsc_run("):
+        assert needle in protos, needle
     assert tomllib.loads((out / "scenario.toml").read_text())["scenario"]["name"] == "path1"
     assert "@@" not in "".join((out / rel).read_text() for rel in bundle.FILES)
 

@@ -81,7 +81,8 @@ def build(cache_dir: str | os.PathLike | None = None) -> Path:
     if cc is None:
         raise ExportBuildError("no C compiler found (set CC or install gcc/clang) to build drsc_step.c")
     digest = hashlib.sha256()
-    for part in (SOURCE_PATH.read_bytes(), HEADER_PATH.read_bytes(), cc.encode(), " ".join(CFLAGS).encode()):
+    step_h = SOURCE_PATH.with_suffix(".h").read_bytes()
+    for part in (SOURCE_PATH.read_bytes(), step_h, HEADER_PATH.read_bytes(), cc.encode(), " ".join(CFLAGS).encode()):
         digest.update(part)
     out_dir = Path(cache_dir) if cache_dir is not None else _cache_dir()
     out_dir.mkdir(parents=True, exist_ok=True)

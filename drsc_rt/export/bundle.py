@@ -8,8 +8,8 @@ What the folder holds (``FILES``; the README written into it says the same):
 * ``drsc.h``: the public API (prototypes with their contracts, the fault bits with their meaning,
   the reactions, ``DRSC_N_AXES``, ``DRSC_N_SEGMENTS``, ``DRSC_DT_S``, ``DRSC_VERSION``), the
   convenience instance ``drsc_instance``; it includes ``drsc_layout.h``.
-* ``drsc_layout.h`` and ``drsc_step.c``: byte copies of drsc_rt/export/ (generated from drsc_rt.layout
-  and from the kernel): one source for every export, the benchmarks and the Python tests.
+* ``drsc_layout.h``, ``drsc_step.c`` and ``drsc_step.h``: byte copies of drsc_rt/export/ (generated from
+  drsc_rt.layout and from the kernel): one source for every export, the benchmarks and the Python tests.
 * ``drsc_params.c``: the scenario's CTRL_PARAMS, AXIS_PARAMS, segments and rest state as ``const``
   data, every double a C99 hex floating constant (exact), and the instance's functions.
 * ``CMakeLists.txt`` (static library, example, ``ctest`` golden), ``cmake/arm-none-eabi.cmake``
@@ -74,6 +74,7 @@ PREFIX_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,31}")
 FILES = (
     "drsc.h",
     "drsc_layout.h",
+    "drsc_step.h",
     "drsc_step.c",
     "drsc_params.c",
     "CMakeLists.txt",
@@ -381,6 +382,7 @@ def export_c(resolved: dict, out_dir: str | Path, *, prefix: str = "drsc", learn
         contents[rel] = _render(rel, values).encode("utf-8")
     contents["drsc_layout.h"] = HEADER_PATH.read_bytes()
     contents["drsc_step.c"] = SOURCE_PATH.read_bytes()
+    contents["drsc_step.h"] = SOURCE_PATH.with_suffix(".h").read_bytes()
     contents["test/drsc_fpe.h"] = (TEMPLATES / "test" / "drsc_fpe.h").read_bytes()
     contents["test/golden_in.csv"] = golden_in.encode("ascii")
     contents["test/golden_out.csv"] = golden_out.encode("ascii")

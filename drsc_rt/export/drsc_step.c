@@ -3,8 +3,11 @@
  *
  * The specification is the kernel's docstrings (drsc_rt/_kernels.py::step). The translator keeps the
  * order of every floating-point operation (each one parenthesised as Python parsed it), so with IEEE
- * double, no -ffast-math and no FMA contraction (-ffp-contract=off; gcc -O2 -std=c99 on x86-64 does
- * not contract anyway) it gives the numba kernel's results to the last bit: tests/test_export.py.
+ * double, no -ffast-math and no FMA contraction (-ffp-contract=off) it gives the numba kernel's results
+ * to the last bit: tests/test_export.py. The flag is needed wherever the target has a fused multiply-add
+ * (aarch64, ARMv7 VFPv4/ARMv8, Cortex-M7's fpv5, x86 with -mfma or -march=native): gcc contracts a*b+c
+ * by default in its GNU modes (-std=gnu99, its default; -std=c99 alone turns it off in gcc), clang in
+ * every mode, -std=c99 too (clang 14: 34 fused operations here on aarch64 and x86 haswell without it).
  *
  * RT-safe: no allocation, no I/O, no libc beyond <math.h> (sqrt, fabs, isfinite). The structs are
  * drsc_layout.h, generated from the numpy dtypes (drsc_rt.layout), so a numpy structured array's
@@ -17,16 +20,7 @@
 #include <stdint.h>
 
 #include "drsc_layout.h"
-
-#ifndef DRSC_API /* define it (empty, or your toolchain's export attribute) to override */
-#if defined(_WIN32)
-#define DRSC_API __declspec(dllexport)
-#elif defined(__GNUC__) || defined(__clang__)
-#define DRSC_API __attribute__((visibility("default")))
-#else
-#define DRSC_API
-#endif
-#endif
+#include "drsc_step.h" /* the prototypes of the public functions below, generated with them */
 
 
 /* _clip */

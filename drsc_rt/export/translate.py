@@ -56,9 +56,10 @@ import numpy as np
 from drsc_rt import _kernels, faults, layout
 from drsc_rt.export.header import STRUCTS
 
-__all__ = ["TranslationError", "to_c", "to_st", "C_PATH", "main"]
+__all__ = ["TranslationError", "to_c", "to_h", "to_st", "C_PATH", "H_PATH", "main"]
 
 C_PATH = Path(__file__).with_name("drsc_step.c")
+H_PATH = Path(__file__).with_name("drsc_step.h")  # the prototypes of drsc_step.c's public functions
 
 
 class TranslationError(Exception):
@@ -546,6 +547,18 @@ class _Function:
         return out + [f"{pad}{end}"]
 
     # --- the whole function
+    def signature(self) -> str:
+        """``int64_t drsc_step(const drsc_ctrl_params *params, ...)``, without the storage class."""
+        sig = self.sig
+        params = []
+        for name, t in sig.args.items():
+            params.append(f"{t.c()}{name}" if isinstance(t, Ptr) else f"{t} {name}")
+            if name in sig.lengths:
+                params.append(f"int64_t {sig.lengths[name]}")
+        if len(sig.returns) > 1:
+            params += [f"{t} *out{k}" for k, t in enumerate(sig.returns[1:], start=1)]
+        return f"{sig.returns[0]} {sig.c_name}({', '.join(params)})"
+
     def c(self) -> str:
         sig = self.sig
         params = []
@@ -559,6 +572,8 @@ class _Function:
             params += [f"{t} *{o}" for t, o in zip(sig.returns[1:], self.out_names, strict=True)]
         storage = "DRSC_API " if sig.public else "static "
         lines = [f"{storage}{ret} {sig.c_name}({', '.join(params)})", "{"]
+        if lines[0] != storage + self.signature():  # the header's prototype is this very text
+            raise TranslationError(f"{sig.c_name}: prototype and definition written differently")
         for name, t in self.locals.items():
             if isinstance(t, Ptr):
                 lines.append(f"    {t.c()}{_c_name(name)} = 0;")
@@ -1061,8 +1076,11 @@ HEAD = """\
  *
  * The specification is the kernel's docstrings (drsc_rt/_kernels.py::step). The translator keeps the
  * order of every floating-point operation (each one parenthesised as Python parsed it), so with IEEE
- * double, no -ffast-math and no FMA contraction (-ffp-contract=off; gcc -O2 -std=c99 on x86-64 does
- * not contract anyway) it gives the numba kernel's results to the last bit: tests/test_export.py.
+ * double, no -ffast-math and no FMA contraction (-ffp-contract=off) it gives the numba kernel's results
+ * to the last bit: tests/test_export.py. The flag is needed wherever the target has a fused multiply-add
+ * (aarch64, ARMv7 VFPv4/ARMv8, Cortex-M7's fpv5, x86 with -mfma or -march=native): gcc contracts a*b+c
+ * by default in its GNU modes (-std=gnu99, its default; -std=c99 alone turns it off in gcc), clang in
+ * every mode, -std=c99 too (clang 14: 34 fused operations here on aarch64 and x86 haswell without it).
  *
  * RT-safe: no allocation, no I/O, no libc beyond <math.h> (sqrt, fabs, isfinite). The structs are
  * drsc_layout.h, generated from the numpy dtypes (drsc_rt.layout), so a numpy structured array's
@@ -1072,6 +1090,20 @@ HEAD = """\
  *     cc -O2 -std=c99 -fno-fast-math -ffp-contract=off -fPIC -shared drsc_step.c -o libdrsc_step.so -lm
  */
 #include <math.h>
+#include <stdint.h>
+
+#include "drsc_layout.h"
+#include "drsc_step.h" /* the prototypes of the public functions below, generated with them */
+"""
+
+H_HEAD = """\
+/* drsc_step.h: the prototypes of drsc_step.c's public functions, GENERATED with it from
+ * drsc_rt/_kernels.py by `python3 -m drsc_rt.export.translate`; do not edit. drsc_step.c includes it, so a
+ * prototype that differs from its definition is a compile error; drsc.h includes it for the API.
+ * Contracts: drsc.h and the kernel's docstrings (drsc_rt/_kernels.py). */
+#ifndef DRSC_STEP_H
+#define DRSC_STEP_H
+
 #include <stdint.h>
 
 #include "drsc_layout.h"
@@ -1085,6 +1117,26 @@ HEAD = """\
 #define DRSC_API
 #endif
 #endif
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+"""
+
+H_TAIL = """
+/* n_ticks steps in a row (drsc_step.c's drsc_run) */
+DRSC_API int64_t drsc_run(const drsc_ctrl_params *params, const drsc_axis_params *ap, int64_t n_ap,
+                          const drsc_segment *seg, int64_t n_seg, drsc_ctrl_state *state, drsc_axis_state *ax,
+                          int64_t n_ax, const double *x_series, double *y_series, int64_t n_ticks, int64_t stride);
+
+/* sizeof and offsetof of every struct field (drsc_layout.h) */
+DRSC_API int64_t drsc_layout_offsets(int64_t *out);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* DRSC_STEP_H */
 """
 
 TAIL = """
@@ -1131,9 +1183,25 @@ def to_c() -> str:
     return "\n".join(parts)
 
 
+def to_h() -> str:
+    """The text of drsc_step.h: the prototypes of the public functions of to_c(), in its order."""
+    to_c()  # parses the kernel into _TREES
+    parts = [H_HEAD]
+    for name in ORDER:
+        sig = SIGNATURES[name]
+        if sig.public:
+            doc = ast.get_docstring(_TREES[name])
+            parts.append(f"/* {name}: {doc.splitlines()[0]} */" if doc else f"/* {name} */")
+            parts.append(f"DRSC_API {_Function(_TREES[name], sig, {}).signature()};\n")
+    parts.append(H_TAIL)
+    return "\n".join(parts)
+
+
 def main() -> int:
     C_PATH.write_text(to_c(), encoding="utf-8")
     print(f"wrote {C_PATH}")
+    H_PATH.write_text(to_h(), encoding="utf-8")
+    print(f"wrote {H_PATH}")
     return 0
 
 

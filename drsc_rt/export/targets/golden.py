@@ -287,6 +287,7 @@ def standin_export(folder: str | Path, scenario: str = "path1") -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     g, (params, ap, seg) = make_golden(scenario)
     shutil.copyfile(SOURCE_PATH, folder / "drsc_step.c")
+    shutil.copyfile(SOURCE_PATH.with_suffix(".h"), folder / "drsc_step.h")
     shutil.copyfile(HEADER_PATH, folder / "drsc_layout.h")
     (folder / "drsc.h").write_text(_STANDIN_H.format(n=ap.shape[0], nseg=seg.shape[0]))
     blobs = (

@@ -19,7 +19,7 @@ DRSC_CFLAGS = -ffp-contract=off -fno-fast-math -I.
 BUILD ?= build-make
 LIB = $(BUILD)/lib@@PREFIX@@.a
 OBJS = $(BUILD)/drsc_step.o $(BUILD)/drsc_params.o
-HEADERS = drsc.h drsc_layout.h
+HEADERS = drsc.h drsc_layout.h drsc_step.h
 
 .PHONY: all lib example test clean
 

@@ -27,7 +27,9 @@
  * Cortex-M7. Instances are independent (reentrant); one instance is not thread-safe.
  *
  * Bit-exactness: with IEEE-754 double arithmetic, no -ffast-math and no fused multiply-add
- * contraction (-ffp-contract=off: gcc contracts a*b+c by default on aarch64 and ARM), the results are
+ * contraction (-ffp-contract=off: on a target with a fused multiply-add, aarch64, ARMv7 VFPv4 and ARMv8,
+ * the Cortex-M7's fpv5, x86 with -mfma or -march=native, gcc contracts a*b+c by default in its GNU modes
+ * and clang in every mode, -std=c99 included), the results are
  * the Python controller's to the last bit; test/test_golden.c checks it on the target.
  *
  * Symbols are not prefixed: two exported controllers cannot be linked into one program.
@@ -73,37 +75,34 @@ extern "C" {
 
 /* ------------------------------------------------------------------ the step (drsc_step.c) */
 
-/* One control period. RT-safe. Reads x_meas[0 .. n_axes-1] (mm), writes y_cmd[0 .. n_axes-1] (V),
- * updates state[0] and ax[0 .. n_axes-1]; returns the latched fault bits.
- * params: one record; ap: n_ap axis records; seg: n_seg path segments (at least params->n_segments);
- * the n_* are the lengths of the arrays given: any shorter than params->n_axes is
- * DRSC_FAULT_BAD_ARGUMENT with DRSC_REACTION_SAFE and nothing read or written. Never fails otherwise:
- * a bad sample (NaN, inf, out of the stroke window) is a fault bit, and the commands are then every
- * axis's safe_command_v. */
-int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_params *ap, int64_t n_ap,
-                  const drsc_segment *seg, int64_t n_seg, drsc_ctrl_state *state, drsc_axis_state *ax,
-                  int64_t n_ax, const double *x_meas, int64_t n_x, double *y_cmd, int64_t n_y);
-
-/* Start at rest at positions x_meas (mm) with commands y0 (V) holding the axes there (bumpless: the
- * integrators start at the flow y0 gives). Clears every fault. Both arrays have params->n_axes values.
- * Not for the control period's hot path (call it before the loop). */
-void drsc_reset(const drsc_ctrl_params *params, const drsc_axis_params *ap, drsc_ctrl_state *state,
-                drsc_axis_state *ax, const double *x_meas, const double *y0);
-
-/* Clear the latched faults and warnings and resume from the last good state (the reference resumes
- * where it stood). n_ax: the length of ax; shorter than params->n_axes leaves the axes untouched. */
-void drsc_reset_fault(const drsc_ctrl_params *params, drsc_ctrl_state *state, drsc_axis_state *ax, int64_t n_ax);
-
-/* n_ticks steps in a row: row k of x_series (n_ticks x stride doubles, row-major) in, row k of
- * y_series out; stride is the row length (at least params->n_axes). Returns the OR of the fault bits.
- * For replays and benchmarks. */
-int64_t drsc_run(const drsc_ctrl_params *params, const drsc_axis_params *ap, int64_t n_ap,
-                 const drsc_segment *seg, int64_t n_seg, drsc_ctrl_state *state, drsc_axis_state *ax,
-                 int64_t n_ax, const double *x_series, double *y_series, int64_t n_ticks, int64_t stride);
-
-/* Writes sizeof and every offsetof of the structs (DRSC_LAYOUT_N_OFFSETS values) to out; returns
- * how many. Lets a host check the layout a binary was built with. */
-int64_t drsc_layout_offsets(int64_t *out);
+/* The prototypes are in drsc_step.h, generated with drsc_step.c (which includes it, so they cannot
+ * differ from the definitions). Their contracts:
+ *
+ * drsc_step(params, ap, n_ap, seg, n_seg, state, ax, n_ax, x_meas, n_x, y_cmd, n_y): one control
+ * period. RT-safe. Reads x_meas[0 .. n_axes-1] (mm), writes y_cmd[0 .. n_axes-1] (V), updates state[0]
+ * and ax[0 .. n_axes-1]; returns the latched fault bits. params: one record; ap: n_ap axis records;
+ * seg: n_seg path segments (at least params->n_segments); the n_* are the lengths of the arrays given:
+ * any shorter than params->n_axes is DRSC_FAULT_BAD_ARGUMENT with DRSC_REACTION_SAFE and nothing read or
+ * written. Never fails otherwise: a bad sample (NaN, inf, out of the stroke window) is a fault bit, and
+ * the commands are then every axis's safe_command_v.
+ *
+ * drsc_reset(params, ap, state, ax, x_meas, y0): start at rest at positions x_meas (mm) with commands
+ * y0 (V) holding the axes there (bumpless: the integrators start at the flow y0 gives). Clears every
+ * fault. Both arrays have params->n_axes values. Not for the control period's hot path (call it before
+ * the loop).
+ *
+ * drsc_reset_fault(params, state, ax, n_ax): clear the latched faults and warnings and resume from the
+ * last good state (the reference resumes where it stood). n_ax: the length of ax; shorter than
+ * params->n_axes leaves the axes untouched.
+ *
+ * drsc_run(params, ap, n_ap, seg, n_seg, state, ax, n_ax, x_series, y_series, n_ticks, stride): n_ticks
+ * steps in a row: row k of x_series (n_ticks x stride doubles, row-major) in, row k of y_series out;
+ * stride is the row length (at least params->n_axes). Returns the OR of the fault bits. For replays
+ * and benchmarks.
+ *
+ * drsc_layout_offsets(out): writes sizeof and every offsetof of the structs (DRSC_LAYOUT_N_OFFSETS
+ * values) to out; returns how many. Lets a host check the layout a binary was built with. */
+#include "drsc_step.h"
 
 /* ------------------------------------------------------------------ this scenario (drsc_params.c) */
 

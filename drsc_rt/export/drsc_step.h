@@ -1,0 +1,48 @@
+/* drsc_step.h: the prototypes of drsc_step.c's public functions, GENERATED with it from
+ * drsc_rt/_kernels.py by `python3 -m drsc_rt.export.translate`; do not edit. drsc_step.c includes it, so a
+ * prototype that differs from its definition is a compile error; drsc.h includes it for the API.
+ * Contracts: drsc.h and the kernel's docstrings (drsc_rt/_kernels.py). */
+#ifndef DRSC_STEP_H
+#define DRSC_STEP_H
+
+#include <stdint.h>
+
+#include "drsc_layout.h"
+
+#ifndef DRSC_API /* define it (empty, or your toolchain's export attribute) to override */
+#if defined(_WIN32)
+#define DRSC_API __declspec(dllexport)
+#elif defined(__GNUC__) || defined(__clang__)
+#define DRSC_API __attribute__((visibility("default")))
+#else
+#define DRSC_API
+#endif
+#endif
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* reset: Initialise the state for a start at rest at positions ``x_meas`` (mm). */
+DRSC_API void drsc_reset(const drsc_ctrl_params *params, const drsc_axis_params *ap, drsc_ctrl_state *state, drsc_axis_state *ax, const double *x_meas, const double *y0);
+
+/* reset_fault: Clear the latched faults and warnings and resume from the last good state. Not RT-safe in spirit. */
+DRSC_API void drsc_reset_fault(const drsc_ctrl_params *params, drsc_ctrl_state *state, drsc_axis_state *ax, int64_t n_ax);
+
+/* step: One sample period of the DRSC controller. RT-safe. Returns the fault bits. */
+DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_params *ap, int64_t n_ap, const drsc_segment *seg, int64_t n_seg, drsc_ctrl_state *state, drsc_axis_state *ax, int64_t n_ax, const double *x_meas, int64_t n_x, double *y_cmd, int64_t n_y);
+
+
+/* n_ticks steps in a row (drsc_step.c's drsc_run) */
+DRSC_API int64_t drsc_run(const drsc_ctrl_params *params, const drsc_axis_params *ap, int64_t n_ap,
+                          const drsc_segment *seg, int64_t n_seg, drsc_ctrl_state *state, drsc_axis_state *ax,
+                          int64_t n_ax, const double *x_series, double *y_series, int64_t n_ticks, int64_t stride);
+
+/* sizeof and offsetof of every struct field (drsc_layout.h) */
+DRSC_API int64_t drsc_layout_offsets(int64_t *out);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* DRSC_STEP_H */
