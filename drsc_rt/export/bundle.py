@@ -63,10 +63,10 @@ TEMPLATES = Path(__file__).with_name("templates")
 MAX_AXES = scenario.MAX_AXES
 #: Most path segments baked (56 bytes each in const data); a path of moves has two per move.
 MAX_SEGMENTS = 4096
-#: The golden run is the scenario's duration, cut so that ticks x (2 N + 3) values stay under this
-#: (about 22 bytes each: path1's 3000 ticks x 2 axes is 0.4 MB); never fewer than GOLDEN_MIN_TICKS.
-GOLDEN_MAX_VALUES = 24_000
-GOLDEN_MIN_TICKS = 100
+#: The golden run is the scenario's whole run (issue 23 item 5: it was cut at 24 000 values, 2666 of
+#: 4800 ticks for three axes); ticks x (2 N + 3) values at about 22 bytes each (path1's 3000 ticks x 2
+#: axes is 0.4 MB); a run of more values than this (about 90 MB of CSV) is refused in one line.
+GOLDEN_MAX_VALUES = 4_000_000
 #: --name: a C identifier (the library's and the CMake target's name)
 PREFIX_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,31}")
 
@@ -222,12 +222,17 @@ def _fault_cases() -> str:
 
 
 def golden_ticks(resolved: dict) -> int:
-    """Ticks of the golden run: the scenario's duration, within GOLDEN_MAX_VALUES."""
+    """Ticks of the golden run: the scenario's whole run; ExportError beyond GOLDEN_MAX_VALUES."""
     sc = resolved["scenario"]
     n_axes = len(resolved["plant"])
-    total = int(round(sc["duration_s"] / sc["dt_s"]))
-    budget = max(GOLDEN_MIN_TICKS, GOLDEN_MAX_VALUES // (2 * n_axes + 3))
-    return max(2, min(total, budget))
+    total = max(2, int(round(sc["duration_s"] / sc["dt_s"])))
+    values = total * (2 * n_axes + 3)
+    if values > GOLDEN_MAX_VALUES:
+        raise ExportError(
+            f"scenario {_comment_text(sc['name'], 40)}: its golden run is {total} ticks x {n_axes} axes = {values} "
+            f"values, more than {GOLDEN_MAX_VALUES}; shorten [scenario] duration_s"
+        )
+    return total
 
 
 def golden_run(resolved: dict, ticks: int, configure=None) -> dict[str, np.ndarray]:
@@ -339,6 +344,7 @@ def export_c(resolved: dict, out_dir: str | Path, *, prefix: str = "drsc", learn
     check_prefix(prefix)
     ctrl, plant = scenario.build(resolved)
     _check_exportable(resolved, ctrl)
+    ticks = golden_ticks(resolved)  # a run too long for a golden is refused before any work
     out = prepare_output_dir(out_dir)  # before the run: a folder that cannot be written is said first
     learned = learned_setup(resolved, learned_file)
     ctrl, plant = scenario.build(learned.resolved)
@@ -346,7 +352,6 @@ def export_c(resolved: dict, out_dir: str | Path, *, prefix: str = "drsc", learn
     n = ctrl.n_axes
     x0 = np.full(n, resolved["path"]["start_mm"], dtype=np.float64)
     y0 = np.ascontiguousarray(plant.y_rest, dtype=np.float64)
-    ticks = golden_ticks(resolved)
     g = golden_run(learned.resolved, ticks, configure=learned.configure)
     golden_in, golden_out = golden_csv(g)
     toml_text = scenario.dumps(resolved)

@@ -45,6 +45,9 @@ TARGET_DIR = Path(__file__).parent
 COMMON_FLAGS = ("-O2", "-std=c99", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror", "-pedantic")
 M7_FLAGS = ("-mcpu=cortex-m7", "-mfpu=fpv5-d16", "-mfloat-abi=hard", "-mthumb")
 RUN_TIMEOUT_S = 120
+#: flash the compiled-in golden data may take on a bare-metal target (link.ld has 4 MiB; the rest: the
+#: program, newlib and semihosting): 2 axes fit 55 000 ticks, 3 axes 42 000
+BARE_METAL_GOLDEN_BYTES = 3_500_000
 #: The documented bound of drsc_instance_step on the Cortex-M7 (gcc 12.2 -O2, fpv5-d16), instructions per
 #: step of any tick of the adversarial timing trace (drsc_rt.export.fault_trace.adversarial_export: a
 #: 512-point table 500 cells ahead of l = 0, resets at rest and of faults, bad values, every option on):
@@ -157,7 +160,15 @@ def build(
     else:
         gdata = work / "golden_data.c"
         if not gdata.exists():
-            gdata.write_text(golden_c(read_golden(export_dir)))
+            g = read_golden(export_dir)
+            data_bytes = g.n_ticks * (8 * (2 * g.n_axes + 2) + 8)
+            if target.bare_metal and data_bytes > BARE_METAL_GOLDEN_BYTES:
+                raise BuildError(
+                    f"{target.name}: the compiled-in golden of {g.n_ticks} ticks x {g.n_axes} axes needs "
+                    f"{data_bytes} B of flash, more than {BARE_METAL_GOLDEN_BYTES} (link.ld: 4 MiB); "
+                    "run the files variant (the CSVs over semihosting)"
+                )
+            gdata.write_text(golden_c(g))
         srcs = [*_sources(export_dir), gdata, TARGET_DIR / "main_golden.c"]
     if target.bare_metal:
         srcs.insert(0, TARGET_DIR / "startup.c")
