@@ -140,3 +140,66 @@ def test_cli_refuses_a_bad_name_in_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("drsc: error:") and "\n" not in err
     assert not (tmp_path / "o").exists()
+
+
+def _replay_from(resolved, x_meas, x0, y0):
+    """The numba controller reset at (x0, y0), fed x_meas: the golden dict of fault_trace.replay."""
+    from drsc_rt.export import fault_trace
+
+    ctrl, _ = S.build(resolved)
+    ctrl.reset(x0, y0)
+    return fault_trace.replay(ctrl, x_meas)
+
+
+def _start_csv(x0, y0) -> str:
+    return "axis,x0_mm,y0_v\n" + "".join(f"{i + 1},{float(a).hex()},{float(b).hex()}\n" for i, (a, b) in
+                                         enumerate(zip(x0, y0, strict=True)))  # fmt: skip
+
+
+def test_the_fb_starts_where_the_axes_are_bumpless(tmp_path):
+    # issue 23 item 7: start_here with start_x_mm / start_y_v at the enable edge is C's
+    # drsc_instance_reset(x0, y0): the golden of the numba controller reset there, bit for bit
+    import numpy as np
+
+    from drsc_rt.export import fault_trace
+
+    _iec2c()
+    resolved = S.resolve(S.apply_overrides(S.load("path1"), duration_s=1.0))
+    out = tmp_path / "st"
+    st.export_st(resolved, out, "p1")
+    g0 = st.make_golden(resolved)
+    x0 = g0["x0"] + np.array([0.25, -0.4])  # not the path's start: the axes stand elsewhere
+    y0 = np.array([0.02, -0.03])
+    g = _replay_from(resolved, g0["x"], x0, y0)
+    assert np.abs(g["y_v"] - g0["y"]).max() > 1e-3  # the start changes the run
+    fault_trace.write_st_golden(out, g, x0, y0)
+    (out / "test" / "golden_start.csv").write_text(_start_csv(x0, y0))
+    r = subprocess.run(["bash", str(TOOLS), "golden", str(out)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "1000 ticks x 2 axes: bit for bit" in r.stdout
+    # bumpless: reset where the axes stand on the path, the first command is the one given
+    ctrl, _ = S.build(resolved)
+    ctrl.reset(g0["x0"], y0)
+    y = np.zeros(2)
+    ctrl.kernel(*ctrl.arrays, np.ascontiguousarray(g0["x0"]), y)
+    np.testing.assert_allclose(y, y0, rtol=0, atol=1e-12)
+    # and the same run without golden_start.csv fails: the harness really sets the start
+    (out / "test" / "golden_start.csv").unlink()
+    r = subprocess.run(["bash", str(TOOLS), "golden", str(out)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 1 and "values differ" in r.stdout
+
+
+def test_a_start_that_is_not_finite_is_refused_with_safe_commands(tmp_path):
+
+    _iec2c()
+    resolved = S.resolve(S.apply_overrides(S.load("path1"), duration_s=0.2))
+    out = tmp_path / "st"
+    st.export_st(resolved, out, "p1")
+    g0 = st.make_golden(resolved)
+    safe = [float(resolved["controller"][f"axis{i}"].get("safe_command_v", 0.0)) for i in (1, 2)]
+    rows = ["tick,y1_v,y2_v,tau_s,l_s,fault"]
+    rows += [f"{k},{safe[0].hex()},{safe[1].hex()},{(0.0).hex()},{(0.0).hex()},16" for k in range(g0["x"].shape[0])]
+    (out / "test" / "golden_out.csv").write_text("\n".join(rows) + "\n")
+    (out / "test" / "golden_start.csv").write_text(_start_csv(g0["x0"], [float("nan"), 0.0]))
+    r = subprocess.run(["bash", str(TOOLS), "golden", str(out)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout + r.stderr  # every tick: safe commands, fault 16, no step

@@ -12,7 +12,8 @@ What DIR gets:
                tau_s : LREAL, l_s : LREAL, active : BOOL, error : BOOL
 
   ``enable`` rising edge: the controller is reset at the scenario's rest state (x0_mm, y0_v, set
-  by DRSC_<NAME>_LOAD on the first call) and steps in the same cycle; while ``enable`` is TRUE it steps once
+  by DRSC_<NAME>_LOAD on the first call), or with ``start_here`` where the axes are (``start_x_mm``,
+  ``start_y_v``: as C's drsc_instance_reset, bumpless), and steps in the same cycle; while ``enable`` is TRUE it steps once
   per call (call it once per task cycle, the task interval = the scenario's dt_s); while FALSE the
   commands are each axis's safe command. ``reset`` rising edge while enabled: the latched fault is
   acknowledged (DRSC_RESET_FAULT: resume from the last good state).
@@ -39,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from drsc_rt.errors import ConfigError
+from drsc_rt.faults import FAULT_BAD_ARGUMENT
 
 __all__ = ["export_st", "st_source", "st_real", "fb_name", "make_golden", "HARNESS_DIR", "N_TYPE"]
 
@@ -149,13 +151,18 @@ def _function_block(fb: str, n: int, dt_s: float) -> str:
     return f"""\
 FUNCTION_BLOCK {fb}
 (* The DRSC controller of the exported scenario: call once per task cycle, the cycle = {dt_s!r} s.
-   enable rising edge: reset at rest at x0_mm with the commands y0_v, then step in the same call;
+   enable rising edge: reset at rest at x0_mm with the commands y0_v (start_here: at start_x_mm with
+   start_y_v, bumpless: the first command is start_y_v where the axes are on the path), then step in the
+   same call (a start value that is not finite: no start, fault = DRSC_FAULT_BAD_ARGUMENT, safe commands);
    enable TRUE: one step per call; FALSE: every command is the axis's safe_command_v.
    reset rising edge (while enabled): acknowledge the latched fault, resume (DRSC_RESET_FAULT). *)
 VAR_INPUT
     x_mm : {N_TYPE};  (* measured positions, mm *)
     enable : BOOL;
     reset : BOOL;
+    start_here : BOOL;  (* at the enable rising edge: TRUE starts at start_x_mm, FALSE at the rest state *)
+    start_x_mm : {N_TYPE};  (* where the axes are, mm (typically x_mm of this cycle) *)
+    start_y_v : {N_TYPE};  (* the commands holding them there, V: the first command (bumpless) *)
 END_VAR
 VAR_OUTPUT
     y_v : {N_TYPE};  (* valve commands, V *)
@@ -174,9 +181,12 @@ VAR
     x0_mm : {N_TYPE};  (* rest state: positions, mm (set by the LOAD function) *)
     y0_v : {N_TYPE};  (* rest state: commands, V *)
     x_in : {N_TYPE};
+    x_start : {N_TYPE};
+    y_start : {N_TYPE};
     loaded : BOOL := FALSE;
     enable_prev : BOOL := FALSE;
     reset_prev : BOOL := FALSE;
+    started : BOOL := FALSE;  (* the last rising edge of enable reset the controller *)
     done : BOOL;
     i : LINT;
 END_VAR
@@ -185,13 +195,27 @@ END_VAR
         loaded := TRUE;
     END_IF;
     IF enable AND NOT enable_prev THEN
-        done := DRSC_RESET(params := params, ap := ap, state := state, ax := ax, x_meas := x0_mm, y0 := y0_v);
-    ELSIF enable AND reset AND NOT reset_prev THEN
+        x_start := x0_mm;
+        y_start := y0_v;
+        IF start_here THEN
+            x_start := start_x_mm;
+            y_start := start_y_v;
+        END_IF;
+        started := TRUE;  (* a start value that is not finite: no start, DRSC_FAULT_BAD_ARGUMENT (as C) *)
+        FOR i := 0 TO {n - 1} DO
+            IF NOT (DRSC_ISFINITE(x_start[i]) AND DRSC_ISFINITE(y_start[i])) THEN
+                started := FALSE;
+            END_IF;
+        END_FOR;
+        IF started THEN
+            done := DRSC_RESET(params := params, ap := ap, state := state, ax := ax, x_meas := x_start, y0 := y_start);
+        END_IF;
+    ELSIF enable AND started AND reset AND NOT reset_prev THEN
         done := DRSC_RESET_FAULT(params := params, state := state, ax := ax);
     END_IF;
     enable_prev := enable;
     reset_prev := reset;
-    IF enable THEN
+    IF enable AND started THEN
         x_in := x_mm;
         fault := DRSC_STEP(params := params, ap := ap, seg := seg, state := state, ax := ax,
                            x_meas := x_in, y_cmd := y_v);
@@ -199,10 +223,13 @@ END_VAR
         FOR i := 0 TO {n - 1} DO
             y_v[i] := ap[i].safe_command_v;
         END_FOR;
+        IF enable THEN
+            fault := {FAULT_BAD_ARGUMENT};  (* DRSC_FAULT_BAD_ARGUMENT: the start was refused; a new rising edge retries *)
+        END_IF;
     END_IF;
     tau_s := state.tau_s;
     l_s := state.l_s;
-    active := enable AND (state.reaction = 0);
+    active := enable AND started AND (state.reaction = 0);
     error := fault <> 0;
 END_FUNCTION_BLOCK
 """
@@ -382,6 +409,9 @@ with its data types and functions, no global variables, no pointers, no dynamic 
 | IN | `x_mm` | `{N_TYPE}` (ARRAY[0..{n - 1}] OF LREAL) | measured positions, mm, axis 1 at index 0 |
 | IN | `enable` | BOOL | rising edge: reset at rest (`x0_mm`, `y0_v`), start; TRUE: step; FALSE: safe commands |
 | IN | `reset` | BOOL | rising edge while enabled: acknowledge a latched fault and resume from the last good state |
+| IN | `start_here` | BOOL | at the `enable` rising edge: TRUE starts at `start_x_mm`/`start_y_v`, FALSE at the rest state |
+| IN | `start_x_mm` | `{N_TYPE}` | where the axes are at the start, mm (e.g. this cycle's `x_mm`) |
+| IN | `start_y_v` | `{N_TYPE}` | the commands holding them there, V: the first command (bumpless); not finite: no start, fault 16 |
 | OUT | `y_v` | `{N_TYPE}` | valve commands, V |
 | OUT | `fault` | LINT | latched fault bits (0 = none; the bits of drsc_rt.faults, listed in docs/supervision.md) |
 | OUT | `tau_s`, `l_s` | LREAL | the DRSC delay tau and the path parameter l, s |

@@ -3,7 +3,10 @@
  *
  *   cc -std=gnu99 -ffp-contract=off -fno-fast-math -DDRSC_FB=DRSC_PATH1 -DDRSC_N_AXES=2 \
  *      -I MATIEC/lib/C -I IEC2C_OUT harness.c -lm -o harness
- *   ./harness test/golden_in.csv test/golden_out.csv
+ *   ./harness test/golden_in.csv test/golden_out.csv [test/golden_start.csv]
+ *
+ * With golden_start.csv (axis,x0_mm,y0_v rows) the FB starts there: start_here TRUE, start_x_mm and
+ * start_y_v from the file (the FB's bumpless start where the axes are, as C's drsc_instance_reset).
  *
  * Per tick: the positions of golden_in.csv into x_mm, enable TRUE, one call of the FB body, then
  * y_v, tau_s, l_s and fault compared with golden_out.csv as bit patterns (a NaN only equals the
@@ -73,8 +76,8 @@ int main(int argc, char **argv)
     FILE *fin, *fout;
     int i, trapped;
 
-    if (argc != 3) {
-        fprintf(stderr, "usage: %s golden_in.csv golden_out.csv\n", argv[0]);
+    if (argc != 3 && argc != 4) {
+        fprintf(stderr, "usage: %s golden_in.csv golden_out.csv [golden_start.csv]\n", argv[0]);
         return 2;
     }
     fin = fopen(argv[1], "r");
@@ -88,6 +91,26 @@ int main(int argc, char **argv)
         return 2;
     }
     CAT(DRSC_FB, _init__)(&fb, 0);
+    if (argc == 4) { /* the start where the axes are: one row per axis after the header */
+        FILE *fs = fopen(argv[3], "r");
+        double v[2];
+        int rows = 0;
+        if (fs == NULL || !fgets(lin, sizeof lin, fs)) {
+            fprintf(stderr, "harness: cannot read %s\n", argv[3]);
+            return 2;
+        }
+        while (rows < N && fgets(lin, sizeof lin, fs) && row(lin, v, 2) == 2) {
+            fb.START_X_MM.value.table[rows] = v[0];
+            fb.START_Y_V.value.table[rows] = v[1];
+            rows++;
+        }
+        fclose(fs);
+        if (rows != N) {
+            fprintf(stderr, "harness: %s has %d axes, the FB %d\n", argv[3], rows, N);
+            return 2;
+        }
+        fb.START_HERE.value = 1;
+    }
     trapped = drsc_fpe_trap();
     while (fgets(lin, sizeof lin, fin)) {
         if (!fgets(lout, sizeof lout, fout)) {

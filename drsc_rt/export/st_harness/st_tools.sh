@@ -3,7 +3,8 @@
 #
 #   st_tools.sh iec2c          print the path of iec2c, building it once when missing
 #   st_tools.sh golden DIR     compile DIR/DRSC_*.st with iec2c, the generated C with harness.c,
-#                              run the golden test of DIR/test/ bit for bit (exit 0 = passed)
+#                              run the golden test of DIR/test/ bit for bit (exit 0 = passed); with
+#                              DIR/test/golden_start.csv the FB starts there (start_here)
 #
 # iec2c: $IEC2C if set, else the cache ${DRSC_MATIEC_HOME:-$HOME/.cache/drsc/matiec}, built there
 # from MATIEC's source snapshot by its own build.sh: the folder $MATIEC_SRC, else
@@ -54,8 +55,9 @@ golden() {
         -I "$lib/C" -I "$build/c" -I "$here/../templates/test" "$here/harness.c" -lm -o "$build/harness" \
         2> "$build/cc.log" || {
         echo "st_tools: the C of iec2c did not compile:" >&2; head -n 20 "$build/cc.log" >&2; exit 1; }
-    local rc=0
-    "$build/harness" "$dir/test/golden_in.csv" "$dir/test/golden_out.csv" || rc=$?
+    local rc=0 start=()
+    [ ! -f "$dir/test/golden_start.csv" ] || start=("$dir/test/golden_start.csv")  # start where the axes are
+    "$build/harness" "$dir/test/golden_in.csv" "$dir/test/golden_out.csv" "${start[@]}" || rc=$?
     [ "$rc" -ne 136 ] || echo "st_tools: SIGFPE: a call of the FB raised a trapped floating-point exception" >&2
     return "$rc"
 }
