@@ -13,8 +13,8 @@ What DIR gets:
 
   ``enable`` rising edge: the controller is reset at the scenario's rest state (x0_mm, y0_v, set
   by DRSC_<NAME>_LOAD on the first call), or with ``start_here`` where the axes are (``start_x_mm``,
-  ``start_y_v``: as C's drsc_instance_reset, bumpless), and steps in the same cycle; while ``enable`` is TRUE it steps once
-  per call (call it once per task cycle, the task interval = the scenario's dt_s); while FALSE the
+  ``start_y_v``: as C's drsc_instance_reset, bumpless), and steps in the same cycle; while ``enable``
+  is TRUE it steps once per call (call it once per task cycle, the task interval = the scenario's dt_s); while FALSE the
   commands are each axis's safe command. ``reset`` rising edge while enabled: the latched fault is
   acknowledged (DRSC_RESET_FAULT: resume from the last good state).
 * ``README.md``: how to import it into CODESYS, TwinCAT 3 and OpenPLC, PLCopen style.
@@ -224,7 +224,7 @@ END_VAR
             y_v[i] := ap[i].safe_command_v;
         END_FOR;
         IF enable THEN
-            fault := {FAULT_BAD_ARGUMENT};  (* DRSC_FAULT_BAD_ARGUMENT: the start was refused; a new rising edge retries *)
+            fault := {FAULT_BAD_ARGUMENT};  (* DRSC_FAULT_BAD_ARGUMENT: the start was refused; a new edge retries *)
         END_IF;
     END_IF;
     tau_s := state.tau_s;
@@ -409,9 +409,9 @@ with its data types and functions, no global variables, no pointers, no dynamic 
 | IN | `x_mm` | `{N_TYPE}` (ARRAY[0..{n - 1}] OF LREAL) | measured positions, mm, axis 1 at index 0 |
 | IN | `enable` | BOOL | rising edge: reset at rest (`x0_mm`, `y0_v`), start; TRUE: step; FALSE: safe commands |
 | IN | `reset` | BOOL | rising edge while enabled: acknowledge a latched fault and resume from the last good state |
-| IN | `start_here` | BOOL | at the `enable` rising edge: TRUE starts at `start_x_mm`/`start_y_v`, FALSE at the rest state |
+| IN | `start_here` | BOOL | at the `enable` rising edge: TRUE starts at `start_x_mm`/`start_y_v`, FALSE at rest |
 | IN | `start_x_mm` | `{N_TYPE}` | where the axes are at the start, mm (e.g. this cycle's `x_mm`) |
-| IN | `start_y_v` | `{N_TYPE}` | the commands holding them there, V: the first command (bumpless); not finite: no start, fault 16 |
+| IN | `start_y_v` | `{N_TYPE}` | the commands holding them there, V (bumpless); not finite: no start, fault 16 |
 | OUT | `y_v` | `{N_TYPE}` | valve commands, V |
 | OUT | `fault` | LINT | latched fault bits (0 = none; the bits of drsc_rt.faults, listed in docs/supervision.md) |
 | OUT | `tau_s`, `l_s` | LREAL | the DRSC delay tau and the path parameter l, s |
