@@ -17,6 +17,8 @@
  *     cc -O2 -std=c99 -fno-fast-math -ffp-contract=off -fPIC -shared drsc_step.c -o libdrsc_step.so -lm
  */
 #include <math.h>
+#include <stdbool.h>
+#include <stddef.h>
 #include <stdint.h>
 
 #include "drsc_layout.h"
@@ -32,11 +34,11 @@ static double clip(double v, double lo, double hi)
 /* path_eval: Return (segment index, x_ref(l), dx_ref/dl, d2x_ref/dl2) of the path ``seg``. */
 static int64_t path_eval(const drsc_segment *seg, int64_t n_segments, int64_t idx, double l_s, double *out1, double *out2, double *out3)
 {
-    const drsc_segment *s = 0;
-    double u = 0;
-    double T = 0;
-    double x = 0;
-    double r = 0;
+    const drsc_segment *s = NULL;
+    double u = 0.0;
+    double T = 0.0;
+    double x = 0.0;
+    double r = 0.0;
     while ((idx < (n_segments - 1)) && (l_s >= seg[idx].l1_s)) {
         idx += 1;
     }
@@ -78,10 +80,10 @@ static int64_t path_eval(const drsc_segment *seg, int64_t n_segments, int64_t id
 /* _schedule: omega_p(x) / omega_p(0) from the nominal hydraulics (eq. 11, with V_A, V_B separate). */
 static double schedule(const drsc_axis_params *p, double x_mm)
 {
-    double s = 0;
-    double va = 0;
-    double vb = 0;
-    double w2 = 0;
+    double s = 0.0;
+    double va = 0.0;
+    double vb = 0.0;
+    double w2 = 0.0;
     s = (x_mm + (0.5 * p->stroke_mm)); /* distance from the retracted end */
     va = (p->dead_vol_a_mm3 + (p->area_a_mm2 * clip(s, 0.0, p->stroke_mm)));
     vb = (p->dead_vol_b_mm3 + (p->area_b_mm2 * (p->stroke_mm - clip(s, 0.0, p->stroke_mm))));
@@ -98,7 +100,7 @@ static double kvy(const drsc_axis_params *p, double y_v)
 /* _trip: Latch fault ``bit`` (first axis and tick kept) with ``reaction``; REACTION_NONE only warns. */
 static void trip(drsc_ctrl_state *state, int64_t bit, int64_t axis, int64_t reaction)
 {
-    drsc_ctrl_state *cs = 0;
+    drsc_ctrl_state *cs = NULL;
     cs = &state[0];
     if (reaction == DRSC_REACTION_NONE) {
         cs->warning |= bit;
@@ -117,7 +119,7 @@ static void trip(drsc_ctrl_state *state, int64_t bit, int64_t axis, int64_t reac
 /* _clear_faults: Unlatch every fault and warning, and restart the outer loop's rate (reset and reset_fault). */
 static void clear_faults(drsc_ctrl_state *state)
 {
-    drsc_ctrl_state *cs = 0;
+    drsc_ctrl_state *cs = NULL;
     cs = &state[0];
     cs->fault = 0;
     cs->fault_axis = (-1);
@@ -130,7 +132,7 @@ static void clear_faults(drsc_ctrl_state *state)
 }
 
 /* _measurement_ok */
-static int measurement_ok(const drsc_axis_params *p, double x)
+static bool measurement_ok(const drsc_axis_params *p, double x)
 {
     return (isfinite(x) && ((p->x_min_mm <= x) && (x <= p->x_max_mm)));
 }
@@ -138,10 +140,10 @@ static int measurement_ok(const drsc_axis_params *p, double x)
 /* reset: Initialise the state for a start at rest at positions ``x_meas`` (mm). */
 DRSC_API void drsc_reset(const drsc_ctrl_params *params, const drsc_axis_params *ap, drsc_ctrl_state *state, drsc_axis_state *ax, const double *x_meas, const double *y0)
 {
-    drsc_ctrl_state *cs = 0;
+    drsc_ctrl_state *cs = NULL;
     int64_t i = 0;
-    const drsc_axis_params *p = 0;
-    drsc_axis_state *a = 0;
+    const drsc_axis_params *p = NULL;
+    drsc_axis_state *a = NULL;
     cs = &state[0];
     cs->tick = 0;
     cs->t_s = 0.0;
@@ -186,7 +188,7 @@ DRSC_API void drsc_reset_fault(const drsc_ctrl_params *params, drsc_ctrl_state *
 {
     int64_t n = 0;
     int64_t i = 0;
-    drsc_axis_state *a = 0;
+    drsc_axis_state *a = NULL;
     clear_faults(state);
     n = params[0].n_axes;
     if (n_ax < n) {
@@ -204,75 +206,75 @@ DRSC_API void drsc_reset_fault(const drsc_ctrl_params *params, drsc_ctrl_state *
 /* step: One sample period of the DRSC controller. RT-safe. Returns the fault bits. */
 DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_params *ap, int64_t n_ap, const drsc_segment *seg, int64_t n_seg, drsc_ctrl_state *state, drsc_axis_state *ax, int64_t n_ax, const double *x_meas, int64_t n_x, double *y_cmd, int64_t n_y)
 {
-    const drsc_ctrl_params *cp = 0;
-    drsc_ctrl_state *cs = 0;
+    const drsc_ctrl_params *cp = NULL;
+    drsc_ctrl_state *cs = NULL;
     int64_t n = 0;
-    double dt = 0;
-    int short_ = 0;
+    double dt = 0.0;
+    bool short_ = false;
     int64_t i = 0;
-    double x = 0;
-    const drsc_axis_params *p = 0;
-    drsc_axis_state *a = 0;
-    int good = 0;
-    double y_prev = 0;
-    double u = 0;
-    double y1 = 0;
-    double y2 = 0;
-    double v_model = 0;
-    double flow = 0;
-    double theta = 0;
-    double dx = 0;
-    double phi = 0;
-    double z = 0;
-    double pv = 0;
-    double gain = 0;
-    double z1 = 0;
-    double z2 = 0;
-    double deficit = 0;
-    int held = 0;
-    double l_s = 0;
-    double ilc_frac = 0;
-    double r = 0;
-    double q = 0;
+    double x = 0.0;
+    const drsc_axis_params *p = NULL;
+    drsc_axis_state *a = NULL;
+    bool good = false;
+    double y_prev = 0.0;
+    double u = 0.0;
+    double y1 = 0.0;
+    double y2 = 0.0;
+    double v_model = 0.0;
+    double flow = 0.0;
+    double theta = 0.0;
+    double dx = 0.0;
+    double phi = 0.0;
+    double z = 0.0;
+    double pv = 0.0;
+    double gain = 0.0;
+    double z1 = 0.0;
+    double z2 = 0.0;
+    double deficit = 0.0;
+    bool held = false;
+    double l_s = 0.0;
+    double ilc_frac = 0.0;
+    double r = 0.0;
+    double q = 0.0;
     int64_t k = 0;
     int64_t idx = 0;
-    double xr = 0;
-    double dxr = 0;
-    double ddxr = 0;
-    int path_at_rest = 0;
-    double dl_dt = 0;
-    double d2l_dt2 = 0;
-    double dirn = 0;
-    const drsc_segment *s = 0;
-    double chi_raw = 0;
-    double e = 0;
-    double et = 0;
-    double d = 0;
-    double chi_c = 0;
+    double xr = 0.0;
+    double dxr = 0.0;
+    double ddxr = 0.0;
+    bool path_at_rest = false;
+    double dl_dt = 0.0;
+    double d2l_dt2 = 0.0;
+    double dirn = 0.0;
+    const drsc_segment *s = NULL;
+    double chi_raw = 0.0;
+    double e = 0.0;
+    double et = 0.0;
+    double d = 0.0;
+    double chi_c = 0.0;
     int64_t ia = 0;
-    double xa = 0;
-    double dxa = 0;
-    double ddxa = 0;
-    int ahead = 0;
-    int here = 0;
-    double chi = 0;
-    int ms = 0;
+    double xa = 0.0;
+    double dxa = 0.0;
+    double ddxa = 0.0;
+    bool ahead = false;
+    bool here = false;
+    double chi = 0.0;
+    bool ms = false;
     int64_t m = 0;
-    double u_master = 0;
-    int cc = 0;
-    double x_sum = 0;
+    double u_master = 0.0;
+    bool cc = false;
+    double x_sum = 0.0;
     int64_t j = 0;
-    double g = 0;
-    double ffv = 0;
+    double g = 0.0;
+    double ffv = 0.0;
     int64_t i_prev = 0;
     int64_t i_next = 0;
-    double es = 0;
-    double y = 0;
+    double es = 0.0;
+    double y = 0.0;
     int64_t sat = 0;
-    int moving = 0;
-    double x_hi = 0;
-    double x_lo = 0;
-    double emax = 0;
+    bool moving = false;
+    double x_hi = 0.0;
+    double x_lo = 0.0;
+    double emax = 0.0;
     cp = &params[0];
     cs = &state[0];
     n = cp->n_axes;
@@ -287,7 +289,7 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
         cs->reaction = DRSC_REACTION_SAFE;
         return cs->fault;
     }
-    cs->t_s = (cs->tick * dt);
+    cs->t_s = (((double)cs->tick) * dt);
     /* 1. measurement checks (always a fault: nothing can be held on a bad sample) */
     if (cs->reaction != DRSC_REACTION_SAFE) {
         for (i = 0; i < n; i++) {
@@ -335,7 +337,7 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
             pv = a->vg_p;
             gain = ((pv * phi) / (cp->vg_forget + ((phi * pv) * phi)));
             a->vg_theta = clip((theta + (gain * (z - (theta * phi)))), cp->vg_min, cp->vg_max);
-            a->vg_p = (1.0 < ((pv - ((gain * phi) * pv)) / cp->vg_forget) ? 1.0 : ((pv - ((gain * phi) * pv)) / cp->vg_forget));
+            a->vg_p = ((1.0 < ((pv - ((gain * phi) * pv)) / cp->vg_forget)) ? 1.0 : ((pv - ((gain * phi) * pv)) / cp->vg_forget));
         }
         /* state-variable filter: z1 -> x, z2 = dz1/dt; a_hat is the backward */
         /* difference of z2 (unbiased on ramps, half a sample late) */
@@ -381,19 +383,19 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     ilc_frac = 0.0;
     if (cp->ilc_dl_s > 0.0) {
         r = ((l_s - cp->ilc_l0_s) / cp->ilc_dl_s); /* l in cells from l0 */
-        q = clip(r, 0.0, (cp->ilc_n - 2.0));
+        q = clip(r, 0.0, (((double)cp->ilc_n) - 2.0));
         k = ((int64_t)(q));
-        if (k > q) {
+        if (((double)k) > q) {
             k -= 1; /* a conversion that rounds (IEC's LREAL_TO_LINT) instead of truncating (C, numba) */
         }
-        if ((k > cs->ilc_idx) && (l_s < (cp->ilc_l0_s + (k * cp->ilc_dl_s)))) {
+        if ((k > cs->ilc_idx) && (l_s < (cp->ilc_l0_s + (((double)k) * cp->ilc_dl_s)))) {
             k -= 1;
         }
-        if ((k < (cp->ilc_n - 2)) && (l_s >= (cp->ilc_l0_s + ((k + 1) * cp->ilc_dl_s)))) {
+        if ((k < (cp->ilc_n - 2)) && (l_s >= (cp->ilc_l0_s + (((double)(k + 1)) * cp->ilc_dl_s)))) {
             k += 1;
         }
-        cs->ilc_idx = (k > cs->ilc_idx ? k : cs->ilc_idx);
-        ilc_frac = clip((r - cs->ilc_idx), 0.0, 1.0);
+        cs->ilc_idx = ((k > cs->ilc_idx) ? k : cs->ilc_idx);
+        ilc_frac = clip((r - ((double)cs->ilc_idx)), 0.0, 1.0);
     }
     idx = path_eval(seg, cp->n_segments, cs->seg_idx, l_s, &xr, &dxr, &ddxr);
     cs->seg_idx = idx;
@@ -438,7 +440,7 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
             chi_raw += (d * et);
         }
         chi_raw *= cp->k_drsc;
-        chi_c = (isfinite(chi_raw) ? clip(chi_raw, 0.0, 1.0) : 1.0);
+        chi_c = ((isfinite(chi_raw)) ? clip(chi_raw, 0.0, 1.0) : 1.0);
         /* look-ahead: slow down to slow_zone_rate where x_ref(l) or x_ref(l + lead) lies in the zone */
         if (cp->slow_zone_rate < 1.0) {
             ia = path_eval(seg, cp->n_segments, cs->seg_idx_ahead, (l_s + cp->slow_zone_lead_s), &xa, &dxa, &ddxa);
@@ -446,7 +448,7 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
             ahead = ((dxa != 0.0) && ((cp->slow_zone_lo_mm <= xa) && (xa <= cp->slow_zone_hi_mm)));
             here = ((dxr != 0.0) && ((cp->slow_zone_lo_mm <= xr) && (xr <= cp->slow_zone_hi_mm)));
             if (ahead || here) {
-                chi_c = ((1.0 - cp->slow_zone_rate) > chi_c ? (1.0 - cp->slow_zone_rate) : chi_c);
+                chi_c = (((1.0 - cp->slow_zone_rate) > chi_c) ? (1.0 - cp->slow_zone_rate) : chi_c);
             }
         }
         chi = (cs->chi + (cp->chi_filter_gain * (chi_c - cs->chi)));
@@ -467,7 +469,7 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     /* slave tracks the master's measured x with the master's velocity */
     /* demand u_m as its feed-forward (electronic gearing to the master) */
     ms = (cp->mode == DRSC_MODE_MASTER_SLAVE);
-    m = (ms ? cp->master_axis : 0);
+    m = ((ms) ? cp->master_axis : 0);
     u_master = 0.0;
     cc = (cp->mode == DRSC_MODE_CROSS_COUPLED);
     x_sum = 0.0;
@@ -517,7 +519,7 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
                 i_next = ((i < (n - 1)) ? (i + 1) : 0);
                 es = (0.5 * ((ax[i_prev].x_mm - a->x_mm) + (ax[i_next].x_mm - a->x_mm)));
             } else {
-                es = (((x_sum - a->x_mm) / (n - 1)) - a->x_mm);
+                es = (((x_sum - a->x_mm) / ((double)(n - 1))) - a->x_mm);
             }
             a->cc_integral_mm_s = clip((a->cc_integral_mm_s + ((cp->cc_ki_per_s2 * es) * dt)), (-p->integral_limit_mm_s), p->integral_limit_mm_s);
             u += ((cp->cc_kp_per_s * es) + a->cc_integral_mm_s);
@@ -585,8 +587,8 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     x_hi = ax[0].x_mm;
     x_lo = ax[0].x_mm;
     for (i = 1; i < n; i++) {
-        x_hi = (ax[i].x_mm > x_hi ? ax[i].x_mm : x_hi);
-        x_lo = (ax[i].x_mm < x_lo ? ax[i].x_mm : x_lo);
+        x_hi = ((ax[i].x_mm > x_hi) ? ax[i].x_mm : x_hi);
+        x_lo = ((ax[i].x_mm < x_lo) ? ax[i].x_mm : x_lo);
     }
     emax = (x_hi - x_lo);
     cs->sync_error_mm = emax;
@@ -614,9 +616,10 @@ DRSC_API int64_t drsc_run(const drsc_ctrl_params *params, const drsc_axis_params
                           int64_t n_ax, const double *x_series, double *y_series, int64_t n_ticks, int64_t stride)
 {
     int64_t status = 0;
-    for (int64_t k = 0; k < n_ticks; k++)
-        status |= drsc_step(params, ap, n_ap, seg, n_seg, state, ax, n_ax, x_series + k * stride, stride,
-                            y_series + k * stride, stride);
+    for (int64_t k = 0; k < n_ticks; k++) {
+        status |= drsc_step(params, ap, n_ap, seg, n_seg, state, ax, n_ax, x_series + (k * stride), stride,
+                            y_series + (k * stride), stride);
+    }
     return status;
 }
 

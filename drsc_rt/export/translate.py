@@ -68,7 +68,7 @@ class TranslationError(Exception):
 
 # ----------------------------------------------------------------- types
 
-DOUBLE, INT, BOOL, VOID = "double", "int64_t", "int", "void"
+DOUBLE, INT, BOOL, VOID = "double", "int64_t", "bool", "void"  # bool: <stdbool.h> (MISRA C:2012 10.3, 14.4)
 _STRUCT_OF_DTYPE = {id(dt): name for name, dt in STRUCTS}
 
 
@@ -362,7 +362,7 @@ class _Function:
     def expr(self, node) -> str:
         if isinstance(node, ast.Constant):
             if isinstance(node.value, bool):
-                return "1" if node.value else "0"
+                return "true" if node.value else "false"
             if isinstance(node.value, float):
                 text = repr(node.value)
                 return text if ("." in text or "e" in text) else text + ".0"
@@ -385,7 +385,9 @@ class _Function:
                 return self.sig.lengths[arr.id]
             return f"{self.expr(node.value)}[{self.expr(node.slice)}]"
         if isinstance(node, ast.BinOp):
-            return f"({self.expr(node.left)} {_BINOPS[type(node.op)]} {self.expr(node.right)})"
+            dbl = self.type_of(node) == DOUBLE
+            a, b = self._c_operand(node.left, dbl), self._c_operand(node.right, dbl)
+            return f"({a} {_BINOPS[type(node.op)]} {b})"
         if isinstance(node, ast.UnaryOp):
             op = "!" if isinstance(node.op, ast.Not) else "-"
             return f"({op}{self.expr(node.operand)})"
@@ -398,11 +400,15 @@ class _Function:
             for op, right in zip(node.ops, node.comparators, strict=True):
                 if type(op) not in _CMPOPS:
                     self._err(node, f"comparison {type(op).__name__}")
-                parts.append(f"({self.expr(left)} {_CMPOPS[type(op)]} {self.expr(right)})")
+                dbl = DOUBLE in (self.type_of(left), self.type_of(right))
+                a, b = self._c_operand(left, dbl), self._c_operand(right, dbl)
+                parts.append(f"({a} {_CMPOPS[type(op)]} {b})")
                 left = right
             return parts[0] if len(parts) == 1 else "(" + " && ".join(parts) + ")"
         if isinstance(node, ast.IfExp):
-            return f"({self.expr(node.test)} ? {self.expr(node.body)} : {self.expr(node.orelse)})"
+            test = self.expr(node.test)
+            test = test if test.startswith("(") and _bare(test) != test else f"({test})"  # MISRA 12.1
+            return f"({test} ? {self.expr(node.body)} : {self.expr(node.orelse)})"
         if isinstance(node, ast.Call):
             name = self._call_name(node)
             args = [self.expr(a) for a in node.args]
@@ -420,12 +426,22 @@ class _Function:
                 if len(args) != 2:
                     self._err(node, f"{name} of {len(args)} arguments")
                 op = ">" if name == "max" else "<"
-                return f"({args[1]} {op} {args[0]} ? {args[1]} : {args[0]})"
+                return f"(({args[1]} {op} {args[0]}) ? {args[1]} : {args[0]})"
             sig = SIGNATURES.get(name)
             if sig is None:
                 self._err(node, f"call of {name}")
             return f"{sig.c_name}({', '.join(self._call_args(node, sig))})"
         self._err(node, f"expression {type(node).__name__}")
+
+    def _c_operand(self, node, want_double: bool) -> str:
+        """An operand of a float operation: an int one converted explicitly, as C (and numba) would
+        implicitly (the same value; MISRA C:2012 10.4 asks for the conversion in writing)."""
+        text = self.expr(node)
+        if want_double and self.type_of(node) in (INT, BOOL):
+            if isinstance(node, ast.Constant) and not isinstance(node.value, bool):
+                return f"{node.value}.0"
+            return f"((double){text})"
+        return text
 
     def _call_args(self, node, sig: Sig) -> list[str]:
         fn = _source_tree(node_func_name(node))
@@ -576,9 +592,10 @@ class _Function:
             raise TranslationError(f"{sig.c_name}: prototype and definition written differently")
         for name, t in self.locals.items():
             if isinstance(t, Ptr):
-                lines.append(f"    {t.c()}{_c_name(name)} = 0;")
+                lines.append(f"    {t.c()}{_c_name(name)} = NULL;")  # MISRA C:2012 11.9
             else:
-                lines.append(f"    {t} {_c_name(name)} = 0;")
+                init = {DOUBLE: "0.0", BOOL: "false"}.get(t, "0")  # of its own type (MISRA C:2012 10.3)
+                lines.append(f"    {t} {_c_name(name)} = {init};")
         body = self.tree.body
         lines += self.stmts(body, 1, self.tree.body[0].lineno - 1 if body else self.tree.lineno)
         lines.append("}")
@@ -1090,6 +1107,8 @@ HEAD = """\
  *     cc -O2 -std=c99 -fno-fast-math -ffp-contract=off -fPIC -shared drsc_step.c -o libdrsc_step.so -lm
  */
 #include <math.h>
+#include <stdbool.h>
+#include <stddef.h>
 #include <stdint.h>
 
 #include "drsc_layout.h"
@@ -1148,9 +1167,10 @@ DRSC_API int64_t drsc_run(const drsc_ctrl_params *params, const drsc_axis_params
                           int64_t n_ax, const double *x_series, double *y_series, int64_t n_ticks, int64_t stride)
 {
     int64_t status = 0;
-    for (int64_t k = 0; k < n_ticks; k++)
-        status |= drsc_step(params, ap, n_ap, seg, n_seg, state, ax, n_ax, x_series + k * stride, stride,
-                            y_series + k * stride, stride);
+    for (int64_t k = 0; k < n_ticks; k++) {
+        status |= drsc_step(params, ap, n_ap, seg, n_seg, state, ax, n_ax, x_series + (k * stride), stride,
+                            y_series + (k * stride), stride);
+    }
     return status;
 }
 
