@@ -20,6 +20,7 @@ PACKAGES=(
     gcc-arm-none-eabi        # tests/test_export_targets.py: Cortex-M7 bare-metal golden test
     libnewlib-arm-none-eabi  # tests/test_export_targets.py: newlib with semihosting (rdimon.specs)
     qemu-system-arm          # tests/test_export_targets.py: runs it on machine mps2-an500
+    cppcheck                 # tests/test_misra.py: cppcheck --enable=all and its MISRA C:2012 addon
 )
 
 say() { echo "ci: toolchains: $*" >&2; }
