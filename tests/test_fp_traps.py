@@ -176,3 +176,35 @@ def test_negative_control_the_old_st_isfinite_stops_the_fb(st_export, tmp_path):
     r = _run(["bash", str(TOOLS), "golden", str(bad)])
     assert r.returncode == 136, r.stdout + r.stderr
     assert "SIGFPE: a call of the FB raised a trapped floating-point exception" in r.stderr
+
+
+def range_ends() -> dict:
+    """path1 with the controller's parameters at the ends of their allowed ranges (drsc_rt.config) that
+    the scenario's own checks accept (kp is bounded by dt_s: kp x 2 x dt < 1): the largest gains,
+    limits and feed-forwards, no dead-band."""
+    import copy
+
+    r = copy.deepcopy(S.resolve(S.load("path1")))
+    c = r["controller"]
+    c.update({"k": 1e6, "sync_error_limit_mm": 1e5, "delta_x_limit_mm": 1e6, "following_error_limit_mm": 1e5,
+              "tau_limit_s": 1e9, "deadband_mm": 0.0})  # fmt: skip
+    for axis in ("axis1", "axis2"):
+        c[axis].update({"kp_per_s": 400.0, "ki_per_s2": 1e7, "ka_s": 10.0, "kffv": 10.0, "kffa_s": 10.0,
+                        "integral_limit_mm_s": 1e5, "stroke_margin_mm": 1e4})  # fmt: skip
+    return S.resolve(r)
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="feenableexcept is glibc's")
+def test_parameters_at_the_ends_of_their_ranges_trap_nothing_either(tmp_path):
+    # the extreme parameters a scenario may hold, with the fault trace: still no exception, bit for bit
+    _need("make")
+    cc = _need("gcc")
+    resolved = range_ends()
+    out = tmp_path / "c"
+    summary = bundle.export_c(resolved, out)
+    x = bundle.golden_run(resolved, summary["golden_ticks"])["x_mm"]
+    ctrl, _ = S.build(resolved)
+    fault_trace.write_c_golden(out, fault_trace.replay(ctrl, fault_trace.fault_positions(x, 1500)))
+    proc = _run(["make", "-C", str(out), f"CC={cc}", f"CFLAGS={STRICT} -DDRSC_FPE_TRAP", "test"])
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert f"{NO_FPE} (fenv flags, trapped)" in proc.stdout
