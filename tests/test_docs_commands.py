@@ -68,6 +68,7 @@ RULES = (
     Rule(r"st_tools\.sh iec2c", needs=("make", "gcc")),
     Rule(r"st_tools\.sh golden", needs=("gcc",), env=(("NEEDS_IEC2C", "1"),)),
     Rule(r"drsc_rt\.export\.targets", needs=("aarch64-linux-gnu-gcc", "arm-none-eabi-gcc", "qemu-aarch64")),
+    Rule(r"drsc_rt\.export\.misra_report", needs=("cppcheck",)),
     Rule(r"cmake|ctest", needs=("cmake", "ctest", "gcc")),
     Rule(r"^make ", needs=("make", "gcc")),
 )
