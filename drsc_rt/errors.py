@@ -11,7 +11,7 @@ Real-time kernels never raise; they set fault codes (see drsc_rt.faults).
 
 from __future__ import annotations
 
-__all__ = ["DrscError", "ConfigError", "ScenarioError", "OutputError"]
+__all__ = ["DrscError", "ConfigError", "ScenarioError", "OutputError", "ExportError"]
 
 
 class DrscError(Exception):
@@ -28,3 +28,7 @@ class ScenarioError(DrscError):
 
 class OutputError(DrscError):
     """An output folder or file cannot be created or written."""
+
+
+class ExportError(DrscError):
+    """A scenario or an option ``drsc export`` cannot turn into a library (one line)."""

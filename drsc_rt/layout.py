@@ -52,6 +52,8 @@ __all__ = [
     "MV_ERROR_STOPPED",
     "MV_ERROR_FAULT",
     "MV_ERROR_QUEUE_FULL",
+    "ILC_DL_MIN_S",
+    "ILC_L0_MAX_S",
     "CTRL_PARAMS",
     "AXIS_PARAMS",
     "CTRL_STATE",
@@ -73,6 +75,10 @@ MODE_NAMES = {
 
 #: Points of the per-axis learned feed-forward table (AXIS_PARAMS.ilc_ff_mm_s, drsc_rt.learning), uniform in l.
 ILC_POINTS = 512
+#: The table's grid: l0 + k dl with dl >= ILC_DL_MIN_S and |l0| <= ILC_L0_MAX_S (the kernel checks both,
+#: FAULT_BAD_ARGUMENT otherwise): the cell is then computed from l, exactly, in constant time.
+ILC_DL_MIN_S = 1e-6
+ILC_L0_MAX_S = 1e6
 
 #: Commanded motion (drsc_rt.motion): phases of one jerk-limited profile (a velocity change of at most 4,
 #: a cruise, a brake of 3), commands a buffered queue holds, and the planner's fixed bisection count.

@@ -34,6 +34,12 @@ def _step_c() -> str:
     return translate.to_c()
 
 
+def _step_h() -> str:
+    from drsc_rt.export import translate
+
+    return translate.to_h()
+
+
 def _layout_h() -> str:
     from drsc_rt.export import header
 
@@ -55,6 +61,7 @@ def _dbc() -> str:
 #: (path from the repository root, the function that generates its text)
 GENERATED: tuple[tuple[str, Callable[[], str]], ...] = (
     ("drsc_rt/export/drsc_step.c", _step_c),
+    ("drsc_rt/export/drsc_step.h", _step_h),
     ("drsc_rt/export/drsc_layout.h", _layout_h),
     ("hil/drsc_drive.eds", _eds),
     ("hil/drsc_drive.dbc", _dbc),

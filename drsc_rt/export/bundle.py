@@ -8,14 +8,15 @@ What the folder holds (``FILES``; the README written into it says the same):
 * ``drsc.h``: the public API (prototypes with their contracts, the fault bits with their meaning,
   the reactions, ``DRSC_N_AXES``, ``DRSC_N_SEGMENTS``, ``DRSC_DT_S``, ``DRSC_VERSION``), the
   convenience instance ``drsc_instance``; it includes ``drsc_layout.h``.
-* ``drsc_layout.h`` and ``drsc_step.c``: byte copies of drsc_rt/export/ (generated from drsc_rt.layout
-  and from the kernel): one source for every export, the benchmarks and the Python tests.
+* ``drsc_layout.h``, ``drsc_step.c`` and ``drsc_step.h``: byte copies of drsc_rt/export/ (generated from
+  drsc_rt.layout and from the kernel): one source for every export, the benchmarks and the Python tests.
 * ``drsc_params.c``: the scenario's CTRL_PARAMS, AXIS_PARAMS, segments and rest state as ``const``
   data, every double a C99 hex floating constant (exact), and the instance's functions.
 * ``CMakeLists.txt`` (static library, example, ``ctest`` golden), ``cmake/arm-none-eabi.cmake``
   (a toolchain file for a Cortex-M7), ``Makefile`` (lib, example, test).
 * ``example/main.c``: a fixed-period POSIX loop with two stub I/O functions.
-* ``test/golden_in.csv``, ``test/golden_out.csv``, ``test/test_golden.c``: a closed-loop run of the
+* ``test/golden_in.csv``, ``test/golden_out.csv``, ``test/test_golden.c`` (and ``test/drsc_fpe.h``, its
+  floating-point exception check around every step): a closed-loop run of the
   scenario with the simulated plant (drsc_rt.scenario.simulate), its measured positions replayed
   through a fresh Python controller (the numba kernel), which gives the commands, tau, l and the
   fault bits of every tick; doubles as hex floats (``float.hex``, read back exactly by strtod). The C
@@ -39,7 +40,7 @@ import numpy as np
 import drsc_rt
 from drsc_rt import faults, layout, scenario
 from drsc_rt._atomic import atomic_write
-from drsc_rt.errors import DrscError
+from drsc_rt.errors import ExportError  # ExportError: raised here, defined with the other errors
 from drsc_rt.export import HEADER_PATH, SOURCE_PATH, header
 from drsc_rt.output.files import prepare_output_dir
 
@@ -62,10 +63,10 @@ TEMPLATES = Path(__file__).with_name("templates")
 MAX_AXES = scenario.MAX_AXES
 #: Most path segments baked (56 bytes each in const data); a path of moves has two per move.
 MAX_SEGMENTS = 4096
-#: The golden run is the scenario's duration, cut so that ticks x (2 N + 3) values stay under this
-#: (about 22 bytes each: path1's 3000 ticks x 2 axes is 0.4 MB); never fewer than GOLDEN_MIN_TICKS.
-GOLDEN_MAX_VALUES = 24_000
-GOLDEN_MIN_TICKS = 100
+#: The golden run is the scenario's whole run (issue 23 item 5: it was cut at 24 000 values, 2666 of
+#: 4800 ticks for three axes); ticks x (2 N + 3) values at about 22 bytes each (path1's 3000 ticks x 2
+#: axes is 0.4 MB); a run of more values than this (about 90 MB of CSV) is refused in one line.
+GOLDEN_MAX_VALUES = 4_000_000
 #: --name: a C identifier (the library's and the CMake target's name)
 PREFIX_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,31}")
 
@@ -73,6 +74,7 @@ PREFIX_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,31}")
 FILES = (
     "drsc.h",
     "drsc_layout.h",
+    "drsc_step.h",
     "drsc_step.c",
     "drsc_params.c",
     "CMakeLists.txt",
@@ -80,6 +82,7 @@ FILES = (
     "Makefile",
     "example/main.c",
     "test/test_golden.c",
+    "test/drsc_fpe.h",
     "test/golden_in.csv",
     "test/golden_out.csv",
     "scenario.toml",
@@ -95,10 +98,6 @@ _TEMPLATED = (
     "test/test_golden.c",
     "README.md",
 )
-
-
-class ExportError(DrscError):
-    """A scenario or an option ``drsc export`` cannot turn into a library (one line)."""
 
 
 # ---------------------------------------------------------------- C literals
@@ -219,26 +218,34 @@ def _fault_cases() -> str:
 
 
 def golden_ticks(resolved: dict) -> int:
-    """Ticks of the golden run: the scenario's duration, within GOLDEN_MAX_VALUES."""
+    """Ticks of the golden run: the scenario's whole run; ExportError beyond GOLDEN_MAX_VALUES."""
     sc = resolved["scenario"]
     n_axes = len(resolved["plant"])
-    total = int(round(sc["duration_s"] / sc["dt_s"]))
-    budget = max(GOLDEN_MIN_TICKS, GOLDEN_MAX_VALUES // (2 * n_axes + 3))
-    return max(2, min(total, budget))
+    total = max(2, int(round(sc["duration_s"] / sc["dt_s"])))
+    values = total * (2 * n_axes + 3)
+    if values > GOLDEN_MAX_VALUES:
+        raise ExportError(
+            f"scenario {_comment_text(sc['name'], 40)}: its golden run is {total} ticks x {n_axes} axes = {values} "
+            f"values, more than {GOLDEN_MAX_VALUES}; shorten [scenario] duration_s"
+        )
+    return total
 
 
-def golden_run(resolved: dict, ticks: int) -> dict[str, np.ndarray]:
+def golden_run(resolved: dict, ticks: int, configure=None) -> dict[str, np.ndarray]:
     """The closed loop with the plant for ``ticks``, its positions replayed through a fresh controller.
 
     Returns ``x_mm`` (ticks, N) fed in and ``y_v`` (ticks, N), ``tau_s``, ``l_s``, ``fault`` (ticks,)
     the numba kernel answered: what the C library must give bit for bit. (The replay is what the
     closed loop computed too; replaying keeps the definition to "these inputs, these outputs".)
+    ``configure(controller)`` (a learned table: drsc_rt.learning.Learned.configure) is applied to both.
     """
     res = copy.deepcopy(resolved)
     res["scenario"]["duration_s"] = ticks * res["scenario"]["dt_s"]
-    result = scenario.simulate(res)
+    result = scenario.simulate(res, configure=configure)
     x_mm = np.ascontiguousarray(result.x_mm[:ticks], dtype=np.float64)
     ctrl, _ = scenario.build(res)  # a fresh controller, reset at the rest state like the run's
+    if configure is not None:
+        configure(ctrl)
     n = ctrl.n_axes
     y_v = np.zeros((len(x_mm), n))
     tau = np.zeros(len(x_mm))
@@ -294,6 +301,20 @@ def _check_exportable(resolved: dict, ctrl) -> None:
                 raise ExportError(f"scenario {name}: {field} is NaN; it cannot be baked as a constant")
 
 
+def learned_summary(learned) -> dict | None:
+    """What the export carries of a learning run (None: nothing learned)."""
+    if learned.table_mm_s is None and learned.cycles <= 1:
+        return None
+    out = {"cycles": learned.cycles, "method": "ilc" if learned.table_mm_s is not None else "zone"}
+    out["file"] = None if learned.file is None else str(learned.file)
+    if learned.table_mm_s is not None:
+        out.update({"table_points": int(learned.table_mm_s.shape[1]), "l0_s": learned.l0_s, "dl_s": learned.dl_s})
+    else:
+        c = learned.resolved["controller"]
+        out.update({k: c[k] for k in ("slow_zone_from_mm", "slow_zone_to_mm", "slow_zone_rate")})
+    return out
+
+
 def _render(template: str, values: dict[str, str]) -> str:
     text = (TEMPLATES / template).read_text(encoding="utf-8")
     for key, value in values.items():
@@ -304,21 +325,30 @@ def _render(template: str, values: dict[str, str]) -> str:
     return text
 
 
-def export_c(resolved: dict, out_dir: str | Path, *, prefix: str = "drsc") -> dict:
+def export_c(resolved: dict, out_dir: str | Path, *, prefix: str = "drsc", learned_file=None) -> dict:
     """Write the C library of the resolved scenario into ``out_dir``; return the summary (``--json``).
 
-    Raises ExportError (a scenario it cannot export, a bad prefix), OutputError (a folder or file that
-    cannot be written), ConfigError (the scenario's own checks). Takes about as long as one simulation.
+    A scenario that learns ([learning] repeat > 1) is exported as its learned cycle, and
+    ``learned_file`` gives a feed-forward table instead (drsc_rt.export.learned): the table is const
+    data, ``learned.csv`` beside the files, and the golden run is the learned cycle.
+    Raises ExportError (a scenario it cannot export, a bad prefix or table), OutputError (a folder or file
+    that cannot be written), ConfigError (the scenario's own checks). Takes about as long as one simulation
+    (and the learning's cycles).
     """
+    from drsc_rt.export.learned import LEARNED_FILE, learned_setup, table_csv
+
     check_prefix(prefix)
     ctrl, plant = scenario.build(resolved)
     _check_exportable(resolved, ctrl)
+    ticks = golden_ticks(resolved)  # a run too long for a golden is refused before any work
     out = prepare_output_dir(out_dir)  # before the run: a folder that cannot be written is said first
+    learned = learned_setup(resolved, learned_file)
+    ctrl, plant = scenario.build(learned.resolved)
+    learned.configure(ctrl)
     n = ctrl.n_axes
     x0 = np.full(n, resolved["path"]["start_mm"], dtype=np.float64)
     y0 = np.ascontiguousarray(plant.y_rest, dtype=np.float64)
-    ticks = golden_ticks(resolved)
-    g = golden_run(resolved, ticks)
+    g = golden_run(learned.resolved, ticks, configure=learned.configure)
     golden_in, golden_out = golden_csv(g)
     toml_text = scenario.dumps(resolved)
     version = drsc_rt.__version__
@@ -353,10 +383,16 @@ def export_c(resolved: dict, out_dir: str | Path, *, prefix: str = "drsc") -> di
         contents[rel] = _render(rel, values).encode("utf-8")
     contents["drsc_layout.h"] = HEADER_PATH.read_bytes()
     contents["drsc_step.c"] = SOURCE_PATH.read_bytes()
+    contents["drsc_step.h"] = SOURCE_PATH.with_suffix(".h").read_bytes()
+    contents["test/drsc_fpe.h"] = (TEMPLATES / "test" / "drsc_fpe.h").read_bytes()
     contents["test/golden_in.csv"] = golden_in.encode("ascii")
     contents["test/golden_out.csv"] = golden_out.encode("ascii")
     contents["scenario.toml"] = toml_text.encode("utf-8")
-    for rel in FILES:
+    files = list(FILES)
+    if learned.table_mm_s is not None:
+        contents[LEARNED_FILE] = table_csv(learned.table_mm_s, learned.l0_s, learned.dl_s).encode("ascii")
+        files.append(LEARNED_FILE)
+    for rel in files:
         path = out / rel
         prepare_output_dir(path.parent)
         with atomic_write(path, "wb") as f:
@@ -375,7 +411,8 @@ def export_c(resolved: dict, out_dir: str | Path, *, prefix: str = "drsc") -> di
         "golden_ticks": ticks,
         "golden_fault": fault_or,
         "golden_fault_message": "; ".join(t for _, v, t in _fault_bits() if fault_or & v) or None,
-        "files": {rel: len(contents[rel]) for rel in FILES},
+        "learned": learned_summary(learned),
+        "files": {rel: len(contents[rel]) for rel in files},
         "total_bytes": sum(len(v) for v in contents.values()),
         "build": (f"cmake -S {out} -B {out}/build && cmake --build {out}/build && ctest --test-dir {out}/build"),
     }

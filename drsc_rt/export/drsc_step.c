@@ -3,8 +3,11 @@
  *
  * The specification is the kernel's docstrings (drsc_rt/_kernels.py::step). The translator keeps the
  * order of every floating-point operation (each one parenthesised as Python parsed it), so with IEEE
- * double, no -ffast-math and no FMA contraction (-ffp-contract=off; gcc -O2 -std=c99 on x86-64 does
- * not contract anyway) it gives the numba kernel's results to the last bit: tests/test_export.py.
+ * double, no -ffast-math and no FMA contraction (-ffp-contract=off) it gives the numba kernel's results
+ * to the last bit: tests/test_export.py. The flag is needed wherever the target has a fused multiply-add
+ * (aarch64, ARMv7 VFPv4/ARMv8, Cortex-M7's fpv5, x86 with -mfma or -march=native): gcc contracts a*b+c
+ * by default in its GNU modes (-std=gnu99, its default; -std=c99 alone turns it off in gcc), clang in
+ * every mode, -std=c99 too (clang 14: 34 fused operations here on aarch64 and x86 haswell without it).
  *
  * RT-safe: no allocation, no I/O, no libc beyond <math.h> (sqrt, fabs, isfinite). The structs are
  * drsc_layout.h, generated from the numpy dtypes (drsc_rt.layout), so a numpy structured array's
@@ -14,19 +17,12 @@
  *     cc -O2 -std=c99 -fno-fast-math -ffp-contract=off -fPIC -shared drsc_step.c -o libdrsc_step.so -lm
  */
 #include <math.h>
+#include <stdbool.h>
+#include <stddef.h>
 #include <stdint.h>
 
 #include "drsc_layout.h"
-
-#ifndef DRSC_API /* define it (empty, or your toolchain's export attribute) to override */
-#if defined(_WIN32)
-#define DRSC_API __declspec(dllexport)
-#elif defined(__GNUC__) || defined(__clang__)
-#define DRSC_API __attribute__((visibility("default")))
-#else
-#define DRSC_API
-#endif
-#endif
+#include "drsc_step.h" /* the prototypes of the public functions below, generated with them */
 
 
 /* _clip */
@@ -38,11 +34,11 @@ static double clip(double v, double lo, double hi)
 /* path_eval: Return (segment index, x_ref(l), dx_ref/dl, d2x_ref/dl2) of the path ``seg``. */
 static int64_t path_eval(const drsc_segment *seg, int64_t n_segments, int64_t idx, double l_s, double *out1, double *out2, double *out3)
 {
-    const drsc_segment *s = 0;
-    double u = 0;
-    double T = 0;
-    double x = 0;
-    double r = 0;
+    const drsc_segment *s = NULL;
+    double u = 0.0;
+    double T = 0.0;
+    double x = 0.0;
+    double r = 0.0;
     while ((idx < (n_segments - 1)) && (l_s >= seg[idx].l1_s)) {
         idx += 1;
     }
@@ -84,10 +80,10 @@ static int64_t path_eval(const drsc_segment *seg, int64_t n_segments, int64_t id
 /* _schedule: omega_p(x) / omega_p(0) from the nominal hydraulics (eq. 11, with V_A, V_B separate). */
 static double schedule(const drsc_axis_params *p, double x_mm)
 {
-    double s = 0;
-    double va = 0;
-    double vb = 0;
-    double w2 = 0;
+    double s = 0.0;
+    double va = 0.0;
+    double vb = 0.0;
+    double w2 = 0.0;
     s = (x_mm + (0.5 * p->stroke_mm)); /* distance from the retracted end */
     va = (p->dead_vol_a_mm3 + (p->area_a_mm2 * clip(s, 0.0, p->stroke_mm)));
     vb = (p->dead_vol_b_mm3 + (p->area_b_mm2 * (p->stroke_mm - clip(s, 0.0, p->stroke_mm))));
@@ -104,7 +100,7 @@ static double kvy(const drsc_axis_params *p, double y_v)
 /* _trip: Latch fault ``bit`` (first axis and tick kept) with ``reaction``; REACTION_NONE only warns. */
 static void trip(drsc_ctrl_state *state, int64_t bit, int64_t axis, int64_t reaction)
 {
-    drsc_ctrl_state *cs = 0;
+    drsc_ctrl_state *cs = NULL;
     cs = &state[0];
     if (reaction == DRSC_REACTION_NONE) {
         cs->warning |= bit;
@@ -123,7 +119,7 @@ static void trip(drsc_ctrl_state *state, int64_t bit, int64_t axis, int64_t reac
 /* _clear_faults: Unlatch every fault and warning, and restart the outer loop's rate (reset and reset_fault). */
 static void clear_faults(drsc_ctrl_state *state)
 {
-    drsc_ctrl_state *cs = 0;
+    drsc_ctrl_state *cs = NULL;
     cs = &state[0];
     cs->fault = 0;
     cs->fault_axis = (-1);
@@ -136,7 +132,7 @@ static void clear_faults(drsc_ctrl_state *state)
 }
 
 /* _measurement_ok */
-static int measurement_ok(const drsc_axis_params *p, double x)
+static bool measurement_ok(const drsc_axis_params *p, double x)
 {
     return (isfinite(x) && ((p->x_min_mm <= x) && (x <= p->x_max_mm)));
 }
@@ -144,9 +140,9 @@ static int measurement_ok(const drsc_axis_params *p, double x)
 /* _mv_advance: The state (x, v, a) after t (s of l) at constant jerk j (mm/s^3). */
 static double mv_advance(double x, double v, double a, double j, double t, double *out1, double *out2)
 {
-    double x1 = 0;
-    double v1 = 0;
-    double a1 = 0;
+    double x1 = 0.0;
+    double v1 = 0.0;
+    double a1 = 0.0;
     x1 = (x + (t * (v + (t * ((0.5 * a) + (t * (j / 6.0)))))));
     v1 = (v + (t * (a + ((0.5 * j) * t))));
     a1 = (a + (j * t));
@@ -158,11 +154,11 @@ static double mv_advance(double x, double v, double a, double j, double t, doubl
 /* _mv_phase: One phase of t seconds at jerk j from (x, v, a): stored in the profile if write, and the end state. */
 static double mv_phase(drsc_ctrl_state *state, int64_t write, double x, double v, double a, double j, double t, double *out1, double *out2)
 {
-    drsc_ctrl_state *cs = 0;
+    drsc_ctrl_state *cs = NULL;
     int64_t k = 0;
-    double x1 = 0;
-    double v1 = 0;
-    double a1 = 0;
+    double x1 = 0.0;
+    double v1 = 0.0;
+    double a1 = 0.0;
     if (t <= 0.0) {
         *out1 = v;
         *out2 = a;
@@ -190,14 +186,14 @@ static double mv_phase(drsc_ctrl_state *state, int64_t write, double x, double v
 /* _mv_vel_change: Time-optimal jerk-limited change from (v, a) to (vt, 0) with |a| <= amax; returns the end state. */
 static double mv_vel_change(drsc_ctrl_state *state, int64_t write, double x, double v, double a, double vt, double amax, double jmax, double *out1, double *out2)
 {
-    double vz = 0;
-    double sgn = 0;
-    double w = 0;
-    double b = 0;
-    double ap2 = 0;
-    double ap = 0;
-    double t2 = 0;
-    double t1 = 0;
+    double vz = 0.0;
+    double sgn = 0.0;
+    double w = 0.0;
+    double b = 0.0;
+    double ap2 = 0.0;
+    double ap = 0.0;
+    double t2 = 0.0;
+    double t1 = 0.0;
     if (a > amax) {
         x = mv_phase(state, write, x, v, a, (-jmax), ((a - amax) / jmax), &v, &a);
         a = amax;
@@ -235,10 +231,10 @@ static double mv_vel_change(drsc_ctrl_state *state, int64_t write, double x, dou
 /* _mv_member: End position of the family's member sigma (see above), stored in the profile if write. */
 static double mv_member(drsc_ctrl_state *state, int64_t write, double x, double v, double a, double dirn, double sigma, double vlo, double vmax, double amax, double dmax, double jmax, double cruise_s)
 {
-    double w = 0;
-    double b = 0;
-    double vp = 0;
-    double lim = 0;
+    double w = 0.0;
+    double b = 0.0;
+    double vp = 0.0;
+    double lim = 0.0;
     w = (dirn * v);
     b = (dirn * a);
     if (sigma < 1.0) { /* already braking: raise a toward 0 by sigma of the way, then brake */
@@ -247,7 +243,7 @@ static double mv_member(drsc_ctrl_state *state, int64_t write, double x, double 
         return x;
     }
     vp = ((sigma >= 2.0) ? vmax : (vlo + ((sigma - 1.0) * (vmax - vlo))));
-    lim = (dmax < amax ? dmax : amax); /* a velocity change through 0 (a reversal): the lower of the two */
+    lim = ((dmax < amax) ? dmax : amax); /* a velocity change through 0 (a reversal): the lower of the two */
     if (w >= 0.0) {
         lim = ((vp >= w) ? amax : dmax);
     }
@@ -260,27 +256,27 @@ static double mv_member(drsc_ctrl_state *state, int64_t write, double x, double 
 /* _mv_plan: Plan the time-optimal profile from (x, v, a) at l to rest at xt into the state's profile. RT-safe. */
 static void mv_plan(drsc_ctrl_state *state, double l_s, double x, double v, double a, double xt, double vmax, double amax, double dmax, double jmax)
 {
-    drsc_ctrl_state *cs = 0;
-    double xs = 0;
-    double vs = 0;
-    double a_s = 0;
-    double dirn = 0;
-    double w = 0;
-    double b = 0;
-    double vz = 0;
-    double vlo = 0;
-    double lo = 0;
-    double hi = 0;
-    double dist = 0;
-    double cruise = 0;
-    double d_hi = 0;
-    double sigma = 0;
+    drsc_ctrl_state *cs = NULL;
+    double xs = 0.0;
+    double vs = 0.0;
+    double a_s = 0.0;
+    double dirn = 0.0;
+    double w = 0.0;
+    double b = 0.0;
+    double vz = 0.0;
+    double vlo = 0.0;
+    double lo = 0.0;
+    double hi = 0.0;
+    double dist = 0.0;
+    double cruise = 0.0;
+    double d_hi = 0.0;
+    double sigma = 0.0;
     int64_t it = 0;
-    double s_mid = 0;
-    double d = 0;
-    double vp = 0;
-    double d_lo = 0;
-    double xe = 0;
+    double s_mid = 0.0;
+    double d = 0.0;
+    double vp = 0.0;
+    double d_lo = 0.0;
+    double xe = 0.0;
     cs = &state[0];
     cs->mv_n = 0;
     cs->mv_dur_s = 0.0;
@@ -291,7 +287,7 @@ static void mv_plan(drsc_ctrl_state *state, double l_s, double x, double v, doub
     w = (dirn * v);
     b = (dirn * a);
     vz = (w + ((b * fabs(b)) / (2.0 * jmax)));
-    vlo = (vz > 0.0 ? vz : 0.0);
+    vlo = ((vz > 0.0) ? vz : 0.0);
     lo = (((b < 0.0) && (vz > 0.0)) ? 0.0 : 1.0);
     hi = 2.0;
     dist = (dirn * (xt - x));
@@ -332,10 +328,10 @@ static void mv_plan(drsc_ctrl_state *state, double l_s, double x, double v, doub
 /* _mv_brake: Plan the time-optimal brake from (x, v, a) at l to standstill (halt, stop). RT-safe. */
 static void mv_brake(drsc_ctrl_state *state, double l_s, double x, double v, double a, double dmax, double jmax)
 {
-    drsc_ctrl_state *cs = 0;
-    double xs = 0;
-    double vs = 0;
-    double a_s = 0;
+    drsc_ctrl_state *cs = NULL;
+    double xs = 0.0;
+    double vs = 0.0;
+    double a_s = 0.0;
     cs = &state[0];
     cs->mv_n = 0;
     cs->mv_dur_s = 0.0;
@@ -347,16 +343,16 @@ static void mv_brake(drsc_ctrl_state *state, double l_s, double x, double v, dou
 /* _mv_eval: (x_ref, dx_ref/dl, d2x_ref/dl2) of the commanded profile at l: the start state before it, the target after. */
 static double mv_eval(drsc_ctrl_state *state, double l_s, double *out1, double *out2)
 {
-    drsc_ctrl_state *cs = 0;
+    drsc_ctrl_state *cs = NULL;
     int64_t n = 0;
-    double u = 0;
+    double u = 0.0;
     int64_t k = 0;
     int64_t i = 0;
-    double j = 0;
-    double r = 0;
-    double x = 0;
-    double v = 0;
-    double a = 0;
+    double j = 0.0;
+    double r = 0.0;
+    double x = 0.0;
+    double v = 0.0;
+    double a = 0.0;
     cs = &state[0];
     n = cs->mv_n;
     u = (l_s - cs->mv_l0_s);
@@ -392,7 +388,7 @@ static double mv_eval(drsc_ctrl_state *state, double l_s, double *out1, double *
 /* _mv_clear: No command waiting, queued or in control: the pre-planned path has the reference (reset). */
 static void mv_clear(drsc_ctrl_state *state)
 {
-    drsc_ctrl_state *cs = 0;
+    drsc_ctrl_state *cs = NULL;
     cs = &state[0];
     cs->mv_cmd = DRSC_MV_CMD_NONE;
     cs->mv_mode = 0;
@@ -406,14 +402,14 @@ static void mv_clear(drsc_ctrl_state *state)
 /* _mv_refuse */
 static void mv_refuse(drsc_ctrl_state *state, int64_t cmd_id, int64_t error_id)
 {
-    drsc_ctrl_state *cs = 0;
+    drsc_ctrl_state *cs = NULL;
     cs = &state[0];
     cs->mv_error_cmd_id = cmd_id;
     cs->mv_error_id = error_id;
 }
 
 /* _mv_limit_ok */
-static int mv_limit_ok(double v)
+static bool mv_limit_ok(double v)
 {
     return (isfinite(v) && (v > 0.0));
 }
@@ -421,7 +417,7 @@ static int mv_limit_ok(double v)
 /* _mv_new_id */
 static int64_t mv_new_id(drsc_ctrl_state *state)
 {
-    drsc_ctrl_state *cs = 0;
+    drsc_ctrl_state *cs = NULL;
     cs = &state[0];
     cs->mv_last_id += 1;
     return cs->mv_last_id;
@@ -430,7 +426,7 @@ static int64_t mv_new_id(drsc_ctrl_state *state)
 /* _mv_post: Put a command in the mailbox for the next step; a command still waiting there is aborted unstarted. */
 static void mv_post(drsc_ctrl_state *state, int64_t kind, int64_t cmd_id, double pos, double vel, double acc, double dec, double jerk)
 {
-    drsc_ctrl_state *cs = 0;
+    drsc_ctrl_state *cs = NULL;
     cs = &state[0];
     if (cs->mv_cmd != DRSC_MV_CMD_NONE) {
         cs->mv_abort_from_id = cs->mv_cmd_id;
@@ -448,9 +444,9 @@ static void mv_post(drsc_ctrl_state *state, int64_t kind, int64_t cmd_id, double
 /* _mv_reference: (x, dx/dl, d2x/dl2) to plan from at l: the commanded profile's, or the pre-planned path's with d2x/dl2 = 0. */
 static double mv_reference(const drsc_ctrl_params *params, const drsc_segment *seg, drsc_ctrl_state *state, double l_s, double *out1, double *out2)
 {
-    double x = 0;
-    double v = 0;
-    double a = 0;
+    double x = 0.0;
+    double v = 0.0;
+    double a = 0.0;
     int64_t idx = 0;
     if (state[0].mv_mode != 0) {
         x = mv_eval(state, l_s, &v, &a);
@@ -468,7 +464,7 @@ static double mv_reference(const drsc_ctrl_params *params, const drsc_segment *s
 /* _mv_queue_move: Copy queue entry src to dst. */
 static void mv_queue_move(drsc_ctrl_state *state, int64_t dst, int64_t src)
 {
-    drsc_ctrl_state *cs = 0;
+    drsc_ctrl_state *cs = NULL;
     cs = &state[0];
     cs->mv_q_id[dst] = cs->mv_q_id[src];
     cs->mv_q_pos_mm[dst] = cs->mv_q_pos_mm[src];
@@ -481,13 +477,13 @@ static void mv_queue_move(drsc_ctrl_state *state, int64_t dst, int64_t src)
 /* _mv_take: Step's part of commanded motion at l (RT-safe): the profile's end, the next queued move, the mailbox. */
 static void mv_take(const drsc_ctrl_params *params, const drsc_segment *seg, drsc_ctrl_state *state, double l_s)
 {
-    const drsc_ctrl_params *cp = 0;
-    drsc_ctrl_state *cs = 0;
-    int over = 0;
-    double l_end = 0;
-    double x = 0;
-    double v = 0;
-    double a = 0;
+    const drsc_ctrl_params *cp = NULL;
+    drsc_ctrl_state *cs = NULL;
+    double l_end = 0.0;
+    bool over = false;
+    double x = 0.0;
+    double v = 0.0;
+    double a = 0.0;
     int64_t first = 0;
     int64_t kept = 0;
     int64_t k = 0;
@@ -495,8 +491,6 @@ static void mv_take(const drsc_ctrl_params *params, const drsc_segment *seg, drs
     cp = &params[0];
     cs = &state[0];
     /* the motion in control is over: the profile (or the pre-planned path) has ended at rest */
-    over = 0;
-    l_end = l_s;
     if (cs->mv_mode != 0) {
         l_end = (cs->mv_l0_s + cs->mv_dur_s);
         over = ((l_s - cs->mv_l0_s) >= cs->mv_dur_s);
@@ -559,7 +553,7 @@ static void mv_take(const drsc_ctrl_params *params, const drsc_segment *seg, drs
 /* move_absolute: Command a jerk-limited move to rest at position_mm (PLCopen MC_MoveAbsolute). RT-safe. Returns its id. */
 DRSC_API int64_t drsc_move_absolute(const drsc_ctrl_params *params, const drsc_axis_params *ap, int64_t n_ap, drsc_ctrl_state *state, double position_mm, double velocity_mm_s, double acceleration_mm_s2, double deceleration_mm_s2, double jerk_mm_s3, int64_t buffered)
 {
-    drsc_ctrl_state *cs = 0;
+    drsc_ctrl_state *cs = NULL;
     int64_t cmd_id = 0;
     int64_t n = 0;
     int64_t err = 0;
@@ -615,7 +609,7 @@ DRSC_API int64_t drsc_move_absolute(const drsc_ctrl_params *params, const drsc_a
 /* halt: Command a jerk-limited brake to standstill (PLCopen MC_Halt): moves stay accepted. RT-safe. Returns its id. */
 DRSC_API int64_t drsc_halt(drsc_ctrl_state *state, double deceleration_mm_s2, double jerk_mm_s3)
 {
-    drsc_ctrl_state *cs = 0;
+    drsc_ctrl_state *cs = NULL;
     int64_t cmd_id = 0;
     cs = &state[0];
     cmd_id = mv_new_id(state);
@@ -634,7 +628,7 @@ DRSC_API int64_t drsc_halt(drsc_ctrl_state *state, double deceleration_mm_s2, do
 /* stop: Command a brake to standstill, then refuse moves and halts until release_stop (PLCopen MC_Stop). RT-safe. */
 DRSC_API int64_t drsc_stop(drsc_ctrl_state *state, double deceleration_mm_s2, double jerk_mm_s3)
 {
-    drsc_ctrl_state *cs = 0;
+    drsc_ctrl_state *cs = NULL;
     int64_t cmd_id = 0;
     cs = &state[0];
     cmd_id = mv_new_id(state);
@@ -652,7 +646,7 @@ DRSC_API int64_t drsc_stop(drsc_ctrl_state *state, double deceleration_mm_s2, do
 /* release_stop: Accept moves and halts again after a stop (the stop's brake runs to its end). RT-safe. Returns 0. */
 DRSC_API int64_t drsc_release_stop(drsc_ctrl_state *state)
 {
-    drsc_ctrl_state *cs = 0;
+    drsc_ctrl_state *cs = NULL;
     cs = &state[0];
     cs->mv_stopped = 0;
     return 0;
@@ -661,7 +655,7 @@ DRSC_API int64_t drsc_release_stop(drsc_ctrl_state *state)
 /* motion_status: The status bits of command cmd_id (MV_STATUS_*: busy, active, done, aborted, error; 0 = unknown). RT-safe. */
 DRSC_API int64_t drsc_motion_status_bits(const drsc_ctrl_state *state, int64_t cmd_id)
 {
-    const drsc_ctrl_state *cs = 0;
+    const drsc_ctrl_state *cs = NULL;
     int64_t k = 0;
     cs = &state[0];
     if ((cmd_id <= 0) || (cmd_id > cs->mv_last_id)) {
@@ -693,10 +687,10 @@ DRSC_API int64_t drsc_motion_status_bits(const drsc_ctrl_state *state, int64_t c
 /* reset: Initialise the state for a start at rest at positions ``x_meas`` (mm). */
 DRSC_API void drsc_reset(const drsc_ctrl_params *params, const drsc_axis_params *ap, drsc_ctrl_state *state, drsc_axis_state *ax, const double *x_meas, const double *y0)
 {
-    drsc_ctrl_state *cs = 0;
+    drsc_ctrl_state *cs = NULL;
     int64_t i = 0;
-    const drsc_axis_params *p = 0;
-    drsc_axis_state *a = 0;
+    const drsc_axis_params *p = NULL;
+    drsc_axis_state *a = NULL;
     cs = &state[0];
     cs->tick = 0;
     cs->t_s = 0.0;
@@ -742,7 +736,7 @@ DRSC_API void drsc_reset_fault(const drsc_ctrl_params *params, drsc_ctrl_state *
 {
     int64_t n = 0;
     int64_t i = 0;
-    drsc_axis_state *a = 0;
+    drsc_axis_state *a = NULL;
     clear_faults(state);
     n = params[0].n_axes;
     if (n_ax < n) {
@@ -760,86 +754,90 @@ DRSC_API void drsc_reset_fault(const drsc_ctrl_params *params, drsc_ctrl_state *
 /* step: One sample period of the DRSC controller. RT-safe. Returns the fault bits. */
 DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_params *ap, int64_t n_ap, const drsc_segment *seg, int64_t n_seg, drsc_ctrl_state *state, drsc_axis_state *ax, int64_t n_ax, const double *x_meas, int64_t n_x, double *y_cmd, int64_t n_y)
 {
-    const drsc_ctrl_params *cp = 0;
-    drsc_ctrl_state *cs = 0;
+    const drsc_ctrl_params *cp = NULL;
+    drsc_ctrl_state *cs = NULL;
     int64_t n = 0;
-    double dt = 0;
-    int short_ = 0;
+    double dt = 0.0;
+    bool short_ = false;
     int64_t i = 0;
-    double x = 0;
-    const drsc_axis_params *p = 0;
-    drsc_axis_state *a = 0;
-    int good = 0;
-    double y_prev = 0;
-    double u = 0;
-    double y1 = 0;
-    double y2 = 0;
-    double v_model = 0;
-    double flow = 0;
-    double theta = 0;
-    double dx = 0;
-    double phi = 0;
-    double z = 0;
-    double pv = 0;
-    double gain = 0;
-    double z1 = 0;
-    double z2 = 0;
-    double deficit = 0;
-    int held = 0;
-    double l_s = 0;
-    double ilc_frac = 0;
-    int64_t idx = 0;
-    double xr = 0;
-    double dxr = 0;
-    double ddxr = 0;
-    int path_at_rest = 0;
-    double dl_dt = 0;
-    double d2l_dt2 = 0;
-    double dirn = 0;
-    const drsc_segment *s = 0;
-    double chi_raw = 0;
-    double e = 0;
-    double et = 0;
-    double d = 0;
-    double chi_c = 0;
-    int64_t ia = 0;
-    double xa = 0;
-    double dxa = 0;
-    double ddxa = 0;
-    int ahead = 0;
-    int here = 0;
-    double chi = 0;
-    int ms = 0;
-    int64_t m = 0;
-    double u_master = 0;
-    int cc = 0;
-    double x_sum = 0;
-    int64_t j = 0;
-    double g = 0;
-    double ffv = 0;
+    double x = 0.0;
+    const drsc_axis_params *p = NULL;
+    drsc_axis_state *a = NULL;
+    bool good = false;
+    double y_prev = 0.0;
+    double u = 0.0;
+    double y1 = 0.0;
+    double y2 = 0.0;
+    double v_model = 0.0;
+    double flow = 0.0;
+    double theta = 0.0;
+    double dx = 0.0;
+    double phi = 0.0;
+    double z = 0.0;
+    double pv = 0.0;
+    double gain = 0.0;
+    double z1 = 0.0;
+    double z2 = 0.0;
+    double deficit = 0.0;
+    bool held = false;
+    double l_s = 0.0;
+    double ilc_frac = 0.0;
+    double r = 0.0;
+    double q = 0.0;
     int64_t k = 0;
+    int64_t idx = 0;
+    double xr = 0.0;
+    double dxr = 0.0;
+    double ddxr = 0.0;
+    bool path_at_rest = false;
+    double dl_dt = 0.0;
+    double d2l_dt2 = 0.0;
+    double dirn = 0.0;
+    const drsc_segment *s = NULL;
+    double chi_raw = 0.0;
+    double e = 0.0;
+    double et = 0.0;
+    double d = 0.0;
+    double chi_c = 0.0;
+    int64_t ia = 0;
+    double xa = 0.0;
+    double dxa = 0.0;
+    double ddxa = 0.0;
+    bool ahead = false;
+    bool here = false;
+    double chi = 0.0;
+    bool ms = false;
+    int64_t m = 0;
+    double u_master = 0.0;
+    bool cc = false;
+    double x_sum = 0.0;
+    int64_t j = 0;
+    double g = 0.0;
+    double ffv = 0.0;
     int64_t i_prev = 0;
     int64_t i_next = 0;
-    double es = 0;
-    double y = 0;
+    double es = 0.0;
+    double y = 0.0;
     int64_t sat = 0;
-    int moving = 0;
-    double x_hi = 0;
-    double x_lo = 0;
-    double emax = 0;
+    bool moving = false;
+    double x_hi = 0.0;
+    double x_lo = 0.0;
+    double emax = 0.0;
     cp = &params[0];
     cs = &state[0];
     n = cp->n_axes;
     dt = cp->dt_s;
     short_ = ((n_x < n) || (n_y < n) || (n_ap < n) || (n_ax < n));
-    short_ = (short_ || ((cp->ilc_dl_s > 0.0) && ((cp->ilc_n < 2) || (cp->ilc_n > DRSC_ILC_POINTS))));
+    /* a learned table's grid: 2 to ILC_POINTS points, dl >= 1e-6 s and |l0| <= 1e6 s (layout.ILC_DL_MIN_S, */
+    /* ILC_L0_MAX_S), within which the cell computed from l below is the exact one and (l - l0) / dl is finite */
+    short_ = (short_ || ((cp->ilc_dl_s > 0.0) && ((cp->ilc_n < 2) || (cp->ilc_n > DRSC_ILC_POINTS) || (cp->ilc_dl_s < 1e-06) || (fabs(cp->ilc_l0_s) > 1000000.0))));
     if (short_ || (cp->n_segments < 1) || (n_seg < cp->n_segments)) {
         /* arrays too short to touch safely: nothing is read or written */
         cs->fault |= DRSC_FAULT_BAD_ARGUMENT;
         cs->reaction = DRSC_REACTION_SAFE;
         return cs->fault;
     }
-    cs->t_s = (cs->tick * dt);
+    cs->t_s = (((double)cs->tick) * dt);
     /* 1. measurement checks (always a fault: nothing can be held on a bad sample) */
     if (cs->reaction != DRSC_REACTION_SAFE) {
         for (i = 0; i < n; i++) {
@@ -892,7 +890,7 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
             pv = a->vg_p;
             gain = ((pv * phi) / (cp->vg_forget + ((phi * pv) * phi)));
             a->vg_theta = clip((theta + (gain * (z - (theta * phi)))), cp->vg_min, cp->vg_max);
-            a->vg_p = (1.0 < ((pv - ((gain * phi) * pv)) / cp->vg_forget) ? 1.0 : ((pv - ((gain * phi) * pv)) / cp->vg_forget));
+            a->vg_p = ((1.0 < ((pv - ((gain * phi) * pv)) / cp->vg_forget)) ? 1.0 : ((pv - ((gain * phi) * pv)) / cp->vg_forget));
         }
         /* state-variable filter: z1 -> x, z2 = dz1/dt; a_hat is the backward */
         /* difference of z2 (unbiased on ramps, half a sample late) */
@@ -929,13 +927,28 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
         l_s = ((cs->t_s - cs->tau_s) - cs->hold_s); /* tau = 0 outside DRSC; hold_s = 0 until a hold or a fault */
     }
     cs->l_s = l_s;
-    /* learned feed-forward: the table cell [k, k + 1] that holds l, and where l lies in it */
+    /* learned feed-forward: the table cell [k, k + 1] that holds l, and where l lies in it. The cell is */
+    /* computed from l in constant time: k = floor((l - l0) / dl) within [0, n - 2], then one check against */
+    /* each neighbouring grid point l0 + k dl as the table defines it (rounding can put k one cell off at a */
+    /* grid point, never more: with dl >= 1e-6 s and |l0| <= 1e6 s a grid point's rounding is below 2^-12 */
+    /* of a cell), and never behind the last tick's cell (l never decreases, though an ulp of rounding might); */
+    /* the cell of the forward walk this replaced, bit for bit (tests/test_export.py) */
     ilc_frac = 0.0;
     if (cp->ilc_dl_s > 0.0) {
-        while ((cs->ilc_idx < (cp->ilc_n - 2)) && (l_s >= (cp->ilc_l0_s + ((cs->ilc_idx + 1) * cp->ilc_dl_s)))) {
-            cs->ilc_idx += 1;
+        r = ((l_s - cp->ilc_l0_s) / cp->ilc_dl_s); /* l in cells from l0 */
+        q = clip(r, 0.0, (((double)cp->ilc_n) - 2.0));
+        k = ((int64_t)(q));
+        if (((double)k) > q) {
+            k -= 1; /* a conversion that rounds (IEC's LREAL_TO_LINT) instead of truncating (C, numba) */
         }
-        ilc_frac = clip((((l_s - cp->ilc_l0_s) / cp->ilc_dl_s) - cs->ilc_idx), 0.0, 1.0);
+        if ((k > cs->ilc_idx) && (l_s < (cp->ilc_l0_s + (((double)k) * cp->ilc_dl_s)))) {
+            k -= 1;
+        }
+        if ((k < (cp->ilc_n - 2)) && (l_s >= (cp->ilc_l0_s + (((double)(k + 1)) * cp->ilc_dl_s)))) {
+            k += 1;
+        }
+        cs->ilc_idx = ((k > cs->ilc_idx) ? k : cs->ilc_idx);
+        ilc_frac = clip((r - ((double)cs->ilc_idx)), 0.0, 1.0);
     }
     idx = path_eval(seg, cp->n_segments, cs->seg_idx, l_s, &xr, &dxr, &ddxr);
     cs->seg_idx = idx;
@@ -990,7 +1003,7 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
             chi_raw += (d * et);
         }
         chi_raw *= cp->k_drsc;
-        chi_c = (isfinite(chi_raw) ? clip(chi_raw, 0.0, 1.0) : 1.0);
+        chi_c = ((isfinite(chi_raw)) ? clip(chi_raw, 0.0, 1.0) : 1.0);
         /* look-ahead: slow down to slow_zone_rate where x_ref(l) or x_ref(l + lead) lies in the zone */
         if (cp->slow_zone_rate < 1.0) {
             ia = path_eval(seg, cp->n_segments, cs->seg_idx_ahead, (l_s + cp->slow_zone_lead_s), &xa, &dxa, &ddxa);
@@ -1001,7 +1014,7 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
             ahead = ((dxa != 0.0) && ((cp->slow_zone_lo_mm <= xa) && (xa <= cp->slow_zone_hi_mm)));
             here = ((dxr != 0.0) && ((cp->slow_zone_lo_mm <= xr) && (xr <= cp->slow_zone_hi_mm)));
             if (ahead || here) {
-                chi_c = ((1.0 - cp->slow_zone_rate) > chi_c ? (1.0 - cp->slow_zone_rate) : chi_c);
+                chi_c = (((1.0 - cp->slow_zone_rate) > chi_c) ? (1.0 - cp->slow_zone_rate) : chi_c);
             }
         }
         chi = (cs->chi + (cp->chi_filter_gain * (chi_c - cs->chi)));
@@ -1022,7 +1035,7 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     /* slave tracks the master's measured x with the master's velocity */
     /* demand u_m as its feed-forward (electronic gearing to the master) */
     ms = (cp->mode == DRSC_MODE_MASTER_SLAVE);
-    m = (ms ? cp->master_axis : 0);
+    m = ((ms) ? cp->master_axis : 0);
     u_master = 0.0;
     cc = (cp->mode == DRSC_MODE_CROSS_COUPLED);
     x_sum = 0.0;
@@ -1072,7 +1085,7 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
                 i_next = ((i < (n - 1)) ? (i + 1) : 0);
                 es = (0.5 * ((ax[i_prev].x_mm - a->x_mm) + (ax[i_next].x_mm - a->x_mm)));
             } else {
-                es = (((x_sum - a->x_mm) / (n - 1)) - a->x_mm);
+                es = (((x_sum - a->x_mm) / ((double)(n - 1))) - a->x_mm);
             }
             a->cc_integral_mm_s = clip((a->cc_integral_mm_s + ((cp->cc_ki_per_s2 * es) * dt)), (-p->integral_limit_mm_s), p->integral_limit_mm_s);
             u += ((cp->cc_kp_per_s * es) + a->cc_integral_mm_s);
@@ -1140,8 +1153,8 @@ DRSC_API int64_t drsc_step(const drsc_ctrl_params *params, const drsc_axis_param
     x_hi = ax[0].x_mm;
     x_lo = ax[0].x_mm;
     for (i = 1; i < n; i++) {
-        x_hi = (ax[i].x_mm > x_hi ? ax[i].x_mm : x_hi);
-        x_lo = (ax[i].x_mm < x_lo ? ax[i].x_mm : x_lo);
+        x_hi = ((ax[i].x_mm > x_hi) ? ax[i].x_mm : x_hi);
+        x_lo = ((ax[i].x_mm < x_lo) ? ax[i].x_mm : x_lo);
     }
     emax = (x_hi - x_lo);
     cs->sync_error_mm = emax;
@@ -1169,9 +1182,10 @@ DRSC_API int64_t drsc_run(const drsc_ctrl_params *params, const drsc_axis_params
                           int64_t n_ax, const double *x_series, double *y_series, int64_t n_ticks, int64_t stride)
 {
     int64_t status = 0;
-    for (int64_t k = 0; k < n_ticks; k++)
-        status |= drsc_step(params, ap, n_ap, seg, n_seg, state, ax, n_ax, x_series + k * stride, stride,
-                            y_series + k * stride, stride);
+    for (int64_t k = 0; k < n_ticks; k++) {
+        status |= drsc_step(params, ap, n_ap, seg, n_seg, state, ax, n_ax, x_series + (k * stride), stride,
+                            y_series + (k * stride), stride);
+    }
     return status;
 }
 

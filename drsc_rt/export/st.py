@@ -12,8 +12,9 @@ What DIR gets:
                tau_s : LREAL, l_s : LREAL, active : BOOL, error : BOOL
 
   ``enable`` rising edge: the controller is reset at the scenario's rest state (x0_mm, y0_v, set
-  by DRSC_<NAME>_LOAD on the first call) and steps in the same cycle; while ``enable`` is TRUE it steps once
-  per call (call it once per task cycle, the task interval = the scenario's dt_s); while FALSE the
+  by DRSC_<NAME>_LOAD on the first call), or with ``start_here`` where the axes are (``start_x_mm``,
+  ``start_y_v``: as C's drsc_instance_reset, bumpless), and steps in the same cycle; while ``enable``
+  is TRUE it steps once per call (call it once per task cycle, the task interval = the scenario's dt_s); while FALSE the
   commands are each axis's safe command. ``reset`` rising edge while enabled: the latched fault is
   acknowledged (DRSC_RESET_FAULT: resume from the last good state).
 * ``README.md``: how to import it into CODESYS, TwinCAT 3 and OpenPLC, PLCopen style.
@@ -32,13 +33,14 @@ them on a named array type): the rest state is set in DRSC_<NAME>_LOAD as well.
 
 from __future__ import annotations
 
-import math
 import re
 from pathlib import Path
 
 import numpy as np
 
 from drsc_rt.errors import ConfigError
+from drsc_rt.export.st_literals import st_real
+from drsc_rt.faults import FAULT_BAD_ARGUMENT
 
 __all__ = ["export_st", "st_source", "st_real", "fb_name", "make_golden", "HARNESS_DIR", "N_TYPE"]
 
@@ -50,13 +52,6 @@ AP_TYPE = "DRSC_AXIS_PARAMS_N"
 AX_TYPE = "DRSC_AXIS_STATE_N"
 SEG_TYPE = "DRSC_SEGMENT_S"
 
-# MATIEC checks every real literal with strtof (constant_folding.cc), so it refuses what a float
-# cannot hold; a margin inside FLT_MIN = 1.1754943508222875e-38 and FLT_MAX = 3.4028234663852886e38
-_LIT_MIN = 1.2e-38
-_LIT_MAX = 3.4e38
-_POW2_DOWN = 2.0**-100  # 7.8886090522101181E-31, an exact decimal round trip
-_POW2_UP = 2.0**100
-
 
 def fb_name(name: str) -> str:
     """``DRSC_<NAME>``: the scenario's name as an IEC identifier (letters, digits, single underscores)."""
@@ -67,35 +62,6 @@ def fb_name(name: str) -> str:
     if len(ident) > 32:
         raise ConfigError(f"--name {name[:40]!r}: at most 32 characters for DRSC_<NAME>")
     return f"DRSC_{ident}"
-
-
-def _lit(v: float) -> str:
-    return f"{v:.16E}"  # 17 significant digits: reads back as the same double
-
-
-def st_real(v: float, what: str = "value") -> str:
-    """An LREAL literal (or exact product of literals) that MATIEC accepts and C reads as exactly ``v``."""
-    v = float(v)
-    if not math.isfinite(v):
-        raise ConfigError(f"{what} is {v}: ST has no literal for a non-finite LREAL")
-    if v == 0.0:
-        return "-0.0" if math.copysign(1.0, v) < 0 else "0.0"
-    a, factors = v, []
-    while abs(a) < _LIT_MIN:
-        a *= _POW2_UP  # exact: a power of two
-        factors.append(_POW2_DOWN)
-    while abs(a) > _LIT_MAX:
-        a *= _POW2_DOWN
-        factors.append(_POW2_UP)
-    if not factors:
-        return _lit(v)
-    text = "(" + " * ".join([_lit(a), *(_lit(f) for f in factors)]) + ")"
-    back = a
-    for f in factors:
-        back *= f
-    if back != v:  # cannot happen for a finite double (scaling by powers of two), but never emit a wrong one
-        raise ConfigError(f"{what} = {v!r} cannot be written exactly as an ST literal")
-    return text
 
 
 def _value(dtype: np.dtype, field: str, value, what: str) -> str:
@@ -260,7 +226,9 @@ def _function_block(fb: str, n: int, dt_s: float) -> str:
     return f"""\
 FUNCTION_BLOCK {fb}
 (* The DRSC controller of the exported scenario: call once per task cycle, the cycle = {dt_s!r} s.
-   enable rising edge: reset at rest at x0_mm with the commands y0_v, then step in the same call;
+   enable rising edge: reset at rest at x0_mm with the commands y0_v (start_here: at start_x_mm with
+   start_y_v, bumpless: the first command is start_y_v where the axes are on the path), then step in the
+   same call (a start value that is not finite: no start, fault = DRSC_FAULT_BAD_ARGUMENT, safe commands);
    enable TRUE: one step per call; FALSE: every command is the axis's safe_command_v.
    reset rising edge (while enabled): acknowledge the latched fault, resume (DRSC_RESET_FAULT). *)
 VAR_INPUT
@@ -278,6 +246,9 @@ VAR_INPUT
     halt_execute : BOOL;
     halt_deceleration_mm_s2 : LREAL;
     halt_jerk_mm_s3 : LREAL;
+    start_here : BOOL;  (* at the enable rising edge: TRUE starts at start_x_mm, FALSE at the rest state *)
+    start_x_mm : {N_TYPE};  (* where the axes are, mm (typically x_mm of this cycle) *)
+    start_y_v : {N_TYPE};  (* the commands holding them there, V: the first command (bumpless) *)
 END_VAR
 VAR_OUTPUT
     y_v : {N_TYPE};  (* valve commands, V *)
@@ -307,11 +278,14 @@ VAR
     x0_mm : {N_TYPE};  (* rest state: positions, mm (set by the LOAD function) *)
     y0_v : {N_TYPE};  (* rest state: commands, V *)
     x_in : {N_TYPE};
+    x_start : {N_TYPE};
+    y_start : {N_TYPE};
     loaded : BOOL := FALSE;
     move_fb : DRSC_MoveAbsolute;  (* MOVE is a standard function's name: the instances have suffixes *)
     halt_fb : DRSC_Halt;
     enable_prev : BOOL := FALSE;
     reset_prev : BOOL := FALSE;
+    started : BOOL := FALSE;  (* the last rising edge of enable reset the controller *)
     done : BOOL;
     i : LINT;
 END_VAR
@@ -320,13 +294,27 @@ END_VAR
         loaded := TRUE;
     END_IF;
     IF enable AND NOT enable_prev THEN
-        done := DRSC_RESET(params := params, ap := ap, state := state, ax := ax, x_meas := x0_mm, y0 := y0_v);
-    ELSIF enable AND reset AND NOT reset_prev THEN
+        x_start := x0_mm;
+        y_start := y0_v;
+        IF start_here THEN
+            x_start := start_x_mm;
+            y_start := start_y_v;
+        END_IF;
+        started := TRUE;  (* a start value that is not finite: no start, DRSC_FAULT_BAD_ARGUMENT (as C) *)
+        FOR i := 0 TO {n - 1} DO
+            IF NOT (DRSC_ISFINITE(x_start[i]) AND DRSC_ISFINITE(y_start[i])) THEN
+                started := FALSE;
+            END_IF;
+        END_FOR;
+        IF started THEN
+            done := DRSC_RESET(params := params, ap := ap, state := state, ax := ax, x_meas := x_start, y0 := y_start);
+        END_IF;
+    ELSIF enable AND started AND reset AND NOT reset_prev THEN
         done := DRSC_RESET_FAULT(params := params, state := state, ax := ax);
     END_IF;
     enable_prev := enable;
     reset_prev := reset;
-    IF enable THEN
+    IF enable AND started THEN
         move_fb(Execute := move_execute, Position := move_position_mm, Velocity := move_velocity_mm_s,
              Acceleration := move_acceleration_mm_s2, Deceleration := move_deceleration_mm_s2,
              Jerk := move_jerk_mm_s3, Buffered := move_buffered, params := params, ap := ap, state := state);
@@ -350,10 +338,13 @@ END_VAR
         FOR i := 0 TO {n - 1} DO
             y_v[i] := ap[i].safe_command_v;
         END_FOR;
+        IF enable THEN
+            fault := {FAULT_BAD_ARGUMENT};  (* DRSC_FAULT_BAD_ARGUMENT: the start was refused; a new edge retries *)
+        END_IF;
     END_IF;
     tau_s := state.tau_s;
     l_s := state.l_s;
-    active := enable AND (state.reaction = 0);
+    active := enable AND started AND (state.reaction = 0);
     error := fault <> 0;
 END_FUNCTION_BLOCK
 """
@@ -405,21 +396,27 @@ END_CONFIGURATION
 """
 
 
-def make_golden(resolved: dict) -> dict:
+def make_golden(resolved: dict, learned=None) -> dict:
     """The golden run (issue 10): the scenario's closed-loop positions replayed into a fresh controller.
 
+    ``learned`` (drsc_rt.learning.Learned): the learned cycle instead, its scenario and table in both.
     Returns x0, y0, x (ticks, N), y (ticks, N), tau, l, fault and the parameter arrays before any step.
     """
     from drsc_rt import _kernels
     from drsc_rt import scenario as S
     from drsc_rt.controller import Controller
 
-    result = S.simulate(resolved)
+    configure = None
+    if learned is not None:
+        resolved, configure = learned.resolved, learned.configure
+    result = S.simulate(resolved, configure=configure)
     n = len(resolved["plant"])
     x0 = np.full(n, float(resolved["path"]["start_mm"]))
     y0 = np.array(result.plant.y_rest, dtype=np.float64)
     x_meas = np.ascontiguousarray(result.x_mm, dtype=np.float64)
     ctrl = Controller(resolved["controller"], resolved["path"], n_axes=n, dt_s=resolved["scenario"]["dt_s"])
+    if configure is not None:
+        configure(ctrl)
     ctrl.reset(x0, y0)
     params, ap, seg = (a.copy() for a in ctrl.arrays[:3])
     arrays = ctrl.arrays
@@ -513,13 +510,18 @@ def _commands_csv(commands: dict) -> str:
     return "\n".join(rows) + "\n"
 
 
-def export_st(resolved: dict, out_dir: str | Path, name: str) -> dict:
-    """Write the ST export of the resolved scenario into ``out_dir``; return a summary (files, FB, sizes)."""
+def export_st(resolved: dict, out_dir: str | Path, name: str, learned_file=None) -> dict:
+    """Write the ST export of the resolved scenario into ``out_dir``; return a summary (files, FB, sizes).
+
+    A scenario that learns, or ``learned_file``, is exported as its learned cycle (drsc_rt.export.learned):
+    the table is written by the LOAD function, ``learned.csv`` beside the FB."""
     from drsc_rt import _atomic
     from drsc_rt.errors import OutputError
+    from drsc_rt.export.learned import LEARNED_FILE, learned_setup, table_csv
 
     fb = fb_name(name)
-    g = make_golden(resolved)
+    learned = learned_setup(resolved, learned_file)
+    g = make_golden(resolved, learned)
     params, ap, seg = g["arrays"]
     text = st_source(fb, params, ap, seg, g["x0"], g["y0"])
     out = Path(out_dir)
@@ -531,6 +533,8 @@ def export_st(resolved: dict, out_dir: str | Path, name: str) -> dict:
     files["test/iec2c_main.st"] = iec2c_main(fb)
     for k, v in golden_csvs(g).items():
         files[f"test/{k}"] = v
+    if learned.table_mm_s is not None:
+        files[LEARNED_FILE] = table_csv(learned.table_mm_s, learned.l0_s, learned.dl_s)
     for rel, content in files.items():
         with _atomic.atomic_write(out / rel) as f:
             f.write(content)
@@ -541,8 +545,16 @@ def export_st(resolved: dict, out_dir: str | Path, name: str) -> dict:
         "n_axes": int(ap.shape[0]),
         "n_segments": int(seg.shape[0]),
         "golden_ticks": int(g["x"].shape[0]),
+        "learned": learned_summary(learned),
         "st_lines": text.count("\n"),
     }
+
+
+def learned_summary(learned):
+    """The JSON of what an export learned (drsc_rt.export.bundle.learned_summary)."""
+    from drsc_rt.export import bundle
+
+    return bundle.learned_summary(learned)
 
 
 def readme(fb: str, n: int, s: int, dt_s: float) -> str:
@@ -567,6 +579,9 @@ with its data types and functions, no global variables, no pointers, no dynamic 
 | IN | `x_mm` | `{N_TYPE}` (ARRAY[0..{n - 1}] OF LREAL) | measured positions, mm, axis 1 at index 0 |
 | IN | `enable` | BOOL | rising edge: reset at rest (`x0_mm`, `y0_v`), start; TRUE: step; FALSE: safe commands |
 | IN | `reset` | BOOL | rising edge while enabled: acknowledge a latched fault and resume from the last good state |
+| IN | `start_here` | BOOL | at the `enable` rising edge: TRUE starts at `start_x_mm`/`start_y_v`, FALSE at rest |
+| IN | `start_x_mm` | `{N_TYPE}` | where the axes are at the start, mm (e.g. this cycle's `x_mm`) |
+| IN | `start_y_v` | `{N_TYPE}` | the commands holding them there, V (bumpless); not finite: no start, fault 16 |
 | OUT | `y_v` | `{N_TYPE}` | valve commands, V |
 | OUT | `fault` | LINT | latched fault bits (0 = none; the bits of drsc_rt.faults, listed in docs/supervision.md) |
 | OUT | `tau_s`, `l_s` | LREAL | the DRSC delay tau and the path parameter l, s |

@@ -17,7 +17,8 @@ the line number:
 * expressions: float and int literals, names, module constants (FAULT_*, REACTION_*, MODE_*), struct
   field access, array indexing, ``arr.shape[0]`` (the array's length argument), + - * / % | &,
   comparisons (chains too), ``and``/``or``/``not``, ``a if c else b``, ``math.isfinite``,
-  ``math.sqrt``, ``abs``, ``max``/``min`` of two, calls of helpers.
+  ``math.sqrt``, ``abs``, ``max``/``min`` of two, ``int`` of a float (C's truncating conversion; ST's
+  LREAL_TO_LINT, which rounds), calls of helpers.
 
 Evaluation order and rounding are kept: every binary operation is parenthesised as Python parsed it
 (C's left-to-right associativity is then never relied on), ints and floats mix as in numba (an int64
@@ -30,8 +31,12 @@ them of finite values). Comments of the Python source are carried over.
 ``to_st(n_axes, n_segments)`` writes the same functions in Structured Text, for fixed array sizes
 (ST has no pointers nor open arrays in the subset CODESYS, TwinCAT 3 and matiec share): one-record
 arrays (params, state) become single structs, a local naming one record becomes its array and an index
-local, ``a if c else b`` becomes SEL(c, b, a) (both operands are evaluated: the kernel's are pure),
-``math.isfinite`` DRSC_ISFINITE ((x = x) AND ABS(x) <= the largest LREAL), an int operand of a float
+local, ``v = a if c else b`` (and a return of one) becomes IF c THEN v := a ELSE v := b, ``v = p and q``
+nested IFs (SEL and IEC's AND/OR evaluate every operand, and an operand the condition guards may trap:
+``isfinite(x) and x <= hi`` compares a NaN; a conditional or and/or inside a larger expression is
+refused, in if/while conditions and/or are IEC's AND/OR, so the kernel keeps guarded operands out of
+them), ``math.isfinite`` DRSC_ISFINITE (x = x, then |x| against the largest LREAL inside an IF: comparisons
+and an exact subtraction, no floating-point exception on any input), an int operand of a float
 operation LINT_TO_LREAL, a scalar argument the body assigns an input ``NAME_in`` copied into a local,
 a function without a result returns BOOL TRUE; names ST reserves (case-insensitive) get a suffix.
 """
@@ -49,9 +54,10 @@ from pathlib import Path
 from drsc_rt import _kernels, faults, layout
 from drsc_rt.export.header import STRUCTS
 
-__all__ = ["TranslationError", "to_c", "to_st", "C_PATH", "main"]
+__all__ = ["TranslationError", "to_c", "to_h", "to_st", "C_PATH", "H_PATH", "main"]
 
 C_PATH = Path(__file__).with_name("drsc_step.c")
+H_PATH = Path(__file__).with_name("drsc_step.h")  # the prototypes of drsc_step.c's public functions
 
 
 class TranslationError(Exception):
@@ -60,7 +66,7 @@ class TranslationError(Exception):
 
 # ----------------------------------------------------------------- types
 
-DOUBLE, INT, BOOL, VOID = "double", "int64_t", "int", "void"
+DOUBLE, INT, BOOL, VOID = "double", "int64_t", "bool", "void"  # bool: <stdbool.h> (MISRA C:2012 10.3, 14.4)
 _STRUCT_OF_DTYPE = {id(dt): name for name, dt in STRUCTS}
 
 
@@ -419,6 +425,8 @@ class _Function:
                 return BOOL
             if name in ("math.sqrt",):
                 return DOUBLE
+            if name == "int":
+                return INT
             if name in ("abs", "max", "min"):
                 ts = {self.type_of(a) for a in node.args}
                 return DOUBLE if DOUBLE in ts else INT
@@ -446,7 +454,7 @@ class _Function:
     def expr(self, node) -> str:
         if isinstance(node, ast.Constant):
             if isinstance(node.value, bool):
-                return "1" if node.value else "0"
+                return "true" if node.value else "false"
             if isinstance(node.value, float):
                 text = repr(node.value)
                 return text if ("." in text or "e" in text) else text + ".0"
@@ -469,7 +477,9 @@ class _Function:
                 return self.sig.lengths[arr.id]
             return f"{self.expr(node.value)}[{self.expr(node.slice)}]"
         if isinstance(node, ast.BinOp):
-            return f"({self.expr(node.left)} {_BINOPS[type(node.op)]} {self.expr(node.right)})"
+            dbl = self.type_of(node) == DOUBLE
+            a, b = self._c_operand(node.left, dbl), self._c_operand(node.right, dbl)
+            return f"({a} {_BINOPS[type(node.op)]} {b})"
         if isinstance(node, ast.UnaryOp):
             op = "!" if isinstance(node.op, ast.Not) else "-"
             return f"({op}{self.expr(node.operand)})"
@@ -482,11 +492,15 @@ class _Function:
             for op, right in zip(node.ops, node.comparators, strict=True):
                 if type(op) not in _CMPOPS:
                     self._err(node, f"comparison {type(op).__name__}")
-                parts.append(f"({self.expr(left)} {_CMPOPS[type(op)]} {self.expr(right)})")
+                dbl = DOUBLE in (self.type_of(left), self.type_of(right))
+                a, b = self._c_operand(left, dbl), self._c_operand(right, dbl)
+                parts.append(f"({a} {_CMPOPS[type(op)]} {b})")
                 left = right
             return parts[0] if len(parts) == 1 else "(" + " && ".join(parts) + ")"
         if isinstance(node, ast.IfExp):
-            return f"({self.expr(node.test)} ? {self.expr(node.body)} : {self.expr(node.orelse)})"
+            test = self.expr(node.test)
+            test = test if test.startswith("(") and _bare(test) != test else f"({test})"  # MISRA 12.1
+            return f"({test} ? {self.expr(node.body)} : {self.expr(node.orelse)})"
         if isinstance(node, ast.Call):
             name = self._call_name(node)
             args = [self.expr(a) for a in node.args]
@@ -496,18 +510,30 @@ class _Function:
                 return f"isfinite({args[0]})"
             if name == "math.sqrt":
                 return f"sqrt({args[0]})"
+            if name == "int":  # truncation, as numba's int() of a float (the kernel converts values in range)
+                return f"((int64_t)({args[0]}))"
             if name == "abs":
                 return f"{'fabs' if self.type_of(node) == DOUBLE else 'llabs'}({args[0]})"
             if name in ("max", "min"):
                 if len(args) != 2:
                     self._err(node, f"{name} of {len(args)} arguments")
                 op = ">" if name == "max" else "<"
-                return f"({args[1]} {op} {args[0]} ? {args[1]} : {args[0]})"
+                return f"(({args[1]} {op} {args[0]}) ? {args[1]} : {args[0]})"
             sig = SIGNATURES.get(name)
             if sig is None:
                 self._err(node, f"call of {name}")
             return f"{sig.c_name}({', '.join(self._call_args(node, sig))})"
         self._err(node, f"expression {type(node).__name__}")
+
+    def _c_operand(self, node, want_double: bool) -> str:
+        """An operand of a float operation: an int one converted explicitly, as C (and numba) would
+        implicitly (the same value; MISRA C:2012 10.4 asks for the conversion in writing)."""
+        text = self.expr(node)
+        if want_double and self.type_of(node) in (INT, BOOL):
+            if isinstance(node, ast.Constant) and not isinstance(node.value, bool):
+                return f"{node.value}.0"
+            return f"((double){text})"
+        return text
 
     def _call_args(self, node, sig: Sig) -> list[str]:
         fn = _source_tree(node_func_name(node))
@@ -629,6 +655,18 @@ class _Function:
         return out + [f"{pad}{end}"]
 
     # --- the whole function
+    def signature(self) -> str:
+        """``int64_t drsc_step(const drsc_ctrl_params *params, ...)``, without the storage class."""
+        sig = self.sig
+        params = []
+        for name, t in sig.args.items():
+            params.append(f"{t.c()}{name}" if isinstance(t, Ptr) else f"{t} {name}")
+            if name in sig.lengths:
+                params.append(f"int64_t {sig.lengths[name]}")
+        if len(sig.returns) > 1:
+            params += [f"{t} *out{k}" for k, t in enumerate(sig.returns[1:], start=1)]
+        return f"{sig.returns[0]} {sig.c_name}({', '.join(params)})"
+
     def c(self) -> str:
         sig = self.sig
         params = []
@@ -642,11 +680,14 @@ class _Function:
             params += [f"{t} *{o}" for t, o in zip(sig.returns[1:], self.out_names, strict=True)]
         storage = "DRSC_API " if sig.public else "static "
         lines = [f"{storage}{ret} {sig.c_name}({', '.join(params)})", "{"]
+        if lines[0] != storage + self.signature():  # the header's prototype is this very text
+            raise TranslationError(f"{sig.c_name}: prototype and definition written differently")
         for name, t in self.locals.items():
             if isinstance(t, Ptr):
-                lines.append(f"    {t.c()}{_c_name(name)} = 0;")
+                lines.append(f"    {t.c()}{_c_name(name)} = NULL;")  # MISRA C:2012 11.9
             else:
-                lines.append(f"    {t} {_c_name(name)} = 0;")
+                init = {DOUBLE: "0.0", BOOL: "false"}.get(t, "0")  # of its own type (MISRA C:2012 10.3)
+                lines.append(f"    {t} {_c_name(name)} = {init};")
         body = self.tree.body
         lines += self.stmts(body, 1, self.tree.body[0].lineno - 1 if body else self.tree.lineno)
         lines.append("}")
@@ -706,16 +747,37 @@ _ST_NAMES = {
     "reset_fault": "DRSC_RESET_FAULT",
     "step": "DRSC_STEP",
 }
-ST_ISFINITE = """\
+
+
+def _st_isfinite() -> str:
+    """DRSC_ISFINITE: math.isfinite with comparisons and an exact subtraction, which raise no floating-point
+    exception on any IEEE input (x - x would: inf - inf signals invalid, and a PLC runtime may stop on it)."""
+    from drsc_rt.export.st_literals import st_real
+
+    half = st_real(sys.float_info.max / 2.0, "half the largest LREAL")
+    return f"""\
 FUNCTION DRSC_ISFINITE : BOOL
-(* math.isfinite: x - x is +0.0 for every finite x, NaN for NaN and +/-inf (no literal needed: matiec reads
-   real literals through strtof, so the largest LREAL cannot be written) *)
+(* math.isfinite without an exception on any input: x = x (a quiet comparison) is FALSE only for NaN; the
+   ordered comparisons, which signal invalid on a NaN (ABS's own x < 0 too), run only inside the IF.
+   There a <= half (half the largest LREAL: MATIEC refuses the largest itself, as a literal through
+   strtof and as a folded product) or a - half <= half (exact for a in (half, largest], +inf for +inf,
+   no exception either) is FALSE only for +/-inf. *)
 VAR_INPUT
     x : LREAL;
 END_VAR
-    DRSC_ISFINITE := (x - x) = 0.0;
+VAR
+    a : LREAL;
+    half : LREAL;
+END_VAR
+    DRSC_ISFINITE := FALSE;
+    IF x = x THEN
+        a := ABS(x);
+        half := {half};
+        DRSC_ISFINITE := (a <= half) OR ((a - half) <= half);
+    END_IF;
 END_FUNCTION
 """
+
 
 #: named array types (matiec has no structural equivalence for anonymous arrays): per array argument
 _ST_ARRAY_TYPES = {"ap": "DRSC_AXIS_PARAMS_N", "ax": "DRSC_AXIS_STATE_N", "seg": "DRSC_SEGMENT_S"}
@@ -869,14 +931,15 @@ class _StFunction(_Function):
                 left = right
             return parts[0] if len(parts) == 1 else "(" + " AND ".join(parts) + ")"
         if isinstance(node, ast.IfExp):
-            dbl = self.type_of(node) == DOUBLE
-            return f"SEL({self.expr(node.test)}, {self._operand(node.orelse, dbl)}, {self._operand(node.body, dbl)})"
+            self._err(node, "a conditional expression inside a larger expression (ST: assign or return it)")
         if isinstance(node, ast.Call):
             name = self._call_name(node)
             if name == "math.isfinite":
                 return f"DRSC_ISFINITE({self.expr(node.args[0])})"
             if name == "math.sqrt":
                 return f"SQRT({self.expr(node.args[0])})"
+            if name == "int":  # IEC's conversion rounds to nearest: the kernel corrects it to a floor
+                return f"LREAL_TO_LINT({self._operand(node.args[0], True)})"
             if name == "abs":
                 return f"ABS({self.expr(node.args[0])})"
             if name in ("max", "min"):
@@ -952,6 +1015,8 @@ class _StFunction(_Function):
                 self.alias[tgt.id] = (v.value.id, idx)
                 return [f"{pad}{idx} := {self.expr(v.slice)};{self._trailing(st)}"]
             ttype = self.type_of(tgt)
+            if isinstance(st.value, (ast.IfExp, ast.BoolOp)):
+                return self._guarded(self.expr(tgt), ttype, st.value, indent, self._trailing(st), tgt)
             return [f"{pad}{self.expr(tgt)} := {self._assign_value(ttype, st.value)};{self._trailing(st)}"]
         if isinstance(st, ast.AugAssign):
             ttype = self.type_of(tgt := st.target)
@@ -984,10 +1049,48 @@ class _StFunction(_Function):
                     for k, (e, t) in enumerate(zip(st.value.elts[1:], rets[1:], strict=True), start=1)
                 ]
                 return out + [f"{pad}{name} := {self.expr(st.value.elts[0])};{self._trailing(st)}", f"{pad}RETURN;"]
+            if isinstance(st.value, (ast.IfExp, ast.BoolOp)):
+                return [*self._guarded(name, rets[0], st.value, indent, self._trailing(st)), f"{pad}RETURN;"]
             return [f"{pad}{name} := {self._assign_value(rets[0], st.value)};{self._trailing(st)}", f"{pad}RETURN;"]
         if isinstance(st, ast.Pass):
             return []
         self._err(st, f"statement {type(st).__name__}")
+
+    def _guarded(self, target: str, ttype, value, indent: int, trailing: str = "", tgt_node=None) -> list[str]:
+        """``target := value`` for a conditional expression or an and/or, as IF statements that compute
+        only the operand that is taken (SEL and IEC's AND/OR evaluate every operand: ``isfinite(x) and
+        x <= hi`` would compare a NaN, which signals invalid). Nested conditionals become ELSIF, nested
+        and/or nested IFs; the target is the running value of an and/or, so it may not be an operand."""
+        pad = "    " * indent
+        if isinstance(value, ast.IfExp):
+            out = [f"{pad}IF {self.expr(value.test)} THEN{trailing}"]
+            out += self._guarded(target, ttype, value.body, indent + 1)
+            orelse = value.orelse
+            while isinstance(orelse, ast.IfExp):
+                out.append(f"{pad}ELSIF {self.expr(orelse.test)} THEN")
+                out += self._guarded(target, ttype, orelse.body, indent + 1)
+                orelse = orelse.orelse
+            out.append(f"{pad}ELSE")
+            out += self._guarded(target, ttype, orelse, indent + 1)
+            return out + [f"{pad}END_IF;"]
+        if isinstance(value, ast.BoolOp):
+            if tgt_node is not None and isinstance(tgt_node, ast.Name):
+                later = [n for v in value.values[1:] for n in ast.walk(v)]
+                if any(isinstance(n, ast.Name) and n.id == tgt_node.id for n in later):
+                    self._err(value, f"{tgt_node.id!r} assigned an and/or that reads it after the first operand")
+            out = self._guarded(target, BOOL, value.values[0], indent)
+            out[0] += trailing
+            test = target if isinstance(value.op, ast.And) else f"NOT {target}"
+            inner = out
+            depth = indent
+            for v in value.values[1:]:
+                depth += 1
+                inner.append(f"{'    ' * (depth - 1)}IF {test} THEN")
+                inner += self._guarded(target, BOOL, v, depth)
+            for d in range(depth, indent, -1):
+                inner.append(f"{'    ' * (d - 1)}END_IF;")
+            return inner
+        return [f"{pad}{target} := {self._assign_value(ttype, value)};{trailing}"]
 
     def st(self) -> str:
         sig = self.sig
@@ -1090,7 +1193,7 @@ def to_st(n_axes: int, n_segments: int) -> str:
         "(* IEC 61131-3 Structured Text, the subset CODESYS, TwinCAT 3 and OpenPLC (matiec) accept. *)",
         "",
         _st_types(n_axes, n_segments),
-        ST_ISFINITE,
+        _st_isfinite(),
     ]
     for name in ORDER:
         parts.append(_StFunction(_TREES[name], SIGNATURES[name], comments, n_axes, n_segments).st())
@@ -1103,8 +1206,11 @@ HEAD = """\
  *
  * The specification is the kernel's docstrings (drsc_rt/_kernels.py::step). The translator keeps the
  * order of every floating-point operation (each one parenthesised as Python parsed it), so with IEEE
- * double, no -ffast-math and no FMA contraction (-ffp-contract=off; gcc -O2 -std=c99 on x86-64 does
- * not contract anyway) it gives the numba kernel's results to the last bit: tests/test_export.py.
+ * double, no -ffast-math and no FMA contraction (-ffp-contract=off) it gives the numba kernel's results
+ * to the last bit: tests/test_export.py. The flag is needed wherever the target has a fused multiply-add
+ * (aarch64, ARMv7 VFPv4/ARMv8, Cortex-M7's fpv5, x86 with -mfma or -march=native): gcc contracts a*b+c
+ * by default in its GNU modes (-std=gnu99, its default; -std=c99 alone turns it off in gcc), clang in
+ * every mode, -std=c99 too (clang 14: 34 fused operations here on aarch64 and x86 haswell without it).
  *
  * RT-safe: no allocation, no I/O, no libc beyond <math.h> (sqrt, fabs, isfinite). The structs are
  * drsc_layout.h, generated from the numpy dtypes (drsc_rt.layout), so a numpy structured array's
@@ -1114,6 +1220,22 @@ HEAD = """\
  *     cc -O2 -std=c99 -fno-fast-math -ffp-contract=off -fPIC -shared drsc_step.c -o libdrsc_step.so -lm
  */
 #include <math.h>
+#include <stdbool.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#include "drsc_layout.h"
+#include "drsc_step.h" /* the prototypes of the public functions below, generated with them */
+"""
+
+H_HEAD = """\
+/* drsc_step.h: the prototypes of drsc_step.c's public functions, GENERATED with it from
+ * drsc_rt/_kernels.py by `python3 -m drsc_rt.export.translate`; do not edit. drsc_step.c includes it, so a
+ * prototype that differs from its definition is a compile error; drsc.h includes it for the API.
+ * Contracts: drsc.h and the kernel's docstrings (drsc_rt/_kernels.py). */
+#ifndef DRSC_STEP_H
+#define DRSC_STEP_H
+
 #include <stdint.h>
 
 #include "drsc_layout.h"
@@ -1127,6 +1249,26 @@ HEAD = """\
 #define DRSC_API
 #endif
 #endif
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+"""
+
+H_TAIL = """
+/* n_ticks steps in a row (drsc_step.c's drsc_run) */
+DRSC_API int64_t drsc_run(const drsc_ctrl_params *params, const drsc_axis_params *ap, int64_t n_ap,
+                          const drsc_segment *seg, int64_t n_seg, drsc_ctrl_state *state, drsc_axis_state *ax,
+                          int64_t n_ax, const double *x_series, double *y_series, int64_t n_ticks, int64_t stride);
+
+/* sizeof and offsetof of every struct field (drsc_layout.h) */
+DRSC_API int64_t drsc_layout_offsets(int64_t *out);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* DRSC_STEP_H */
 """
 
 TAIL = """
@@ -1138,9 +1280,10 @@ DRSC_API int64_t drsc_run(const drsc_ctrl_params *params, const drsc_axis_params
                           int64_t n_ax, const double *x_series, double *y_series, int64_t n_ticks, int64_t stride)
 {
     int64_t status = 0;
-    for (int64_t k = 0; k < n_ticks; k++)
-        status |= drsc_step(params, ap, n_ap, seg, n_seg, state, ax, n_ax, x_series + k * stride, stride,
-                            y_series + k * stride, stride);
+    for (int64_t k = 0; k < n_ticks; k++) {
+        status |= drsc_step(params, ap, n_ap, seg, n_seg, state, ax, n_ax, x_series + (k * stride), stride,
+                            y_series + (k * stride), stride);
+    }
     return status;
 }
 
@@ -1173,9 +1316,25 @@ def to_c() -> str:
     return "\n".join(parts)
 
 
+def to_h() -> str:
+    """The text of drsc_step.h: the prototypes of the public functions of to_c(), in its order."""
+    to_c()  # parses the kernel into _TREES
+    parts = [H_HEAD]
+    for name in ORDER:
+        sig = SIGNATURES[name]
+        if sig.public:
+            doc = ast.get_docstring(_TREES[name])
+            parts.append(f"/* {name}: {doc.splitlines()[0]} */" if doc else f"/* {name} */")
+            parts.append(f"DRSC_API {_Function(_TREES[name], sig, {}).signature()};\n")
+    parts.append(H_TAIL)
+    return "\n".join(parts)
+
+
 def main() -> int:
     C_PATH.write_text(to_c(), encoding="utf-8")
     print(f"wrote {C_PATH}")
+    H_PATH.write_text(to_h(), encoding="utf-8")
+    print(f"wrote {H_PATH}")
     return 0
 
 

@@ -3,15 +3,24 @@
  *
  *   cc -std=gnu99 -ffp-contract=off -fno-fast-math -DDRSC_FB=DRSC_PATH1 -DDRSC_N_AXES=2 \
  *      -I MATIEC/lib/C -I IEC2C_OUT harness.c -lm -o harness
- *   ./harness test/golden_in.csv test/golden_out.csv [test/golden_commands.csv]
+ *   ./harness test/golden_in.csv test/golden_out.csv [test/golden_commands.csv] [test/golden_start.csv]
  *
  * golden_commands.csv (a commanded golden, drsc_rt.export.st): at its ticks the FB's move_* and halt_*
  * inputs, Execute high that tick and low from the next (the FB gives the command before its step).
+ * With golden_start.csv (axis,x0_mm,y0_v rows) the FB starts there: start_here TRUE, start_x_mm and
+ * start_y_v from the file (the FB's bumpless start where the axes are, as C's drsc_instance_reset).
+ * The optional files are told apart by name (a path containing "golden_start" is the start).
  *
  * Per tick: the positions of golden_in.csv into x_mm, enable TRUE, one call of the FB body, then
  * y_v, tau_s, l_s and fault compared with golden_out.csv as bit patterns (a NaN only equals the
  * same NaN). Prints one verdict line; exit 0 when every value matched, 1 on a mismatch, 2 on bad
- * input. */
+ * input. Every call of the FB is also checked for the floating-point exceptions invalid, division by
+ * zero and overflow (drsc_fpe.h, from drsc_rt/export/templates/test): with -DDRSC_FPE_TRAP on x86
+ * glibc (st_tools.sh builds so) they trap, and a call that raises one stops with SIGFPE, as a PLC
+ * runtime stops the program on it; elsewhere their flags are read after each call. */
+#if defined(DRSC_FPE_TRAP) && !defined(_GNU_SOURCE)
+#define _GNU_SOURCE /* feenableexcept */
+#endif
 #include "POUS.h"
 #include "POUS.c"
 
@@ -19,6 +28,8 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+
+#include "drsc_fpe.h"
 
 TIME __CURRENT_TIME;
 BOOL __DEBUG;
@@ -63,23 +74,31 @@ int main(int argc, char **argv)
     static DRSC_FB fb;
     char lin[LINE_MAX_CHARS], lout[LINE_MAX_CHARS];
     double x[N], ref[NCOL_OUT];
-    long ticks = 0, mismatches = 0;
+    long ticks = 0, mismatches = 0, fpe_ticks = 0;
     double max_abs = 0.0;
     FILE *fin, *fout;
-    int i;
+    int i, trapped;
 
     FILE *fcmd = NULL;
     char lcmd[LINE_MAX_CHARS];
     double cmd[10];
     long cmd_tick = -1;
-    if (argc != 3 && argc != 4) {
-        fprintf(stderr, "usage: %s golden_in.csv golden_out.csv [golden_commands.csv]\n", argv[0]);
+    const char *cmd_path = NULL, *start_path = NULL;
+    if (argc < 3 || argc > 5) {
+        fprintf(stderr, "usage: %s golden_in.csv golden_out.csv [golden_commands.csv] [golden_start.csv]\n", argv[0]);
         return 2;
     }
-    if (argc == 4) {
-        fcmd = fopen(argv[3], "r");
+    for (i = 3; i < argc; i++) {
+        if (strstr(argv[i], "golden_start") != NULL) {
+            start_path = argv[i];
+        } else {
+            cmd_path = argv[i];
+        }
+    }
+    if (cmd_path != NULL) {
+        fcmd = fopen(cmd_path, "r");
         if (fcmd == NULL || !fgets(lcmd, sizeof lcmd, fcmd)) {
-            fprintf(stderr, "harness: cannot read %s\n", argv[3]);
+            fprintf(stderr, "harness: cannot read %s\n", cmd_path);
             return 2;
         }
         if (fgets(lcmd, sizeof lcmd, fcmd)) {
@@ -101,6 +120,27 @@ int main(int argc, char **argv)
         return 2;
     }
     CAT(DRSC_FB, _init__)(&fb, 0);
+    if (start_path != NULL) { /* the start where the axes are: one row per axis after the header */
+        FILE *fs = fopen(start_path, "r");
+        double v[2];
+        int rows = 0;
+        if (fs == NULL || !fgets(lin, sizeof lin, fs)) {
+            fprintf(stderr, "harness: cannot read %s\n", start_path);
+            return 2;
+        }
+        while (rows < N && fgets(lin, sizeof lin, fs) && row(lin, v, 2) == 2) {
+            fb.START_X_MM.value.table[rows] = v[0];
+            fb.START_Y_V.value.table[rows] = v[1];
+            rows++;
+        }
+        fclose(fs);
+        if (rows != N) {
+            fprintf(stderr, "harness: %s has %d axes, the FB %d\n", start_path, rows, N);
+            return 2;
+        }
+        fb.START_HERE.value = 1;
+    }
+    trapped = drsc_fpe_trap();
     while (fgets(lin, sizeof lin, fin)) {
         if (!fgets(lout, sizeof lout, fout)) {
             fprintf(stderr, "harness: golden_out.csv is shorter than golden_in.csv\n");
@@ -114,6 +154,7 @@ int main(int argc, char **argv)
             fb.X_MM.value.table[i] = x[i];
         fb.ENABLE.value = 1;
         fb.RESET.value = 0;
+        drsc_fpe_clear();
         fb.MOVE_EXECUTE.value = 0;
         fb.HALT_EXECUTE.value = 0;
         if (ticks == cmd_tick) { /* this tick's command: the inputs, Execute high */
@@ -137,6 +178,14 @@ int main(int argc, char **argv)
             }
         }
         CAT(DRSC_FB, _body__)(&fb);
+        {
+            int raised = drsc_fpe_raised();
+            if (raised) {
+                if (fpe_ticks++ < 10)
+                    fprintf(stderr, "tick %ld: the FB raised %s\n", ticks, drsc_fpe_name(raised));
+                mismatches++;
+            }
+        }
         {
             double got[NCOL_OUT];
             static const char *what[3] = {"tau_s", "l_s", "fault"};
@@ -167,10 +216,13 @@ int main(int argc, char **argv)
         return 2;
     }
     if (mismatches) {
-        printf("golden: %s, %ld ticks x %d axes: %ld values differ (max |diff| %.3g)\n", STR(DRSC_FB), ticks, N,
-               mismatches, max_abs);
+        printf("golden: %s, %ld ticks x %d axes: %ld values differ (max |diff| %.3g), %ld ticks raised a "
+               "floating-point exception\n", STR(DRSC_FB), ticks, N, mismatches - fpe_ticks, max_abs, fpe_ticks);
         return 1;
     }
     printf("golden: %s, %ld ticks x %d axes: bit for bit (commands, tau, l, fault bits)\n", STR(DRSC_FB), ticks, N);
+    if (DRSC_FPE_HOW[0] != '\0')
+        printf("golden: no call raised FE_INVALID, FE_DIVBYZERO or FE_OVERFLOW (%s%s)\n", DRSC_FPE_HOW,
+               trapped ? ", trapped" : "");
     return 0;
 }

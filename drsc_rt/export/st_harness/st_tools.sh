@@ -3,7 +3,8 @@
 #
 #   st_tools.sh iec2c          print the path of iec2c, building it once when missing
 #   st_tools.sh golden DIR     compile DIR/DRSC_*.st with iec2c, the generated C with harness.c,
-#                              run the golden test of DIR/test/ bit for bit (exit 0 = passed)
+#                              run the golden test of DIR/test/ bit for bit (exit 0 = passed); with
+#                              DIR/test/golden_start.csv the FB starts there (start_here)
 #
 # iec2c: $IEC2C if set, else the cache ${DRSC_MATIEC_HOME:-$HOME/.cache/drsc/matiec}, built there
 # from MATIEC's source snapshot by its own build.sh: the folder $MATIEC_SRC, else
@@ -49,14 +50,18 @@ golden() {
         echo "st_tools: iec2c refused $st:" >&2; grep -i error "$build/iec2c.log" | head -n 20 >&2; exit 1; }
     # -ffp-contract=off: no fused multiply-add (gcc contracts a*b+c on FMA targets by default),
     # -fno-fast-math: IEEE semantics; both as for the C library, so the golden can hold bit for bit
-    "$CC" -std=gnu99 -O2 -ffp-contract=off -fno-fast-math -DDRSC_FB="$fb" -DDRSC_N_AXES="$n" \
-        -I "$lib/C" -I "$build/c" "$here/harness.c" -lm -o "$build/harness" 2> "$build/cc.log" || {
+    # -DDRSC_FPE_TRAP: invalid, division by zero and overflow trap (x86 glibc) or are checked (drsc_fpe.h)
+    "$CC" -std=gnu99 -O2 -ffp-contract=off -fno-fast-math -DDRSC_FPE_TRAP -DDRSC_FB="$fb" -DDRSC_N_AXES="$n" \
+        -I "$lib/C" -I "$build/c" -I "$here/../templates/test" "$here/harness.c" -lm -o "$build/harness" \
+        2> "$build/cc.log" || {
         echo "st_tools: the C of iec2c did not compile:" >&2; head -n 20 "$build/cc.log" >&2; exit 1; }
-    if [ -f "$dir/test/golden_commands.csv" ]; then  # a commanded golden: the FB's move_* and halt_* inputs
-        "$build/harness" "$dir/test/golden_in.csv" "$dir/test/golden_out.csv" "$dir/test/golden_commands.csv"
-    else
-        "$build/harness" "$dir/test/golden_in.csv" "$dir/test/golden_out.csv"
-    fi
+    local rc=0 extra=()
+    # a commanded golden: the FB's move_* and halt_* inputs; a start where the axes are
+    [ ! -f "$dir/test/golden_commands.csv" ] || extra+=("$dir/test/golden_commands.csv")
+    [ ! -f "$dir/test/golden_start.csv" ] || extra+=("$dir/test/golden_start.csv")
+    "$build/harness" "$dir/test/golden_in.csv" "$dir/test/golden_out.csv" "${extra[@]}" || rc=$?
+    [ "$rc" -ne 136 ] || echo "st_tools: SIGFPE: a call of the FB raised a trapped floating-point exception" >&2
+    return "$rc"
 }
 
 case "${1:-}" in

@@ -45,6 +45,14 @@ TARGET_DIR = Path(__file__).parent
 COMMON_FLAGS = ("-O2", "-std=c99", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror", "-pedantic")
 M7_FLAGS = ("-mcpu=cortex-m7", "-mfpu=fpv5-d16", "-mfloat-abi=hard", "-mthumb")
 RUN_TIMEOUT_S = 120
+#: flash the compiled-in golden data may take on a bare-metal target (link.ld has 4 MiB; the rest: the
+#: program, newlib and semihosting): 2 axes fit 55 000 ticks, 3 axes 42 000
+BARE_METAL_GOLDEN_BYTES = 3_500_000
+#: The documented bound of drsc_instance_step on the Cortex-M7 (gcc 12.2 -O2, fpv5-d16), instructions per
+#: step of any tick of the adversarial timing trace (drsc_rt.export.fault_trace.adversarial_export: a
+#: 512-point table 500 cells ahead of l = 0, resets at rest and of faults, bad values, every option on):
+#: measured 447 to 1565 (docs/deploy.md); the forward walk of the table cell before issue 23 took 15936
+M7_STEP_INSTRUCTIONS_MAX = 1800
 
 
 @dataclass(frozen=True)
@@ -109,8 +117,12 @@ def _run(cmd: list[str], **kw) -> subprocess.CompletedProcess:
     return subprocess.run(cmd, capture_output=True, text=True, **kw)
 
 
+#: drsc_fpe.h, the floating-point exception check of the golden tests (the copy every export gets)
+FPE_DIR = TARGET_DIR.parent / "templates" / "test"
+
+
 def _includes(export_dir: Path) -> list[str]:
-    inc = ["-I", str(export_dir), "-I", str(TARGET_DIR)]
+    inc = ["-I", str(export_dir), "-I", str(TARGET_DIR), "-I", str(FPE_DIR)]
     if (export_dir / "include").is_dir():
         inc += ["-I", str(export_dir / "include")]
     return inc
@@ -148,7 +160,15 @@ def build(
     else:
         gdata = work / "golden_data.c"
         if not gdata.exists():
-            gdata.write_text(golden_c(read_golden(export_dir)))
+            g = read_golden(export_dir)
+            data_bytes = g.n_ticks * (8 * (2 * g.n_axes + 2) + 8)
+            if target.bare_metal and data_bytes > BARE_METAL_GOLDEN_BYTES:
+                raise BuildError(
+                    f"{target.name}: the compiled-in golden of {g.n_ticks} ticks x {g.n_axes} axes needs "
+                    f"{data_bytes} B of flash, more than {BARE_METAL_GOLDEN_BYTES} (link.ld: 4 MiB); "
+                    "run the files variant (the CSVs over semihosting)"
+                )
+            gdata.write_text(golden_c(g))
         srcs = [*_sources(export_dir), gdata, TARGET_DIR / "main_golden.c"]
     if target.bare_metal:
         srcs.insert(0, TARGET_DIR / "startup.c")
