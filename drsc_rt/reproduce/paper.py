@@ -145,6 +145,16 @@ def _variants(ax, runs: Runs, path: str, labels: list[str], field: str, ylabel: 
     ax.set(ylabel=ylabel)
 
 
+def _sync_error_figure(runs: Runs, path: str, title: str, file: Path) -> Path:
+    """Figs. 4 and 12: max |x_i - x_j| of independent / master-slave / DRSC k=4 (paper law beneath), then e_s."""
+    labels = ["independent", "master-slave", "drsc k=4"]
+    fig, (ax, signed) = new_figure(2)
+    _variants(ax, runs, path, labels, "sync_error_mm", "max |x_i - x_j| (mm)")
+    ax.set_title(title)
+    _signed_sync_error(signed, runs, path, labels)
+    return save(fig, file)
+
+
 def _signed_sync_error(ax, runs: Runs, path: str, labels: list[str]) -> None:
     """The paper's signed e_s = x1 - x2 (eq. 31) of each labelled run (the other panel: max |x_i - x_j|)."""
     for label in labels:
@@ -187,11 +197,8 @@ def reproduction_figures(runs: Runs, out_dir: Path) -> list[Path]:
     plot_positions(b, runs[(p1, "drsc k=4")], "path1 positions, DRSC k=4")
     paths.append(save(fig, out_dir / "fig03_positions.png"))
 
-    fig, (ax, signed) = new_figure(2)
-    _variants(ax, runs, p1, ["independent", "master-slave", "drsc k=4"], "sync_error_mm", "max |x_i - x_j| (mm)")
-    ax.set_title("Fig. 4 (paper): path1 synchronisation error, independent / master-slave / DRSC k=4")
-    _signed_sync_error(signed, runs, p1, ["independent", "master-slave", "drsc k=4"])
-    paths.append(save(fig, out_dir / "fig04_sync_error.png"))
+    title = "Fig. 4 (paper): path1 synchronisation error, independent / master-slave / DRSC k=4"
+    paths.append(_sync_error_figure(runs, p1, title, out_dir / "fig04_sync_error.png"))
 
     fig, (ax,) = new_figure()
     plot_references(ax, runs[(p1, "drsc k=4")], "Fig. 5 (paper): path1 delayed vs undelayed reference, DRSC k=4")
@@ -231,11 +238,8 @@ def reproduction_figures(runs: Runs, out_dir: Path) -> list[Path]:
     plot_positions(b, runs[(p2, "drsc k=4")], "path2 positions, DRSC k=4")
     paths.append(save(fig, out_dir / "fig11_path2_positions.png"))
 
-    fig, (ax, signed) = new_figure(2)
-    _variants(ax, runs, p2, ["independent", "master-slave", "drsc k=4"], "sync_error_mm", "max |x_i - x_j| (mm)")
-    ax.set_title("Fig. 12 (paper): path2 synchronisation error, independent / master-slave / DRSC k=4")
-    _signed_sync_error(signed, runs, p2, ["independent", "master-slave", "drsc k=4"])
-    paths.append(save(fig, out_dir / "fig12_path2_sync_error.png"))
+    title = "Fig. 12 (paper): path2 synchronisation error, independent / master-slave / DRSC k=4"
+    paths.append(_sync_error_figure(runs, p2, title, out_dir / "fig12_path2_sync_error.png"))
 
     fig, (a, b) = new_figure(2)
     plot_commands(a, runs[(p2, "independent")], "Fig. 13 (paper): path2 valve commands, independent control")
