@@ -166,6 +166,32 @@ def test_a_resumed_study_says_so_and_its_outputs_cover_every_trial(tmp_path):
     assert len((tmp_path / "out" / "trials.csv").read_text().splitlines()) == 1 + 7  # header + every trial
 
 
+@pytest.mark.parametrize("at_tell", [3, 4])  # the signal while the second batch is told: before / after its first
+def test_a_signal_while_a_batch_is_told_keeps_the_whole_batch(tmp_path, monkeypatch, at_tell):
+    import optuna
+
+    db = f"sqlite:///{tmp_path / 'study.db'}"
+    real_tell, calls = optuna.Study.tell, []
+
+    def tell(self, trial, values=None, state=None, **kw):
+        calls.append(state)
+        out = real_tell(self, trial, values, state=state, **kw)
+        if len(calls) == at_tell:  # Ctrl-C lands here: the evaluation of the batch had finished
+            raise KeyboardInterrupt
+        return out
+
+    monkeypatch.setattr(optuna.Study, "tell", tell)
+    tuner = tune.Tuner("path1", controller="drsc", params=tune.parse_params("k", "drsc"), trials=6, batch=2, storage=db)
+    with pytest.raises(KeyboardInterrupt) as info:
+        tuner.run()
+    result = info.value.result
+    assert result["interrupted"] and (result["trials"], result["trials_run"], result["trials_planned"]) == (4, 4, 6)
+    assert [t["trial"] for t in result["all_trials"]] == [0, 1, 2, 3]
+    monkeypatch.setattr(optuna.Study, "tell", real_tell)
+    states = [t.state for t in optuna.load_study(study_name=tuner.study_name, storage=db).trials]
+    assert states == [optuna.trial.TrialState.COMPLETE] * 4  # none left RUNNING, none told twice
+
+
 def test_the_default_study_name_differs_between_rigs_of_the_same_name():
     params = tune.parse_params("k", "drsc")
     base = S.load("path1")

@@ -732,33 +732,43 @@ class Tuner:
             if resumed and on_resume is not None:
                 on_resume(self.study_name, resumed)
             asked: list = []
+            scores: list | None = None  # the scores of the batch in hand, once evaluated
+            told: set[int] = set()
+
+            def record(t, score) -> None:
+                point = {p.name: t.params[p.name] for p in self.params}
+                t.set_user_attr("constraints", score["constraints"])
+                t.set_user_attr("score", score)  # what a resumed study reads back
+                study.tell(t, [score["error_mm"], score["added_time_s"]])
+                told.add(t.number)
+                trials.append({"trial": t.number, "params": point, **score})
+
             try:
                 while len(trials) - resumed < self.trials:
+                    scores = None
                     asked = [study.ask(dists) for _ in range(min(self.batch, self.trials - (len(trials) - resumed)))]
                     points = [{p.name: t.params[p.name] for p in self.params} for t in asked]
                     scores = self.evaluate_points(points, backend, progress)
-                    for t, point, score in zip(asked, points, scores, strict=True):
-                        t.set_user_attr("constraints", score["constraints"])
-                        t.set_user_attr("score", score)  # what a resumed study reads back
-                        study.tell(t, [score["error_mm"], score["added_time_s"]])
-                        trials.append({"trial": t.number, "params": point, **score})
+                    for t, score in zip(asked, scores, strict=True):
+                        record(t, score)
                     asked = []
             except KeyboardInterrupt as exc:
-                finished = dict(getattr(exc, "scores", []))  # points of the batch whose every run had finished
+                # the points of the batch whose every run had finished: all of them when the signal came after
+                # the evaluation (while the batch was being told), else those the interrupted engine kept
+                finished = dict(enumerate(scores)) if scores is not None else dict(getattr(exc, "scores", []))
                 for i, t in enumerate(asked):
-                    if i in finished:
-                        score = finished[i]
-                        point = {p.name: t.params[p.name] for p in self.params}
-                        t.set_user_attr("constraints", score["constraints"])
-                        t.set_user_attr("score", score)
-                        study.tell(t, [score["error_mm"], score["added_time_s"]])
-                        trials.append({"trial": t.number, "params": point, **score})
-                asked = [t for i, t in enumerate(asked) if i not in finished]
-                for t in asked:  # asked, never finished: not left RUNNING in the storage
+                    if t.number in told:
+                        continue
                     try:
-                        study.tell(t, state=optuna.trial.TrialState.FAIL)
+                        if i in finished:
+                            record(t, finished[i])
+                        else:  # asked, never finished: not left RUNNING in the storage
+                            study.tell(t, state=optuna.trial.TrialState.FAIL)
                     except Exception:  # noqa: BLE001 - an interrupted tell must not hide the interruption
-                        pass
+                        if i in finished and t.number not in told:  # told before the signal, not yet listed
+                            told.add(t.number)
+                            point = {p.name: t.params[p.name] for p in self.params}
+                            trials.append({"trial": t.number, "params": point, **finished[i]})
                 exc.result = self._finish(trials, [], start, backend, resumed, interrupted=True)
                 raise
         references = self.references()
