@@ -500,6 +500,14 @@ def settle_time(t_s: np.ndarray, x_mm: np.ndarray, target_mm: float, tolerance_m
     return float(t_s[outside[-1] + 1]) if len(outside) else float(t_s[0])
 
 
+def _samples_s(span_s: float, dt_s: float) -> float:
+    """A span between two sample times as the nearest double of its whole number of samples: n / rate where
+    the rate is a whole number of hertz (2147 samples at 1 kHz: 2.147, not the difference 2.1470000000000002)."""
+    n = round(span_s / dt_s)
+    rate_hz = 1.0 / dt_s
+    return n / round(rate_hz) if abs(rate_hz - round(rate_hz)) < 1e-9 * rate_hz else n * dt_s
+
+
 def summary(result: SimResult, *, settle_tolerance_mm: float = SETTLE_TOLERANCE_MM) -> dict:
     """The summary keys of ``drsc simulate --json`` for one run.
 
@@ -525,6 +533,8 @@ def summary(result: SimResult, *, settle_tolerance_mm: float = SETTLE_TOLERANCE_
         target = float(ctrl.state[0]["mv_target_mm"])
     settle = settle_time(result.t_s, result.x_mm, target, settle_tolerance_mm)
     settle_ref = settle_time(result.t_s, result.x_ref_undelayed_mm, target, settle_tolerance_mm)
+    if settle is not None:  # the sample's time written as its sample count: 2.639, not 2.6390000000000002
+        settle = _samples_s(settle - float(result.t_s[0]), ctrl.dt_s) + float(result.t_s[0])
     return {
         "scenario": resolved["scenario"]["name"],
         "controller": mode,
@@ -540,7 +550,7 @@ def summary(result: SimResult, *, settle_tolerance_mm: float = SETTLE_TOLERANCE_
         "target_mm": target,
         "max_abs_command_v": float(np.abs(result.command_v).max()),
         "settle_time_s": settle,
-        "added_time_s": None if settle is None or settle_ref is None else settle - settle_ref,
+        "added_time_s": None if settle is None or settle_ref is None else _samples_s(settle - settle_ref, ctrl.dt_s),
         "fault": ctrl.fault_message,
         "reaction": ctrl.reaction,
         "warning": ctrl.warning_message,

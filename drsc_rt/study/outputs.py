@@ -90,7 +90,7 @@ def _stats(values: np.ndarray) -> dict:
     if len(values) == 0:
         return {"n": 0}
     q = np.quantile(values, QUANTILES)
-    return {"n": int(len(values)), "min": q[0], "median": q[1], "p95": q[2], "max": q[3], "mean": float(values.mean())}
+    return {"n": int(len(values)), "min": q[0], "median": q[1], "p95": q[2], "max": q[3], "mean": math.fsum(values) / len(values)}  # fsum: the mean of equal values is that value
 
 
 def _by_controller(rows: list[dict]) -> dict[str, list[dict]]:

@@ -509,7 +509,8 @@ class Tuner:
         self.paper_references = _is_paper_rig(resolved) if paper_references is None else bool(paper_references)
         self.n_axes = len(resolved["plant"])
         self.move_s = float(sum(m["duration_s"] for m in resolved["path"]["move"]))
-        self.saturation_limit_s = SATURATION_SHARE * self.move_s
+        # the share as a division by its whole reciprocal: 10 % of 0.4 s is written 0.04, not 0.04000000000000001
+        self.saturation_limit_s = self.move_s / round(1 / SATURATION_SHARE)
         self._check_params()
         self.robust_pct = robust_pct
         self.robust_samples = int(robust_samples) if robust_pct is not None else 0
