@@ -86,11 +86,18 @@ def _numbers(rows: list[dict], key: str) -> np.ndarray:
     return np.array([r[key] for r in rows if r.get(key) is not None], dtype=float)
 
 
+def _mean(values: np.ndarray) -> float:
+    """The mean as the first value plus the exact (fsum) mean of the deviations from it: the mean of equal
+    values is that value (numpy's sum gives 1.8470000000000002 for three times 1.847)."""
+    first = float(values[0])
+    return first + math.fsum(float(v) - first for v in values) / len(values)
+
+
 def _stats(values: np.ndarray) -> dict:
     if len(values) == 0:
         return {"n": 0}
     q = np.quantile(values, QUANTILES)
-    return {"n": int(len(values)), "min": q[0], "median": q[1], "p95": q[2], "max": q[3], "mean": math.fsum(values) / len(values)}  # fsum: the mean of equal values is that value
+    return {"n": int(len(values)), "min": q[0], "median": q[1], "p95": q[2], "max": q[3], "mean": _mean(values)}
 
 
 def _by_controller(rows: list[dict]) -> dict[str, list[dict]]:
