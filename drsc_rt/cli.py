@@ -43,6 +43,7 @@ says which to install before doing anything.
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
 import time
@@ -70,6 +71,7 @@ __all__ = ["main", "build_parser", "reproduce_dir", "DEFAULT_REPRODUCE_DIR", "He
 EXIT_OK = 0
 EXIT_FAULT = 1  # a run ended with a latched controller fault
 EXIT_ERROR = 2  # bad input; same code as argparse's usage errors
+EXIT_PIPE = 141  # stdout's reader closed it (128 + SIGPIPE, what a shell reports for a program SIGPIPE ended)
 
 #: where ``drsc reproduce`` writes without ``--out``: relative to the current folder, never the installed package
 DEFAULT_REPRODUCE_DIR = "drsc-results"
@@ -85,6 +87,9 @@ exit status:
   130  stopped by SIGINT (Ctrl-C), 143 by SIGTERM: the summary is still printed and summary.json written,
        with "fault" (or "output_error", while writing) naming the signal
 """
+
+#: the exit status every command shares, added to each command's table by build_parser
+PIPE_EXIT_LINE = "  141  the reader of the output closed it early (`drsc ... | head`): files were written, the print cut"
 
 SCENARIO_EPILOG = """\
 exit status:
@@ -298,6 +303,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.formatter_class = HelpFormatter
         if p.epilog is None:
             p.epilog = OTHER_EPILOG
+        if "exit status:" in p.epilog and PIPE_EXIT_LINE not in p.epilog:  # one line, the same in every help
+            p.epilog = p.epilog.rstrip("\n") + "\n" + PIPE_EXIT_LINE + "\n"
     return parser
 
 
@@ -1162,6 +1169,10 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_ERROR
     except SystemExit as exc:  # --help and --version print, then exit 0
         return exc.code if isinstance(exc.code, int) else EXIT_OK
+    except BrokenPipeError:  # `drsc ... | head`: the reader left; what is left to print goes nowhere
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # Python's own flush at exit would raise again
+        return EXIT_PIPE
 
 
 if __name__ == "__main__":
