@@ -153,6 +153,18 @@ def _timing_note_to_stderr(p) -> None:
     action.__class__ = _TimingToStderr
 
 
+class _NodeIds(argparse.Action):
+    """Node ids the one way every hil command takes them: a comma list, or the option repeated (the lists
+    joined); an id given twice is refused in one line."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        ids = list(getattr(namespace, self.dest, None) or [])
+        twice = [v for v in values if v in ids]
+        if twice:
+            raise argparse.ArgumentError(self, f"{twice[0]} is given twice (distinct node ids {NODE_ID_MIN}..{NODE_ID_MAX})")
+        setattr(namespace, self.dest, ids + list(values))
+
+
 def _common(p, *, controller_side: bool) -> None:
     p.add_argument(
         "scenario", metavar="SCENARIO", type=text("scenario"), help="built-in scenario name or path of a TOML file"
@@ -160,9 +172,10 @@ def _common(p, *, controller_side: bool) -> None:
     _bus_args(p, controller_side=controller_side)
     p.add_argument(
         "--node-ids",
-        metavar="LIST",
+        metavar="N[,N...]",
         type=id_list(NODE_ID_MIN, NODE_ID_MAX),
-        help="CANopen node id of axis 1, 2, ... (default: 1,2,...)",
+        action=_NodeIds,
+        help="CANopen node id of axis 1, 2, ... (a comma list, or repeat the option; default: 1,2,...)",
     )
     p.add_argument(
         "--duration",
@@ -319,10 +332,10 @@ def register(sub) -> None:
     _common(drive, controller_side=False)
     drive.add_argument(
         "--node",
-        type=number(NODE_ID_MIN, NODE_ID_MAX, integer=True),
-        action="append",
-        metavar="N",
-        help="node id to emulate (repeat; default: every axis's node)",
+        type=id_list(NODE_ID_MIN, NODE_ID_MAX),
+        action=_NodeIds,
+        metavar="N[,N...]",
+        help="node id(s) to emulate (a comma list, or repeat the option, as --node-ids; default: every axis's node)",
     )
     drive.add_argument(
         "--idle-timeout",
@@ -395,10 +408,10 @@ def register(sub) -> None:
     files = hsub.add_parser("files", help="write the drive's EDS and the bus's DBC (hil/files.py) into a folder")
     files.add_argument(
         "--node-ids",
-        default="1,2",
         type=id_list(NODE_ID_MIN, NODE_ID_MAX),
-        metavar="LIST",
-        help="drive node ids in the DBC (default 1,2)",
+        action=_NodeIds,
+        metavar="N[,N...]",
+        help="drive node ids in the DBC (a comma list, or repeat the option; default 1,2)",
     )
     files.add_argument(
         "--out",
@@ -416,7 +429,7 @@ def register(sub) -> None:
 def _files(args) -> int:
     from hil.files import check_node_ids, write_files
 
-    for path in write_files(check_node_ids(args.node_ids), args.out):
+    for path in write_files(check_node_ids(args.node_ids or [1, 2]), args.out):
         print(path)
     return EXIT_OK
 

@@ -421,3 +421,28 @@ def test_a_malformed_can_config_is_one_line_and_exit_2(capsys, monkeypatch):
     assert code == 2
     one_line_error(err)
     assert "CAN_CONFIG" in err and "JSON object" in err
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["hil", "drive", "path1", "-i", "udp_multicast", "--node", "1,2"],
+        ["hil", "drive", "path1", "-i", "udp_multicast", "--node", "1", "--node", "2"],
+        ["hil", "run", "path1", "--node-ids", "1", "--node-ids", "2"],
+        ["hil", "files", "--out", "x", "--node-ids", "1,2"],
+    ],
+)
+def test_node_ids_are_a_comma_list_or_a_repeated_option_everywhere(argv):
+    from drsc_rt.cli import build_parser
+
+    args = build_parser().parse_args(argv)
+    assert (args.node if argv[1] == "drive" else args.node_ids) == [1, 2]
+
+
+@pytest.mark.parametrize("option", ["--node", "--node-ids"])
+def test_a_node_id_repeated_across_options_is_refused_in_one_line(option, capsys):
+    from drsc_rt.cli import main
+
+    assert main(["hil", "drive", "path1", "-i", "udp_multicast", option, "1,2", option, "2"]) == 2
+    err = capsys.readouterr().err
+    assert err == f"drsc: error: argument {option}: 2 is given twice (distinct node ids 1..126)\n"
