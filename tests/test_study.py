@@ -314,3 +314,21 @@ def test_sweep_monte_carlo_per_controller(tmp_path, capsys):
     rho = summary["controllers"]["independent"]["sensitivity_of_max_sync_error"]["plant.axis2.air_fraction_percent"]
     assert rho > 0.5  # more air in axis 2: more lag, more error
     assert {"max_sync_error.png", "sensitivity.png"} <= {p.name for p in out.iterdir()}
+
+
+def test_the_monte_carlo_histograms_share_their_bins(monkeypatch, tmp_path):
+    from matplotlib.axes import Axes
+
+    from drsc_rt.study import outputs
+
+    bins = []
+    real_hist = Axes.hist
+    monkeypatch.setattr(Axes, "hist", lambda self, x, **kw: (bins.append(kw["bins"]), real_hist(self, x, **kw))[1])
+    key = "plant.axis1.air_fraction_percent"
+    rows = [{"controller": "drsc", "max_sync_error_mm": 0.3 + 0.001 * i, key: 1.0 + i} for i in range(40)]
+    rows += [{"controller": "independent", "max_sync_error_mm": 1.0 + 0.01 * i, key: 1.0 + i} for i in range(60)]
+    study = {"keys": {key: "distribution"}, "scenario": "path1"}
+    outputs.figures(rows, study, tmp_path)
+    assert len(bins) == 2 and np.array_equal(bins[0], bins[1])  # one set of edges for both controllers
+    errors = [r["max_sync_error_mm"] for r in rows]
+    assert bins[0][0] == min(errors) and bins[0][-1] == max(errors) and len(bins[0]) == 11  # every run, 100 // 10 bins

@@ -28,12 +28,12 @@ __all__ = [
 ]
 
 
-def new_figure(nrows: int = 1, height_in: float = 3.0):
+def new_figure(nrows: int = 1, height_in: float = 3.0, width_in: float = 8.0):
     """A headless figure with ``nrows`` stacked axes sharing the time axis."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(8.0, 1.0 + height_in * nrows), layout="constrained")
+    fig = Figure(figsize=(width_in, 1.0 + height_in * nrows), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(nrows, 1, sharex=True, squeeze=False)[:, 0]
     return fig, list(axes)
@@ -45,15 +45,19 @@ NO_DATE = {"png": None, "svg": {"Date": None}, "pdf": {"CreationDate": None}}
 SVG_SALT = {"svg.hashsalt": "drsc_rt"}
 
 
-def save(fig, path: Path, xlabel: str = "t (s)") -> Path:
+def save(fig, path: Path, xlabel: str = "t (s)", legend_outside: bool = False) -> Path:
     """Finish (grid, legends, ``xlabel`` under the last axes) and write ``fig``; the format is ``path``'s suffix.
 
-    One of FORMATS (drsc_rt.vocabulary); written atomically, with NO_DATE and SVG_SALT.
+    ``legend_outside``: each legend right of its axes, where it covers no data (for panels with many
+    entries). One of FORMATS (drsc_rt.vocabulary); written atomically, with NO_DATE and SVG_SALT.
     """
     for ax in fig.axes:
         ax.grid(True, alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize="small")
+            if legend_outside:
+                ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+            else:
+                ax.legend(fontsize="small")
     fig.axes[-1].set_xlabel(xlabel)
     fmt = path.suffix[1:]
     from matplotlib import rc_context

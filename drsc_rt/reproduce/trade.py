@@ -453,16 +453,59 @@ def beyond_markdown(study: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _mark_limits(ax, limits_s) -> None:
+    """The added-time budgets of the tables as dotted lines, each labelled at the top of the panel."""
+    for lim in limits_s:
+        ax.axvline(lim, color="0.6", lw=0.8, ls=":")
+        ax.text(
+            lim,
+            1.0,
+            f"budget {lim:g} s ",
+            transform=ax.get_xaxis_transform(),
+            rotation=90,
+            va="top",
+            ha="right",
+            fontsize="x-small",
+            color="0.35",
+        )
+
+
+def _note_stack(ax, xs: list[float]) -> None:
+    """Say so where every point of a panel sits at one added time (runs that never settled are plotted at the
+    run's duration, so they stack there)."""
+    if len(xs) > 1 and max(xs) == min(xs):
+        ax.text(
+            0.5,
+            0.5,
+            f"every point at {xs[0]:g} s: no run settled before the run ended\n(plotted at the run's "
+            "duration; compare them by their error only)",
+            transform=ax.transAxes,
+            ha="center",
+            va="center",
+            fontsize="small",
+            color="0.3",
+        )
+
+
+def _plain_log_ticks(ax) -> None:
+    """A log error axis labelled 0.3, 0.4, 1, 2 (mm), not 3x10^-1 and 2x10^0."""
+    from matplotlib.ticker import FuncFormatter
+
+    plain = FuncFormatter(lambda v, _pos: f"{v:g}")
+    ax.yaxis.set_major_formatter(plain)
+    ax.yaxis.set_minor_formatter(plain)
+
+
 def trade_figure(study: dict, path: Path) -> Path:
     """One panel per path: each controller's front (nominal solid, robust dashed), the paper's k marked."""
 
     study = trade_view(study)
-    fig, axes = new_figure(len(TRADE_PATHS), height_in=4.0)
+    fig, axes = new_figure(len(TRADE_PATHS), height_in=4.0, width_in=11.0)
     colours = dict(zip(TRADE_CONTROLLERS, ("C3", "C0", "C2"), strict=True))
     marks = iter(("v", "s", "^"))
     k_marks = {}
     for ax, p in zip(axes, TRADE_PATHS, strict=True):
-        top = []
+        top, xs = [], []
         for set_name, paths in study["sets"].items():
             style = "-o" if set_name == "nominal" else "--."
             for controller, c in paths[p].items():
@@ -478,6 +521,7 @@ def trade_figure(study: dict, path: Path) -> Path:
                         label=f"{controller} ({set_name}, {len(front)} points)",
                     )
                     top += [t["error_mm"] for t in front]
+                    xs += [t["added_time_s"] for t in front]
                 for r in c["references"]:
                     if not r["label"].startswith("paper"):
                         continue
@@ -494,15 +538,16 @@ def trade_figure(study: dict, path: Path) -> Path:
                         label=f"{r['label']} ({set_name}{'' if r['feasible'] else ', infeasible'})",
                     )
                     top.append(r["error_mm"])
-        for lim in study["limits_s"]:
-            ax.axvline(lim, color="0.7", lw=0.8, ls=":")
+                    xs.append(r["added_time_s"])
+        _mark_limits(ax, study["limits_s"])
+        _note_stack(ax, xs)
         if top:
             ax.set_ylim(0.0, 1.1 * max(top))
         ax.set(
             ylabel="max sync error (mm)",
             title=f"{p}: tuned Pareto fronts, {study['trials']} trials per controller",
         )
-    return save(fig, path, "added move time (s)")
+    return save(fig, path, "added move time (s)", legend_outside=True)
 
 
 def beyond_figure(study: dict, path: Path) -> Path:
@@ -510,9 +555,10 @@ def beyond_figure(study: dict, path: Path) -> Path:
     where its front is empty, its least-error trial without a fault (hollow, infeasible); log error axis."""
 
     view = beyond_view(study)
-    fig, axes = new_figure(len(TRADE_PATHS), height_in=4.5)
+    fig, axes = new_figure(len(TRADE_PATHS), height_in=4.5, width_in=11.5)
     colours = dict(zip(BEYOND_CONTROLLERS, ("C2", "C0", "C1", "C3", "C4"), strict=True))
     for ax, p in zip(axes, TRADE_PATHS, strict=True):
+        xs = []
         for set_name, paths in view["sets"].items():
             nominal = set_name == "nominal"
             for controller, c in paths[p].items():
@@ -528,6 +574,7 @@ def beyond_figure(study: dict, path: Path) -> Path:
                         lw=1.6 if controller == DRSC_PLUS else 1.0,
                         label=f"{controller} ({set_name}, {len(front)} points)",
                     )
+                    xs += [t["added_time_s"] for t in front]
                 elif c["least_error_trial"] is not None:
                     t = c["least_error_trial"]
                     ax.plot(
@@ -539,9 +586,11 @@ def beyond_figure(study: dict, path: Path) -> Path:
                         ms=7,
                         label=f"{controller} ({set_name}): none feasible, least error",
                     )
-        for lim in view["limits_s"]:
-            ax.axvline(lim, color="0.7", lw=0.8, ls=":")
+                    xs.append(t["added_time_s"])
+        _mark_limits(ax, view["limits_s"])
+        _note_stack(ax, xs)
         ax.set_yscale("log")
+        _plain_log_ticks(ax)
         ax.set(
             ylabel="max sync error (mm)",
             title=f"{p}: beyond the paper, tuned fronts, {view['trials']} trials per controller",
@@ -556,4 +605,4 @@ def beyond_figure(study: dict, path: Path) -> Path:
                 fontsize="x-small",
                 color="0.3",
             )
-    return save(fig, path, "added move time (s)")
+    return save(fig, path, "added move time (s)", legend_outside=True)

@@ -172,11 +172,14 @@ def figures(rows: list[dict], study: dict, out_dir: Path, fmt: str = "png") -> l
         paths.append(save(fig, out_dir / f"grid.{fmt}", key))
     if dist_keys:
         fig, (a, b) = new_figure(2)
-        for mode, group in groups.items():
-            e = np.sort(_numbers(group, "max_sync_error_mm"))
+        errors = {mode: np.sort(_numbers(group, "max_sync_error_mm")) for mode, group in groups.items()}
+        every = np.concatenate([e for e in errors.values() if len(e)] or [np.zeros(0)])
+        # one set of bin edges for every controller, so their histograms compare bar for bar
+        edges = np.histogram_bin_edges(every, bins=min(50, max(5, len(every) // 10))) if len(every) else 5
+        for mode, e in errors.items():
             if len(e) == 0:
                 continue
-            a.hist(e, bins=min(50, max(5, len(e) // 10)), alpha=0.5, label=mode)
+            a.hist(e, bins=edges, alpha=0.5, label=mode)
             b.plot(e, np.arange(1, len(e) + 1) / len(e), label=mode)
         a.set(ylabel="runs", title=f"{name}: max sync error over {len(rows)} Monte Carlo runs")
         b.set(ylabel="share of runs <= x (CDF)")
