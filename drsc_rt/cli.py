@@ -89,7 +89,9 @@ exit status:
 """
 
 #: the exit status every command shares, added to each command's table by build_parser
-PIPE_EXIT_LINE = "  141  the reader of the output closed it early (`drsc ... | head`): files were written, the print cut"
+PIPE_EXIT_LINE = (
+    "  141  the reader of the output closed it early (`drsc ... | head`): files were written, the print cut"
+)
 
 SCENARIO_EPILOG = """\
 exit status:
@@ -506,7 +508,10 @@ def _add_tune(sub, fmt) -> None:
     )
     tu.add_argument("--controller", choices=MODES, help="controller mode to tune (default: the scenario's)")
     tu.add_argument(
-        "--params", metavar="NAME[=LO:HI],...", type=text("--params"), help="the parameters to tune (see below)"
+        "--params",
+        metavar="NAME[=LO:HI],...",
+        type=text("--params"),
+        help="the parameters to tune (default: per controller, see below)",
     )
     tu.add_argument(
         "--trials", metavar="N", type=number(1, 100_000, integer=True), default=100, help="trials of the study"
