@@ -14,10 +14,10 @@ read/save -> OPERATIONAL, SYNC every 2 ms, RPDO1 every 2 ms -> setpoints (the
 axis moves) -> NMT stop (the drive stays on the bus, heartbeat 0x04, holds)
 -> pre-operational, reconfigure (0x1006 = 10 ms, RPDO1 event timer; a safety
 object refused in OPERATIONAL) -> start again at 10 ms (the axis moves at the
-same speed: the plant advances by the time between SYNCs) -> the master's
-RPDOs stop: EMCY 0x8250, FAULT_HOLD, pre-operational -> fault reset over SDO
--> start again, ACTIVE, the axis moves -> NMT reset node: boot-up, the axis
-where it was. The drive ends on SIGTERM (exit 143).
+same speed: the plant advances by the time between SYNCs) -> the axis at
+rest, the master's RPDOs stop: EMCY 0x8250, FAULT_HOLD, pre-operational ->
+fault reset over SDO -> start again, ACTIVE, the axis moves -> NMT reset
+node: boot-up, the axis where it was. The drive ends on SIGTERM (exit 143).
 
 tests/test_hil_vcan.py runs the same walk on vcan0 in the VM.
 """
@@ -43,9 +43,14 @@ MASTER = 100  # this master's node id (heartbeat 0x764)
 IDENTITY = (0x0000_04A2, 0x0040_8001, 0x0003_0002)  # what "the user's project" expects: vendor, product, revision
 BOOT_S = 120  # the drive process imports numba and compiles from the cache first
 WAIT_S = 10.0
-# spool setpoint, 16384 = 100 %: about -11 mm/s, away from path1's environment at -30 mm (the axis starts at
-# -55 mm of +/-100 mm): the walk's 2.4 s of motion end near -82 mm, in free travel all the way
+# spool setpoint, 16384 = 100 %: about -9 mm/s, away from path1's environment at -30 mm (the axis starts at
+# -55 mm of +/-100 mm): the walk's 2.4 s of motion end near -75 mm, in free travel all the way
 SETPOINT = -800
+# In the emulated VM (slow) the periods grow 10x, so a velocity window needs longer holds to see 10 TPDOs at a
+# 100 ms SYNC: there the walk moves 3x as long at half the setpoint (about -4 mm/s, 7.2 s: near -80 mm). The
+# periods' 10x on the holds as well drove the axis into its end of travel at -100 mm (0.00 mm/s at 100 ms).
+SLOW_HOLD, SLOW_SETPOINT = 3, SETPOINT // 2
+FREE_TRAVEL_END_COUNTS = -950_000  # -95 mm (0.1 um): the end of travel is at -100 mm
 EMCY_RPDO_TIMEOUT, EMCY_RESET = 0x8250, 0x0000
 ABORT_DEVICE_STATE = 0x08000022
 
@@ -80,6 +85,8 @@ class Positions:
             window = [s for s in self.samples if t0 <= s[0] <= t1]
         assert len(window) >= 10, f"{len(window)} TPDO1 in the window"
         (ta, xa), (tb, xb) = window[0], window[-1]
+        # a window that reached the end of travel measures the stop, not the speed of the plant's integration
+        assert min(xa, xb) > FREE_TRAVEL_END_COUNTS, f"the axis reached {min(xa, xb) * 1e-4:.2f} mm: end of travel"
         return (xb - xa) / (tb - ta)
 
 
@@ -96,6 +103,7 @@ def wait_emcy(node, code: int, since: int, timeout: float = WAIT_S):
 def commission(master_bus_kwargs: dict, drive_cmd: list[str], tmp_path: Path, slow: bool = False) -> None:
     """The whole walk against the drive process started with ``drive_cmd``; asserts at every step."""
     scale = 10 if slow else 1  # the emulated VM runs Python ~35x slower: periods and waits grow
+    hold, setpoint = (SLOW_HOLD, SLOW_SETPOINT) if slow else (1, SETPOINT)  # the travel stays inside the stroke
     err_path = tmp_path / "drive.err"
     network = canopen.Network()
     network.NOTIFIER_CYCLE = 0.05
@@ -162,10 +170,10 @@ def commission(master_bus_kwargs: dict, drive_cmd: list[str], tmp_path: Path, sl
             return t0 + 0.3 * hold_s, t0 + hold_s
 
         # ---------------------------------------------------------------- 2 ms: operational, setpoints
-        window = run_phase(0.002 * scale, (0x1, 0x3, 0x7), SETPOINT, 0.8 * scale)
+        window = run_phase(0.002 * scale, (0x1, 0x3, 0x7), setpoint, 0.8 * hold)
         assert node.sdo[0x6041].raw & 0xF == 0b1111  # ACTIVE
         v_2ms = positions.velocity(*window)
-        assert abs(v_2ms) > 1000 * 10 / scale, v_2ms  # > 1 mm/s (0.1 um counts): the comparison can fail
+        assert abs(v_2ms) > 1000 * 10, v_2ms  # > 1 mm/s (0.1 um counts): the comparison can fail
         # ---------------------------------------------------------------- stop: the drive stays, holding
         network.sync.stop()
         rpdo.stop()
@@ -182,7 +190,7 @@ def commission(master_bus_kwargs: dict, drive_cmd: list[str], tmp_path: Path, sl
         rpdo.event_timer = 300 * scale
         rpdo.save()
         # ---------------------------------------------------------------- start again at 10 ms
-        window = run_phase(0.010 * scale, (0x3, 0x7), SETPOINT, 1.0 * scale)
+        window = run_phase(0.010 * scale, (0x3, 0x7), setpoint, 1.0 * hold)
         try:
             node.sdo[0x1400][5].raw = 0  # a watchdog off in operation: refused
             refused = None
@@ -196,6 +204,9 @@ def commission(master_bus_kwargs: dict, drive_cmd: list[str], tmp_path: Path, sl
         # at 1 ms: -9.09 mm/s over -57..-62 mm, -8.49 over -65..-71 mm), hence 15 % and not less
         assert abs(v_10ms - v_2ms) <= 0.15 * abs(v_2ms), (v_2ms, v_10ms)
         # ---------------------------------------------------------------- fault: the master's RPDOs stop
+        rpdo[0x6300].raw = 0  # the axis at rest first: it does not travel on while the event timer runs
+        rpdo.update()
+        time.sleep(10 * 0.010 * scale)
         mark = len(node.emcy.log)
         rpdo.stop()
         emcy = wait_emcy(node, EMCY_RPDO_TIMEOUT, mark, WAIT_S * scale)
@@ -210,7 +221,7 @@ def commission(master_bus_kwargs: dict, drive_cmd: list[str], tmp_path: Path, sl
         node.sdo[0x6040].raw = 0xB  # rising edge of R: TR11
         assert node.sdo[0x6041].raw & 0xF == 0b1011  # HOLD
         assert wait_emcy(node, EMCY_RESET, mark, WAIT_S * scale) is not None  # error reset
-        window = run_phase(0.010 * scale, (0x3, 0x7), SETPOINT, 0.6 * scale)
+        window = run_phase(0.010 * scale, (0x3, 0x7), setpoint, 0.6 * hold)
         assert node.sdo[0x6041].raw & 0xF == 0b1111  # ACTIVE again, no power cycle
         assert positions.velocity(*window) * v_2ms > 0  # moving again, the same way
         network.sync.stop()
@@ -220,6 +231,7 @@ def commission(master_bus_kwargs: dict, drive_cmd: list[str], tmp_path: Path, sl
         where = node.sdo[0x6601][1].raw
         node.nmt.state = "RESET"
         node.nmt.wait_for_bootup(WAIT_S * scale)
+        print(f"the axis at the end of the walk: {where * 1e-4:.2f} mm")  # pytest -s
         assert node.sdo[0x6601][1].raw == where
         assert node.sdo[0x6041].raw & 0xF == 0b1000  # INIT
         assert node.sdo[0x1006].raw == 0 and node.sdo[0x1400][5].raw == 100  # reset values
