@@ -221,6 +221,14 @@ def test_a_drive_process_on_udp_multicast_idles_out_despite_its_own_echoed_frame
     assert "drive node 1: 0 SYNC cycles" in proc.stderr and "INIT" in proc.stderr, proc.stderr
 
 
+def test_cia408_conformance_subset_against_a_drive_process_on_udp_multicast(tmp_path):
+    """test_hil_vcan's conformance subset (canopen master here, `drsc hil drive` in its own process) on the host."""
+    from test_hil_vcan import _cia408_subset_against_a_drive_process  # its module's tests skip here (no vcan0)
+
+    _, _, _, group, _, port = _bus()
+    _cia408_subset_against_a_drive_process("udp_multicast", group, tmp_path, False, port=int(port.split("=")[1]))
+
+
 def test_hil_controller_prints_its_text_summary_against_a_drive_process():
     """``drsc hil controller`` without --json: the text summary, exit 0 (it crashed with a TypeError)."""
     bus = _bus()

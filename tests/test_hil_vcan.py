@@ -76,9 +76,9 @@ def test_drives_and_controller_as_separate_processes(tmp_path):
     assert (tmp_path / "vcan.log").stat().st_size > 0
 
 
-def _cia408_subset_against_a_drive_process(interface: str, channel: str, tmp_path, slow: bool) -> None:
+def _cia408_subset_against_a_drive_process(interface: str, channel: str, tmp_path, slow: bool, port=None) -> None:
     """tests/test_cia408_conformance.py's boot-up, state walk, TPDO remap and RPDO timeout checks, from this process
-    (canopen on ``interface``/``channel``) against `drsc hil drive` in its own process."""
+    (canopen on ``interface``/``channel``, udp_multicast's ``port``) against `drsc hil drive` in its own process."""
     # lazily, so collection stays light; test_cia408_conformance imports canopen, not numba (the drive is elsewhere)
     import can
     import test_cia408_conformance as K
@@ -86,8 +86,11 @@ def _cia408_subset_against_a_drive_process(interface: str, channel: str, tmp_pat
     node = 1
     timeout_s = 800 if slow else 120  # boot-up: the drive process imports numba first
     event_timer_ms, rpdo_period_s = (3000, 0.3) if slow else (300, 0.05)
-    master = K.Master(can.Bus(interface=interface, channel=channel), node_id=node, sdo_timeout_s=30 if slow else 5)
+    bus_kwargs = {} if port is None else {"port": port}
+    bus = can.Bus(interface=interface, channel=channel, **bus_kwargs)
+    master = K.Master(bus, node_id=node, sdo_timeout_s=30 if slow else 5)
     cmd = [sys.executable, "-m", "drsc_rt.cli", "hil", "drive", "path1", "-i", interface, "-c", channel]
+    cmd += [] if port is None else ["--bus-kwargs", f"port={port}"]
     cmd += ["--node", str(node), "--heartbeat-ms", "500" if slow else "100"]
     err_path = tmp_path / "drive.err"
     drive = None
@@ -111,8 +114,12 @@ def _cia408_subset_against_a_drive_process(interface: str, channel: str, tmp_pat
         master.close()
     err = err_path.read_text()
     assert drive.returncode == 143, err  # ended by the SIGTERM
-    last = err.strip().splitlines()[-1]
-    assert last.startswith(f"drive node {node}:") and "FAULT_HOLD" in last and "0x8250" in last, last
+    # `hil drive --help`: each drive's line, then why the process ended (here the signal's line, as after --idle-timeout
+    # its "idle" line); the drive faulted on its RPDO timer and stayed on the bus in pre-operational until then
+    *_, line, last = err.strip().splitlines()
+    assert last == "drsc: terminated (SIGTERM)", err
+    assert line.startswith(f"drive node {node}:") and "FAULT_HOLD" in line and "EMCY 0x8250" in line, err
+    assert "NMT pre-operational" in line, line
 
 
 @pytest.mark.xfail(reason="TCG VM: the drive's last stderr line is the SIGTERM message, not its state", strict=False)
