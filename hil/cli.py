@@ -12,7 +12,7 @@
     BUS       python-can's own options (can.cli.add_bus_arguments): -i INTERFACE -c CHANNEL
               -b BITRATE --fd --data-bitrate B --timing K=V ... --bus-kwargs K=V ...;
               --bus SPEC is their deprecated alias (hil.bus.parse_bus_spec)
-    timeouts  --heartbeat-ms --rpdo-timeout-ms --tpdo-timeout-ms --max-misses --wait-nodes
+    timeouts  --heartbeat-ms --rpdo-timeout-ms --tpdo-timeout-ms --state-timeout-ms --max-misses --wait-nodes
     limits    --max-lateness-ms --start-tolerance-mm
 
 The bus and the exit status are described in ``HIL_EPILOG`` (the commands'
@@ -228,6 +228,14 @@ def _controller_args(p) -> None:
         metavar="MS",
         help="drive's RPDO event timer 0x1400:05, written at configure: no command for this long -> the drive "
         "holds and faults, ms; 0 = off (default: %(default)s)",
+    )
+    p.add_argument(
+        "--state-timeout-ms",
+        type=number(1.0, 3_600_000.0),
+        default=1000.0,
+        metavar="MS",
+        help="configure: how long a drive may take for a device state transition (0x6040 written, 0x6041 read "
+        "until it shows the state), ms (default: %(default)g)",
     )
     p.add_argument(
         "--tpdo-timeout-ms",
@@ -677,6 +685,7 @@ def _run_options(args) -> dict:
         "rt_priority": args.rt_priority,
         "tpdo_timeout_s": args.tpdo_timeout_ms * 1e-3 if args.tpdo_timeout_ms is not None else None,
         "max_misses": args.max_misses,
+        "state_timeout_s": args.state_timeout_ms * 1e-3,
         "heartbeat_ms": args.heartbeat_ms,
         "rpdo_timeout_ms": args.rpdo_timeout_ms,
         "max_lateness_s": args.max_lateness_ms * 1e-3 if args.max_lateness_ms > 0 else None,

@@ -3,18 +3,22 @@
 Before the run, ``configure`` sets every drive up through SDO with CiA 301 /
 CiA 408 objects only, as it would a real valve (Moog, Bosch Rexroth,
 Parker): it waits for the node to answer (0x1000 device type = 408), sends
-it to NMT pre-operational, resets a latched fault (0x6040: 0x3 then 0xB),
+it to NMT pre-operational, sets its consumer heartbeat 0x1016 for this node
+(before this master's first heartbeat: the drive judges it by the time set
+here, not by a default), resets a latched fault (0x6040: 0x3 then 0xB),
 selects DISABLED, device mode 0x6042 = 1 (setpoint via bus) and control mode
 0x6043 = 2 (spool position), writes and reads back the hold setpoint
 0x6314:01 = 0, maps RPDO1 (0x6040, 0x6300:01) and TPDO1 (0x6041,
 0x6601:01, 0x6301:01) the CiA 301 way (disable, sub 0 = 0, entries,
 sub 0 = n, enable), both synchronous (type 1), sets the RPDO1 event timer
 0x1400:05 (the drive's receive deadline), the SYNC COB-ID 0x1005 and
-period 0x1006, the drive's heartbeat 0x1017, its consumer heartbeat 0x1016
-for this node, and 0x1029 (communication error: pre-operational); then
-HOLD (0x6040 = 0x3, status word checked), reads the axis position 0x6601:01
-and starts the nodes (NMT start). The master produces its own heartbeat
-(0x700 + ``master_node_id``) from then on.
+period 0x1006, the drive's heartbeat 0x1017 and 0x1029 (communication
+error: pre-operational); then HOLD (0x6040 = 0x3), reads the axis position
+0x6601:01 and starts the nodes (NMT start). After each control word it reads
+the status word 0x6041 until it shows the state asked for, at most
+``state_timeout_s`` (a real valve takes time for a transition; a fault state
+ends the wait at once). The master produces its own heartbeat (0x700 +
+``master_node_id``) once every drive is configured, before NMT start.
 
 Per control period k (one thread does all of it: CAN I/O and the tick):
 
@@ -148,6 +152,8 @@ class HilFault:
 
 #: cycles at the start in which a drive may still report HOLD (until its status word first shows ACTIVE)
 START_HOLD_CYCLES = 10
+#: configure: the status word is read again this often (s) while a transition is under way
+STATE_POLL_S = 0.01
 
 
 @dataclass
@@ -208,6 +214,7 @@ class ControllerNode:
         mode: str = "lockstep",
         tpdo_timeout_s: float | None = None,
         max_misses: int = 3,
+        state_timeout_s: float = 1.0,
         heartbeat_ms: int = 100,
         heartbeat_timeout_s: float | None = None,
         consumer_heartbeat_ms: int | None = None,
@@ -238,6 +245,7 @@ class ControllerNode:
         for name, value, lo, hi in (
             ("tpdo_timeout_s", tpdo_timeout_s, 1e-6, 3600.0),
             ("heartbeat_timeout_s", heartbeat_timeout_s, 1e-3, 3600.0),
+            ("state_timeout_s", state_timeout_s, 1e-3, 3600.0),
             ("max_lateness_s", max_lateness_s, 0.0, 3600.0),
         ):
             if value is not None and not (math.isfinite(value) and lo <= value <= hi):
@@ -266,6 +274,7 @@ class ControllerNode:
             tpdo_timeout_s if tpdo_timeout_s is not None else (1.0 if mode == "lockstep" else 0.5 * ctrl.dt_s)
         )
         self.max_misses = int(max_misses)
+        self.state_timeout_s = float(state_timeout_s)  # configure: how long a transition may take (status word)
         self.heartbeat_ms = int(heartbeat_ms)
         self.heartbeat_timeout_s = (
             heartbeat_timeout_s if heartbeat_timeout_s is not None else max(0.5, 5e-3 * heartbeat_ms)
@@ -600,14 +609,27 @@ class ControllerNode:
                     ) from None
 
     def _set_state(self, nid: int, control_word: int, want: int) -> int:
+        """Write the control word 0x6040, then read the status word 0x6041 until it shows ``want``: its value.
+
+        At most ``state_timeout_s`` (a device takes time for a transition); a
+        fault state ends the wait at once (only the reset bit leaves it).
+        """
         self.sdo_write(nid, 0x6040, 0, control_word, 2)
-        status = self.sdo_read(nid, 0x6041)
-        if status & C.SW_STATE_MASK != want:
-            raise NodeError(
-                f"node {nid}: control word 0x{control_word:X} left the drive in {C.device_state_name(status)} "
-                f"(status word 0x{status:04X}), not {C.DEVICE_STATE_NAMES[want]}"
-            )
-        return status
+        end = self.clock() + self.state_timeout_s
+        while True:
+            status = self.sdo_read(nid, 0x6041)
+            state = status & C.SW_STATE_MASK
+            if state == want:
+                return status
+            faulted = state in (C.FAULT_DISABLED, C.FAULT_HOLD, C.FAULT_REACTION)
+            remaining = end - self.clock()
+            if faulted or remaining <= 0:
+                waited = "" if faulted else f" within --state-timeout-ms {self.state_timeout_s * 1e3:g}"
+                raise NodeError(
+                    f"node {nid}: control word 0x{control_word:X} left the drive in {C.device_state_name(status)} "
+                    f"(status word 0x{status:04X}), not {C.DEVICE_STATE_NAMES[want]}{waited}"
+                )
+            self._recv(min(remaining, STATE_POLL_S))  # frames and the master's heartbeat go on meanwhile
 
     def _map_pdo(self, nid: int, comm: int, mapping: int, cob_id: int, entries, event_timer_ms: int | None) -> None:
         """CiA 301 PDO (re)mapping: disable, sub 0 = 0, entries, sub 0 = n, transmission type, enable."""
@@ -628,12 +650,16 @@ class ControllerNode:
         """
         end = self.clock() + timeout_s
         info = {}
-        self._next_master_hb = self.node_clock()
+        self._next_master_hb = None  # no heartbeat of this master until every drive watches it (below)
         for nid in self.node_ids:
             device_type = self._wait_for_node(nid, end)
             if device_type & 0xFFFF != 408:
                 raise NodeError(f"node {nid}: device type 0x{device_type:08X} is not a CiA 408 device")
             self._nmt_command(C.NMT_PRE_OPERATIONAL, nid)
+            # CiA 301: a consumer heartbeat is armed by the producer's first heartbeat. Set before this master's
+            # first one (after this loop) and before the state is read: a drive watching node 127 with its default
+            # time (300 ms) would fault on a slower master's second heartbeat while it is configured
+            self.sdo_write(nid, 0x1016, 1, (self.master_node_id << 16) | self.consumer_heartbeat_ms, 4)
             status = self.sdo_read(nid, 0x6041)
             state = status & C.SW_STATE_MASK
             if state in (C.FAULT_HOLD, C.FAULT_REACTION):
@@ -655,7 +681,6 @@ class ControllerNode:
             self.sdo_write(nid, 0x1005, 0, C.COB_SYNC, 4)
             self.sdo_write(nid, 0x1006, 0, int(round(self.dt_s * 1e6)), 4)
             self.sdo_write(nid, 0x1017, 0, self.heartbeat_ms, 2)
-            self.sdo_write(nid, 0x1016, 1, (self.master_node_id << 16) | self.consumer_heartbeat_ms, 4)
             self.sdo_write(nid, 0x1029, 1, 0, 1)  # communication error: to pre-operational
             status = self._set_state(nid, C.CW_HOLD, C.HOLD)
             pos = self.sdo_read(nid, 0x6601, 1, signed=True)
@@ -671,6 +696,7 @@ class ControllerNode:
         if self.start_from_measured:
             self._start_where_the_axes_are([info[nid]["position_mm"] for nid in self.node_ids])
         self._hb_state = [None] * self.n
+        self._next_master_hb = self.node_clock()  # every drive watches this master now, at the period it was given
         self._nmt_command(C.NMT_START, 0)
         while any(st != C.STATE_OPERATIONAL for st in self._hb_state):
             if self.stop_request is not None:

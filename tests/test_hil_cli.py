@@ -340,9 +340,10 @@ def test_run_options_reach_the_run(capsys, monkeypatch, short_result):
 
     monkeypatch.setattr(hil.run, "run_hil", record)
     argv = ["--rpdo-timeout-ms", "250", "--heartbeat-ms", "50", "--tpdo-timeout-ms", "2", "--max-misses", "5"]
-    assert cli.main(["hil", "run", "path1", "--duration", "0.05", *argv, "--json"]) == 0
+    assert cli.main(["hil", "run", "path1", "--duration", "0.05", *argv, "--state-timeout-ms", "40", "--json"]) == 0
     capsys.readouterr()
     assert (seen["rpdo_timeout_ms"], seen["heartbeat_ms"], seen["max_misses"]) == (250, 50, 5)
+    assert seen["state_timeout_s"] == pytest.approx(0.04)
     assert seen["tpdo_timeout_s"] == pytest.approx(2e-3) and seen["progress"] is None
     assert seen["bus_config"]["interface"] == "drsc_inproc"
 

@@ -476,6 +476,107 @@ def test_a_drive_left_in_fault_is_reset_by_configure(short):
     assert all(d.emcy_tx[-1] == C.EMCY_NO_ERROR for d in drives)
 
 
+def _configure_against_slow_drives(short, drives, dbus, cbus, sdo_delay_s: float, **options):
+    """run_controller against ``drives`` served in a thread that answers each SDO request ``sdo_delay_s`` late (a
+    slow machine, e.g. CI's emulated VM: configuration takes seconds). The buses are closed at the end."""
+    import threading
+    import time
+
+    from hil.bus import close_bus
+    from hil.run import run_controller
+
+    stop = threading.Event()
+
+    def serve():
+        for d in drives:
+            d.start()
+        while not stop.is_set():
+            msg = dbus.recv(0.005)
+            if msg is not None and C.COB_SDO_RX < msg.arbitration_id <= C.COB_SDO_RX + 127:
+                time.sleep(sdo_delay_s)
+            for d in drives:
+                if msg is not None:
+                    d.handle(msg)
+                d.tick()
+
+    t = threading.Thread(target=serve, name="drives")
+    t.start()
+    try:
+        return run_controller(cbus, short, wait_nodes_s=30.0, tpdo_timeout_s=1.0, **options)
+    finally:
+        stop.set()
+        t.join(timeout=10.0)
+        close_bus(cbus)
+        close_bus(dbus)
+
+
+def test_a_slow_configuration_does_not_trip_the_drives_default_heartbeat_watchdog(short):
+    """CI's VM: a master whose heartbeat (500 ms) is slower than the drives' default consumer time (node 127,
+    300 ms) and a configuration of seconds. The drive arms its consumer heartbeat at the master's first heartbeat
+    (CiA 301), so the master sets 0x1016 first and starts its heartbeat when every drive watches it at its own
+    period: no EMCY, and the run completes (the master heartbeating from the start faulted node 1 in the middle
+    of its configuration: "control word 0x3 left the drive in FAULT_DISABLED")."""
+    from hil.bus import open_bus, parse_bus_spec
+    from hil.run import make_drives
+
+    spec = parse_bus_spec("virtual")
+    cbus, dbus = open_bus(spec), open_bus(spec)
+    drives = make_drives(dbus, short, [1, 2], [0, 1], heartbeat_ms=None)  # the reset values: 0x1016 = 127, 300 ms
+    assert all(d.consumer_hb == (C.MASTER_NODE_ID << 16) | 300 for d in drives)
+    res = _configure_against_slow_drives(short, drives, dbus, cbus, 0.02, heartbeat_ms=500)  # >= 1 s per drive
+    assert res.fault is None and len(res.sim.x_mm) == 400
+    assert all(not d.emcy_tx for d in drives), [d.emcy_tx for d in drives]
+    assert all(d.consumer_hb == (C.MASTER_NODE_ID << 16) | 1500 for d in drives)  # 3 master periods
+
+
+def _slow_valve(drive, lag_s: float) -> None:
+    """Make ``drive``'s status word 0x6041 (read by SDO) show a new device state only ``lag_s`` after the control
+    word asked for it, as a real valve whose enable and hold take time."""
+    import time
+
+    shown, since = [drive.state], [None]
+    sdo_read = drive._sdo._read  # the SDO server's object reader (hil/sdo_server.py)
+
+    def read(index: int, sub: int) -> bytes:
+        if (index, sub) != (0x6041, 0):
+            return sdo_read(index, sub)
+        if drive.state == shown[0]:
+            since[0] = None
+        elif since[0] is None:
+            since[0] = time.monotonic()
+        elif time.monotonic() - since[0] >= lag_s:
+            shown[0], since[0] = drive.state, None
+        return (shown[0] | (drive.status_word & ~C.SW_STATE_MASK)).to_bytes(2, "little")
+
+    drive._sdo._read = read
+
+
+def test_configure_waits_for_the_status_word_of_each_transition(short):
+    """issue 22 item 1: after each control word the master reads 0x6041 until it shows the state asked for, up
+    to --state-timeout-ms (default 1000): a valve 50 ms slow per transition is configured; with 20 ms allowed the
+    refusal is one line naming the state reached, the one wanted and the timeout."""
+    from hil.bus import open_bus, parse_bus_spec
+    from hil.errors import NodeError
+    from hil.run import make_drives
+
+    for timeout_s, ok in ((1.0, True), (0.02, False)):
+        spec = parse_bus_spec("virtual")
+        cbus, dbus = open_bus(spec), open_bus(spec)
+        drives = make_drives(dbus, short, [1, 2], [0, 1])
+        for d in drives:
+            _slow_valve(d, 0.05)
+        if ok:
+            res = _configure_against_slow_drives(short, drives, dbus, cbus, 0.0, state_timeout_s=timeout_s)
+            assert res.fault is None and len(res.sim.x_mm) == 400
+        else:
+            with pytest.raises(NodeError) as err:
+                _configure_against_slow_drives(short, drives, dbus, cbus, 0.0, state_timeout_s=timeout_s)
+            assert str(err.value) == (
+                "node 1: control word 0x1 left the drive in INIT (status word 0x0008), not DISABLED within "
+                "--state-timeout-ms 20"
+            )
+
+
 def test_cli_reports_the_fault_in_json_and_exit_code(capsys):
     code = cli.main(
         ["hil", "run", "path1", "--duration", "0.3", "--json", "--inject", "2:stop=50", "--tpdo-timeout-ms", "20"]

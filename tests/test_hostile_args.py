@@ -234,6 +234,7 @@ def _cases(f: dict) -> dict[str, tuple[list[str], str]]:
         cases += _number_cases(hil, "--rt-priority", [*NUMBERS, "0", "100"])
         cases += _number_cases(hil, "--rpdo-timeout-ms", [*NUMBERS, "65536"])
         cases += _number_cases(hil, "--tpdo-timeout-ms", [*NUMBERS, "0", "1e5"])
+        cases += _number_cases(hil, "--state-timeout-ms", [*NUMBERS, "0", "0.5", "3600001"])
         cases += _number_cases(hil, "--max-lateness-ms", [*NUMBERS, "1e5"])
         cases += _number_cases(hil, "--start-tolerance-mm", [*NUMBERS, "1e5"])
         cases += _number_cases(hil, "--max-misses", [*NUMBERS, "1.5", "1000001"])
