@@ -36,11 +36,6 @@ SLOW = os.environ.get("TEST_VCAN") == "1"  # in the emulated VM: each process ne
 TIMEOUT_S = 800 if SLOW else 120
 
 
-# Known failure in CI's TCG-emulated VM since the drive's new default watchdogs (consumer heartbeat 300 ms,
-# RPDO timers 100 ms): the drive process faults before the master configures it and the fault reset is
-# refused ("control word 0x1 left the drive in FAULT_DISABLED"); not run elsewhere (no vcan here). Open in the
-# issue notes (issue 21/22): the master must wait for the status word and the drive's reset rule be checked.
-@pytest.mark.xfail(reason="TCG VM: the drive faults on its default watchdogs before configuration", strict=False)
 def test_drives_and_controller_as_separate_processes(tmp_path):
     drsc = [sys.executable, "-m", "drsc_rt.cli", "hil"]
     bus = ["-i", "socketcan", "-c", CHANNEL, "--duration", DURATION_S, "--heartbeat-ms", "500" if SLOW else "100"]
@@ -122,12 +117,10 @@ def _cia408_subset_against_a_drive_process(interface: str, channel: str, tmp_pat
     assert "NMT pre-operational" in line, line
 
 
-@pytest.mark.xfail(reason="TCG VM: the drive's last stderr line is the SIGTERM message, not its state", strict=False)
 def test_cia408_conformance_subset_against_a_drive_process(tmp_path):
     _cia408_subset_against_a_drive_process("socketcan", CHANNEL, tmp_path, SLOW)
 
 
-@pytest.mark.xfail(reason="TCG VM: at a 100 ms SYNC (10 ms x 10) the axis did not move (0.00 mm/s)", strict=False)
 def test_a_foreign_master_commissions_the_drive_process_on_vcan(tmp_path):
     """tests/test_foreign_master.py's PLC-like walk (python-canopen only on the master side) on vcan0."""
     import test_foreign_master as M  # canopen, no numba: light in the VM
