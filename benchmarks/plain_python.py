@@ -122,7 +122,7 @@ class PlainController:
         st.update(fault=0, fault_axis=-1, fault_tick=-1, reaction=REACTION_NONE, warning=0, tau_rate_count=0)
         st.update(chi=0.0, chi_raw=0.0)
         for a in self.axes[: self.params["n_axes"]]:
-            a.update(delta_x_mm=0.0, ferr_count=0, standstill_count=0, standstill_anchor_mm=a["x_mm"])
+            a.update(delta_x_mm=0.0)  # the outcome counts go on: a cause still present latches at once
 
     # --------------------------------------------------------------------- step
 

@@ -690,22 +690,23 @@ def reset_fault(params, ap, seg, state, ax):
     What resumes: the path from where the reference stopped (l was frozen
     while held or faulted, so nothing jumps ahead), the estimators from the
     last measurement that passed the checks (a NaN or out-of-stroke sample
-    never entered them), the integral action as it was. What restarts: the
-    supervision counters, delta_x (its memory is of the motion before the
-    stop) and chi. The next step checks everything again, so a cause that
-    persists (a sample still out of stroke, tau still above tau_limit_s)
-    latches again at once; only reset() starts afresh from given positions.
+    never entered them), the integral action as it was, and the outcome
+    checks' counts (following error, standstill: they were frozen while
+    faulted). What restarts: delta_x (its memory is of the motion before the
+    stop), chi and with it the count of the delay's rate (dtau/dt starts
+    again from 0, so a stalled reference is measured anew over
+    tau_rate_time_s). The next step checks everything again, so a cause
+    that persists (a sample still out of stroke, tau still above
+    tau_limit_s, the following error still above its limit, an axis still
+    commanded and not moving) latches again at once; only reset() starts
+    afresh from given positions.
     """
     _clear_faults(state)
     n = params[0].n_axes
     if ax.shape[0] < n:
         return
     for i in range(n):
-        a = ax[i]
-        a.delta_x_mm = 0.0
-        a.ferr_count = 0
-        a.standstill_count = 0
-        a.standstill_anchor_mm = a.x_mm
+        ax[i].delta_x_mm = 0.0
 
 
 @rt_jit(STEP_SIGNATURE)

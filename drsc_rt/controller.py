@@ -355,9 +355,10 @@ class Controller:
 
         The path resumes from where the reference stopped (it stands still in a
         hold and in a fault), the estimators from the last measurement that
-        passed the checks; the supervision counters and delta_x restart. The
-        next step checks everything again: a cause that persists latches again
-        at once. To start afresh from given positions, call ``reset``.
+        passed the checks, the following-error and standstill counts as they
+        were; delta_x and chi restart. The next step checks everything again:
+        a cause that persists latches again at once. To start afresh from
+        given positions, call ``reset``.
         """
         _kernels.reset_fault(*self.arrays)
 

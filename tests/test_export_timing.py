@@ -41,7 +41,9 @@ def test_the_trace_is_adversarial(adversarial):
     assert (0.0 - fault_trace.ADVERSARIAL_L0_S) / fault_trace.ADVERSARIAL_DL_S == 500.0  # the walk's length at l = 0
     assert g.resets.tolist() == [[1200, 1], [2000, 2], [2700, 2]]
     assert g.l[0] == 0.0 and g.l[1200] == 0.0  # l starts at 0 twice: the cell is 500 cells in twice
-    assert g.fault[1999] & faults.FAULT_FOLLOWING_ERROR and g.fault[2000] == 0  # a hold, then its reset
+    # a hold, then a fault reset with its cause still there (the axes far from the reference): latched again
+    # at once (issue 22 item 6), the step at the reset and the holds after it in the trace
+    assert g.fault[1999] & faults.FAULT_FOLLOWING_ERROR and g.fault[2000] & faults.FAULT_FOLLOWING_ERROR
     assert g.fault[-1] & faults.FAULT_NONFINITE_MEASUREMENT and np.isnan(g.x).any()
 
 

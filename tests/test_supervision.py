@@ -290,6 +290,40 @@ def test_reset_fault_with_the_cause_still_there_latches_again():
     assert ctrl.step(np.array([-55.0, -55.0]), y) == 0
 
 
+@pytest.mark.parametrize(
+    ("overrides", "stuck", "freed", "bit"),
+    [
+        # axis 2 blocked at the start while the path moves on; freed: on its reference again
+        (
+            {"following_error_limit_mm": 5.0, "standstill_time_s": 0.0},
+            follow_and_block,
+            lambda k, c: [c.axis_state[0]["x_ref_mm"], c.axis_state[1]["x_ref_mm"]],
+            FAULT_FOLLOWING_ERROR,
+        ),
+        # both sensors frozen while the commands rise; freed: the sensors move 2 um per tick
+        (
+            {"following_error_time_s": 0.0, "standstill_time_s": 0.2},
+            lambda k, c: [-55.0, -55.0],
+            lambda k, c: [-55.0 + 0.002 * (k + 1), -55.0 + 0.002 * (k + 1)],
+            FAULT_STANDSTILL,
+        ),
+    ],
+    ids=["following-error", "standstill"],
+)
+def test_reset_fault_with_an_outcome_cause_still_there_latches_at_once(overrides, stuck, freed, bit):
+    """The checks that count over a time (following error, standstill) latch again at the first step
+    after reset_fault while their cause is there (their counts were frozen while faulted, not restarted),
+    and not when it is gone (issue 22 item 6: the documented 'latches again at once')."""
+    for after, expect in ((stuck, bit), (freed, 0)):
+        ctrl = controller(**overrides)
+        status, _ = drive(ctrl, stuck, 600)
+        assert status[-1] & bit, status[-1]
+        ctrl.reset_fault()
+        assert ctrl.fault == 0
+        again, _ = drive(ctrl, after, 1)
+        assert again[0] & bit == expect, (after, again[0])
+
+
 def test_reset_fault_of_a_tau_limit_hold_trips_again_while_tau_is_above():
     data = S.apply_overrides(S.load("path1"), controller="drsc")
     data["controller"]["tau_limit_s"] = 0.5

@@ -736,18 +736,13 @@ DRSC_API void drsc_reset_fault(const drsc_ctrl_params *params, drsc_ctrl_state *
 {
     int64_t n = 0;
     int64_t i = 0;
-    drsc_axis_state *a = NULL;
     clear_faults(state);
     n = params[0].n_axes;
     if (n_ax < n) {
         return;
     }
     for (i = 0; i < n; i++) {
-        a = &ax[i];
-        a->delta_x_mm = 0.0;
-        a->ferr_count = 0;
-        a->standstill_count = 0;
-        a->standstill_anchor_mm = a->x_mm;
+        ax[i].delta_x_mm = 0.0;
     }
 }
 

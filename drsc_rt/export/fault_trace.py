@@ -108,8 +108,8 @@ def adversarial_export(folder) -> dict:
     The trace (3000 ticks, replayed through the numba kernel with the same resets, the golden the
     targets compare bit for bit, test/golden_resets.csv for the resets): the closed loop with the
     table from l = 0 (the cell 500 cells in); at 1200 a reset at rest (l and the cell back to 0, the
-    axes mid-move: errors, a hold); at 2000 a fault reset; from 2300 the fault trace's bad values; at
-    2700 another fault reset while they go on."""
+    axes mid-move: errors, a hold); at 2000 a fault reset with its cause still there (the hold latches
+    again at once); from 2300 the fault trace's bad values; at 2700 another fault reset while they go on."""
     from pathlib import Path
 
     from drsc_rt import scenario as S

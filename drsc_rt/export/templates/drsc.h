@@ -92,8 +92,9 @@ extern "C" {
  * the loop).
  *
  * drsc_reset_fault(params, state, ax, n_ax): clear the latched faults and warnings and resume from the
- * last good state (the reference resumes where it stood). n_ax: the length of ax; shorter than
- * params->n_axes leaves the axes untouched.
+ * last good state (the reference resumes where it stood); the next step checks everything again, so a
+ * cause still there latches again at once. n_ax: the length of ax; shorter than params->n_axes leaves
+ * the axes untouched.
  *
  * drsc_run(params, ap, n_ap, seg, n_seg, state, ax, n_ax, x_series, y_series, n_ticks, stride): n_ticks
  * steps in a row: row k of x_series (n_ticks x stride doubles, row-major) in, row k of y_series out;
