@@ -37,7 +37,8 @@ with the reason.
 ``--profile`` runs the HIL instead with a timer around each function of the
 cyclic path (the in-process bus's send and recv, the drives' ``_on_sync``, the
 master's ``_on_frame``, the numba step, ...) and prints the mean time per
-cycle of each (inclusive), with the timers' own cost.
+cycle of each (inclusive) over the cyclic loop only (configure, the drives'
+first numba calls and the safe stop excluded), with the timers' own cost.
 
 Changing the rate sets the scenario's ``dt_s``. Everything the controller
 derives from it (filters, integrators, the path's sample times) follows
@@ -451,7 +452,9 @@ def _wrapper_cost_ns(n: int = 200_000) -> float:
 def profile(resolved: dict, priority: int = 0, rpdo_timeout_ms: int = 100, interface: str = DEFAULT_INTERFACE) -> dict:
     """One realtime HIL run with a timer around each function of the cyclic path (``_profile_targets``).
 
-    Returns per-cycle means (us, inclusive) and calls per cycle, the wrapper's
+    Only the calls inside the cyclic loop (``ControllerNode._loop``) count:
+    not the drives' construction and first numba calls, configure or the
+    safe stop. Returns per-cycle means (us, inclusive) and calls per cycle, the wrapper's
     own cost per call, and the run's cycle work with the timers in place.
     The timers add that cost to every call they wrap: read the breakdown
     as shares, and the un-timed run of ``measure`` for the totals. Not RT-safe.
@@ -464,6 +467,22 @@ def profile(resolved: dict, priority: int = 0, rpdo_timeout_ms: int = 100, inter
         saved.append((owner, attr, original))
         setattr(owner, attr, _timed(original, acc))
         accs.append(acc)
+    # only the cyclic loop counts: the timers start at its entry and are read at its exit (the drives'
+    # construction, their first numba calls, configure and the safe stop are not the cycle's work)
+    in_loop = [[0, 0] for _ in accs]
+    loop = ControllerNode._loop
+
+    def counted_loop(node, log, n_cycles):
+        for a in accs:
+            a[0] = a[1] = 0
+        try:
+            return loop(node, log, n_cycles)
+        finally:
+            for a, b in zip(accs, in_loop, strict=True):
+                b[0], b[1] = a[0], a[1]
+
+    saved.append((ControllerNode, "_loop", loop))
+    ControllerNode._loop = counted_loop
     try:
         result = run_hil(
             resolved,
@@ -477,10 +496,10 @@ def profile(resolved: dict, priority: int = 0, rpdo_timeout_ms: int = 100, inter
             setattr(owner, attr, original)
     s = hil_summary(result)
     cycles = max(1, s["cycles"])
-    calls_total = sum(a[0] for (_o, attr, _l), a in zip(targets, accs, strict=True) if attr != "wait_until")
+    calls_total = sum(a[0] for (_o, attr, _l), a in zip(targets, in_loop, strict=True) if attr != "wait_until")
     rows = [
         {"function": label, "calls_per_cycle": a[0] / cycles, "us_per_cycle": a[1] / cycles / 1e3}
-        for (_o, _a, label), a in zip(targets, accs, strict=True)
+        for (_o, _a, label), a in zip(targets, in_loop, strict=True)
     ]
     return {
         "cycles": s["cycles"],
