@@ -237,6 +237,7 @@ class _Pdo:
     seen: float | None = None  # RPDO: the last reception in OPERATIONAL (None: its watchdog is not armed)
     last_data: bytes | None = None  # TPDO: what was sent last (types 0, 254, 255: sent on a change)
     last_tx: float | None = None  # TPDO: when (the drive's clock)
+    rx_id: int = -1  # RPDO: the CAN-ID it is received on while valid, else -1 (set by restart from cob_id)
 
     @property
     def valid(self) -> bool:
@@ -247,7 +248,8 @@ class _Pdo:
         return self.cob_id & 0x7FF
 
     def restart(self) -> None:
-        """Run-time state back to its start (NMT start, a new mapping or COB-ID)."""
+        """Run-time state back to its start (NMT start, a new mapping or COB-ID: every change of cob_id calls it)."""
+        self.rx_id = -1 if self.tx or self.cob_id & OD.PDO_DISABLED else self.cob_id & 0x7FF
         self.sync_count = 0
         self.started = False
         self.pending = None
@@ -347,6 +349,7 @@ class DriveNode:
         self.plant = Plant([plant_params], [float(x0_mm)], substeps=self.substeps, seed=0)
         self._u = np.zeros(1)  # spool demand applied over the current period, V
         self._x = np.zeros(1)
+        self._y_v = self.plant.state["y_v"]  # a view of the spool position (the plant's state array, V)
         self.nmt_state = C.STATE_PRE_OPERATIONAL
         self._reset_communication()
         self._reset_application()
@@ -486,7 +489,7 @@ class DriveNode:
     @property
     def spool_actual(self) -> int:
         """0x6301:01, counts (16384 = 100 %)."""
-        y = float(self.plant.state[0]["y_v"])
+        y = float(self._y_v[0])
         c = math.floor(y / self.lsb_v + 0.5) if math.isfinite(y) else 0
         return -32768 if c < -32768 else (32767 if c > 32767 else c)
 
@@ -692,7 +695,7 @@ class DriveNode:
             return
         if operational:
             for p in self.rpdos:
-                if p.valid and cob == p.can_id:
+                if cob == p.rx_id:
                     self._on_rpdo(p, msg.data)
                     return
         if cob == C.COB_NMT:
@@ -731,14 +734,15 @@ class DriveNode:
             if p.pending is not None:
                 values, p.pending = p.pending, None
                 self._apply_rpdo(p, values)
+        demand = self.valve_counts()  # the plant and the sampling below do not change the device state
         if self.last_sync:
-            self._u[0] = C.setpoint_v(self.valve_counts(), self.lsb_v)
+            self._u[0] = C.setpoint_v(demand, self.lsb_v)
             self._advance(counter, now)
         self.last_sync = counter or 1
         self._last_sync_t = now
         self._update_position()
         self._spool_counts = spool = self.spool_actual
-        if abs(self.valve_counts() - spool) > SPOOL_DEVIATION_COUNTS:
+        if abs(demand - spool) > SPOOL_DEVIATION_COUNTS:
             self._deviation_syncs += 1
         else:
             self._deviation_syncs = 0

@@ -11,16 +11,18 @@ order; own frames only with ``receive_own_messages``; the timestamp is
 fraction of the cost per frame:
 
 * each receiver gets its own ``can.Message`` with its own copy of the data,
-  built by the constructor from the sent one (about 1.5 us), where
-  ``virtual`` deep-copies it once per receiver (about 15 us here); a
-  receiver may modify what it got (hil.bus.Capture stamps the frames it
-  writes), and a sender may reuse its Message and its data buffer at once
-  (the drives pack every TPDO into one preallocated bytearray);
+  its slots set from the sent one's fields as the constructor would set
+  them (about 0.8 us), where ``virtual`` deep-copies it once per receiver
+  (about 15 us here); a receiver may modify what it got (hil.bus.Capture
+  stamps the frames it writes), and a sender may reuse its Message and its
+  data buffer at once (the drives pack every TPDO into one preallocated
+  bytearray);
 * each receiver's queue is a ``collections.deque`` (append and popleft are
   atomic in CPython, so a sender in another thread needs no lock), with a
-  ``threading.Event`` only for a receive that waits; ``recv(timeout=0)``
-  on an empty bus is one failed popleft, without queue.Queue's lock and
-  condition.
+  ``threading.Event`` set only while a receive waits on it; ``recv`` with a
+  frame waiting and no filters set is one popleft, and ``recv(timeout=0)``
+  on an empty bus one failed popleft, without queue.Queue's lock and
+  condition or BusABC.recv's loop (which does the rest: filters, waits).
 
 Registered through python-can's ``can.interface`` entry point
 (pyproject.toml), so ``-i drsc_inproc``, ``CAN_INTERFACE=drsc_inproc`` and
@@ -35,6 +37,7 @@ receiver and take no lock.
 from __future__ import annotations
 
 import collections
+import logging
 import threading
 import time
 from typing import Any
@@ -44,9 +47,12 @@ from can.bus import BusABC, CanProtocol
 
 __all__ = ["InprocBus"]
 
-#: channel -> the receivers on it: (its queue, its wake-up event), in the order the buses were opened
-_channels: dict[Any, list[tuple[collections.deque, threading.Event]]] = {}
+#: channel -> the buses open on it, in the order they were opened
+_channels: dict[Any, list[InprocBus]] = {}
 _channels_lock = threading.Lock()
+_new_message = Message.__new__
+_LOG = logging.getLogger("can.bus")  # BusABC.recv's logger and message
+_log_enabled = _LOG.isEnabledFor
 
 
 class InprocBus(BusABC):
@@ -68,10 +74,11 @@ class InprocBus(BusABC):
         self.preserve_timestamps = preserve_timestamps
         self._queue: collections.deque = collections.deque()
         self._event = threading.Event()
+        self._waiting = False  # a receive with a timeout is waiting on _event
         self._open = True
         with _channels_lock:
             peers = _channels.setdefault(channel, [])
-            peers.append((self._queue, self._event))
+            peers.append(self)
             # the list is replaced, never changed in place: a send iterating over it needs no lock
             _channels[channel] = list(peers)
 
@@ -79,27 +86,46 @@ class InprocBus(BusABC):
         if not self._open:
             raise CanOperationError("Cannot operate on a closed bus")
         timestamp = msg.timestamp if self.preserve_timestamps else time.time()
-        own = self._queue
-        for queue, event in _channels.get(self.channel_id, ()):
-            if queue is own and not self.receive_own_messages:
+        channel = self.channel_id
+        arbitration_id, is_extended_id, dlc, data = msg.arbitration_id, msg.is_extended_id, msg.dlc, msg.data
+        is_remote_frame, is_error_frame, is_fd = msg.is_remote_frame, msg.is_error_frame, msg.is_fd
+        bitrate_switch, error_state_indicator = msg.bitrate_switch, msg.error_state_indicator
+        for peer in _channels.get(channel, ()):
+            own = peer is self
+            if own and not self.receive_own_messages:
                 continue
-            queue.append(
-                Message(
-                    timestamp=timestamp,
-                    arbitration_id=msg.arbitration_id,
-                    is_extended_id=msg.is_extended_id,
-                    is_remote_frame=msg.is_remote_frame,
-                    is_error_frame=msg.is_error_frame,
-                    channel=self.channel_id,
-                    dlc=msg.dlc,
-                    data=bytearray(msg.data),  # a bytearray is kept as given: each receiver its own copy
-                    is_fd=msg.is_fd,
-                    is_rx=queue is not own,
-                    bitrate_switch=msg.bitrate_switch,
-                    error_state_indicator=msg.error_state_indicator,
-                )
-            )
-            event.set()
+            # what Message(...) would build from these fields (its __init__ keeps a bytearray as given), without
+            # the call: every slot set, each receiver its own copy of the data
+            m = _new_message(Message)
+            m.timestamp = timestamp
+            m.arbitration_id = arbitration_id
+            m.is_extended_id = is_extended_id
+            m.is_remote_frame = is_remote_frame
+            m.is_error_frame = is_error_frame
+            m.channel = channel
+            m.dlc = dlc
+            m.data = bytearray() if is_remote_frame else bytearray(data)
+            m.is_fd = is_fd
+            m.is_rx = not own
+            m.bitrate_switch = bitrate_switch
+            m.error_state_indicator = error_state_indicator
+            peer._queue.append(m)
+            if peer._waiting:  # a receive is waiting (or about to): wake it
+                peer._event.set()
+
+    def recv(self, timeout: float | None = None) -> Message | None:
+        """BusABC.recv, with a frame waiting and no filters set taken without BusABC's loop (the cyclic case)."""
+        if self._filters is None and self._open:
+            try:
+                msg = self._queue.popleft()
+            except IndexError:
+                if timeout is not None and timeout <= 0.0:
+                    return None  # an empty poll
+            else:
+                if _log_enabled(self.RECV_LOGGING_LEVEL):
+                    _LOG.log(self.RECV_LOGGING_LEVEL, "Received: %s", msg)
+                return msg
+        return super().recv(timeout)
 
     def _recv_internal(self, timeout: float | None) -> tuple[Message | None, bool]:
         if not self._open:
@@ -112,18 +138,22 @@ class InprocBus(BusABC):
         if timeout is not None and timeout <= 0.0:
             return None, False
         deadline = None if timeout is None else time.monotonic() + timeout
-        while True:
-            self._event.clear()
-            try:  # a frame appended between the failed popleft and clear() set the event before it was cleared
-                return queue.popleft(), False
-            except IndexError:
-                pass
-            left = None if deadline is None else deadline - time.monotonic()
-            if left is not None and left <= 0.0:
-                return None, False
-            self._event.wait(left)
-            if not self._open:
-                raise CanOperationError("Cannot operate on a closed bus")
+        self._waiting = True  # from now on a sender sets the event (before: the popleft below finds its frame)
+        try:
+            while True:
+                self._event.clear()
+                try:  # a frame appended between the failed popleft and clear() set the event before it was cleared
+                    return queue.popleft(), False
+                except IndexError:
+                    pass
+                left = None if deadline is None else deadline - time.monotonic()
+                if left is not None and left <= 0.0:
+                    return None, False
+                self._event.wait(left)
+                if not self._open:
+                    raise CanOperationError("Cannot operate on a closed bus")
+        finally:
+            self._waiting = False
 
     def shutdown(self) -> None:
         super().shutdown()
@@ -131,7 +161,7 @@ class InprocBus(BusABC):
             return
         self._open = False
         with _channels_lock:
-            peers = [p for p in _channels.get(self.channel_id, []) if p[0] is not self._queue]
+            peers = [p for p in _channels.get(self.channel_id, []) if p is not self]
             if peers:
                 _channels[self.channel_id] = peers
             else:
