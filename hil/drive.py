@@ -299,6 +299,13 @@ class DriveNode:
     0x1018 answers; ``defaults`` maps ``(index, sub)`` to reset values other
     than hil/od.py's (from a user's EDS), each checked as an SDO write in
     pre-operational would be (ValueError naming the object otherwise).
+    ``filter_bus``: the bus is this node's alone (one handle per node, as
+    run_hil opens them): its python-can filters follow the COB-IDs the node
+    consumes (``consumed_cob_ids``), as a CAN controller's acceptance filters
+    do, so the other nodes' PDOs never reach ``handle`` (which would ignore them).
+    For a bus that filters frames on arrival (drsc_inproc, SocketCAN): where
+    python-can filters in ``recv`` (virtual), ``recv(0)`` returns None at the
+    first frame it drops, and ``poll`` would stop there.
     """
 
     def __init__(
@@ -317,12 +324,15 @@ class DriveNode:
         timing: str = "period",
         identity: Identity | None = None,
         defaults: dict | None = None,
+        filter_bus: bool = False,
     ):
         if not 1 <= node_id <= 127:
             raise ValueError(f"node id {node_id} must be 1..127")
         if timing not in TIMINGS:
             raise ValueError(f"timing {timing!r}: give one of {', '.join(TIMINGS)}")
         self.bus = bus
+        self.filter_bus = bool(filter_bus)
+        self._filtered: frozenset | None = None  # the COB-IDs the bus's filters accept now (filter_bus)
         self.node_id = node_id
         self.dt_s = float(dt_s)
         self.substeps = int(substeps)
@@ -355,6 +365,7 @@ class DriveNode:
         self._reset_application()
         if defaults:
             self._apply_defaults(defaults)
+        self._follow_filters()
 
     # ------------------------------------------------------------ reset values
     def _reset_values(self, identity: Identity, heartbeat_ms: int | None) -> dict:
@@ -506,6 +517,24 @@ class DriveNode:
         """COB-IDs this node sends (TPDOs as mapped now, EMCY, heartbeat, SDO answers). Not RT-safe."""
         nid = self.node_id
         return {p.can_id for p in self.tpdos} | {self._emcy.arbitration_id, C.COB_HEARTBEAT + nid, C.COB_SDO_TX + nid}
+
+    def consumed_cob_ids(self) -> frozenset:
+        """11-bit COB-IDs ``handle`` acts on, as configured now: NMT, SYNC, the valid RPDOs, SDO requests to this
+        node, the consumed heartbeat. Not RT-safe (``_follow_filters`` calls it after NMT and SDO requests)."""
+        ids = {C.COB_NMT, self.sync_cob_id & 0x7FF, C.COB_SDO_RX + self.node_id}
+        ids.update(p.rx_id for p in self.rpdos if p.rx_id >= 0)
+        if self.consumer_hb & 0xFFFF:
+            ids.add(C.COB_HEARTBEAT + ((self.consumer_hb >> 16) & 0x7F))
+        return frozenset(ids)
+
+    def _follow_filters(self) -> None:
+        """``filter_bus``: the bus's filters to ``consumed_cob_ids`` when they changed (11-bit frames only)."""
+        if not self.filter_bus:
+            return
+        ids = self.consumed_cob_ids()
+        if ids != self._filtered:
+            self.bus.set_filters([{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(ids)])
+            self._filtered = ids
 
     @property
     def faulted(self) -> bool:
@@ -703,10 +732,12 @@ class DriveNode:
                 cmd, target = C.decode_nmt(msg.data)
                 if target in (0, nid):
                     self._on_nmt(cmd)
+                    self._follow_filters()  # a reset restores the COB-IDs
         elif cob == C.COB_SDO_RX + nid:
             if self.nmt_state != C.STATE_STOPPED and len(msg.data) == 8:  # CiA 301: an SDO frame has DLC 8
                 self._master_back()
                 answer = self._sdo.on_request(msg.data)
+                self._follow_filters()  # before the answer: the master's next frame may use what it wrote
                 if answer is not None:
                     self._sdo_tx.data[:] = answer
                     self.bus.send(self._sdo_tx)

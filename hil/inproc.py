@@ -22,7 +22,11 @@ fraction of the cost per frame:
   ``threading.Event`` set only while a receive waits on it; ``recv`` with a
   frame waiting and no filters set is one popleft, and ``recv(timeout=0)``
   on an empty bus one failed popleft, without queue.Queue's lock and
-  condition or BusABC.recv's loop (which does the rest: filters, waits).
+  condition or BusABC.recv's loop (which does the rest: waits);
+* python-can's filters (``can_filters``, ``set_filters``) are applied when
+  a frame arrives, as a CAN controller's acceptance filters and SocketCAN's
+  are: a frame a receiver does not accept is never built for it (frames
+  already queued when the filters change stay queued).
 
 Registered through python-can's ``can.interface`` entry point
 (pyproject.toml), so ``-i drsc_inproc``, ``CAN_INTERFACE=drsc_inproc`` and
@@ -94,6 +98,13 @@ class InprocBus(BusABC):
             own = peer is self
             if own and not self.receive_own_messages:
                 continue
+            accept = peer._accept
+            if accept is not None:  # the receiver's filters, applied on arrival (as SocketCAN's are)
+                for masked_id, mask, extended in accept:
+                    if (arbitration_id & mask) == masked_id and (extended is None or extended == is_extended_id):
+                        break
+                else:
+                    continue
             # what Message(...) would build from these fields (its __init__ keeps a bytearray as given), without
             # the call: every slot set, each receiver its own copy of the data
             m = _new_message(Message)
@@ -114,8 +125,8 @@ class InprocBus(BusABC):
                 peer._event.set()
 
     def recv(self, timeout: float | None = None) -> Message | None:
-        """BusABC.recv, with a frame waiting and no filters set taken without BusABC's loop (the cyclic case)."""
-        if self._filters is None and self._open:
+        """BusABC.recv, with a frame waiting taken without BusABC's loop (the cyclic case; filtered on arrival)."""
+        if self._open:
             try:
                 msg = self._queue.popleft()
             except IndexError:
@@ -132,28 +143,37 @@ class InprocBus(BusABC):
             raise CanOperationError("Cannot operate on a closed bus")
         queue = self._queue
         try:
-            return queue.popleft(), False
+            return queue.popleft(), True
         except IndexError:
             pass
         if timeout is not None and timeout <= 0.0:
-            return None, False
+            return None, True
         deadline = None if timeout is None else time.monotonic() + timeout
         self._waiting = True  # from now on a sender sets the event (before: the popleft below finds its frame)
         try:
             while True:
                 self._event.clear()
                 try:  # a frame appended between the failed popleft and clear() set the event before it was cleared
-                    return queue.popleft(), False
+                    return queue.popleft(), True
                 except IndexError:
                     pass
                 left = None if deadline is None else deadline - time.monotonic()
                 if left is not None and left <= 0.0:
-                    return None, False
+                    return None, True
                 self._event.wait(left)
                 if not self._open:
                     raise CanOperationError("Cannot operate on a closed bus")
         finally:
             self._waiting = False
+
+    def _apply_filters(self, filters) -> None:
+        """python-can's set_filters (and the constructor's ``can_filters``): from now on frames are filtered on
+        arrival, as a CAN controller's acceptance filters or SocketCAN's do (frames already queued stay)."""
+        self._accept = (
+            None
+            if not filters
+            else tuple((f["can_id"] & f["can_mask"], f["can_mask"], f.get("extended")) for f in filters)
+        )
 
     def shutdown(self) -> None:
         super().shutdown()

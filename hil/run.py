@@ -92,10 +92,11 @@ def make_drives(
     timing: str = "period",
     identity=None,
     defaults: dict | None = None,
+    filter_bus: bool = False,
 ) -> list[DriveNode]:
     """Drive nodes of the 0-based ``axes`` on ``bus``; ``faults`` maps axis -> DriveFaults. Not RT-safe.
 
-    ``heartbeat_ms``, ``timing``, ``identity`` and ``defaults``: DriveNode's.
+    ``heartbeat_ms``, ``timing``, ``identity``, ``defaults`` and ``filter_bus`` (one drive per bus): DriveNode's.
     """
     sc = resolved["scenario"]
     fs = full_scale_v(resolved)
@@ -116,6 +117,7 @@ def make_drives(
                 timing=timing,
                 identity=identity,
                 defaults=defaults,
+                filter_bus=filter_bus,
             )
         )
     return drives
@@ -336,6 +338,7 @@ def run_hil(
     elif isinstance(bus_config, str):
         bus_config = parse_bus_spec(bus_config)
     clock = BusClock() if mode == "lockstep" else time.perf_counter
+    inproc = bus_config.get("interface") == "drsc_inproc"
     buses = []
     try:
         cbus = open_bus(bus_config)
@@ -346,7 +349,9 @@ def run_hil(
             buses.append(dbus)
             f = (drive_tx_faults or {}).get(a)
             tx = FaultyTx(dbus, f) if f is not None and f.active else dbus
-            drives += make_drives(tx, resolved, ids, [a], 0, drive_faults, clock=clock)
+            # on drsc_inproc each drive's handle filters what it consumes on arrival (a CAN controller's acceptance
+            # filters); python-can's filters in recv would end a recv(0) at the first frame they drop
+            drives += make_drives(tx, resolved, ids, [a], 0, drive_faults, clock=clock, filter_bus=inproc)
         for d in drives:
             d.start()
         return run_controller(

@@ -156,3 +156,46 @@ def test_a_lockstep_hil_run_is_the_same_on_virtual_and_on_drsc_inproc(tmp_path, 
     assert len(fv) > 1000 and fv == fi
     for key in ("max_sync_error_mm", "final_positions_mm", "final_delay_s", "frames_tx", "frames_rx", "cycles"):
         assert sv[key] == si[key], key
+
+
+def test_filters_act_on_arrival_so_a_poll_does_not_stop_at_a_dropped_frame(buses):
+    a = buses()
+    b = buses(can_filters=[{"can_id": 0x181, "can_mask": 0x7FF, "extended": False}])
+    a.send(_frame(0x701))
+    a.send(can.Message(arbitration_id=0x181, data=b"\x01", is_extended_id=True))  # 29-bit: not accepted
+    a.send(_frame(0x181))
+    assert b.recv(0).arbitration_id == 0x181  # BusABC.recv(0) would return None at the dropped 0x701
+    assert b.recv(0) is None
+    b.set_filters(None)
+    a.send(_frame(0x701))
+    assert b.recv(0).arbitration_id == 0x701
+
+
+def _sdo_write(bus, node, index, sub, value):
+    data = bytes([0x23, index & 0xFF, index >> 8, sub]) + value.to_bytes(4, "little")
+    bus.send(can.Message(arbitration_id=0x600 + node, data=data, is_extended_id=False))
+
+
+def test_a_drive_on_its_own_bus_filters_what_it_consumes_and_follows_its_configuration(buses):
+    from drsc_rt import scenario as S
+    from hil.run import make_drives, prepare
+
+    resolved = prepare(S.resolve(S.load("path1")))
+    master = buses("t-filter", receive_own_messages=False)
+    (drive,) = make_drives(buses("t-filter"), resolved, [1, 2], [0], filter_bus=True)
+    consumed = {0x000, 0x080, 0x201, 0x601, 0x77F}  # NMT, SYNC, RPDO1, SDO request, the master's heartbeat
+    assert drive.consumed_cob_ids() >= consumed
+    assert {f["can_id"] for f in drive.bus.filters} == drive.consumed_cob_ids()
+    assert 0x182 not in drive.consumed_cob_ids()  # another drive's TPDO never reaches it
+    _sdo_write(master, 1, 0x1400, 1, 0x80000201)  # RPDO1 not valid, then valid on 0x250 (CiA 301 procedure)
+    drive.poll()
+    _sdo_write(master, 1, 0x1400, 1, 0x250)
+    drive.poll()
+    ids = {f["can_id"] for f in drive.bus.filters}
+    assert 0x250 in ids and 0x201 not in ids and ids == drive.consumed_cob_ids()
+    answers = [master.recv(0) for _ in range(3)]  # boot-up, then the two SDO answers (0x60: download done)
+    assert [m.data[0] for m in answers if m is not None and m.arbitration_id == 0x581] == [0x60, 0x60]
+    master.send(can.Message(arbitration_id=0x000, data=b"\x81\x01", is_extended_id=False))  # NMT reset node
+    drive.poll()
+    ids = {f["can_id"] for f in drive.bus.filters}
+    assert 0x201 in ids and 0x250 not in ids  # the reset values again
