@@ -52,6 +52,7 @@ dt/2 and its miss limit counts cycles, both per period.
 from __future__ import annotations
 
 import argparse
+import copy
 import inspect
 import json
 import math
@@ -77,6 +78,7 @@ __all__ = [
     "build_bare_loop",
     "run_bare_loop",
     "scenario_at_rate",
+    "with_axes",
     "scaled_substeps",
     "stalls",
     "measure",
@@ -184,13 +186,29 @@ def scaled_substeps(substeps: int, dt_old_s: float, dt_new_s: float) -> int:
     return max(1, math.ceil(substeps * dt_new_s / dt_old_s - 1e-9))
 
 
-def scenario_at_rate(name: str, rate_khz: float | None, duration_s: float) -> dict:
+def with_axes(data: dict, n_axes: int) -> dict:
+    """Raw scenario data with ``n_axes`` axes: axis k > 2 is a copy of axis 1 or 2 (alternating), in the
+    controller's and the plant's tables; fewer axes than the scenario has are refused (one line)."""
+    have = len(data["plant"])
+    if n_axes < have:
+        raise HilError(f"--axes {n_axes}: the scenario has {have} axes; give {have} or more (copies of axes 1 and 2)")
+    out = copy.deepcopy(data)
+    for table in ("controller", "plant"):
+        for k in range(have + 1, n_axes + 1):
+            out[table][f"axis{k}"] = copy.deepcopy(data[table][f"axis{(k - 1) % 2 + 1}"])
+    return out
+
+
+def scenario_at_rate(name: str, rate_khz: float | None, duration_s: float, axes: int | None = None) -> dict:
     """The scenario ``name`` resolved and prepared for the HIL at ``rate_khz`` (None: its own dt_s).
 
     ``apply_overrides`` has no ``dt_s``: it is set in the raw data here, with
     the plant's sub-steps scaled to keep its step (``scaled_substeps``).
+    ``axes``: that many axes (``with_axes``; None: the scenario's), one drive each.
     """
     data = S.apply_overrides(S.load(name), duration_s=duration_s)
+    if axes is not None:
+        data = with_axes(data, axes)
     if rate_khz is not None:
         base = S.resolve(data)["scenario"]  # the scenario's own dt_s and substeps, defaults filled
         dt_s = 1e-3 / rate_khz
@@ -260,6 +278,7 @@ def measure(
     spin_s = hil_spin_s()
     row = {
         "interface": interface,
+        "axes": len(resolved["plant"]),
         "rate_khz": 1e-3 / dt_s,
         "period_us": dt_s * 1e6,
         "duration_s": duration_s,
@@ -570,7 +589,7 @@ def format_row(r: dict) -> str:
     fifo = bare["sched_fifo"] if bare else None
     load = "/".join("-" if v is None else f"{v:.2f}" for v in (r["load_before"], r["load_between"], r["load_after"]))
     out = [
-        f"{r['rate_khz']:g} kHz (period {r['period_us']:g} us, {r['substeps']} RK4 sub-steps), "
+        f"{r['rate_khz']:g} kHz (period {r['period_us']:g} us, {r['substeps']} RK4 sub-steps), {r['axes']} drives, "
         f"{r['duration_s']:g} s, {_sched(r['priority'], fifo)}, spin {r['spin_us']:g} us; "
         f"load average (1 min) before/between/after: {load}"
     ]
@@ -639,6 +658,12 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--scenario", default="path1")
     ap.add_argument(
+        "--axes",
+        type=int,
+        default=None,
+        help="axes (one drive each): the scenario's axes 1 and 2 copied in turn (default: the scenario's)",
+    )
+    ap.add_argument(
         "--rpdo-timeout-ms", type=int, default=100, help="the drives' RPDO1 event timer 0x1400:05, ms (default 100)"
     )
     ap.add_argument(
@@ -672,10 +697,15 @@ def main(argv=None) -> int:
     if any(p < 0 for p in args.priority):
         ap.error("--priority: 0 (SCHED_OTHER) or a SCHED_FIFO priority")
     rates = args.rate_khz or [None]
+    if args.axes is not None:
+        try:
+            with_axes(S.load(args.scenario), args.axes)
+        except HilError as exc:
+            ap.error(str(exc))
     if args.profile:
         profiles = []
         for rate in rates:
-            resolved = scenario_at_rate(args.scenario, rate, args.duration)
+            resolved = scenario_at_rate(args.scenario, rate, args.duration, args.axes)
             for prio in args.priority:
                 load = _load()
                 p = profile(resolved, prio, args.rpdo_timeout_ms, args.interface)
@@ -701,7 +731,7 @@ def main(argv=None) -> int:
             except BareLoopUnavailable as exc:
                 bare_reason = str(exc)
         for rate in rates:
-            resolved = scenario_at_rate(args.scenario, rate, args.duration)
+            resolved = scenario_at_rate(args.scenario, rate, args.duration, args.axes)
             for prio in args.priority:
                 row = measure(
                     resolved,
