@@ -119,6 +119,7 @@ a thread, and no canopen object is involved at run time.
 from __future__ import annotations
 
 import math
+import operator
 import struct
 import time
 from dataclasses import dataclass, field
@@ -228,7 +229,7 @@ class _Pdo:
     # compiled
     layout: struct.Struct | None = None
     objects: tuple = ()
-    getters: tuple = ()  # TPDO: one callable per mapped object, giving its value
+    pack: object = None  # TPDO: packs the mapped objects' values into msg.data (no arguments; ``_packer``)
     msg: can.Message | None = None
     # run time
     sync_count: int = 0
@@ -275,6 +276,15 @@ _ATTR = {
     (0x6301, 1): "spool_actual",
     (0x6314, 1): "hold_setpoint",
     (0x6601, 1): "position",
+}
+#: TPDO-mappable objects -> the DriveNode attribute giving their value (0x6301:01: as sampled at this SYNC)
+_TPDO_ATTR = {
+    0x6041: "status_word",
+    0x6601: "position",
+    0x6301: "_spool_counts",
+    0x6040: "control_word",
+    0x6300: "setpoint",
+    0x1001: "error_register",
 }
 #: objects whose value is the device's live state, not a parameter with a reset value
 _LIVE = {(0x1001, 0), (0x6040, 0), (0x6041, 0), (0x6300, 1), (0x6301, 1), (0x6601, 1)}
@@ -633,10 +643,10 @@ class DriveNode:
             objects.append((index, sub))
         p.layout = struct.Struct(fmt)
         p.objects = tuple(objects)
-        p.getters = tuple(self._getter(index, sub) for index, sub in objects) if p.tx else ()
         p.restart()
         if p.tx:
             p.msg = can.Message(arbitration_id=p.can_id, data=bytearray(p.layout.size), is_extended_id=False)
+            p.pack = self._packer(p.layout, p.msg.data, p.objects)
 
     def _check_entry(self, raw: int, tx: bool) -> int:
         """Bits of a mapping entry, or an SDO abort (CiA 301) if it cannot be mapped."""
@@ -649,20 +659,21 @@ class DriveNode:
             raise SdoAbort(ABORT["not-mappable"])
         return bits
 
-    def _getter(self, index: int, sub: int):
-        """A callable giving the value of a TPDO-mappable object (chosen once, when the PDO is mapped).
+    def _packer(self, layout: struct.Struct, buf: bytearray, objects: tuple):
+        """A call packing the TPDO-mappable ``objects``' values into ``buf`` (chosen once, when the PDO is mapped):
+        one attrgetter call and one pack_into, no list per frame. RT-safe to call.
 
-        Every object od.py marks mappable and readable has one; ``_check_entry``
-        refused any other before this is asked.
+        Every object od.py marks mappable and readable has an attribute in
+        ``_TPDO_ATTR``; ``_check_entry`` refused any other before this is asked.
         """
-        return {
-            0x6041: lambda: self.status_word,
-            0x6601: lambda: self.position,
-            0x6301: lambda: self._spool_counts,  # sampled at this SYNC
-            0x6040: lambda: self.control_word,
-            0x6300: lambda: self.setpoint,
-            0x1001: lambda: self.error_register,
-        }[index]
+        pack_into = layout.pack_into
+        names = [_TPDO_ATTR[index] for index, _sub in objects]
+        if not names:
+            return lambda: pack_into(buf, 0)
+        get = operator.attrgetter(*names)
+        if len(names) == 1:
+            return lambda: pack_into(buf, 0, get(self))
+        return lambda: pack_into(buf, 0, *get(self))
 
     def _set_setpoint(self, counts: int) -> None:
         lim = C.SETPOINT_FULL_SCALE
@@ -784,7 +795,7 @@ class DriveNode:
             if not p.valid or not p.n_mapped or p.trans_type > 240:
                 continue
             if p.trans_type == 0:  # synchronous acyclic: at this SYNC if the data changed (CiA 301 7.2.2.2)
-                p.layout.pack_into(p.msg.data, 0, *[g() for g in p.getters])
+                p.pack()
                 if p.last_data == bytes(p.msg.data):
                     continue
             elif p.sync_start and not p.started:
@@ -802,7 +813,7 @@ class DriveNode:
             if p.number == 1 and f.bad_tpdo_at is not None and self.cycles == f.bad_tpdo_at:
                 self.bus.send(can.Message(arbitration_id=p.can_id, data=b"\x01\x02\x03", is_extended_id=False))
                 continue
-            p.layout.pack_into(p.msg.data, 0, *[g() for g in p.getters])
+            p.pack()
             p.last_data, p.last_tx = bytes(p.msg.data), now
             if p.number == 1 and f.lag_cycles > 0:
                 self._lagged.append(bytes(p.msg.data))
@@ -851,7 +862,7 @@ class DriveNode:
                 since = now - p.last_tx
                 if since < p.inhibit_100us * 1e-4:
                     continue  # CiA 301 inhibit time: not again before it has passed
-            p.layout.pack_into(p.msg.data, 0, *[g() for g in p.getters])
+            p.pack()
             changed = p.last_data != bytes(p.msg.data)
             timer = p.event_timer_ms and p.last_tx is not None and since >= p.event_timer_ms * 1e-3
             if changed or timer:
