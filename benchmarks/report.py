@@ -25,6 +25,11 @@ GUARDS = (
     ("per_call_speedup_bound_step", ">=", 10.0, "Controller.bind step at least 10x faster than plain Python", True),
     ("per_call_speedup_controller_step", ">=", 10.0, "Controller.step at least 10x faster than plain Python", False),
     ("real_time_factor", ">=", 50.0, "closed-loop path1 at least 50x real time", True),
+    # the HIL's cycle work over its period, both measured in the same run (the worse of SCHED_OTHER and FIFO)
+    ("hil_work_ratio_p50_1khz", "<=", 0.5, "HIL cycle work p50 at most half the 1 kHz period", True),
+    ("hil_work_ratio_p50_1khz", "<=", 0.25, "HIL cycle work p50 at most a quarter of the 1 kHz period", False),
+    ("hil_work_ratio_p99_1khz", "<=", 0.5, "HIL cycle work p99 at most half the 1 kHz period", False),
+    ("hil_work_ratio_p99_4khz", "<=", 1.0, "HIL cycle work p99 under the 4 kHz period", False),
 )
 
 
@@ -178,10 +183,20 @@ def figures(bench_json: dict) -> dict:
     hil = {impl: b["extra_info"] for (fig, impl, _), b in ix.items() if fig == "hil_realtime"}
     if hil:
         keys = ("duration_s", "cycles", "deadline_misses", "frames_lost", "lateness_us")
-        extra = ("rate_khz", "cycle_time_us", "fault", "load_average", "steal_ms", "bare_loop")
+        extra = ("rate_khz", "period_us", "work_ratio", "cycle_time_us", "fault", "load_average", "steal_ms")
+        extra += ("bare_loop",)
         f["hil_realtime"] = {
             impl: {k: e[k] for k in keys} | {k: e[k] for k in extra if k in e} for impl, e in hil.items()
         }
+        for rate in (1, 4):
+            for q in ("p50", "p99"):
+                ratios = [
+                    e["work_ratio"][q]
+                    for e in hil.values()
+                    if e.get("work_ratio") and abs(e.get("rate_khz", 1.0) - rate) < 1e-9
+                ]
+                if ratios:
+                    f[f"hil_work_ratio_{q}_{rate}khz"] = max(ratios)
 
     # 6 and 7: start-up and compile (medians: each round is a whole process)
     cli = {impl: _t(b, "median") for (fig, impl, _), b in ix.items() if fig == "cli"}
@@ -371,7 +386,8 @@ def rows(f: dict) -> list[tuple[str, str, str, str, str, str]]:
             out.append(
                 (
                     "5",
-                    f"bare C loop 1 kHz {r['duration_s']:g} s, {sched}, same wait: lateness p50/p99/p99.9",
+                    f"bare C loop {r.get('rate_khz', 1.0):g} kHz {r['duration_s']:g} s, {sched}, same wait: "
+                    "lateness p50/p99/p99.9",
                     f"{_fmt(bl['p50'])}/{_fmt(bl['p99'])}/{_fmt(bl['p99.9'])} us" if bl else "not run",
                     "" if bl else bare.get("missing", ""),
                     f"max {_fmt(bl['max'], ' us')}, {bl['over_1ms']} > 1 ms" if bl else "",
@@ -395,13 +411,27 @@ def rows(f: dict) -> list[tuple[str, str, str, str, str, str]]:
         out.append(
             (
                 "5",
-                f"HIL loop 1 kHz {r['duration_s']:g} s, virtual bus, {impl}: lateness p50/p99/p99.9",
+                f"HIL loop {r.get('rate_khz', 1.0):g} kHz {r['duration_s']:g} s, {impl}: lateness p50/p99/p99.9",
                 f"{_fmt(lat['p50'])}/{_fmt(lat['p99'])}/{_fmt(lat['p99.9'])} us",
                 other,
                 ratio,
                 f"max < 50 us (LinuxCNC): {'met' if lat['max'] < 50.0 else 'NOT met'}",
             )
         )
+        wr, work = r.get("work_ratio"), r.get("cycle_time_us")
+        if wr and work:
+            out.append(
+                (
+                    "5",
+                    f"HIL cycle work {r['rate_khz']:g} kHz, {impl}: p50/p99",
+                    f"{_fmt(work['p50'])}/{_fmt(work['p99'])} us",
+                    f"period {r['period_us']:g} us",
+                    f"{wr['p50'] * 100:.0f} %/{wr['p99'] * 100:.0f} % of the period",
+                    f"p50 <= 25 %, p99 <= 50 %: {'met' if wr['p50'] <= 0.25 and wr['p99'] <= 0.5 else 'NOT met'}"
+                    if r["rate_khz"] == 1.0
+                    else f"p99 < period: {'met' if wr['p99'] < 1.0 else 'NOT met'}",
+                )
+            )
     cli = f.get("cli_s")
     if cli:
         warm = cli.get("warm")

@@ -1,8 +1,10 @@
-"""Figure 5: the HIL real-time loop at 1 kHz on the virtual bus, next to a bare C loop run just before it.
+"""Figure 5: the HIL real-time loop at 1 and 4 kHz in-process, next to a bare C loop run just before it.
 
 One run each (10 s; 2 s in short mode) of ``hil.run.run_hil`` in real-time
-mode, with and without SCHED_FIFO 80 + mlockall: SYNC lateness (sent minus
-its absolute deadline), deadline misses and the cycle's work time. Right
+mode, at 1 and 4 kHz, with and without SCHED_FIFO 80 + mlockall: SYNC
+lateness (sent minus its absolute deadline), deadline misses and the
+cycle's work time, also as a ratio to the period (``work_ratio``, both of
+the same run: benchmarks/report.py's guard on it is a ratio). Right
 before each, ``hil/bare_loop.c`` (compiled here with the system ``cc``) runs
 at the same period, for the same duration, with the same scheduling and the
 same wait (sleep to the deadline minus the HIL's spin, then spin): the
@@ -34,10 +36,11 @@ def bare_loop(tmp_path_factory):
         return None, str(exc)
 
 
+@pytest.mark.parametrize("rate_khz", [1.0, 4.0], ids=["1kHz", "4kHz"])
 @pytest.mark.parametrize("rt_priority", [0, PRIORITY], ids=["sleep+spin", f"sched_fifo_{PRIORITY}"])
-def test_hil_realtime_loop(benchmark, bare_loop, rt_priority):
+def test_hil_realtime_loop(benchmark, bare_loop, rt_priority, rate_khz):
     duration = 2.0 if short_mode() else 10.0
-    resolved = scenario_at_rate("path1", 1.0, duration)
+    resolved = scenario_at_rate("path1", rate_khz, duration)
     exe, bare_missing = bare_loop
     holder = {}
 
@@ -51,6 +54,9 @@ def test_hil_realtime_loop(benchmark, bare_loop, rt_priority):
     s = row["hil"]
     bare = row["bare"]
     impl = "sleep+spin" if not rt_priority else f"SCHED_FIFO {PRIORITY} + mlockall"
+    if rate_khz != 1.0:
+        impl += f" {rate_khz:g} kHz"
+    work = s["cycle_time_us"]
     benchmark.extra_info.update(
         figure="hil_realtime",
         impl=impl,
@@ -60,7 +66,10 @@ def test_hil_realtime_loop(benchmark, bare_loop, rt_priority):
         deadline_misses=s["deadline_misses"],
         frames_lost=s["frames_lost"],
         lateness_us=s["lateness_us"],
-        cycle_time_us=s["cycle_time_us"],
+        cycle_time_us=work,
+        period_us=row["period_us"],
+        # the cycle's work over the period, both of this run: the figure report.GUARDS checks (not a time)
+        work_ratio={q: work[q] / row["period_us"] for q in ("p50", "p99")} if work else None,
         bus_load_percent=s["bus_load_percent"],
         fault=s["fault"],
         load_average=[row["load_before"], row["load_after"]],
