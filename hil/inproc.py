@@ -20,7 +20,7 @@ fraction of the cost per frame:
 * each receiver's queue is a ``collections.deque`` (append and popleft are
   atomic in CPython, so a sender in another thread needs no lock), with a
   ``threading.Event`` set only while a receive waits on it; ``recv`` with a
-  frame waiting and no filters set is one popleft, and ``recv(timeout=0)``
+  frame waiting is one popleft, and ``recv(timeout=0)``
   on an empty bus one failed popleft, without queue.Queue's lock and
   condition or BusABC.recv's loop (which does the rest: waits);
 * python-can's filters (``can_filters``, ``set_filters``) are applied when
@@ -31,7 +31,7 @@ fraction of the cost per frame:
 Registered through python-can's ``can.interface`` entry point
 (pyproject.toml), so ``-i drsc_inproc``, ``CAN_INTERFACE=drsc_inproc`` and
 ``can.Bus(interface="drsc_inproc")`` select it like any interface, and
-python-can's own ``BusABC.recv`` (filters), notifiers, loggers and the
+python-can's own ``BusABC.recv`` (waits), notifiers, loggers and the
 project's fault wrappers work on it unchanged. hil.run uses it for the
 private in-process bus of a run with no bus configured. Not RT-safe to
 open or shut down; ``send`` and ``recv`` allocate one Message per frame and
