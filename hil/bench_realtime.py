@@ -37,7 +37,8 @@ with the reason.
 ``--profile`` runs the HIL instead with a timer around each function of the
 cyclic path (the in-process bus's send and recv, the drives' ``_on_sync``, the
 master's ``_on_frame``, the numba step, ...) and prints the mean time per
-cycle of each (inclusive), with the timers' own cost.
+cycle of each (inclusive) over the cyclic loop only (configure, the drives'
+first numba calls and the safe stop excluded), with the timers' own cost.
 
 Changing the rate sets the scenario's ``dt_s``. Everything the controller
 derives from it (filters, integrators, the path's sample times) follows
@@ -51,6 +52,7 @@ dt/2 and its miss limit counts cycles, both per period.
 from __future__ import annotations
 
 import argparse
+import copy
 import inspect
 import json
 import math
@@ -76,6 +78,7 @@ __all__ = [
     "build_bare_loop",
     "run_bare_loop",
     "scenario_at_rate",
+    "with_axes",
     "scaled_substeps",
     "stalls",
     "measure",
@@ -183,13 +186,29 @@ def scaled_substeps(substeps: int, dt_old_s: float, dt_new_s: float) -> int:
     return max(1, math.ceil(substeps * dt_new_s / dt_old_s - 1e-9))
 
 
-def scenario_at_rate(name: str, rate_khz: float | None, duration_s: float) -> dict:
+def with_axes(data: dict, n_axes: int) -> dict:
+    """Raw scenario data with ``n_axes`` axes: axis k > 2 is a copy of axis 1 or 2 (alternating), in the
+    controller's and the plant's tables; fewer axes than the scenario has are refused (one line)."""
+    have = len(data["plant"])
+    if n_axes < have:
+        raise HilError(f"--axes {n_axes}: the scenario has {have} axes; give {have} or more (copies of axes 1 and 2)")
+    out = copy.deepcopy(data)
+    for table in ("controller", "plant"):
+        for k in range(have + 1, n_axes + 1):
+            out[table][f"axis{k}"] = copy.deepcopy(data[table][f"axis{(k - 1) % 2 + 1}"])
+    return out
+
+
+def scenario_at_rate(name: str, rate_khz: float | None, duration_s: float, axes: int | None = None) -> dict:
     """The scenario ``name`` resolved and prepared for the HIL at ``rate_khz`` (None: its own dt_s).
 
     ``apply_overrides`` has no ``dt_s``: it is set in the raw data here, with
     the plant's sub-steps scaled to keep its step (``scaled_substeps``).
+    ``axes``: that many axes (``with_axes``; None: the scenario's), one drive each.
     """
     data = S.apply_overrides(S.load(name), duration_s=duration_s)
+    if axes is not None:
+        data = with_axes(data, axes)
     if rate_khz is not None:
         base = S.resolve(data)["scenario"]  # the scenario's own dt_s and substeps, defaults filled
         dt_s = 1e-3 / rate_khz
@@ -259,6 +278,7 @@ def measure(
     spin_s = hil_spin_s()
     row = {
         "interface": interface,
+        "axes": len(resolved["plant"]),
         "rate_khz": 1e-3 / dt_s,
         "period_us": dt_s * 1e6,
         "duration_s": duration_s,
@@ -404,9 +424,10 @@ def _profile_targets():
         (ControllerNode, "_send", "master _send (SYNC, RPDOs)"),
         (ControllerNode, "_account", "  master _account (bits, capture; rx and tx)"),
         (InprocBus, "send", "drsc_inproc InprocBus.send (all nodes)"),
+        (InprocBus, "recv", "drsc_inproc InprocBus.recv (all nodes, empty polls included)"),
         (virtual.VirtualBus, "send", "python-can VirtualBus.send (all nodes, -i virtual)"),
         (virtual, "deepcopy", "  deepcopy(Message) per receiver"),
-        (can.BusABC, "recv", "python-can BusABC.recv (all nodes, empty polls included)"),
+        (can.BusABC, "recv", "python-can BusABC.recv (all nodes with -i virtual; drsc_inproc's waits)"),
         (_kernels, "step", "numba step (drsc_rt kernel)"),
         (codec, "encode_rpdo1", "codec.encode_rpdo1"),
         (codec, "setpoint_counts", "codec.setpoint_counts"),
@@ -451,7 +472,9 @@ def _wrapper_cost_ns(n: int = 200_000) -> float:
 def profile(resolved: dict, priority: int = 0, rpdo_timeout_ms: int = 100, interface: str = DEFAULT_INTERFACE) -> dict:
     """One realtime HIL run with a timer around each function of the cyclic path (``_profile_targets``).
 
-    Returns per-cycle means (us, inclusive) and calls per cycle, the wrapper's
+    Only the calls inside the cyclic loop (``ControllerNode._loop``) count:
+    not the drives' construction and first numba calls, configure or the
+    safe stop. Returns per-cycle means (us, inclusive) and calls per cycle, the wrapper's
     own cost per call, and the run's cycle work with the timers in place.
     The timers add that cost to every call they wrap: read the breakdown
     as shares, and the un-timed run of ``measure`` for the totals. Not RT-safe.
@@ -464,6 +487,22 @@ def profile(resolved: dict, priority: int = 0, rpdo_timeout_ms: int = 100, inter
         saved.append((owner, attr, original))
         setattr(owner, attr, _timed(original, acc))
         accs.append(acc)
+    # only the cyclic loop counts: the timers start at its entry and are read at its exit (the drives'
+    # construction, their first numba calls, configure and the safe stop are not the cycle's work)
+    in_loop = [[0, 0] for _ in accs]
+    loop = ControllerNode._loop
+
+    def counted_loop(node, log, n_cycles):
+        for a in accs:
+            a[0] = a[1] = 0
+        try:
+            return loop(node, log, n_cycles)
+        finally:
+            for a, b in zip(accs, in_loop, strict=True):
+                b[0], b[1] = a[0], a[1]
+
+    saved.append((ControllerNode, "_loop", loop))
+    ControllerNode._loop = counted_loop
     try:
         result = run_hil(
             resolved,
@@ -477,10 +516,10 @@ def profile(resolved: dict, priority: int = 0, rpdo_timeout_ms: int = 100, inter
             setattr(owner, attr, original)
     s = hil_summary(result)
     cycles = max(1, s["cycles"])
-    calls_total = sum(a[0] for (_o, attr, _l), a in zip(targets, accs, strict=True) if attr != "wait_until")
+    calls_total = sum(a[0] for (_o, attr, _l), a in zip(targets, in_loop, strict=True) if attr != "wait_until")
     rows = [
         {"function": label, "calls_per_cycle": a[0] / cycles, "us_per_cycle": a[1] / cycles / 1e3}
-        for (_o, _a, label), a in zip(targets, accs, strict=True)
+        for (_o, _a, label), a in zip(targets, in_loop, strict=True)
     ]
     return {
         "cycles": s["cycles"],
@@ -550,7 +589,7 @@ def format_row(r: dict) -> str:
     fifo = bare["sched_fifo"] if bare else None
     load = "/".join("-" if v is None else f"{v:.2f}" for v in (r["load_before"], r["load_between"], r["load_after"]))
     out = [
-        f"{r['rate_khz']:g} kHz (period {r['period_us']:g} us, {r['substeps']} RK4 sub-steps), "
+        f"{r['rate_khz']:g} kHz (period {r['period_us']:g} us, {r['substeps']} RK4 sub-steps), {r['axes']} drives, "
         f"{r['duration_s']:g} s, {_sched(r['priority'], fifo)}, spin {r['spin_us']:g} us; "
         f"load average (1 min) before/between/after: {load}"
     ]
@@ -619,6 +658,12 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--scenario", default="path1")
     ap.add_argument(
+        "--axes",
+        type=int,
+        default=None,
+        help="axes (one drive each): the scenario's axes 1 and 2 copied in turn (default: the scenario's)",
+    )
+    ap.add_argument(
         "--rpdo-timeout-ms", type=int, default=100, help="the drives' RPDO1 event timer 0x1400:05, ms (default 100)"
     )
     ap.add_argument(
@@ -652,10 +697,15 @@ def main(argv=None) -> int:
     if any(p < 0 for p in args.priority):
         ap.error("--priority: 0 (SCHED_OTHER) or a SCHED_FIFO priority")
     rates = args.rate_khz or [None]
+    if args.axes is not None:
+        try:
+            with_axes(S.load(args.scenario), args.axes)
+        except HilError as exc:
+            ap.error(str(exc))
     if args.profile:
         profiles = []
         for rate in rates:
-            resolved = scenario_at_rate(args.scenario, rate, args.duration)
+            resolved = scenario_at_rate(args.scenario, rate, args.duration, args.axes)
             for prio in args.priority:
                 load = _load()
                 p = profile(resolved, prio, args.rpdo_timeout_ms, args.interface)
@@ -681,7 +731,7 @@ def main(argv=None) -> int:
             except BareLoopUnavailable as exc:
                 bare_reason = str(exc)
         for rate in rates:
-            resolved = scenario_at_rate(args.scenario, rate, args.duration)
+            resolved = scenario_at_rate(args.scenario, rate, args.duration, args.axes)
             for prio in args.priority:
                 row = measure(
                     resolved,
