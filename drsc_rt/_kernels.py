@@ -324,7 +324,10 @@ def _mv_refuse(state, cmd_id, error_id):
 
 @rt_jit(inline="always")
 def _mv_limit_ok(v):
-    return math.isfinite(v) and v > 0.0
+    # within [1e-6, 1e12] (layout.MV_LIMIT_MIN, MV_LIMIT_MAX): the planner's every product, quotient and
+    # duration stays finite and normal there (a subnormal or huge limit raised FE_INVALID / FE_OVERFLOW);
+    # isfinite first: an ordered comparison of a NaN raises FE_INVALID in C
+    return math.isfinite(v) and v >= 1e-6 and v <= 1e12
 
 
 @rt_jit(inline="always")
@@ -358,7 +361,7 @@ def move_absolute(
 
     Checked here, in this order (the first that fails refuses the command: CTRL_STATE.mv_error_cmd_id = its
     id, mv_error_id = MV_ERROR_*; the motion in progress is unchanged): a fault or hold latched, stopped,
-    a limit NaN, infinite or <= 0, the position NaN or infinite, outside an axis's stroke, outside the
+    a limit NaN, infinite or outside [1e-6, 1e12], the position NaN or infinite, outside an axis's stroke, outside the
     soft limits, the queue full (buffered). Accepted, it waits in the mailbox and the next step plans it
     from the reference there (aborting the motion in progress and the queue), or, buffered != 0, it joins
     the queue and starts when the motion before it is done.
@@ -412,7 +415,7 @@ def move_absolute(
 def halt(state, deceleration_mm_s2, jerk_mm_s3):
     """Command a jerk-limited brake to standstill (PLCopen MC_Halt): moves stay accepted. RT-safe. Returns its id.
 
-    Refused (as move_absolute) with a fault or hold latched, while stopped, or a limit NaN, infinite or <= 0.
+    Refused (as move_absolute) with a fault or hold latched, while stopped, or a limit NaN, infinite or outside [1e-6, 1e12].
     """
     cs = state[0]
     cmd_id = _mv_new_id(state)
@@ -431,7 +434,7 @@ def halt(state, deceleration_mm_s2, jerk_mm_s3):
 def stop(state, deceleration_mm_s2, jerk_mm_s3):
     """Command a brake to standstill, then refuse moves and halts until release_stop (PLCopen MC_Stop). RT-safe.
 
-    Refused with a fault or hold latched or a limit NaN, infinite or <= 0; accepted while stopped.
+    Refused with a fault or hold latched or a limit NaN, infinite or outside [1e-6, 1e12]; accepted while stopped.
     Returns its id.
     """
     cs = state[0]

@@ -34,6 +34,8 @@ __all__ = [
     "MV_PHASES",
     "MV_QUEUE",
     "MV_BISECT",
+    "MV_LIMIT_MIN",
+    "MV_LIMIT_MAX",
     "MV_CMD_NONE",
     "MV_CMD_MOVE",
     "MV_CMD_HALT",
@@ -85,6 +87,10 @@ ILC_L0_MAX_S = 1e6
 MV_PHASES = 8
 MV_QUEUE = 4
 MV_BISECT = 60
+#: A command's velocity, acceleration, deceleration and jerk limits are refused (MV_ERROR_LIMIT) outside
+#: [MV_LIMIT_MIN, MV_LIMIT_MAX] (in mm/s, mm/s^2, mm/s^3; the kernel checks them as these literals)
+MV_LIMIT_MIN = 1e-6
+MV_LIMIT_MAX = 1e12
 #: Commands in the mailbox (CTRL_STATE.mv_cmd) and of the profile in control (CTRL_STATE.mv_kind).
 MV_CMD_NONE = 0
 MV_CMD_MOVE = 1  # move_absolute: to a position at rest
@@ -99,7 +105,7 @@ MV_STATUS_ABORTED = 8  # another command (or a later one in the mailbox) took ov
 MV_STATUS_ERROR = 16  # refused (CTRL_STATE.mv_error_id says why)
 #: Why a command was refused (CTRL_STATE.mv_error_id; the table with the texts is drsc_rt.motion.ERRORS).
 MV_ERROR_NONE = 0
-MV_ERROR_LIMIT = 1  # a velocity, acceleration, deceleration or jerk limit NaN, infinite, zero or negative
+MV_ERROR_LIMIT = 1  # a velocity, acceleration, deceleration or jerk limit NaN, infinite or outside [MV_LIMIT_MIN, MV_LIMIT_MAX]
 MV_ERROR_POSITION = 2  # the target position NaN or infinite
 MV_ERROR_STROKE = 3  # the target outside an axis's stroke (-stroke/2 .. +stroke/2)
 MV_ERROR_SOFT_LIMIT = 4  # the target outside the soft limits (CTRL_PARAMS.mv_soft_min_mm .. mv_soft_max_mm)

@@ -303,6 +303,10 @@ BAD = {
     "acceleration inf": ((0.0, 50.0, np.inf, 300.0, 3000.0), layout.MV_ERROR_LIMIT),
     "deceleration negative": ((0.0, 50.0, 300.0, -300.0, 3000.0), layout.MV_ERROR_LIMIT),
     "jerk zero": ((0.0, 50.0, 300.0, 300.0, 0.0), layout.MV_ERROR_LIMIT),
+    # outside [MV_LIMIT_MIN, MV_LIMIT_MAX]: a subnormal or huge limit raised FE_INVALID / FE_OVERFLOW in the planner
+    "velocity subnormal": ((0.0, 5e-324, 300.0, 300.0, 3000.0), layout.MV_ERROR_LIMIT),
+    "jerk below the least limit": ((0.0, 50.0, 300.0, 300.0, 0.99e-6), layout.MV_ERROR_LIMIT),
+    "acceleration above the largest limit": ((0.0, 50.0, 1.01e12, 300.0, 3000.0), layout.MV_ERROR_LIMIT),
     "position NaN": ((np.nan, *MOVE), layout.MV_ERROR_POSITION),
     "position -inf": ((-np.inf, *MOVE), layout.MV_ERROR_POSITION),
     "outside the stroke": ((1e4, *MOVE), layout.MV_ERROR_STROKE),

@@ -411,7 +411,7 @@ static void mv_refuse(drsc_ctrl_state *state, int64_t cmd_id, int64_t error_id)
 /* _mv_limit_ok */
 static bool mv_limit_ok(double v)
 {
-    return (isfinite(v) && (v > 0.0));
+    return (isfinite(v) && (v >= 1e-06) && (v <= 1000000000000.0));
 }
 
 /* _mv_new_id */

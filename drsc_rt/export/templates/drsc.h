@@ -146,7 +146,7 @@ void drsc_instance_reset_fault(drsc_instance *c);
  * and acceleration, aborting the motion in progress), or, buffered, queues it (at most DRSC_MV_QUEUE)
  * to start when the motion before it is done. Each returns the command's id (> 0; release_stop: 0).
  * A bad command is refused: drsc_instance_motion(c, id).error with error_id DRSC_MV_ERROR_*
- * (1 a limit NaN, infinite or <= 0; 2 the position NaN or infinite; 3 outside a stroke; 4 outside the
+ * (1 a limit NaN, infinite or outside [1e-6, 1e12]; 2 the position NaN or infinite; 3 outside a stroke; 4 outside the
  * soft limits; 5 stopped; 6 a fault or hold latched; 7 the queue full); the motion goes on unchanged. */
 int64_t drsc_move_absolute(const drsc_ctrl_params *params, const drsc_axis_params *ap, int64_t n_ap,
                            drsc_ctrl_state *state, double position_mm, double velocity_mm_s,
