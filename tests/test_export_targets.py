@@ -94,3 +94,80 @@ def test_figures_on_the_m7(exported, tmp_path):
     golden = T.read_golden(folder)
     assert ins["steps"] == golden.n_ticks
     assert 100 < ins["per_step_min"] <= ins["per_step_mean"] <= ins["per_step_max"] < 20000
+
+
+# ----------------------------------------------------------------- the golden with commands (issue 20 item 6)
+
+
+@pytest.fixture(scope="module")
+def commanded(tmp_path_factory):
+    """``drsc export c path1_commands``: a move, an aborting reversal, a halt, a move after it is done and a
+    buffered pair given in one tick, at the ticks the simulation gave them (test/golden_commands.csv)."""
+    from drsc_rt import scenario as S
+    from drsc_rt.export.bundle import export_c
+
+    folder = tmp_path_factory.mktemp("commanded") / "c"
+    export_c(S.resolve(S.load("path1_commands")), folder)
+    return folder
+
+
+def test_the_commanded_golden_holds_the_scripts_commands(commanded):
+    g = T.read_golden(commanded)
+    assert g.n_ticks == 6000
+    # kinds (1 move, 2 halt), ids 1..6, the halt's follower given when the halt was done (after_done)
+    assert g.commands[:, 1].tolist() == [1, 1, 2, 1, 1, 1] and g.commands[:, 2].tolist() == [1, 2, 3, 4, 5, 6]
+    assert g.commands[:, 0].tolist()[:3] == [300, 800, 1300] and g.commands[4, 0] == g.commands[5, 0] == 3500
+    assert 1300 < g.commands[3, 0] < 3500 and g.commands[:, 3].tolist() == [0, 0, 0, 0, 0, 1]  # the pair's 2nd buffered
+
+
+@pytest.mark.parametrize("name", sorted(T.TARGETS))
+@pytest.mark.parametrize("variant", T.VARIANTS)
+def test_commanded_golden_on_target(commanded, tmp_path, name, variant):
+    target = _need(name)
+    r = T.run_golden(commanded, target, tmp_path, variant=variant)
+    assert r.passed, f"{name} ({variant}) exit {r.status}:\n{r.output[-3000:]}"
+    assert "golden: 6 motion commands given at their ticks, every id as the Python controller's" in r.output
+
+
+def test_a_command_left_out_fails_on_the_m7(commanded, tmp_path):
+    """Without the aborting reversal (given before the step of tick 800, planned from the reference there, so
+    tick 800's outputs are the same) the outputs differ from tick 801 on: the commands are part of the check."""
+    target = _need("cortex-m7")
+    bad = tmp_path / "export"
+    shutil.copytree(commanded, bad)
+    path = bad / "test" / "golden_commands.csv"
+    lines = path.read_text().splitlines()
+    path.write_text("\n".join(lines[:2] + lines[3:]) + "\n")
+    r = T.run_golden(bad, target, tmp_path / "work")
+    assert not r.passed and r.status == 1, r.output
+    assert "(first at tick 801)" in r.output, r.output
+
+
+def test_markdown_table_and_a_relative_work_folder(commanded, tmp_path, monkeypatch, capsys):
+    """`--markdown` (the tables of docs/deploy.md) prints the verdicts per target and names its command;
+    `--work` relative to the working folder builds and runs (it reported FAIL on every target before)."""
+    from drsc_rt.export.targets.__main__ import main
+
+    target = _need("aarch64")
+    monkeypatch.chdir(tmp_path)
+    shutil.copytree(commanded, tmp_path / "c")
+    assert main(["c", "--target", target.name, "--work", "rel/w", "--markdown"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("<!-- written by `python -m drsc_rt.export.targets c --target aarch64 --work rel/w --markdown`")
+    assert "6000 ticks, 2 axes, 6 motion commands in the golden" in out
+    assert "| | aarch64 |" in out and "| golden, compiled-in | PASS |" in out
+    assert (tmp_path / "rel" / "w" / "aarch64").is_dir()
+    assert main(["c", "--target", target.name, "--work", "rel/w"]) == 0  # the default output: one line a variant
+    text = capsys.readouterr().out
+    assert text.startswith("aarch64 (compiled-in): PASS (exit 0): golden: ")
+
+
+def test_into_replaces_only_its_block(tmp_path):
+    from drsc_rt.export.targets.__main__ import into
+
+    doc = tmp_path / "d.md"
+    doc.write_text("a\n<!-- BEGIN targets x -->\nold\n<!-- END targets x -->\nb\n")
+    into(doc, "x", "new\n")
+    assert doc.read_text() == "a\n<!-- BEGIN targets x -->\nnew\n<!-- END targets x -->\nb\n"
+    with pytest.raises(SystemExit, match="has no <!-- BEGIN targets y -->"):
+        into(doc, "y", "z\n")

@@ -34,11 +34,12 @@ import copy
 import hashlib
 import re
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
 import drsc_rt
-from drsc_rt import faults, layout, scenario
+from drsc_rt import _kernels, faults, layout, scenario
 from drsc_rt._atomic import atomic_write
 from drsc_rt.errors import ExportError  # ExportError: raised here, defined with the other errors
 from drsc_rt.export import HEADER_PATH, SOURCE_PATH, header
@@ -53,10 +54,14 @@ __all__ = [
     "GOLDEN_MAX_VALUES",
     "c_double",
     "golden_run",
+    "replay",
+    "commands_csv",
     "check_prefix",
 ]
 
 TEMPLATES = Path(__file__).with_name("templates")
+#: drsc_rt.export.targets: the Cortex-M7 board files (startup.c, link.ld) the export ships in board/cortex-m7/
+TARGETS_DIR = Path(__file__).with_name("targets")
 
 #: Most axes exported: the scenario's own bound (one CANopen node each); the instance's state is
 #: 144 bytes per axis (drsc_axis_state) plus 120, the parameters 272 bytes per axis in const data.
@@ -85,6 +90,9 @@ FILES = (
     "test/drsc_fpe.h",
     "test/golden_in.csv",
     "test/golden_out.csv",
+    "test/golden_commands.csv",
+    "board/cortex-m7/startup.c",
+    "board/cortex-m7/link.ld",
     "scenario.toml",
     "README.md",
 )
@@ -231,14 +239,101 @@ def golden_ticks(resolved: dict) -> int:
     return total
 
 
-def golden_run(resolved: dict, ticks: int, configure=None) -> dict[str, np.ndarray]:
+#: test/golden_commands.csv: every command the golden run gave, in order, each before the step of its tick;
+#: ``command`` is DRSC_MV_CMD_* (1 move_absolute, 2 halt, 3 stop, 4 release_stop), ``id`` what the call
+#: returned (release_stop: 0), the limits as hex floats (0 where the command has none: NaN and inf as
+#: strtod reads them), ``buffered`` 0 or 1
+COMMAND_COLUMNS = (
+    "tick,command,id,position_mm,velocity_mm_s,acceleration_mm_s2,deceleration_mm_s2,jerk_mm_s3,buffered"
+)
+COMMAND_CODES = {
+    "move_absolute": layout.MV_CMD_MOVE,
+    "halt": layout.MV_CMD_HALT,
+    "stop": layout.MV_CMD_STOP,
+    "release_stop": layout.MV_CMD_RELEASE,
+}
+_COMMAND_VALUES = ("position_mm", "velocity_mm_s", "acceleration_mm_s2", "deceleration_mm_s2", "jerk_mm_s3")
+
+
+class GivenCommand(NamedTuple):
+    """A command a golden run gave: before the step of ``tick``; what ``id`` it got; ``refused`` at once
+    (its error recorded by the call); for a release_stop, ``ready``: the stop before it done or taken over."""
+
+    tick: int
+    command: dict
+    id: int
+    ready: bool
+    refused: bool
+
+
+def give_command(ctrl, c: dict) -> int:
+    """Give one command of a resolved script (or of a fault trace: any double as a limit) to ``ctrl``."""
+    from drsc_rt.motion import _give
+
+    return _give(ctrl, {"buffered": False, **c})
+
+
+def replay(ctrl, x_mm: np.ndarray, script=None, events=None) -> dict[str, np.ndarray]:
+    """``ctrl`` (scenario.build's, at its start) fed every row of ``x_mm`` through its kernel: the golden.
+
+    Before the step of tick k: the ``events`` at k in order (``(k, "reset", (x0, y0))``,
+    ``(k, "reset_fault", None)`` or ``(k, "command", dict)``), then the commands ``script`` (a
+    drsc_rt.motion.CommandScript) gives at k. Returns ``x_mm``, ``y_v``, ``tau_s``, ``l_s``, ``fault``
+    (what the C library must give bit for bit) and ``commands``: a GivenCommand of every one given.
+    """
+    x_mm = np.ascontiguousarray(x_mm, dtype=np.float64)
+    ticks, n = x_mm.shape
+    out = {"x_mm": x_mm, "y_v": np.zeros((ticks, n)), "tau_s": np.zeros(ticks), "l_s": np.zeros(ticks)}
+    out["fault"] = np.zeros(ticks, dtype=np.int64)
+    commands: list[GivenCommand] = []
+    by_tick: dict[int, list] = {}
+    for k, kind, arg in events or ():
+        by_tick.setdefault(int(k), []).append((kind, arg))
+    y = np.zeros(n)
+    state = ctrl.state
+    last_stop = [0]
+
+    def given(k: int, c: dict, cmd_id: int, ready: bool) -> None:
+        refused = cmd_id > 0 and int(state[0]["mv_error_cmd_id"]) == cmd_id
+        commands.append(GivenCommand(k, c, cmd_id, ready, refused))
+        if c["command"] == "stop":
+            last_stop[0] = cmd_id
+
+    for k in range(ticks):
+        # a release_stop's "ready": the stop before it is done or taken over (the ST FB releases only then)
+        ready = bool(_kernels.motion_status(state, last_stop[0]) & (layout.MV_STATUS_DONE | layout.MV_STATUS_ABORTED))
+        for kind, arg in by_tick.get(k, ()):
+            if kind == "reset":
+                ctrl.reset(*arg)
+            elif kind == "reset_fault":
+                ctrl.reset_fault()
+            else:
+                given(k, arg, give_command(ctrl, arg), ready)
+        if script is not None:
+            before = len(script.ids)
+            script.give(ctrl, k)
+            for c, i in zip(script.commands[before:], script.ids[before:]):
+                given(k, c, i, ready)
+        out["fault"][k] = ctrl.kernel(*ctrl.arrays, x_mm[k], y)
+        out["y_v"][k] = y
+        out["tau_s"][k] = state[0]["tau_s"]
+        out["l_s"][k] = state[0]["l_s"]
+    out["commands"] = commands
+    return out
+
+
+def golden_run(resolved: dict, ticks: int, configure=None) -> dict:
     """The closed loop with the plant for ``ticks``, its positions replayed through a fresh controller.
 
     Returns ``x_mm`` (ticks, N) fed in and ``y_v`` (ticks, N), ``tau_s``, ``l_s``, ``fault`` (ticks,)
-    the numba kernel answered: what the C library must give bit for bit. (The replay is what the
-    closed loop computed too; replaying keeps the definition to "these inputs, these outputs".)
-    ``configure(controller)`` (a learned table: drsc_rt.learning.Learned.configure) is applied to both.
+    the numba kernel answered: what the C library must give bit for bit, and ``commands`` (tick,
+    command, id, ...: GivenCommand) the scenario's [[commands]] script gave at the ticks the simulation gave them.
+    (The replay is what the closed loop computed too; replaying keeps the definition to "these inputs,
+    these outputs".) ``configure(controller)`` (a learned table: drsc_rt.learning.Learned.configure) is
+    applied to both.
     """
+    from drsc_rt.motion import CommandScript
+
     res = copy.deepcopy(resolved)
     res["scenario"]["duration_s"] = ticks * res["scenario"]["dt_s"]
     result = scenario.simulate(res, configure=configure)
@@ -246,19 +341,17 @@ def golden_run(resolved: dict, ticks: int, configure=None) -> dict[str, np.ndarr
     ctrl, _ = scenario.build(res)  # a fresh controller, reset at the rest state like the run's
     if configure is not None:
         configure(ctrl)
-    n = ctrl.n_axes
-    y_v = np.zeros((len(x_mm), n))
-    tau = np.zeros(len(x_mm))
-    ell = np.zeros(len(x_mm))
-    fault = np.zeros(len(x_mm), dtype=np.int64)
-    y = np.zeros(n)
-    state = ctrl.state
-    for k in range(len(x_mm)):
-        fault[k] = ctrl.kernel(*ctrl.arrays, x_mm[k], y)
-        y_v[k] = y
-        tau[k] = state[0]["tau_s"]
-        ell[k] = state[0]["l_s"]
-    return {"x_mm": x_mm, "y_v": y_v, "tau_s": tau, "l_s": ell, "fault": fault}
+    script = CommandScript(res["commands"], res["scenario"]["dt_s"]) if res.get("commands") else None
+    return replay(ctrl, x_mm, script)
+
+
+def commands_csv(commands) -> str:
+    """The text of test/golden_commands.csv (COMMAND_COLUMNS) of replay's GivenCommands."""
+    rows = [COMMAND_COLUMNS]
+    for k, c, cmd_id, *_ in commands:
+        values = ",".join(float(c.get(f, 0.0)).hex() for f in _COMMAND_VALUES)
+        rows.append(f"{int(k)},{COMMAND_CODES[c['command']]},{int(cmd_id)},{values},{int(bool(c.get('buffered')))}")
+    return "\n".join(rows) + "\n"
 
 
 def golden_csv(g: dict[str, np.ndarray]) -> tuple[str, str]:
@@ -385,8 +478,11 @@ def export_c(resolved: dict, out_dir: str | Path, *, prefix: str = "drsc", learn
     contents["drsc_step.c"] = SOURCE_PATH.read_bytes()
     contents["drsc_step.h"] = SOURCE_PATH.with_suffix(".h").read_bytes()
     contents["test/drsc_fpe.h"] = (TEMPLATES / "test" / "drsc_fpe.h").read_bytes()
+    for rel in ("board/cortex-m7/startup.c", "board/cortex-m7/link.ld"):  # the qemu mps2-an500 board's
+        contents[rel] = (TARGETS_DIR / Path(rel).name).read_bytes()
     contents["test/golden_in.csv"] = golden_in.encode("ascii")
     contents["test/golden_out.csv"] = golden_out.encode("ascii")
+    contents["test/golden_commands.csv"] = commands_csv(g["commands"]).encode("ascii")
     contents["scenario.toml"] = toml_text.encode("utf-8")
     files = list(FILES)
     if learned.table_mm_s is not None:

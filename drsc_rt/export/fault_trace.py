@@ -14,7 +14,17 @@ import sys
 
 import numpy as np
 
-__all__ = ["TINY_VALUES", "BAD_VALUES", "fault_positions", "replay", "write_c_golden", "write_st_golden"]
+__all__ = [
+    "TINY_VALUES",
+    "BAD_VALUES",
+    "TRACE_COMMANDS",
+    "command_events",
+    "commanded_positions",
+    "fault_positions",
+    "replay",
+    "write_c_golden",
+    "write_st_golden",
+]
 
 _MAX = sys.float_info.max
 _MIN_NORMAL = sys.float_info.min  # 2.2250738585072014e-308
@@ -42,32 +52,114 @@ def fault_positions(x_mm: np.ndarray, start: int, tiny_ticks: int = 24) -> np.nd
     return x
 
 
-def replay(ctrl, x_mm: np.ndarray) -> dict[str, np.ndarray]:
+_NAN, _INF = float("nan"), float("inf")
+_MOVE = {"command": "move_absolute", "position_mm": -40.0, "velocity_mm_s": 50.0, "acceleration_mm_s2": 250.0,
+         "deceleration_mm_s2": 250.0, "jerk_mm_s3": 2500.0, "buffered": False}  # fmt: skip
+_BRAKE = {"deceleration_mm_s2": 400.0, "jerk_mm_s3": 4000.0}
+#: the commands of a fault trace (issue 23 item 1 over commands; tick of a 3000-tick run, command): valid
+#: moves, an aborting one, a halt, a buffered pair, a stop with a move refused while stopped and its
+#: release, every kind of bad limit (NaN of either sign, +/-inf, 0, -0, negative, the least subnormal,
+#: just outside [MV_LIMIT_MIN, MV_LIMIT_MAX], the largest double) and bad target, each refused (error_id
+#: 1-3), and limits at the ends of that range, planned; none may raise a floating-point exception; those
+#: after the bad positions are refused (a fault latched). Two ticks apart where the same command FB of the
+#: ST face gives them (its Execute falls in between: drsc_rt.export.st._commands_csv)
+TRACE_COMMANDS: tuple[tuple[int, dict], ...] = (
+    (150, _MOVE),
+    (200, {**_MOVE, "velocity_mm_s": _NAN}),
+    (202, {**_MOVE, "acceleration_mm_s2": _INF}),
+    (204, {**_MOVE, "jerk_mm_s3": 0.0}),
+    (206, {**_MOVE, "deceleration_mm_s2": -1.0}),
+    (208, {**_MOVE, "position_mm": _NAN}),
+    (210, {**_MOVE, "position_mm": -_INF}),
+    (212, {**_MOVE, "position_mm": 1e308}),
+    (214, {"command": "halt", **_BRAKE, "deceleration_mm_s2": -_NAN}),
+    (216, {"command": "halt", **_BRAKE, "jerk_mm_s3": _INF}),
+    (218, {"command": "stop", **_BRAKE, "deceleration_mm_s2": -0.0}),
+    (220, {**_MOVE, "velocity_mm_s": -_INF, "buffered": True}),
+    (260, {**_MOVE, "position_mm": -20.0, "velocity_mm_s": 5e-324}),
+    (262, {**_MOVE, "position_mm": -20.0, "jerk_mm_s3": 9.9e-7}),
+    (264, {**_MOVE, "position_mm": -20.0, "acceleration_mm_s2": 1.0000001e12}),
+    (270, {**_MOVE, "position_mm": -20.0, "velocity_mm_s": 1e-6, "deceleration_mm_s2": 1e-6}),
+    (300, {**_MOVE, "position_mm": -30.0}),
+    (400, {"command": "halt", **_BRAKE}),
+    (500, {**_MOVE, "position_mm": -20.0}),
+    (500, {**_MOVE, "position_mm": -45.0, "buffered": True}),
+    (505, {**_MOVE, "jerk_mm_s3": -_NAN, "buffered": True}),
+    (700, {"command": "stop", **_BRAKE}),
+    (750, {**_MOVE, "position_mm": -25.0}),
+    (900, {"command": "release_stop"}),
+    (950, {**_MOVE, "position_mm": -35.0, "velocity_mm_s": 1.7976931348623157e308,
+           "acceleration_mm_s2": 1.7976931348623157e308, "jerk_mm_s3": 1.7976931348623157e308}),
+    (960, {**_MOVE, "position_mm": -30.0, "velocity_mm_s": 1e6, "acceleration_mm_s2": 1e12,
+           "deceleration_mm_s2": 1e12, "jerk_mm_s3": 1e12}),
+    (1000, {"command": "halt", "deceleration_mm_s2": 1e-6, "jerk_mm_s3": 1e12}),
+    (1050, {**_MOVE, "position_mm": -45.0, "jerk_mm_s3": 1e-6}),
+    (1100, {**_MOVE, "position_mm": -30.0}),
+    (1400, {**_MOVE, "position_mm": -50.0, "buffered": True}),
+    (2100, {**_MOVE, "position_mm": -30.0}),
+    (2400, {**_MOVE, "velocity_mm_s": _NAN}),
+    (2450, {**_MOVE}),
+    (2701, {**_MOVE}),
+)  # fmt: skip
+
+
+def command_events(ticks: int) -> list[tuple[int, str, dict]]:
+    """TRACE_COMMANDS for a run of ``ticks`` (their ticks scaled from 3000), as bundle.replay's events."""
+    return [(t * ticks // 3000, "command", c) for t, c in TRACE_COMMANDS if t * ticks // 3000 < ticks]
+
+
+class _Commands:
+    """command_events as the script of drsc_rt.simulation.run_closed_loop (next_tick, give)."""
+
+    def __init__(self, events):
+        self.todo = sorted((k, i, c) for i, (k, _kind, c) in enumerate(events))
+        self.j = 0
+
+    def next_tick(self, tick: int) -> int | None:
+        return self.todo[self.j][0] if self.j < len(self.todo) else None
+
+    def give(self, ctrl, tick: int) -> None:
+        from drsc_rt.export.bundle import give_command
+
+        while self.j < len(self.todo) and self.todo[self.j][0] <= tick:
+            give_command(ctrl, self.todo[self.j][2])
+            self.j += 1
+
+
+def commanded_positions(resolved: dict, ticks: int, configure=None) -> np.ndarray:
+    """The closed loop's positions (ticks, N) with the plant, the trace's commands (command_events) given at
+    their ticks: the axes follow the commanded reference, so the commands after them are planned (not
+    refused for a following error)."""
+    from drsc_rt import scenario as S
+    from drsc_rt.simulation import run_closed_loop
+
+    ctrl, plant = S.build(resolved)
+    if configure is not None:
+        configure(ctrl)
+    sc = resolved["scenario"]
+    result = run_closed_loop(ctrl, plant, ticks * sc["dt_s"], sc["substeps"], _Commands(command_events(ticks)))
+    return np.ascontiguousarray(result.x_mm, dtype=np.float64)
+
+
+def replay(ctrl, x_mm: np.ndarray, events=None) -> dict:
     """The outputs of ``ctrl`` (a Controller as scenario.build returns it, at its rest state) for every
-    row of ``x_mm``: the dict of drsc_rt.export.bundle.golden_run (x_mm, y_v, tau_s, l_s, fault)."""
-    ticks, n = x_mm.shape
-    out = {"x_mm": np.ascontiguousarray(x_mm), "y_v": np.zeros((ticks, n)), "tau_s": np.zeros(ticks)}
-    out["l_s"] = np.zeros(ticks)
-    out["fault"] = np.zeros(ticks, dtype=np.int64)
-    y = np.zeros(n)
-    state = ctrl.state
-    for k in range(ticks):
-        out["fault"][k] = ctrl.kernel(*ctrl.arrays, np.ascontiguousarray(x_mm[k]), y)
-        out["y_v"][k] = y
-        out["tau_s"][k] = state[0]["tau_s"]
-        out["l_s"][k] = state[0]["l_s"]
-    return out
+    row of ``x_mm``, with ``events`` (resets, commands) before their ticks: drsc_rt.export.bundle.replay."""
+    from drsc_rt.export.bundle import replay as bundle_replay
+
+    return bundle_replay(ctrl, x_mm, events=events)
 
 
 def write_c_golden(folder, g: dict) -> None:
-    """Replace the golden CSVs of a ``drsc export c`` folder with ``g`` (test/golden_in.csv, _out.csv)."""
+    """Replace the golden CSVs of a ``drsc export c`` folder with ``g`` (test/golden_in.csv, _out.csv,
+    _commands.csv)."""
     from pathlib import Path
 
-    from drsc_rt.export.bundle import golden_csv
+    from drsc_rt.export.bundle import commands_csv, golden_csv
 
     golden_in, golden_out = golden_csv(g)
     (Path(folder) / "test" / "golden_in.csv").write_text(golden_in)
     (Path(folder) / "test" / "golden_out.csv").write_text(golden_out)
+    (Path(folder) / "test" / "golden_commands.csv").write_text(commands_csv(g.get("commands", [])))
 
 
 def write_st_golden(folder, g: dict, x0: np.ndarray, y0: np.ndarray) -> None:
@@ -77,7 +169,7 @@ def write_st_golden(folder, g: dict, x0: np.ndarray, y0: np.ndarray) -> None:
     from drsc_rt.export.st import golden_csvs
 
     files = golden_csvs({"x": g["x_mm"], "y": g["y_v"], "tau": g["tau_s"], "l": g["l_s"], "fault": g["fault"],
-                         "x0": x0, "y0": y0})  # fmt: skip
+                         "x0": x0, "y0": y0, "commands": g.get("commands", [])})  # fmt: skip
     for name, text in files.items():
         (Path(folder) / "test" / name).write_text(text)
 
@@ -109,7 +201,8 @@ def adversarial_export(folder) -> dict:
     targets compare bit for bit, test/golden_resets.csv for the resets): the closed loop with the
     table from l = 0 (the cell 500 cells in); at 1200 a reset at rest (l and the cell back to 0, the
     axes mid-move: errors, a hold); at 2000 a fault reset; from 2300 the fault trace's bad values; at
-    2700 another fault reset while they go on."""
+    2700 another fault reset while they go on; and TRACE_COMMANDS, test/golden_commands.csv (steps that plan
+    a move, a brake, a queued move, and bad limits refused)."""
     from pathlib import Path
 
     from drsc_rt import scenario as S
@@ -130,26 +223,14 @@ def adversarial_export(folder) -> dict:
     def configure(ctrl):
         ctrl.set_feedforward(table, ADVERSARIAL_L0_S, ADVERSARIAL_DL_S)
 
-    x = bundle.golden_run(resolved, ticks, configure=configure)["x_mm"]
-    x = fault_positions(x, 2300 * ticks // 3000)
+    x = fault_positions(commanded_positions(resolved, ticks, configure), 2300 * ticks // 3000)
     resets = np.array([[1200, 1], [2000, 2], [2700, 2]], dtype=np.int64) * [ticks // 3000 or 1, 1]
-    ctrl, _ = S.build(resolved)
+    ctrl, plant = S.build(resolved)
     configure(ctrl)
-    rest_x = np.full(n_axes, float(resolved["path"]["start_mm"]))
-    rest_y = np.ascontiguousarray(S.build(resolved)[1].y_rest, dtype=np.float64)
-    out = {"x_mm": x, "y_v": np.zeros_like(x), "tau_s": np.zeros(ticks), "l_s": np.zeros(ticks)}
-    out["fault"] = np.zeros(ticks, dtype=np.int64)
-    y = np.zeros(n_axes)
-    todo = {int(t): int(kind) for t, kind in resets}
-    for t in range(ticks):
-        if todo.get(t) == 1:
-            ctrl.reset(rest_x, rest_y)
-        elif todo.get(t) == 2:
-            ctrl.reset_fault()
-        out["fault"][t] = ctrl.kernel(*ctrl.arrays, np.ascontiguousarray(x[t]), y)
-        out["y_v"][t] = y
-        out["tau_s"][t] = ctrl.state[0]["tau_s"]
-        out["l_s"][t] = ctrl.state[0]["l_s"]
+    rest = (np.full(n_axes, float(resolved["path"]["start_mm"])), np.ascontiguousarray(plant.y_rest, dtype=np.float64))
+    kinds = {1: "reset", 2: "reset_fault"}
+    events = [(int(t), kinds[int(kind)], rest) for t, kind in resets] + command_events(ticks)
+    out = replay(ctrl, x, sorted(events, key=lambda e: (e[0], e[1] == "command")))  # resets first in a tick
     write_c_golden(folder, out)
     rows = ["tick,kind"] + [f"{int(t)},{int(kind)}" for t, kind in resets]
     (folder / "test" / "golden_resets.csv").write_text("\n".join(rows) + "\n")

@@ -39,7 +39,17 @@ from pathlib import Path
 
 from .golden import golden_c, read_golden, standin_export
 
-__all__ = ["TARGETS", "TARGET_DIR", "Target", "missing_tools", "run_golden", "figures", "standin_export"]
+__all__ = [
+    "TARGETS",
+    "TARGET_DIR",
+    "Target",
+    "missing_tools",
+    "run_golden",
+    "figures",
+    "standin_export",
+    "M7_STEP_INSTRUCTIONS_MAX",
+    "M7_STEP_NO_PLAN_INSTRUCTIONS_MAX",
+]
 
 TARGET_DIR = Path(__file__).parent
 COMMON_FLAGS = ("-O2", "-std=c99", "-ffp-contract=off", "-Wall", "-Wextra", "-Werror", "-pedantic")
@@ -49,10 +59,20 @@ RUN_TIMEOUT_S = 120
 #: program, newlib and semihosting): 2 axes fit 55 000 ticks, 3 axes 42 000
 BARE_METAL_GOLDEN_BYTES = 3_500_000
 #: The documented bound of drsc_instance_step on the Cortex-M7 (gcc 12.2 -O2, fpv5-d16), instructions per
-#: step of any tick of the adversarial timing trace (drsc_rt.export.fault_trace.adversarial_export: a
-#: 512-point table 500 cells ahead of l = 0, resets at rest and of faults, bad values, every option on):
-#: measured 447 to 1565 (docs/deploy.md); the forward walk of the table cell before issue 23 took 15936
-M7_STEP_INSTRUCTIONS_MAX = 1800
+#: step without a new command to plan, over every such tick of the adversarial timing trace
+#: (drsc_rt.export.fault_trace.adversarial_export: a 512-point table 500 cells ahead of l = 0, resets at
+#: rest and of faults, bad values, commands with bad limits, every option on): measured 450 to 1823 with
+#: commanded motion in the kernel (1565 before it, when the bound was 1800; docs/deploy.md); the forward
+#: walk of the table cell before issue 23 took 15936
+M7_STEP_NO_PLAN_INSTRUCTIONS_MAX = 2000
+#: ... and of a step that plans a command (a move's profile: MV_BISECT = 60 bisection steps, each a
+#: candidate profile of up to 8 phases; or a brake): measured 34430 at most over the adversarial trace's
+#: commands (from rest, mid-move, reversing, limits at the ends of [MV_LIMIT_MIN, MV_LIMIT_MAX]); the
+#: bound of any step, the one the drsc.h timing promise quotes
+M7_STEP_INSTRUCTIONS_MAX = 40000
+#: the planner's functions in drsc_step.c (static; gcc may suffix them .constprop.0): a step in which one
+#: ran planned a command (a move's profile or a brake)
+PLAN_FUNCTIONS = frozenset({"mv_plan", "mv_brake", "mv_vel_change", "mv_member"})
 
 
 @dataclass(frozen=True)
@@ -186,7 +206,8 @@ def run_golden(export_dir: str | Path, target: Target | str, work: str | Path | 
     """Build and run the golden test on ``target``; ``passed`` only when it printed PASS and exited 0."""
     target = TARGETS[target] if isinstance(target, str) else target
     export_dir = Path(export_dir).resolve()
-    work = Path(work) if work is not None else Path(tempfile.mkdtemp(prefix=f"drsc_{target.name}_"))
+    # resolved: the program runs in export_dir (the files variant reads test/ from there)
+    work = Path(work).resolve() if work is not None else Path(tempfile.mkdtemp(prefix=f"drsc_{target.name}_"))
     try:
         elf = build(export_dir, target, work, variant=variant)
     except BuildError as e:
@@ -342,20 +363,30 @@ _TRACE = re.compile(r"^Trace \d+: 0x[0-9a-f]+ \[[0-9a-f]+/([0-9a-f]+)/[0-9a-f]+/
 
 
 def count_instructions(
-    target: Target, elf: Path, entry: str, funcs: set[str], entry_addr: int, mnemonics: dict[int, str] | None = None
+    target: Target,
+    elf: Path,
+    entry: str,
+    funcs: set[str],
+    entry_addr: int,
+    mnemonics: dict[int, str] | None = None,
+    plan_funcs: frozenset[str] = frozenset(),
 ) -> dict:
     """Run the ELF under qemu with one instruction per translation block and the exec log into a FIFO;
-    count the executed instructions of ``funcs`` per call of ``entry`` (split where pc == entry_addr)."""
+    count the executed instructions of ``funcs`` per call of ``entry`` (split where pc == entry_addr).
+
+    A call in which a function of ``plan_funcs`` ran is a step that plans (a command's profile or a
+    brake): ``plan`` and ``no_plan`` give min/mean/max of each kind (``steps`` 0: none of that kind)."""
     with tempfile.TemporaryDirectory() as tmp:
         fifo = Path(tmp) / "exec.log"
         os.mkfifo(fifo)
         per_step: list[int] = []
+        planned: list[bool] = []
         total = [0]
         per_pc: dict[int, int] = {}
         per_func: dict[str, int] = {}
 
         def reader():
-            cur = None
+            cur, plans = None, False
             with open(fifo, errors="replace") as f:
                 for line in f:
                     total[0] += 1
@@ -366,13 +397,16 @@ def count_instructions(
                     if pc == entry_addr and sym == entry:
                         if cur is not None:
                             per_step.append(cur)
-                        cur = 0
+                            planned.append(plans)
+                        cur, plans = 0, False
                     if cur is not None and sym in funcs:
                         cur += 1
+                        plans = plans or sym in plan_funcs
                         per_pc[pc] = per_pc.get(pc, 0) + 1
                         per_func[sym] = per_func.get(sym, 0) + 1
             if cur is not None:
                 per_step.append(cur)
+                planned.append(plans)
 
         t = threading.Thread(target=reader)
         t.start()
@@ -388,7 +422,14 @@ def count_instructions(
     for pc, n in per_pc.items():
         key = (mnemonics or {}).get(pc, "?")
         mix[key] = mix.get(key, 0) + n / len(per_step)
+    def kind(counts: list[int]) -> dict:
+        if not counts:
+            return {"steps": 0}
+        return {"steps": len(counts), "min": min(counts), "mean": sum(counts) / len(counts), "max": max(counts)}
+
     return {
+        "plan": kind([n for n, p in zip(per_step, planned) if p]),
+        "no_plan": kind([n for n, p in zip(per_step, planned) if not p]),
         "per_step_by_function": {f: n / len(per_step) for f, n in sorted(per_func.items(), key=lambda kv: -kv[1])},
         "per_step_mnemonics": dict(sorted(mix.items(), key=lambda kv: -kv[1])),
         "steps": len(per_step),
@@ -421,7 +462,7 @@ def _symbol_size(target: Target, elf: Path, name: str) -> int | None:
 def figures(export_dir: str | Path, target: Target | str, work: str | Path, *, count: bool = True) -> dict:
     """Sizes, stack and instructions per step of the golden test on ``target`` (see the module docstring)."""
     target = TARGETS[target] if isinstance(target, str) else target
-    export_dir, work = Path(export_dir).resolve(), Path(work)
+    export_dir, work = Path(export_dir).resolve(), Path(work).resolve()
     elf = build(export_dir, target, work)
     objs = _objects(export_dir, target, work)
     fig: dict = {"elf": sizes(target, elf), **{f"{k}.o": sizes(target, o) for k, o in objs.items()}}
@@ -444,5 +485,6 @@ def figures(export_dir: str | Path, target: Target | str, work: str | Path, *, c
     if count:
         entry = _symbol(target, elf, "drsc_instance_step")
         mnem = {a: m for f in step_funcs for a, m, _ops in disasm.get(f, [])}
-        fig["instructions"] = count_instructions(target, elf, "drsc_instance_step", step_funcs, entry, mnem)
+        plan = frozenset(f for f in step_funcs if f.split(".")[0] in PLAN_FUNCTIONS)
+        fig["instructions"] = count_instructions(target, elf, "drsc_instance_step", step_funcs, entry, mnem, plan)
     return fig

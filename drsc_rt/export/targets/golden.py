@@ -39,6 +39,10 @@ class Golden:
     #: (r, 2) int64: before the step of tick resets[j, 0], RESET_REST (drsc_instance_reset at the rest
     #: state) or RESET_FAULT (drsc_instance_reset_fault); test/golden_resets.csv, compiled-in runs only
     resets: np.ndarray | None = None
+    #: (c, 4) int64 tick, DRSC_MV_CMD_*, id, buffered and (c, 5) float64 position, velocity, acceleration,
+    #: deceleration, jerk: the motion commands given before the step of their tick (test/golden_commands.csv)
+    commands: np.ndarray | None = None
+    command_values: np.ndarray | None = None
 
     @property
     def n_ticks(self) -> int:
@@ -101,6 +105,11 @@ def read_golden(folder: str | Path) -> Golden:
         resets = np.array([[int(r[0]), int(r[1])] for r in rr], dtype=np.int64).reshape(-1, 2)
     g = Golden(x, y, _column(hout, rout, "tau_s", "tau"), _column(hout, rout, "l_s", "l"), fault)
     g.resets = resets
+    if (test / "golden_commands.csv").is_file():
+        _, rc = _read_csv(test / "golden_commands.csv")
+        g.commands = np.array([[int(r[0]), int(r[1]), int(r[2]), int(r[8])] for r in rc], dtype=np.int64)
+        g.commands = g.commands.reshape(-1, 4)
+        g.command_values = np.array([[_num(v) for v in r[3:8]] for r in rc], dtype=np.float64).reshape(-1, 5)
     return g
 
 
@@ -150,6 +159,20 @@ def golden_c(g: Golden) -> str:
         + f"const int golden_n_resets = {n_resets};\n"
         + f"const int golden_reset_tick[] = {{{', '.join(str(int(r[0])) for r in resets)}}};\n"
         + f"const int golden_reset_kind[] = {{{', '.join(str(int(r[1])) for r in resets)}}};\n"
+        + _commands_c(g)
+    )
+
+
+def _commands_c(g: Golden) -> str:
+    """golden_n_commands, golden_cmd (tick, kind, id, buffered per command) and golden_cmd_value (5 each)."""
+    n = 0 if g.commands is None else len(g.commands)
+    cmds = g.commands if n else np.array([[-1, 0, 0, 0]])  # C has no empty array
+    vals = g.command_values if n else np.zeros((1, 5))
+    rows = ",\n    ".join("{" + ", ".join(f"INT64_C({int(v)})" for v in r) + "}" for r in cmds)
+    return (
+        f"const int golden_n_commands = {n};\n"
+        + f"const int64_t golden_cmd[][4] = {{\n    {rows}\n}};\n"
+        + _array("golden_cmd_value", vals, per_line=5)
     )
 
 

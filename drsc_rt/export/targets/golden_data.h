@@ -11,4 +11,11 @@ extern const int64_t golden_fault[];
  * drsc_instance_reset_fault (golden_n_resets of them, in tick order; test/golden_resets.csv) */
 extern const int golden_n_resets;
 extern const int golden_reset_tick[], golden_reset_kind[];
+/* before the step of tick golden_cmd[j][0], after its resets: the motion command golden_cmd[j][1]
+ * (DRSC_MV_CMD_*) with golden_cmd_value[5 j ..]: position_mm, velocity_mm_s, acceleration_mm_s2,
+ * deceleration_mm_s2, jerk_mm_s3, and buffered golden_cmd[j][3]; golden_cmd[j][2] is the id the
+ * Python controller returned (golden_n_commands of them, in order; test/golden_commands.csv) */
+extern const int golden_n_commands;
+extern const int64_t golden_cmd[][4];
+extern const double golden_cmd_value[];
 #endif

@@ -7,7 +7,8 @@
  * last bit, -0.0 != +0.0) and the fault bits with the numba kernel's. Prints one line per
  * mismatching tick (the first 10) and a verdict line; returns 0 only when every tick matches.
  *
- * golden_reset_tick/kind: resets at rest and fault resets before given ticks (golden_data.h).
+ * golden_reset_tick/kind: resets at rest and fault resets before given ticks (golden_data.h);
+ * golden_cmd: the motion commands given before given ticks (after the resets), their ids checked.
  * -DGOLDEN_TICKS=K runs only the first K ticks (0: init and reset only), for instruction counts.
  * -DGOLDEN_STACK_PAINT=BYTES paints that many bytes below main's stack frame before the loop and
  *   reports the deepest word the steps wrote (bare metal: the measured stack of the steps).
@@ -40,6 +41,22 @@ static uint64_t bits(double v)
     uint64_t u;
     memcpy(&u, &v, sizeof u);
     return u;
+}
+
+/* one command of golden_cmd: the id the library returned */
+static int64_t give_command(int j)
+{
+    const double *v = &golden_cmd_value[5 * j];
+    switch (golden_cmd[j][1]) {
+    case DRSC_MV_CMD_MOVE:
+        return drsc_instance_move_absolute(&inst, v[0], v[1], v[2], v[3], v[4], golden_cmd[j][3] != 0);
+    case DRSC_MV_CMD_HALT:
+        return drsc_instance_halt(&inst, v[3], v[4]);
+    case DRSC_MV_CMD_STOP:
+        return drsc_instance_stop(&inst, v[3], v[4]);
+    default:
+        return drsc_instance_release_stop(&inst);
+    }
 }
 
 static int report(int tick, const char *what, int axis, double got, double want, int shown)
@@ -99,7 +116,7 @@ int main(void)
     paint();
 #endif
     trapped = drsc_fpe_trap();
-    for (int k = 0, r = 0; k < n_ticks; k++) {
+    for (int k = 0, r = 0, j = 0; k < n_ticks; k++) {
         int64_t fault;
         int bad = 0, raised;
         for (; r < golden_n_resets && golden_reset_tick[r] == k; r++) {
@@ -109,6 +126,14 @@ int main(void)
                 drsc_instance_reset_fault(&inst);
         }
         drsc_fpe_clear();
+        for (; j < golden_n_commands && golden_cmd[j][0] == k; j++) {
+            int64_t id = give_command(j);
+            if (id != golden_cmd[j][2]) {
+                if (bad_ticks < 10)
+                    printf("golden: tick %d command %d: id %ld, want %ld\n", k, j, (long)id, (long)golden_cmd[j][2]);
+                bad = 1;
+            }
+        }
         fault = drsc_instance_step(&inst, &golden_x[k * n], y);
         raised = drsc_fpe_raised();
         if (raised) {
@@ -142,6 +167,9 @@ int main(void)
         return 1;
     }
     printf("golden: PASS: %d ticks, %d axes, bit-exact (commands, tau, l, fault bits)\n", n_ticks, n);
+    if (golden_n_commands > 0)
+        printf("golden: %d motion commands given at their ticks, every id as the Python controller's\n",
+               golden_n_commands);
     if (DRSC_FPE_HOW[0] != '\0')
         printf("golden: no step raised FE_INVALID, FE_DIVBYZERO or FE_OVERFLOW (%s%s)\n", DRSC_FPE_HOW,
                trapped ? ", trapped" : "");

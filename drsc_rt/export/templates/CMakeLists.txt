@@ -66,5 +66,6 @@ if(DRSC_BUILD_TESTS)
     # a cross build runs it through CMAKE_CROSSCOMPILING_EMULATOR (e.g. qemu-aarch64) when set
     add_test(NAME golden
              COMMAND test_golden ${CMAKE_CURRENT_SOURCE_DIR}/test/golden_in.csv
-                                 ${CMAKE_CURRENT_SOURCE_DIR}/test/golden_out.csv)
+                                 ${CMAKE_CURRENT_SOURCE_DIR}/test/golden_out.csv
+                                 ${CMAKE_CURRENT_SOURCE_DIR}/test/golden_commands.csv)
 endif()

@@ -46,7 +46,7 @@ $(BUILD)/test_golden: test/test_golden.c $(HEADERS) $(LIB)
 	$(CC) $(CFLAGS) $(DRSC_CFLAGS) test/test_golden.c $(LIB) $(LDFLAGS) $(LDLIBS) -o $@
 
 test: $(BUILD)/test_golden
-	$(BUILD)/test_golden test/golden_in.csv test/golden_out.csv
+	$(BUILD)/test_golden test/golden_in.csv test/golden_out.csv test/golden_commands.csv
 
 clean:
 	rm -rf $(BUILD)
