@@ -203,3 +203,92 @@ def test_a_start_that_is_not_finite_is_refused_with_safe_commands(tmp_path):
     (out / "test" / "golden_start.csv").write_text(_start_csv(g0["x0"], [float("nan"), 0.0]))
     r = subprocess.run(["bash", str(TOOLS), "golden", str(out)], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout + r.stderr  # every tick: safe commands, fault 16, no step
+
+
+# ----------------------------------------------------------------- commanded motion through the FB (issue 20)
+
+
+def _golden(out):
+    return subprocess.run(["bash", str(TOOLS), "golden", str(out)], capture_output=True, text=True, timeout=600)
+
+
+def test_path1_commands_exports_and_runs_bit_for_bit(tmp_path):
+    """The whole command script, its buffered pair given in one tick included (the FB's second
+    DRSC_MoveAbsolute, move2_*), as the FB's inputs: bit for bit against numba, 6000 ticks."""
+    _iec2c()
+    out = tmp_path / "st"
+    summary = st.export_st(S.resolve(S.load("path1_commands")), out, "path1_commands")
+    rows = (out / "test" / "golden_commands.csv").read_text().splitlines()
+    assert rows[0] == st.COMMAND_COLUMNS
+    pair = next(r.split(",") for r in rows[1:] if r.startswith("3500,"))
+    cols = st.COMMAND_COLUMNS.split(",")
+    assert pair[cols.index("move_execute")] == "1" and pair[cols.index("move2_execute")] == "1"
+    assert pair[cols.index("move_buffered")] == "0" and pair[cols.index("move2_buffered")] == "1"
+    r = _golden(out)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert f"{summary['golden_ticks']} ticks x 2 axes: bit for bit" in r.stdout and summary["golden_ticks"] == 6000
+
+
+def _stop_scenario():
+    data = S.load("path1_commands")
+    move = {k: v for k, v in data["commands"][0].items() if k != "at_s"}
+    data["commands"] = [
+        {**move, "at_s": 0.3},
+        {"command": "stop", "at_s": 0.5, "deceleration_mm_s2": 400.0, "jerk_mm_s3": 4000.0},
+        {**move, "at_s": 0.7, "position_mm": -40.0},  # refused: stopped (error_id 5)
+        {"command": "release_stop", "at_s": 1.2},
+        {**move, "at_s": 1.3, "position_mm": -45.0},
+    ]
+    data["scenario"]["duration_s"] = 2.0
+    return S.resolve(data)
+
+
+def test_stop_and_release_through_the_fb_are_mc_stop(tmp_path):
+    """DRSC_Stop: its Execute high from the stop to the release_stop; the move between is refused, the one
+    after runs: bit for bit against numba's stop and release_stop."""
+    from drsc_rt import layout
+    from drsc_rt.export import bundle
+    from drsc_rt.motion import CommandScript
+
+    _iec2c()
+    resolved = _stop_scenario()
+    g = st.make_golden(resolved)
+    assert [c.refused for c in g["commands"]] == [False, False, True, False, False]
+    ctrl, _ = S.build(resolved)
+    r = bundle.replay(ctrl, g["x"], CommandScript(resolved["commands"], resolved["scenario"]["dt_s"]))
+    assert ctrl.motion.done and ctrl.motion.target_mm == -45.0 and r["fault"].max() == 0
+    assert int(ctrl.state[0]["mv_stopped"]) == 0 and layout.MV_ERROR_STOPPED == 5
+    out = tmp_path / "st"
+    st.export_st(resolved, out, "stops")
+    rows = [r.split(",") for r in (out / "test" / "golden_commands.csv").read_text().splitlines()[1:]]
+    stop = st.COMMAND_COLUMNS.split(",").index("stop_execute")
+    assert [(r[0], r[stop]) for r in rows if r[0] in ("500", "1200")] == [("500", "1"), ("1200", "0")]
+    r = _golden(out)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "2000 ticks x 2 axes: bit for bit" in r.stdout
+
+
+def _given(*items):
+    from drsc_rt.export.bundle import GivenCommand
+
+    return [GivenCommand(k, {"command": kind, "position_mm": -20.0}, i + 1, ready, False)
+            for i, (k, kind, ready) in enumerate(items)]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "items,needle",
+    [
+        ([(5, "move_absolute", True)] * 3, "tick 5 has more commands than the FB gives in a cycle"),
+        ([(5, "halt", True), (5, "move_absolute", True)], "the FB calls its moves, then its halt, then its stop"),
+        ([(5, "halt", True), (6, "halt", True)], "tick 6 gives halt through halt_execute, whose Execute was high"),
+        ([(5, "stop", True), (9, "release_stop", False)], "tick 9 releases a stop that is not done yet"),
+        ([(5, "stop", True), (9, "stop", True)], "tick 9 gives stop through stop_execute"),
+    ],
+    ids=["three-moves", "order", "two-ticks-in-a-row", "release-too-early", "stop-while-held"],
+)
+def test_a_script_the_fb_cannot_give_is_refused_in_one_line(items, needle):
+    from drsc_rt.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=re.escape(needle)) as info:
+        st._commands_csv(_given(*items))
+    assert "\n" not in str(info.value)

@@ -45,12 +45,14 @@ def _run(cmd, timeout=600, **kw):
 
 @pytest.fixture(scope="module")
 def trace():
-    """path1's golden positions with the fault trace from the middle of the first move on."""
+    """path1's closed loop with the trace's commands (fault_trace.TRACE_COMMANDS: moves, a halt, a buffered
+    pair, a stop and its release, every kind of bad limit and target, limits at both ends of the accepted
+    range), then the fault trace's bad positions from tick 1500 on (the commands after them refused)."""
     resolved = S.resolve(S.load("path1"))
     ticks = bundle.golden_ticks(resolved)
-    x = fault_trace.fault_positions(bundle.golden_run(resolved, ticks)["x_mm"], ticks // 2)
+    x = fault_trace.fault_positions(fault_trace.commanded_positions(resolved, ticks), ticks // 2)
     ctrl, _ = S.build(resolved)
-    return resolved, fault_trace.replay(ctrl, x)
+    return resolved, fault_trace.replay(ctrl, x, fault_trace.command_events(ticks))
 
 
 @pytest.fixture(scope="module")
@@ -83,6 +85,10 @@ def test_the_trace_has_every_kind_of_bad_value_and_latches_the_fault(trace):
     assert (np.abs(x[np.isfinite(x)]) < 1e-300).sum() >= 16  # the subnormals and zeros, before the fault
     assert g["fault"][-1] & faults.FAULT_NONFINITE_MEASUREMENT
     assert np.isfinite(g["y_v"]).all() and np.isfinite(g["tau_s"]).all() and np.isfinite(g["l_s"]).all()
+    limits = [c.command.get(f, 1.0) for c in g["commands"] for f in ("velocity_mm_s", "jerk_mm_s3")]
+    assert any(math.isnan(v) for v in limits) and 5e-324 in [c.command.get("velocity_mm_s") for c in g["commands"]]
+    assert sum(c.refused for c in g["commands"]) >= 15 and sum(not c.refused for c in g["commands"]) >= 10
+    assert len(g["commands"]) == len(fault_trace.TRACE_COMMANDS)  # all given (3000 ticks)
 
 
 @pytest.mark.skipif(sys.platform != "linux", reason="feenableexcept is glibc's")

@@ -115,7 +115,7 @@ def _bit(var: str, bit: int) -> str:
     return f"(LWORD_TO_LINT(LINT_TO_LWORD({var}) AND LINT_TO_LWORD({bit})) <> 0)"
 
 
-def _motion_fb(name: str, doc: str, inputs: list[str], call: str) -> str:
+def _motion_fb(name: str, doc: str, inputs: list[str], call: str, extra_vars: str = "", tail: str = "") -> str:
     """A PLCopen-shaped command FB on the group (params, ap, state): the command on Execute's rising edge;
     Busy, Active, Done, CommandAborted, Error from DRSC_MOTION_STATUS; a result is held until Execute is low,
     and at least one cycle when Execute fell before it came (PLCopen's general rules)."""
@@ -125,7 +125,7 @@ FUNCTION_BLOCK {name}
 (* {doc}
    Parameters are read on the rising edge of Execute. Busy, Done, CommandAborted and Error are mutually
    exclusive; Done, CommandAborted and Error stay until Execute is FALSE, and for one cycle at least when
-   Execute fell earlier. ErrorID: 1 a limit NaN, infinite or <= 0; 2 the position NaN or infinite;
+   Execute fell earlier. ErrorID: 1 a limit NaN, infinite or outside [1e-6, 1e12]; 2 the position NaN or infinite;
    3 outside a stroke; 4 outside the soft limits; 5 stopped; 6 a fault or hold latched; 7 the queue full
    (docs/motion.md). *)
 VAR_INPUT
@@ -152,7 +152,7 @@ VAR
     ended : BOOL := FALSE;
     shown : BOOL := FALSE;
     buf : LINT;
-END_VAR
+{extra_vars}END_VAR
     IF Execute AND NOT execute_prev THEN
         Done := FALSE;
         Busy := FALSE;
@@ -186,7 +186,7 @@ END_VAR
         END_IF;
         shown := TRUE;
     END_IF;
-    execute_prev := Execute;
+{tail}    execute_prev := Execute;
 END_FUNCTION_BLOCK
 """
 
@@ -219,7 +219,33 @@ def _motion_fbs() -> str:
         ["Deceleration : LREAL;  (* mm/s^2 *)", "Jerk : LREAL;  (* mm/s^3 *)"],
         """        id := DRSC_CMD_HALT(deceleration_mm_s2 := Deceleration, jerk_mm_s3 := Jerk, state := state);""",
     )
-    return move + "\n" + halt
+    stop = _motion_fb(
+        "DRSC_Stop",
+        "PLCopen MC_Stop on the DRSC axes group: a jerk-limited brake to standstill, and while Execute is TRUE\n"
+        "   moves and halts are refused (ErrorID 5); once Execute is FALSE and the stop is done (or taken over by\n"
+        "   another stop) they are accepted again (DRSC_CMD_RELEASE_STOP), in the cycle Execute falls when the stop\n"
+        "   is done by then.",
+        ["Deceleration : LREAL;  (* mm/s^2 *)", "Jerk : LREAL;  (* mm/s^3 *)"],
+        """        id := DRSC_CMD_STOP(deceleration_mm_s2 := Deceleration, jerk_mm_s3 := Jerk, state := state);
+        held := TRUE;
+        over := FALSE;""",
+        extra_vars="""    held : BOOL := FALSE;  (* this FB's stop holds the group (moves refused) *)
+    over : BOOL := FALSE;  (* ... and it is done or taken over *)
+    released : LINT;
+""",
+        tail="""    IF Error THEN
+        held := FALSE;  (* refused: it holds nothing *)
+    END_IF;
+    IF Done OR CommandAborted THEN
+        over := TRUE;
+    END_IF;
+    IF held AND over AND NOT Execute THEN
+        released := DRSC_CMD_RELEASE_STOP(state := state);
+        held := FALSE;
+    END_IF;
+""",
+    )
+    return move + "\n" + halt + "\n" + stop
 
 
 def _function_block(fb: str, n: int, dt_s: float) -> str:
@@ -235,7 +261,8 @@ VAR_INPUT
     x_mm : {N_TYPE};  (* measured positions, mm *)
     enable : BOOL;
     reset : BOOL;
-    (* commanded motion (docs/motion.md): one DRSC_MoveAbsolute and one DRSC_Halt on this group *)
+    (* commanded motion (docs/motion.md): two DRSC_MoveAbsolute, a DRSC_Halt and a DRSC_Stop on this group,
+       called in that order each cycle before the step *)
     move_execute : BOOL;
     move_position_mm : LREAL;
     move_velocity_mm_s : LREAL;
@@ -243,9 +270,21 @@ VAR_INPUT
     move_deceleration_mm_s2 : LREAL;
     move_jerk_mm_s3 : LREAL;
     move_buffered : BOOL;
+    (* a second DRSC_MoveAbsolute, called after the first: a move given in the same cycle (one queued behind
+       it, Buffered) or while the first one's Execute is still high (PLCopen: one FB instance per command) *)
+    move2_execute : BOOL;
+    move2_position_mm : LREAL;
+    move2_velocity_mm_s : LREAL;
+    move2_acceleration_mm_s2 : LREAL;
+    move2_deceleration_mm_s2 : LREAL;
+    move2_jerk_mm_s3 : LREAL;
+    move2_buffered : BOOL;
     halt_execute : BOOL;
     halt_deceleration_mm_s2 : LREAL;
     halt_jerk_mm_s3 : LREAL;
+    stop_execute : BOOL;  (* DRSC_Stop (MC_Stop): TRUE brakes and holds the group, FALSE releases it once stopped *)
+    stop_deceleration_mm_s2 : LREAL;
+    stop_jerk_mm_s3 : LREAL;
     start_here : BOOL;  (* at the enable rising edge: TRUE starts at start_x_mm, FALSE at the rest state *)
     start_x_mm : {N_TYPE};  (* where the axes are, mm (typically x_mm of this cycle) *)
     start_y_v : {N_TYPE};  (* the commands holding them there, V: the first command (bumpless) *)
@@ -263,11 +302,22 @@ VAR_OUTPUT
     move_aborted : BOOL;
     move_error : BOOL;
     move_error_id : LINT;
+    move2_done : BOOL;  (* the second move's *)
+    move2_busy : BOOL;
+    move2_active : BOOL;
+    move2_aborted : BOOL;
+    move2_error : BOOL;
+    move2_error_id : LINT;
     halt_done : BOOL;  (* the halt's (DRSC_Halt) *)
     halt_busy : BOOL;
     halt_aborted : BOOL;
     halt_error : BOOL;
     halt_error_id : LINT;
+    stop_done : BOOL;  (* the stop's (DRSC_Stop) *)
+    stop_busy : BOOL;
+    stop_aborted : BOOL;
+    stop_error : BOOL;
+    stop_error_id : LINT;
 END_VAR
 VAR
     params : DRSC_CTRL_PARAMS;
@@ -282,7 +332,9 @@ VAR
     y_start : {N_TYPE};
     loaded : BOOL := FALSE;
     move_fb : DRSC_MoveAbsolute;  (* MOVE is a standard function's name: the instances have suffixes *)
+    move2_fb : DRSC_MoveAbsolute;
     halt_fb : DRSC_Halt;
+    stop_fb : DRSC_Stop;
     enable_prev : BOOL := FALSE;
     reset_prev : BOOL := FALSE;
     started : BOOL := FALSE;  (* the last rising edge of enable reset the controller *)
@@ -318,7 +370,12 @@ END_VAR
         move_fb(Execute := move_execute, Position := move_position_mm, Velocity := move_velocity_mm_s,
              Acceleration := move_acceleration_mm_s2, Deceleration := move_deceleration_mm_s2,
              Jerk := move_jerk_mm_s3, Buffered := move_buffered, params := params, ap := ap, state := state);
+        move2_fb(Execute := move2_execute, Position := move2_position_mm, Velocity := move2_velocity_mm_s,
+             Acceleration := move2_acceleration_mm_s2, Deceleration := move2_deceleration_mm_s2,
+             Jerk := move2_jerk_mm_s3, Buffered := move2_buffered, params := params, ap := ap, state := state);
         halt_fb(Execute := halt_execute, Deceleration := halt_deceleration_mm_s2, Jerk := halt_jerk_mm_s3,
+             params := params, ap := ap, state := state);
+        stop_fb(Execute := stop_execute, Deceleration := stop_deceleration_mm_s2, Jerk := stop_jerk_mm_s3,
              params := params, ap := ap, state := state);
         move_done := move_fb.Done;
         move_busy := move_fb.Busy;
@@ -326,11 +383,22 @@ END_VAR
         move_aborted := move_fb.CommandAborted;
         move_error := move_fb.Error;
         move_error_id := move_fb.ErrorID;
+        move2_done := move2_fb.Done;
+        move2_busy := move2_fb.Busy;
+        move2_active := move2_fb.Active;
+        move2_aborted := move2_fb.CommandAborted;
+        move2_error := move2_fb.Error;
+        move2_error_id := move2_fb.ErrorID;
         halt_done := halt_fb.Done;
         halt_busy := halt_fb.Busy;
         halt_aborted := halt_fb.CommandAborted;
         halt_error := halt_fb.Error;
         halt_error_id := halt_fb.ErrorID;
+        stop_done := stop_fb.Done;
+        stop_busy := stop_fb.Busy;
+        stop_aborted := stop_fb.CommandAborted;
+        stop_error := stop_fb.Error;
+        stop_error_id := stop_fb.ErrorID;
         x_in := x_mm;
         fault := DRSC_STEP(params := params, ap := ap, seg := seg, state := state, ax := ax,
                            x_meas := x_in, y_cmd := y_v);
@@ -400,11 +468,13 @@ def make_golden(resolved: dict, learned=None) -> dict:
     """The golden run (issue 10): the scenario's closed-loop positions replayed into a fresh controller.
 
     ``learned`` (drsc_rt.learning.Learned): the learned cycle instead, its scenario and table in both.
-    Returns x0, y0, x (ticks, N), y (ticks, N), tau, l, fault and the parameter arrays before any step.
+    Returns x0, y0, x (ticks, N), y (ticks, N), tau, l, fault, the parameter arrays before any step and
+    ``commands``: a bundle.GivenCommand of every command the scenario's script gave
+    (drsc_rt.export.bundle.replay, as the C golden's).
     """
-    from drsc_rt import _kernels
     from drsc_rt import scenario as S
-    from drsc_rt.controller import Controller
+    from drsc_rt.export.bundle import replay
+    from drsc_rt.motion import CommandScript
 
     configure = None
     if learned is not None:
@@ -412,35 +482,14 @@ def make_golden(resolved: dict, learned=None) -> dict:
     result = S.simulate(resolved, configure=configure)
     n = len(resolved["plant"])
     x0 = np.full(n, float(resolved["path"]["start_mm"]))
-    y0 = np.array(result.plant.y_rest, dtype=np.float64)
-    x_meas = np.ascontiguousarray(result.x_mm, dtype=np.float64)
-    ctrl = Controller(resolved["controller"], resolved["path"], n_axes=n, dt_s=resolved["scenario"]["dt_s"])
+    ctrl, plant = S.build(resolved)  # reset at the rest state, as the run's
     if configure is not None:
         configure(ctrl)
-    ctrl.reset(x0, y0)
     params, ap, seg = (a.copy() for a in ctrl.arrays[:3])
-    arrays = ctrl.arrays
-    state = arrays[3]
-    ticks = x_meas.shape[0]
-    g = {"x0": x0, "y0": y0, "x": x_meas, "y": np.zeros((ticks, n)), "tau": np.zeros(ticks), "l": np.zeros(ticks)}
-    g["fault"] = np.zeros(ticks, dtype=np.int64)
-    y = np.zeros(n)
-    script = None
-    if resolved.get("commands"):  # the replay gives the script's commands at the ticks the simulation did
-        from drsc_rt.motion import CommandScript
-
-        script = CommandScript(resolved["commands"], resolved["scenario"]["dt_s"])
-        g["commands"] = {}
-    for k in range(ticks):
-        if script is not None:
-            given = len(script.ids)
-            script.give(ctrl, k)
-            if len(script.ids) > given:
-                g["commands"][k] = script.commands[given : len(script.ids)]
-        g["fault"][k] = _kernels.step(*arrays, np.ascontiguousarray(x_meas[k]), y)
-        g["y"][k] = y
-        g["tau"][k] = state[0]["tau_s"]
-        g["l"][k] = state[0]["l_s"]
+    script = CommandScript(resolved["commands"], resolved["scenario"]["dt_s"]) if resolved.get("commands") else None
+    r = replay(ctrl, result.x_mm, script)
+    g = {"x0": x0, "y0": np.array(plant.y_rest, dtype=np.float64), "x": r["x_mm"], "y": r["y_v"]}
+    g.update({"tau": r["tau_s"], "l": r["l_s"], "fault": r["fault"], "commands": r["commands"]})
     g["arrays"] = (params, ap, seg)
     return g
 
@@ -450,7 +499,8 @@ def _hex(v: float) -> str:
 
 
 def golden_csvs(g: dict) -> dict[str, str]:
-    """test/golden_in.csv, golden_out.csv, golden_reset.csv as text (hex floats, as `drsc export c`)."""
+    """test/golden_in.csv, golden_out.csv, golden_reset.csv (and golden_commands.csv when commands were given)
+    as text (hex floats, as `drsc export c`)."""
     n = g["x"].shape[1]
     rows_in = ["tick," + ",".join(f"x{i + 1}_mm" for i in range(n))]
     rows_out = ["tick," + ",".join(f"y{i + 1}_v" for i in range(n)) + ",tau_s,l_s,fault"]
@@ -467,45 +517,90 @@ def golden_csvs(g: dict) -> dict[str, str]:
         "golden_out.csv": "\n".join(rows_out) + "\n",
         "golden_reset.csv": "\n".join(rows_reset) + "\n",
     }
-    if "commands" in g:
+    if g.get("commands"):
         out["golden_commands.csv"] = _commands_csv(g["commands"])
     return out
 
 
-#: golden_commands.csv: the FB's move_* and halt_* inputs at the ticks a command was given (Execute high
-#: that tick only: the harness lowers it at the next)
-COMMAND_COLUMNS = (
-    "tick,move_execute,move_position_mm,move_velocity_mm_s,move_acceleration_mm_s2,move_deceleration_mm_s2,"
-    "move_jerk_mm_s3,move_buffered,halt_execute,halt_deceleration_mm_s2,halt_jerk_mm_s3"
-)
+#: the FB's command inputs in the order it calls its command FBs (move, move2, halt, stop), each cycle
+_FB_INPUTS = {
+    "move": ("execute", "position_mm", "velocity_mm_s", "acceleration_mm_s2", "deceleration_mm_s2", "jerk_mm_s3",
+             "buffered"),
+    "move2": ("execute", "position_mm", "velocity_mm_s", "acceleration_mm_s2", "deceleration_mm_s2", "jerk_mm_s3",
+              "buffered"),
+    "halt": ("execute", "deceleration_mm_s2", "jerk_mm_s3"),
+    "stop": ("execute", "deceleration_mm_s2", "jerk_mm_s3"),
+}  # fmt: skip
+#: golden_commands.csv: the FB's command inputs from each row's tick on, held until the next row (a move's
+#: or halt's Execute is high the tick its command is given, low from the next; the stop's from the stop to
+#: the release_stop)
+COMMAND_COLUMNS = "tick," + ",".join(f"{fb}_{name}" for fb, names in _FB_INPUTS.items() for name in names)
 
 
-def _commands_csv(commands: dict) -> str:
+def _commands_csv(commands) -> str:
+    """The FB inputs that give ``commands`` (bundle.replay's GivenCommands) at their ticks.
+
+    One ConfigError line where the FB cannot give the script as the Python controller was given it: more
+    than two moves, one halt or one stop/release in a tick, an order within a tick other than the FB's
+    (moves, halt, stop), a command FB given a command two ticks in a row (Execute must fall between), a
+    stop while the FB's stop holds, a release_stop before that stop is done (the FB releases once it is)."""
     from drsc_rt.errors import ConfigError
 
+    by_tick: dict[int, list] = {}
+    for given in commands:
+        by_tick.setdefault(int(given.tick), []).append((given.command, given.ready, given.refused))
+    values = {fb: [0.0] * len(names) for fb, names in _FB_INPUTS.items()}
+    last_given = {fb: -2 for fb in _FB_INPUTS}
     rows = [COMMAND_COLUMNS]
-    prev = {"move": -2, "halt": -2}
-    for k in sorted(commands):
-        move = [c for c in commands[k] if c["command"] == "move_absolute"]
-        halt = [c for c in commands[k] if c["command"] == "halt"]
-        other = [c for c in commands[k] if c["command"] not in ("move_absolute", "halt")]
-        if other or len(move) > 1 or len(halt) > 1 or (move and halt):
-            raise ConfigError(
-                f"the ST golden gives one move or one halt per tick through the FB's inputs (no stop or "
-                f"release_stop), tick {k} has {', '.join(c['command'] for c in commands[k])}"
-            )
-        for name, cs in (("move", move), ("halt", halt)):
-            if cs and prev[name] == k - 1:
-                raise ConfigError(f"the ST golden needs a tick between two {name} commands (Execute falls): tick {k}")
-            if cs:
-                prev[name] = k
-        m = move[0] if move else None
-        h = halt[0] if halt else None
-        cells = [str(k), "1" if m else "0"]
-        cells += [_hex(m[f] if m else 0.0) for f in ("position_mm", "velocity_mm_s", "acceleration_mm_s2")]
-        cells += [_hex(m[f] if m else 0.0) for f in ("deceleration_mm_s2", "jerk_mm_s3")]
-        cells += ["1" if m and m["buffered"] else "0", "1" if h else "0"]
-        cells += [_hex(h[f] if h else 0.0) for f in ("deceleration_mm_s2", "jerk_mm_s3")]
+    stop_pulse = False
+    ticks = sorted(set(by_tick) | {k + 1 for k in by_tick})
+    order = {"move": 0, "move2": 1, "halt": 2, "stop": 3}
+    for k in ticks:
+        fbs = []
+        for c, ready, refused in by_tick.get(k, ()):
+            kind = c["command"]
+            if kind == "move_absolute":
+                fb = "move" if "move" not in fbs else "move2"
+            else:
+                fb = {"halt": "halt", "stop": "stop", "release_stop": "stop"}[kind]
+            if fb in fbs:
+                raise ConfigError(
+                    f"the ST golden: tick {k} has more commands than the FB gives in a cycle (two moves, a halt, "
+                    f"a stop or release_stop): {', '.join(c['command'] for c, *_ in by_tick[k])}"
+                )
+            if fbs and order[fb] < order[fbs[-1]]:
+                raise ConfigError(
+                    f"the ST golden: tick {k} gives {', '.join(c['command'] for c, *_ in by_tick[k])}; the FB calls "
+                    "its moves, then its halt, then its stop: give them in that order"
+                )
+            fbs.append(fb)
+            v = values[fb]
+            if kind == "release_stop":
+                if v[0] == 1.0 and not ready:
+                    raise ConfigError(
+                        f"the ST golden: tick {k} releases a stop that is not done yet; DRSC_Stop releases "
+                        "the group once its stop is done: give release_stop after it"
+                    )
+                v[0] = 0.0
+                continue
+            if last_given[fb] == k - 1 or (fb == "stop" and v[0] == 1.0):
+                raise ConfigError(
+                    f"the ST golden: tick {k} gives {kind} through {fb}_execute, whose Execute was high the tick "
+                    "before (it must fall in between: a tick apart, or a release_stop before a new stop)"
+                )
+            last_given[fb] = k
+            v[:] = [1.0] + [float(c.get(name, 0.0)) for name in _FB_INPUTS[fb][1:]]
+            if fb == "stop" and refused:
+                stop_pulse = True  # refused: DRSC_Stop holds nothing, its Execute falls at the next tick
+        for fb in ("move", "move2", "halt", "stop"):
+            if last_given[fb] != k and (fb != "stop" or stop_pulse):
+                values[fb][0] = 0.0
+                if fb == "stop":
+                    stop_pulse = False
+        cells = [str(k)]
+        for fb, names in _FB_INPUTS.items():
+            for name, v in zip(names, values[fb]):
+                cells.append(str(int(v)) if name in ("execute", "buffered") else _hex(v))
         rows.append(",".join(cells))
     return "\n".join(rows) + "\n"
 

@@ -5,8 +5,8 @@
  *      -I MATIEC/lib/C -I IEC2C_OUT harness.c -lm -o harness
  *   ./harness test/golden_in.csv test/golden_out.csv [test/golden_commands.csv] [test/golden_start.csv]
  *
- * golden_commands.csv (a commanded golden, drsc_rt.export.st): at its ticks the FB's move_* and halt_*
- * inputs, Execute high that tick and low from the next (the FB gives the command before its step).
+ * golden_commands.csv (a commanded golden, drsc_rt.export.st): from each row's tick on, the FB's move_*,
+ * move2_*, halt_* and stop_* inputs, held until the next row (the FB gives commands before its step).
  * With golden_start.csv (axis,x0_mm,y0_v rows) the FB starts there: start_here TRUE, start_x_mm and
  * start_y_v from the file (the FB's bumpless start where the axes are, as C's drsc_instance_reset).
  * The optional files are told apart by name (a path containing "golden_start" is the start).
@@ -48,6 +48,7 @@ BOOL __DEBUG;
 #define N DRSC_N_AXES
 #define NCOL_OUT (N + 3) /* y_1..y_N, tau_s, l_s, fault */
 #define LINE_MAX_CHARS 8192
+#define N_CMD 20 /* golden_commands.csv: values after the tick (drsc_rt.export.st.COMMAND_COLUMNS) */
 
 static uint64_t bits(double v)
 {
@@ -81,7 +82,7 @@ int main(int argc, char **argv)
 
     FILE *fcmd = NULL;
     char lcmd[LINE_MAX_CHARS];
-    double cmd[10];
+    double cmd[N_CMD];
     long cmd_tick = -1;
     const char *cmd_path = NULL, *start_path = NULL;
     if (argc < 3 || argc > 5) {
@@ -103,8 +104,8 @@ int main(int argc, char **argv)
         }
         if (fgets(lcmd, sizeof lcmd, fcmd)) {
             cmd_tick = strtol(lcmd, NULL, 10);
-            if (row(lcmd, cmd, 10) != 10) {
-                fprintf(stderr, "harness: golden_commands.csv: expected 10 values after the tick\n");
+            if (row(lcmd, cmd, N_CMD) != N_CMD) {
+                fprintf(stderr, "harness: golden_commands.csv: expected %d values after the tick\n", N_CMD);
                 return 2;
             }
         }
@@ -155,9 +156,7 @@ int main(int argc, char **argv)
         fb.ENABLE.value = 1;
         fb.RESET.value = 0;
         drsc_fpe_clear();
-        fb.MOVE_EXECUTE.value = 0;
-        fb.HALT_EXECUTE.value = 0;
-        if (ticks == cmd_tick) { /* this tick's command: the inputs, Execute high */
+        if (ticks == cmd_tick) { /* the command inputs from this tick on */
             fb.MOVE_EXECUTE.value = cmd[0] != 0.0;
             fb.MOVE_POSITION_MM.value = cmd[1];
             fb.MOVE_VELOCITY_MM_S.value = cmd[2];
@@ -165,14 +164,24 @@ int main(int argc, char **argv)
             fb.MOVE_DECELERATION_MM_S2.value = cmd[4];
             fb.MOVE_JERK_MM_S3.value = cmd[5];
             fb.MOVE_BUFFERED.value = cmd[6] != 0.0;
-            fb.HALT_EXECUTE.value = cmd[7] != 0.0;
-            fb.HALT_DECELERATION_MM_S2.value = cmd[8];
-            fb.HALT_JERK_MM_S3.value = cmd[9];
+            fb.MOVE2_EXECUTE.value = cmd[7] != 0.0;
+            fb.MOVE2_POSITION_MM.value = cmd[8];
+            fb.MOVE2_VELOCITY_MM_S.value = cmd[9];
+            fb.MOVE2_ACCELERATION_MM_S2.value = cmd[10];
+            fb.MOVE2_DECELERATION_MM_S2.value = cmd[11];
+            fb.MOVE2_JERK_MM_S3.value = cmd[12];
+            fb.MOVE2_BUFFERED.value = cmd[13] != 0.0;
+            fb.HALT_EXECUTE.value = cmd[14] != 0.0;
+            fb.HALT_DECELERATION_MM_S2.value = cmd[15];
+            fb.HALT_JERK_MM_S3.value = cmd[16];
+            fb.STOP_EXECUTE.value = cmd[17] != 0.0;
+            fb.STOP_DECELERATION_MM_S2.value = cmd[18];
+            fb.STOP_JERK_MM_S3.value = cmd[19];
             cmd_tick = -1;
             if (fgets(lcmd, sizeof lcmd, fcmd)) {
                 cmd_tick = strtol(lcmd, NULL, 10);
-                if (row(lcmd, cmd, 10) != 10) {
-                    fprintf(stderr, "harness: golden_commands.csv: expected 10 values after the tick\n");
+                if (row(lcmd, cmd, N_CMD) != N_CMD) {
+                    fprintf(stderr, "harness: golden_commands.csv: expected %d values after the tick\n", N_CMD);
                     return 2;
                 }
             }
