@@ -10,6 +10,8 @@ The command runs once into a temporary folder (module fixture); then
 * the golden test (test/test_golden.c) through the Makefile with gcc and clang under
   ``-std=c99 -O2 -Wall -Wextra -Werror -pedantic -ffp-contract=off``, once under
   ``-fsanitize=address,undefined``, and through CMake + ctest; a corrupted golden file fails it;
+* path1_commands' golden (its motion commands given at their ticks, test/golden_commands.csv) with gcc
+  and clang and through ctest, bit for bit; its reversal's jerk one ulp off fails it;
 * drsc.h's prototypes agree with drsc_step.c's definitions (compiled with ``-include drsc.h``);
 * the example builds and runs 1 s cleanly (SCHED_FIFO may be refused: it still runs);
 * refusals: one line, exit 2.
@@ -298,6 +300,65 @@ def test_cmake_build_and_ctest(exported, tmp_path):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "100% tests passed" in proc.stdout and "golden: PASS" in proc.stdout
     assert (build / "libdrsc.a").is_file() and (build / "example").is_file()
+
+
+# ---------------------------------------------------------------- commanded motion in the golden (issue 20)
+
+
+@pytest.fixture(scope="module")
+def commanded(tmp_path_factory):
+    """``drsc export c path1_commands``: a move, an aborting reversal, a halt, a move, a buffered pair."""
+    import contextlib
+    import io
+
+    out = tmp_path_factory.mktemp("export_c_cmd") / "c"
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert main(["export", "c", "path1_commands", "--out", str(out)]) == 0
+    return out
+
+
+@pytest.mark.parametrize("compiler", ["gcc", "clang"])
+def test_the_commanded_golden_passes_bit_for_bit_on_x86(commanded, tmp_path, compiler):
+    _need("make")
+    cc = _need(compiler)
+    out = _copy((commanded, None), tmp_path)
+    proc = _make_test(out, cc, STRICT)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "golden: PASS 6000 ticks x 2 axes, bit for bit" in proc.stdout
+    assert "golden: 6 motion commands given at their ticks, every id as the Python controller's" in proc.stdout
+
+
+def test_the_commanded_golden_through_ctest(commanded, tmp_path):
+    cmake = _need("cmake")
+    ctest = _need("ctest")
+    out = _copy((commanded, None), tmp_path)
+    build = out / "build"
+    for cmd in ([cmake, "-S", str(out), "-B", str(build), "-DDRSC_WERROR=ON"], [cmake, "--build", str(build)]):
+        proc = _run(cmd)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+    proc = _run([ctest, "--test-dir", str(build), "-V"])
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "golden: PASS 6000 ticks" in proc.stdout and "6 motion commands given" in proc.stdout
+
+
+def test_a_command_one_ulp_off_fails_the_golden(commanded, tmp_path):
+    """The reversal's jerk limit one ulp higher: a different profile from its first step, the outputs differ
+    after its tick. (One ulp of its target, velocity, acceleration or deceleration gives the same bits:
+    the halt aborts it before its cruise ends, and the planner's bisection lands on the same profile.)"""
+    _need("make")
+    cc = _need("gcc")
+    out = _copy((commanded, None), tmp_path)
+    path = out / "test" / "golden_commands.csv"
+    lines = path.read_text().splitlines()
+    row = lines[2].split(",")  # the second command: the aborting reversal at tick 800
+    assert row[:3] == ["800", "1", "2"], row
+    row[7] = float.hex(np.nextafter(float.fromhex(row[7]), np.inf))  # jerk_mm_s3
+    lines[2] = ",".join(row)
+    path.write_text("\n".join(lines) + "\n")
+    proc = _make_test(out, cc, STRICT)
+    assert proc.returncode != 0, proc.stdout + proc.stderr
+    first = re.search(r"golden: tick (\d+) axis", proc.stdout)
+    assert "golden: FAIL" in proc.stdout and first and 800 <= int(first.group(1)) < 1300, proc.stdout  # before the halt
 
 
 def test_the_example_builds_and_runs_a_second_cleanly(exported, tmp_path):
