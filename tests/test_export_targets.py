@@ -171,3 +171,13 @@ def test_into_replaces_only_its_block(tmp_path):
     assert doc.read_text() == "a\n<!-- BEGIN targets x -->\nnew\n<!-- END targets x -->\nb\n"
     with pytest.raises(SystemExit, match="has no <!-- BEGIN targets y -->"):
         into(doc, "y", "z\n")
+
+
+def test_one_work_folder_for_two_exports(exported, commanded, tmp_path):
+    """docs/deploy.md builds path1 and then path1_commands in one --work folder: each is built from its own
+    golden (the compiled-in data of the first export was reused for the second, which then failed)."""
+    target = _need("aarch64")
+    folder, _ = exported
+    for export, ticks in ((folder, 3000), (commanded, 6000), (folder, 3000)):
+        r = T.run_golden(export, target, tmp_path / "work")
+        assert r.passed and f"golden: PASS: {ticks} ticks" in r.output, r.output[-2000:]

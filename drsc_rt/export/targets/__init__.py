@@ -178,17 +178,20 @@ def build(
         srcs = [*_sources(export_dir), main_src]
         tag = f"{tag}_files"
     else:
+        # written from this export's CSVs every build: a work folder used for another export before
+        # held that export's golden (it was reused when present, and the golden failed)
         gdata = work / "golden_data.c"
-        if not gdata.exists():
-            g = read_golden(export_dir)
-            data_bytes = g.n_ticks * (8 * (2 * g.n_axes + 2) + 8)
-            if target.bare_metal and data_bytes > BARE_METAL_GOLDEN_BYTES:
-                raise BuildError(
-                    f"{target.name}: the compiled-in golden of {g.n_ticks} ticks x {g.n_axes} axes needs "
-                    f"{data_bytes} B of flash, more than {BARE_METAL_GOLDEN_BYTES} (link.ld: 4 MiB); "
-                    "run the files variant (the CSVs over semihosting)"
-                )
-            gdata.write_text(golden_c(g))
+        g = read_golden(export_dir)
+        data_bytes = g.n_ticks * (8 * (2 * g.n_axes + 2) + 8)
+        if target.bare_metal and data_bytes > BARE_METAL_GOLDEN_BYTES:
+            raise BuildError(
+                f"{target.name}: the compiled-in golden of {g.n_ticks} ticks x {g.n_axes} axes needs "
+                f"{data_bytes} B of flash, more than {BARE_METAL_GOLDEN_BYTES} (link.ld: 4 MiB); "
+                "run the files variant (the CSVs over semihosting)"
+            )
+        text = golden_c(g)
+        if not gdata.is_file() or gdata.read_text() != text:
+            gdata.write_text(text)
         srcs = [*_sources(export_dir), gdata, TARGET_DIR / "main_golden.c"]
     if target.bare_metal:
         srcs.insert(0, TARGET_DIR / "startup.c")
