@@ -389,7 +389,10 @@ def count_instructions(
         per_func: dict[str, int] = {}
 
         def reader():
-            cur, plans = None, False
+            # inside: from the entry of ``entry`` until main runs again (its caller): the library functions
+            # of the call graph (memmove, __aeabi_l2d, ...) that main's printf calls after the last step
+            # are not counted in it (they were: 900 instructions more in the last step)
+            cur, plans, inside = None, False, False
             with open(fifo, errors="replace") as f:
                 for line in f:
                     total[0] += 1
@@ -401,8 +404,10 @@ def count_instructions(
                         if cur is not None:
                             per_step.append(cur)
                             planned.append(plans)
-                        cur, plans = 0, False
-                    if cur is not None and sym in funcs:
+                        cur, plans, inside = 0, False, True
+                    elif sym == "main":
+                        inside = False
+                    if inside and sym in funcs:
                         cur += 1
                         plans = plans or sym in plan_funcs
                         per_pc[pc] = per_pc.get(pc, 0) + 1
@@ -425,14 +430,18 @@ def count_instructions(
     for pc, n in per_pc.items():
         key = (mnemonics or {}).get(pc, "?")
         mix[key] = mix.get(key, 0) + n / len(per_step)
-    def kind(counts: list[int]) -> dict:
-        if not counts:
+    def kind(plans: bool) -> dict:
+        ticks = [k for k, p in enumerate(planned) if p == plans]
+        if not ticks:
             return {"steps": 0}
-        return {"steps": len(counts), "min": min(counts), "mean": sum(counts) / len(counts), "max": max(counts)}
+        counts = [per_step[k] for k in ticks]
+        worst = max(ticks, key=lambda k: per_step[k])
+        return {"steps": len(counts), "min": min(counts), "mean": sum(counts) / len(counts), "max": max(counts),
+                "max_at_step": worst}  # fmt: skip
 
     return {
-        "plan": kind([n for n, p in zip(per_step, planned) if p]),
-        "no_plan": kind([n for n, p in zip(per_step, planned) if not p]),
+        "plan": kind(True),
+        "no_plan": kind(False),
         "per_step_by_function": {f: n / len(per_step) for f, n in sorted(per_func.items(), key=lambda kv: -kv[1])},
         "per_step_mnemonics": dict(sorted(mix.items(), key=lambda kv: -kv[1])),
         "steps": len(per_step),
