@@ -415,7 +415,8 @@ def move_absolute(
 def halt(state, deceleration_mm_s2, jerk_mm_s3):
     """Command a jerk-limited brake to standstill (PLCopen MC_Halt): moves stay accepted. RT-safe. Returns its id.
 
-    Refused (as move_absolute) with a fault or hold latched, while stopped, or a limit NaN, infinite or outside [1e-6, 1e12].
+    Refused (as move_absolute) with a fault or hold latched, while stopped, or a limit NaN, infinite or
+    outside [1e-6, 1e12].
     """
     cs = state[0]
     cmd_id = _mv_new_id(state)

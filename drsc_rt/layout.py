@@ -105,7 +105,7 @@ MV_STATUS_ABORTED = 8  # another command (or a later one in the mailbox) took ov
 MV_STATUS_ERROR = 16  # refused (CTRL_STATE.mv_error_id says why)
 #: Why a command was refused (CTRL_STATE.mv_error_id; the table with the texts is drsc_rt.motion.ERRORS).
 MV_ERROR_NONE = 0
-MV_ERROR_LIMIT = 1  # a velocity, acceleration, deceleration or jerk limit NaN, infinite or outside [MV_LIMIT_MIN, MV_LIMIT_MAX]
+MV_ERROR_LIMIT = 1  # a velocity, acceleration, deceleration or jerk limit NaN, infinite or out of [MV_LIMIT_MIN, _MAX]
 MV_ERROR_POSITION = 2  # the target position NaN or infinite
 MV_ERROR_STROKE = 3  # the target outside an axis's stroke (-stroke/2 .. +stroke/2)
 MV_ERROR_SOFT_LIMIT = 4  # the target outside the soft limits (CTRL_PARAMS.mv_soft_min_mm .. mv_soft_max_mm)

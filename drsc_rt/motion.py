@@ -47,7 +47,10 @@ __all__ = [
 #: error_id -> what was wrong (CTRL_STATE.mv_error_id; the same numbers in C as DRSC_MV_ERROR_*, in ST as values)
 ERRORS: dict[int, str] = {
     layout.MV_ERROR_NONE: "no error",
-    layout.MV_ERROR_LIMIT: "a velocity, acceleration, deceleration or jerk limit is NaN, infinite, or outside [1e-06, 1e+12] (zero, negative, subnormal or huge)",
+    layout.MV_ERROR_LIMIT: (
+        "a velocity, acceleration, deceleration or jerk limit is NaN, infinite, or outside [1e-06, 1e+12] "
+        "(zero, negative, subnormal or huge)"
+    ),
     layout.MV_ERROR_POSITION: "the target position is NaN or infinite",
     layout.MV_ERROR_STROKE: "the target is outside an axis's stroke (-stroke/2 .. +stroke/2 mm)",
     layout.MV_ERROR_SOFT_LIMIT: "the target is outside the soft limits (Controller.set_soft_limits)",

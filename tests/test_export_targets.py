@@ -153,7 +153,9 @@ def test_markdown_table_and_a_relative_work_folder(commanded, tmp_path, monkeypa
     shutil.copytree(commanded, tmp_path / "c")
     assert main(["c", "--target", target.name, "--work", "rel/w", "--markdown"]) == 0
     out = capsys.readouterr().out
-    assert out.startswith("<!-- written by `python -m drsc_rt.export.targets c --target aarch64 --work rel/w --markdown`")
+    assert out.startswith(
+        "<!-- written by `python -m drsc_rt.export.targets c --target aarch64 --work rel/w --markdown`"
+    )
     assert "6000 ticks, 2 axes, 6 motion commands in the golden" in out
     assert "| | aarch64 |" in out and "| golden, compiled-in | PASS |" in out
     assert (tmp_path / "rel" / "w" / "aarch64").is_dir()

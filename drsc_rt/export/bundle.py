@@ -243,9 +243,7 @@ def golden_ticks(resolved: dict) -> int:
 #: ``command`` is DRSC_MV_CMD_* (1 move_absolute, 2 halt, 3 stop, 4 release_stop), ``id`` what the call
 #: returned (release_stop: 0), the limits as hex floats (0 where the command has none: NaN and inf as
 #: strtod reads them), ``buffered`` 0 or 1
-COMMAND_COLUMNS = (
-    "tick,command,id,position_mm,velocity_mm_s,acceleration_mm_s2,deceleration_mm_s2,jerk_mm_s3,buffered"
-)
+COMMAND_COLUMNS = "tick,command,id,position_mm,velocity_mm_s,acceleration_mm_s2,deceleration_mm_s2,jerk_mm_s3,buffered"
 COMMAND_CODES = {
     "move_absolute": layout.MV_CMD_MOVE,
     "halt": layout.MV_CMD_HALT,
@@ -312,7 +310,7 @@ def replay(ctrl, x_mm: np.ndarray, script=None, events=None) -> dict[str, np.nda
         if script is not None:
             before = len(script.ids)
             script.give(ctrl, k)
-            for c, i in zip(script.commands[before:], script.ids[before:]):
+            for c, i in zip(script.commands[before:], script.ids[before:], strict=False):  # the ones given
                 given(k, c, i, ready)
         out["fault"][k] = ctrl.kernel(*ctrl.arrays, x_mm[k], y)
         out["y_v"][k] = y

@@ -599,7 +599,7 @@ def _commands_csv(commands) -> str:
                     stop_pulse = False
         cells = [str(k)]
         for fb, names in _FB_INPUTS.items():
-            for name, v in zip(names, values[fb]):
+            for name, v in zip(names, values[fb], strict=True):
                 cells.append(str(int(v)) if name in ("execute", "buffered") else _hex(v))
         rows.append(",".join(cells))
     return "\n".join(rows) + "\n"
