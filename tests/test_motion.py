@@ -662,8 +662,12 @@ def test_commands_through_the_st_export_bit_for_bit(tmp_path):
     data["scenario"]["duration_s"] = 4.5
     out = tmp_path / "cmds"
     summary = st.export_st(S.resolve(data), out, "cmds")
-    rows = (out / "test" / "golden_commands.csv").read_text().splitlines()
-    assert len(rows) == 1 + 6 and rows[3].split(",")[8] == "1"  # the halt, through DRSC_Halt
+    rows = [r.split(",") for r in (out / "test" / "golden_commands.csv").read_text().splitlines()[1:]]
+    cols = st.COMMAND_COLUMNS.split(",")
+    halt = [r for r in rows if r[cols.index("halt_execute")] == "1"]
+    assert [r[0] for r in halt] == ["1300"]  # the halt, through DRSC_Halt, Execute high one tick
+    # each command's Execute high at its tick and low at the next: two rows a command
+    assert len(rows) == 2 * 6 and sum(r[cols.index("move_execute")] == "1" for r in rows) == 5
     r = subprocess.run(["bash", str(tools), "golden", str(out)], capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "bit for bit" in r.stdout and f"{summary['golden_ticks']} ticks x 2 axes" in r.stdout
