@@ -32,7 +32,7 @@ EXPORT_DIR = Path(__file__).parent
 DEVIATIONS: dict[tuple[str, str], int] = {
     ("drsc_layout.h", "2.3"): 165,  # the compile-time layout checks: one typedef per size and offset
     ("drsc_layout.h", "13.3"): 165,  # drsc_layout_offsets_fill: out[k++] = offsetof(...), one per field
-    ("drsc_layout.h", "2.5"): 2,  # the include guard's macro, and a commanded-motion constant for callers
+    ("drsc_layout.h", "2.5"): 4,  # the include guard's macro, commanded-motion constants for callers
     ("drsc_layout.h", "20.10"): 1,  # ## in the static-assert macro
     ("drsc_step.c", "15.5"): 25,  # early returns: the helpers' returns of the kernel, BAD_ARGUMENT, the safe state
     ("drsc_step.c", "15.7"): 5,  # if ... else if without a final else (the kernel's elif chains)
