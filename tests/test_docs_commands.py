@@ -248,6 +248,33 @@ def test_documented_command_runs_as_written(cmd, scratch):
     assert proc.returncode == rule.expect, f"{cmd}: exit {proc.returncode}, expected {rule.expect}{tail}"
     if rule.stderr_has is not None:
         assert rule.stderr_has in proc.stderr and proc.stderr.count("\n") <= 2, f"{cmd}{tail}"
+    into = INTO.search(cmd.text)
+    if into:  # a table the docs hold: the one in the repository must be what the command wrote just now
+        doc, block = into.groups()
+        written, shipped = _block(scratch(cmd.doc) / doc, block), _block(ROOT / doc, block)
+        if written != shipped and _tools_line(written) != _tools_line(shipped):
+            pytest.skip(f"{cmd}: other compiler or qemu versions than the table's: {_tools_line(written)}")
+        assert written == shipped, (
+            f"{doc}'s block {block} is not what `{cmd.text}` writes: run it in the repository root"
+        )
+
+
+#: `python -m drsc_rt.export.targets ... --into DOC --block NAME`: writes a table into DOC
+INTO = re.compile(r"--into (\S+) --block (\S+)")
+
+
+def _block(doc: Path, name: str) -> str:
+    text = doc.read_text()
+    begin, end = f"<!-- BEGIN targets {name} -->", f"<!-- END targets {name} -->"
+    assert begin in text and end in text, f"{doc} has no {begin} ... {end}"
+    return text.split(begin, 1)[1].split(end, 1)[0]
+
+
+def _tools_line(block: str) -> str:
+    """The compilers' and qemu's versions: the line that names them after the golden's size
+    (drsc_rt.export.targets.__main__.markdown)."""
+    line = next((line for line in block.splitlines() if "QEMU emulator version" in line), "")
+    return line.split("; ", 1)[-1]
 
 
 def _iec2c() -> bool:

@@ -430,6 +430,7 @@ def count_instructions(
     for pc, n in per_pc.items():
         key = (mnemonics or {}).get(pc, "?")
         mix[key] = mix.get(key, 0) + n / len(per_step)
+
     def kind(plans: bool) -> dict:
         ticks = [k for k, p in enumerate(planned) if p == plans]
         if not ticks:

@@ -9,7 +9,17 @@ import sys
 import tempfile
 from pathlib import Path
 
-from . import TARGETS, VARIANTS, figures, missing_tools, read_golden, run_golden, standin_export
+from . import (
+    M7_STEP_INSTRUCTIONS_MAX,
+    M7_STEP_NO_PLAN_INSTRUCTIONS_MAX,
+    TARGETS,
+    VARIANTS,
+    figures,
+    missing_tools,
+    read_golden,
+    run_golden,
+    standin_export,
+)
 
 
 def _line(fig: dict) -> str:
@@ -48,7 +58,8 @@ def markdown(report: dict, folder: Path, command: str) -> str:
     lines.append(
         f"{g.n_ticks} ticks, {g.n_axes} axes, {n_cmd} motion commands in the golden"
         + (f", {len(g.resets)} resets" if g.resets is not None else "")
-        + "; " + "; ".join(f"{n}: {_tool_version([TARGETS[n].cc, '--version'])}" for n in names)
+        + "; "
+        + "; ".join(f"{n}: {_tool_version([TARGETS[n].cc, '--version'])}" for n in names)
         + f"; {_tool_version(['qemu-system-arm', '--version'])}"
     )
     lines += ["", "| | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
@@ -64,7 +75,9 @@ def markdown(report: dict, folder: Path, command: str) -> str:
         row("drsc_params.o, flash (parameters, path, rest state, instance functions)",
             lambda r: f"{r['figures']['drsc_params.o']['flash']} B")  # fmt: skip
         row("the `drsc_instance`, RAM", lambda r: f"{r['figures']['instance_bytes']} B")
-        row("golden-test ELF, flash / RAM", lambda r: f"{r['figures']['elf']['flash']} / {r['figures']['elf']['ram']} B")
+        row(
+            "golden-test ELF, flash / RAM", lambda r: f"{r['figures']['elf']['flash']} / {r['figures']['elf']['ram']} B"
+        )
         row("stack of drsc_instance_step, static bound", lambda r: f"{r['figures']['stack_static']['bytes']} B")
         row("stack of the steps, measured (painted)",
             lambda r: f"{r['figures']['stack_measured']} B" if "stack_measured" in r["figures"] else "-")  # fmt: skip
@@ -75,6 +88,9 @@ def markdown(report: dict, folder: Path, command: str) -> str:
         row("... steps without a new command", lambda r: _kind(r["figures"]["instructions"].get("no_plan")))
         row("... steps that plan a command (a move or a brake)",
             lambda r: _kind(r["figures"]["instructions"].get("plan")))  # fmt: skip
+        bound = f"{M7_STEP_NO_PLAN_INSTRUCTIONS_MAX} / {M7_STEP_INSTRUCTIONS_MAX}"
+        row("the bound, without a plan / any step (tests/test_export_timing.py)",
+            lambda r: bound if r is report.get("cortex-m7") else "-")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 

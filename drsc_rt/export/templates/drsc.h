@@ -23,7 +23,10 @@
  * axes, the learned table's cell computed from l in constant time (no search), the path's segment
  * found from the last call's by moving forward over the segment ends l passed since (one at most per
  * call unless segments are shorter than a period); which branches run depends on the data (mode,
- * options, faults): docs/deploy.md gives the measured instructions per step, least and most, on a
+ * options, faults). A step that plans a command (the first step after a move, halt or stop is given, and
+ * the one a buffered move starts in) also runs the planner: DRSC_MV_BISECT bisection steps over
+ * profiles of at most DRSC_MV_PHASES phases: a fixed bound, far above a step without a plan.
+ * docs/deploy.md gives the measured instructions per step, least and most, of both kinds on a
  * Cortex-M7. Instances are independent (reentrant); one instance is not thread-safe.
  *
  * Bit-exactness: with IEEE-754 double arithmetic, no -ffast-math and no fused multiply-add
