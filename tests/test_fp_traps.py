@@ -7,8 +7,11 @@ closed-loop positions, then subnormals and signed zeros, then NaN, +/-inf and th
 (drsc_rt.export.fault_trace). Each step is checked for FE_INVALID, FE_DIVBYZERO and FE_OVERFLOW
 (test/drsc_fpe.h: trapped with feenableexcept on x86, their flags read on the ARM targets, where qemu
 has no FP traps, the M7 through its FPSCR), and every output must still be the numba kernel's, bit
-for bit. The negative controls put the old checks back (x - x: inf - inf signals invalid) and must
-fail, so a PASS is not a harness that cannot see an exception.
+for bit. The trace also gives motion commands (fault_trace.TRACE_COMMANDS: NaN, inf, zero, negative,
+subnormal and huge limits and targets, and valid moves, brakes and a stop between them). The negative
+controls put the old checks back (x - x: inf - inf signals invalid; a command's limit only checked
+finite and > 0, which lets a subnormal or huge limit into the planner) and must fail, so a PASS is not
+a harness that cannot see an exception.
 """
 
 from __future__ import annotations
@@ -117,6 +120,29 @@ def test_negative_control_the_old_check_traps_and_fails_on_x86(c_export, tmp_pat
     assert "the step raised FE_INVALID" in flags.stdout and "golden: FAIL 0 of 15000 values differ" in flags.stdout
 
 
+#: the command-limit check before the range [MV_LIMIT_MIN, MV_LIMIT_MAX]: finite and positive only
+_LIMIT_OK_C = "return (isfinite(v) && (v >= 1e-06) && (v <= 1000000000000.0));"
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="feenableexcept is glibc's")
+def test_negative_control_the_old_limit_check_traps_on_the_commands(c_export, tmp_path):
+    """The trace's commands reach the planner: with limits only checked finite and > 0, its subnormal
+    velocity (tick 260) raises FE_INVALID and its largest doubles (tick 950) FE_OVERFLOW."""
+    _need("make")
+    cc = _need("gcc")
+    bad = tmp_path / "bad"
+    shutil.copytree(c_export, bad)
+    step = bad / "drsc_step.c"
+    assert step.read_text().count(_LIMIT_OK_C) == 1
+    step.write_text(step.read_text().replace(_LIMIT_OK_C, "return (isfinite(v) && (v > 0.0));"))
+    trapped = _run(["make", "-C", str(bad), f"CC={cc}", f"CFLAGS={STRICT} -DDRSC_FPE_TRAP", "test"])
+    assert trapped.returncode != 0 and "Floating point exception" in trapped.stderr, trapped.stdout
+    flags = _run(["make", "-C", str(bad), "BUILD=build-flags", f"CC={cc}", f"CFLAGS={STRICT}", "test"])
+    assert flags.returncode != 0
+    assert "golden: tick 260: the step raised FE_INVALID" in flags.stdout, flags.stdout[-2000:]
+    assert "golden: tick 950: the step raised FE_OVERFLOW" in flags.stdout, flags.stdout[-2000:]
+
+
 def _target(name: str) -> T.Target:
     t = T.TARGETS[name]
     missing = T.missing_tools(t)
@@ -179,6 +205,29 @@ def test_negative_control_the_old_st_isfinite_stops_the_fb(st_export, tmp_path):
     start = text.index("    DRSC_ISFINITE := FALSE;")
     end = text.index("END_FUNCTION", start)
     fb.write_text(text[:start] + "    DRSC_ISFINITE := (x - x) = 0.0;\n" + text[end:])  # the code before issue 23
+    r = _run(["bash", str(TOOLS), "golden", str(bad)])
+    assert r.returncode == 136, r.stdout + r.stderr
+    assert "SIGFPE: a call of the FB raised a trapped floating-point exception" in r.stderr
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="feenableexcept is glibc's")
+def test_negative_control_the_old_st_limit_check_stops_the_fb(st_export, tmp_path):
+    """The same through the FB's command inputs under MATIEC: a limit only checked finite and > 0 lets the
+    trace's subnormal velocity into the planner, and the trapped harness stops at it."""
+    _iec2c()
+    bad = tmp_path / "st"
+    shutil.copytree(st_export, bad)
+    fb = bad / "DRSC_PATH1.st"
+    text = fb.read_text()
+    old = re.compile(
+        r"DRSC_MV_LIMIT_OK := \(v >= [0-9.E+-]+\);\n(\s+)IF DRSC_MV_LIMIT_OK THEN\n"
+        r"\s+DRSC_MV_LIMIT_OK := \(v <= [0-9.E+-]+\);"
+    )
+    new, n = old.subn(
+        r"DRSC_MV_LIMIT_OK := (v > 0.0);\n\1IF DRSC_MV_LIMIT_OK THEN\n\1    DRSC_MV_LIMIT_OK := TRUE;", text
+    )
+    assert n == 1
+    fb.write_text(new)
     r = _run(["bash", str(TOOLS), "golden", str(bad)])
     assert r.returncode == 136, r.stdout + r.stderr
     assert "SIGFPE: a call of the FB raised a trapped floating-point exception" in r.stderr
