@@ -42,6 +42,7 @@ __all__ = [
     "resolve_commands",
     "load_commands",
     "CommandScript",
+    "give",
 ]
 
 #: error_id -> what was wrong (CTRL_STATE.mv_error_id; the same numbers in C as DRSC_MV_ERROR_*, in ST as values)
@@ -242,11 +243,12 @@ class CommandScript:
                     return
             elif int(round(c["at_s"] / self.dt_s)) > tick:
                 return
-            self.ids.append(_give(ctrl, c))
+            self.ids.append(give(ctrl, c))
             self.k += 1
 
 
-def _give(ctrl, c: dict) -> int:
+def give(ctrl, c: dict) -> int:
+    """Give one resolved command (resolve_commands' dict) to ``ctrl``; the id the call returned."""
     kind = c["command"]
     if kind == "move_absolute":
         return ctrl.move_absolute(

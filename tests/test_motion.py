@@ -568,9 +568,9 @@ def test_commands_through_the_c_reference_bit_for_bit():
             step_fn = ctrl.step
 
             def give_fn(c, ctrl=ctrl):
-                from drsc_rt.motion import _give
+                from drsc_rt.motion import give
 
-                _give(ctrl, c)
+                give(ctrl, c)
         else:
             st_ptr = ctypes.c_void_p(ctrl.state.ctypes.data)
             p_ptr, ap_ptr = ctypes.c_void_p(ctrl.params.ctypes.data), ctypes.c_void_p(ctrl.axis_params.ctypes.data)

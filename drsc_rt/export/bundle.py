@@ -266,9 +266,9 @@ class GivenCommand(NamedTuple):
 
 def give_command(ctrl, c: dict) -> int:
     """Give one command of a resolved script (or of a fault trace: any double as a limit) to ``ctrl``."""
-    from drsc_rt.motion import _give
+    from drsc_rt.motion import give
 
-    return _give(ctrl, {"buffered": False, **c})
+    return give(ctrl, {"buffered": False, **c})
 
 
 def replay(ctrl, x_mm: np.ndarray, script=None, events=None) -> dict[str, np.ndarray]:
