@@ -195,6 +195,15 @@ def _controller_args(p) -> None:
     )
     p.add_argument("--controller", choices=list(CONTROLLER_MODES), help="controller mode (default: scenario's)")
     p.add_argument(
+        "--backend",
+        metavar="numba|c:DIR",
+        default="numba",
+        type=text("--backend"),
+        help="what steps the controller: the numba kernel, or c:DIR the C library of `drsc export c SCENARIO "
+        "--out DIR` (its drsc_step.c compiled and called through ctypes on the scenario's arrays; "
+        "default: %(default)s)",
+    )
+    p.add_argument(
         "--k",
         type=number(0.0, 1e6, key="controller.k"),
         metavar="K",
@@ -650,9 +659,14 @@ def hil_bytes_per_cycle(n_axes: int, *, mode: str, check: bool, outputs: bool) -
 
 
 def _before_run(args, resolved: dict):
-    """Checked before a bus is opened: the logs fit in memory, ``--log``'s suffix, ``--out``'s folder (returned)."""
+    """Checked before a bus is opened: the logs fit in memory, ``--log``'s suffix, ``--out``'s folder (returned),
+    ``--backend``."""
+    from drsc_rt.export.backend import parse
     from drsc_rt.output.files import prepare_output_dir
     from drsc_rt.simulation import check_log_memory
+
+    if getattr(args, "backend", None) is not None:
+        parse(args.backend)
 
     sc = resolved["scenario"]
     n_axes = len(resolved["plant"])
@@ -682,6 +696,7 @@ def _run_options(args) -> dict:
         "max_lateness_s": args.max_lateness_ms * 1e-3 if args.max_lateness_ms > 0 else None,
         "start_tolerance_mm": args.start_tolerance_mm if args.start_tolerance_mm > 0 else None,
         "start_from_measured": args.start_from_measured,
+        "backend": args.backend,
     }
 
 

@@ -214,15 +214,21 @@ def run_controller(
     max_lateness_s: float | None = 0.1,
     start_tolerance_mm: float | None = 1.0,
     start_from_measured: bool = False,
+    backend: str = "numba",
 ) -> HilResult:
     """Configure the drives, run the scenario over CAN from the controller's side, safe stop. Not RT-safe.
+
+    ``backend`` (drsc_rt.export.backend): "numba" steps the kernel, "c:DIR" the C library of an export.
 
     Raises NodeError when a drive cannot be configured (after NMT
     pre-operational to all); everything during the run is a fault in the
     result, never an exception.
     """
+    from drsc_rt.export.backend import kernel
+
     ids = check_node_ids(resolved, node_ids)
     ctrl, _plant = S.build(resolved)  # the plant only gives the bumpless start command y_rest
+    ctrl.kernel = kernel(backend)
     info = bus_info(bus_config)
     capture = Capture(capture_path, channel=info["channel"]) if capture_path else None
     tx = FaultyTx(bus, tx_faults) if tx_faults is not None and tx_faults.active else bus
@@ -317,6 +323,7 @@ def run_hil(
     max_lateness_s: float | None = 0.1,
     start_tolerance_mm: float | None = 1.0,
     start_from_measured: bool = False,
+    backend: str = "numba",
 ) -> HilResult:
     """Controller and every drive in this process and thread, each on its own handle of the bus ``bus_config``.
 
@@ -372,6 +379,7 @@ def run_hil(
             max_lateness_s=max_lateness_s,
             start_tolerance_mm=start_tolerance_mm,
             start_from_measured=start_from_measured,
+            backend=backend,
         )
     finally:
         for b in buses:

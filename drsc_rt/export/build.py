@@ -75,14 +75,23 @@ def _cache_dir() -> Path:
     return Path(tempfile.gettempdir()) / f"drsc_export_{uid}"
 
 
-def build(cache_dir: str | os.PathLike | None = None) -> Path:
-    """Path of the compiled shared library (compiled now if not cached). Raises ExportBuildError."""
+def build(cache_dir: str | os.PathLike | None = None, source_dir: str | os.PathLike | None = None) -> Path:
+    """Path of the compiled shared library (compiled now if not cached). Raises ExportBuildError.
+
+    ``source_dir``: a folder with drsc_step.c, drsc_step.h and drsc_layout.h (an export of `drsc export c`)
+    instead of this package's."""
     cc = find_compiler()
     if cc is None:
         raise ExportBuildError("no C compiler found (set CC or install gcc/clang) to build drsc_step.c")
+    source, layout_h = SOURCE_PATH, HEADER_PATH
+    if source_dir is not None:
+        source, layout_h = Path(source_dir) / SOURCE_PATH.name, Path(source_dir) / HEADER_PATH.name
+        for f in (source, source.with_suffix(".h"), layout_h):
+            if not f.is_file():
+                raise ExportBuildError(f"{source_dir} has no {f.name} (a folder `drsc export c` wrote is needed)")
     digest = hashlib.sha256()
-    step_h = SOURCE_PATH.with_suffix(".h").read_bytes()
-    for part in (SOURCE_PATH.read_bytes(), step_h, HEADER_PATH.read_bytes(), cc.encode(), " ".join(CFLAGS).encode()):
+    step_h = source.with_suffix(".h").read_bytes()
+    for part in (source.read_bytes(), step_h, layout_h.read_bytes(), cc.encode(), " ".join(CFLAGS).encode()):
         digest.update(part)
     out_dir = Path(cache_dir) if cache_dir is not None else _cache_dir()
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -91,7 +100,7 @@ def build(cache_dir: str | os.PathLike | None = None) -> Path:
     if lib.exists():
         return lib
     tmp = lib.with_name(f"{lib.stem}.{os.getpid()}.tmp{suffix}")
-    cmd = [cc, *CFLAGS, "-I", str(HEADER_PATH.parent), str(SOURCE_PATH), "-o", str(tmp), "-lm"]
+    cmd = [cc, *CFLAGS, "-I", str(layout_h.parent), str(source), "-o", str(tmp), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise ExportBuildError(f"{' '.join(cmd)} failed:\n{proc.stderr.strip()}")
@@ -108,9 +117,9 @@ _STEP_ARGTYPES = [_P, _P, _I, _P, _I, _P, _P, _I, _P, _I, _P, _I]
 STEP_PROTOTYPE = ctypes.CFUNCTYPE(_I, *_STEP_ARGTYPES)
 
 
-def load(cache_dir: str | os.PathLike | None = None) -> ctypes.CDLL:
-    """The compiled C reference with its argument types set."""
-    lib = ctypes.CDLL(str(build(cache_dir)))
+def load(cache_dir: str | os.PathLike | None = None, source_dir: str | os.PathLike | None = None) -> ctypes.CDLL:
+    """The compiled C reference (or ``source_dir``'s drsc_step.c: see build) with its argument types set."""
+    lib = ctypes.CDLL(str(build(cache_dir, source_dir)))
     lib.drsc_step.argtypes = _STEP_ARGTYPES
     lib.drsc_step.restype = _I
     lib.drsc_run.argtypes = [_P, _P, _I, _P, _I, _P, _P, _I, _P, _P, _I, _I]
