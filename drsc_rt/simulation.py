@@ -280,34 +280,49 @@ def check_log_memory(n_samples: int, n_axes: int, bytes_per_sample: int, dt_s: f
     )
 
 
-def run_closed_loop(ctrl: Controller, plant: Plant, duration_s: float, substeps: int, script=None) -> SimResult:
+def run_closed_loop(
+    ctrl: Controller,
+    plant: Plant,
+    duration_s: float,
+    substeps: int,
+    script=None,
+    *,
+    frames: tuple | None = None,
+    stop_on_fault: bool = False,
+) -> SimResult:
     """Simulate ``duration_s`` from the current states (reset both before). Not RT-safe.
 
     ``script`` (a drsc_rt.motion.CommandScript): its commands are given before the step of the tick they
     are due at; the loop then runs in chunks from one command to the next (one tick at a time while a
-    command waits for the one before it to be done).
+    command waits for the one before it to be done). ``frames``: (pos_lsb_mm, cmd_lsb_v per axis,
+    cmd_max_counts), the fieldbus's rounding between controller and plant (``simulate_loop``; None: none).
+    ``stop_on_fault``: end after the sample a fault latched at; the result then holds the samples up to it.
     """
     n = int(round(duration_s / ctrl.dt_s))
     N = ctrl.n_axes
     logs = {name: np.zeros((n, N) if per_axis else n, dtype=dtype) for name, per_axis, dtype in _LOGS}
     x_meas = np.zeros(N)
     y_cmd = ctrl.command
-    no_frames = (0.0, np.zeros(N), 0, False)  # positions and commands pass unrounded; every period runs
-    if script is None:
-        simulate_loop(
-            *ctrl.arrays, plant.params, plant.state, int(substeps), *no_frames, x_meas, y_cmd, y_cmd, *logs.values()
-        )
+    if frames is None:  # positions and commands pass unrounded
+        frames = (0.0, np.zeros(N), 0)
+        y_applied = y_cmd
     else:
-        k = 0
-        while k < n:
+        frames = (float(frames[0]), np.asarray(frames[1], dtype=np.float64), int(frames[2]))
+        y_applied = np.zeros(N)
+    loop_args = (*ctrl.arrays, plant.params, plant.state, int(substeps), *frames, bool(stop_on_fault))
+    k = 0
+    while k < n:
+        if script is None:
+            end = n
+        else:
             script.give(ctrl, k)
             due = script.next_tick(k)
             end = n if due is None else min(n, max(due, k + 1))
-            chunk = [v[k:end] for v in logs.values()]
-            simulate_loop(
-                *ctrl.arrays, plant.params, plant.state, int(substeps), *no_frames, x_meas, y_cmd, y_cmd, *chunk
-            )
-            k = end
+        chunk = [v[k:end] for v in logs.values()]
+        k += simulate_loop(*loop_args, x_meas, y_cmd, y_applied, *chunk)
+        if stop_on_fault and logs["fault"][k - 1] != 0:
+            n = k
+            logs = {name: v[:n] for name, v in logs.items()}
     return SimResult(
         t_s=np.arange(n) * ctrl.dt_s,
         x_mm=logs["x"],

@@ -29,7 +29,7 @@ import numpy as np
 from drsc_rt import _kernels
 from drsc_rt import scenario as S
 from drsc_rt.errors import ConfigError
-from drsc_rt.simulation import SimResult, simulate_loop
+from drsc_rt.simulation import SimResult, run_closed_loop
 from hil import codec as C
 from hil.bus import DEFAULT_INTERFACE, Capture, FaultyTx, TxFaults, bus_info, close_bus, open_bus, parse_bus_spec
 from hil.controller import BusClock, ControllerFaults, ControllerNode, HilFault, HilLog, StopRequested
@@ -448,58 +448,31 @@ def serve(bus, drives: list[DriveNode], *, idle_timeout_s: float | None = None, 
 def simulate_reference(resolved: dict) -> SimResult:
     """The closed loop with the frames' rounding and no bus: what a lockstep HIL run equals. Not RT-safe.
 
-    drsc_rt.simulation.simulate_loop with the codec's scaling: the position in TPDO counts
-    (POSITION_LSB_MM), the command in RPDO setpoint counts (setpoint_lsb_v of each axis's full
-    scale, +/- SETPOINT_FULL_SCALE), stopping after the sample a fault latches, as the HIL's safe
+    drsc_rt.simulation.run_closed_loop (simulate_loop) with the codec's scaling: the position in TPDO
+    counts (POSITION_LSB_MM), the command in RPDO setpoint counts (setpoint_lsb_v of each axis's full
+    scale, +/- SETPOINT_FULL_SCALE), the scenario's command script given at the ticks the HIL's cycles
+    give it (before that cycle's step), stopping after the sample a fault latches, as the HIL's safe
     stop does. The drives keep their pressures, so the result has none (NaN), as a HIL run's.
     """
+    from drsc_rt.motion import CommandScript
+
     ctrl, plant = S.build(resolved)
-    n = _n_cycles(resolved)
-    N = ctrl.n_axes
-    per_axis = {name: np.zeros((n, N)) for name in ("x", "ref", "y", "pa", "pb", "dx")}
-    ref_t, tau, lp, sync = (np.zeros(n) for _ in range(4))
-    fault = np.zeros(n, dtype=np.int64)
+    sc = resolved["scenario"]
     lsb = np.array([C.setpoint_lsb_v(v) for v in full_scale_v(resolved)])
-    frames = (C.POSITION_LSB_MM, lsb, C.SETPOINT_FULL_SCALE, True)
-    m = simulate_loop(
-        *ctrl.arrays,
-        plant.params,
-        plant.state,
-        int(resolved["scenario"]["substeps"]),
-        *frames,
-        np.zeros(N),
-        ctrl.command,
-        np.zeros(N),
-        per_axis["x"],
-        per_axis["ref"],
-        ref_t,
-        per_axis["y"],
-        per_axis["pa"],
-        per_axis["pb"],
-        per_axis["dx"],
-        tau,
-        lp,
-        sync,
-        fault,
+    script = CommandScript(resolved["commands"], sc["dt_s"]) if resolved.get("commands") else None
+    r = run_closed_loop(
+        ctrl,
+        plant,
+        _n_cycles(resolved) * ctrl.dt_s,
+        int(sc["substeps"]),
+        script,
+        frames=(C.POSITION_LSB_MM, lsb, C.SETPOINT_FULL_SCALE),
+        stop_on_fault=True,
     )
-    x = per_axis["x"][:m]
-    return SimResult(
-        t_s=np.arange(m) * ctrl.dt_s,
-        x_mm=x,
-        x_ref_mm=per_axis["ref"][:m],
-        x_ref_undelayed_mm=ref_t[:m],
-        command_v=per_axis["y"][:m],
-        pa_pa=np.full_like(x, np.nan),
-        pb_pa=np.full_like(x, np.nan),
-        delta_x_mm=per_axis["dx"][:m],
-        tau_s=tau[:m],
-        l_s=lp[:m],
-        sync_error_mm=sync[:m],
-        fault=fault[:m],
-        controller=ctrl,
-        plant=plant,
-        meta=resolved,
-    )
+    r.pa_pa = np.full_like(r.x_mm, np.nan)
+    r.pb_pa = np.full_like(r.x_mm, np.nan)
+    r.meta = resolved
+    return r
 
 
 def hil_summary(result: HilResult) -> dict:

@@ -43,6 +43,24 @@ def test_lockstep_hil_equals_simulation_on_every_sample(name):
     assert s["max_sync_error_mm"] == pytest.approx(p["max_sync_error_mm"], abs=0.01)
 
 
+def test_lockstep_hil_equals_simulation_with_a_command_script():
+    """path1_commands: the reference gives the script's commands (at_s and after_done) at the HIL's ticks."""
+    resolved = prepare(S.resolve(S.load("path1_commands")))
+    assert len(resolved["commands"]) == 6
+    hil = run_hil(resolved)
+    ref = simulate_reference(resolved)
+    assert hil.fault is None
+    assert hil.sim.x_mm.shape == ref.x_mm.shape == (6000, 2)
+    np.testing.assert_allclose(hil.sim.x_mm, ref.x_mm, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(hil.sim.command_v, ref.command_v, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ref.x_mm[-1], [-52.0, -52.0], atol=0.01)  # the buffered pair's last target
+    # and the reference is drsc simulate's commanded run up to the frames' rounding: the 0.5 mV steps move
+    # the DRSC delay tau by up to 12 ms, which the moving reference turns into up to 0.67 mm (0.0001 mm at the end)
+    plain = S.simulate(resolved)
+    assert np.abs(plain.x_mm - ref.x_mm).max() < 1.0
+    assert np.abs(plain.x_mm[-1] - ref.x_mm[-1]).max() < 0.001
+
+
 def test_the_command_rounding_is_modelled(scenarios):
     # the reference differs from the plain simulation only by the setpoint's 0.5 mV steps (positions are on
     # the 0.1 um grid in both): it must make a difference, or the reference would not model it
