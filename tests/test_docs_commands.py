@@ -259,14 +259,17 @@ def test_documented_command_runs_as_written(cmd, scratch):
         )
 
 
-#: `python -m drsc_rt.export.targets ... --into DOC --block NAME`: writes a table into DOC
+#: `python -m drsc_rt.export.targets|misra_report ... --into DOC --block NAME`: writes a table into DOC
 INTO = re.compile(r"--into (\S+) --block (\S+)")
 
 
 def _block(doc: Path, name: str) -> str:
+    """The lines between ``<!-- BEGIN TOOL NAME -->`` and ``<!-- END TOOL NAME -->`` (drsc_rt.export.docblock)."""
     text = doc.read_text()
-    begin, end = f"<!-- BEGIN targets {name} -->", f"<!-- END targets {name} -->"
-    assert begin in text and end in text, f"{doc} has no {begin} ... {end}"
+    m = re.search(rf"<!-- BEGIN (\w+) {re.escape(name)} -->", text)
+    assert m, f"{doc} has no <!-- BEGIN ... {name} -->"
+    begin, end = m.group(0), f"<!-- END {m.group(1)} {name} -->"
+    assert end in text, f"{doc} has no {end}"
     return text.split(begin, 1)[1].split(end, 1)[0]
 
 

@@ -40,3 +40,24 @@ def test_the_command_prints_its_verdict(found, capsys):
     assert misra_report.main([]) == 0
     out = capsys.readouterr().out
     assert "MISRA C:2012 findings" in out and "every one a recorded deviation (12 rows, docs/misra.md)" in out
+
+
+def test_the_markdown_table_counts_what_was_found():
+    # docs/misra.md's "after" row is this table (the docs test checks the page against the command's output)
+    rows = [("drsc_step.c", "15.5")] * 3 + [("drsc_step.c", "8.7"), ("drsc_layout.h", "2.3"), ("drsc_layout.h", "2.3")]
+    found = [{"file": f, "line": "1", "severity": "style", "id": f"misra-c2012-{r}", "rule": r} for f, r in rows]
+    summary, _ = misra_report.check(found)
+    text = misra_report.markdown(summary, "CMD")
+    assert text.startswith("<!-- written by `CMD`: regenerate, do not edit -->\n")
+    assert "| after (counted now) | 4: 15.5 x3, 8.7 | 2: 2.3 x2 | 6 |" in text
+    step = sum(n for (f, _), n in misra_report.DEVIATIONS.items() if f == "drsc_step.c")
+    assert f"| the deviation record allows | {step} | {sum(misra_report.DEVIATIONS.values()) - step} | " in text
+
+
+def test_markdown_into_a_document_block(found, tmp_path, capsys):
+    doc = tmp_path / "m.md"
+    doc.write_text("a\n<!-- BEGIN misra after -->\nold\n<!-- END misra after -->\nb\n")
+    assert misra_report.main(["--markdown", "--into", str(doc), "--block", "after"]) == 0
+    text = doc.read_text()
+    assert "old" not in text and text.startswith("a\n<!-- BEGIN misra after -->\n<!-- written by `python -m")
+    assert f"| {sum(misra_report.DEVIATIONS.values())} |\n<!-- END misra after -->\nb\n" in text

@@ -1,6 +1,6 @@
 """cppcheck and its MISRA C:2012 addon on the generated C, against the deviation record (issue 23, item 6).
 
-    python -m drsc_rt.export.misra_report [DIR] [--json]
+    python -m drsc_rt.export.misra_report [DIR] [--json | --markdown [--into DOC --block NAME]]
 
 Runs ``cppcheck --enable=all --std=c99 --addon=misra`` on DIR/drsc_step.c (with drsc_step.h and
 drsc_layout.h beside it; default DIR: the package's drsc_rt/export, the files every export copies) and
@@ -9,6 +9,8 @@ counts the findings per file and rule. Every MISRA finding must be a deviation r
 its record; cppcheck's own checks must report no error, warning, performance or portability finding
 (``STYLE_ACCEPTED`` lists the style ones the generated code has by design). Exit 0 when so, 1 when not
 (the lines say what), 3 when cppcheck is not installed (.ci/toolchains.sh installs it from Debian).
+``--markdown`` prints the counts as docs/misra.md's table (``markdown``), ``--into DOC --block NAME``
+writes it into DOC's block (drsc_rt.export.docblock): the page's figures are counted, never typed.
 Not RT-safe; about 15 s.
 """
 
@@ -24,7 +26,9 @@ import tempfile
 from collections import Counter
 from pathlib import Path
 
-__all__ = ["DEVIATIONS", "STYLE_ACCEPTED", "run", "check", "main"]
+from drsc_rt.export import docblock
+
+__all__ = ["DEVIATIONS", "STYLE_ACCEPTED", "run", "check", "markdown", "main"]
 
 EXPORT_DIR = Path(__file__).parent
 
@@ -98,13 +102,55 @@ def check(found: list[dict]) -> tuple[dict, list[str]]:
     return summary, problems
 
 
+def _cppcheck_version() -> str:
+    try:
+        out = subprocess.run(["cppcheck", "--version"], capture_output=True, text=True, timeout=60).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "cppcheck ?"
+    return out or "cppcheck ?"
+
+
+def markdown(summary: dict, command: str) -> str:
+    """The counts of ``check``'s summary as a markdown table per file (found, and what the record allows),
+    headed by the command that wrote it (docs/misra.md holds it; regenerate it, never type it)."""
+    files = ("drsc_step.c", "drsc_layout.h")
+    found = {f: {} for f in files}
+    for key, n in summary["misra_by_rule"].items():
+        f, rule = key.split(" ", 1)
+        found.setdefault(f, {})[rule] = n
+    allowed = {f: sum(n for (g, _), n in DEVIATIONS.items() if g == f) for f in found}
+
+    def cell(f: str) -> str:
+        rules = sorted(found[f].items(), key=lambda kv: (-kv[1], [int(p) for p in kv[0].split(".")]))
+        n = sum(found[f].values())
+        return f"{n}: " + ", ".join(f"{r} x{k}" if k > 1 else r for r, k in rules) if n else "0"
+
+    total = sum(sum(v.values()) for v in found.values())
+    lines = [f"<!-- written by `{command}`: regenerate, do not edit -->", ""]
+    lines.append(f"{_cppcheck_version()} with its MISRA addon, on the package's {', '.join(files)} and drsc_step.h:")
+    head = "| | " + " | ".join(f"findings in {f}" for f in found) + " | in all |"
+    lines += ["", head, "|---" * (len(found) + 2) + "|"]
+    lines.append("| after (counted now) | " + " | ".join(cell(f) for f in found) + f" | {total} |")
+    lines.append(
+        "| the deviation record allows | "
+        + " | ".join(str(allowed[f]) for f in found)
+        + f" | {sum(allowed.values())} |"
+    )
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m drsc_rt.export.misra_report", description=__doc__.splitlines()[0])
     ap.add_argument(
         "dir", nargs="?", default=str(EXPORT_DIR), help="a folder with drsc_step.c (default: the package's)"
     )
     ap.add_argument("--json", action="store_true", help="print the counts as one JSON object")
+    ap.add_argument("--markdown", action="store_true", help="print the counts as docs/misra.md's table")
+    ap.add_argument("--into", metavar="DOC", help="with --markdown: write the table into DOC's --block")
+    ap.add_argument("--block", metavar="NAME", help="the block: <!-- BEGIN misra NAME --> ... <!-- END misra NAME -->")
     a = ap.parse_args(argv)
+    if a.into and not (a.markdown and a.block):
+        ap.error("--into needs --markdown and --block")
     try:
         found = run(a.dir)
     except FileNotFoundError as exc:
@@ -112,7 +158,17 @@ def main(argv: list[str] | None = None) -> int:
         return 3
     summary, problems = check(found)
     summary["problems"] = problems
-    if a.json:
+    if a.markdown:
+        shown = ["python -m drsc_rt.export.misra_report", *(argv if argv is not None else sys.argv[1:])]
+        text = markdown(summary, " ".join(shown))
+        if a.into:
+            docblock.into(Path(a.into), "misra", a.block, text)
+            print(f"wrote the {a.block} block of {a.into}")
+        else:
+            sys.stdout.write(text)
+        for p in problems:
+            print(f"misra: NOT in the record: {p}", file=sys.stderr)
+    elif a.json:
         print(json.dumps(summary, indent=1))
     else:
         rules = ", ".join(f"{k} x{n}" for k, n in summary["misra_by_rule"].items())

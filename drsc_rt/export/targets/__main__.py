@@ -9,6 +9,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from drsc_rt.export import docblock
+
 from . import (
     M7_STEP_INSTRUCTIONS_MAX,
     M7_STEP_NO_PLAN_INSTRUCTIONS_MAX,
@@ -96,13 +98,7 @@ def markdown(report: dict, folder: Path, command: str) -> str:
 
 def into(doc: Path, block: str, text: str) -> None:
     """Replace the lines between ``<!-- BEGIN targets BLOCK -->`` and ``<!-- END targets BLOCK -->`` of doc."""
-    begin, end = f"<!-- BEGIN targets {block} -->", f"<!-- END targets {block} -->"
-    old = doc.read_text(encoding="utf-8")
-    if begin not in old or end not in old:
-        raise SystemExit(f"error: {doc} has no {begin} ... {end} block")
-    head, rest = old.split(begin, 1)
-    _, tail = rest.split(end, 1)
-    doc.write_text(head + begin + "\n" + text + end + tail, encoding="utf-8")
+    docblock.into(doc, "targets", block, text)
 
 
 def main(argv: list[str] | None = None) -> int:
