@@ -69,6 +69,7 @@ RULES = (
     Rule(r"st_tools\.sh golden", needs=("gcc",), env=(("NEEDS_IEC2C", "1"),)),
     Rule(r"drsc_rt\.export\.targets", needs=("aarch64-linux-gnu-gcc", "arm-none-eabi-gcc", "qemu-aarch64")),
     Rule(r"drsc_rt\.export\.misra_report", needs=("cppcheck",)),
+    Rule(r"drsc_rt\.export\.st_check", needs=("gcc",), env=(("NEEDS_IEC2C", "1"),)),
     Rule(r"cmake|ctest", needs=("cmake", "ctest", "gcc")),
     Rule(r"^make ", needs=("make", "gcc")),
 )
@@ -259,7 +260,7 @@ def test_documented_command_runs_as_written(cmd, scratch):
         )
 
 
-#: `python -m drsc_rt.export.targets|misra_report ... --into DOC --block NAME`: writes a table into DOC
+#: `python -m drsc_rt.export.targets|misra_report|st_check ... --into DOC --block NAME`: writes a table into DOC
 INTO = re.compile(r"--into (\S+) --block (\S+)")
 
 
@@ -275,8 +276,8 @@ def _block(doc: Path, name: str) -> str:
 
 def _tools_line(block: str) -> str:
     """The compilers' and qemu's versions: the line that names them after the golden's size
-    (drsc_rt.export.targets.__main__.markdown)."""
-    line = next((line for line in block.splitlines() if "QEMU emulator version" in line), "")
+    (drsc_rt.export.targets.__main__.markdown) or the machine (drsc_rt.export.st_check.markdown)."""
+    line = next((line for line in block.splitlines() if "QEMU emulator version" in line or "iec2c: " in line), "")
     return line.split("; ", 1)[-1]
 
 

@@ -292,3 +292,34 @@ def test_a_script_the_fb_cannot_give_is_refused_in_one_line(items, needle):
     with pytest.raises(ConfigError, match=re.escape(needle)) as info:
         st._commands_csv(_given(*items))
     assert "\n" not in str(info.value)
+
+
+# ----------------------------------------------------------------- docs/deploy.md's verdict table (st_check)
+
+
+def test_st_check_writes_the_verdicts_and_fails_a_golden_that_does_not_match(tmp_path, capsys):
+    """python -m drsc_rt.export.st_check: the table docs/deploy.md holds, from what ran; a golden with one
+    command's last bit changed is a FAIL (exit 1) in the table too."""
+    pytest.importorskip("blark", reason="blark (the TwinCAT ST parser) is in the dev extra")
+    _iec2c()
+    from drsc_rt.export import st_check
+
+    good = tmp_path / "good"
+    st.export_st(S.resolve(S.apply_overrides(S.load("path1"), duration_s=0.2)), good, "path1")
+    assert st_check.main([str(good), "--markdown"]) == 0
+    text = capsys.readouterr().out
+    assert "| iec2c + harness, golden | DRSC_PATH1, 200 ticks x 2 axes: **bit for bit** (commands" in text
+    assert "| blark parse | passes |" in text and "; iec2c: " in text
+    bad = tmp_path / "bad"
+    st.export_st(S.resolve(S.apply_overrides(S.load("path1"), duration_s=0.2)), bad, "path1")
+    csv = bad / "test" / "golden_out.csv"
+    rows = csv.read_text().splitlines()
+    cells = rows[5].split(",")
+    mantissa, exp = cells[1].split("p")
+    cells[1] = mantissa[:-1] + ("1" if mantissa[-1] != "1" else "2") + "p" + exp  # the last hex digit changed
+    rows[5] = ",".join(cells)
+    csv.write_text("\n".join(rows) + "\n")
+    assert st_check.main([str(good), str(bad), "--markdown"]) == 1
+    text = capsys.readouterr().out
+    assert "| iec2c + harness, golden | DRSC_PATH1, 200 ticks x 2 axes: **bit for bit**" in text
+    assert "| FAIL (exit 1): " in text
