@@ -303,7 +303,8 @@ def _controller_args(p) -> None:
     p.add_argument(
         "--check",
         action="store_true",
-        help="also run the reference simulation (frames' rounding, no bus) and report max_deviation_mm",
+        help="also run the reference simulation (frames' rounding, the scenario's commands, no bus); "
+        "report max_deviation_mm",
     )
 
 
