@@ -333,7 +333,7 @@ def _configured(given: dict, key: str):
     except ValueError as exc:  # python-can parses CAN_CONFIG as JSON (json.JSONDecodeError is a ValueError)
         raise BusError(
             f"cannot read python-can's configuration: CAN_CONFIG or a config file is malformed ({exc}); "
-            'CAN_CONFIG must be a JSON object, e.g. \'{"bitrate": 500000}\''
+            "CAN_CONFIG must be a JSON object, e.g. '{\"bitrate\": 500000}'"
         ) from None
     for source in sources:
         value = source.get(key)

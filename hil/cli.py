@@ -161,7 +161,9 @@ class _NodeIds(argparse.Action):
         ids = list(getattr(namespace, self.dest, None) or [])
         twice = [v for v in values if v in ids]
         if twice:
-            raise argparse.ArgumentError(self, f"{twice[0]} is given twice (distinct node ids {NODE_ID_MIN}..{NODE_ID_MAX})")
+            raise argparse.ArgumentError(
+                self, f"{twice[0]} is given twice (distinct node ids {NODE_ID_MIN}..{NODE_ID_MAX})"
+            )
         setattr(namespace, self.dest, ids + list(values))
 
 
