@@ -70,6 +70,7 @@ from hil.bus import DEFAULT_INTERFACE, IN_PROCESS_INTERFACES, parse_bus_spec
 from hil.controller import ControllerNode
 from hil.errors import HilError, RealtimeError
 from hil.run import hil_summary, prepare, run_hil
+from hil.supervisor import SupervisionSettings
 
 __all__ = [
     "BareLoopUnavailable",
@@ -304,9 +305,9 @@ def measure(
             parse_bus_spec(interface),
             mode="realtime",
             rt_priority=priority or None,
-            rpdo_timeout_ms=rpdo_timeout_ms,
-            tpdo_timeout_s=tpdo_timeout_s,
-            max_misses=max_misses,
+            settings=SupervisionSettings(
+                rpdo_timeout_ms=rpdo_timeout_ms, tpdo_timeout_s=tpdo_timeout_s, max_misses=max_misses
+            ),
             progress=progress if proc is not None else None,
         )
     except RealtimeError as exc:
@@ -470,7 +471,7 @@ def profile(resolved: dict, priority: int = 0, rpdo_timeout_ms: int = 100, inter
             parse_bus_spec(interface),
             mode="realtime",
             rt_priority=priority or None,
-            rpdo_timeout_ms=rpdo_timeout_ms,
+            settings=SupervisionSettings(rpdo_timeout_ms=rpdo_timeout_ms),
         )
     finally:
         for owner, attr, original in reversed(saved):

@@ -36,6 +36,7 @@ from pathlib import Path
 
 import can
 
+from hil import codec as C
 from hil.codec import COB_SYNC
 from hil.errors import BusError
 
@@ -48,6 +49,8 @@ __all__ = [
     "open_buses",
     "FaultyTx",
     "TxFaults",
+    "ControllerFaults",
+    "ControllerFaultTx",
     "Capture",
     "bus_config_from_args",
     "bus_info",
@@ -209,6 +212,65 @@ class FaultyTx:
             self._bus.send(msg, timeout)
         for _, held in due:
             self._bus.send(held, timeout)
+
+
+@dataclass
+class ControllerFaults:
+    """Misbehaviour of the master, to test the drives' watchdogs (cycle numbers, 0-based), for ControllerFaultTx.
+
+    ``mute_heartbeat_at``: from that cycle on the master's heartbeat does not reach the bus.
+    ``mute_rpdo_at``: from that cycle on its cyclic RPDOs (control word ACTIVE) do not (SYNC goes on; the
+    safe stop's HOLD RPDOs do).
+    ``bad_rpdo_at``: in that cycle the first drive's RPDO goes out one byte short (the drive must refuse it).
+    """
+
+    mute_heartbeat_at: int | None = None
+    mute_rpdo_at: int | None = None
+    bad_rpdo_at: int | None = None
+
+    @property
+    def active(self) -> bool:
+        return any(v is not None for v in (self.mute_heartbeat_at, self.mute_rpdo_at, self.bad_rpdo_at))
+
+
+class ControllerFaultTx:
+    """A bus proxy on the master's side applying ``ControllerFaults``; the rest passes through.
+
+    The cycle is told by the SYNCs sent through it: the frames sent after the (k+1)-th SYNC belong to
+    cycle k (the master sends its RPDOs and, in lockstep, its heartbeats after the cycle's SYNC). The
+    test hooks live here, not in the master's cyclic loop. Not RT-safe (a test tool).
+    """
+
+    def __init__(self, bus, faults: ControllerFaults, rpdo_cob_ids, heartbeat_cob_id: int):
+        self._bus = bus
+        self._f = faults
+        self._rpdo = frozenset(rpdo_cob_ids)
+        self._first_rpdo = list(rpdo_cob_ids)[0]
+        self._hb = heartbeat_cob_id
+        self.syncs = 0  # SYNCs sent so far
+        self.dropped = 0
+
+    def __getattr__(self, name):
+        return getattr(self._bus, name)
+
+    def send(self, msg, timeout=None):
+        cob, f = msg.arbitration_id, self._f
+        if msg.is_extended_id:
+            self._bus.send(msg, timeout)
+            return
+        if cob == COB_SYNC:
+            self.syncs += 1
+        cycle = self.syncs - 1  # the cycle whose SYNC went last
+        if cob == self._hb and f.mute_heartbeat_at is not None and cycle >= f.mute_heartbeat_at:
+            self.dropped += 1
+            return
+        if cob in self._rpdo and len(msg.data) == C.RPDO1_DLC and C.decode_rpdo1(msg.data)[0] == C.CW_ACTIVE:
+            if f.mute_rpdo_at is not None and cycle >= f.mute_rpdo_at:
+                self.dropped += 1
+                return
+            if cob == self._first_rpdo and f.bad_rpdo_at == cycle:
+                msg = can.Message(arbitration_id=cob, data=bytes(msg.data[:-1]), is_extended_id=False)
+        self._bus.send(msg, timeout)
 
 
 # ----------------------------------------------------------------- capture

@@ -671,18 +671,19 @@ def _before_run(args, resolved: dict):
 
 
 def _run_options(args) -> dict:
-    return {
-        "mode": args.mode,
-        "capture_path": args.log,
-        "rt_priority": args.rt_priority,
-        "tpdo_timeout_s": args.tpdo_timeout_ms * 1e-3 if args.tpdo_timeout_ms is not None else None,
-        "max_misses": args.max_misses,
-        "heartbeat_ms": args.heartbeat_ms,
-        "rpdo_timeout_ms": args.rpdo_timeout_ms,
-        "max_lateness_s": args.max_lateness_ms * 1e-3 if args.max_lateness_ms > 0 else None,
-        "start_tolerance_mm": args.start_tolerance_mm if args.start_tolerance_mm > 0 else None,
-        "start_from_measured": args.start_from_measured,
-    }
+    """run_hil's / run_controller's keywords from the command line: the mode, the files, one SupervisionSettings."""
+    from hil.supervisor import SupervisionSettings
+
+    settings = SupervisionSettings(
+        tpdo_timeout_s=args.tpdo_timeout_ms * 1e-3 if args.tpdo_timeout_ms is not None else None,
+        max_misses=args.max_misses,
+        heartbeat_ms=args.heartbeat_ms,
+        rpdo_timeout_ms=args.rpdo_timeout_ms,
+        max_lateness_s=args.max_lateness_ms * 1e-3 if args.max_lateness_ms > 0 else None,
+        start_tolerance_mm=args.start_tolerance_mm if args.start_tolerance_mm > 0 else None,
+        start_from_measured=args.start_from_measured,
+    )
+    return {"mode": args.mode, "capture_path": args.log, "rt_priority": args.rt_priority, "settings": settings}
 
 
 def _finish(args, resolved: dict, result, out_dir) -> int:

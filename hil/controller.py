@@ -70,7 +70,6 @@ frames of a cycle after it by their bit times at ``bitrate_bit_s``).
 from __future__ import annotations
 
 import gc
-import math
 import struct
 import time
 from dataclasses import dataclass, field
@@ -83,8 +82,9 @@ from hil import codec as C
 from hil import od as OD
 from hil.errors import NodeError
 from hil.rt import wait_until
+from hil.supervisor import HilFault, SupervisionSettings, Supervisor
 
-__all__ = ["ControllerNode", "ControllerFaults", "HilFault", "HilLog", "BusClock"]
+__all__ = ["ControllerNode", "HilFault", "HilLog", "BusClock", "SupervisionSettings"]
 
 SDO_ABORT_TEXT = {
     0x05040000: "SDO protocol timed out",
@@ -101,53 +101,6 @@ SDO_ABORT_TEXT = {
 
 _BITS = tuple(C.frame_bits(d) for d in range(9))  # classic 11-bit frames by DLC, nominal ...
 _BITS_WORST = tuple(C.frame_bits(d, True) for d in range(9))  # ... and with worst-case bit stuffing
-
-FAULT_KINDS = (
-    "tpdo-timeout",
-    "tpdo-conflict",
-    "sync-producer",
-    "frame-format",
-    "position-jump",
-    "overrun",
-    "heartbeat-lost",
-    "nmt-state",
-    "drive-state",
-    "emcy",
-    "controller-fault",
-    "sigint",
-    "sigterm",
-    "internal-error",
-)
-
-
-@dataclass
-class HilFault:
-    """A latched HIL fault: which node (and axis, 1-based), when, why. ``kind`` is one of FAULT_KINDS."""
-
-    kind: str
-    node: int | None
-    axis: int | None
-    cycle: int
-    t_s: float
-    reason: str
-
-    def as_dict(self) -> dict:
-        return {
-            "kind": self.kind,
-            "node": self.node,
-            "axis": self.axis,
-            "cycle": self.cycle,
-            "t_s": self.t_s,
-            "reason": self.reason,
-        }
-
-    def message(self) -> str:
-        who = f"node {self.node} (axis {self.axis})" if self.node is not None else "controller"
-        return f"{who}: {self.reason} at cycle {self.cycle} (t = {self.t_s:.3f} s); drives commanded to hold"
-
-
-#: cycles at the start in which a drive may still report HOLD (until its status word first shows ACTIVE)
-START_HOLD_CYCLES = 10
 
 
 @dataclass
@@ -167,18 +120,6 @@ class HilLog:
     lateness_s: np.ndarray  # realtime: SYNC sent after its deadline by this much; lockstep: empty
     cycle_time_s: np.ndarray  # wall time of each cycle's work
     counters: dict = field(default_factory=dict)
-
-
-@dataclass
-class ControllerFaults:
-    """Misbehaviour of the master, to test the drives' watchdogs (cycle numbers, 0-based).
-
-    ``mute_heartbeat_at``: from that cycle on the master sends no heartbeat.
-    ``mute_rpdo_at``: from that cycle on the master sends no RPDO (SYNC goes on).
-    """
-
-    mute_heartbeat_at: int | None = None
-    mute_rpdo_at: int | None = None
 
 
 class BusClock:
@@ -205,54 +146,29 @@ class ControllerNode:
         node_ids: list[int],
         full_scale_v: list[float],
         *,
+        settings: SupervisionSettings | None = None,
         mode: str = "lockstep",
-        tpdo_timeout_s: float | None = None,
-        max_misses: int = 3,
-        heartbeat_ms: int = 100,
-        heartbeat_timeout_s: float | None = None,
-        consumer_heartbeat_ms: int | None = None,
-        rpdo_timeout_ms: int = 100,
         master_node_id: int = C.MASTER_NODE_ID,
         capture=None,
         local_drives=(),
         spin_s: float = 100e-6,
-        bad_rpdo_at: int | None = None,
-        faults: ControllerFaults | None = None,
         bitrate_bit_s: float = 1e6,
         progress=None,
         progress_every_s: float = 1.0,
         clock=time.perf_counter,
         node_clock=None,
         max_velocity_mm_s: list[float] | None = None,
-        jump_margin: float = 2.0,
-        max_lateness_s: float | None = 0.1,
-        start_tolerance_mm: float | None = 1.0,
         start_mm: float | None = None,
-        start_from_measured: bool = False,
         echoes_own_frames: bool = False,
     ):
         if mode not in ("lockstep", "realtime"):
             raise ValueError(f"mode {mode!r}: lockstep or realtime")
         if len(node_ids) != ctrl.n_axes or len(set(node_ids)) != len(node_ids):
             raise NodeError(f"need {ctrl.n_axes} distinct node ids (one per axis), got {node_ids}")
-        for name, value, lo, hi in (
-            ("tpdo_timeout_s", tpdo_timeout_s, 1e-6, 3600.0),
-            ("heartbeat_timeout_s", heartbeat_timeout_s, 1e-3, 3600.0),
-            ("max_lateness_s", max_lateness_s, 0.0, 3600.0),
-        ):
-            if value is not None and not (math.isfinite(value) and lo <= value <= hi):
-                raise NodeError(f"{name} = {value!r}: must be a finite number in [{lo:g}, {hi:g}] s")
-        for name, value, lo, hi in (
-            ("heartbeat_ms", heartbeat_ms, 1, 65535),
-            ("rpdo_timeout_ms", rpdo_timeout_ms, 0, 65535),
-            ("max_misses", max_misses, 0, 10**9),
-        ):
-            if isinstance(value, bool) or int(value) != value or not lo <= value <= hi:
-                raise NodeError(f"{name} = {value!r}: must be an integer in [{lo}, {hi}] (0x1017/0x1400:05 are U16 ms)")
-        if consumer_heartbeat_ms is not None and not 1 <= int(consumer_heartbeat_ms) <= 65535:
-            raise NodeError(f"consumer_heartbeat_ms = {consumer_heartbeat_ms!r}: must be in [1, 65535] ms")
         if master_node_id in node_ids or not 1 <= master_node_id <= 127:
             raise NodeError(f"the master's node id {master_node_id} must be 1..127 and not a drive's")
+        settings = settings if settings is not None else SupervisionSettings()
+        self.settings = settings
         self.bus = bus
         self.ctrl = ctrl
         self.script = None  # a drsc_rt.motion.CommandScript whose commands the cyclic loop gives (run_controller)
@@ -262,40 +178,26 @@ class ControllerNode:
         self.mode = mode
         self.lsb_v = [C.setpoint_lsb_v(v) for v in full_scale_v]
         self.full_scale_v = list(full_scale_v)
-        self.tpdo_timeout_s = (
-            tpdo_timeout_s if tpdo_timeout_s is not None else (1.0 if mode == "lockstep" else 0.5 * ctrl.dt_s)
-        )
-        self.max_misses = int(max_misses)
-        self.heartbeat_ms = int(heartbeat_ms)
-        self.heartbeat_timeout_s = (
-            heartbeat_timeout_s if heartbeat_timeout_s is not None else max(0.5, 5e-3 * heartbeat_ms)
-        )
-        self.consumer_heartbeat_ms = int(
-            consumer_heartbeat_ms if consumer_heartbeat_ms is not None else 3 * heartbeat_ms
-        )
-        self.rpdo_timeout_ms = int(rpdo_timeout_ms)
+        self.tpdo_timeout_s = settings.tpdo_deadline_s(mode, ctrl.dt_s)
+        self.heartbeat_ms = int(settings.heartbeat_ms)
+        self.consumer_heartbeat_ms = settings.consumer_ms()
+        self.rpdo_timeout_ms = int(settings.rpdo_timeout_ms)
         self.master_node_id = int(master_node_id)
         self.capture = capture
         self.local_drives = list(local_drives)
         self.spin_s = spin_s
-        self.bad_rpdo_at = bad_rpdo_at
-        self.faults = faults or ControllerFaults()
         self.bitrate_bit_s = float(bitrate_bit_s)
         self.progress = progress
         self.progress_every_s = progress_every_s
         self.clock = clock
         self.node_clock = node_clock or clock
-        # plausibility: a measured move faster than jump_margin x the axis's no-load velocity is not physics
-        self.max_step_mm = [jump_margin * v * ctrl.dt_s for v in max_velocity_mm_s] if max_velocity_mm_s else None
-        self.max_lateness_s = max_lateness_s  # realtime: a SYNC later than this is an overrun fault (None: off)
-        self.start_tolerance_mm = start_tolerance_mm  # configure refuses drives further from start_mm (None: off)
+        self.start_tolerance_mm = settings.start_tolerance_mm  # configure refuses drives further from start_mm
         self.start_mm = start_mm
         # True: the path starts at the mean of the positions read at configure, the controller's reset takes
         # each axis's own; start_tolerance_mm then bounds the axes' spread instead of their distance to start_mm
-        self.start_from_measured = bool(start_from_measured)
+        self.start_from_measured = bool(settings.start_from_measured)
         self.echoes_own_frames = echoes_own_frames  # the bus hands our own frames back (udp_multicast)
         self._sync_echoes = 0  # own SYNCs whose echo is still due
-        self.fault: HilFault | None = None
         self.stop_request: str | None = None  # "sigint" | "sigterm": set from a signal handler
         self.stop_request_cycle: int | None = None  # the cycle running when it was set
         self.drive_info: dict = {}
@@ -322,28 +224,12 @@ class ControllerNode:
         self._nmt = can.Message(arbitration_id=C.COB_NMT, data=bytearray(C.NMT_DLC), is_extended_id=False)
         self._x = np.array(ctrl.axis_state["x_mm"], dtype=np.float64)
         self._y = np.zeros(self.n)
-        self._fresh = [False] * self.n
-        self._n_fresh = 0  # TPDOs fresh in this cycle
-        self._pos = [0] * self.n  # position counts of this cycle's TPDO per axis (to tell a duplicate from a conflict)
-        self._x_prev = [None] * self.n  # the last measured position, mm, and ...
-        self._x_prev_cycle = [0] * self.n  # ... its cycle
         # COB-IDs this node listens to: a 29-bit frame with one of these ids is a frame-format fault
         self._watched = {C.COB_SYNC, *self._axis_of_tpdo, *self._axis_of_emcy, *self._axis_of_hb, *self._sdo_reply}
-        self._status = [0] * self.n
-        self._misses = [0] * self.n
-        self._seen_active = [False] * self.n  # the drive's status word has shown ACTIVE in this run
-        self._owed = [0] * self.n  # SYNCs a drive missed whose late TPDO has not come yet ...
-        self._owed_until = [0] * self.n  # ... up to this cycle (a drive later than max_misses has faulted)
-        self._last_hb = [None] * self.n
-        self._last_hb_wall = [None] * self.n  # the same, on the wall clock
-        self._hb_state = [None] * self.n
         self._next_master_hb: float | None = None  # None: the master's heartbeat is not produced yet
-        self._collecting = False  # between SYNC and the TPDO deadline
         self._dirty = True  # frames sent since the local drives last ran
-        self._stopping = False  # in the safe stop: TPDOs only tell the drives' final state
         self.final_status: dict[int, int] = {}  # node -> status word of its TPDO after the hold
         self.counter = 0
-        self.cycle = 0
         # capture timestamps: origin (epoch s), lockstep cycle start (bus s) and bits sent in the cycle so far
         self._t_origin = float(int(time.time()))
         self._wall0 = (time.time(), clock())
@@ -368,6 +254,19 @@ class ControllerNode:
             ),
             0,
         )
+        # plausibility: a measured move faster than jump_margin x the axis's no-load velocity is not physics
+        max_step = [settings.jump_margin * v * ctrl.dt_s for v in max_velocity_mm_s] if max_velocity_mm_s else None
+        self.supervisor = Supervisor(self.node_ids, self.dt_s, self._x, self.counters, settings, max_step)
+
+    @property
+    def fault(self) -> HilFault | None:
+        """The first latched fault (the supervisor's), None while healthy."""
+        return self.supervisor.fault
+
+    @property
+    def cycle(self) -> int:
+        """The cycle running (0 before the run)."""
+        return self.supervisor.cycle
 
     # ------------------------------------------------------------ frames
     def _account(self, msg, is_rx: bool) -> None:
@@ -423,9 +322,6 @@ class ControllerNode:
         nxt = self._next_master_hb
         if nxt is None or self.heartbeat_ms <= 0:
             return
-        f = self.faults.mute_heartbeat_at
-        if f is not None and self.cycle >= f and self._pre_run is None:
-            return
         now = self.node_clock()
         if now >= nxt:
             self._send(self._hb)
@@ -451,6 +347,7 @@ class ControllerNode:
         return msg
 
     def _on_frame(self, msg) -> None:
+        """Frame intake: decode, and hand what it says to the supervisor. RT-safe."""
         cob = msg.arbitration_id
         if cob in self._own and not msg.is_extended_id:
             return
@@ -462,88 +359,43 @@ class ControllerNode:
         self._account(msg, True)
         if msg.is_error_frame or msg.is_remote_frame:
             return
+        sup = self.supervisor
         if msg.is_extended_id:
-            if cob in self._watched and self.fault is None and not self._stopping:
-                self._latch("frame-format", None, f"a 29-bit frame with id 0x{cob:X}, a CANopen 11-bit COB-ID here")
+            if cob in self._watched:
+                sup.on_extended_id(cob)
             return
         dlc = len(msg.data)
         i = self._axis_of_tpdo.get(cob)
         if i is not None:
-            if self._stopping:
+            if sup.stopping:
                 if dlc == C.TPDO1_DLC:
                     self.final_status[self.node_ids[i]] = C.decode_tpdo1(msg.data)[0]
             elif dlc != C.TPDO1_DLC:
                 c["tpdo_bad"] += 1
-            elif not self._collecting and not self._fresh[i]:
-                c["tpdo_stale"] += 1  # after its deadline (or before any SYNC)
-                if self._owed[i] > 0:
-                    self._owed[i] -= 1
-            elif self._fresh[i]:  # a second answer to this SYNC, before the deadline or after it
-                status, pos, _spool = C.decode_tpdo1(msg.data)
-                if status == self._status[i] and pos == self._pos[i]:
-                    c["tpdo_duplicate"] += 1  # the same frame twice: harmless
-                elif self._owed[i] > 0 and self.cycle <= self._owed_until[i]:
-                    # the drive missed an earlier SYNC's deadline (a host stall) and its late answer came first:
-                    # one producer's frames stay in order on CAN, so this one answers the current SYNC
-                    self._owed[i] -= 1
-                    c["tpdo_stale"] += 1
-                    self._status[i] = status
-                    self._pos[i] = pos
-                    self._x[i] = C.position_mm(pos)
-                else:  # two different answers to one SYNC, none owed: one of them is not the drive's
-                    self._latch(
-                        "tpdo-conflict",
-                        i,
-                        f"a second, different TPDO in one cycle (position {C.position_mm(self._pos[i]):.4f} then "
-                        f"{C.position_mm(pos):.4f} mm, status 0x{self._status[i]:04X} then 0x{status:04X})",
-                    )
             else:
                 status, pos, _spool = C.decode_tpdo1(msg.data)
-                self._fresh[i] = True
-                self._n_fresh += 1
-                self._status[i] = status
-                self._pos[i] = pos
-                self._x[i] = C.position_mm(pos)
-                c["tpdo_fresh"] += 1
+                sup.on_tpdo(i, status, pos)
             return
         if cob == C.COB_SYNC:
-            if self.fault is None and not self._stopping:
-                self._latch("sync-producer", None, "a SYNC this node did not send: a second SYNC producer on the bus")
+            sup.on_foreign_sync()
             return
         i = self._axis_of_hb.get(cob)
         if i is not None:
             if dlc >= 1:
-                c["heartbeats"] += 1
-                self._last_hb[i] = self.node_clock()
-                self._last_hb_wall[i] = self.clock()
-                self._hb_state[i] = C.decode_heartbeat(msg.data)
+                sup.on_heartbeat(i, C.decode_heartbeat(msg.data), self.node_clock(), self.clock())
             return
         i = self._axis_of_emcy.get(cob)
         if i is not None:
-            c["emcy"] += 1
             if dlc >= 3:
                 code, register = C.decode_emcy(msg.data)
             else:
                 code, register = C.EMCY_GENERIC, 0
-            if code != C.EMCY_NO_ERROR:
-                text = C.EMCY_TEXT.get(code, "manufacturer-specific error")
-                self._latch("emcy", i, f"EMCY 0x{code:04X} ({text}), error register 0x{register:02X}")
+            sup.on_emcy(i, code, register)
             return
         nid = self._sdo_reply.get(cob)
         if nid is not None and nid == self._sdo_waiting and bytes(msg.data[1:4]) == self._sdo_mux:
             self._sdo_data = bytes(msg.data)  # the answer to this request: index and sub-index match
         # (another one is the late answer to a request given up on: ignored)
-
-    def _latch(self, kind: str, axis: int | None, reason: str) -> None:
-        if self.fault is None:
-            self.fault = HilFault(
-                kind=kind,
-                node=self.node_ids[axis] if axis is not None else None,
-                axis=axis + 1 if axis is not None else None,
-                cycle=self.cycle,
-                t_s=self.cycle * self.dt_s,
-                reason=reason,
-            )
 
     # ------------------------------------------------------------ configuration (not RT-safe)
     def _sdo(self, node_id: int, request: bytes, what: str, timeout_s: float) -> bytes:
@@ -670,20 +522,21 @@ class ControllerNode:
                 )
         if self.start_from_measured:
             self._start_where_the_axes_are([info[nid]["position_mm"] for nid in self.node_ids])
-        self._hb_state = [None] * self.n
+        sup = self.supervisor
+        sup.hb_state = [None] * self.n
         self._nmt_command(C.NMT_START, 0)
-        while any(st != C.STATE_OPERATIONAL for st in self._hb_state):
+        while any(st != C.STATE_OPERATIONAL for st in sup.hb_state):
             if self.stop_request is not None:
                 raise StopRequested(self.stop_request)
             remaining = end - self.clock()
             if remaining <= 0:
-                late = [self.node_ids[i] for i, st in enumerate(self._hb_state) if st != C.STATE_OPERATIONAL]
+                late = [self.node_ids[i] for i, st in enumerate(sup.hb_state) if st != C.STATE_OPERATIONAL]
                 raise NodeError(f"node(s) {', '.join(map(str, late))} did not report OPERATIONAL after NMT start")
             self._recv(min(remaining, 0.05))
         now = self.node_clock()
-        self._last_hb = [now] * self.n  # monitoring starts now
-        self._last_hb_wall = [self.clock()] * self.n
-        self.fault = None  # an EMCY from before the reset above is history: every drive is in HOLD now
+        sup.last_hb = [now] * self.n  # monitoring starts now
+        sup.last_hb_wall = [self.clock()] * self.n
+        sup.fault = None  # an EMCY from before the reset above is history: every drive is in HOLD now
         self.drive_info = info
         return info
 
@@ -708,6 +561,16 @@ class ControllerNode:
         self._service_local()
         while self._recv(0.0) is not None:
             pass
+
+    def stopped_before_run(self, request: str) -> HilLog:
+        """A stop request (``sigint`` / ``sigterm``) during configure: abandon, the fault latched, no cycle run.
+
+        Returns the empty log of ``run(0)`` (with its safe stop). Not RT-safe.
+        """
+        self.abandon()
+        self.supervisor.cycle = 0
+        self.supervisor.stop_requested(request, None)
+        return self.run(0)
 
     # ------------------------------------------------------------ the cyclic run
     def run(self, n_cycles: int) -> HilLog:
@@ -741,7 +604,8 @@ class ControllerNode:
         try:
             k = self._loop(log, n_cycles)
         except Exception as exc:  # never escape the loop with the valves moving: latch, then the safe stop
-            self._latch("internal-error", None, f"internal error in the cyclic loop: {type(exc).__name__}: {exc}")
+            reason = f"internal error in the cyclic loop: {type(exc).__name__}: {exc}"
+            self.supervisor.latch("internal-error", None, reason)
             k = self.cycle
         finally:
             if gc_enabled:
@@ -775,17 +639,17 @@ class ControllerNode:
         script = self.script
         ax = ctrl.axis_state
         cs = ctrl.state
+        sup = self.supervisor
         x, y = self._x, self._y
-        fresh, misses, status = self._fresh, self._misses, self._status
         clock = self.clock
-        bus_clock = self.node_clock if isinstance(self.node_clock, BusClock) else None
+        node_clock = self.node_clock
+        bus_clock = node_clock if isinstance(node_clock, BusClock) else None
         c = self.counters
         realtime = self.mode == "realtime"
         dt = self.dt_s
         sync = self._sync
         rpdos = self._rpdo
         lsb = self.lsb_v
-        mute_rpdo = self.faults.mute_rpdo_at
         progress = self.progress
         t_wall0 = clock()
         next_progress = t_wall0 + self.progress_every_s
@@ -793,10 +657,9 @@ class ControllerNode:
         t0 = t_wall0 + dt
         k = 0
         for k in range(n_cycles):
-            self.cycle = k
+            sup.cycle = k
             if self.stop_request is not None:
-                name = "SIGINT" if self.stop_request == "sigint" else "SIGTERM"
-                self._latch(self.stop_request, None, f"stopped by {name} (received in cycle {self.stop_request_cycle})")
+                sup.stop_requested(self.stop_request, self.stop_request_cycle)
                 return k
             t_start = clock()
             if realtime:
@@ -806,19 +669,14 @@ class ControllerNode:
                 log.lateness_s[k] = late
                 if late > worst_late:
                     worst_late = late
-                if self.max_lateness_s is not None and late > self.max_lateness_s:
-                    self._latch(
-                        "overrun",
-                        None,
-                        f"SYNC {late * 1e3:.1f} ms after its deadline (limit {self.max_lateness_s * 1e3:g} ms)",
-                    )
+                if sup.check_lateness(late):
                     return k
                 t_start = now  # cycle time: the work after the deadline, not the wait
             # frames of the previous period that came after its deadline
-            self._collecting = False
+            sup.collecting = False
             while self._recv(0.0) is not None:
                 pass
-            if self.fault is not None:
+            if sup.fault is not None:
                 return k
             if bus_clock is not None:
                 bus_clock.t = k * dt
@@ -826,71 +684,23 @@ class ControllerNode:
             self._cycle_bits = 0
             self.counter = C.next_sync_counter(self.counter)
             C.encode_sync(sync.data, self.counter)
-            for i in range(N):
-                fresh[i] = False
-            self._n_fresh = 0
-            self._collecting = True
+            sup.begin_collection()
             self._send(sync)
             deadline = clock() + self.tpdo_timeout_s  # from the SYNC as sent (its lateness is logged above)
-            while self._n_fresh < N and self.fault is None:
+            while sup.n_fresh < N and sup.fault is None:
                 remaining = deadline - clock()
                 if remaining <= 0.0:  # at the deadline: what is in the receive queue still counts
-                    while self._n_fresh < N and self._recv(0.0) is not None:
+                    while sup.n_fresh < N and self._recv(0.0) is not None:
                         pass
                     break
                 self._recv(min(remaining, 0.05))
                 # a long deadline never outlives a silent drive: its heartbeat's age in wall time (in lockstep
                 # the bus time stands still while the master waits)
-                now = clock()
-                for i in range(N):
-                    if not fresh[i] and now - self._last_hb_wall[i] > self.heartbeat_timeout_s:
-                        self._latch("heartbeat-lost", i, f"no heartbeat for {now - self._last_hb_wall[i]:.3f} s")
-            got = self._n_fresh
-            self._collecting = False
-            # supervision
-            if got < N and self.fault is None:
-                c["deadline_misses"] += 1
-                for i in range(N):
-                    if not fresh[i]:
-                        c["tpdo_missing"] += 1
-                        misses[i] += 1
-                        self._owed[i] += 1  # its answer may still come, late: then it is not a second producer
-                        self._owed_until[i] = k + self.max_misses + 1
-                        log.held[k, i] = True
-                        if misses[i] > self.max_misses:
-                            self._latch("tpdo-timeout", i, f"no valid TPDO for {misses[i]} consecutive cycles")
-            # HOLD is what a drive reports until the first RPDO (cycle 0's) takes effect at the next SYNC; a drive
-            # that answers late answers those SYNCs late too, so HOLD is accepted until it has been seen ACTIVE,
-            # in the first START_HOLD_CYCLES cycles only (a drive that does not leave HOLD is a fault)
-            start_window = k < START_HOLD_CYCLES
-            max_step = self.max_step_mm
-            for i in range(N):
-                if fresh[i]:
-                    misses[i] = 0
-                    if max_step is not None:
-                        prev = self._x_prev[i]
-                        if prev is not None and abs(x[i] - prev) > max_step[i] * (k - self._x_prev_cycle[i]):
-                            self._latch(
-                                "position-jump",
-                                i,
-                                f"position moved {x[i] - prev:+.4f} mm in {k - self._x_prev_cycle[i]} cycle(s), more "
-                                f"than {max_step[i]:.4f} mm per cycle (twice the axis's no-load velocity)",
-                            )
-                        self._x_prev[i] = x[i]
-                        self._x_prev_cycle[i] = k
-                    log.status_word[k, i] = status[i]
-                    state = status[i] & C.SW_STATE_MASK
-                    if state == C.ACTIVE:
-                        self._seen_active[i] = True
-                    elif not (state == C.HOLD and start_window and not self._seen_active[i]):
-                        self._latch(
-                            "drive-state",
-                            i,
-                            f"status word 0x{status[i]:04X}: the drive is in {C.device_state_name(status[i])}, "
-                            "not ACTIVE",
-                        )
-            self._check_heartbeats()
-            if self.fault is not None:
+                sup.check_silent_drives(clock())
+            sup.collecting = False
+            sup.end_of_collection(k, log.held, log.status_word)
+            sup.check_heartbeats(node_clock())
+            if sup.fault is not None:
                 return k
             if script is not None:  # a command script (drsc_rt.motion): its commands due now, before the step
                 script.give(ctrl, k)
@@ -906,16 +716,12 @@ class ControllerNode:
             log.fault[k] = code
             if code:
                 axis = int(cs[0]["fault_axis"])
-                self._latch("controller-fault", axis if axis >= 0 else None, ctrl.fault_message or "controller fault")
+                sup.latch("controller-fault", axis if axis >= 0 else None, ctrl.fault_message or "controller fault")
                 return k + 1
-            if mute_rpdo is None or k < mute_rpdo:
-                for i in range(N):
-                    m = rpdos[i]
-                    C.encode_rpdo1(m.data, C.CW_ACTIVE, C.setpoint_counts(y[i], lsb[i]))
-                    if self.bad_rpdo_at == k and i == 0:  # one byte short: the drive must refuse it
-                        self._send(can.Message(arbitration_id=m.arbitration_id, data=m.data[:-1], is_extended_id=False))
-                        continue
-                    self._send(m)
+            for i in range(N):
+                m = rpdos[i]
+                C.encode_rpdo1(m.data, C.CW_ACTIVE, C.setpoint_counts(y[i], lsb[i]))
+                self._send(m)
             t_end = clock()
             log.cycle_time_s[k] = t_end - t_start
             if progress is not None and t_end >= next_progress:
@@ -931,19 +737,10 @@ class ControllerNode:
                 )
         return n_cycles
 
-    def _check_heartbeats(self) -> None:
-        """Latch a drive whose heartbeat is too old or not OPERATIONAL. RT-safe."""
-        now = self.node_clock()
-        for i in range(self.n):
-            if now - self._last_hb[i] > self.heartbeat_timeout_s:
-                self._latch("heartbeat-lost", i, f"no heartbeat for {now - self._last_hb[i]:.3f} s")
-            elif self._hb_state[i] is not None and self._hb_state[i] != C.STATE_OPERATIONAL:
-                self._latch("nmt-state", i, f"heartbeat reports NMT state 0x{self._hb_state[i]:02X}, not operational")
-
     def _safe_stop(self) -> None:
         """HOLD to every drive (RPDO + one SYNC to apply it), then NMT pre-operational to all. Not RT-safe."""
-        self._collecting = False
-        self._stopping = True
+        self.supervisor.collecting = False
+        self.supervisor.stopping = True
         for m in self._rpdo:
             C.encode_rpdo1(m.data, C.CW_HOLD, 0)
             self._send(m)

@@ -31,11 +31,23 @@ from drsc_rt import scenario as S
 from drsc_rt.errors import ConfigError
 from drsc_rt.simulation import SimResult, simulate_loop
 from hil import codec as C
-from hil.bus import DEFAULT_INTERFACE, Capture, FaultyTx, TxFaults, bus_info, close_bus, open_bus, parse_bus_spec
-from hil.controller import BusClock, ControllerFaults, ControllerNode, HilFault, HilLog, StopRequested
+from hil.bus import (
+    DEFAULT_INTERFACE,
+    Capture,
+    ControllerFaults,
+    ControllerFaultTx,
+    FaultyTx,
+    TxFaults,
+    bus_info,
+    close_bus,
+    open_bus,
+    parse_bus_spec,
+)
+from hil.controller import BusClock, ControllerNode, HilFault, HilLog, StopRequested
 from hil.drive import DriveFaults, DriveNode
 from hil.errors import HilError
 from hil.rt import RealtimeScope, lateness_stats
+from hil.supervisor import SupervisionSettings
 from plant.model import axis_params
 
 __all__ = [
@@ -193,63 +205,51 @@ def run_controller(
     bus,
     resolved: dict,
     *,
+    settings: SupervisionSettings | None = None,
     node_ids=None,
     mode: str = "lockstep",
     local_drives=(),
     capture_path: str | None = None,
     rt_priority: int | None = None,
-    tpdo_timeout_s: float | None = None,
-    max_misses: int = 3,
-    heartbeat_ms: int = 100,
-    heartbeat_timeout_s: float | None = None,
-    consumer_heartbeat_ms: int | None = None,
-    rpdo_timeout_ms: int = 100,
     wait_nodes_s: float = 10.0,
     bus_config: dict | None = None,
     tx_faults: TxFaults | None = None,
     controller_faults: ControllerFaults | None = None,
-    bad_rpdo_at: int | None = None,
     node_clock=None,
     progress=None,
-    max_lateness_s: float | None = 0.1,
-    start_tolerance_mm: float | None = 1.0,
-    start_from_measured: bool = False,
 ) -> HilResult:
     """Configure the drives, run the scenario over CAN from the controller's side, safe stop. Not RT-safe.
 
+    ``settings``: the supervision (None: SupervisionSettings()'s defaults). ``tx_faults`` and
+    ``controller_faults``: test hooks on the master's sent frames (hil.bus.FaultyTx, ControllerFaultTx).
     Raises NodeError when a drive cannot be configured (after NMT
     pre-operational to all); everything during the run is a fault in the
     result, never an exception.
     """
+    settings = settings if settings is not None else SupervisionSettings()
     ids = check_node_ids(resolved, node_ids)
     ctrl, _plant = S.build(resolved)  # the plant only gives the bumpless start command y_rest
     info = bus_info(bus_config)
     capture = Capture(capture_path, channel=info["channel"]) if capture_path else None
     tx = FaultyTx(bus, tx_faults) if tx_faults is not None and tx_faults.active else bus
+    if controller_faults is not None and controller_faults.active:
+        tx = ControllerFaultTx(
+            tx, controller_faults, [C.COB_RPDO1 + v for v in ids], C.COB_HEARTBEAT + C.MASTER_NODE_ID
+        )
     node = ControllerNode(
         tx,
         ctrl,
         ids,
         full_scale_v(resolved),
+        settings=settings,
         mode=mode,
-        tpdo_timeout_s=tpdo_timeout_s,
-        max_misses=max_misses,
-        heartbeat_ms=heartbeat_ms,
-        heartbeat_timeout_s=heartbeat_timeout_s,
-        consumer_heartbeat_ms=consumer_heartbeat_ms,
-        rpdo_timeout_ms=rpdo_timeout_ms,
         capture=capture,
         local_drives=local_drives,
-        bad_rpdo_at=bad_rpdo_at,
-        faults=controller_faults,
         bitrate_bit_s=info["bitrate"] or 1e6,
         progress=progress,
         node_clock=node_clock,
         max_velocity_mm_s=[t["max_velocity_mm_s"] for t in resolved["plant"].values()],
-        max_lateness_s=max_lateness_s,
-        start_tolerance_mm=start_tolerance_mm,
         start_mm=resolved["path"]["start_mm"],
-        start_from_measured=start_from_measured,
         echoes_own_frames=info["interface"] == "udp_multicast",
     )
     if resolved.get("commands"):  # the scenario's (or --commands FILE's) command script, given cycle by cycle
@@ -264,10 +264,7 @@ def run_controller(
             try:
                 node.configure(timeout_s=wait_nodes_s)
             except StopRequested as stop:
-                node.abandon()
-                node.cycle = 0
-                node._latch(str(stop), None, f"stopped by {'SIGINT' if str(stop) == 'sigint' else 'SIGTERM'}")
-                log = node.run(0)
+                log = node.stopped_before_run(str(stop))
             except Exception:
                 try:
                     node.abandon()
@@ -298,6 +295,7 @@ def run_hil(
     resolved: dict,
     bus_config: dict | str | None = None,
     *,
+    settings: SupervisionSettings | None = None,
     node_ids=None,
     mode: str = "lockstep",
     capture_path: str | None = None,
@@ -306,22 +304,13 @@ def run_hil(
     drive_tx_faults: dict | None = None,
     controller_tx_faults: TxFaults | None = None,
     controller_faults: ControllerFaults | None = None,
-    bad_rpdo_at: int | None = None,
-    tpdo_timeout_s: float | None = None,
-    max_misses: int = 3,
-    heartbeat_ms: int = 100,
-    heartbeat_timeout_s: float | None = None,
-    consumer_heartbeat_ms: int | None = None,
-    rpdo_timeout_ms: int = 100,
     progress=None,
-    max_lateness_s: float | None = 0.1,
-    start_tolerance_mm: float | None = 1.0,
-    start_from_measured: bool = False,
 ) -> HilResult:
     """Controller and every drive in this process and thread, each on its own handle of the bus ``bus_config``.
 
     ``bus_config``: keyword arguments of ``can.Bus`` (None: a private
-    in-process channel of hil/inproc.py; a str: a deprecated ``--bus`` spec). ``drive_faults``
+    in-process channel of hil/inproc.py; a str: a deprecated ``--bus`` spec). ``settings``: the
+    supervision (run_controller's). ``drive_faults``
     maps a 0-based axis to DriveFaults, ``drive_tx_faults`` a 0-based axis to
     TxFaults on that drive's sent frames. In lockstep every node runs on the
     simulated bus time (``BusClock``), so watchdogs fire after exact numbers
@@ -352,26 +341,17 @@ def run_hil(
         return run_controller(
             cbus,
             resolved,
+            settings=settings,
             node_ids=ids,
             mode=mode,
             local_drives=drives,
             capture_path=capture_path,
             rt_priority=rt_priority,
-            tpdo_timeout_s=tpdo_timeout_s,
-            max_misses=max_misses,
-            heartbeat_ms=heartbeat_ms,
-            heartbeat_timeout_s=heartbeat_timeout_s,
-            consumer_heartbeat_ms=consumer_heartbeat_ms,
-            rpdo_timeout_ms=rpdo_timeout_ms,
             bus_config=bus_config,
             tx_faults=controller_tx_faults,
             controller_faults=controller_faults,
-            bad_rpdo_at=bad_rpdo_at,
             node_clock=clock,
             progress=progress,
-            max_lateness_s=max_lateness_s,
-            start_tolerance_mm=start_tolerance_mm,
-            start_from_measured=start_from_measured,
         )
     finally:
         for b in buses:

@@ -32,14 +32,14 @@ import pytest
 
 from drsc_rt import scenario as S
 from hil import codec as C
-from hil.bus import TxFaults, close_bus, open_bus, parse_bus_spec
-from hil.controller import ControllerFaults
+from hil.bus import ControllerFaults, TxFaults, close_bus, open_bus, parse_bus_spec
 from hil.drive import DriveFaults
 from hil.output import write_hil_run
 from hil.run import hil_summary, make_drives, prepare, run_controller, run_hil
+from hil.supervisor import SupervisionSettings
 from hil.testing import Forger, no_bus_leak  # noqa: F401  (autouse)
 
-FAST = {"tpdo_timeout_s": 0.02}
+FAST = {"settings": SupervisionSettings(tpdo_timeout_s=0.02)}
 
 
 @dataclass(frozen=True)
@@ -52,6 +52,7 @@ class Row:
     node: int | None = None  # the node the fault names (None: the whole bus / the controller)
     reason: str = ""  # a text the fault's reason contains
     run: dict = field(default_factory=dict)  # keyword arguments of run_hil
+    settings: dict = field(default_factory=dict)  # SupervisionSettings changes (the test's TPDO deadline: 20 ms)
     controller: dict = field(default_factory=dict)  # [controller] changes of the scenario
     mode: str = "drsc"
     forger: str | None = None  # a third node forging frames (hil.testing.Forger) at SYNC at + 1
@@ -69,12 +70,13 @@ ROWS = (
     Row("emcy-lost", "drive 1 faults and its EMCY is lost: only its status word says so", 50, "drive-state", 1, 1,
         "FAULT_HOLD", run={"drive_faults": {0: DriveFaults(emcy_at=50)},
                            "drive_tx_faults": {0: TxFaults(loss_rate=1.0, cob_ids=frozenset({C.COB_EMCY + 1}))}}),
-    Row("bad-rpdo", "an RPDO one byte short at drive 1", 20, "emcy", 1, 1, "0x8210", run={"bad_rpdo_at": 20}),
+    Row("bad-rpdo", "an RPDO one byte short at drive 1", 20, "emcy", 1, 1, "0x8210",
+        run={"controller_faults": ControllerFaults(bad_rpdo_at=20)}),
     Row("master-heartbeat", "the master's heartbeat stops (drive watchdog 0x1016, 30 ms)", 100, "emcy", 25, None,
-        "0x8130", run={"controller_faults": ControllerFaults(mute_heartbeat_at=100), "heartbeat_ms": 10,
-                       "consumer_heartbeat_ms": 30}),
+        "0x8130", run={"controller_faults": ControllerFaults(mute_heartbeat_at=100)},
+        settings={"heartbeat_ms": 10, "consumer_heartbeat_ms": 30}),
     Row("rpdo-stop", "the master's RPDOs stop (drive watchdog 0x1400:05, 10 ms)", 100, "emcy", 15, None, "0x8250",
-        run={"controller_faults": ControllerFaults(mute_rpdo_at=100), "rpdo_timeout_ms": 10}),
+        run={"controller_faults": ControllerFaults(mute_rpdo_at=100)}, settings={"rpdo_timeout_ms": 10}),
     Row("position-jump", "drive 1's position jumps by 500 mm", 40, "position-jump", 1, 1,
         run={"drive_faults": {0: DriveFaults(offset_at=40, offset_mm=500.0)}}),
     Row("forged-tpdo", "a third node sends a second, different TPDO of drive 2", 149, "tpdo-conflict", 1, 2,
@@ -82,7 +84,7 @@ ROWS = (
     Row("forged-sync", "a third node sends a SYNC", 149, "sync-producer", 1, forger="sync"),
     Row("extended-id", "a 29-bit frame on drive 2's TPDO identifier", 149, "frame-format", 1, forger="extended"),
     Row("overrun", "a SYNC later than --max-lateness-ms (0 ms: any lateness)", 0, "overrun", 0,
-        run={"mode": "realtime", "max_lateness_s": 0.0}, duration_s=0.05),
+        run={"mode": "realtime"}, settings={"max_lateness_s": 0.0}, duration_s=0.05),
     Row("stuck-sensor", "drive 2's position freezes, its axis moves on (DRSC waits for it)", 150,
         "controller-fault", 450, 2, "standstill", run={"drive_faults": {1: DriveFaults(freeze_at=150)}},
         controller={"standstill_time_s": 0.2}, duration_s=1.0),
@@ -108,7 +110,8 @@ def run_row(row: Row, capture: Path):
     """Run one row; return the HilResult and the drives that were on the bus."""
     resolved = resolved_for(row)
     if row.forger is None:
-        res = run_hil(resolved, capture_path=str(capture), **{**FAST, **row.run})
+        settings = SupervisionSettings(**{"tpdo_timeout_s": 0.02, **row.settings})
+        res = run_hil(resolved, capture_path=str(capture), settings=settings, **row.run)
         return res, res.drive_nodes
     spec = parse_bus_spec("virtual")
     buses = [open_bus(spec) for _ in range(4)]

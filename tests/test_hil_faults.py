@@ -21,13 +21,18 @@ import pytest
 
 from drsc_rt import cli
 from hil import codec as C
-from hil.bus import TxFaults
-from hil.controller import ControllerFaults
+from hil.bus import ControllerFaults, TxFaults
 from hil.drive import DriveFaults
 from hil.run import hil_summary, prepare, run_hil, simulate_reference
+from hil.supervisor import SupervisionSettings
 from hil.testing import Forger, no_bus_leak  # noqa: F401  (autouse)
 
-FAST = {"tpdo_timeout_s": 0.02}  # a missing TPDO costs 20 ms of wall time, not 1 s
+FAST = {"settings": SupervisionSettings(tpdo_timeout_s=0.02)}  # a missing TPDO costs 20 ms of wall time, not 1 s
+
+
+def fast(**supervision) -> dict:
+    """FAST with more supervision settings."""
+    return {"settings": SupervisionSettings(**{"tpdo_timeout_s": 0.02, **supervision})}
 
 
 @pytest.fixture(scope="module")
@@ -95,7 +100,7 @@ def test_a_drive_behind_from_the_start_is_not_a_drive_state_fault(short):
 
 
 def test_a_drive_that_stays_in_hold_is_a_fault_after_the_start_window(short):
-    from hil.controller import START_HOLD_CYCLES
+    from hil.supervisor import START_HOLD_CYCLES
 
     # the master's RPDOs to drive 1 never arrive: it stays in HOLD; accepted for START_HOLD_CYCLES cycles only
     lost = TxFaults(loss_rate=1.0, cob_ids=frozenset({C.COB_RPDO1 + 1}))
@@ -150,9 +155,7 @@ def test_a_drive_that_stops(short, tmp_path):
         short,
         drive_faults={1: DriveFaults(stop_at=120)},
         capture_path=str(log),
-        heartbeat_ms=20,
-        heartbeat_timeout_s=0.05,
-        **FAST,
+        **fast(heartbeat_ms=20, heartbeat_timeout_s=0.05),
     )
     f = res.fault
     assert f is not None and f.node == 2 and f.axis == 2
@@ -202,7 +205,7 @@ def test_a_step_within_one_cycle_of_motion_is_not_refused(short):
 
 def test_a_command_the_drive_cannot_accept(short):
     # RPDO1 one byte short of its mapping: EMCY 0x8210 (CiA 301), FAULT_HOLD, seen by the master one cycle on
-    res = run_hil(short, bad_rpdo_at=20, **FAST)
+    res = run_hil(short, controller_faults=ControllerFaults(bad_rpdo_at=20), **FAST)
     f = res.fault
     assert f.kind == "emcy" and f.node == 1 and "0x8210" in f.reason and f.cycle == 21
     assert res.drive_nodes[0].state == C.FAULT_HOLD
@@ -297,7 +300,8 @@ def test_a_stuck_sensor_is_found_by_the_controllers_standstill_check(scenarios):
 
 
 def test_a_late_sync_is_an_overrun(short):
-    res = run_hil(short, mode="realtime", max_lateness_s=0.0)  # any lateness at all: the first cycle faults
+    # any lateness at all: the first cycle faults
+    res = run_hil(short, mode="realtime", settings=SupervisionSettings(max_lateness_s=0.0))
     assert res.fault.kind == "overrun" and res.fault.cycle == 0 and "after its deadline" in res.fault.reason
 
 
@@ -364,7 +368,7 @@ def test_start_from_measured_starts_the_path_where_the_axes_are(short):
     try:
         start = short["path"]["start_mm"] + 15.0
         drives = _drives_at(short, dbuses, [start - 0.3, start + 0.3])
-        res = run_controller(cbus, short, local_drives=drives, start_from_measured=True, **FAST)
+        res = run_controller(cbus, short, local_drives=drives, **fast(start_from_measured=True))
     finally:
         close_bus(cbus)
         for b in dbuses:
@@ -395,7 +399,7 @@ def test_start_from_measured_refuses_axes_that_are_apart(short):
     try:
         drives = _drives_at(short, dbuses, [-40.0, -37.0])  # 3 mm apart, tolerance 1 mm
         with pytest.raises(NodeError, match=r"the axes are 3\.000 mm apart .* more than --start-tolerance-mm 1"):
-            run_controller(cbus, short, local_drives=drives, start_from_measured=True, **FAST)
+            run_controller(cbus, short, local_drives=drives, **fast(start_from_measured=True))
         assert all(d.nmt_state == C.STATE_PRE_OPERATIONAL for d in drives)
     finally:
         close_bus(cbus)
@@ -407,10 +411,8 @@ def test_drive_detects_the_master_heartbeat_lost(short):
     """Consumer heartbeat 0x1016 = 30 ms on a 10 ms master heartbeat: EMCY 0x8130, FAULT_HOLD, 31 cycles on."""
     res = run_hil(
         short,
-        heartbeat_ms=10,
-        consumer_heartbeat_ms=30,
         controller_faults=ControllerFaults(mute_heartbeat_at=100),
-        **FAST,
+        **fast(heartbeat_ms=10, consumer_heartbeat_ms=30),
     )
     f = res.fault
     # the master's last heartbeat went out in cycle 90 (every 10 ms: 90, then 100 was muted); the drives find
@@ -424,7 +426,7 @@ def test_drive_detects_the_master_heartbeat_lost(short):
 
 def test_drive_detects_rpdos_stopping(short):
     """RPDO1 event timer 0x1400:05 = 10 ms: no RPDO from cycle 200 on -> EMCY 0x8250 and FAULT_HOLD at 210."""
-    res = run_hil(short, rpdo_timeout_ms=10, controller_faults=ControllerFaults(mute_rpdo_at=200), **FAST)
+    res = run_hil(short, controller_faults=ControllerFaults(mute_rpdo_at=200), **fast(rpdo_timeout_ms=10))
     f = res.fault
     # the last RPDO (cycle 199) reached the drives at bus time 199 ms; at the SYNC of cycle 210 it is 11 ms old
     assert f.kind == "emcy" and "0x8250" in f.reason and f.cycle == 210, f
@@ -433,7 +435,7 @@ def test_drive_detects_rpdos_stopping(short):
 
 
 def test_no_watchdog_fires_in_a_healthy_run(short, reference):
-    res = run_hil(short, heartbeat_ms=10, consumer_heartbeat_ms=15, rpdo_timeout_ms=2, **FAST)
+    res = run_hil(short, **fast(heartbeat_ms=10, consumer_heartbeat_ms=15, rpdo_timeout_ms=2))
     assert res.fault is None and all(not d.emcy_tx for d in res.drive_nodes)
     np.testing.assert_allclose(res.sim.x_mm, reference.x_mm, rtol=0, atol=1e-9)
     assert hil_summary(res)["drives_after_stop"] == {"1": "HOLD", "2": "HOLD"}
@@ -466,7 +468,7 @@ def test_a_drive_left_in_fault_is_reset_by_configure(short):
     t = threading.Thread(target=serve, name="drives")
     t.start()
     try:
-        res = run_controller(cbus, short, wait_nodes_s=10.0, tpdo_timeout_s=1.0)
+        res = run_controller(cbus, short, wait_nodes_s=10.0, settings=SupervisionSettings(tpdo_timeout_s=1.0))
     finally:
         stop.set()
         t.join(timeout=10.0)
@@ -511,8 +513,6 @@ def test_a_dead_drive_cannot_hang_an_endless_deadline(short):
     res = run_hil(
         short,
         drive_faults={1: DriveFaults(stop_at=30)},
-        tpdo_timeout_s=3600.0,
-        heartbeat_ms=10,
-        heartbeat_timeout_s=0.05,
+        settings=SupervisionSettings(tpdo_timeout_s=3600.0, heartbeat_ms=10, heartbeat_timeout_s=0.05),
     )
     assert res.fault.kind == "heartbeat-lost" and res.fault.node == 2 and res.fault.cycle == 30
