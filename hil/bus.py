@@ -222,15 +222,19 @@ class ControllerFaults:
     ``mute_rpdo_at``: from that cycle on its cyclic RPDOs (control word ACTIVE) do not (SYNC goes on; the
     safe stop's HOLD RPDOs do).
     ``bad_rpdo_at``: in that cycle the first drive's RPDO goes out one byte short (the drive must refuse it).
+    ``lose_holds``: the first drive's first ``lose_holds`` HOLD RPDOs (control word HOLD: the safe stop's)
+    do not reach the bus (the stop must see that the drive did not hold, and send it again).
     """
 
     mute_heartbeat_at: int | None = None
     mute_rpdo_at: int | None = None
     bad_rpdo_at: int | None = None
+    lose_holds: int = 0
 
     @property
     def active(self) -> bool:
-        return any(v is not None for v in (self.mute_heartbeat_at, self.mute_rpdo_at, self.bad_rpdo_at))
+        cycles = (self.mute_heartbeat_at, self.mute_rpdo_at, self.bad_rpdo_at)
+        return any(v is not None for v in cycles) or self.lose_holds > 0
 
 
 class ControllerFaultTx:
@@ -249,6 +253,7 @@ class ControllerFaultTx:
         self._hb = heartbeat_cob_id
         self.syncs = 0  # SYNCs sent so far
         self.dropped = 0
+        self.holds_lost = 0
 
     def __getattr__(self, name):
         return getattr(self._bus, name)
@@ -264,7 +269,12 @@ class ControllerFaultTx:
         if cob == self._hb and f.mute_heartbeat_at is not None and cycle >= f.mute_heartbeat_at:
             self.dropped += 1
             return
-        if cob in self._rpdo and len(msg.data) == C.RPDO1_DLC and C.decode_rpdo1(msg.data)[0] == C.CW_ACTIVE:
+        control_word = C.decode_rpdo1(msg.data)[0] if cob in self._rpdo and len(msg.data) == C.RPDO1_DLC else None
+        if control_word == C.CW_HOLD and cob == self._first_rpdo and self.holds_lost < f.lose_holds:
+            self.holds_lost += 1
+            self.dropped += 1
+            return
+        if control_word == C.CW_ACTIVE:
             if f.mute_rpdo_at is not None and cycle >= f.mute_rpdo_at:
                 self.dropped += 1
                 return
@@ -395,7 +405,7 @@ def _configured(given: dict, key: str):
     except ValueError as exc:  # python-can parses CAN_CONFIG as JSON (json.JSONDecodeError is a ValueError)
         raise BusError(
             f"cannot read python-can's configuration: CAN_CONFIG or a config file is malformed ({exc}); "
-            'CAN_CONFIG must be a JSON object, e.g. \'{"bitrate": 500000}\''
+            "CAN_CONFIG must be a JSON object, e.g. '{\"bitrate\": 500000}'"
         ) from None
     for source in sources:
         value = source.get(key)

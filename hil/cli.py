@@ -12,7 +12,8 @@
     BUS       python-can's own options (can.cli.add_bus_arguments): -i INTERFACE -c CHANNEL
               -b BITRATE --fd --data-bitrate B --timing K=V ... --bus-kwargs K=V ...;
               --bus SPEC is their deprecated alias (hil.bus.parse_bus_spec)
-    timeouts  --heartbeat-ms --rpdo-timeout-ms --tpdo-timeout-ms --max-misses --wait-nodes
+    timeouts  --heartbeat-ms --rpdo-timeout-ms --tpdo-timeout-ms --max-misses --wait-nodes --stop-timeout-ms
+              --nmt-broadcast
     limits    --max-lateness-ms --start-tolerance-mm
 
 The bus and the exit status are described in ``HIL_EPILOG`` (the commands'
@@ -68,7 +69,8 @@ HIL_EPILOG = (
     + """
 exit status:
   0    the run completed
-  1    a fault latched, controller or drive: the JSON's "hil_fault" says which node, when and why
+  1    a fault latched, controller or drive: the JSON's "hil_fault" says which node, when and why;
+       or a drive did not confirm the safe stop (named in the JSON's "stop", "unconfirmed"), whatever ended the run
   2    bad input, or a bus or node error before the run (unknown scenario, bad option, --log suffix
        python-can cannot write, no bus configured, a drive that does not answer); one line on stderr;
        or an --out file that cannot be written (a full disk): the previous file is left as it was, and
@@ -234,6 +236,20 @@ def _controller_args(p) -> None:
         type=number(1e-3, 60000.0),
         metavar="MS",
         help="TPDO deadline after SYNC, ms (default: lockstep 1000, realtime dt/2)",
+    )
+    p.add_argument(
+        "--stop-timeout-ms",
+        type=number(20.0, 60000.0),
+        default=300.0,
+        metavar="MS",
+        help="the safe stop's confirmation: 3 attempts of HOLD + SYNC, each waiting for the TPDOs and then asking "
+        "an unconfirmed drive's status word by SDO, a sixth of this each; a drive not confirmed is a fault, ms "
+        "(default: %(default)s)",
+    )
+    p.add_argument(
+        "--nmt-broadcast",
+        action="store_true",
+        help="send NMT start and pre-operational to all nodes at once (node 0) instead of to each drive",
     )
     p.add_argument(
         "--max-lateness-ms",
@@ -470,14 +486,25 @@ def _raise_terminated(signum, frame):
 
 
 def _exit_status(result, summary: dict) -> int:
-    """The exit status of a finished run (its outputs already written), with its one line on stderr."""
+    """The exit status of a finished run (its outputs already written), with its one line on stderr.
+
+    A drive that did not confirm the safe stop is a fault (1) whatever else ended the run, but an internal
+    error (3).
+    """
     kind = result.fault.kind if result.fault is not None else None
-    if kind in ("sigint", "sigterm"):
-        print(f"drsc: stopped by {kind.upper()}: {result.fault.message()}", file=sys.stderr)
-        return _FAULT_EXIT[kind]
+    unconfirmed = result.stop.unconfirmed
     if kind == "internal-error":
         print(f"drsc: internal error during the run: {result.fault.message()}", file=sys.stderr)
         return EXIT_INTERNAL
+    if unconfirmed and kind not in (None, "stop-unconfirmed"):  # the first fault is named; this matters more
+        nodes = ", ".join(map(str, unconfirmed))
+        print(
+            f"drsc: fault latched: {summary['fault']}; the safe stop not confirmed by node(s) {nodes}", file=sys.stderr
+        )
+        return EXIT_FAULT
+    if kind in ("sigint", "sigterm"):
+        print(f"drsc: stopped by {kind.upper()}: {result.fault.message()}", file=sys.stderr)
+        return _FAULT_EXIT[kind]
     if kind is not None or summary["fault"]:
         print(f"drsc: fault latched: {summary['fault']}", file=sys.stderr)
         return EXIT_FAULT
@@ -682,6 +709,8 @@ def _run_options(args) -> dict:
         max_lateness_s=args.max_lateness_ms * 1e-3 if args.max_lateness_ms > 0 else None,
         start_tolerance_mm=args.start_tolerance_mm if args.start_tolerance_mm > 0 else None,
         start_from_measured=args.start_from_measured,
+        stop_timeout_s=args.stop_timeout_ms * 1e-3,
+        nmt_broadcast=args.nmt_broadcast,
     )
     return {"mode": args.mode, "capture_path": args.log, "rt_priority": args.rt_priority, "settings": settings}
 

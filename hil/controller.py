@@ -52,10 +52,32 @@ Per control period k (one thread does all of it: CAN I/O and the tick):
    the frame's integer setpoint (hil.codec.setpoint_counts, 16384 = 100 %).
 
 Safe stop, on a fault, a stop request, an internal error and at the end of
-a healthy run alike: every drive gets RPDO1 with control word 0x3 (HOLD:
-spool on the hold setpoint written at configure) and setpoint 0, one more
-SYNC so the synchronous RPDO takes effect, then NMT pre-operational to all
-nodes; ``fault`` says which node, when (cycle, t) and why.
+a healthy run alike, a sequence with acknowledgements (``_safe_stop``):
+
+1. the frames already waiting are taken in (a late TPDO of the last cycle
+   confirms nothing);
+2. every drive not yet confirmed gets RPDO1 with control word 0x3 (HOLD:
+   spool on the hold setpoint written at configure) and setpoint 0, then
+   one SYNC so the synchronous RPDO takes effect;
+3. its TPDO after that SYNC confirms the stop when its status word shows a
+   safe state (``SAFE_STATES``: HOLD, FAULT_HOLD, or the fail-safe DISABLED,
+   FAULT_DISABLED, INIT, NOT_READY);
+   a drive in another process gets one window for it
+   (``SupervisionSettings.stop_window_s``: ``stop_timeout_s`` / (2 x
+   STOP_ATTEMPTS), 50 ms by default); a drive still unconfirmed is asked
+   its status word 0x6041 by SDO (one window);
+4. steps 2-3 again, STOP_ATTEMPTS (3) times in all, for the drives still
+   unconfirmed: at most STOP_ATTEMPTS x (1 + unconfirmed drives) windows;
+5. NMT pre-operational to each drive (to all at once with ``nmt_broadcast``).
+
+``stop`` (a StopRecord) says which drive confirmed, how (TPDO or SDO) and
+when; a drive nothing confirmed latches ``stop-unconfirmed`` (unless a fault
+latched before: the first stays the one named) and is in
+``stop.unconfirmed``. A send, receive or SDO error during the stop is noted
+in ``stop.errors`` and the stop goes on. A capture that cannot be written
+(ENOSPC, EFBIG, ...) is closed off (``capture_error``) and latches
+``internal-error``: the run stops, the stop sequence runs without it.
+``fault`` says which node, when (cycle, t) and why.
 
 Clocks: ``clock`` (wall, perf_counter) times deadlines, lateness and the
 TPDO wait; ``node_clock`` times heartbeats (the master's and the drives')
@@ -82,7 +104,7 @@ from hil import codec as C
 from hil import od as OD
 from hil.errors import NodeError
 from hil.rt import wait_until
-from hil.supervisor import HilFault, SupervisionSettings, Supervisor
+from hil.supervisor import STOP_ATTEMPTS, HilFault, StopRecord, SupervisionSettings, Supervisor
 
 __all__ = ["ControllerNode", "HilFault", "HilLog", "BusClock", "SupervisionSettings"]
 
@@ -228,7 +250,11 @@ class ControllerNode:
         self._watched = {C.COB_SYNC, *self._axis_of_tpdo, *self._axis_of_emcy, *self._axis_of_hb, *self._sdo_reply}
         self._next_master_hb: float | None = None  # None: the master's heartbeat is not produced yet
         self._dirty = True  # frames sent since the local drives last ran
-        self.final_status: dict[int, int] = {}  # node -> status word of its TPDO after the hold
+        self.final_status: dict[int, int] = {}  # node -> status word that confirmed the safe stop
+        self.stop = StopRecord()  # what the safe stop confirmed
+        self.capture_error: str | None = None  # why the capture stopped, if it did
+        self._stop_t0 = 0.0  # clock when the safe stop's first HOLD went out
+        self._stop_confirming = False  # in the safe stop, after its first HOLD: a TPDO's status word may confirm it
         self.counter = 0
         # capture timestamps: origin (epoch s), lockstep cycle start (bus s) and bits sent in the cycle so far
         self._t_origin = float(int(time.time()))
@@ -292,7 +318,17 @@ class ControllerNode:
         if t < self._last_stamp:
             t = self._last_stamp
         self._last_stamp = t
-        cap.write(msg, t, is_rx)
+        self._capture_write(msg, t, is_rx)
+
+    def _capture_write(self, msg, t: float, is_rx: bool) -> None:
+        """One frame into the capture. A capture that cannot be written (ENOSPC, EFBIG, ...) is dropped: the
+        run does not go on without its record (an ``internal-error`` fault), the safe stop runs without it."""
+        try:
+            self.capture.write(msg, t, is_rx)
+        except Exception as exc:  # noqa: BLE001 - whatever the writer raises, the stop must not meet it again
+            self.capture = None
+            self.capture_error = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+            self.supervisor.latch("internal-error", None, f"the capture cannot be written: {self.capture_error}")
 
     def _flush_pre_run(self) -> None:
         """Lockstep: configure's frames go before SYNC 0, spaced by their bit times, ending at t = 0."""
@@ -302,7 +338,9 @@ class ControllerNode:
         total = sum(b for _, _, b in pending)
         t = self._t_origin - total / self.bitrate_bit_s
         for msg, is_rx, bits in pending:
-            self.capture.write(msg, t, is_rx)
+            if self.capture is None:
+                break
+            self._capture_write(msg, t, is_rx)
             t += bits / self.bitrate_bit_s
         self._last_stamp = self._t_origin
 
@@ -368,8 +406,9 @@ class ControllerNode:
         i = self._axis_of_tpdo.get(cob)
         if i is not None:
             if sup.stopping:
-                if dlc == C.TPDO1_DLC:
-                    self.final_status[self.node_ids[i]] = C.decode_tpdo1(msg.data)[0]
+                if dlc == C.TPDO1_DLC and self._stop_confirming:
+                    status = C.decode_tpdo1(msg.data)[0]
+                    self.stop.confirm(self.node_ids[i], status, "TPDO", self.clock() - self._stop_t0)
             elif dlc != C.TPDO1_DLC:
                 c["tpdo_bad"] += 1
             else:
@@ -404,7 +443,7 @@ class ControllerNode:
         self._send(msg)
         end = self.clock() + timeout_s
         while self._sdo_data is None:
-            if self.stop_request is not None:
+            if self.stop_request is not None and not self.supervisor.stopping:
                 raise StopRequested(self.stop_request)
             remaining = end - self.clock()
             if remaining <= 0:
@@ -438,6 +477,21 @@ class ControllerNode:
     def _nmt_command(self, command: int, node_id: int = 0) -> None:
         C.encode_nmt(self._nmt.data, command, node_id)
         self._send(self._nmt)
+
+    def _nmt_all(self, command: int, safe: bool = False) -> None:
+        """``command`` to every drive: one NMT frame per node, or one to all (node 0) with ``nmt_broadcast``.
+
+        ``safe``: a send error is recorded in ``stop.errors`` and the other nodes still get theirs.
+        """
+        targets = [0] if self.settings.nmt_broadcast else self.node_ids
+        for nid in targets:
+            if safe:
+                try:
+                    self._nmt_command(command, nid)
+                except Exception as exc:  # noqa: BLE001
+                    self._stop_error(exc)
+            else:
+                self._nmt_command(command, nid)
 
     def _wait_for_node(self, nid: int, end: float) -> int:
         """Device type 0x1000 of ``nid``, asked until it answers or ``end`` (clock) passes."""
@@ -524,7 +578,7 @@ class ControllerNode:
             self._start_where_the_axes_are([info[nid]["position_mm"] for nid in self.node_ids])
         sup = self.supervisor
         sup.hb_state = [None] * self.n
-        self._nmt_command(C.NMT_START, 0)
+        self._nmt_all(C.NMT_START)
         while any(st != C.STATE_OPERATIONAL for st in sup.hb_state):
             if self.stop_request is not None:
                 raise StopRequested(self.stop_request)
@@ -555,9 +609,9 @@ class ControllerNode:
         self.start_mm = start
 
     def abandon(self) -> None:
-        """After a failed or interrupted configure: NMT pre-operational to all nodes (PDOs off). Not RT-safe."""
+        """After a failed or interrupted configure: NMT pre-operational to every drive (PDOs off). Not RT-safe."""
         self._flush_pre_run()
-        self._nmt_command(C.NMT_PRE_OPERATIONAL, 0)
+        self._nmt_all(C.NMT_PRE_OPERATIONAL)
         self._service_local()
         while self._recv(0.0) is not None:
             pass
@@ -595,6 +649,8 @@ class ControllerNode:
             cycle_time_s=np.zeros(n_cycles),
         )
         self._flush_pre_run()
+        if self.capture_error is not None:  # a capture that failed during configure (whose faults it clears)
+            self.supervisor.latch("internal-error", None, f"the capture cannot be written: {self.capture_error}")
         self.counters["bits"] = self.counters["bits_worst"] = 0  # the bus load is the cyclic traffic's
         k = 0
         gc_enabled = gc.isenabled()
@@ -738,28 +794,95 @@ class ControllerNode:
         return n_cycles
 
     def _safe_stop(self) -> None:
-        """HOLD to every drive (RPDO + one SYNC to apply it), then NMT pre-operational to all. Not RT-safe."""
-        self.supervisor.collecting = False
-        self.supervisor.stopping = True
-        for m in self._rpdo:
-            C.encode_rpdo1(m.data, C.CW_HOLD, 0)
-            self._send(m)
-        self.counter = C.next_sync_counter(self.counter)
-        C.encode_sync(self._sync.data, self.counter)
-        self._send(self._sync)
-        self._service_local()
-        self._nmt_command(C.NMT_PRE_OPERATIONAL, 0)
-        self._service_local()
-        # take in what the drives still had to say (their TPDO after the hold, EMCY, heartbeats): it goes to the
-        # capture; a drive in another process gets one TPDO deadline (at least 20 ms) to answer the final SYNC
-        end = self.clock() + (0.0 if self.local_drives else max(self.tpdo_timeout_s, 0.02))
-        while len(self.final_status) < self.n:
-            remaining = end - self.clock()
-            if remaining <= 0.0:
+        """The confirmed safe stop (module docstring): HOLD, confirmation by TPDO or SDO, retries, NMT. Not RT-safe.
+
+        Never raises: a send, receive or SDO error is recorded in ``stop.errors`` and the stop goes on with
+        what is left; a drive no answer confirmed is in ``stop.unconfirmed`` and latches ``stop-unconfirmed``
+        (when no fault had latched before; the first fault stays the one named).
+        """
+        sup = self.supervisor
+        sup.collecting = False
+        sup.stopping = True
+        rec = self.stop
+        window = self.settings.stop_window_s()
+        self._stop_drain(window)  # what came before the stop (late TPDOs of the last cycle) confirms nothing
+        self._stop_confirming = True
+        self._stop_t0 = self.clock()
+        pending = list(self.node_ids)
+        for _attempt in range(STOP_ATTEMPTS):
+            rec.attempts += 1
+            for i, nid in enumerate(self.node_ids):
+                if nid in pending:
+                    m = self._rpdo[i]
+                    C.encode_rpdo1(m.data, C.CW_HOLD, 0)
+                    self._stop_send(m)
+            self.counter = C.next_sync_counter(self.counter)
+            C.encode_sync(self._sync.data, self.counter)
+            self._stop_send(self._sync)
+            self._stop_service()
+            # their TPDOs after this SYNC (a drive in another process: up to one window; local drives answer at once)
+            end = self.clock() + (0.0 if self.local_drives else window)
+            while any(nid not in rec.confirmed for nid in pending):
+                if self._stop_recv(max(0.0, min(end - self.clock(), 0.01))) is None and self.clock() >= end:
+                    break
+            pending = [nid for nid in pending if nid not in rec.confirmed]
+            for nid in pending:  # no TPDO said so (lost, or the drive left OPERATIONAL): ask its status word
+                try:
+                    status = self.sdo_read(nid, 0x6041, timeout_s=window)
+                except Exception as exc:  # noqa: BLE001 - an SDO abort, no answer, a dead bus: not confirmed
+                    self._stop_error(exc)
+                    continue
+                rec.confirm(nid, status, "SDO", self.clock() - self._stop_t0)
+            pending = [nid for nid in pending if nid not in rec.confirmed]
+            if not pending:
                 break
-            self._recv(min(remaining, 0.01))
-        while self._recv(0.0) is not None:
+        self._stop_confirming = False
+        self._nmt_all(C.NMT_PRE_OPERATIONAL, safe=True)
+        self._stop_service()
+        self._stop_drain(window)  # what the drives still had to say (EMCY, heartbeats) goes to the capture
+        rec.unconfirmed = pending
+        self.final_status = {nid: v["status_word"] for nid, v in sorted(rec.confirmed.items())}
+        if pending:
+            names = ", ".join(map(str, pending))
+            sup.latch(
+                "stop-unconfirmed",
+                self.node_ids.index(pending[0]) if len(pending) == 1 else None,
+                f"the safe stop was not confirmed by node(s) {names}: no safe state (HOLD, FAULT_HOLD or a fail-safe "
+                f"state) in a TPDO or an SDO read of 0x6041 after {rec.attempts} attempt(s)",
+            )
+
+    def _stop_drain(self, limit_s: float) -> None:
+        """Take in the frames waiting (to the capture, and the supervisor's counters), for at most ``limit_s``."""
+        end = self.clock() + limit_s
+        while self._stop_recv(0.0) is not None and self.clock() < end:
             pass
+
+    def _stop_send(self, msg) -> bool:
+        try:
+            self._send(msg)
+            return True
+        except Exception as exc:  # noqa: BLE001 - the stop goes on on every path left
+            self._stop_error(exc)
+            return False
+
+    def _stop_recv(self, timeout: float):
+        try:
+            return self._recv(timeout)
+        except Exception as exc:  # noqa: BLE001 - a bus that fails while the stop listens: nothing more to hear
+            self._stop_error(exc)
+            return None
+
+    def _stop_service(self) -> None:
+        try:
+            self._service_local()
+        except Exception as exc:  # noqa: BLE001
+            self._stop_error(exc)
+
+    def _stop_error(self, exc: BaseException) -> None:
+        errors = self.stop.errors
+        text = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+        if len(errors) < 8 and text not in errors:
+            errors.append(text)
 
 
 def _fields(msg) -> dict:

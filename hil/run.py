@@ -47,7 +47,7 @@ from hil.controller import BusClock, ControllerNode, HilFault, HilLog, StopReque
 from hil.drive import DriveFaults, DriveNode
 from hil.errors import HilError
 from hil.rt import RealtimeScope, lateness_stats
-from hil.supervisor import SupervisionSettings
+from hil.supervisor import StopRecord, SupervisionSettings
 from plant.model import axis_params
 
 __all__ = [
@@ -147,7 +147,9 @@ class HilResult:
     capture: str | None = None
     drives: dict = field(default_factory=dict)  # what configure read per node
     drive_nodes: list = field(default_factory=list)  # the DriveNode objects of a one-process run
-    final_status: dict = field(default_factory=dict)  # node -> status word after the safe stop's hold
+    final_status: dict = field(default_factory=dict)  # node -> status word that confirmed the safe stop
+    stop: StopRecord = field(default_factory=StopRecord)  # what the safe stop confirmed, how, when
+    capture_error: str | None = None  # why the capture stopped before the end, if it did
 
 
 def _sim_result(resolved: dict, ctrl, log: HilLog) -> SimResult:
@@ -275,7 +277,11 @@ def run_controller(
                 log = node.run(_n_cycles(resolved))
     finally:
         if capture is not None:
-            capture.close()
+            try:
+                capture.close()
+            except Exception as exc:  # noqa: BLE001 - the run and its stop are over: the capture's end is reported
+                if node.capture_error is None:
+                    node.capture_error = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
     return HilResult(
         sim=_sim_result(resolved, ctrl, log),
         log=log,
@@ -288,6 +294,8 @@ def run_controller(
         drives=node.drive_info,
         final_status=node.final_status,
         drive_nodes=list(local_drives),
+        stop=node.stop,
+        capture_error=node.capture_error,
     )
 
 
@@ -519,7 +527,9 @@ def hil_summary(result: HilResult) -> dict:
             "wall_time_s": result.wall_time_s,
             "capture": result.capture,
             "drives": {str(k): v for k, v in result.drives.items()},
-            "drives_after_stop": {str(k): C.device_state_name(v) for k, v in result.final_status.items()},
+            "drives_after_stop": {str(k): C.device_state_name(v) for k, v in sorted(result.final_status.items())},
+            "stop": result.stop.as_dict(),
+            "capture_error": result.capture_error,
         }
     )
     return out

@@ -15,12 +15,21 @@ no exception; the constructor and ``SupervisionSettings`` are not RT-safe.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from hil import codec as C
 from hil.errors import NodeError
 
-__all__ = ["SupervisionSettings", "Supervisor", "HilFault", "FAULT_KINDS", "START_HOLD_CYCLES"]
+__all__ = [
+    "SupervisionSettings",
+    "Supervisor",
+    "StopRecord",
+    "HilFault",
+    "FAULT_KINDS",
+    "START_HOLD_CYCLES",
+    "STOP_ATTEMPTS",
+    "SAFE_STATES",
+]
 
 FAULT_KINDS = (
     "tpdo-timeout",
@@ -42,6 +51,15 @@ FAULT_KINDS = (
 
 #: cycles at the start in which a drive may still report HOLD (until its status word first shows ACTIVE)
 START_HOLD_CYCLES = 10
+
+#: the safe stop's attempts: HOLD and SYNC again to every drive not yet confirmed
+STOP_ATTEMPTS = 3
+
+#: device states (CiA 408 status word) that confirm the safe stop: the spool on the hold setpoint (HOLD,
+#: FAULT_HOLD) or in the valve's hydraulic fail-safe position (DISABLED, FAULT_DISABLED, and INIT and
+#: NOT_READY: a drive the master never enabled, or one whose electronics restarted); not ACTIVE (the bus
+#: setpoint acts) nor FAULT_REACTION (on its way to a fault state, not there yet)
+SAFE_STATES = frozenset({C.HOLD, C.FAULT_HOLD, C.DISABLED, C.FAULT_DISABLED, C.INIT, C.NOT_READY})
 
 
 @dataclass
@@ -70,6 +88,49 @@ class HilFault:
         return f"{who}: {self.reason} at cycle {self.cycle} (t = {self.t_s:.3f} s); drives commanded to hold"
 
 
+@dataclass
+class StopRecord:
+    """What the safe stop confirmed: per node the status word, how (TPDO or SDO) and when; what it could not.
+
+    ``confirmed``: node -> {"state", "status_word", "via", "after_ms"} (ms of wall time after the first HOLD
+    went out), the first answer in a safe state (SAFE_STATES); ``unconfirmed``: the nodes no answer
+    confirmed; ``last_unsafe``: node -> the last answer not in a safe state (same fields; in ``as_dict``
+    for the unconfirmed nodes only: what is known of them); ``attempts``: HOLD + SYNC rounds sent;
+    ``errors``: the first send, receive and SDO errors met during the stop (the stop went on past them).
+    """
+
+    confirmed: dict = field(default_factory=dict)
+    unconfirmed: list = field(default_factory=list)
+    last_unsafe: dict = field(default_factory=dict)
+    attempts: int = 0
+    errors: list = field(default_factory=list)
+
+    def confirm(self, node: int, status: int, via: str, after_s: float) -> bool:
+        """Record ``status`` from ``node``; True when it is a safe state (SAFE_STATES) and now confirmed."""
+        if node in self.confirmed:
+            return False
+        answer = {
+            "state": C.device_state_name(status),
+            "status_word": status,
+            "via": via,
+            "after_ms": round(after_s * 1e3, 3),
+        }
+        if status & C.SW_STATE_MASK not in SAFE_STATES:
+            self.last_unsafe[node] = answer
+            return False
+        self.confirmed[node] = answer
+        return True
+
+    def as_dict(self) -> dict:
+        return {
+            "confirmed": {str(k): v for k, v in sorted(self.confirmed.items())},
+            "unconfirmed": list(self.unconfirmed),
+            "last_unsafe": {str(k): self.last_unsafe[k] for k in sorted(self.unconfirmed) if k in self.last_unsafe},
+            "attempts": self.attempts,
+            "errors": list(self.errors),
+        }
+
+
 @dataclass(frozen=True)
 class SupervisionSettings:
     """The master's supervision settings, checked once when built (a one-line NodeError). Not RT-safe.
@@ -83,7 +144,10 @@ class SupervisionSettings:
     this is an overrun (None: off); ``start_tolerance_mm``: configure refuses axes further from the
     path's start (None: off); ``start_from_measured``: the path starts at the mean of the measured
     positions (the tolerance then bounds their spread); ``jump_margin``: a position moving faster
-    than this x the axis's no-load velocity is a position jump.
+    than this x the axis's no-load velocity is a position jump; ``stop_timeout_s``: the safe stop's
+    confirmation, STOP_ATTEMPTS attempts of HOLD + SYNC, each waiting for the TPDOs and then asking the
+    unconfirmed drives' status word over SDO, within about this time per drive; ``nmt_broadcast``: NMT
+    commands to all nodes (node id 0) instead of one per drive.
     """
 
     tpdo_timeout_s: float | None = None
@@ -96,12 +160,15 @@ class SupervisionSettings:
     start_tolerance_mm: float | None = 1.0
     start_from_measured: bool = False
     jump_margin: float = 2.0
+    stop_timeout_s: float = 0.3
+    nmt_broadcast: bool = False
 
     def __post_init__(self):
         for name, value, lo, hi in (
             ("tpdo_timeout_s", self.tpdo_timeout_s, 1e-6, 3600.0),
             ("heartbeat_timeout_s", self.heartbeat_timeout_s, 1e-3, 3600.0),
             ("max_lateness_s", self.max_lateness_s, 0.0, 3600.0),
+            ("stop_timeout_s", self.stop_timeout_s, 0.02, 60.0),
         ):
             if value is not None and not (math.isfinite(value) and lo <= value <= hi):
                 raise NodeError(f"{name} = {value!r}: must be a finite number in [{lo:g}, {hi:g}] s")
@@ -126,6 +193,10 @@ class SupervisionSettings:
         if self.heartbeat_timeout_s is not None:
             return self.heartbeat_timeout_s
         return max(0.5, 5e-3 * self.heartbeat_ms)
+
+    def stop_window_s(self) -> float:
+        """One attempt's wait of the safe stop, s: for the TPDOs after its SYNC, and for each SDO answer."""
+        return max(0.01, self.stop_timeout_s / (2 * STOP_ATTEMPTS))
 
     def consumer_ms(self) -> int:
         """The drives' consumer heartbeat time 0x1016 for this master, ms."""

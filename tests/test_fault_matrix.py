@@ -9,8 +9,9 @@ test asserts, for every row alike:
 * the reaction: every live drive held (HOLD or FAULT_HOLD, spool demand = the hold setpoint 0) and
   NMT pre-operational, so no valve is left open; the faulted cycle never stepped;
 * the records: the summary (``hil_summary``, and summary.json written by ``write_hil_run``) names the
-  fault; the capture (``--log``) holds every SYNC up to the fault, then the safe stop: HOLD RPDOs, one
-  SYNC, NMT pre-operational;
+  fault and the drives that confirmed the stop (a dead drive: unconfirmed); the capture (``--log``)
+  holds every SYNC up to the fault, then the safe stop: HOLD RPDOs and a SYNC (again for a drive not
+  confirmed), NMT pre-operational to each drive;
 * nothing is left behind: no bus, no virtual channel, no thread (fixtures in hil.testing and conftest).
 
 The rows that need separate processes (a killed drive process, SIGTERM and SIGKILL of the controller,
@@ -164,8 +165,12 @@ def test_fault_matrix(row, tmp_path):
     for node in (1, 2):
         rpdos = [m for m in frames[:last_sync] if m.arbitration_id == C.COB_RPDO1 + node]
         assert rpdos and C.decode_rpdo1(rpdos[-1].data) == (C.CW_HOLD, 0), node
-    nmt = [m for m in frames[last_sync:] if m.arbitration_id == C.COB_NMT]
-    assert nmt and bytes(nmt[-1].data) == bytes([C.NMT_PRE_OPERATIONAL, 0])
+    nmt = [bytes(m.data) for m in frames[last_sync:] if m.arbitration_id == C.COB_NMT]
+    assert nmt == [bytes([C.NMT_PRE_OPERATIONAL, node]) for node in (1, 2)]  # one per drive, after the HOLD
+    # the stop confirmed from each live drive's own status word (TPDO or SDO), a dead one named
+    live = {d.node_id for d in drives if not d.dead}
+    assert set(res.stop.confirmed) == live and set(res.stop.unconfirmed) == {1, 2} - live, res.stop
+    assert summary["drives_after_stop"] == {str(n): res.stop.confirmed[n]["state"] for n in sorted(live)}
 
 
 def main() -> int:  # pragma: no cover - prints the matrix for the notes

@@ -20,11 +20,12 @@ import numpy as np
 import pytest
 
 from drsc_rt import cli
+from hil import cli as hil_cli
 from hil import codec as C
 from hil.bus import ControllerFaults, TxFaults
 from hil.drive import DriveFaults
 from hil.run import hil_summary, prepare, run_hil, simulate_reference
-from hil.supervisor import SupervisionSettings
+from hil.supervisor import STOP_ATTEMPTS, SupervisionSettings
 from hil.testing import Forger, no_bus_leak  # noqa: F401  (autouse)
 
 FAST = {"settings": SupervisionSettings(tpdo_timeout_s=0.02)}  # a missing TPDO costs 20 ms of wall time, not 1 s
@@ -163,15 +164,121 @@ def test_a_drive_that_stops(short, tmp_path):
     assert f.kind in ("tpdo-timeout", "heartbeat-lost") and 120 <= f.cycle <= 123, f
     assert len(res.sim.x_mm) == f.cycle  # the faulted cycle did not step
     frames = list(can.LogReader(str(log)))
-    syncs = [m for m in frames if m.arbitration_id == C.COB_SYNC]
-    assert len(syncs) == f.cycle + 2  # every frame up to the fault, and the safe stop's SYNC
-    tail = frames[-8:]
-    holds = [m for m in tail if m.arbitration_id in (0x201, 0x202)]
-    assert len(holds) == 2 and all(C.decode_rpdo1(m.data) == (C.CW_HOLD, 0) for m in holds)
-    nmt = [m for m in tail if m.arbitration_id == C.COB_NMT]
-    assert nmt and bytes(nmt[-1].data) == bytes([C.NMT_PRE_OPERATIONAL, 0])
+    syncs = [i for i, m in enumerate(frames) if m.arbitration_id == C.COB_SYNC]
+    # every frame up to the fault, then the safe stop: HOLD + SYNC to both, then to the dead drive twice more
+    assert len(syncs) == f.cycle + 1 + STOP_ATTEMPTS
+    stop = frames[syncs[f.cycle + 1] - 2 :]
+    holds = [(m.arbitration_id, C.decode_rpdo1(m.data)) for m in stop if m.arbitration_id in (0x201, 0x202)]
+    assert holds == [(0x201, (C.CW_HOLD, 0)), (0x202, (C.CW_HOLD, 0))] + [(0x202, (C.CW_HOLD, 0))] * 2
+    sdo = [m for m in stop if m.arbitration_id == C.COB_SDO_RX + 2]  # its status word asked after each attempt
+    assert len(sdo) == STOP_ATTEMPTS and all(bytes(m.data[:4]) == b"\x40\x41\x60\x00" for m in sdo)
+    nmt = [bytes(m.data) for m in stop if m.arbitration_id == C.COB_NMT]
+    assert nmt == [bytes([C.NMT_PRE_OPERATIONAL, 1]), bytes([C.NMT_PRE_OPERATIONAL, 2])]  # per node
     alive = res.drive_nodes[0]
     assert alive.state == C.HOLD and alive.valve_counts() == 0 and alive.nmt_state == C.STATE_PRE_OPERATIONAL
+    # the live drive confirmed by its TPDO at the first attempt; the dead one named, the first fault kept
+    assert res.stop.unconfirmed == [2] and res.stop.attempts == STOP_ATTEMPTS
+    assert res.stop.confirmed[1]["state"] == "HOLD" and res.stop.confirmed[1]["via"] == "TPDO"
+    s = hil_summary(res)
+    assert s["drives_after_stop"] == {"1": "HOLD"} and s["stop"]["unconfirmed"] == [2]
+    assert s["hil_fault"]["kind"] == f.kind
+
+
+def _stop_frames(log, first_stop_sync: int) -> list:
+    """The capture's frames from the safe stop's first HOLD RPDOs (two frames before its first SYNC) on."""
+    frames = list(can.LogReader(str(log)))
+    syncs = [i for i, m in enumerate(frames) if m.arbitration_id == C.COB_SYNC]
+    return frames[syncs[first_stop_sync] - 2 :]
+
+
+def test_a_lost_hold_is_sent_again_and_confirmed(short, tmp_path):
+    # drive 1's first HOLD RPDO never reaches the bus: the drive stays ACTIVE at the stop's SYNC, its TPDO and
+    # then its status word over SDO say so; the second attempt's HOLD confirms it (the old stop said ACTIVE, exit 0)
+    log = tmp_path / "cap.log"
+    res = run_hil(short, controller_faults=ControllerFaults(lose_holds=1), capture_path=str(log), **FAST)
+    assert res.fault is None and len(res.sim.x_mm) == 400
+    _held_after_stop(res)
+    stop = res.stop
+    assert stop.attempts == 2 and stop.unconfirmed == [] and stop.errors == []
+    assert {n: (v["state"], v["via"]) for n, v in stop.confirmed.items()} == {1: ("HOLD", "TPDO"), 2: ("HOLD", "TPDO")}
+    assert stop.last_unsafe[1]["state"] == "ACTIVE" and stop.last_unsafe[1]["via"] == "SDO"
+    frames = _stop_frames(log, 400)  # SYNCs 0..399 of the run, then the stop's
+    sent = [(m.arbitration_id, C.decode_rpdo1(m.data)) for m in frames if m.arbitration_id in (0x201, 0x202)]
+    assert sent == [(0x201, (C.CW_HOLD, 0)), (0x202, (C.CW_HOLD, 0)), (0x201, (C.CW_HOLD, 0))]  # as sent (1 lost)
+    sdo = [m for m in frames if m.arbitration_id in (C.COB_SDO_RX + 1, C.COB_SDO_RX + 2)]
+    assert [m.arbitration_id for m in sdo] == [C.COB_SDO_RX + 1]  # only drive 1's status word was asked
+    assert sum(m.arbitration_id == C.COB_SYNC for m in frames) == 2
+    s = hil_summary(res)
+    assert s["drives_after_stop"] == {"1": "HOLD", "2": "HOLD"} and s["fault"] is None
+    assert s["stop"]["attempts"] == 2 and s["stop"]["unconfirmed"] == [] and s["stop"]["last_unsafe"] == {}
+    assert hil_cli._exit_status(res, s) == 0
+
+
+def test_a_stop_never_confirmed_is_a_fault_naming_the_drive(short, capsys):
+    # every HOLD to drive 1 lost: no attempt confirms it; the run does not end as a success
+    res = run_hil(short, controller_faults=ControllerFaults(lose_holds=STOP_ATTEMPTS), **FAST)
+    f = res.fault
+    assert f is not None and f.kind == "stop-unconfirmed" and f.node == 1 and f.cycle == 399, f  # the last cycle run
+    assert res.stop.unconfirmed == [1] and set(res.stop.confirmed) == {2} and res.stop.attempts == STOP_ATTEMPTS
+    s = hil_summary(res)
+    assert s["drives_after_stop"] == {"2": "HOLD"} and s["fault"].startswith("node 1 (axis 1): the safe stop")
+    assert s["stop"]["last_unsafe"]["1"]["state"] == "ACTIVE"  # what is known of it: its last answer
+    assert hil_cli._exit_status(res, s) == 1
+    assert capsys.readouterr().err.startswith("drsc: fault latched: node 1 (axis 1): the safe stop was not confirmed")
+    # drive 1 left ACTIVE until the final NMT pre-operational, where our drive holds by itself (CiA 408 TR5)
+    d1 = res.drive_nodes[0]
+    assert d1.state == C.HOLD and d1.valve_counts() == 0 and d1.nmt_state == C.STATE_PRE_OPERATIONAL
+
+
+def test_an_unconfirmed_stop_outranks_a_signal_in_the_exit_status(short, capsys):
+    import dataclasses
+
+    from hil.supervisor import HilFault, StopRecord
+
+    res = run_hil(short, **FAST)
+    fault = HilFault(kind="sigint", node=None, axis=None, cycle=5, t_s=0.005, reason="stopped by SIGINT")
+    res = dataclasses.replace(res, fault=fault, stop=StopRecord(unconfirmed=[2]))
+    assert hil_cli._exit_status(res, hil_summary(res)) == 1
+    assert "the safe stop not confirmed by node(s) 2" in capsys.readouterr().err
+
+
+def test_a_capture_that_fails_mid_run_stops_the_capture_not_the_stop(short, tmp_path, monkeypatch):
+    # the capture's writer raises EFBIG at the 150th SYNC (a file past the size limit): the run ends with an
+    # internal-error fault, the safe stop still holds and confirms both drives, the summary is written
+    import errno
+
+    import hil.run
+    from hil.bus import Capture
+    from hil.output import write_hil_run
+
+    class FailingCapture(Capture):
+        syncs = 0
+
+        def write(self, msg, timestamp, is_rx):
+            if msg.arbitration_id == C.COB_SYNC:
+                FailingCapture.syncs += 1
+                if FailingCapture.syncs > 150:
+                    raise OSError(errno.EFBIG, "File too large")
+            super().write(msg, timestamp, is_rx)
+
+    monkeypatch.setattr(hil.run, "Capture", FailingCapture)
+    log = tmp_path / "cap.log"
+    res = run_hil(short, capture_path=str(log), **FAST)
+    f = res.fault
+    assert f is not None and f.kind == "internal-error" and "File too large" in f.reason and f.cycle in (150, 151), f
+    assert res.capture_error == "OSError: [Errno 27] File too large"
+    # the drives held, from their own side, and the stop confirmed by each one's status word
+    _held_after_stop(res)
+    assert set(res.stop.confirmed) == {1, 2} and res.stop.unconfirmed == [] and res.stop.attempts == 1
+    out = tmp_path / "out"
+    out.mkdir()
+    s = hil_summary(res)
+    write_hil_run(res, s, out)
+    written = json.loads((out / "summary.json").read_text())
+    assert written["capture_error"] == res.capture_error and written["hil_fault"]["kind"] == "internal-error"
+    assert written["drives_after_stop"] == {"1": "HOLD", "2": "HOLD"}
+    frames = list(can.LogReader(str(log)))  # what was written before the failure is still a readable capture
+    assert sum(m.arbitration_id == C.COB_SYNC for m in frames) == 150
 
 
 def test_emcy_from_a_drive(short):

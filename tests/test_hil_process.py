@@ -109,9 +109,12 @@ def test_signal_on_hil_run_holds_the_drives_and_writes_the_json(tmp_path, signum
     holds = [m for m in frames[last_sync - 2 : last_sync] if m.arbitration_id in (0x201, 0x202)]
     assert len(holds) == 2 and all(C.decode_rpdo1(m.data) == (C.CW_HOLD, 0) for m in holds)
     after = frames[last_sync:]
-    assert any(m.arbitration_id == C.COB_NMT and bytes(m.data) == bytes([C.NMT_PRE_OPERATIONAL, 0]) for m in after)
-    # the drives answered the final SYNC in HOLD
+    nmt = [bytes(m.data) for m in after if m.arbitration_id == C.COB_NMT]
+    assert nmt == [bytes([C.NMT_PRE_OPERATIONAL, node]) for node in (1, 2)]  # one per drive
+    # the drives answered the final SYNC in HOLD: the stop confirmed by their TPDOs at the first attempt
     assert summary["drives_after_stop"] == {"1": "HOLD", "2": "HOLD"}
+    assert summary["stop"]["attempts"] == 1 and summary["stop"]["unconfirmed"] == []
+    assert {v["via"] for v in summary["stop"]["confirmed"].values()} == {"TPDO"}
 
 
 def test_a_drive_process_killed_is_detected_in_four_cycles(tmp_path):

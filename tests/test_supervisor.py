@@ -14,7 +14,7 @@ import pytest
 from hil import codec as C
 from hil.bus import ControllerFaults, ControllerFaultTx
 from hil.errors import NodeError
-from hil.supervisor import START_HOLD_CYCLES, SupervisionSettings, Supervisor
+from hil.supervisor import SAFE_STATES, START_HOLD_CYCLES, STOP_ATTEMPTS, StopRecord, SupervisionSettings, Supervisor
 
 COUNTERS = ("tpdo_fresh", "tpdo_stale", "tpdo_duplicate", "tpdo_missing", "deadline_misses", "emcy", "heartbeats")
 
@@ -132,7 +132,14 @@ def test_lateness_and_stop_requests():
 
 @pytest.mark.parametrize(
     "key, value",
-    [("tpdo_timeout_s", float("nan")), ("heartbeat_ms", 0), ("rpdo_timeout_ms", 70000), ("max_misses", -1)],
+    [
+        ("tpdo_timeout_s", float("nan")),
+        ("heartbeat_ms", 0),
+        ("rpdo_timeout_ms", 70000),
+        ("max_misses", -1),
+        ("stop_timeout_s", 0.0),
+        ("stop_timeout_s", float("inf")),
+    ],
 )
 def test_settings_are_checked_once_when_built(key, value):
     with pytest.raises(NodeError) as err:
@@ -141,6 +148,22 @@ def test_settings_are_checked_once_when_built(key, value):
     s = SupervisionSettings(heartbeat_ms=20)
     assert (s.tpdo_deadline_s("lockstep", 1e-3), s.tpdo_deadline_s("realtime", 1e-3)) == (1.0, 0.5e-3)
     assert (s.heartbeat_lost_s(), s.consumer_ms()) == (0.5, 60)
+    assert s.stop_window_s() == pytest.approx(0.3 / (2 * STOP_ATTEMPTS))  # 300 ms over the attempts' two waits
+
+
+def test_the_stop_record_keeps_the_first_safe_answer_of_each_drive():
+    rec = StopRecord()
+    assert not rec.confirm(1, 0x0400 | C.ACTIVE, "TPDO", 0.001)  # ACTIVE: a late TPDO, or a HOLD that was lost
+    assert not rec.confirm(2, C.FAULT_REACTION, "SDO", 0.002)  # on its way to a fault: not yet safe
+    assert rec.confirm(1, 0x0400 | C.HOLD, "SDO", 0.0125) and not rec.confirm(1, C.FAULT_HOLD, "TPDO", 0.02)
+    rec.unconfirmed = [2]
+    assert rec.as_dict()["confirmed"] == {"1": {"state": "HOLD", "status_word": 0x040B, "via": "SDO", "after_ms": 12.5}}
+    # what is known of the drive nothing confirmed: its last answer (the confirmed one's past is not repeated)
+    assert rec.as_dict()["last_unsafe"] == {
+        "2": {"state": "FAULT_REACTION", "status_word": 7, "via": "SDO", "after_ms": 2.0}
+    }
+    safe = {"HOLD", "FAULT_HOLD", "DISABLED", "FAULT_DISABLED", "INIT", "NOT_READY"}  # the spool held or fail-safe
+    assert {C.device_state_name(s) for s in SAFE_STATES} == safe
 
 
 class _Sent:
@@ -172,10 +195,25 @@ def test_the_test_hooks_act_on_the_wire_by_cycle():
         tx.send(_rpdo(1, C.CW_ACTIVE))
         tx.send(_rpdo(2, C.CW_ACTIVE))
     tx.send(_rpdo(1, C.CW_HOLD))
+    tx.send(_rpdo(2, C.CW_HOLD))
     ids = [(cob, len(d)) for cob, d in sent.frames]
     assert ids == [
         (0x80, 1), (hb, 1), (0x201, 4), (0x202, 4),  # cycle 0: all of it
         (0x80, 1), (0x201, 3), (0x202, 4),  # cycle 1: the heartbeat muted, drive 1's RPDO one byte short
         (0x80, 1),  # cycle 2: the cyclic RPDOs muted
-        (0x201, 4),  # the safe stop's HOLD
+        (0x201, 4), (0x202, 4),  # the safe stop's HOLD
     ]  # fmt: skip
+
+
+def test_lose_holds_drops_the_first_drives_first_holds_only():
+    sent = _Sent()
+    tx = ControllerFaultTx(sent, ControllerFaults(lose_holds=2), [0x201, 0x202], C.COB_HEARTBEAT + C.MASTER_NODE_ID)
+    for cw in (C.CW_ACTIVE, C.CW_HOLD, C.CW_HOLD, C.CW_HOLD):
+        tx.send(_rpdo(1, cw))
+        tx.send(_rpdo(2, cw))
+    words = [(cob, C.decode_rpdo1(d)[0]) for cob, d in sent.frames]
+    assert words == [(0x201, C.CW_ACTIVE), (0x202, C.CW_ACTIVE)] + [(0x202, C.CW_HOLD)] * 2 + [
+        (0x201, C.CW_HOLD),
+        (0x202, C.CW_HOLD),
+    ]
+    assert tx.holds_lost == 2 and tx.dropped == 2
