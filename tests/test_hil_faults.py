@@ -281,6 +281,54 @@ def test_a_capture_that_fails_mid_run_stops_the_capture_not_the_stop(short, tmp_
     assert sum(m.arbitration_id == C.COB_SYNC for m in frames) == 150
 
 
+class _SendFails:
+    """The master's bus, whose ``send`` raises from the SYNC of cycle ``at`` on: once, or for ever (bus-off)."""
+
+    def __init__(self, bus, at: int, forever: bool):
+        self._bus, self.at, self.forever = bus, at, forever
+        self.syncs = self.failures = 0
+
+    def __getattr__(self, name):
+        return getattr(self._bus, name)
+
+    def send(self, msg, timeout=None):
+        self.syncs += msg.arbitration_id == C.COB_SYNC
+        if self.syncs > self.at and (self.forever or not self.failures):
+            self.failures += 1
+            raise can.CanOperationError("Failed to transmit: bus-off" if self.forever else "transmit buffer full")
+        self._bus.send(msg, timeout)
+
+
+@pytest.mark.parametrize("forever", [False, True], ids=["one-send-error", "bus-off"])
+def test_a_send_error_ends_the_run_but_not_the_stop(short, forever):
+    from hil.bus import close_bus, open_bus, parse_bus_spec
+    from hil.run import make_drives, run_controller
+
+    spec = parse_bus_spec("virtual")
+    buses = [open_bus(spec) for _ in range(3)]
+    try:
+        drives = make_drives(buses[1], short, [1, 2], [0]) + make_drives(buses[2], short, [1, 2], [1])
+        for d in drives:
+            d.start()
+        tx = _SendFails(buses[0], 200, forever)
+        res = run_controller(tx, short, local_drives=drives, **FAST)  # returns: no exception escapes the stop
+    finally:
+        for b in buses:
+            close_bus(b)
+    f = res.fault
+    assert f.kind == "internal-error" and f.cycle == 200 and "CanOperationError" in f.reason, f
+    s = hil_summary(res)
+    assert hil_cli._exit_status(res, s) == 3
+    if not forever:  # the bus works again: the stop reaches both drives and they confirm it at once
+        assert set(res.stop.confirmed) == {1, 2} and res.stop.attempts == 1 and res.stop.errors == []
+        for d in drives:
+            assert d.state == C.HOLD and d.valve_counts() == 0 and d.nmt_state == C.STATE_PRE_OPERATIONAL
+    else:  # every path tried and each failure noted; nothing confirmed, so nothing is claimed
+        assert res.stop.attempts == STOP_ATTEMPTS and res.stop.unconfirmed == [1, 2] and res.stop.confirmed == {}
+        assert s["drives_after_stop"] == {} and any("bus-off" in e for e in s["stop"]["errors"])
+        assert tx.failures > 2 * STOP_ATTEMPTS  # HOLDs, SYNCs, SDO requests and the NMT commands each tried
+
+
 def test_emcy_from_a_drive(short):
     res = run_hil(short, drive_faults={0: DriveFaults(emcy_at=50)}, **FAST)
     assert res.fault.kind == "emcy" and res.fault.node == 1 and res.fault.cycle == 50
