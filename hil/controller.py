@@ -820,10 +820,15 @@ class ControllerNode:
             C.encode_sync(self._sync.data, self.counter)
             self._stop_send(self._sync)
             self._stop_service()
-            # their TPDOs after this SYNC (a drive in another process: up to one window; local drives answer at once)
-            end = self.clock() + (0.0 if self.local_drives else window)
+            # their TPDOs after this SYNC (a drive in another process: up to one window; local drives answer at
+            # once, their frames are read until none is left); never longer than one window, whatever else
+            # keeps the bus busy
+            now = self.clock()
+            end, hard_end = now + (0.0 if self.local_drives else window), now + window
             while any(nid not in rec.confirmed for nid in pending):
-                if self._stop_recv(max(0.0, min(end - self.clock(), 0.01))) is None and self.clock() >= end:
+                msg = self._stop_recv(max(0.0, min(end - self.clock(), 0.01)))
+                now = self.clock()
+                if (msg is None and now >= end) or now >= hard_end:
                     break
             pending = [nid for nid in pending if nid not in rec.confirmed]
             for nid in pending:  # no TPDO said so (lost, or the drive left OPERATIONAL): ask its status word

@@ -329,6 +329,46 @@ def test_a_send_error_ends_the_run_but_not_the_stop(short, forever):
         assert tx.failures > 2 * STOP_ATTEMPTS  # HOLDs, SYNCs, SDO requests and the NMT commands each tried
 
 
+class _Babbling:
+    """A bus that always has a frame to give (a foreign heartbeat) and takes every frame sent: a busy bus."""
+
+    LIMIT = 200_000
+
+    def __init__(self):
+        self.sent, self.recvs = [], 0
+
+    def send(self, msg, timeout=None):
+        self.sent.append((msg.arbitration_id, bytes(msg.data)))
+
+    def recv(self, timeout=None):
+        self.recvs += 1
+        if self.recvs > self.LIMIT:
+            raise AssertionError("the stop did not end by its own bound")
+        return can.Message(arbitration_id=C.COB_HEARTBEAT + 5, data=b"\x05", is_extended_id=False)
+
+
+def test_a_busy_bus_cannot_hold_up_the_stop(short):
+    # drives in another process that never answer, on a bus that is never quiet: each wait of the stop ends
+    # at its window (the node's clock is simulated, 0.1 ms per look at it: no wall time in the test)
+    import itertools
+
+    from drsc_rt import scenario as S
+    from hil.controller import ControllerNode
+    from hil.run import full_scale_v
+
+    ticks = itertools.count()
+    bus = _Babbling()
+    node = ControllerNode(bus, S.build(short)[0], [1, 2], full_scale_v(short), clock=lambda: next(ticks) * 1e-4)
+    node._safe_stop()
+    stop = node.stop
+    assert stop.unconfirmed == [1, 2] and stop.attempts == STOP_ATTEMPTS and bus.recvs < _Babbling.LIMIT
+    assert not any("own bound" in e for e in stop.errors) and len(stop.errors) == 2  # one SDO timeout per drive
+    assert node.fault.kind == "stop-unconfirmed" and node.fault.node is None  # two drives: the bus named
+    nmt = [data for cob, data in bus.sent if cob == C.COB_NMT]
+    assert nmt == [bytes([C.NMT_PRE_OPERATIONAL, 1]), bytes([C.NMT_PRE_OPERATIONAL, 2])]
+    assert sum(cob == C.COB_SYNC for cob, _ in bus.sent) == STOP_ATTEMPTS
+
+
 def test_emcy_from_a_drive(short):
     res = run_hil(short, drive_faults={0: DriveFaults(emcy_at=50)}, **FAST)
     assert res.fault.kind == "emcy" and res.fault.node == 1 and res.fault.cycle == 50
