@@ -12,8 +12,8 @@
     BUS       python-can's own options (can.cli.add_bus_arguments): -i INTERFACE -c CHANNEL
               -b BITRATE --fd --data-bitrate B --timing K=V ... --bus-kwargs K=V ...;
               --bus SPEC is their deprecated alias (hil.bus.parse_bus_spec)
-    timeouts  --heartbeat-ms --rpdo-timeout-ms --tpdo-timeout-ms --max-misses --wait-nodes --stop-timeout-ms
-              --nmt-broadcast
+    timeouts  --heartbeat-ms --rpdo-timeout-ms --tpdo-timeout-ms --state-timeout-ms --max-misses --wait-nodes
+              --stop-timeout-ms --nmt-broadcast
     limits    --max-lateness-ms --start-tolerance-mm
 
 The bus and the exit status are described in ``HIL_EPILOG`` (the commands'
@@ -155,6 +155,18 @@ def _timing_note_to_stderr(p) -> None:
     action.__class__ = _TimingToStderr
 
 
+class _NodeIds(argparse.Action):
+    """Node ids the one way every hil command takes them: a comma list, or the option repeated (the lists
+    joined); an id given twice is refused in one line."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        ids = list(getattr(namespace, self.dest, None) or [])
+        twice = [v for v in values if v in ids]
+        if twice:
+            raise argparse.ArgumentError(self, f"{twice[0]} is given twice (distinct node ids {NODE_ID_MIN}..{NODE_ID_MAX})")
+        setattr(namespace, self.dest, ids + list(values))
+
+
 def _common(p, *, controller_side: bool) -> None:
     p.add_argument(
         "scenario", metavar="SCENARIO", type=text("scenario"), help="built-in scenario name or path of a TOML file"
@@ -162,9 +174,10 @@ def _common(p, *, controller_side: bool) -> None:
     _bus_args(p, controller_side=controller_side)
     p.add_argument(
         "--node-ids",
-        metavar="LIST",
+        metavar="N[,N...]",
         type=id_list(NODE_ID_MIN, NODE_ID_MAX),
-        help="CANopen node id of axis 1, 2, ... (default: 1,2,...)",
+        action=_NodeIds,
+        help="CANopen node id of axis 1, 2, ... (a comma list, or repeat the option; default: 1,2,...)",
     )
     p.add_argument(
         "--duration",
@@ -230,6 +243,14 @@ def _controller_args(p) -> None:
         metavar="MS",
         help="drive's RPDO event timer 0x1400:05, written at configure: no command for this long -> the drive "
         "holds and faults, ms; 0 = off (default: %(default)s)",
+    )
+    p.add_argument(
+        "--state-timeout-ms",
+        type=number(1.0, 3_600_000.0),
+        default=1000.0,
+        metavar="MS",
+        help="configure: how long a drive may take for a device state transition (0x6040 written, 0x6041 read "
+        "until it shows the state), ms (default: %(default)g)",
     )
     p.add_argument(
         "--tpdo-timeout-ms",
@@ -335,10 +356,10 @@ def register(sub) -> None:
     _common(drive, controller_side=False)
     drive.add_argument(
         "--node",
-        type=number(NODE_ID_MIN, NODE_ID_MAX, integer=True),
-        action="append",
-        metavar="N",
-        help="node id to emulate (repeat; default: every axis's node)",
+        type=id_list(NODE_ID_MIN, NODE_ID_MAX),
+        action=_NodeIds,
+        metavar="N[,N...]",
+        help="node id(s) to emulate (a comma list, or repeat the option, as --node-ids; default: every axis's node)",
     )
     drive.add_argument(
         "--idle-timeout",
@@ -411,10 +432,10 @@ def register(sub) -> None:
     files = hsub.add_parser("files", help="write the drive's EDS and the bus's DBC (hil/files.py) into a folder")
     files.add_argument(
         "--node-ids",
-        default="1,2",
         type=id_list(NODE_ID_MIN, NODE_ID_MAX),
-        metavar="LIST",
-        help="drive node ids in the DBC (default 1,2)",
+        action=_NodeIds,
+        metavar="N[,N...]",
+        help="drive node ids in the DBC (a comma list, or repeat the option; default 1,2)",
     )
     files.add_argument(
         "--out",
@@ -432,7 +453,7 @@ def register(sub) -> None:
 def _files(args) -> int:
     from hil.files import check_node_ids, write_files
 
-    for path in write_files(check_node_ids(args.node_ids), args.out):
+    for path in write_files(check_node_ids(args.node_ids or [1, 2]), args.out):
         print(path)
     return EXIT_OK
 
@@ -709,6 +730,7 @@ def _run_options(args) -> dict:
         max_lateness_s=args.max_lateness_ms * 1e-3 if args.max_lateness_ms > 0 else None,
         start_tolerance_mm=args.start_tolerance_mm if args.start_tolerance_mm > 0 else None,
         start_from_measured=args.start_from_measured,
+        state_timeout_s=args.state_timeout_ms * 1e-3,
         stop_timeout_s=args.stop_timeout_ms * 1e-3,
         nmt_broadcast=args.nmt_broadcast,
     )

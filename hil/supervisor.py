@@ -136,7 +136,8 @@ class SupervisionSettings:
     """The master's supervision settings, checked once when built (a one-line NodeError). Not RT-safe.
 
     ``tpdo_timeout_s``: TPDO deadline after the SYNC (None: 1 s in lockstep, dt/2 in realtime);
-    ``max_misses``: consecutive missing TPDOs bridged by the held estimate; ``heartbeat_ms``: the
+    ``max_misses``: consecutive missing TPDOs bridged by the held estimate; ``state_timeout_s``: configure,
+    how long a drive may take for a device state transition (0x6041 read until it shows it); ``heartbeat_ms``: the
     drives' producer heartbeat 0x1017 and the master's own; ``heartbeat_timeout_s``: a drive's
     heartbeat older than this is lost (None: max(0.5 s, 5 x heartbeat)); ``consumer_heartbeat_ms``:
     the drives' consumer heartbeat 0x1016 for this master (None: 3 x heartbeat); ``rpdo_timeout_ms``:
@@ -152,6 +153,7 @@ class SupervisionSettings:
 
     tpdo_timeout_s: float | None = None
     max_misses: int = 3
+    state_timeout_s: float = 1.0
     heartbeat_ms: int = 100
     heartbeat_timeout_s: float | None = None
     consumer_heartbeat_ms: int | None = None
@@ -167,6 +169,7 @@ class SupervisionSettings:
         for name, value, lo, hi in (
             ("tpdo_timeout_s", self.tpdo_timeout_s, 1e-6, 3600.0),
             ("heartbeat_timeout_s", self.heartbeat_timeout_s, 1e-3, 3600.0),
+            ("state_timeout_s", self.state_timeout_s, 1e-3, 3600.0),
             ("max_lateness_s", self.max_lateness_s, 0.0, 3600.0),
             ("stop_timeout_s", self.stop_timeout_s, 0.02, 60.0),
         ):
