@@ -125,6 +125,38 @@ SDO_ABORT_TEXT = {
     0x08000022: "not possible in the present device state",
 }
 
+#: names of the objects configure writes, for the read-back's message
+_OBJECT_NAMES = {
+    0x1005: "SYNC COB-ID",
+    0x1006: "communication cycle period",
+    0x1016: "consumer heartbeat",
+    0x1017: "producer heartbeat",
+    0x1029: "error behaviour",
+    0x6042: "device mode",
+    0x6043: "control mode",
+    0x6314: "hold setpoint",
+}
+_PDO_PARAMETERS = {0: "entries", 1: "COB-ID", 2: "transmission type", 5: "event timer"}
+
+
+def _object_name(index: int, sub: int) -> str:
+    """``0x1400:05`` -> "RPDO1 event timer", ``0x1A00:01`` -> "TPDO1 mapping entry 1", ``0x6314`` -> its name."""
+    for base, kind in ((0x1400, "RPDO"), (0x1600, "RPDO"), (0x1800, "TPDO"), (0x1A00, "TPDO")):
+        if base <= index < base + 0x200:
+            pdo = f"{kind}{index - base + 1}"
+            if base in (0x1600, 0x1A00):
+                return f"{pdo} mapping " + ("entries" if sub == 0 else f"entry {sub}")
+            return f"{pdo} {_PDO_PARAMETERS.get(sub, f'parameter {sub}')}"
+    return _OBJECT_NAMES.get(index, "object")
+
+
+def _shown(value: int, index: int, size: int) -> str:
+    """An object's value for a message: the hold setpoint signed (I16), the rest in hex."""
+    if index == 0x6314:
+        return str(value - (1 << 16) if value >= 1 << 15 else value)
+    return f"0x{value:0{2 * size}X}"
+
+
 _BITS = tuple(C.frame_bits(d) for d in range(9))  # classic 11-bit frames by DLC, nominal ...
 _BITS_WORST = tuple(C.frame_bits(d, True) for d in range(9))  # ... and with worst-case bit stuffing
 
@@ -236,11 +268,16 @@ class ControllerNode:
         self._axis_of_hb = {C.COB_HEARTBEAT + nid: i for i, nid in enumerate(node_ids)}
         self._sdo_reply = {C.COB_SDO_TX + nid: nid for nid in node_ids}
         # frames this node sends: on a bus that echoes them (udp_multicast) they are not news
-        self._own = {C.COB_NMT, C.COB_HEARTBEAT + master_node_id}
+        self._own = {C.COB_HEARTBEAT + master_node_id}  # NMT frames are told apart by _nmt_sent
         self._own |= {C.COB_RPDO1 + nid for nid in node_ids} | {C.COB_SDO_RX + nid for nid in node_ids}
+        self._nmt_sent: list[bytes] = []  # own NMT frames whose echo is still due (udp_multicast)
+        self.left_operational: set[int] = set()  # drives a foreign NMT command took out of OPERATIONAL
         self._sdo_waiting: int | None = None
         self._sdo_data = None
         self._sdo_mux = b""  # index and sub-index of the request waiting for its answer
+        # node -> {(index, sub): (value, size)}: every object configure wrote (not the control word), the
+        # values the read-back after NMT start expects (check_configuration)
+        self.configured: dict[int, dict] = {nid: {} for nid in self.node_ids}
         # preallocated frames and buffers
         self._sync = can.Message(arbitration_id=C.COB_SYNC, data=bytearray(C.SYNC_DLC), is_extended_id=False)
         self._rpdo = [
@@ -357,6 +394,8 @@ class ControllerNode:
         self._dirty = True
         if self.echoes_own_frames and msg.arbitration_id == C.COB_SYNC:
             self._sync_echoes += 1
+        elif self.echoes_own_frames and msg.arbitration_id == C.COB_NMT:
+            self._nmt_sent.append(bytes(msg.data))
         self.counters["frames_tx"] += 1
         self._account(msg, False)
 
@@ -426,6 +465,16 @@ class ControllerNode:
         if cob == C.COB_SYNC:
             sup.on_foreign_sync()
             return
+        if cob == C.COB_NMT:
+            data = bytes(msg.data)
+            if data in self._nmt_sent:  # our own, handed back by the bus
+                self._nmt_sent.remove(data)
+            elif dlc == C.NMT_DLC:
+                command, target = data[0], data[1]
+                if command != C.NMT_START:
+                    self.left_operational |= {target} if target else set(self.node_ids)
+                sup.on_foreign_nmt(command, target)
+            return
         i = self._axis_of_hb.get(cob)
         if i is not None:
             if dlc >= 1:
@@ -481,6 +530,8 @@ class ControllerNode:
         reply = self._sdo(node_id, data, f"write 0x{index:04X}:{sub} = 0x{value & 0xFFFFFFFF:X}", timeout_s)
         if reply[0] != 0x60:
             raise NodeError(f"node {node_id}: SDO write 0x{index:04X}:{sub}: unexpected answer 0x{reply[0]:02X}")
+        if index != 0x6040 and node_id in self.configured:  # the control word is a command, not a setting
+            self.configured[node_id][(index, sub)] = (value & ((1 << (8 * size)) - 1), size)
 
     def _nmt_command(self, command: int, node_id: int = 0) -> None:
         C.encode_nmt(self._nmt.data, command, node_id)
@@ -583,6 +634,8 @@ class ControllerNode:
             self._map_pdo(nid, 0x1800, 0x1A00, C.COB_TPDO1 + nid, OD.DEFAULT_TPDO1_MAP, None)
             for comm, cob in ((0x1401, C.COB_RPDO2), (0x1801, C.COB_TPDO2)):
                 self.sdo_write(nid, comm, 1, OD.PDO_DISABLED | (cob + nid), 4)
+            # RPDO2's deadline is not the master's to set (RPDO2 is off): the value found is the one kept
+            self.configured[nid][(0x1401, 5)] = (self.sdo_read(nid, 0x1401, 5), 2)
             self.sdo_write(nid, 0x1005, 0, C.COB_SYNC, 4)
             self.sdo_write(nid, 0x1006, 0, int(round(self.dt_s * 1e6)), 4)
             self.sdo_write(nid, 0x1017, 0, self.heartbeat_ms, 2)
@@ -617,7 +670,38 @@ class ControllerNode:
         sup.last_hb_wall = [self.clock()] * self.n
         sup.fault = None  # an EMCY from before the reset above is history: every drive is in HOLD now
         self.drive_info = info
+        self.check_configuration()
         return info
+
+    def check_configuration(self) -> bool:
+        """Read back every object configure wrote (``configured``); True when each reads as written. Not RT-safe.
+
+        A value that changed (another node wrote it after the master's own read-back) latches
+        ``config-changed`` for the first such drive, one line naming the object, the value configured and
+        the value read: the run does not start (``run`` goes straight to the safe stop). A changed hold
+        setpoint 0x6314:01 would make that hold open the valve: the drive is sent to NMT pre-operational
+        (where 0x6314 is writable), the setpoint written back to 0 and read again first.
+        """
+        ok = True
+        for i, nid in enumerate(self.node_ids):
+            for (index, sub), (want, size) in self.configured[nid].items():
+                got = self.sdo_read(nid, index, sub)
+                if got == want:
+                    continue
+                ok = False
+                what = f"0x{index:04X}:{sub:02X} ({_object_name(index, sub)})"
+                found = f"reads {_shown(got, index, size)}, configured {_shown(want, index, size)}"
+                restored = ""
+                if (index, sub) == (0x6314, 1):
+                    self._nmt_command(C.NMT_PRE_OPERATIONAL, nid)
+                    self.sdo_write(nid, 0x6314, 1, 0, 2)
+                    back = self.sdo_read(nid, 0x6314, 1, signed=True)
+                    restored = " (written back to 0" + (")" if back == 0 else f", but reads {back})")
+                self.supervisor.latch(
+                    "config-changed", i, f"{what} {found}: another node changed it after configure{restored}"
+                )
+                break
+        return ok
 
     def _start_where_the_axes_are(self, xs: list[float]) -> None:
         """The path from the mean of the measured positions; each axis's controller state from its own."""
@@ -834,6 +918,19 @@ class ControllerNode:
         self._stop_confirming = True
         self._stop_t0 = self.clock()
         pending = list(self.node_ids)
+        # a drive out of OPERATIONAL (a foreign NMT command, or its heartbeat says so) takes no RPDO: NMT start
+        # to it first, so the HOLD reaches it and its TPDO can confirm
+        restart = set(self.left_operational)
+        if sup.fault is not None and sup.fault.kind == "nmt-state":
+            states = zip(self.node_ids, sup.hb_state, strict=True)
+            restart |= {nid for nid, st in states if st not in (None, C.STATE_OPERATIONAL)}
+        for nid in self.node_ids:
+            if nid in restart:
+                try:
+                    self._nmt_command(C.NMT_START, nid)
+                except Exception as exc:  # noqa: BLE001
+                    self._stop_error(exc)
+        self._stop_service()
         for _attempt in range(STOP_ATTEMPTS):
             rec.attempts += 1
             for i, nid in enumerate(self.node_ids):

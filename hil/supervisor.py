@@ -40,9 +40,11 @@ FAULT_KINDS = (
     "overrun",
     "heartbeat-lost",
     "nmt-state",
+    "nmt-forged",
     "drive-state",
     "emcy",
     "controller-fault",
+    "config-changed",
     "stop-unconfirmed",
     "sigint",
     "sigterm",
@@ -60,6 +62,15 @@ STOP_ATTEMPTS = 3
 #: NOT_READY: a drive the master never enabled, or one whose electronics restarted); not ACTIVE (the bus
 #: setpoint acts) nor FAULT_REACTION (on its way to a fault state, not there yet)
 SAFE_STATES = frozenset({C.HOLD, C.FAULT_HOLD, C.DISABLED, C.FAULT_DISABLED, C.INIT, C.NOT_READY})
+
+
+_NMT_COMMAND_NAMES = {
+    C.NMT_START: "start",
+    C.NMT_STOP: "stop",
+    C.NMT_PRE_OPERATIONAL: "enter pre-operational",
+    C.NMT_RESET_NODE: "reset node",
+    C.NMT_RESET_COMMUNICATION: "reset communication",
+}
 
 
 @dataclass
@@ -329,6 +340,14 @@ class Supervisor:
     def on_foreign_sync(self) -> None:
         if self.fault is None and not self.stopping:
             self.latch("sync-producer", None, "a SYNC this node did not send: a second SYNC producer on the bus")
+
+    def on_foreign_nmt(self, command: int, target: int) -> None:
+        """An NMT command (``target`` 0: every node) this node did not send: a second NMT master on the bus."""
+        if self.fault is None and not self.stopping:
+            name = _NMT_COMMAND_NAMES.get(command, "unknown command")
+            axis = self.node_ids.index(target) if target in self.node_ids else None
+            to = f"node {target}" if target else "every node"
+            self.latch("nmt-forged", axis, f"NMT 0x{command:02X} ({name}) to {to} that this master did not send")
 
     def on_extended_id(self, cob: int) -> None:
         """A 29-bit frame whose identifier is one of the COB-IDs this node listens to."""

@@ -6,6 +6,8 @@ to make it autouse there; tests/conftest.py already fails leaked threads.
 
 from __future__ import annotations
 
+import struct
+
 import can
 import pytest
 from can.interfaces import virtual
@@ -30,11 +32,19 @@ def no_bus_leak():
         )
 
 
+NMT_FORGERIES = {
+    "nmt-stop": C.NMT_STOP,
+    "nmt-pre-op": C.NMT_PRE_OPERATIONAL,
+    "nmt-reset-comm": C.NMT_RESET_COMMUNICATION,
+}
+
+
 class Forger:
     """A third node on the bus: at SYNC number ``start`` it sends one forged frame, ``what``:
 
     "tpdo" (a TPDO1 of node ``node``, 3 mm off), "sync" (a second SYNC), "rpdo" (an RPDO1 for drive
-    ``node``, full opening), "extended" (that TPDO1 with a 29-bit identifier). Polled like a drive.
+    ``node``, full opening), "extended" (that TPDO1 with a 29-bit identifier), "nmt-stop", "nmt-pre-op",
+    "nmt-reset-comm" (that NMT command to drive ``node``). Polled like a drive.
     """
 
     def __init__(self, bus, node: int, start: int, what: str):
@@ -60,7 +70,30 @@ class Forger:
             data = bytearray(4)
             C.encode_rpdo1(data, C.CW_ACTIVE, C.SETPOINT_FULL_SCALE)
             self.bus.send(can.Message(arbitration_id=C.COB_RPDO1 + self.node, data=data, is_extended_id=False))
+        elif self.what in NMT_FORGERIES:  # an NMT command to drive ``node`` from a second master
+            data = bytes([NMT_FORGERIES[self.what], self.node])
+            self.bus.send(can.Message(arbitration_id=C.COB_NMT, data=data, is_extended_id=False))
         elif self.what == "extended":
             data = bytearray(8)
             C.encode_tpdo1(data, C.ACTIVE, C.position_counts(-50.0), 0)
             self.bus.send(can.Message(arbitration_id=C.COB_TPDO1 + self.node, data=data, is_extended_id=True))
+
+
+class SdoPoisoner:
+    """A third node that writes ``value`` into drive ``node``'s object ``index``:``sub`` (expedited SDO, 2 bytes)
+    right after the drive answered someone's read of that object (the master's read-back in its configure
+    window), once. Polled like a drive."""
+
+    def __init__(self, bus, node: int, index: int, sub: int, value: int):
+        self.bus, self.node, self.mux = bus, node, struct.pack("<HB", index, sub)
+        self.value, self.struck = value, False
+
+    def poll(self, timeout=0.0):
+        msg = self.bus.recv(0.0)
+        while msg is not None:
+            upload_answer = msg.arbitration_id == C.COB_SDO_TX + self.node and msg.data[0] & 0xE0 == 0x40
+            if upload_answer and bytes(msg.data[1:4]) == self.mux and not self.struck:
+                self.struck = True
+                data = bytes([0x2B]) + self.mux + struct.pack("<hxx", self.value)
+                self.bus.send(can.Message(arbitration_id=C.COB_SDO_RX + self.node, data=data, is_extended_id=False))
+            msg = self.bus.recv(0.0)

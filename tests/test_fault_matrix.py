@@ -38,7 +38,7 @@ from hil.drive import DriveFaults
 from hil.output import write_hil_run
 from hil.run import hil_summary, make_drives, prepare, run_controller, run_hil
 from hil.supervisor import SupervisionSettings
-from hil.testing import Forger, no_bus_leak  # noqa: F401  (autouse)
+from hil.testing import Forger, SdoPoisoner, no_bus_leak  # noqa: F401  (autouse)
 
 FAST = {"settings": SupervisionSettings(tpdo_timeout_s=0.02)}
 
@@ -57,6 +57,7 @@ class Row:
     controller: dict = field(default_factory=dict)  # [controller] changes of the scenario
     mode: str = "drsc"
     forger: str | None = None  # a third node forging frames (hil.testing.Forger) at SYNC at + 1
+    poison: tuple | None = None  # (index, sub, value): a third node's SDO write to drive 2 (hil.testing.SdoPoisoner)
     duration_s: float = 0.5
 
 
@@ -84,6 +85,12 @@ ROWS = (
         forger="tpdo"),
     Row("forged-sync", "a third node sends a SYNC", 149, "sync-producer", 1, forger="sync"),
     Row("extended-id", "a 29-bit frame on drive 2's TPDO identifier", 149, "frame-format", 1, forger="extended"),
+    Row("forged-nmt-stop", "a third node sends NMT stop to drive 2 (no SDO, no PDO in STOPPED)", 149, "nmt-forged",
+        1, 2, "NMT 0x02 (stop) to node 2", forger="nmt-stop"),
+    Row("forged-nmt-pre-op", "a third node sends NMT enter pre-operational to drive 2", 149, "nmt-forged", 1, 2,
+        "NMT 0x80", forger="nmt-pre-op"),
+    Row("forged-nmt-reset-comm", "a third node sends NMT reset communication to drive 2", 149, "nmt-forged", 1, 2,
+        "NMT 0x82", forger="nmt-reset-comm"),
     Row("overrun", "a SYNC later than --max-lateness-ms (0 ms: any lateness)", 0, "overrun", 0,
         run={"mode": "realtime"}, settings={"max_lateness_s": 0.0}, duration_s=0.05),
     Row("stuck-sensor", "drive 2's position freezes, its axis moves on (DRSC waits for it)", 150,
@@ -95,6 +102,9 @@ ROWS = (
     Row("sync-error", "drive 2's position freezes; independent axes, sync limit 2 mm", 150, "controller-fault", 200,
         None, "synchronisation error", run={"drive_faults": {1: DriveFaults(freeze_at=150)}}, mode="independent",
         controller={"sync_error_limit_mm": 2.0}),
+    Row("poisoned-hold", "a third node writes drive 2's hold setpoint 0x6314:01 = 16384 (+100 %) right after the "
+        "master's read-back in configure", 0, "config-changed", 0, 2, "0x6314:01 (hold setpoint) reads 16384, "
+        "configured 0", poison=(0x6314, 1, 16384)),
     Row("tau-limit", "the delay tau passes tau_limit_s = 0.05 s", 0, "controller-fault", 450, None, "tau",
         controller={"tau_limit_s": 0.05}),
 )
@@ -110,7 +120,7 @@ def resolved_for(row: Row) -> dict:
 def run_row(row: Row, capture: Path):
     """Run one row; return the HilResult and the drives that were on the bus."""
     resolved = resolved_for(row)
-    if row.forger is None:
+    if row.forger is None and row.poison is None:
         settings = SupervisionSettings(**{"tpdo_timeout_s": 0.02, **row.settings})
         res = run_hil(resolved, capture_path=str(capture), settings=settings, **row.run)
         return res, res.drive_nodes
@@ -120,7 +130,10 @@ def run_row(row: Row, capture: Path):
         drives = make_drives(buses[1], resolved, [1, 2], [0]) + make_drives(buses[2], resolved, [1, 2], [1])
         for d in drives:
             d.start()
-        forger = Forger(buses[3], 2, start=row.at + 1, what=row.forger)
+        if row.poison is not None:
+            forger = SdoPoisoner(buses[3], 2, *row.poison)
+        else:
+            forger = Forger(buses[3], 2, start=row.at + 1, what=row.forger)
         res = run_controller(buses[0], resolved, local_drives=[*drives, forger], capture_path=str(capture), **FAST)
     finally:
         for b in buses:

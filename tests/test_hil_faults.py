@@ -441,6 +441,47 @@ def test_a_third_node_is_not_believed(short, what, first, kind):
     assert all(d.state == C.HOLD and d.valve_counts() == 0 for d in drives)
 
 
+class _StopsOnItsOwn:
+    """Polls ``drive``; at its SYNC ``at`` the drive takes NMT stop that never was on the bus (a frame lost to
+    the master, or the drive's own doing): only its heartbeat says it left OPERATIONAL."""
+
+    def __init__(self, drive, at: int):
+        self.drive, self.at, self.done = drive, at, False
+
+    def poll(self, timeout=0.0):
+        self.drive.poll(timeout)
+        if not self.done and self.drive.cycles >= self.at:
+            self.done = True
+            nmt = bytes([C.NMT_STOP, self.drive.node_id])
+            self.drive.handle(can.Message(arbitration_id=C.COB_NMT, data=nmt, is_extended_id=False))
+
+
+def test_a_drive_whose_heartbeat_left_operational_gets_nmt_start_before_its_hold(short):
+    """issue 22 item 4: drive 2 in NMT STOPPED (no PDO, no SDO there) by a command the master never saw: its
+    heartbeat latches nmt-state, and the safe stop starts it again first so the HOLD reaches it and its TPDO
+    confirms (before: no SDO answer in STOPPED, drive 2 unconfirmed after 3 attempts)."""
+    from hil.bus import close_bus, open_bus, parse_bus_spec
+    from hil.run import make_drives, run_controller
+
+    spec = parse_bus_spec("virtual")
+    buses = [open_bus(spec) for _ in range(3)]
+    try:
+        drives = make_drives(buses[1], short, [1, 2], [0]) + make_drives(buses[2], short, [1, 2], [1])
+        for d in drives:
+            d.start()
+        res = run_controller(buses[0], short, local_drives=[drives[0], _StopsOnItsOwn(drives[1], 150)], **FAST)
+    finally:
+        for b in buses:
+            close_bus(b)
+    f = res.fault
+    assert f is not None and f.kind == "nmt-state" and f.node == 2 and 149 <= f.cycle <= 151, f
+    assert set(res.stop.confirmed) == {1, 2} and not res.stop.unconfirmed, res.stop
+    assert res.stop.confirmed[2]["via"] == "TPDO" and res.stop.attempts == 1
+    for d in drives:
+        assert d.state == C.HOLD and d.valve_counts() == d.hold_setpoint == 0
+        assert d.nmt_state == C.STATE_PRE_OPERATIONAL
+
+
 def test_a_second_rpdo_in_one_period_the_one_received_last_acts(short, reference):
     """A forged RPDO for drive 2 before the master's, in one SYNC period: the master's, received last, acts.
 
