@@ -162,6 +162,8 @@ _BITS_WORST = tuple(C.frame_bits(d, True) for d in range(9))  # ... and with wor
 
 #: configure: the status word is read again this often (s) while a transition is under way
 STATE_POLL_S = 0.01
+#: the run's background read-back: an answer not come within this (s) is given up, the next object asked
+READBACK_TIMEOUT_S = 0.5
 
 
 @dataclass
@@ -270,6 +272,16 @@ class ControllerNode:
         # frames this node sends: on a bus that echoes them (udp_multicast) they are not news
         self._own = {C.COB_HEARTBEAT + master_node_id}  # NMT frames are told apart by _nmt_sent
         self._own |= {C.COB_RPDO1 + nid for nid in node_ids} | {C.COB_SDO_RX + nid for nid in node_ids}
+        # the run's background read-back (check_configuration's objects, one SDO read every few cycles):
+        # entries (axis, node, index, sub, value, size); the request out (node, mux, entry, cycle sent) or None
+        self._readback: list[tuple] = []
+        self._rb_next = 0
+        self._rb_pending: tuple | None = None
+        period_s = settings.readback_period_s
+        self._rb_every = max(1, round(period_s / ctrl.dt_s)) if period_s > 0 else 0
+        self._rb_timeout = max(1, round(READBACK_TIMEOUT_S / ctrl.dt_s))
+        self._rb_msg = can.Message(arbitration_id=C.COB_SDO_RX, data=bytearray(8), is_extended_id=False)
+        self.hold_changed: set[int] = set()  # drives whose hold setpoint changed in the run: the stop disables them
         self._nmt_sent: list[bytes] = []  # own NMT frames whose echo is still due (udp_multicast)
         self.left_operational: set[int] = set()  # drives a foreign NMT command took out of OPERATIONAL
         self._sdo_waiting: int | None = None
@@ -489,8 +501,14 @@ class ControllerNode:
             sup.on_emcy(i, code, register)
             return
         nid = self._sdo_reply.get(cob)
-        if nid is not None and nid == self._sdo_waiting and bytes(msg.data[1:4]) == self._sdo_mux:
-            self._sdo_data = bytes(msg.data)  # the answer to this request: index and sub-index match
+        if nid is not None:
+            mux = bytes(msg.data[1:4])
+            p = self._rb_pending
+            if nid == self._sdo_waiting and mux == self._sdo_mux:
+                self._sdo_data = bytes(msg.data)  # the answer to this request: index and sub-index match
+            elif p is not None and nid == p[0] and mux == p[1]:
+                self._rb_pending = None
+                self._readback_answer(p[2], bytes(msg.data))
         # (another one is the late answer to a request given up on: ignored)
 
     # ------------------------------------------------------------ configuration (not RT-safe)
@@ -683,25 +701,67 @@ class ControllerNode:
         (where 0x6314 is writable), the setpoint written back to 0 and read again first.
         """
         ok = True
+        self._readback = [
+            (i, nid, index, sub, want, size)
+            for i, nid in enumerate(self.node_ids)
+            for (index, sub), (want, size) in self.configured[nid].items()
+        ]
         for i, nid in enumerate(self.node_ids):
             for (index, sub), (want, size) in self.configured[nid].items():
                 got = self.sdo_read(nid, index, sub)
                 if got == want:
                     continue
                 ok = False
-                what = f"0x{index:04X}:{sub:02X} ({_object_name(index, sub)})"
-                found = f"reads {_shown(got, index, size)}, configured {_shown(want, index, size)}"
                 restored = ""
                 if (index, sub) == (0x6314, 1):
                     self._nmt_command(C.NMT_PRE_OPERATIONAL, nid)
                     self.sdo_write(nid, 0x6314, 1, 0, 2)
                     back = self.sdo_read(nid, 0x6314, 1, signed=True)
                     restored = " (written back to 0" + (")" if back == 0 else f", but reads {back})")
-                self.supervisor.latch(
-                    "config-changed", i, f"{what} {found}: another node changed it after configure{restored}"
-                )
+                self._config_changed(i, index, sub, want, size, f"reads {_shown(got, index, size)}", restored)
                 break
         return ok
+
+    def _config_changed(self, i: int, index: int, sub: int, want: int, size: int, found: str, note: str = "") -> None:
+        what = f"0x{index:04X}:{sub:02X} ({_object_name(index, sub)})"
+        found += f", configured {_shown(want, index, size)}"
+        self.supervisor.latch("config-changed", i, f"{what} {found}: another node changed it after configure{note}")
+
+    def _readback_step(self, k: int) -> None:
+        """Cycle ``k``: ask the next configured object (one SDO upload request), unless one is still out. RT-safe:
+        the answer is taken in with the other frames (``_readback_answer``), never waited for."""
+        p = self._rb_pending
+        if p is not None:
+            if k - p[3] < self._rb_timeout:
+                return
+            self.counters["readback_unanswered"] = self.counters.get("readback_unanswered", 0) + 1
+        j = self._rb_next
+        self._rb_next = (j + 1) % len(self._readback)
+        nid, index, sub = self._readback[j][1:4]
+        m = self._rb_msg
+        m.arbitration_id = C.COB_SDO_RX + nid
+        struct.pack_into("<BHB4x", m.data, 0, 0x40, index, sub)
+        self._rb_pending = (nid, bytes(m.data[1:4]), j, k)
+        self._send(m)
+
+    def _readback_answer(self, j: int, reply: bytes) -> None:
+        """The drive's answer to the background read of entry ``j``: a value that changed latches config-changed."""
+        i, nid, index, sub, want, size = self._readback[j]
+        if self.supervisor.stopping or self.supervisor.fault is not None:
+            return
+        if reply[0] == 0x80:
+            found = f"aborts 0x{struct.unpack_from('<I', reply, 4)[0]:08X}"
+        elif reply[0] & 0xE2 == 0x42:
+            n = 4 - ((reply[0] >> 2) & 0x3) if reply[0] & 0x01 else 4
+            got = int.from_bytes(reply[4 : 4 + n], "little")
+            if got == want:
+                return
+            found = f"reads {_shown(got, index, size)}"
+        else:
+            return
+        if (index, sub) == (0x6314, 1):
+            self.hold_changed.add(nid)
+        self._config_changed(i, index, sub, want, size, found, " (in the run)")
 
     def _start_where_the_axes_are(self, xs: list[float]) -> None:
         """The path from the mean of the measured positions; each axis's controller state from its own."""
@@ -887,6 +947,8 @@ class ControllerNode:
                 m = rpdos[i]
                 C.encode_rpdo1(m.data, C.CW_ACTIVE, C.setpoint_counts(y[i], lsb[i]))
                 self._send(m)
+            if self._rb_every and self._readback and k % self._rb_every == 0:
+                self._readback_step(k)
             t_end = clock()
             log.cycle_time_s[k] = t_end - t_start
             if progress is not None and t_end >= next_progress:
@@ -936,7 +998,8 @@ class ControllerNode:
             for i, nid in enumerate(self.node_ids):
                 if nid in pending:
                     m = self._rpdo[i]
-                    C.encode_rpdo1(m.data, C.CW_HOLD, 0)
+                    # a hold setpoint changed in the run would open the valve in HOLD: DISABLED (fail-safe) instead
+                    C.encode_rpdo1(m.data, C.CW_DISABLED if nid in self.hold_changed else C.CW_HOLD, 0)
                     self._stop_send(m)
             self.counter = C.next_sync_counter(self.counter)
             C.encode_sync(self._sync.data, self.counter)

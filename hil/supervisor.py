@@ -159,7 +159,8 @@ class SupervisionSettings:
     than this x the axis's no-load velocity is a position jump; ``stop_timeout_s``: the safe stop's
     confirmation, STOP_ATTEMPTS attempts of HOLD + SYNC, each waiting for the TPDOs and then asking the
     unconfirmed drives' status word over SDO, within about this time per drive; ``nmt_broadcast``: NMT
-    commands to all nodes (node id 0) instead of one per drive.
+    commands to all nodes (node id 0) instead of one per drive; ``readback_period_s``: during the run one
+    SDO read of a configured object every this long, in the background of the cycle (0: off).
     """
 
     tpdo_timeout_s: float | None = None
@@ -175,6 +176,7 @@ class SupervisionSettings:
     jump_margin: float = 2.0
     stop_timeout_s: float = 0.3
     nmt_broadcast: bool = False
+    readback_period_s: float = 0.02
 
     def __post_init__(self):
         for name, value, lo, hi in (
@@ -183,6 +185,7 @@ class SupervisionSettings:
             ("state_timeout_s", self.state_timeout_s, 1e-3, 3600.0),
             ("max_lateness_s", self.max_lateness_s, 0.0, 3600.0),
             ("stop_timeout_s", self.stop_timeout_s, 0.02, 60.0),
+            ("readback_period_s", self.readback_period_s, 0.0, 60.0),
         ):
             if value is not None and not (math.isfinite(value) and lo <= value <= hi):
                 raise NodeError(f"{name} = {value!r}: must be a finite number in [{lo:g}, {hi:g}] s")

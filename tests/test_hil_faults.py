@@ -482,6 +482,67 @@ def test_a_drive_whose_heartbeat_left_operational_gets_nmt_start_before_its_hold
         assert d.nmt_state == C.STATE_PRE_OPERATIONAL
 
 
+class _ChangesItself:
+    """Polls ``drive``; at its SYNC ``at`` ``change(drive)`` runs: a drive that lets another node change an object
+    in OPERATIONAL (ours refuses the SDO write there)."""
+
+    def __init__(self, drive, at: int, change):
+        self.drive, self.at, self.change, self.done = drive, at, change, False
+
+    def poll(self, timeout=0.0):
+        self.drive.poll(timeout)
+        if not self.done and self.drive.cycles >= self.at:
+            self.done = True
+            self.change(self.drive)
+
+
+@pytest.mark.parametrize(
+    "what, change, reason, reaction",
+    [
+        (
+            "watchdog",
+            lambda d: setattr(d.rpdos[0], "event_timer_ms", 0),
+            "0x1400:05 (RPDO1 event timer) reads 0x0000, configured 0x0064",
+            C.HOLD,
+        ),
+        (
+            "hold",
+            lambda d: setattr(d, "hold_setpoint", 16384),
+            "0x6314:01 (hold setpoint) reads 16384, configured 0",
+            C.DISABLED,
+        ),
+    ],
+)
+def test_the_background_read_back_finds_a_change_in_the_run(short, what, change, reason, reaction):
+    """issue 22 item 4: during the run one configured object is read back every readback_period_s (SDO, never
+    waited for in the cycle): drive 2's RPDO watchdog switched off, or its hold setpoint set to +100 %, at
+    cycle 200 latches config-changed within one sweep (every configured object of both drives, 2
+    cycles each: under 100 cycles; measured 37 and 49); the stop holds drive 1
+    and, when the hold setpoint is the changed object, disables drive 2 (spool 0) instead of holding it there."""
+    from hil.bus import close_bus, open_bus, parse_bus_spec
+    from hil.run import make_drives, run_controller
+
+    spec = parse_bus_spec("virtual")
+    buses = [open_bus(spec) for _ in range(3)]
+    settings = SupervisionSettings(tpdo_timeout_s=0.02, readback_period_s=0.002)
+    try:
+        drives = make_drives(buses[1], short, [1, 2], [0]) + make_drives(buses[2], short, [1, 2], [1])
+        for d in drives:
+            d.start()
+        local = [drives[0], _ChangesItself(drives[1], 200, change)]
+        res = run_controller(buses[0], short, local_drives=local, settings=settings)
+    finally:
+        for b in buses:
+            close_bus(b)
+    f = res.fault
+    assert f is not None and f.kind == "config-changed" and f.node == 2 and 200 <= f.cycle <= 310, f
+    assert reason in f.reason, f
+    assert set(res.stop.confirmed) == {1, 2}, res.stop
+    assert drives[0].state == C.HOLD and drives[1].state == reaction
+    for d in drives:
+        assert d.valve_counts() == 0 and d.nmt_state == C.STATE_PRE_OPERATIONAL
+
+
 def test_a_second_rpdo_in_one_period_the_one_received_last_acts(short, reference):
     """A forged RPDO for drive 2 before the master's, in one SYNC period: the master's, received last, acts.
 
