@@ -13,7 +13,7 @@
               -b BITRATE --fd --data-bitrate B --timing K=V ... --bus-kwargs K=V ...;
               --bus SPEC is their deprecated alias (hil.bus.parse_bus_spec)
     timeouts  --heartbeat-ms --rpdo-timeout-ms --tpdo-timeout-ms --state-timeout-ms --max-misses --wait-nodes
-              --stop-timeout-ms --nmt-broadcast
+              --stop-timeout-ms --nmt-broadcast --readback-ms
     limits    --max-lateness-ms --start-tolerance-mm
 
 The bus and the exit status are described in ``HIL_EPILOG`` (the commands'
@@ -266,6 +266,14 @@ def _controller_args(p) -> None:
         help="the safe stop's confirmation: 3 attempts of HOLD + SYNC, each waiting for the TPDOs and then asking "
         "an unconfirmed drive's status word by SDO, a sixth of this each; a drive not confirmed is a fault, ms "
         "(default: %(default)s)",
+    )
+    p.add_argument(
+        "--readback-ms",
+        type=number(0.0, 60000.0),
+        default=20.0,
+        metavar="MS",
+        help="during the run, one configured object of a drive is read back by SDO this often, in the background "
+        "of the cycle (a value the master did not write is a fault), ms; 0 = off (default: %(default)g)",
     )
     p.add_argument(
         "--nmt-broadcast",
@@ -732,6 +740,7 @@ def _run_options(args) -> dict:
         start_from_measured=args.start_from_measured,
         state_timeout_s=args.state_timeout_ms * 1e-3,
         stop_timeout_s=args.stop_timeout_ms * 1e-3,
+        readback_period_s=args.readback_ms * 1e-3,
         nmt_broadcast=args.nmt_broadcast,
     )
     return {"mode": args.mode, "capture_path": args.log, "rt_priority": args.rt_priority, "settings": settings}

@@ -340,14 +340,14 @@ def test_run_options_reach_the_run(capsys, monkeypatch, short_result):
 
     monkeypatch.setattr(hil.run, "run_hil", record)
     argv = ["--rpdo-timeout-ms", "250", "--heartbeat-ms", "50", "--tpdo-timeout-ms", "2", "--max-misses", "5"]
-    argv += ["--stop-timeout-ms", "120", "--nmt-broadcast", "--state-timeout-ms", "40"]
+    argv += ["--stop-timeout-ms", "120", "--nmt-broadcast", "--state-timeout-ms", "40", "--readback-ms", "5"]
     assert cli.main(["hil", "run", "path1", "--duration", "0.05", *argv, "--json"]) == 0
     capsys.readouterr()
     settings = seen["settings"]  # one SupervisionSettings record from the command line to the node
     assert (settings.rpdo_timeout_ms, settings.heartbeat_ms, settings.max_misses) == (250, 50, 5)
     assert settings.tpdo_timeout_s == pytest.approx(2e-3) and seen["progress"] is None
     assert settings.stop_timeout_s == pytest.approx(0.12) and settings.nmt_broadcast
-    assert settings.state_timeout_s == pytest.approx(0.04)
+    assert settings.state_timeout_s == pytest.approx(0.04) and settings.readback_period_s == pytest.approx(5e-3)
     assert seen["bus_config"]["interface"] == "drsc_inproc"
 
 

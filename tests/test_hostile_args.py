@@ -240,6 +240,7 @@ def _cases(f: dict) -> dict[str, tuple[list[str], str]]:
         cases += _number_cases(hil, "--max-misses", [*NUMBERS, "1.5", "1000001"])
         cases += _number_cases(hil, "--wait-nodes", [*NUMBERS, "0", "3601"])
         cases += _number_cases(hil, "--stop-timeout-ms", [*NUMBERS, "19", "60001"])
+        cases += _number_cases(hil, "--readback-ms", [*NUMBERS, "60001"])
         cases += [
             ([*hil, "--out", ""], "--out"),
             ([*hil, "--log", ""], "--log"),
