@@ -324,7 +324,10 @@ def _mv_refuse(state, cmd_id, error_id):
 
 @rt_jit(inline="always")
 def _mv_limit_ok(v):
-    return math.isfinite(v) and v > 0.0
+    # within [1e-6, 1e12] (layout.MV_LIMIT_MIN, MV_LIMIT_MAX): the planner's every product, quotient and
+    # duration stays finite and normal there (a subnormal or huge limit raised FE_INVALID / FE_OVERFLOW);
+    # isfinite first: an ordered comparison of a NaN raises FE_INVALID in C
+    return math.isfinite(v) and v >= 1e-6 and v <= 1e12
 
 
 @rt_jit(inline="always")
@@ -358,7 +361,7 @@ def move_absolute(
 
     Checked here, in this order (the first that fails refuses the command: CTRL_STATE.mv_error_cmd_id = its
     id, mv_error_id = MV_ERROR_*; the motion in progress is unchanged): a fault or hold latched, stopped,
-    a limit NaN, infinite or <= 0, the position NaN or infinite, outside an axis's stroke, outside the
+    a limit NaN, infinite or outside [1e-6, 1e12], the position NaN or infinite, outside an axis's stroke, outside the
     soft limits, the queue full (buffered). Accepted, it waits in the mailbox and the next step plans it
     from the reference there (aborting the motion in progress and the queue), or, buffered != 0, it joins
     the queue and starts when the motion before it is done.
@@ -412,7 +415,8 @@ def move_absolute(
 def halt(state, deceleration_mm_s2, jerk_mm_s3):
     """Command a jerk-limited brake to standstill (PLCopen MC_Halt): moves stay accepted. RT-safe. Returns its id.
 
-    Refused (as move_absolute) with a fault or hold latched, while stopped, or a limit NaN, infinite or <= 0.
+    Refused (as move_absolute) with a fault or hold latched, while stopped, or a limit NaN, infinite or
+    outside [1e-6, 1e12].
     """
     cs = state[0]
     cmd_id = _mv_new_id(state)
@@ -431,7 +435,7 @@ def halt(state, deceleration_mm_s2, jerk_mm_s3):
 def stop(state, deceleration_mm_s2, jerk_mm_s3):
     """Command a brake to standstill, then refuse moves and halts until release_stop (PLCopen MC_Stop). RT-safe.
 
-    Refused with a fault or hold latched or a limit NaN, infinite or <= 0; accepted while stopped.
+    Refused with a fault or hold latched or a limit NaN, infinite or outside [1e-6, 1e12]; accepted while stopped.
     Returns its id.
     """
     cs = state[0]
@@ -690,22 +694,23 @@ def reset_fault(params, ap, seg, state, ax):
     What resumes: the path from where the reference stopped (l was frozen
     while held or faulted, so nothing jumps ahead), the estimators from the
     last measurement that passed the checks (a NaN or out-of-stroke sample
-    never entered them), the integral action as it was. What restarts: the
-    supervision counters, delta_x (its memory is of the motion before the
-    stop) and chi. The next step checks everything again, so a cause that
-    persists (a sample still out of stroke, tau still above tau_limit_s)
-    latches again at once; only reset() starts afresh from given positions.
+    never entered them), the integral action as it was, and the outcome
+    checks' counts (following error, standstill: they were frozen while
+    faulted). What restarts: delta_x (its memory is of the motion before the
+    stop), chi and with it the count of the delay's rate (dtau/dt starts
+    again from 0, so a stalled reference is measured anew over
+    tau_rate_time_s). The next step checks everything again, so a cause
+    that persists (a sample still out of stroke, tau still above
+    tau_limit_s, the following error still above its limit, an axis still
+    commanded and not moving) latches again at once; only reset() starts
+    afresh from given positions.
     """
     _clear_faults(state)
     n = params[0].n_axes
     if ax.shape[0] < n:
         return
     for i in range(n):
-        a = ax[i]
-        a.delta_x_mm = 0.0
-        a.ferr_count = 0
-        a.standstill_count = 0
-        a.standstill_anchor_mm = a.x_mm
+        ax[i].delta_x_mm = 0.0
 
 
 @rt_jit(STEP_SIGNATURE)

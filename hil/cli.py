@@ -163,7 +163,9 @@ class _NodeIds(argparse.Action):
         ids = list(getattr(namespace, self.dest, None) or [])
         twice = [v for v in values if v in ids]
         if twice:
-            raise argparse.ArgumentError(self, f"{twice[0]} is given twice (distinct node ids {NODE_ID_MIN}..{NODE_ID_MAX})")
+            raise argparse.ArgumentError(
+                self, f"{twice[0]} is given twice (distinct node ids {NODE_ID_MIN}..{NODE_ID_MAX})"
+            )
         setattr(namespace, self.dest, ids + list(values))
 
 
@@ -209,6 +211,15 @@ def _controller_args(p) -> None:
         "realtime: SYNC on the wall clock at dt_s (default: %(default)s)",
     )
     p.add_argument("--controller", choices=list(CONTROLLER_MODES), help="controller mode (default: scenario's)")
+    p.add_argument(
+        "--backend",
+        metavar="numba|c:DIR",
+        default="numba",
+        type=text("--backend"),
+        help="what steps the controller: the numba kernel, or c:DIR the C library of `drsc export c SCENARIO "
+        "--out DIR` (its drsc_step.c compiled and called through ctypes on the scenario's arrays; "
+        "default: %(default)s)",
+    )
     p.add_argument(
         "--k",
         type=number(0.0, 1e6, key="controller.k"),
@@ -706,9 +717,14 @@ def hil_bytes_per_cycle(n_axes: int, *, mode: str, check: bool, outputs: bool) -
 
 
 def _before_run(args, resolved: dict):
-    """Checked before a bus is opened: the logs fit in memory, ``--log``'s suffix, ``--out``'s folder (returned)."""
+    """Checked before a bus is opened: the logs fit in memory, ``--log``'s suffix, ``--out``'s folder (returned),
+    ``--backend``."""
+    from drsc_rt.export.backend import parse
     from drsc_rt.output.files import prepare_output_dir
     from drsc_rt.simulation import check_log_memory
+
+    if getattr(args, "backend", None) is not None:
+        parse(args.backend)
 
     sc = resolved["scenario"]
     n_axes = len(resolved["plant"])
@@ -743,7 +759,13 @@ def _run_options(args) -> dict:
         readback_period_s=args.readback_ms * 1e-3,
         nmt_broadcast=args.nmt_broadcast,
     )
-    return {"mode": args.mode, "capture_path": args.log, "rt_priority": args.rt_priority, "settings": settings}
+    return {
+        "mode": args.mode,
+        "capture_path": args.log,
+        "rt_priority": args.rt_priority,
+        "settings": settings,
+        "backend": args.backend,
+    }
 
 
 def _finish(args, resolved: dict, result, out_dir) -> int:

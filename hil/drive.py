@@ -119,6 +119,7 @@ a thread, and no canopen object is involved at run time.
 from __future__ import annotations
 
 import math
+import operator
 import struct
 import time
 from dataclasses import dataclass, field
@@ -228,7 +229,7 @@ class _Pdo:
     # compiled
     layout: struct.Struct | None = None
     objects: tuple = ()
-    getters: tuple = ()  # TPDO: one callable per mapped object, giving its value
+    pack: object = None  # TPDO: packs the mapped objects' values into msg.data (no arguments; ``_packer``)
     msg: can.Message | None = None
     # run time
     sync_count: int = 0
@@ -237,6 +238,7 @@ class _Pdo:
     seen: float | None = None  # RPDO: the last reception in OPERATIONAL (None: its watchdog is not armed)
     last_data: bytes | None = None  # TPDO: what was sent last (types 0, 254, 255: sent on a change)
     last_tx: float | None = None  # TPDO: when (the drive's clock)
+    rx_id: int = -1  # RPDO: the CAN-ID it is received on while valid, else -1 (set by restart from cob_id)
 
     @property
     def valid(self) -> bool:
@@ -247,7 +249,8 @@ class _Pdo:
         return self.cob_id & 0x7FF
 
     def restart(self) -> None:
-        """Run-time state back to its start (NMT start, a new mapping or COB-ID)."""
+        """Run-time state back to its start (NMT start, a new mapping or COB-ID: every change of cob_id calls it)."""
+        self.rx_id = -1 if self.tx or self.cob_id & OD.PDO_DISABLED else self.cob_id & 0x7FF
         self.sync_count = 0
         self.started = False
         self.pending = None
@@ -274,6 +277,15 @@ _ATTR = {
     (0x6314, 1): "hold_setpoint",
     (0x6601, 1): "position",
 }
+#: TPDO-mappable objects -> the DriveNode attribute giving their value (0x6301:01: as sampled at this SYNC)
+_TPDO_ATTR = {
+    0x6041: "status_word",
+    0x6601: "position",
+    0x6301: "_spool_counts",
+    0x6040: "control_word",
+    0x6300: "setpoint",
+    0x1001: "error_register",
+}
 #: objects whose value is the device's live state, not a parameter with a reset value
 _LIVE = {(0x1001, 0), (0x6040, 0), (0x6041, 0), (0x6300, 1), (0x6301, 1), (0x6601, 1)}
 
@@ -297,6 +309,13 @@ class DriveNode:
     0x1018 answers; ``defaults`` maps ``(index, sub)`` to reset values other
     than hil/od.py's (from a user's EDS), each checked as an SDO write in
     pre-operational would be (ValueError naming the object otherwise).
+    ``filter_bus``: the bus is this node's alone (one handle per node, as
+    run_hil opens them): its python-can filters follow the COB-IDs the node
+    consumes (``consumed_cob_ids``), as a CAN controller's acceptance filters
+    do, so the other nodes' PDOs never reach ``handle`` (which would ignore them).
+    For a bus that filters frames on arrival (drsc_inproc, SocketCAN): where
+    python-can filters in ``recv`` (virtual), ``recv(0)`` returns None at the
+    first frame it drops, and ``poll`` would stop there.
     """
 
     def __init__(
@@ -315,12 +334,15 @@ class DriveNode:
         timing: str = "period",
         identity: Identity | None = None,
         defaults: dict | None = None,
+        filter_bus: bool = False,
     ):
         if not 1 <= node_id <= 127:
             raise ValueError(f"node id {node_id} must be 1..127")
         if timing not in TIMINGS:
             raise ValueError(f"timing {timing!r}: give one of {', '.join(TIMINGS)}")
         self.bus = bus
+        self.filter_bus = bool(filter_bus)
+        self._filtered: frozenset | None = None  # the COB-IDs the bus's filters accept now (filter_bus)
         self.node_id = node_id
         self.dt_s = float(dt_s)
         self.substeps = int(substeps)
@@ -347,11 +369,13 @@ class DriveNode:
         self.plant = Plant([plant_params], [float(x0_mm)], substeps=self.substeps, seed=0)
         self._u = np.zeros(1)  # spool demand applied over the current period, V
         self._x = np.zeros(1)
+        self._y_v = self.plant.state["y_v"]  # a view of the spool position (the plant's state array, V)
         self.nmt_state = C.STATE_PRE_OPERATIONAL
         self._reset_communication()
         self._reset_application()
         if defaults:
             self._apply_defaults(defaults)
+        self._follow_filters()
 
     # ------------------------------------------------------------ reset values
     def _reset_values(self, identity: Identity, heartbeat_ms: int | None) -> dict:
@@ -486,7 +510,7 @@ class DriveNode:
     @property
     def spool_actual(self) -> int:
         """0x6301:01, counts (16384 = 100 %)."""
-        y = float(self.plant.state[0]["y_v"])
+        y = float(self._y_v[0])
         c = math.floor(y / self.lsb_v + 0.5) if math.isfinite(y) else 0
         return -32768 if c < -32768 else (32767 if c > 32767 else c)
 
@@ -503,6 +527,24 @@ class DriveNode:
         """COB-IDs this node sends (TPDOs as mapped now, EMCY, heartbeat, SDO answers). Not RT-safe."""
         nid = self.node_id
         return {p.can_id for p in self.tpdos} | {self._emcy.arbitration_id, C.COB_HEARTBEAT + nid, C.COB_SDO_TX + nid}
+
+    def consumed_cob_ids(self) -> frozenset:
+        """11-bit COB-IDs ``handle`` acts on, as configured now: NMT, SYNC, the valid RPDOs, SDO requests to this
+        node, the consumed heartbeat. Not RT-safe (``_follow_filters`` calls it after NMT and SDO requests)."""
+        ids = {C.COB_NMT, self.sync_cob_id & 0x7FF, C.COB_SDO_RX + self.node_id}
+        ids.update(p.rx_id for p in self.rpdos if p.rx_id >= 0)
+        if self.consumer_hb & 0xFFFF:
+            ids.add(C.COB_HEARTBEAT + ((self.consumer_hb >> 16) & 0x7F))
+        return frozenset(ids)
+
+    def _follow_filters(self) -> None:
+        """``filter_bus``: the bus's filters to ``consumed_cob_ids`` when they changed (11-bit frames only)."""
+        if not self.filter_bus:
+            return
+        ids = self.consumed_cob_ids()
+        if ids != self._filtered:
+            self.bus.set_filters([{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(ids)])
+            self._filtered = ids
 
     @property
     def faulted(self) -> bool:
@@ -601,10 +643,10 @@ class DriveNode:
             objects.append((index, sub))
         p.layout = struct.Struct(fmt)
         p.objects = tuple(objects)
-        p.getters = tuple(self._getter(index, sub) for index, sub in objects) if p.tx else ()
         p.restart()
         if p.tx:
             p.msg = can.Message(arbitration_id=p.can_id, data=bytearray(p.layout.size), is_extended_id=False)
+            p.pack = self._packer(p.layout, p.msg.data, p.objects)
 
     def _check_entry(self, raw: int, tx: bool) -> int:
         """Bits of a mapping entry, or an SDO abort (CiA 301) if it cannot be mapped."""
@@ -617,20 +659,21 @@ class DriveNode:
             raise SdoAbort(ABORT["not-mappable"])
         return bits
 
-    def _getter(self, index: int, sub: int):
-        """A callable giving the value of a TPDO-mappable object (chosen once, when the PDO is mapped).
+    def _packer(self, layout: struct.Struct, buf: bytearray, objects: tuple):
+        """A call packing the TPDO-mappable ``objects``' values into ``buf`` (chosen once, when the PDO is mapped):
+        one attrgetter call and one pack_into, no list per frame. RT-safe to call.
 
-        Every object od.py marks mappable and readable has one; ``_check_entry``
-        refused any other before this is asked.
+        Every object od.py marks mappable and readable has an attribute in
+        ``_TPDO_ATTR``; ``_check_entry`` refused any other before this is asked.
         """
-        return {
-            0x6041: lambda: self.status_word,
-            0x6601: lambda: self.position,
-            0x6301: lambda: self._spool_counts,  # sampled at this SYNC
-            0x6040: lambda: self.control_word,
-            0x6300: lambda: self.setpoint,
-            0x1001: lambda: self.error_register,
-        }[index]
+        pack_into = layout.pack_into
+        names = [_TPDO_ATTR[index] for index, _sub in objects]
+        if not names:
+            return lambda: pack_into(buf, 0)
+        get = operator.attrgetter(*names)
+        if len(names) == 1:
+            return lambda: pack_into(buf, 0, get(self))
+        return lambda: pack_into(buf, 0, *get(self))
 
     def _set_setpoint(self, counts: int) -> None:
         lim = C.SETPOINT_FULL_SCALE
@@ -692,7 +735,7 @@ class DriveNode:
             return
         if operational:
             for p in self.rpdos:
-                if p.valid and cob == p.can_id:
+                if cob == p.rx_id:
                     self._on_rpdo(p, msg.data)
                     return
         if cob == C.COB_NMT:
@@ -700,10 +743,12 @@ class DriveNode:
                 cmd, target = C.decode_nmt(msg.data)
                 if target in (0, nid):
                     self._on_nmt(cmd)
+                    self._follow_filters()  # a reset restores the COB-IDs
         elif cob == C.COB_SDO_RX + nid:
             if self.nmt_state != C.STATE_STOPPED and len(msg.data) == 8:  # CiA 301: an SDO frame has DLC 8
                 self._master_back()
                 answer = self._sdo.on_request(msg.data)
+                self._follow_filters()  # before the answer: the master's next frame may use what it wrote
                 if answer is not None:
                     self._sdo_tx.data[:] = answer
                     self.bus.send(self._sdo_tx)
@@ -731,14 +776,15 @@ class DriveNode:
             if p.pending is not None:
                 values, p.pending = p.pending, None
                 self._apply_rpdo(p, values)
+        demand = self.valve_counts()  # the plant and the sampling below do not change the device state
         if self.last_sync:
-            self._u[0] = C.setpoint_v(self.valve_counts(), self.lsb_v)
+            self._u[0] = C.setpoint_v(demand, self.lsb_v)
             self._advance(counter, now)
         self.last_sync = counter or 1
         self._last_sync_t = now
         self._update_position()
         self._spool_counts = spool = self.spool_actual
-        if abs(self.valve_counts() - spool) > SPOOL_DEVIATION_COUNTS:
+        if abs(demand - spool) > SPOOL_DEVIATION_COUNTS:
             self._deviation_syncs += 1
         else:
             self._deviation_syncs = 0
@@ -749,7 +795,7 @@ class DriveNode:
             if not p.valid or not p.n_mapped or p.trans_type > 240:
                 continue
             if p.trans_type == 0:  # synchronous acyclic: at this SYNC if the data changed (CiA 301 7.2.2.2)
-                p.layout.pack_into(p.msg.data, 0, *[g() for g in p.getters])
+                p.pack()
                 if p.last_data == bytes(p.msg.data):
                     continue
             elif p.sync_start and not p.started:
@@ -767,7 +813,7 @@ class DriveNode:
             if p.number == 1 and f.bad_tpdo_at is not None and self.cycles == f.bad_tpdo_at:
                 self.bus.send(can.Message(arbitration_id=p.can_id, data=b"\x01\x02\x03", is_extended_id=False))
                 continue
-            p.layout.pack_into(p.msg.data, 0, *[g() for g in p.getters])
+            p.pack()
             p.last_data, p.last_tx = bytes(p.msg.data), now
             if p.number == 1 and f.lag_cycles > 0:
                 self._lagged.append(bytes(p.msg.data))
@@ -816,7 +862,7 @@ class DriveNode:
                 since = now - p.last_tx
                 if since < p.inhibit_100us * 1e-4:
                     continue  # CiA 301 inhibit time: not again before it has passed
-            p.layout.pack_into(p.msg.data, 0, *[g() for g in p.getters])
+            p.pack()
             changed = p.last_data != bytes(p.msg.data)
             timer = p.event_timer_ms and p.last_tx is not None and since >= p.event_timer_ms * 1e-3
             if changed or timer:

@@ -104,10 +104,11 @@ def make_drives(
     timing: str = "period",
     identity=None,
     defaults: dict | None = None,
+    filter_bus: bool = False,
 ) -> list[DriveNode]:
     """Drive nodes of the 0-based ``axes`` on ``bus``; ``faults`` maps axis -> DriveFaults. Not RT-safe.
 
-    ``heartbeat_ms``, ``timing``, ``identity`` and ``defaults``: DriveNode's.
+    ``heartbeat_ms``, ``timing``, ``identity``, ``defaults`` and ``filter_bus`` (one drive per bus): DriveNode's.
     """
     sc = resolved["scenario"]
     fs = full_scale_v(resolved)
@@ -128,6 +129,7 @@ def make_drives(
                 timing=timing,
                 identity=identity,
                 defaults=defaults,
+                filter_bus=filter_bus,
             )
         )
     return drives
@@ -219,18 +221,24 @@ def run_controller(
     controller_faults: ControllerFaults | None = None,
     node_clock=None,
     progress=None,
+    backend: str = "numba",
 ) -> HilResult:
     """Configure the drives, run the scenario over CAN from the controller's side, safe stop. Not RT-safe.
 
     ``settings``: the supervision (None: SupervisionSettings()'s defaults). ``tx_faults`` and
     ``controller_faults``: test hooks on the master's sent frames (hil.bus.FaultyTx, ControllerFaultTx).
+    ``backend`` (drsc_rt.export.backend): "numba" steps the kernel, "c:DIR" the C library of an export.
+
     Raises NodeError when a drive cannot be configured (after NMT
     pre-operational to all); everything during the run is a fault in the
     result, never an exception.
     """
+    from drsc_rt.export.backend import kernel
+
     settings = settings if settings is not None else SupervisionSettings()
     ids = check_node_ids(resolved, node_ids)
     ctrl, _plant = S.build(resolved)  # the plant only gives the bumpless start command y_rest
+    ctrl.kernel = kernel(backend)
     info = bus_info(bus_config)
     capture = Capture(capture_path, channel=info["channel"]) if capture_path else None
     tx = FaultyTx(bus, tx_faults) if tx_faults is not None and tx_faults.active else bus
@@ -313,6 +321,7 @@ def run_hil(
     controller_tx_faults: TxFaults | None = None,
     controller_faults: ControllerFaults | None = None,
     progress=None,
+    backend: str = "numba",
 ) -> HilResult:
     """Controller and every drive in this process and thread, each on its own handle of the bus ``bus_config``.
 
@@ -333,6 +342,7 @@ def run_hil(
     elif isinstance(bus_config, str):
         bus_config = parse_bus_spec(bus_config)
     clock = BusClock() if mode == "lockstep" else time.perf_counter
+    inproc = bus_config.get("interface") == "drsc_inproc"
     buses = []
     try:
         cbus = open_bus(bus_config)
@@ -343,7 +353,9 @@ def run_hil(
             buses.append(dbus)
             f = (drive_tx_faults or {}).get(a)
             tx = FaultyTx(dbus, f) if f is not None and f.active else dbus
-            drives += make_drives(tx, resolved, ids, [a], 0, drive_faults, clock=clock)
+            # on drsc_inproc each drive's handle filters what it consumes on arrival (a CAN controller's acceptance
+            # filters); python-can's filters in recv would end a recv(0) at the first frame they drop
+            drives += make_drives(tx, resolved, ids, [a], 0, drive_faults, clock=clock, filter_bus=inproc)
         for d in drives:
             d.start()
         return run_controller(
@@ -360,6 +372,7 @@ def run_hil(
             controller_faults=controller_faults,
             node_clock=clock,
             progress=progress,
+            backend=backend,
         )
     finally:
         for b in buses:

@@ -303,6 +303,10 @@ BAD = {
     "acceleration inf": ((0.0, 50.0, np.inf, 300.0, 3000.0), layout.MV_ERROR_LIMIT),
     "deceleration negative": ((0.0, 50.0, 300.0, -300.0, 3000.0), layout.MV_ERROR_LIMIT),
     "jerk zero": ((0.0, 50.0, 300.0, 300.0, 0.0), layout.MV_ERROR_LIMIT),
+    # outside [MV_LIMIT_MIN, MV_LIMIT_MAX]: a subnormal or huge limit raised FE_INVALID / FE_OVERFLOW in the planner
+    "velocity subnormal": ((0.0, 5e-324, 300.0, 300.0, 3000.0), layout.MV_ERROR_LIMIT),
+    "jerk below the least limit": ((0.0, 50.0, 300.0, 300.0, 0.99e-6), layout.MV_ERROR_LIMIT),
+    "acceleration above the largest limit": ((0.0, 50.0, 1.01e12, 300.0, 3000.0), layout.MV_ERROR_LIMIT),
     "position NaN": ((np.nan, *MOVE), layout.MV_ERROR_POSITION),
     "position -inf": ((-np.inf, *MOVE), layout.MV_ERROR_POSITION),
     "outside the stroke": ((1e4, *MOVE), layout.MV_ERROR_STROKE),
@@ -564,9 +568,9 @@ def test_commands_through_the_c_reference_bit_for_bit():
             step_fn = ctrl.step
 
             def give_fn(c, ctrl=ctrl):
-                from drsc_rt.motion import _give
+                from drsc_rt.motion import give
 
-                _give(ctrl, c)
+                give(ctrl, c)
         else:
             st_ptr = ctypes.c_void_p(ctrl.state.ctypes.data)
             p_ptr, ap_ptr = ctypes.c_void_p(ctrl.params.ctypes.data), ctypes.c_void_p(ctrl.axis_params.ctypes.data)
@@ -658,8 +662,12 @@ def test_commands_through_the_st_export_bit_for_bit(tmp_path):
     data["scenario"]["duration_s"] = 4.5
     out = tmp_path / "cmds"
     summary = st.export_st(S.resolve(data), out, "cmds")
-    rows = (out / "test" / "golden_commands.csv").read_text().splitlines()
-    assert len(rows) == 1 + 6 and rows[3].split(",")[8] == "1"  # the halt, through DRSC_Halt
+    rows = [r.split(",") for r in (out / "test" / "golden_commands.csv").read_text().splitlines()[1:]]
+    cols = st.COMMAND_COLUMNS.split(",")
+    halt = [r for r in rows if r[cols.index("halt_execute")] == "1"]
+    assert [r[0] for r in halt] == ["1300"]  # the halt, through DRSC_Halt, Execute high one tick
+    # each command's Execute high at its tick and low at the next: two rows a command
+    assert len(rows) == 2 * 6 and sum(r[cols.index("move_execute")] == "1" for r in rows) == 5
     r = subprocess.run(["bash", str(tools), "golden", str(out)], capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "bit for bit" in r.stdout and f"{summary['golden_ticks']} ticks x 2 axes" in r.stdout

@@ -411,7 +411,7 @@ static void mv_refuse(drsc_ctrl_state *state, int64_t cmd_id, int64_t error_id)
 /* _mv_limit_ok */
 static bool mv_limit_ok(double v)
 {
-    return (isfinite(v) && (v > 0.0));
+    return (isfinite(v) && (v >= 1e-06) && (v <= 1000000000000.0));
 }
 
 /* _mv_new_id */
@@ -736,18 +736,13 @@ DRSC_API void drsc_reset_fault(const drsc_ctrl_params *params, drsc_ctrl_state *
 {
     int64_t n = 0;
     int64_t i = 0;
-    drsc_axis_state *a = NULL;
     clear_faults(state);
     n = params[0].n_axes;
     if (n_ax < n) {
         return;
     }
     for (i = 0; i < n; i++) {
-        a = &ax[i];
-        a->delta_x_mm = 0.0;
-        a->ferr_count = 0;
-        a->standstill_count = 0;
-        a->standstill_anchor_mm = a->x_mm;
+        ax[i].delta_x_mm = 0.0;
     }
 }
 
