@@ -56,10 +56,32 @@ Per control period k (one thread does all of it: CAN I/O and the tick):
    the frame's integer setpoint (hil.codec.setpoint_counts, 16384 = 100 %).
 
 Safe stop, on a fault, a stop request, an internal error and at the end of
-a healthy run alike: every drive gets RPDO1 with control word 0x3 (HOLD:
-spool on the hold setpoint written at configure) and setpoint 0, one more
-SYNC so the synchronous RPDO takes effect, then NMT pre-operational to all
-nodes; ``fault`` says which node, when (cycle, t) and why.
+a healthy run alike, a sequence with acknowledgements (``_safe_stop``):
+
+1. the frames already waiting are taken in (a late TPDO of the last cycle
+   confirms nothing);
+2. every drive not yet confirmed gets RPDO1 with control word 0x3 (HOLD:
+   spool on the hold setpoint written at configure) and setpoint 0, then
+   one SYNC so the synchronous RPDO takes effect;
+3. its TPDO after that SYNC confirms the stop when its status word shows a
+   safe state (``SAFE_STATES``: HOLD, FAULT_HOLD, or the fail-safe DISABLED,
+   FAULT_DISABLED, INIT, NOT_READY);
+   a drive in another process gets one window for it
+   (``SupervisionSettings.stop_window_s``: ``stop_timeout_s`` / (2 x
+   STOP_ATTEMPTS), 50 ms by default); a drive still unconfirmed is asked
+   its status word 0x6041 by SDO (one window);
+4. steps 2-3 again, STOP_ATTEMPTS (3) times in all, for the drives still
+   unconfirmed: at most STOP_ATTEMPTS x (1 + unconfirmed drives) windows;
+5. NMT pre-operational to each drive (to all at once with ``nmt_broadcast``).
+
+``stop`` (a StopRecord) says which drive confirmed, how (TPDO or SDO) and
+when; a drive nothing confirmed latches ``stop-unconfirmed`` (unless a fault
+latched before: the first stays the one named) and is in
+``stop.unconfirmed``. A send, receive or SDO error during the stop is noted
+in ``stop.errors`` and the stop goes on. A capture that cannot be written
+(ENOSPC, EFBIG, ...) is closed off (``capture_error``) and latches
+``internal-error``: the run stops, the stop sequence runs without it.
+``fault`` says which node, when (cycle, t) and why.
 
 Clocks: ``clock`` (wall, perf_counter) times deadlines, lateness and the
 TPDO wait; ``node_clock`` times heartbeats (the master's and the drives')
@@ -74,7 +96,6 @@ frames of a cycle after it by their bit times at ``bitrate_bit_s``).
 from __future__ import annotations
 
 import gc
-import math
 import struct
 import time
 from dataclasses import dataclass, field
@@ -87,8 +108,9 @@ from hil import codec as C
 from hil import od as OD
 from hil.errors import NodeError
 from hil.rt import wait_until
+from hil.supervisor import STOP_ATTEMPTS, HilFault, StopRecord, SupervisionSettings, Supervisor
 
-__all__ = ["ControllerNode", "ControllerFaults", "HilFault", "HilLog", "BusClock"]
+__all__ = ["ControllerNode", "HilFault", "HilLog", "BusClock", "SupervisionSettings"]
 
 SDO_ABORT_TEXT = {
     0x05040000: "SDO protocol timed out",
@@ -103,57 +125,45 @@ SDO_ABORT_TEXT = {
     0x08000022: "not possible in the present device state",
 }
 
+#: names of the objects configure writes, for the read-back's message
+_OBJECT_NAMES = {
+    0x1005: "SYNC COB-ID",
+    0x1006: "communication cycle period",
+    0x1016: "consumer heartbeat",
+    0x1017: "producer heartbeat",
+    0x1029: "error behaviour",
+    0x6042: "device mode",
+    0x6043: "control mode",
+    0x6314: "hold setpoint",
+}
+_PDO_PARAMETERS = {0: "entries", 1: "COB-ID", 2: "transmission type", 5: "event timer"}
+
+
+def _object_name(index: int, sub: int) -> str:
+    """``0x1400:05`` -> "RPDO1 event timer", ``0x1A00:01`` -> "TPDO1 mapping entry 1", ``0x6314`` -> its name."""
+    for base, kind in ((0x1400, "RPDO"), (0x1600, "RPDO"), (0x1800, "TPDO"), (0x1A00, "TPDO")):
+        if base <= index < base + 0x200:
+            pdo = f"{kind}{index - base + 1}"
+            if base in (0x1600, 0x1A00):
+                return f"{pdo} mapping " + ("entries" if sub == 0 else f"entry {sub}")
+            return f"{pdo} {_PDO_PARAMETERS.get(sub, f'parameter {sub}')}"
+    return _OBJECT_NAMES.get(index, "object")
+
+
+def _shown(value: int, index: int, size: int) -> str:
+    """An object's value for a message: the hold setpoint signed (I16), the rest in hex."""
+    if index == 0x6314:
+        return str(value - (1 << 16) if value >= 1 << 15 else value)
+    return f"0x{value:0{2 * size}X}"
+
+
 _BITS = tuple(C.frame_bits(d) for d in range(9))  # classic 11-bit frames by DLC, nominal ...
 _BITS_WORST = tuple(C.frame_bits(d, True) for d in range(9))  # ... and with worst-case bit stuffing
 
-FAULT_KINDS = (
-    "tpdo-timeout",
-    "tpdo-conflict",
-    "sync-producer",
-    "frame-format",
-    "position-jump",
-    "overrun",
-    "heartbeat-lost",
-    "nmt-state",
-    "drive-state",
-    "emcy",
-    "controller-fault",
-    "sigint",
-    "sigterm",
-    "internal-error",
-)
-
-
-@dataclass
-class HilFault:
-    """A latched HIL fault: which node (and axis, 1-based), when, why. ``kind`` is one of FAULT_KINDS."""
-
-    kind: str
-    node: int | None
-    axis: int | None
-    cycle: int
-    t_s: float
-    reason: str
-
-    def as_dict(self) -> dict:
-        return {
-            "kind": self.kind,
-            "node": self.node,
-            "axis": self.axis,
-            "cycle": self.cycle,
-            "t_s": self.t_s,
-            "reason": self.reason,
-        }
-
-    def message(self) -> str:
-        who = f"node {self.node} (axis {self.axis})" if self.node is not None else "controller"
-        return f"{who}: {self.reason} at cycle {self.cycle} (t = {self.t_s:.3f} s); drives commanded to hold"
-
-
-#: cycles at the start in which a drive may still report HOLD (until its status word first shows ACTIVE)
-START_HOLD_CYCLES = 10
 #: configure: the status word is read again this often (s) while a transition is under way
 STATE_POLL_S = 0.01
+#: the run's background read-back: an answer not come within this (s) is given up, the next object asked
+READBACK_TIMEOUT_S = 0.5
 
 
 @dataclass
@@ -173,18 +183,6 @@ class HilLog:
     lateness_s: np.ndarray  # realtime: SYNC sent after its deadline by this much; lockstep: empty
     cycle_time_s: np.ndarray  # wall time of each cycle's work
     counters: dict = field(default_factory=dict)
-
-
-@dataclass
-class ControllerFaults:
-    """Misbehaviour of the master, to test the drives' watchdogs (cycle numbers, 0-based).
-
-    ``mute_heartbeat_at``: from that cycle on the master sends no heartbeat.
-    ``mute_rpdo_at``: from that cycle on the master sends no RPDO (SYNC goes on).
-    """
-
-    mute_heartbeat_at: int | None = None
-    mute_rpdo_at: int | None = None
 
 
 class BusClock:
@@ -211,56 +209,29 @@ class ControllerNode:
         node_ids: list[int],
         full_scale_v: list[float],
         *,
+        settings: SupervisionSettings | None = None,
         mode: str = "lockstep",
-        tpdo_timeout_s: float | None = None,
-        max_misses: int = 3,
-        state_timeout_s: float = 1.0,
-        heartbeat_ms: int = 100,
-        heartbeat_timeout_s: float | None = None,
-        consumer_heartbeat_ms: int | None = None,
-        rpdo_timeout_ms: int = 100,
         master_node_id: int = C.MASTER_NODE_ID,
         capture=None,
         local_drives=(),
         spin_s: float = 100e-6,
-        bad_rpdo_at: int | None = None,
-        faults: ControllerFaults | None = None,
         bitrate_bit_s: float = 1e6,
         progress=None,
         progress_every_s: float = 1.0,
         clock=time.perf_counter,
         node_clock=None,
         max_velocity_mm_s: list[float] | None = None,
-        jump_margin: float = 2.0,
-        max_lateness_s: float | None = 0.1,
-        start_tolerance_mm: float | None = 1.0,
         start_mm: float | None = None,
-        start_from_measured: bool = False,
         echoes_own_frames: bool = False,
     ):
         if mode not in ("lockstep", "realtime"):
             raise ValueError(f"mode {mode!r}: lockstep or realtime")
         if len(node_ids) != ctrl.n_axes or len(set(node_ids)) != len(node_ids):
             raise NodeError(f"need {ctrl.n_axes} distinct node ids (one per axis), got {node_ids}")
-        for name, value, lo, hi in (
-            ("tpdo_timeout_s", tpdo_timeout_s, 1e-6, 3600.0),
-            ("heartbeat_timeout_s", heartbeat_timeout_s, 1e-3, 3600.0),
-            ("state_timeout_s", state_timeout_s, 1e-3, 3600.0),
-            ("max_lateness_s", max_lateness_s, 0.0, 3600.0),
-        ):
-            if value is not None and not (math.isfinite(value) and lo <= value <= hi):
-                raise NodeError(f"{name} = {value!r}: must be a finite number in [{lo:g}, {hi:g}] s")
-        for name, value, lo, hi in (
-            ("heartbeat_ms", heartbeat_ms, 1, 65535),
-            ("rpdo_timeout_ms", rpdo_timeout_ms, 0, 65535),
-            ("max_misses", max_misses, 0, 10**9),
-        ):
-            if isinstance(value, bool) or int(value) != value or not lo <= value <= hi:
-                raise NodeError(f"{name} = {value!r}: must be an integer in [{lo}, {hi}] (0x1017/0x1400:05 are U16 ms)")
-        if consumer_heartbeat_ms is not None and not 1 <= int(consumer_heartbeat_ms) <= 65535:
-            raise NodeError(f"consumer_heartbeat_ms = {consumer_heartbeat_ms!r}: must be in [1, 65535] ms")
         if master_node_id in node_ids or not 1 <= master_node_id <= 127:
             raise NodeError(f"the master's node id {master_node_id} must be 1..127 and not a drive's")
+        settings = settings if settings is not None else SupervisionSettings()
+        self.settings = settings
         self.bus = bus
         self.ctrl = ctrl
         self.script = None  # a drsc_rt.motion.CommandScript whose commands the cyclic loop gives (run_controller)
@@ -270,41 +241,27 @@ class ControllerNode:
         self.mode = mode
         self.lsb_v = [C.setpoint_lsb_v(v) for v in full_scale_v]
         self.full_scale_v = list(full_scale_v)
-        self.tpdo_timeout_s = (
-            tpdo_timeout_s if tpdo_timeout_s is not None else (1.0 if mode == "lockstep" else 0.5 * ctrl.dt_s)
-        )
-        self.max_misses = int(max_misses)
-        self.state_timeout_s = float(state_timeout_s)  # configure: how long a transition may take (status word)
-        self.heartbeat_ms = int(heartbeat_ms)
-        self.heartbeat_timeout_s = (
-            heartbeat_timeout_s if heartbeat_timeout_s is not None else max(0.5, 5e-3 * heartbeat_ms)
-        )
-        self.consumer_heartbeat_ms = int(
-            consumer_heartbeat_ms if consumer_heartbeat_ms is not None else 3 * heartbeat_ms
-        )
-        self.rpdo_timeout_ms = int(rpdo_timeout_ms)
+        self.tpdo_timeout_s = settings.tpdo_deadline_s(mode, ctrl.dt_s)
+        self.heartbeat_ms = int(settings.heartbeat_ms)
+        self.consumer_heartbeat_ms = settings.consumer_ms()
+        self.rpdo_timeout_ms = int(settings.rpdo_timeout_ms)
+        self.state_timeout_s = float(settings.state_timeout_s)  # configure: how long a transition may take
         self.master_node_id = int(master_node_id)
         self.capture = capture
         self.local_drives = list(local_drives)
         self.spin_s = spin_s
-        self.bad_rpdo_at = bad_rpdo_at
-        self.faults = faults or ControllerFaults()
         self.bitrate_bit_s = float(bitrate_bit_s)
         self.progress = progress
         self.progress_every_s = progress_every_s
         self.clock = clock
         self.node_clock = node_clock or clock
-        # plausibility: a measured move faster than jump_margin x the axis's no-load velocity is not physics
-        self.max_step_mm = [jump_margin * v * ctrl.dt_s for v in max_velocity_mm_s] if max_velocity_mm_s else None
-        self.max_lateness_s = max_lateness_s  # realtime: a SYNC later than this is an overrun fault (None: off)
-        self.start_tolerance_mm = start_tolerance_mm  # configure refuses drives further from start_mm (None: off)
+        self.start_tolerance_mm = settings.start_tolerance_mm  # configure refuses drives further from start_mm
         self.start_mm = start_mm
         # True: the path starts at the mean of the positions read at configure, the controller's reset takes
         # each axis's own; start_tolerance_mm then bounds the axes' spread instead of their distance to start_mm
-        self.start_from_measured = bool(start_from_measured)
+        self.start_from_measured = bool(settings.start_from_measured)
         self.echoes_own_frames = echoes_own_frames  # the bus hands our own frames back (udp_multicast)
         self._sync_echoes = 0  # own SYNCs whose echo is still due
-        self.fault: HilFault | None = None
         self.stop_request: str | None = None  # "sigint" | "sigterm": set from a signal handler
         self.stop_request_cycle: int | None = None  # the cycle running when it was set
         self.drive_info: dict = {}
@@ -313,11 +270,26 @@ class ControllerNode:
         self._axis_of_hb = {C.COB_HEARTBEAT + nid: i for i, nid in enumerate(node_ids)}
         self._sdo_reply = {C.COB_SDO_TX + nid: nid for nid in node_ids}
         # frames this node sends: on a bus that echoes them (udp_multicast) they are not news
-        self._own = {C.COB_NMT, C.COB_HEARTBEAT + master_node_id}
+        self._own = {C.COB_HEARTBEAT + master_node_id}  # NMT frames are told apart by _nmt_sent
         self._own |= {C.COB_RPDO1 + nid for nid in node_ids} | {C.COB_SDO_RX + nid for nid in node_ids}
+        # the run's background read-back (check_configuration's objects, one SDO read every few cycles):
+        # entries (axis, node, index, sub, value, size); the request out (node, mux, entry, cycle sent) or None
+        self._readback: list[tuple] = []
+        self._rb_next = 0
+        self._rb_pending: tuple | None = None
+        period_s = settings.readback_period_s
+        self._rb_every = max(1, round(period_s / ctrl.dt_s)) if period_s > 0 else 0
+        self._rb_timeout = max(1, round(READBACK_TIMEOUT_S / ctrl.dt_s))
+        self._rb_msg = can.Message(arbitration_id=C.COB_SDO_RX, data=bytearray(8), is_extended_id=False)
+        self.hold_changed: set[int] = set()  # drives whose hold setpoint changed in the run: the stop disables them
+        self._nmt_sent: list[bytes] = []  # own NMT frames whose echo is still due (udp_multicast)
+        self.left_operational: set[int] = set()  # drives a foreign NMT command took out of OPERATIONAL
         self._sdo_waiting: int | None = None
         self._sdo_data = None
         self._sdo_mux = b""  # index and sub-index of the request waiting for its answer
+        # node -> {(index, sub): (value, size)}: every object configure wrote (not the control word), the
+        # values the read-back after NMT start expects (check_configuration)
+        self.configured: dict[int, dict] = {nid: {} for nid in self.node_ids}
         # preallocated frames and buffers
         self._sync = can.Message(arbitration_id=C.COB_SYNC, data=bytearray(C.SYNC_DLC), is_extended_id=False)
         self._rpdo = [
@@ -331,28 +303,16 @@ class ControllerNode:
         self._nmt = can.Message(arbitration_id=C.COB_NMT, data=bytearray(C.NMT_DLC), is_extended_id=False)
         self._x = np.array(ctrl.axis_state["x_mm"], dtype=np.float64)
         self._y = np.zeros(self.n)
-        self._fresh = [False] * self.n
-        self._n_fresh = 0  # TPDOs fresh in this cycle
-        self._pos = [0] * self.n  # position counts of this cycle's TPDO per axis (to tell a duplicate from a conflict)
-        self._x_prev = [None] * self.n  # the last measured position, mm, and ...
-        self._x_prev_cycle = [0] * self.n  # ... its cycle
         # COB-IDs this node listens to: a 29-bit frame with one of these ids is a frame-format fault
         self._watched = {C.COB_SYNC, *self._axis_of_tpdo, *self._axis_of_emcy, *self._axis_of_hb, *self._sdo_reply}
-        self._status = [0] * self.n
-        self._misses = [0] * self.n
-        self._seen_active = [False] * self.n  # the drive's status word has shown ACTIVE in this run
-        self._owed = [0] * self.n  # SYNCs a drive missed whose late TPDO has not come yet ...
-        self._owed_until = [0] * self.n  # ... up to this cycle (a drive later than max_misses has faulted)
-        self._last_hb = [None] * self.n
-        self._last_hb_wall = [None] * self.n  # the same, on the wall clock
-        self._hb_state = [None] * self.n
         self._next_master_hb: float | None = None  # None: the master's heartbeat is not produced yet
-        self._collecting = False  # between SYNC and the TPDO deadline
         self._dirty = True  # frames sent since the local drives last ran
-        self._stopping = False  # in the safe stop: TPDOs only tell the drives' final state
-        self.final_status: dict[int, int] = {}  # node -> status word of its TPDO after the hold
+        self.final_status: dict[int, int] = {}  # node -> status word that confirmed the safe stop
+        self.stop = StopRecord()  # what the safe stop confirmed
+        self.capture_error: str | None = None  # why the capture stopped, if it did
+        self._stop_t0 = 0.0  # clock when the safe stop's first HOLD went out
+        self._stop_confirming = False  # in the safe stop, after its first HOLD: a TPDO's status word may confirm it
         self.counter = 0
-        self.cycle = 0
         # capture timestamps: origin (epoch s), lockstep cycle start (bus s) and bits sent in the cycle so far
         self._t_origin = float(int(time.time()))
         self._wall0 = (time.time(), clock())
@@ -377,6 +337,19 @@ class ControllerNode:
             ),
             0,
         )
+        # plausibility: a measured move faster than jump_margin x the axis's no-load velocity is not physics
+        max_step = [settings.jump_margin * v * ctrl.dt_s for v in max_velocity_mm_s] if max_velocity_mm_s else None
+        self.supervisor = Supervisor(self.node_ids, self.dt_s, self._x, self.counters, settings, max_step)
+
+    @property
+    def fault(self) -> HilFault | None:
+        """The first latched fault (the supervisor's), None while healthy."""
+        return self.supervisor.fault
+
+    @property
+    def cycle(self) -> int:
+        """The cycle running (0 before the run)."""
+        return self.supervisor.cycle
 
     # ------------------------------------------------------------ frames
     def _account(self, msg, is_rx: bool) -> None:
@@ -402,7 +375,17 @@ class ControllerNode:
         if t < self._last_stamp:
             t = self._last_stamp
         self._last_stamp = t
-        cap.write(msg, t, is_rx)
+        self._capture_write(msg, t, is_rx)
+
+    def _capture_write(self, msg, t: float, is_rx: bool) -> None:
+        """One frame into the capture. A capture that cannot be written (ENOSPC, EFBIG, ...) is dropped: the
+        run does not go on without its record (an ``internal-error`` fault), the safe stop runs without it."""
+        try:
+            self.capture.write(msg, t, is_rx)
+        except Exception as exc:  # noqa: BLE001 - whatever the writer raises, the stop must not meet it again
+            self.capture = None
+            self.capture_error = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+            self.supervisor.latch("internal-error", None, f"the capture cannot be written: {self.capture_error}")
 
     def _flush_pre_run(self) -> None:
         """Lockstep: configure's frames go before SYNC 0, spaced by their bit times, ending at t = 0."""
@@ -412,7 +395,9 @@ class ControllerNode:
         total = sum(b for _, _, b in pending)
         t = self._t_origin - total / self.bitrate_bit_s
         for msg, is_rx, bits in pending:
-            self.capture.write(msg, t, is_rx)
+            if self.capture is None:
+                break
+            self._capture_write(msg, t, is_rx)
             t += bits / self.bitrate_bit_s
         self._last_stamp = self._t_origin
 
@@ -421,6 +406,8 @@ class ControllerNode:
         self._dirty = True
         if self.echoes_own_frames and msg.arbitration_id == C.COB_SYNC:
             self._sync_echoes += 1
+        elif self.echoes_own_frames and msg.arbitration_id == C.COB_NMT:
+            self._nmt_sent.append(bytes(msg.data))
         self.counters["frames_tx"] += 1
         self._account(msg, False)
 
@@ -431,9 +418,6 @@ class ControllerNode:
     def _master_heartbeat(self) -> None:
         nxt = self._next_master_hb
         if nxt is None or self.heartbeat_ms <= 0:
-            return
-        f = self.faults.mute_heartbeat_at
-        if f is not None and self.cycle >= f and self._pre_run is None:
             return
         now = self.node_clock()
         if now >= nxt:
@@ -460,6 +444,7 @@ class ControllerNode:
         return msg
 
     def _on_frame(self, msg) -> None:
+        """Frame intake: decode, and hand what it says to the supervisor. RT-safe."""
         cob = msg.arbitration_id
         if cob in self._own and not msg.is_extended_id:
             return
@@ -471,88 +456,60 @@ class ControllerNode:
         self._account(msg, True)
         if msg.is_error_frame or msg.is_remote_frame:
             return
+        sup = self.supervisor
         if msg.is_extended_id:
-            if cob in self._watched and self.fault is None and not self._stopping:
-                self._latch("frame-format", None, f"a 29-bit frame with id 0x{cob:X}, a CANopen 11-bit COB-ID here")
+            if cob in self._watched:
+                sup.on_extended_id(cob)
             return
         dlc = len(msg.data)
         i = self._axis_of_tpdo.get(cob)
         if i is not None:
-            if self._stopping:
-                if dlc == C.TPDO1_DLC:
-                    self.final_status[self.node_ids[i]] = C.decode_tpdo1(msg.data)[0]
+            if sup.stopping:
+                if dlc == C.TPDO1_DLC and self._stop_confirming:
+                    status = C.decode_tpdo1(msg.data)[0]
+                    self.stop.confirm(self.node_ids[i], status, "TPDO", self.clock() - self._stop_t0)
             elif dlc != C.TPDO1_DLC:
                 c["tpdo_bad"] += 1
-            elif not self._collecting and not self._fresh[i]:
-                c["tpdo_stale"] += 1  # after its deadline (or before any SYNC)
-                if self._owed[i] > 0:
-                    self._owed[i] -= 1
-            elif self._fresh[i]:  # a second answer to this SYNC, before the deadline or after it
-                status, pos, _spool = C.decode_tpdo1(msg.data)
-                if status == self._status[i] and pos == self._pos[i]:
-                    c["tpdo_duplicate"] += 1  # the same frame twice: harmless
-                elif self._owed[i] > 0 and self.cycle <= self._owed_until[i]:
-                    # the drive missed an earlier SYNC's deadline (a host stall) and its late answer came first:
-                    # one producer's frames stay in order on CAN, so this one answers the current SYNC
-                    self._owed[i] -= 1
-                    c["tpdo_stale"] += 1
-                    self._status[i] = status
-                    self._pos[i] = pos
-                    self._x[i] = C.position_mm(pos)
-                else:  # two different answers to one SYNC, none owed: one of them is not the drive's
-                    self._latch(
-                        "tpdo-conflict",
-                        i,
-                        f"a second, different TPDO in one cycle (position {C.position_mm(self._pos[i]):.4f} then "
-                        f"{C.position_mm(pos):.4f} mm, status 0x{self._status[i]:04X} then 0x{status:04X})",
-                    )
             else:
                 status, pos, _spool = C.decode_tpdo1(msg.data)
-                self._fresh[i] = True
-                self._n_fresh += 1
-                self._status[i] = status
-                self._pos[i] = pos
-                self._x[i] = C.position_mm(pos)
-                c["tpdo_fresh"] += 1
+                sup.on_tpdo(i, status, pos)
             return
         if cob == C.COB_SYNC:
-            if self.fault is None and not self._stopping:
-                self._latch("sync-producer", None, "a SYNC this node did not send: a second SYNC producer on the bus")
+            sup.on_foreign_sync()
+            return
+        if cob == C.COB_NMT:
+            data = bytes(msg.data)
+            if data in self._nmt_sent:  # our own, handed back by the bus
+                self._nmt_sent.remove(data)
+            elif dlc == C.NMT_DLC:
+                command, target = data[0], data[1]
+                if command != C.NMT_START:
+                    self.left_operational |= {target} if target else set(self.node_ids)
+                sup.on_foreign_nmt(command, target)
             return
         i = self._axis_of_hb.get(cob)
         if i is not None:
             if dlc >= 1:
-                c["heartbeats"] += 1
-                self._last_hb[i] = self.node_clock()
-                self._last_hb_wall[i] = self.clock()
-                self._hb_state[i] = C.decode_heartbeat(msg.data)
+                sup.on_heartbeat(i, C.decode_heartbeat(msg.data), self.node_clock(), self.clock())
             return
         i = self._axis_of_emcy.get(cob)
         if i is not None:
-            c["emcy"] += 1
             if dlc >= 3:
                 code, register = C.decode_emcy(msg.data)
             else:
                 code, register = C.EMCY_GENERIC, 0
-            if code != C.EMCY_NO_ERROR:
-                text = C.EMCY_TEXT.get(code, "manufacturer-specific error")
-                self._latch("emcy", i, f"EMCY 0x{code:04X} ({text}), error register 0x{register:02X}")
+            sup.on_emcy(i, code, register)
             return
         nid = self._sdo_reply.get(cob)
-        if nid is not None and nid == self._sdo_waiting and bytes(msg.data[1:4]) == self._sdo_mux:
-            self._sdo_data = bytes(msg.data)  # the answer to this request: index and sub-index match
+        if nid is not None:
+            mux = bytes(msg.data[1:4])
+            p = self._rb_pending
+            if nid == self._sdo_waiting and mux == self._sdo_mux:
+                self._sdo_data = bytes(msg.data)  # the answer to this request: index and sub-index match
+            elif p is not None and nid == p[0] and mux == p[1]:
+                self._rb_pending = None
+                self._readback_answer(p[2], bytes(msg.data))
         # (another one is the late answer to a request given up on: ignored)
-
-    def _latch(self, kind: str, axis: int | None, reason: str) -> None:
-        if self.fault is None:
-            self.fault = HilFault(
-                kind=kind,
-                node=self.node_ids[axis] if axis is not None else None,
-                axis=axis + 1 if axis is not None else None,
-                cycle=self.cycle,
-                t_s=self.cycle * self.dt_s,
-                reason=reason,
-            )
 
     # ------------------------------------------------------------ configuration (not RT-safe)
     def _sdo(self, node_id: int, request: bytes, what: str, timeout_s: float) -> bytes:
@@ -561,7 +518,7 @@ class ControllerNode:
         self._send(msg)
         end = self.clock() + timeout_s
         while self._sdo_data is None:
-            if self.stop_request is not None:
+            if self.stop_request is not None and not self.supervisor.stopping:
                 raise StopRequested(self.stop_request)
             remaining = end - self.clock()
             if remaining <= 0:
@@ -591,10 +548,27 @@ class ControllerNode:
         reply = self._sdo(node_id, data, f"write 0x{index:04X}:{sub} = 0x{value & 0xFFFFFFFF:X}", timeout_s)
         if reply[0] != 0x60:
             raise NodeError(f"node {node_id}: SDO write 0x{index:04X}:{sub}: unexpected answer 0x{reply[0]:02X}")
+        if index != 0x6040 and node_id in self.configured:  # the control word is a command, not a setting
+            self.configured[node_id][(index, sub)] = (value & ((1 << (8 * size)) - 1), size)
 
     def _nmt_command(self, command: int, node_id: int = 0) -> None:
         C.encode_nmt(self._nmt.data, command, node_id)
         self._send(self._nmt)
+
+    def _nmt_all(self, command: int, safe: bool = False) -> None:
+        """``command`` to every drive: one NMT frame per node, or one to all (node 0) with ``nmt_broadcast``.
+
+        ``safe``: a send error is recorded in ``stop.errors`` and the other nodes still get theirs.
+        """
+        targets = [0] if self.settings.nmt_broadcast else self.node_ids
+        for nid in targets:
+            if safe:
+                try:
+                    self._nmt_command(command, nid)
+                except Exception as exc:  # noqa: BLE001
+                    self._stop_error(exc)
+            else:
+                self._nmt_command(command, nid)
 
     def _wait_for_node(self, nid: int, end: float) -> int:
         """Device type 0x1000 of ``nid``, asked until it answers or ``end`` (clock) passes."""
@@ -678,6 +652,8 @@ class ControllerNode:
             self._map_pdo(nid, 0x1800, 0x1A00, C.COB_TPDO1 + nid, OD.DEFAULT_TPDO1_MAP, None)
             for comm, cob in ((0x1401, C.COB_RPDO2), (0x1801, C.COB_TPDO2)):
                 self.sdo_write(nid, comm, 1, OD.PDO_DISABLED | (cob + nid), 4)
+            # RPDO2's deadline is not the master's to set (RPDO2 is off): the value found is the one kept
+            self.configured[nid][(0x1401, 5)] = (self.sdo_read(nid, 0x1401, 5), 2)
             self.sdo_write(nid, 0x1005, 0, C.COB_SYNC, 4)
             self.sdo_write(nid, 0x1006, 0, int(round(self.dt_s * 1e6)), 4)
             self.sdo_write(nid, 0x1017, 0, self.heartbeat_ms, 2)
@@ -695,23 +671,97 @@ class ControllerNode:
                 )
         if self.start_from_measured:
             self._start_where_the_axes_are([info[nid]["position_mm"] for nid in self.node_ids])
-        self._hb_state = [None] * self.n
+        sup = self.supervisor
+        sup.hb_state = [None] * self.n
         self._next_master_hb = self.node_clock()  # every drive watches this master now, at the period it was given
-        self._nmt_command(C.NMT_START, 0)
-        while any(st != C.STATE_OPERATIONAL for st in self._hb_state):
+        self._nmt_all(C.NMT_START)
+        while any(st != C.STATE_OPERATIONAL for st in sup.hb_state):
             if self.stop_request is not None:
                 raise StopRequested(self.stop_request)
             remaining = end - self.clock()
             if remaining <= 0:
-                late = [self.node_ids[i] for i, st in enumerate(self._hb_state) if st != C.STATE_OPERATIONAL]
+                late = [self.node_ids[i] for i, st in enumerate(sup.hb_state) if st != C.STATE_OPERATIONAL]
                 raise NodeError(f"node(s) {', '.join(map(str, late))} did not report OPERATIONAL after NMT start")
             self._recv(min(remaining, 0.05))
         now = self.node_clock()
-        self._last_hb = [now] * self.n  # monitoring starts now
-        self._last_hb_wall = [self.clock()] * self.n
-        self.fault = None  # an EMCY from before the reset above is history: every drive is in HOLD now
+        sup.last_hb = [now] * self.n  # monitoring starts now
+        sup.last_hb_wall = [self.clock()] * self.n
+        sup.fault = None  # an EMCY from before the reset above is history: every drive is in HOLD now
         self.drive_info = info
+        self.check_configuration()
         return info
+
+    def check_configuration(self) -> bool:
+        """Read back every object configure wrote (``configured``); True when each reads as written. Not RT-safe.
+
+        A value that changed (another node wrote it after the master's own read-back) latches
+        ``config-changed`` for the first such drive, one line naming the object, the value configured and
+        the value read: the run does not start (``run`` goes straight to the safe stop). A changed hold
+        setpoint 0x6314:01 would make that hold open the valve: the drive is sent to NMT pre-operational
+        (where 0x6314 is writable), the setpoint written back to 0 and read again first.
+        """
+        ok = True
+        self._readback = [
+            (i, nid, index, sub, want, size)
+            for i, nid in enumerate(self.node_ids)
+            for (index, sub), (want, size) in self.configured[nid].items()
+        ]
+        for i, nid in enumerate(self.node_ids):
+            for (index, sub), (want, size) in self.configured[nid].items():
+                got = self.sdo_read(nid, index, sub)
+                if got == want:
+                    continue
+                ok = False
+                restored = ""
+                if (index, sub) == (0x6314, 1):
+                    self._nmt_command(C.NMT_PRE_OPERATIONAL, nid)
+                    self.sdo_write(nid, 0x6314, 1, 0, 2)
+                    back = self.sdo_read(nid, 0x6314, 1, signed=True)
+                    restored = " (written back to 0" + (")" if back == 0 else f", but reads {back})")
+                self._config_changed(i, index, sub, want, size, f"reads {_shown(got, index, size)}", restored)
+                break
+        return ok
+
+    def _config_changed(self, i: int, index: int, sub: int, want: int, size: int, found: str, note: str = "") -> None:
+        what = f"0x{index:04X}:{sub:02X} ({_object_name(index, sub)})"
+        found += f", configured {_shown(want, index, size)}"
+        self.supervisor.latch("config-changed", i, f"{what} {found}: another node changed it after configure{note}")
+
+    def _readback_step(self, k: int) -> None:
+        """Cycle ``k``: ask the next configured object (one SDO upload request), unless one is still out. RT-safe:
+        the answer is taken in with the other frames (``_readback_answer``), never waited for."""
+        p = self._rb_pending
+        if p is not None:
+            if k - p[3] < self._rb_timeout:
+                return
+            self.counters["readback_unanswered"] = self.counters.get("readback_unanswered", 0) + 1
+        j = self._rb_next
+        self._rb_next = (j + 1) % len(self._readback)
+        nid, index, sub = self._readback[j][1:4]
+        m = self._rb_msg
+        m.arbitration_id = C.COB_SDO_RX + nid
+        struct.pack_into("<BHB4x", m.data, 0, 0x40, index, sub)
+        self._rb_pending = (nid, bytes(m.data[1:4]), j, k)
+        self._send(m)
+
+    def _readback_answer(self, j: int, reply: bytes) -> None:
+        """The drive's answer to the background read of entry ``j``: a value that changed latches config-changed."""
+        i, nid, index, sub, want, size = self._readback[j]
+        if self.supervisor.stopping or self.supervisor.fault is not None:
+            return
+        if reply[0] == 0x80:
+            found = f"aborts 0x{struct.unpack_from('<I', reply, 4)[0]:08X}"
+        elif reply[0] & 0xE2 == 0x42:
+            n = 4 - ((reply[0] >> 2) & 0x3) if reply[0] & 0x01 else 4
+            got = int.from_bytes(reply[4 : 4 + n], "little")
+            if got == want:
+                return
+            found = f"reads {_shown(got, index, size)}"
+        else:
+            return
+        if (index, sub) == (0x6314, 1):
+            self.hold_changed.add(nid)
+        self._config_changed(i, index, sub, want, size, found, " (in the run)")
 
     def _start_where_the_axes_are(self, xs: list[float]) -> None:
         """The path from the mean of the measured positions; each axis's controller state from its own."""
@@ -728,12 +778,22 @@ class ControllerNode:
         self.start_mm = start
 
     def abandon(self) -> None:
-        """After a failed or interrupted configure: NMT pre-operational to all nodes (PDOs off). Not RT-safe."""
+        """After a failed or interrupted configure: NMT pre-operational to every drive (PDOs off). Not RT-safe."""
         self._flush_pre_run()
-        self._nmt_command(C.NMT_PRE_OPERATIONAL, 0)
+        self._nmt_all(C.NMT_PRE_OPERATIONAL)
         self._service_local()
         while self._recv(0.0) is not None:
             pass
+
+    def stopped_before_run(self, request: str) -> HilLog:
+        """A stop request (``sigint`` / ``sigterm``) during configure: abandon, the fault latched, no cycle run.
+
+        Returns the empty log of ``run(0)`` (with its safe stop). Not RT-safe.
+        """
+        self.abandon()
+        self.supervisor.cycle = 0
+        self.supervisor.stop_requested(request, None)
+        return self.run(0)
 
     # ------------------------------------------------------------ the cyclic run
     def run(self, n_cycles: int) -> HilLog:
@@ -758,6 +818,8 @@ class ControllerNode:
             cycle_time_s=np.zeros(n_cycles),
         )
         self._flush_pre_run()
+        if self.capture_error is not None:  # a capture that failed during configure (whose faults it clears)
+            self.supervisor.latch("internal-error", None, f"the capture cannot be written: {self.capture_error}")
         self.counters["bits"] = self.counters["bits_worst"] = 0  # the bus load is the cyclic traffic's
         k = 0
         gc_enabled = gc.isenabled()
@@ -767,7 +829,8 @@ class ControllerNode:
         try:
             k = self._loop(log, n_cycles)
         except Exception as exc:  # never escape the loop with the valves moving: latch, then the safe stop
-            self._latch("internal-error", None, f"internal error in the cyclic loop: {type(exc).__name__}: {exc}")
+            reason = f"internal error in the cyclic loop: {type(exc).__name__}: {exc}"
+            self.supervisor.latch("internal-error", None, reason)
             k = self.cycle
         finally:
             if gc_enabled:
@@ -801,17 +864,17 @@ class ControllerNode:
         script = self.script
         ax = ctrl.axis_state
         cs = ctrl.state
+        sup = self.supervisor
         x, y = self._x, self._y
-        fresh, misses, status = self._fresh, self._misses, self._status
         clock = self.clock
-        bus_clock = self.node_clock if isinstance(self.node_clock, BusClock) else None
+        node_clock = self.node_clock
+        bus_clock = node_clock if isinstance(node_clock, BusClock) else None
         c = self.counters
         realtime = self.mode == "realtime"
         dt = self.dt_s
         sync = self._sync
         rpdos = self._rpdo
         lsb = self.lsb_v
-        mute_rpdo = self.faults.mute_rpdo_at
         progress = self.progress
         t_wall0 = clock()
         next_progress = t_wall0 + self.progress_every_s
@@ -819,10 +882,9 @@ class ControllerNode:
         t0 = t_wall0 + dt
         k = 0
         for k in range(n_cycles):
-            self.cycle = k
+            sup.cycle = k
             if self.stop_request is not None:
-                name = "SIGINT" if self.stop_request == "sigint" else "SIGTERM"
-                self._latch(self.stop_request, None, f"stopped by {name} (received in cycle {self.stop_request_cycle})")
+                sup.stop_requested(self.stop_request, self.stop_request_cycle)
                 return k
             t_start = clock()
             if realtime:
@@ -832,19 +894,14 @@ class ControllerNode:
                 log.lateness_s[k] = late
                 if late > worst_late:
                     worst_late = late
-                if self.max_lateness_s is not None and late > self.max_lateness_s:
-                    self._latch(
-                        "overrun",
-                        None,
-                        f"SYNC {late * 1e3:.1f} ms after its deadline (limit {self.max_lateness_s * 1e3:g} ms)",
-                    )
+                if sup.check_lateness(late):
                     return k
                 t_start = now  # cycle time: the work after the deadline, not the wait
             # frames of the previous period that came after its deadline
-            self._collecting = False
+            sup.collecting = False
             while self._recv(0.0) is not None:
                 pass
-            if self.fault is not None:
+            if sup.fault is not None:
                 return k
             if bus_clock is not None:
                 bus_clock.t = k * dt
@@ -852,71 +909,23 @@ class ControllerNode:
             self._cycle_bits = 0
             self.counter = C.next_sync_counter(self.counter)
             C.encode_sync(sync.data, self.counter)
-            for i in range(N):
-                fresh[i] = False
-            self._n_fresh = 0
-            self._collecting = True
+            sup.begin_collection()
             self._send(sync)
             deadline = clock() + self.tpdo_timeout_s  # from the SYNC as sent (its lateness is logged above)
-            while self._n_fresh < N and self.fault is None:
+            while sup.n_fresh < N and sup.fault is None:
                 remaining = deadline - clock()
                 if remaining <= 0.0:  # at the deadline: what is in the receive queue still counts
-                    while self._n_fresh < N and self._recv(0.0) is not None:
+                    while sup.n_fresh < N and self._recv(0.0) is not None:
                         pass
                     break
                 self._recv(min(remaining, 0.05))
                 # a long deadline never outlives a silent drive: its heartbeat's age in wall time (in lockstep
                 # the bus time stands still while the master waits)
-                now = clock()
-                for i in range(N):
-                    if not fresh[i] and now - self._last_hb_wall[i] > self.heartbeat_timeout_s:
-                        self._latch("heartbeat-lost", i, f"no heartbeat for {now - self._last_hb_wall[i]:.3f} s")
-            got = self._n_fresh
-            self._collecting = False
-            # supervision
-            if got < N and self.fault is None:
-                c["deadline_misses"] += 1
-                for i in range(N):
-                    if not fresh[i]:
-                        c["tpdo_missing"] += 1
-                        misses[i] += 1
-                        self._owed[i] += 1  # its answer may still come, late: then it is not a second producer
-                        self._owed_until[i] = k + self.max_misses + 1
-                        log.held[k, i] = True
-                        if misses[i] > self.max_misses:
-                            self._latch("tpdo-timeout", i, f"no valid TPDO for {misses[i]} consecutive cycles")
-            # HOLD is what a drive reports until the first RPDO (cycle 0's) takes effect at the next SYNC; a drive
-            # that answers late answers those SYNCs late too, so HOLD is accepted until it has been seen ACTIVE,
-            # in the first START_HOLD_CYCLES cycles only (a drive that does not leave HOLD is a fault)
-            start_window = k < START_HOLD_CYCLES
-            max_step = self.max_step_mm
-            for i in range(N):
-                if fresh[i]:
-                    misses[i] = 0
-                    if max_step is not None:
-                        prev = self._x_prev[i]
-                        if prev is not None and abs(x[i] - prev) > max_step[i] * (k - self._x_prev_cycle[i]):
-                            self._latch(
-                                "position-jump",
-                                i,
-                                f"position moved {x[i] - prev:+.4f} mm in {k - self._x_prev_cycle[i]} cycle(s), more "
-                                f"than {max_step[i]:.4f} mm per cycle (twice the axis's no-load velocity)",
-                            )
-                        self._x_prev[i] = x[i]
-                        self._x_prev_cycle[i] = k
-                    log.status_word[k, i] = status[i]
-                    state = status[i] & C.SW_STATE_MASK
-                    if state == C.ACTIVE:
-                        self._seen_active[i] = True
-                    elif not (state == C.HOLD and start_window and not self._seen_active[i]):
-                        self._latch(
-                            "drive-state",
-                            i,
-                            f"status word 0x{status[i]:04X}: the drive is in {C.device_state_name(status[i])}, "
-                            "not ACTIVE",
-                        )
-            self._check_heartbeats()
-            if self.fault is not None:
+                sup.check_silent_drives(clock())
+            sup.collecting = False
+            sup.end_of_collection(k, log.held, log.status_word)
+            sup.check_heartbeats(node_clock())
+            if sup.fault is not None:
                 return k
             if script is not None:  # a command script (drsc_rt.motion): its commands due now, before the step
                 script.give(ctrl, k)
@@ -932,16 +941,14 @@ class ControllerNode:
             log.fault[k] = code
             if code:
                 axis = int(cs[0]["fault_axis"])
-                self._latch("controller-fault", axis if axis >= 0 else None, ctrl.fault_message or "controller fault")
+                sup.latch("controller-fault", axis if axis >= 0 else None, ctrl.fault_message or "controller fault")
                 return k + 1
-            if mute_rpdo is None or k < mute_rpdo:
-                for i in range(N):
-                    m = rpdos[i]
-                    C.encode_rpdo1(m.data, C.CW_ACTIVE, C.setpoint_counts(y[i], lsb[i]))
-                    if self.bad_rpdo_at == k and i == 0:  # one byte short: the drive must refuse it
-                        self._send(can.Message(arbitration_id=m.arbitration_id, data=m.data[:-1], is_extended_id=False))
-                        continue
-                    self._send(m)
+            for i in range(N):
+                m = rpdos[i]
+                C.encode_rpdo1(m.data, C.CW_ACTIVE, C.setpoint_counts(y[i], lsb[i]))
+                self._send(m)
+            if self._rb_every and self._readback and k % self._rb_every == 0:
+                self._readback_step(k)
             t_end = clock()
             log.cycle_time_s[k] = t_end - t_start
             if progress is not None and t_end >= next_progress:
@@ -957,38 +964,115 @@ class ControllerNode:
                 )
         return n_cycles
 
-    def _check_heartbeats(self) -> None:
-        """Latch a drive whose heartbeat is too old or not OPERATIONAL. RT-safe."""
-        now = self.node_clock()
-        for i in range(self.n):
-            if now - self._last_hb[i] > self.heartbeat_timeout_s:
-                self._latch("heartbeat-lost", i, f"no heartbeat for {now - self._last_hb[i]:.3f} s")
-            elif self._hb_state[i] is not None and self._hb_state[i] != C.STATE_OPERATIONAL:
-                self._latch("nmt-state", i, f"heartbeat reports NMT state 0x{self._hb_state[i]:02X}, not operational")
-
     def _safe_stop(self) -> None:
-        """HOLD to every drive (RPDO + one SYNC to apply it), then NMT pre-operational to all. Not RT-safe."""
-        self._collecting = False
-        self._stopping = True
-        for m in self._rpdo:
-            C.encode_rpdo1(m.data, C.CW_HOLD, 0)
-            self._send(m)
-        self.counter = C.next_sync_counter(self.counter)
-        C.encode_sync(self._sync.data, self.counter)
-        self._send(self._sync)
-        self._service_local()
-        self._nmt_command(C.NMT_PRE_OPERATIONAL, 0)
-        self._service_local()
-        # take in what the drives still had to say (their TPDO after the hold, EMCY, heartbeats): it goes to the
-        # capture; a drive in another process gets one TPDO deadline (at least 20 ms) to answer the final SYNC
-        end = self.clock() + (0.0 if self.local_drives else max(self.tpdo_timeout_s, 0.02))
-        while len(self.final_status) < self.n:
-            remaining = end - self.clock()
-            if remaining <= 0.0:
+        """The confirmed safe stop (module docstring): HOLD, confirmation by TPDO or SDO, retries, NMT. Not RT-safe.
+
+        Never raises: a send, receive or SDO error is recorded in ``stop.errors`` and the stop goes on with
+        what is left; a drive no answer confirmed is in ``stop.unconfirmed`` and latches ``stop-unconfirmed``
+        (when no fault had latched before; the first fault stays the one named).
+        """
+        sup = self.supervisor
+        sup.collecting = False
+        sup.stopping = True
+        rec = self.stop
+        window = self.settings.stop_window_s()
+        self._stop_drain(window)  # what came before the stop (late TPDOs of the last cycle) confirms nothing
+        self._stop_confirming = True
+        self._stop_t0 = self.clock()
+        pending = list(self.node_ids)
+        # a drive out of OPERATIONAL (a foreign NMT command, or its heartbeat says so) takes no RPDO: NMT start
+        # to it first, so the HOLD reaches it and its TPDO can confirm
+        restart = set(self.left_operational)
+        if sup.fault is not None and sup.fault.kind == "nmt-state":
+            states = zip(self.node_ids, sup.hb_state, strict=True)
+            restart |= {nid for nid, st in states if st not in (None, C.STATE_OPERATIONAL)}
+        for nid in self.node_ids:
+            if nid in restart:
+                try:
+                    self._nmt_command(C.NMT_START, nid)
+                except Exception as exc:  # noqa: BLE001
+                    self._stop_error(exc)
+        self._stop_service()
+        for _attempt in range(STOP_ATTEMPTS):
+            rec.attempts += 1
+            for i, nid in enumerate(self.node_ids):
+                if nid in pending:
+                    m = self._rpdo[i]
+                    # a hold setpoint changed in the run would open the valve in HOLD: DISABLED (fail-safe) instead
+                    C.encode_rpdo1(m.data, C.CW_DISABLED if nid in self.hold_changed else C.CW_HOLD, 0)
+                    self._stop_send(m)
+            self.counter = C.next_sync_counter(self.counter)
+            C.encode_sync(self._sync.data, self.counter)
+            self._stop_send(self._sync)
+            self._stop_service()
+            # their TPDOs after this SYNC (a drive in another process: up to one window; local drives answer at
+            # once, their frames are read until none is left); never longer than one window, whatever else
+            # keeps the bus busy
+            now = self.clock()
+            end, hard_end = now + (0.0 if self.local_drives else window), now + window
+            while any(nid not in rec.confirmed for nid in pending):
+                msg = self._stop_recv(max(0.0, min(end - self.clock(), 0.01)))
+                now = self.clock()
+                if (msg is None and now >= end) or now >= hard_end:
+                    break
+            pending = [nid for nid in pending if nid not in rec.confirmed]
+            for nid in pending:  # no TPDO said so (lost, or the drive left OPERATIONAL): ask its status word
+                try:
+                    status = self.sdo_read(nid, 0x6041, timeout_s=window)
+                except Exception as exc:  # noqa: BLE001 - an SDO abort, no answer, a dead bus: not confirmed
+                    self._stop_error(exc)
+                    continue
+                rec.confirm(nid, status, "SDO", self.clock() - self._stop_t0)
+            pending = [nid for nid in pending if nid not in rec.confirmed]
+            if not pending:
                 break
-            self._recv(min(remaining, 0.01))
-        while self._recv(0.0) is not None:
+        self._stop_confirming = False
+        self._nmt_all(C.NMT_PRE_OPERATIONAL, safe=True)
+        self._stop_service()
+        self._stop_drain(window)  # what the drives still had to say (EMCY, heartbeats) goes to the capture
+        rec.unconfirmed = pending
+        self.final_status = {nid: v["status_word"] for nid, v in sorted(rec.confirmed.items())}
+        if pending:
+            names = ", ".join(map(str, pending))
+            sup.latch(
+                "stop-unconfirmed",
+                self.node_ids.index(pending[0]) if len(pending) == 1 else None,
+                f"the safe stop was not confirmed by node(s) {names}: no safe state (HOLD, FAULT_HOLD or a fail-safe "
+                f"state) in a TPDO or an SDO read of 0x6041 after {rec.attempts} attempt(s)",
+            )
+
+    def _stop_drain(self, limit_s: float) -> None:
+        """Take in the frames waiting (to the capture, and the supervisor's counters), for at most ``limit_s``."""
+        end = self.clock() + limit_s
+        while self._stop_recv(0.0) is not None and self.clock() < end:
             pass
+
+    def _stop_send(self, msg) -> bool:
+        try:
+            self._send(msg)
+            return True
+        except Exception as exc:  # noqa: BLE001 - the stop goes on on every path left
+            self._stop_error(exc)
+            return False
+
+    def _stop_recv(self, timeout: float):
+        try:
+            return self._recv(timeout)
+        except Exception as exc:  # noqa: BLE001 - a bus that fails while the stop listens: nothing more to hear
+            self._stop_error(exc)
+            return None
+
+    def _stop_service(self) -> None:
+        try:
+            self._service_local()
+        except Exception as exc:  # noqa: BLE001
+            self._stop_error(exc)
+
+    def _stop_error(self, exc: BaseException) -> None:
+        errors = self.stop.errors
+        text = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+        if len(errors) < 8 and text not in errors:
+            errors.append(text)
 
 
 def _fields(msg) -> dict:

@@ -9,8 +9,9 @@ test asserts, for every row alike:
 * the reaction: every live drive held (HOLD or FAULT_HOLD, spool demand = the hold setpoint 0) and
   NMT pre-operational, so no valve is left open; the faulted cycle never stepped;
 * the records: the summary (``hil_summary``, and summary.json written by ``write_hil_run``) names the
-  fault; the capture (``--log``) holds every SYNC up to the fault, then the safe stop: HOLD RPDOs, one
-  SYNC, NMT pre-operational;
+  fault and the drives that confirmed the stop (a dead drive: unconfirmed); the capture (``--log``)
+  holds every SYNC up to the fault, then the safe stop: HOLD RPDOs and a SYNC (again for a drive not
+  confirmed), NMT pre-operational to each drive;
 * nothing is left behind: no bus, no virtual channel, no thread (fixtures in hil.testing and conftest).
 
 The rows that need separate processes (a killed drive process, SIGTERM and SIGKILL of the controller,
@@ -32,14 +33,14 @@ import pytest
 
 from drsc_rt import scenario as S
 from hil import codec as C
-from hil.bus import TxFaults, close_bus, open_bus, parse_bus_spec
-from hil.controller import ControllerFaults
+from hil.bus import ControllerFaults, TxFaults, close_bus, open_bus, parse_bus_spec
 from hil.drive import DriveFaults
 from hil.output import write_hil_run
 from hil.run import hil_summary, make_drives, prepare, run_controller, run_hil
-from hil.testing import Forger, no_bus_leak  # noqa: F401  (autouse)
+from hil.supervisor import SupervisionSettings
+from hil.testing import Forger, SdoPoisoner, no_bus_leak  # noqa: F401  (autouse)
 
-FAST = {"tpdo_timeout_s": 0.02}
+FAST = {"settings": SupervisionSettings(tpdo_timeout_s=0.02)}
 
 
 @dataclass(frozen=True)
@@ -52,9 +53,11 @@ class Row:
     node: int | None = None  # the node the fault names (None: the whole bus / the controller)
     reason: str = ""  # a text the fault's reason contains
     run: dict = field(default_factory=dict)  # keyword arguments of run_hil
+    settings: dict = field(default_factory=dict)  # SupervisionSettings changes (the test's TPDO deadline: 20 ms)
     controller: dict = field(default_factory=dict)  # [controller] changes of the scenario
     mode: str = "drsc"
     forger: str | None = None  # a third node forging frames (hil.testing.Forger) at SYNC at + 1
+    poison: tuple | None = None  # (index, sub, value): a third node's SDO write to drive 2 (hil.testing.SdoPoisoner)
     duration_s: float = 0.5
 
 
@@ -69,20 +72,27 @@ ROWS = (
     Row("emcy-lost", "drive 1 faults and its EMCY is lost: only its status word says so", 50, "drive-state", 1, 1,
         "FAULT_HOLD", run={"drive_faults": {0: DriveFaults(emcy_at=50)},
                            "drive_tx_faults": {0: TxFaults(loss_rate=1.0, cob_ids=frozenset({C.COB_EMCY + 1}))}}),
-    Row("bad-rpdo", "an RPDO one byte short at drive 1", 20, "emcy", 1, 1, "0x8210", run={"bad_rpdo_at": 20}),
+    Row("bad-rpdo", "an RPDO one byte short at drive 1", 20, "emcy", 1, 1, "0x8210",
+        run={"controller_faults": ControllerFaults(bad_rpdo_at=20)}),
     Row("master-heartbeat", "the master's heartbeat stops (drive watchdog 0x1016, 30 ms)", 100, "emcy", 25, None,
-        "0x8130", run={"controller_faults": ControllerFaults(mute_heartbeat_at=100), "heartbeat_ms": 10,
-                       "consumer_heartbeat_ms": 30}),
+        "0x8130", run={"controller_faults": ControllerFaults(mute_heartbeat_at=100)},
+        settings={"heartbeat_ms": 10, "consumer_heartbeat_ms": 30}),
     Row("rpdo-stop", "the master's RPDOs stop (drive watchdog 0x1400:05, 10 ms)", 100, "emcy", 15, None, "0x8250",
-        run={"controller_faults": ControllerFaults(mute_rpdo_at=100), "rpdo_timeout_ms": 10}),
+        run={"controller_faults": ControllerFaults(mute_rpdo_at=100)}, settings={"rpdo_timeout_ms": 10}),
     Row("position-jump", "drive 1's position jumps by 500 mm", 40, "position-jump", 1, 1,
         run={"drive_faults": {0: DriveFaults(offset_at=40, offset_mm=500.0)}}),
     Row("forged-tpdo", "a third node sends a second, different TPDO of drive 2", 149, "tpdo-conflict", 1, 2,
         forger="tpdo"),
     Row("forged-sync", "a third node sends a SYNC", 149, "sync-producer", 1, forger="sync"),
     Row("extended-id", "a 29-bit frame on drive 2's TPDO identifier", 149, "frame-format", 1, forger="extended"),
+    Row("forged-nmt-stop", "a third node sends NMT stop to drive 2 (no SDO, no PDO in STOPPED)", 149, "nmt-forged",
+        1, 2, "NMT 0x02 (stop) to node 2", forger="nmt-stop"),
+    Row("forged-nmt-pre-op", "a third node sends NMT enter pre-operational to drive 2", 149, "nmt-forged", 1, 2,
+        "NMT 0x80", forger="nmt-pre-op"),
+    Row("forged-nmt-reset-comm", "a third node sends NMT reset communication to drive 2", 149, "nmt-forged", 1, 2,
+        "NMT 0x82", forger="nmt-reset-comm"),
     Row("overrun", "a SYNC later than --max-lateness-ms (0 ms: any lateness)", 0, "overrun", 0,
-        run={"mode": "realtime", "max_lateness_s": 0.0}, duration_s=0.05),
+        run={"mode": "realtime"}, settings={"max_lateness_s": 0.0}, duration_s=0.05),
     Row("stuck-sensor", "drive 2's position freezes, its axis moves on (DRSC waits for it)", 150,
         "controller-fault", 450, 2, "standstill", run={"drive_faults": {1: DriveFaults(freeze_at=150)}},
         controller={"standstill_time_s": 0.2}, duration_s=1.0),
@@ -92,6 +102,9 @@ ROWS = (
     Row("sync-error", "drive 2's position freezes; independent axes, sync limit 2 mm", 150, "controller-fault", 200,
         None, "synchronisation error", run={"drive_faults": {1: DriveFaults(freeze_at=150)}}, mode="independent",
         controller={"sync_error_limit_mm": 2.0}),
+    Row("poisoned-hold", "a third node writes drive 2's hold setpoint 0x6314:01 = 16384 (+100 %) right after the "
+        "master's read-back in configure", 0, "config-changed", 0, 2, "0x6314:01 (hold setpoint) reads 16384, "
+        "configured 0", poison=(0x6314, 1, 16384)),
     Row("tau-limit", "the delay tau passes tau_limit_s = 0.05 s", 0, "controller-fault", 450, None, "tau",
         controller={"tau_limit_s": 0.05}),
 )
@@ -107,8 +120,9 @@ def resolved_for(row: Row) -> dict:
 def run_row(row: Row, capture: Path):
     """Run one row; return the HilResult and the drives that were on the bus."""
     resolved = resolved_for(row)
-    if row.forger is None:
-        res = run_hil(resolved, capture_path=str(capture), **{**FAST, **row.run})
+    if row.forger is None and row.poison is None:
+        settings = SupervisionSettings(**{"tpdo_timeout_s": 0.02, **row.settings})
+        res = run_hil(resolved, capture_path=str(capture), settings=settings, **row.run)
         return res, res.drive_nodes
     spec = parse_bus_spec("virtual")
     buses = [open_bus(spec) for _ in range(4)]
@@ -116,7 +130,10 @@ def run_row(row: Row, capture: Path):
         drives = make_drives(buses[1], resolved, [1, 2], [0]) + make_drives(buses[2], resolved, [1, 2], [1])
         for d in drives:
             d.start()
-        forger = Forger(buses[3], 2, start=row.at + 1, what=row.forger)
+        if row.poison is not None:
+            forger = SdoPoisoner(buses[3], 2, *row.poison)
+        else:
+            forger = Forger(buses[3], 2, start=row.at + 1, what=row.forger)
         res = run_controller(buses[0], resolved, local_drives=[*drives, forger], capture_path=str(capture), **FAST)
     finally:
         for b in buses:
@@ -161,8 +178,12 @@ def test_fault_matrix(row, tmp_path):
     for node in (1, 2):
         rpdos = [m for m in frames[:last_sync] if m.arbitration_id == C.COB_RPDO1 + node]
         assert rpdos and C.decode_rpdo1(rpdos[-1].data) == (C.CW_HOLD, 0), node
-    nmt = [m for m in frames[last_sync:] if m.arbitration_id == C.COB_NMT]
-    assert nmt and bytes(nmt[-1].data) == bytes([C.NMT_PRE_OPERATIONAL, 0])
+    nmt = [bytes(m.data) for m in frames[last_sync:] if m.arbitration_id == C.COB_NMT]
+    assert nmt == [bytes([C.NMT_PRE_OPERATIONAL, node]) for node in (1, 2)]  # one per drive, after the HOLD
+    # the stop confirmed from each live drive's own status word (TPDO or SDO), a dead one named
+    live = {d.node_id for d in drives if not d.dead}
+    assert set(res.stop.confirmed) == live and set(res.stop.unconfirmed) == {1, 2} - live, res.stop
+    assert summary["drives_after_stop"] == {str(n): res.stop.confirmed[n]["state"] for n in sorted(live)}
 
 
 def main() -> int:  # pragma: no cover - prints the matrix for the notes

@@ -23,6 +23,7 @@ from hil import codec as C
 from hil import inproc
 from hil.drive import DriveNode
 from hil.run import hil_summary, make_drives, prepare, run_hil
+from hil.supervisor import SupervisionSettings
 
 
 @pytest.fixture
@@ -66,9 +67,11 @@ def test_no_message_is_constructed_per_cycle_and_drives_get_only_what_they_consu
     assert cycles >= 290
     assert long["init"] == short["init"]  # setup only (boot-up, NMT, SDO), none per cycle
     assert short.get("foreign", 0) == long.get("foreign", 0) == 0
-    # per cycle: SYNC to 2 drives, each RPDO1 to its drive, each TPDO1 to the master; heartbeats every 100 ms
+    # per cycle: SYNC to 2 drives, each RPDO1 to its drive, each TPDO1 to the master; heartbeats every 100 ms;
+    # the master's background read-back: one SDO request and its answer every readback_period_s (path1: 1 ms)
     frames = long["built"] - short["built"]
-    assert 6 * cycles <= frames <= 6 * cycles + 4 * (cycles // 100 + 1)
+    every = round(SupervisionSettings().readback_period_s / 1e-3)
+    assert 6 * cycles <= frames <= 6 * cycles + 4 * (cycles // 100 + 1) + 2 * (cycles // every + 1)
 
 
 def test_a_drives_cyclic_path_keeps_no_memory_once_warm():

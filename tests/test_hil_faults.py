@@ -20,14 +20,20 @@ import numpy as np
 import pytest
 
 from drsc_rt import cli
+from hil import cli as hil_cli
 from hil import codec as C
-from hil.bus import TxFaults
-from hil.controller import ControllerFaults
+from hil.bus import ControllerFaults, TxFaults
 from hil.drive import DriveFaults
 from hil.run import hil_summary, prepare, run_hil, simulate_reference
+from hil.supervisor import STOP_ATTEMPTS, SupervisionSettings
 from hil.testing import Forger, no_bus_leak  # noqa: F401  (autouse)
 
-FAST = {"tpdo_timeout_s": 0.02}  # a missing TPDO costs 20 ms of wall time, not 1 s
+FAST = {"settings": SupervisionSettings(tpdo_timeout_s=0.02)}  # a missing TPDO costs 20 ms of wall time, not 1 s
+
+
+def fast(**supervision) -> dict:
+    """FAST with more supervision settings."""
+    return {"settings": SupervisionSettings(**{"tpdo_timeout_s": 0.02, **supervision})}
 
 
 @pytest.fixture(scope="module")
@@ -95,7 +101,7 @@ def test_a_drive_behind_from_the_start_is_not_a_drive_state_fault(short):
 
 
 def test_a_drive_that_stays_in_hold_is_a_fault_after_the_start_window(short):
-    from hil.controller import START_HOLD_CYCLES
+    from hil.supervisor import START_HOLD_CYCLES
 
     # the master's RPDOs to drive 1 never arrive: it stays in HOLD; accepted for START_HOLD_CYCLES cycles only
     lost = TxFaults(loss_rate=1.0, cob_ids=frozenset({C.COB_RPDO1 + 1}))
@@ -150,9 +156,7 @@ def test_a_drive_that_stops(short, tmp_path):
         short,
         drive_faults={1: DriveFaults(stop_at=120)},
         capture_path=str(log),
-        heartbeat_ms=20,
-        heartbeat_timeout_s=0.05,
-        **FAST,
+        **fast(heartbeat_ms=20, heartbeat_timeout_s=0.05),
     )
     f = res.fault
     assert f is not None and f.node == 2 and f.axis == 2
@@ -160,15 +164,209 @@ def test_a_drive_that_stops(short, tmp_path):
     assert f.kind in ("tpdo-timeout", "heartbeat-lost") and 120 <= f.cycle <= 123, f
     assert len(res.sim.x_mm) == f.cycle  # the faulted cycle did not step
     frames = list(can.LogReader(str(log)))
-    syncs = [m for m in frames if m.arbitration_id == C.COB_SYNC]
-    assert len(syncs) == f.cycle + 2  # every frame up to the fault, and the safe stop's SYNC
-    tail = frames[-8:]
-    holds = [m for m in tail if m.arbitration_id in (0x201, 0x202)]
-    assert len(holds) == 2 and all(C.decode_rpdo1(m.data) == (C.CW_HOLD, 0) for m in holds)
-    nmt = [m for m in tail if m.arbitration_id == C.COB_NMT]
-    assert nmt and bytes(nmt[-1].data) == bytes([C.NMT_PRE_OPERATIONAL, 0])
+    syncs = [i for i, m in enumerate(frames) if m.arbitration_id == C.COB_SYNC]
+    # every frame up to the fault, then the safe stop: HOLD + SYNC to both, then to the dead drive twice more
+    assert len(syncs) == f.cycle + 1 + STOP_ATTEMPTS
+    stop = frames[syncs[f.cycle + 1] - 2 :]
+    holds = [(m.arbitration_id, C.decode_rpdo1(m.data)) for m in stop if m.arbitration_id in (0x201, 0x202)]
+    assert holds == [(0x201, (C.CW_HOLD, 0)), (0x202, (C.CW_HOLD, 0))] + [(0x202, (C.CW_HOLD, 0))] * 2
+    sdo = [m for m in stop if m.arbitration_id == C.COB_SDO_RX + 2]  # its status word asked after each attempt
+    assert len(sdo) == STOP_ATTEMPTS and all(bytes(m.data[:4]) == b"\x40\x41\x60\x00" for m in sdo)
+    nmt = [bytes(m.data) for m in stop if m.arbitration_id == C.COB_NMT]
+    assert nmt == [bytes([C.NMT_PRE_OPERATIONAL, 1]), bytes([C.NMT_PRE_OPERATIONAL, 2])]  # per node
     alive = res.drive_nodes[0]
     assert alive.state == C.HOLD and alive.valve_counts() == 0 and alive.nmt_state == C.STATE_PRE_OPERATIONAL
+    # the live drive confirmed by its TPDO at the first attempt; the dead one named, the first fault kept
+    assert res.stop.unconfirmed == [2] and res.stop.attempts == STOP_ATTEMPTS
+    assert res.stop.confirmed[1]["state"] == "HOLD" and res.stop.confirmed[1]["via"] == "TPDO"
+    s = hil_summary(res)
+    assert s["drives_after_stop"] == {"1": "HOLD"} and s["stop"]["unconfirmed"] == [2]
+    assert s["hil_fault"]["kind"] == f.kind
+
+
+def _stop_frames(log, first_stop_sync: int) -> list:
+    """The capture's frames from the safe stop's first HOLD RPDOs (two frames before its first SYNC) on."""
+    frames = list(can.LogReader(str(log)))
+    syncs = [i for i, m in enumerate(frames) if m.arbitration_id == C.COB_SYNC]
+    return frames[syncs[first_stop_sync] - 2 :]
+
+
+def test_a_lost_hold_is_sent_again_and_confirmed(short, tmp_path):
+    # drive 1's first HOLD RPDO never reaches the bus: the drive stays ACTIVE at the stop's SYNC, its TPDO and
+    # then its status word over SDO say so; the second attempt's HOLD confirms it (the old stop said ACTIVE, exit 0)
+    log = tmp_path / "cap.log"
+    res = run_hil(short, controller_faults=ControllerFaults(lose_holds=1), capture_path=str(log), **FAST)
+    assert res.fault is None and len(res.sim.x_mm) == 400
+    _held_after_stop(res)
+    stop = res.stop
+    assert stop.attempts == 2 and stop.unconfirmed == [] and stop.errors == []
+    assert {n: (v["state"], v["via"]) for n, v in stop.confirmed.items()} == {1: ("HOLD", "TPDO"), 2: ("HOLD", "TPDO")}
+    assert stop.last_unsafe[1]["state"] == "ACTIVE" and stop.last_unsafe[1]["via"] == "SDO"
+    frames = _stop_frames(log, 400)  # SYNCs 0..399 of the run, then the stop's
+    sent = [(m.arbitration_id, C.decode_rpdo1(m.data)) for m in frames if m.arbitration_id in (0x201, 0x202)]
+    assert sent == [(0x201, (C.CW_HOLD, 0)), (0x202, (C.CW_HOLD, 0)), (0x201, (C.CW_HOLD, 0))]  # as sent (1 lost)
+    sdo = [m for m in frames if m.arbitration_id in (C.COB_SDO_RX + 1, C.COB_SDO_RX + 2)]
+    assert [m.arbitration_id for m in sdo] == [C.COB_SDO_RX + 1]  # only drive 1's status word was asked
+    assert sum(m.arbitration_id == C.COB_SYNC for m in frames) == 2
+    s = hil_summary(res)
+    assert s["drives_after_stop"] == {"1": "HOLD", "2": "HOLD"} and s["fault"] is None
+    assert s["stop"]["attempts"] == 2 and s["stop"]["unconfirmed"] == [] and s["stop"]["last_unsafe"] == {}
+    assert hil_cli._exit_status(res, s) == 0
+
+
+def test_a_stop_never_confirmed_is_a_fault_naming_the_drive(short, capsys):
+    # every HOLD to drive 1 lost: no attempt confirms it; the run does not end as a success
+    res = run_hil(short, controller_faults=ControllerFaults(lose_holds=STOP_ATTEMPTS), **FAST)
+    f = res.fault
+    assert f is not None and f.kind == "stop-unconfirmed" and f.node == 1 and f.cycle == 399, f  # the last cycle run
+    assert res.stop.unconfirmed == [1] and set(res.stop.confirmed) == {2} and res.stop.attempts == STOP_ATTEMPTS
+    s = hil_summary(res)
+    assert s["drives_after_stop"] == {"2": "HOLD"} and s["fault"].startswith("node 1 (axis 1): the safe stop")
+    assert s["stop"]["last_unsafe"]["1"]["state"] == "ACTIVE"  # what is known of it: its last answer
+    assert hil_cli._exit_status(res, s) == 1
+    assert capsys.readouterr().err.startswith("drsc: fault latched: node 1 (axis 1): the safe stop was not confirmed")
+    # drive 1 left ACTIVE until the final NMT pre-operational, where our drive holds by itself (CiA 408 TR5)
+    d1 = res.drive_nodes[0]
+    assert d1.state == C.HOLD and d1.valve_counts() == 0 and d1.nmt_state == C.STATE_PRE_OPERATIONAL
+
+
+def test_an_unconfirmed_stop_outranks_a_signal_in_the_exit_status(short, capsys):
+    import dataclasses
+
+    from hil.supervisor import HilFault, StopRecord
+
+    res = run_hil(short, **FAST)
+    fault = HilFault(kind="sigint", node=None, axis=None, cycle=5, t_s=0.005, reason="stopped by SIGINT")
+    res = dataclasses.replace(res, fault=fault, stop=StopRecord(unconfirmed=[2]))
+    assert hil_cli._exit_status(res, hil_summary(res)) == 1
+    assert "the safe stop not confirmed by node(s) 2" in capsys.readouterr().err
+
+
+def test_a_capture_that_fails_mid_run_stops_the_capture_not_the_stop(short, tmp_path, monkeypatch):
+    # the capture's writer raises EFBIG at the 150th SYNC (a file past the size limit): the run ends with an
+    # internal-error fault, the safe stop still holds and confirms both drives, the summary is written
+    import errno
+
+    import hil.run
+    from hil.bus import Capture
+    from hil.output import write_hil_run
+
+    class FailingCapture(Capture):
+        syncs = 0
+
+        def write(self, msg, timestamp, is_rx):
+            if msg.arbitration_id == C.COB_SYNC:
+                FailingCapture.syncs += 1
+                if FailingCapture.syncs > 150:
+                    raise OSError(errno.EFBIG, "File too large")
+            super().write(msg, timestamp, is_rx)
+
+    monkeypatch.setattr(hil.run, "Capture", FailingCapture)
+    log = tmp_path / "cap.log"
+    res = run_hil(short, capture_path=str(log), **FAST)
+    f = res.fault
+    assert f is not None and f.kind == "internal-error" and "File too large" in f.reason and f.cycle in (150, 151), f
+    assert res.capture_error == "OSError: [Errno 27] File too large"
+    # the drives held, from their own side, and the stop confirmed by each one's status word
+    _held_after_stop(res)
+    assert set(res.stop.confirmed) == {1, 2} and res.stop.unconfirmed == [] and res.stop.attempts == 1
+    out = tmp_path / "out"
+    out.mkdir()
+    s = hil_summary(res)
+    write_hil_run(res, s, out)
+    written = json.loads((out / "summary.json").read_text())
+    assert written["capture_error"] == res.capture_error and written["hil_fault"]["kind"] == "internal-error"
+    assert written["drives_after_stop"] == {"1": "HOLD", "2": "HOLD"}
+    frames = list(can.LogReader(str(log)))  # what was written before the failure is still a readable capture
+    assert sum(m.arbitration_id == C.COB_SYNC for m in frames) == 150
+
+
+class _SendFails:
+    """The master's bus, whose ``send`` raises from the SYNC of cycle ``at`` on: once, or for ever (bus-off)."""
+
+    def __init__(self, bus, at: int, forever: bool):
+        self._bus, self.at, self.forever = bus, at, forever
+        self.syncs = self.failures = 0
+
+    def __getattr__(self, name):
+        return getattr(self._bus, name)
+
+    def send(self, msg, timeout=None):
+        self.syncs += msg.arbitration_id == C.COB_SYNC
+        if self.syncs > self.at and (self.forever or not self.failures):
+            self.failures += 1
+            raise can.CanOperationError("Failed to transmit: bus-off" if self.forever else "transmit buffer full")
+        self._bus.send(msg, timeout)
+
+
+@pytest.mark.parametrize("forever", [False, True], ids=["one-send-error", "bus-off"])
+def test_a_send_error_ends_the_run_but_not_the_stop(short, forever):
+    from hil.bus import close_bus, open_bus, parse_bus_spec
+    from hil.run import make_drives, run_controller
+
+    spec = parse_bus_spec("virtual")
+    buses = [open_bus(spec) for _ in range(3)]
+    try:
+        drives = make_drives(buses[1], short, [1, 2], [0]) + make_drives(buses[2], short, [1, 2], [1])
+        for d in drives:
+            d.start()
+        tx = _SendFails(buses[0], 200, forever)
+        res = run_controller(tx, short, local_drives=drives, **FAST)  # returns: no exception escapes the stop
+    finally:
+        for b in buses:
+            close_bus(b)
+    f = res.fault
+    assert f.kind == "internal-error" and f.cycle == 200 and "CanOperationError" in f.reason, f
+    s = hil_summary(res)
+    assert hil_cli._exit_status(res, s) == 3
+    if not forever:  # the bus works again: the stop reaches both drives and they confirm it at once
+        assert set(res.stop.confirmed) == {1, 2} and res.stop.attempts == 1 and res.stop.errors == []
+        for d in drives:
+            assert d.state == C.HOLD and d.valve_counts() == 0 and d.nmt_state == C.STATE_PRE_OPERATIONAL
+    else:  # every path tried and each failure noted; nothing confirmed, so nothing is claimed
+        assert res.stop.attempts == STOP_ATTEMPTS and res.stop.unconfirmed == [1, 2] and res.stop.confirmed == {}
+        assert s["drives_after_stop"] == {} and any("bus-off" in e for e in s["stop"]["errors"])
+        assert tx.failures > 2 * STOP_ATTEMPTS  # HOLDs, SYNCs, SDO requests and the NMT commands each tried
+
+
+class _Babbling:
+    """A bus that always has a frame to give (a foreign heartbeat) and takes every frame sent: a busy bus."""
+
+    LIMIT = 200_000
+
+    def __init__(self):
+        self.sent, self.recvs = [], 0
+
+    def send(self, msg, timeout=None):
+        self.sent.append((msg.arbitration_id, bytes(msg.data)))
+
+    def recv(self, timeout=None):
+        self.recvs += 1
+        if self.recvs > self.LIMIT:
+            raise AssertionError("the stop did not end by its own bound")
+        return can.Message(arbitration_id=C.COB_HEARTBEAT + 5, data=b"\x05", is_extended_id=False)
+
+
+def test_a_busy_bus_cannot_hold_up_the_stop(short):
+    # drives in another process that never answer, on a bus that is never quiet: each wait of the stop ends
+    # at its window (the node's clock is simulated, 0.1 ms per look at it: no wall time in the test)
+    import itertools
+
+    from drsc_rt import scenario as S
+    from hil.controller import ControllerNode
+    from hil.run import full_scale_v
+
+    ticks = itertools.count()
+    bus = _Babbling()
+    node = ControllerNode(bus, S.build(short)[0], [1, 2], full_scale_v(short), clock=lambda: next(ticks) * 1e-4)
+    node._safe_stop()
+    stop = node.stop
+    assert stop.unconfirmed == [1, 2] and stop.attempts == STOP_ATTEMPTS and bus.recvs < _Babbling.LIMIT
+    assert not any("own bound" in e for e in stop.errors) and len(stop.errors) == 2  # one SDO timeout per drive
+    assert node.fault.kind == "stop-unconfirmed" and node.fault.node is None  # two drives: the bus named
+    nmt = [data for cob, data in bus.sent if cob == C.COB_NMT]
+    assert nmt == [bytes([C.NMT_PRE_OPERATIONAL, 1]), bytes([C.NMT_PRE_OPERATIONAL, 2])]
+    assert sum(cob == C.COB_SYNC for cob, _ in bus.sent) == STOP_ATTEMPTS
 
 
 def test_emcy_from_a_drive(short):
@@ -202,7 +400,7 @@ def test_a_step_within_one_cycle_of_motion_is_not_refused(short):
 
 def test_a_command_the_drive_cannot_accept(short):
     # RPDO1 one byte short of its mapping: EMCY 0x8210 (CiA 301), FAULT_HOLD, seen by the master one cycle on
-    res = run_hil(short, bad_rpdo_at=20, **FAST)
+    res = run_hil(short, controller_faults=ControllerFaults(bad_rpdo_at=20), **FAST)
     f = res.fault
     assert f.kind == "emcy" and f.node == 1 and "0x8210" in f.reason and f.cycle == 21
     assert res.drive_nodes[0].state == C.FAULT_HOLD
@@ -241,6 +439,108 @@ def test_a_third_node_is_not_believed(short, what, first, kind):
     # frames before SYNC 151, at the top of cycle 150, before any step on it
     assert f is not None and f.kind == kind and f.cycle in (149, 150), f
     assert all(d.state == C.HOLD and d.valve_counts() == 0 for d in drives)
+
+
+class _StopsOnItsOwn:
+    """Polls ``drive``; at its SYNC ``at`` the drive takes NMT stop that never was on the bus (a frame lost to
+    the master, or the drive's own doing): only its heartbeat says it left OPERATIONAL."""
+
+    def __init__(self, drive, at: int):
+        self.drive, self.at, self.done = drive, at, False
+
+    def poll(self, timeout=0.0):
+        self.drive.poll(timeout)
+        if not self.done and self.drive.cycles >= self.at:
+            self.done = True
+            nmt = bytes([C.NMT_STOP, self.drive.node_id])
+            self.drive.handle(can.Message(arbitration_id=C.COB_NMT, data=nmt, is_extended_id=False))
+
+
+def test_a_drive_whose_heartbeat_left_operational_gets_nmt_start_before_its_hold(short):
+    """issue 22 item 4: drive 2 in NMT STOPPED (no PDO, no SDO there) by a command the master never saw: its
+    heartbeat latches nmt-state, and the safe stop starts it again first so the HOLD reaches it and its TPDO
+    confirms (before: no SDO answer in STOPPED, drive 2 unconfirmed after 3 attempts)."""
+    from hil.bus import close_bus, open_bus, parse_bus_spec
+    from hil.run import make_drives, run_controller
+
+    spec = parse_bus_spec("virtual")
+    buses = [open_bus(spec) for _ in range(3)]
+    try:
+        drives = make_drives(buses[1], short, [1, 2], [0]) + make_drives(buses[2], short, [1, 2], [1])
+        for d in drives:
+            d.start()
+        res = run_controller(buses[0], short, local_drives=[drives[0], _StopsOnItsOwn(drives[1], 150)], **FAST)
+    finally:
+        for b in buses:
+            close_bus(b)
+    f = res.fault
+    assert f is not None and f.kind == "nmt-state" and f.node == 2 and 149 <= f.cycle <= 151, f
+    assert set(res.stop.confirmed) == {1, 2} and not res.stop.unconfirmed, res.stop
+    assert res.stop.confirmed[2]["via"] == "TPDO" and res.stop.attempts == 1
+    for d in drives:
+        assert d.state == C.HOLD and d.valve_counts() == d.hold_setpoint == 0
+        assert d.nmt_state == C.STATE_PRE_OPERATIONAL
+
+
+class _ChangesItself:
+    """Polls ``drive``; at its SYNC ``at`` ``change(drive)`` runs: a drive that lets another node change an object
+    in OPERATIONAL (ours refuses the SDO write there)."""
+
+    def __init__(self, drive, at: int, change):
+        self.drive, self.at, self.change, self.done = drive, at, change, False
+
+    def poll(self, timeout=0.0):
+        self.drive.poll(timeout)
+        if not self.done and self.drive.cycles >= self.at:
+            self.done = True
+            self.change(self.drive)
+
+
+@pytest.mark.parametrize(
+    "what, change, reason, reaction",
+    [
+        (
+            "watchdog",
+            lambda d: setattr(d.rpdos[0], "event_timer_ms", 0),
+            "0x1400:05 (RPDO1 event timer) reads 0x0000, configured 0x0064",
+            C.HOLD,
+        ),
+        (
+            "hold",
+            lambda d: setattr(d, "hold_setpoint", 16384),
+            "0x6314:01 (hold setpoint) reads 16384, configured 0",
+            C.DISABLED,
+        ),
+    ],
+)
+def test_the_background_read_back_finds_a_change_in_the_run(short, what, change, reason, reaction):
+    """issue 22 item 4: during the run one configured object is read back every readback_period_s (SDO, never
+    waited for in the cycle): drive 2's RPDO watchdog switched off, or its hold setpoint set to +100 %, at
+    cycle 200 latches config-changed within one sweep (every configured object of both drives, 2
+    cycles each: under 100 cycles; measured 37 and 49); the stop holds drive 1
+    and, when the hold setpoint is the changed object, disables drive 2 (spool 0) instead of holding it there."""
+    from hil.bus import close_bus, open_bus, parse_bus_spec
+    from hil.run import make_drives, run_controller
+
+    spec = parse_bus_spec("virtual")
+    buses = [open_bus(spec) for _ in range(3)]
+    settings = SupervisionSettings(tpdo_timeout_s=0.02, readback_period_s=0.002)
+    try:
+        drives = make_drives(buses[1], short, [1, 2], [0]) + make_drives(buses[2], short, [1, 2], [1])
+        for d in drives:
+            d.start()
+        local = [drives[0], _ChangesItself(drives[1], 200, change)]
+        res = run_controller(buses[0], short, local_drives=local, settings=settings)
+    finally:
+        for b in buses:
+            close_bus(b)
+    f = res.fault
+    assert f is not None and f.kind == "config-changed" and f.node == 2 and 200 <= f.cycle <= 310, f
+    assert reason in f.reason, f
+    assert set(res.stop.confirmed) == {1, 2}, res.stop
+    assert drives[0].state == C.HOLD and drives[1].state == reaction
+    for d in drives:
+        assert d.valve_counts() == 0 and d.nmt_state == C.STATE_PRE_OPERATIONAL
 
 
 def test_a_second_rpdo_in_one_period_the_one_received_last_acts(short, reference):
@@ -297,7 +597,8 @@ def test_a_stuck_sensor_is_found_by_the_controllers_standstill_check(scenarios):
 
 
 def test_a_late_sync_is_an_overrun(short):
-    res = run_hil(short, mode="realtime", max_lateness_s=0.0)  # any lateness at all: the first cycle faults
+    # any lateness at all: the first cycle faults
+    res = run_hil(short, mode="realtime", settings=SupervisionSettings(max_lateness_s=0.0))
     assert res.fault.kind == "overrun" and res.fault.cycle == 0 and "after its deadline" in res.fault.reason
 
 
@@ -364,7 +665,7 @@ def test_start_from_measured_starts_the_path_where_the_axes_are(short):
     try:
         start = short["path"]["start_mm"] + 15.0
         drives = _drives_at(short, dbuses, [start - 0.3, start + 0.3])
-        res = run_controller(cbus, short, local_drives=drives, start_from_measured=True, **FAST)
+        res = run_controller(cbus, short, local_drives=drives, **fast(start_from_measured=True))
     finally:
         close_bus(cbus)
         for b in dbuses:
@@ -395,7 +696,7 @@ def test_start_from_measured_refuses_axes_that_are_apart(short):
     try:
         drives = _drives_at(short, dbuses, [-40.0, -37.0])  # 3 mm apart, tolerance 1 mm
         with pytest.raises(NodeError, match=r"the axes are 3\.000 mm apart .* more than --start-tolerance-mm 1"):
-            run_controller(cbus, short, local_drives=drives, start_from_measured=True, **FAST)
+            run_controller(cbus, short, local_drives=drives, **fast(start_from_measured=True))
         assert all(d.nmt_state == C.STATE_PRE_OPERATIONAL for d in drives)
     finally:
         close_bus(cbus)
@@ -407,10 +708,8 @@ def test_drive_detects_the_master_heartbeat_lost(short):
     """Consumer heartbeat 0x1016 = 30 ms on a 10 ms master heartbeat: EMCY 0x8130, FAULT_HOLD, 31 cycles on."""
     res = run_hil(
         short,
-        heartbeat_ms=10,
-        consumer_heartbeat_ms=30,
         controller_faults=ControllerFaults(mute_heartbeat_at=100),
-        **FAST,
+        **fast(heartbeat_ms=10, consumer_heartbeat_ms=30),
     )
     f = res.fault
     # the master's last heartbeat went out in cycle 90 (every 10 ms: 90, then 100 was muted); the drives find
@@ -424,7 +723,7 @@ def test_drive_detects_the_master_heartbeat_lost(short):
 
 def test_drive_detects_rpdos_stopping(short):
     """RPDO1 event timer 0x1400:05 = 10 ms: no RPDO from cycle 200 on -> EMCY 0x8250 and FAULT_HOLD at 210."""
-    res = run_hil(short, rpdo_timeout_ms=10, controller_faults=ControllerFaults(mute_rpdo_at=200), **FAST)
+    res = run_hil(short, controller_faults=ControllerFaults(mute_rpdo_at=200), **fast(rpdo_timeout_ms=10))
     f = res.fault
     # the last RPDO (cycle 199) reached the drives at bus time 199 ms; at the SYNC of cycle 210 it is 11 ms old
     assert f.kind == "emcy" and "0x8250" in f.reason and f.cycle == 210, f
@@ -433,7 +732,7 @@ def test_drive_detects_rpdos_stopping(short):
 
 
 def test_no_watchdog_fires_in_a_healthy_run(short, reference):
-    res = run_hil(short, heartbeat_ms=10, consumer_heartbeat_ms=15, rpdo_timeout_ms=2, **FAST)
+    res = run_hil(short, **fast(heartbeat_ms=10, consumer_heartbeat_ms=15, rpdo_timeout_ms=2))
     assert res.fault is None and all(not d.emcy_tx for d in res.drive_nodes)
     np.testing.assert_allclose(res.sim.x_mm, reference.x_mm, rtol=0, atol=1e-9)
     assert hil_summary(res)["drives_after_stop"] == {"1": "HOLD", "2": "HOLD"}
@@ -466,7 +765,7 @@ def test_a_drive_left_in_fault_is_reset_by_configure(short):
     t = threading.Thread(target=serve, name="drives")
     t.start()
     try:
-        res = run_controller(cbus, short, wait_nodes_s=10.0, tpdo_timeout_s=1.0)
+        res = run_controller(cbus, short, wait_nodes_s=10.0, settings=SupervisionSettings(tpdo_timeout_s=1.0))
     finally:
         stop.set()
         t.join(timeout=10.0)
@@ -502,7 +801,8 @@ def _configure_against_slow_drives(short, drives, dbus, cbus, sdo_delay_s: float
     t = threading.Thread(target=serve, name="drives")
     t.start()
     try:
-        return run_controller(cbus, short, wait_nodes_s=30.0, tpdo_timeout_s=1.0, **options)
+        settings = SupervisionSettings(tpdo_timeout_s=1.0, **options)
+        return run_controller(cbus, short, wait_nodes_s=30.0, settings=settings)
     finally:
         stop.set()
         t.join(timeout=10.0)
@@ -612,8 +912,6 @@ def test_a_dead_drive_cannot_hang_an_endless_deadline(short):
     res = run_hil(
         short,
         drive_faults={1: DriveFaults(stop_at=30)},
-        tpdo_timeout_s=3600.0,
-        heartbeat_ms=10,
-        heartbeat_timeout_s=0.05,
+        settings=SupervisionSettings(tpdo_timeout_s=3600.0, heartbeat_ms=10, heartbeat_timeout_s=0.05),
     )
     assert res.fault.kind == "heartbeat-lost" and res.fault.node == 2 and res.fault.cycle == 30

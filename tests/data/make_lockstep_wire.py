@@ -34,6 +34,7 @@ import can  # noqa: E402
 from drsc_rt import scenario as S  # noqa: E402
 from hil.drive import DriveFaults  # noqa: E402
 from hil.run import hil_summary, prepare, run_hil  # noqa: E402
+from hil.supervisor import SupervisionSettings  # noqa: E402
 
 PATH = Path(__file__).with_name("lockstep_wire.json.gz")
 #: keys of the summary that are not the run's behaviour (wall times, where it ran)
@@ -63,10 +64,13 @@ def run_case(name: str, directory: str) -> dict:
     scenario, duration_s, faults, tpdo_timeout_s = CASES[name]
     resolved = prepare(S.resolve(S.apply_overrides(S.load(scenario), duration_s=duration_s)))
     path = str(Path(directory) / f"{name}.log")
-    result = run_hil(resolved, capture_path=path, drive_faults=faults, tpdo_timeout_s=tpdo_timeout_s)
+    settings = SupervisionSettings(tpdo_timeout_s=tpdo_timeout_s)
+    result = run_hil(resolved, capture_path=path, drive_faults=faults, settings=settings)
     frames = list(can.LogReader(path))
     t0 = frames[0].timestamp
     summary = {k: v for k, v in hil_summary(result).items() if k not in NOT_COMPARED}
+    for answer in summary.get("stop", {}).get("confirmed", {}).values():
+        answer.pop("after_ms", None)  # wall time since the first HOLD: not the wire's
     return {
         "frames": [
             [m.arbitration_id, bytes(m.data).hex(), bool(m.is_rx), round((m.timestamp - t0) * 1e6)] for m in frames
