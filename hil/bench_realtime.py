@@ -58,8 +58,12 @@ import json
 import math
 import os
 import platform
+import random
+import re
 import shutil
+import signal
 import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -82,6 +86,11 @@ __all__ = [
     "scaled_substeps",
     "stalls",
     "measure",
+    "measure_processes",
+    "resolved_at_rate",
+    "drive_cpu_us",
+    "udp_bus_args",
+    "format_process_row",
     "format_header",
     "format_row",
     "hil_spin_s",
@@ -206,6 +215,11 @@ def scenario_at_rate(name: str, rate_khz: float | None, duration_s: float, axes:
     the plant's sub-steps scaled to keep its step (``scaled_substeps``).
     ``axes``: that many axes (``with_axes``; None: the scenario's), one drive each.
     """
+    return prepare(resolved_at_rate(name, rate_khz, duration_s, axes))
+
+
+def resolved_at_rate(name: str, rate_khz: float | None, duration_s: float, axes: int | None = None) -> dict:
+    """``scenario_at_rate`` before ``prepare``: what ``drsc_rt.scenario.dumps`` writes as a TOML file."""
     data = S.apply_overrides(S.load(name), duration_s=duration_s)
     if axes is not None:
         data = with_axes(data, axes)
@@ -214,7 +228,7 @@ def scenario_at_rate(name: str, rate_khz: float | None, duration_s: float, axes:
         dt_s = 1e-3 / rate_khz
         data["scenario"]["dt_s"] = dt_s
         data["scenario"]["substeps"] = scaled_substeps(base["substeps"], base["dt_s"], dt_s)
-    return prepare(S.resolve(data))
+    return S.resolve(data)
 
 
 def _over(values_s, limit_s: float) -> int:
@@ -393,6 +407,182 @@ def _concurrent(bare: dict, hil_lateness_s, t_first_s: float, dt_s: float) -> di
     }
 
 
+# ------------------------------------------------------------ separate processes (--processes)
+PROCESS_TIMEOUT_S = 120.0  # beyond the run's duration: the processes' start (imports, numba cache) and stop
+_DRIVE_CPU = re.compile(
+    r"CPU time per SYNC cycle \(this process, SYNC to next SYNC, (\d+) cycles\): "
+    r"p50 ([0-9.]+) us, p99 ([0-9.]+) us, max ([0-9.]+) us"
+)
+
+
+def _drsc(*args: str) -> list[str]:
+    return [sys.executable, "-m", "drsc_rt.cli", "hil", *args]
+
+
+def udp_bus_args() -> list[str]:
+    """udp_multicast options of a private bus: a group and a port of its own (one per run; python-can binds
+    ("", port), so a port shared with another run on the host would hear it)."""
+    group = f"239.74.{random.randint(1, 250)}.{random.randint(1, 250)}"
+    return ["-i", "udp_multicast", "-c", group, "--bus-kwargs", f"port={random.randint(20000, 60000)}"]
+
+
+def drive_cpu_us(stderr: str) -> dict | None:
+    """The drive process's CPU time per SYNC cycle from its stderr line (hil.rt.CpuPerCycle.line), or None."""
+    m = _DRIVE_CPU.search(stderr)
+    if m is None:
+        return None
+    n, p50, p99, mx = m.groups()
+    return {"cycles": int(n), "p50": float(p50), "p99": float(p99), "max": float(mx)}
+
+
+def measure_processes(
+    resolved: dict,
+    priority: int,
+    bare_exe: str | None,
+    rpdo_timeout_ms: int = 100,
+    tpdo_timeout_s: float | None = None,
+    max_misses: int = 3,
+    max_lateness_ms: float = 100.0,
+) -> dict:
+    """One configuration with the drives and the controller in separate processes over udp_multicast.
+
+    The bare loop first (when ``bare_exe``), as ``measure``; then ``drsc hil
+    drive`` (all the scenario's drives, one process, plant timing 0x1006 as
+    run_hil's) and ``drsc hil controller --mode realtime --json`` on a
+    private udp_multicast bus (``udp_bus_args``), the scenario written as a
+    TOML file. ``priority`` > 0: the controller with ``--rt-priority`` and the
+    drive process put under SCHED_FIFO of the same priority (no mlockall).
+    The controller's figures are its summary's; the drive process's its
+    stderr line (CPU time from one SYNC to the next, ``drive_cpu_us``).
+    ``max_lateness_ms``: the controller's overrun limit (0: off). Not RT-safe.
+    """
+    sc = resolved["scenario"]
+    dt_s, duration_s = sc["dt_s"], sc["duration_s"]
+    spin_s = hil_spin_s()
+    row = {
+        "interface": "udp_multicast",
+        "processes": True,
+        "axes": len(resolved["plant"]),
+        "rate_khz": 1e-3 / dt_s,
+        "period_us": dt_s * 1e6,
+        "duration_s": duration_s,
+        "substeps": sc["substeps"],
+        "priority": priority,
+        "spin_us": spin_s * 1e6,
+        "rpdo_timeout_ms": rpdo_timeout_ms,
+        "tpdo_timeout_us": None if tpdo_timeout_s is None else tpdo_timeout_s * 1e6,
+        "max_misses": max_misses,
+        "max_lateness_ms": max_lateness_ms,
+        "bare_work_us": 0.0,
+        "load_before": _load(),
+        "bare": None,
+        "bare_error": None,
+        "hil": None,
+        "hil_error": None,
+        "drive": None,
+        "drive_error": None,
+        "concurrent": None,
+    }
+    steal0 = _steal_s()
+    if bare_exe is not None:
+        try:
+            row["bare"] = run_bare_loop(bare_exe, dt_s, duration_s, priority, spin_s)
+        except BareLoopUnavailable as exc:
+            row["bare_error"] = str(exc)
+    row["load_between"] = _load()
+    steal1 = _steal_s()
+    bus = udp_bus_args()
+    row["bus"] = " ".join(bus)
+    ctl_cmd = [
+        "--mode", "realtime", "--json", "--wait-nodes", "60", "--rpdo-timeout-ms", str(rpdo_timeout_ms),
+        "--max-misses", str(max_misses), "--max-lateness-ms", f"{max_lateness_ms:g}",
+    ]  # fmt: skip
+    if tpdo_timeout_s is not None:
+        ctl_cmd += ["--tpdo-timeout-ms", f"{tpdo_timeout_s * 1e3:g}"]
+    if priority:
+        ctl_cmd += ["--rt-priority", str(priority)]
+    with tempfile.TemporaryDirectory(prefix="drsc_bench_proc_") as tmp:
+        toml = str(Path(tmp) / f"{sc['name']}.toml")
+        Path(toml).write_text(S.dumps(resolved), encoding="utf-8")
+        drive = subprocess.Popen(
+            _drsc("drive", toml, *bus, "--idle-timeout", "30"),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        try:
+            if priority:
+                try:
+                    os.sched_setscheduler(drive.pid, os.SCHED_FIFO, os.sched_param(priority))
+                except OSError as exc:
+                    row["drive_error"] = f"SCHED_FIFO {priority} refused for the drive process: {exc}"
+            ctl = subprocess.run(
+                _drsc("controller", toml, *bus, *ctl_cmd),
+                capture_output=True,
+                text=True,
+                timeout=duration_s + PROCESS_TIMEOUT_S,
+            )
+        finally:
+            if drive.poll() is None:
+                drive.send_signal(signal.SIGTERM)
+            try:
+                _, drive_err = drive.communicate(timeout=PROCESS_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                drive.kill()
+                _, drive_err = drive.communicate()
+    row["load_after"] = _load()
+    row["steal_ms"] = {"bare": _delta_ms(steal0, steal1), "hil": _delta_ms(steal1, _steal_s())}
+    try:
+        s = json.loads(ctl.stdout)
+    except ValueError:
+        last = (ctl.stderr.strip().splitlines() or ["no output"])[-1]
+        row["hil_error"] = f"drsc hil controller exited {ctl.returncode} without its JSON: {last}"
+        s = None
+    if s is not None:
+        row["hil"] = {
+            "cycles": s["cycles"],
+            "cycles_planned": int(round(duration_s / dt_s)),
+            "deadline_misses": s["deadline_misses"],
+            "frames_lost": s["frames_lost"],
+            "tpdo_stale": s["tpdo_stale"],
+            "lateness_us": s["lateness_us"],
+            "cycle_time_us": s["cycle_time_us"],
+            "bus_load_percent": s["bus_load_percent"],
+            "bitrate_nominal": s["bitrate_nominal"],
+            "fault": s["fault"],
+            "hil_fault": s["hil_fault"],
+            "wall_time_s": s["wall_time_s"],
+            "exit": ctl.returncode,
+        }
+    row["drive"] = drive_cpu_us(drive_err)
+    row["drive_lines"] = [ln for ln in drive_err.splitlines() if ln.startswith("drive node ")]
+    if row["drive"] is None and row["drive_error"] is None:
+        row["drive_error"] = f"no CPU time line on the drive process's stderr (exit {drive.returncode})"
+    return row
+
+
+def _ratio(v: dict | None, period_us: float) -> str:
+    return "-" if v is None else f"{v['p50'] / period_us:.0%} / {v['p99'] / period_us:.0%}"
+
+
+def format_process_row(r: dict) -> str:
+    """One ``measure_processes`` row: the bare loop, the controller process's lateness and work, the drives'."""
+    out = format_row(r).splitlines()
+    out[0] = out[0].replace(" drives, ", " drives (one process; the controller in another), ", 1)
+    d, period = r["drive"], r["period_us"]
+    if d is None:
+        out.append(f"  drive process: no figure: {r['drive_error']}")
+    else:
+        note = f"{d['cycles']} cycles" + (f"; {r['drive_error']}" if r["drive_error"] else "")
+        out.append(f"  {'drive process CPU/cycle':22} {d['p50']:9.1f} {d['p99']:9.1f} {'':>9} {d['max']:9.1f}  {note}")
+    work = r["hil"]["cycle_time_us"] if r["hil"] else None
+    out.append(
+        f"  over the period {period:g} us, p50 / p99: controller process work {_ratio(work, period)}, "
+        f"drive process CPU {_ratio(d, period)}; bus {r['bus']}"
+    )
+    return "\n".join(out)
+
+
 # ------------------------------------------------------------ where the cycle's work goes (--profile)
 # (owner, attribute, label): wrapped with a perf_counter_ns timer during one run, restored after.
 # Inclusive times: a wrapped function's time contains the wrapped functions it calls. The numba
@@ -561,7 +751,7 @@ def _stat_line(label: str, v: dict | None, misses="", note="") -> str:
         return f"  {label:22} {'(none)':>9}"
     return (
         f"  {label:22} {v['p50']:9.1f} {v['p99']:9.1f} {v['p99.9']:9.1f} {v['max']:9.1f} "
-        f"{v['over_1ms']:6d} {v.get('over_period', ''):>7} {v.get('stalls', ''):>6} {misses!s:>6}  {note}"
+        f"{v.get('over_1ms', ''):>6} {v.get('over_period', ''):>7} {v.get('stalls', ''):>6} {misses!s:>6}  {note}"
     )
 
 
@@ -570,11 +760,12 @@ def _steal(r: dict, which: str) -> str:
     return "" if v is None else f", steal {v:.0f} ms"
 
 
-def format_header(scenario: str, interface: str = DEFAULT_INTERFACE) -> str:
+def format_header(scenario: str, interface: str = DEFAULT_INTERFACE, processes: bool = False) -> str:
     """The table's title and column heads."""
+    where = "drives and controller in separate processes" if processes else "drives in-process (one thread)"
     return "\n".join(
         [
-            f"{scenario}, {interface} bus, drives in-process (one thread); bare loop = hil/bare_loop.c with the same "
+            f"{scenario}, {interface} bus, {where}; bare loop = hil/bare_loop.c with the same "
             "period, duration and wait (sleep to deadline - spin, then spin); times in us; stalls = runs of "
             "consecutive cycles > 1 ms late",
             f"  {'':22} {'p50':>9} {'p99':>9} {'p99.9':>9} {'max':>9} {'>1ms':>6} {'>period':>7} {'stalls':>6} "
@@ -600,6 +791,8 @@ def format_row(r: dict) -> str:
         knobs.append(f"max misses {r['max_misses']}")
     if r.get("rpdo_timeout_ms", 100) != 100:
         knobs.append(f"drives' RPDO event timer {r['rpdo_timeout_ms']} ms")
+    if r.get("max_lateness_ms", 100.0) != 100.0:
+        knobs.append(f"overrun limit {r['max_lateness_ms']:g} ms" if r["max_lateness_ms"] else "no overrun limit")
     if knobs:
         out.append("  HIL settings: " + ", ".join(knobs))
     if bare is not None:
@@ -692,8 +885,22 @@ def main(argv=None) -> int:
         action="store_true",
         help="instead: one run per rate and priority with a timer around each function of the cycle",
     )
+    ap.add_argument(
+        "--max-lateness-ms",
+        type=float,
+        default=100.0,
+        help="--processes: the controller's overrun limit, a SYNC this late, ms; 0 = off (default 100, the CLI's)",
+    )
+    ap.add_argument(
+        "--processes",
+        action="store_true",
+        help="instead of in-process: the drives (`drsc hil drive`) and the controller (`drsc hil controller`) "
+        "in separate processes over udp_multicast, a private group and port per run",
+    )
     ap.add_argument("--json", action="store_true", help="machine-readable output")
     args = ap.parse_args(argv)
+    if args.processes and (args.profile or args.concurrent or args.bare_work_us or args.interface != DEFAULT_INTERFACE):
+        ap.error("--processes: not with --profile, --concurrent, --bare-work-us or --interface (udp_multicast)")
     if any(p < 0 for p in args.priority):
         ap.error("--priority: 0 (SCHED_OTHER) or a SCHED_FIFO priority")
     rates = args.rate_khz or [None]
@@ -731,8 +938,29 @@ def main(argv=None) -> int:
             except BareLoopUnavailable as exc:
                 bare_reason = str(exc)
         for rate in rates:
-            resolved = scenario_at_rate(args.scenario, rate, args.duration, args.axes)
+            if args.processes:
+                resolved = resolved_at_rate(args.scenario, rate, args.duration, args.axes)
+            else:
+                resolved = scenario_at_rate(args.scenario, rate, args.duration, args.axes)
             for prio in args.priority:
+                if args.processes:
+                    row = measure_processes(
+                        resolved,
+                        prio,
+                        exe,
+                        args.rpdo_timeout_ms,
+                        None if args.tpdo_timeout_us is None else args.tpdo_timeout_us * 1e-6,
+                        args.max_misses,
+                        args.max_lateness_ms,
+                    )
+                    if exe is None:
+                        row["bare_error"] = bare_reason
+                    if not args.json:
+                        if not rows:
+                            print(format_header(args.scenario, "udp_multicast", processes=True))
+                        print(format_process_row(row), flush=True)
+                    rows.append(row)
+                    continue
                 row = measure(
                     resolved,
                     prio,

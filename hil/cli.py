@@ -87,8 +87,9 @@ _DRIVE_EPILOG = (
     + """
 The drives stay on the bus like powered devices through every NMT state and command (a master may
 stop, reconfigure, reset and start them again) until the process is signalled, or --idle-timeout
-seconds pass without a frame from another node. At the end each drive's line on stderr says its
-SYNC cycles, state, spool demand, NMT state and EMCYs.
+seconds pass without a frame from another node. At the end a line on stderr gives the process's CPU
+time per SYNC cycle (from one SYNC to the next: p50, p99, max), then each drive's line its SYNC
+cycles, state, spool demand, NMT state and EMCYs.
 
 exit status:
   0    ended by --idle-timeout, no drive in a fault state
@@ -832,6 +833,7 @@ def _drive(args) -> int:
     from hil.bus import IN_PROCESS_INTERFACES, close_bus, open_bus
     from hil.errors import HilError
     from hil.identity import eds_defaults, not_emulated, parse_identity
+    from hil.rt import CpuPerCycle
     from hil.run import check_node_ids, make_drives, serve
 
     resolved = _resolved(args)
@@ -863,6 +865,7 @@ def _drive(args) -> int:
 
     bus = open_bus(config)
     drives = []
+    meter = CpuPerCycle()
     try:
         try:
             drives = make_drives(
@@ -877,9 +880,10 @@ def _drive(args) -> int:
             )
         except ValueError as exc:  # a default of the user's EDS this drive refuses (DriveNode names the object)
             raise HilError(f"--eds {args.eds}: {exc}") from None
-        ended = serve(bus, drives, idle_timeout_s=args.idle_timeout)
+        ended = serve(bus, drives, idle_timeout_s=args.idle_timeout, meter=meter)
     finally:
         close_bus(bus)
+        print(meter.line(), file=sys.stderr)  # the process's CPU time per cycle (hil.bench_realtime --processes)
         for d in drives:  # also on a signal: what each drive was doing when it ended
             print(d.describe(), file=sys.stderr)
     if ended == "idle":

@@ -16,7 +16,7 @@ import numpy as np
 
 from hil.errors import RealtimeError
 
-__all__ = ["wait_until", "RealtimeScope", "lateness_stats"]
+__all__ = ["wait_until", "RealtimeScope", "lateness_stats", "CpuPerCycle"]
 
 MCL_CURRENT = 1
 MCL_FUTURE = 2
@@ -112,3 +112,47 @@ def lateness_stats(lateness_s: np.ndarray, period_s: float) -> dict | None:
         "over_period": int(np.count_nonzero(s > period_s)),
         "over_2_periods": int(np.count_nonzero(s > 2.0 * period_s)),
     }
+
+
+class CpuPerCycle:
+    """The CPU time this process uses from one SYNC to the next: its work per cycle, waits excluded.
+
+    ``mark()`` at each SYNC received stores ``time.process_time_ns()`` minus
+    the previous mark's (every thread of the process, recv's decoding and the
+    polling included; the time blocked in a wait is not CPU time). For a
+    process on a shared bus, where no single call spans the cycle. Storage
+    is preallocated (``capacity`` cycles, doubled when full). ``mark`` is
+    RT-safe but for that doubling.
+    """
+
+    def __init__(self, capacity: int = 1 << 16):
+        self._ns = np.zeros(capacity, dtype=np.int64)
+        self.n = 0
+        self._last = -1
+
+    def mark(self) -> None:
+        now = time.process_time_ns()
+        if self._last >= 0:
+            if self.n == len(self._ns):
+                self._ns = np.concatenate([self._ns, np.zeros_like(self._ns)])
+            self._ns[self.n] = now - self._last
+            self.n += 1
+        self._last = now
+
+    def stats_us(self) -> dict | None:
+        """p50 / p99 / max in us and the cycles counted; None before two SYNCs. Not RT-safe."""
+        if not self.n:
+            return None
+        us = self._ns[: self.n] * 1e-3
+        p50, p99 = np.percentile(us, [50, 99])
+        return {"cycles": self.n, "p50": float(p50), "p99": float(p99), "max": float(us.max())}
+
+    def line(self) -> str:
+        """One line for stderr (``hil.bench_realtime`` reads it), or the reason there is no figure."""
+        s = self.stats_us()
+        if s is None:
+            return "drsc: hil drive: CPU time per SYNC cycle: fewer than 2 SYNCs received"
+        return (
+            f"drsc: hil drive: CPU time per SYNC cycle (this process, SYNC to next SYNC, {s['cycles']} cycles): "
+            f"p50 {s['p50']:.1f} us, p99 {s['p99']:.1f} us, max {s['max']:.1f} us"
+        )

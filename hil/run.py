@@ -409,7 +409,7 @@ def serve_drives(
     return drives
 
 
-def serve(bus, drives: list[DriveNode], *, idle_timeout_s: float | None = None, stop=None) -> str:
+def serve(bus, drives: list[DriveNode], *, idle_timeout_s: float | None = None, stop=None, meter=None) -> str:
     """Boot the drives and serve every frame on ``bus`` to them, through every NMT state and command.
 
     A powered device never leaves the bus because its master stopped it:
@@ -417,7 +417,8 @@ def serve(bus, drives: list[DriveNode], *, idle_timeout_s: float | None = None, 
     or, with ``idle_timeout_s``, when no other node has sent a frame for
     that long ("idle"). Frames the drives send themselves (a bus that hands
     them back, udp_multicast) do not count as activity. Signals end it by
-    their exception (KeyboardInterrupt, the CLI's SIGTERM). Not RT-safe.
+    their exception (KeyboardInterrupt, the CLI's SIGTERM). ``meter``: its
+    ``mark()`` is called at each SYNC received (hil.rt.CpuPerCycle). Not RT-safe.
     """
     for d in drives:
         d.start()
@@ -427,6 +428,8 @@ def serve(bus, drives: list[DriveNode], *, idle_timeout_s: float | None = None, 
         now = time.monotonic()
         if msg is not None and not any(msg.arbitration_id in d.own_cob_ids() for d in drives):
             last = now
+            if meter is not None and msg.arbitration_id == C.COB_SYNC:
+                meter.mark()
             for d in drives:  # each drive ignores the frames of other nodes
                 d.handle(msg)
         elif idle_timeout_s is not None and now - last > idle_timeout_s:

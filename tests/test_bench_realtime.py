@@ -24,3 +24,25 @@ def test_fewer_axes_than_the_scenario_has_is_one_line_naming_the_allowed(capsys)
         B.main(["--axes", "1", "--no-bare"])
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert "--axes 1" in err and "give 2 or more" in err
+
+
+def test_the_separate_process_bench_runs_every_cycle_over_udp_multicast_with_no_fault(capsys):
+    """--processes: `drsc hil drive` and `drsc hil controller` over a private udp_multicast bus, 0.5 s at 1 kHz.
+
+    Counts, not times: the limits that act on time (overrun, TPDO misses, the drives' RPDO event timer) are
+    off, so a slow host cannot fault it; what is checked is that both processes ran every cycle and reported.
+    """
+    import json
+
+    B.main(["--processes", "--duration", "0.5", "--priority", "0", "--no-bare", "--json"]
+           + ["--max-lateness-ms", "0", "--max-misses", "1000000", "--rpdo-timeout-ms", "0"])  # fmt: skip
+    (row,) = json.loads(capsys.readouterr().out)["runs"]
+    assert row["processes"] and row["interface"] == "udp_multicast" and row["bus"].startswith("-i udp_multicast")
+    assert row["hil_error"] is None and row["drive_error"] is None, row
+    hil = row["hil"]
+    assert hil["exit"] == 0 and hil["fault"] is None and hil["hil_fault"] is None, hil
+    assert hil["cycles"] == hil["cycles_planned"] == 500
+    # the drive process saw every SYNC: the run's 500 and the safe stop's, so 500 intervals between them
+    assert row["drive"]["cycles"] == 500, row["drive"]
+    assert [ln.split(",")[0] for ln in row["drive_lines"]] == [f"drive node {k}: 501 SYNC cycles" for k in (1, 2)]
+    assert hil["cycle_time_us"]["p50"] > 0 and row["drive"]["p50"] > 0
