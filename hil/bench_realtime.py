@@ -5,6 +5,7 @@
                                   [--max-misses 3] [--bare-work-us 0] [--no-bare] [--json]
                                   [--interface drsc_inproc|virtual]
     python3 -m hil.bench_realtime --profile [--rate-khz 1] [--duration 20] [--priority 0] [--interface ...]
+    python3 -m hil.bench_realtime --processes [--rate-khz 1] [--axes N] [--max-lateness-ms 100] [...]
 
 For each rate and each priority (0: SCHED_OTHER; N > 0: SCHED_FIFO N +
 mlockall, through ``run_hil(..., rt_priority=N)``), it first runs
@@ -39,6 +40,12 @@ cyclic path (the in-process bus's send and recv, the drives' ``_on_sync``, the
 master's ``_on_frame``, the numba step, ...) and prints the mean time per
 cycle of each (inclusive) over the cyclic loop only (configure, the drives'
 first numba calls and the safe stop excluded), with the timers' own cost.
+
+``--processes`` runs the drives (``drsc hil drive``) and the controller
+(``drsc hil controller --mode realtime``) in separate processes over a
+private udp_multicast bus instead (``measure_processes``): the
+controller's figures from its JSON summary, the drive process's CPU time
+per SYNC cycle from its stderr line, each next to the bare loop's.
 
 Changing the rate sets the scenario's ``dt_s``. Everything the controller
 derives from it (filters, integrators, the path's sample times) follows
