@@ -409,6 +409,16 @@ def serve_drives(
     return drives
 
 
+def _routes(drives: list[DriveNode]) -> tuple[frozenset, dict]:
+    """The COB-IDs the drives send, and for each COB-ID they consume the drives that do, as configured now
+    (only NMT and SDO requests change them: ``serve`` asks again after each). Not RT-safe."""
+    route: dict[int, list] = {}
+    for d in drives:
+        for cob in d.consumed_cob_ids():
+            route.setdefault(cob, []).append(d)
+    return frozenset().union(*(d.own_cob_ids() for d in drives)), route
+
+
 def serve(bus, drives: list[DriveNode], *, idle_timeout_s: float | None = None, stop=None, meter=None) -> str:
     """Boot the drives and serve every frame on ``bus`` to them, through every NMT state and command.
 
@@ -422,16 +432,21 @@ def serve(bus, drives: list[DriveNode], *, idle_timeout_s: float | None = None, 
     """
     for d in drives:
         d.start()
+    own, route = _routes(drives)
     last = time.monotonic()
     while True:
         msg = bus.recv(0.005)
         now = time.monotonic()
-        if msg is not None and not any(msg.arbitration_id in d.own_cob_ids() for d in drives):
+        if msg is not None and msg.arbitration_id not in own:
             last = now
-            if meter is not None and msg.arbitration_id == C.COB_SYNC:
+            cob = msg.arbitration_id
+            if meter is not None and cob == C.COB_SYNC:
                 meter.mark()
-            for d in drives:  # each drive ignores the frames of other nodes
-                d.handle(msg)
+            if not msg.is_extended_id:  # handle ignores 29-bit frames
+                for d in route.get(cob, ()):  # the drives that act on it (consumed_cob_ids); the others ignore it
+                    d.handle(msg)
+            if cob == C.COB_NMT or C.COB_SDO_RX < cob <= C.COB_SDO_RX + 0x7F:  # a reset or an SDO write remaps
+                own, route = _routes(drives)
         elif idle_timeout_s is not None and now - last > idle_timeout_s:
             return "idle"
         for d in drives:
