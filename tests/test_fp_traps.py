@@ -7,8 +7,11 @@ closed-loop positions, then subnormals and signed zeros, then NaN, +/-inf and th
 (drsc_rt.export.fault_trace). Each step is checked for FE_INVALID, FE_DIVBYZERO and FE_OVERFLOW
 (test/drsc_fpe.h: trapped with feenableexcept on x86, their flags read on the ARM targets, where qemu
 has no FP traps, the M7 through its FPSCR), and every output must still be the numba kernel's, bit
-for bit. The negative controls put the old checks back (x - x: inf - inf signals invalid) and must
-fail, so a PASS is not a harness that cannot see an exception.
+for bit. The trace also gives motion commands (fault_trace.TRACE_COMMANDS: NaN, inf, zero, negative,
+subnormal and huge limits and targets, and valid moves, brakes and a stop between them). The negative
+controls put the old checks back (x - x: inf - inf signals invalid; a command's limit only checked
+finite and > 0, which lets a subnormal or huge limit into the planner) and must fail, so a PASS is not
+a harness that cannot see an exception.
 """
 
 from __future__ import annotations
@@ -45,12 +48,14 @@ def _run(cmd, timeout=600, **kw):
 
 @pytest.fixture(scope="module")
 def trace():
-    """path1's golden positions with the fault trace from the middle of the first move on."""
+    """path1's closed loop with the trace's commands (fault_trace.TRACE_COMMANDS: moves, a halt, a buffered
+    pair, a stop and its release, every kind of bad limit and target, limits at both ends of the accepted
+    range), then the fault trace's bad positions from tick 1500 on (the commands after them refused)."""
     resolved = S.resolve(S.load("path1"))
     ticks = bundle.golden_ticks(resolved)
-    x = fault_trace.fault_positions(bundle.golden_run(resolved, ticks)["x_mm"], ticks // 2)
+    x = fault_trace.fault_positions(fault_trace.commanded_positions(resolved, ticks), ticks // 2)
     ctrl, _ = S.build(resolved)
-    return resolved, fault_trace.replay(ctrl, x)
+    return resolved, fault_trace.replay(ctrl, x, fault_trace.command_events(ticks))
 
 
 @pytest.fixture(scope="module")
@@ -83,6 +88,10 @@ def test_the_trace_has_every_kind_of_bad_value_and_latches_the_fault(trace):
     assert (np.abs(x[np.isfinite(x)]) < 1e-300).sum() >= 16  # the subnormals and zeros, before the fault
     assert g["fault"][-1] & faults.FAULT_NONFINITE_MEASUREMENT
     assert np.isfinite(g["y_v"]).all() and np.isfinite(g["tau_s"]).all() and np.isfinite(g["l_s"]).all()
+    limits = [c.command.get(f, 1.0) for c in g["commands"] for f in ("velocity_mm_s", "jerk_mm_s3")]
+    assert any(math.isnan(v) for v in limits) and 5e-324 in [c.command.get("velocity_mm_s") for c in g["commands"]]
+    assert sum(c.refused for c in g["commands"]) >= 15 and sum(not c.refused for c in g["commands"]) >= 10
+    assert len(g["commands"]) == len(fault_trace.TRACE_COMMANDS)  # all given (3000 ticks)
 
 
 @pytest.mark.skipif(sys.platform != "linux", reason="feenableexcept is glibc's")
@@ -109,6 +118,29 @@ def test_negative_control_the_old_check_traps_and_fails_on_x86(c_export, tmp_pat
     flags = _run(["make", "-C", str(bad), "BUILD=build-flags", f"CC={cc}", f"CFLAGS={STRICT}", "test"])
     assert flags.returncode != 0
     assert "the step raised FE_INVALID" in flags.stdout and "golden: FAIL 0 of 15000 values differ" in flags.stdout
+
+
+#: the command-limit check before the range [MV_LIMIT_MIN, MV_LIMIT_MAX]: finite and positive only
+_LIMIT_OK_C = "return (isfinite(v) && (v >= 1e-06) && (v <= 1000000000000.0));"
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="feenableexcept is glibc's")
+def test_negative_control_the_old_limit_check_traps_on_the_commands(c_export, tmp_path):
+    """The trace's commands reach the planner: with limits only checked finite and > 0, its subnormal
+    velocity (tick 260) raises FE_INVALID and its largest doubles (tick 950) FE_OVERFLOW."""
+    _need("make")
+    cc = _need("gcc")
+    bad = tmp_path / "bad"
+    shutil.copytree(c_export, bad)
+    step = bad / "drsc_step.c"
+    assert step.read_text().count(_LIMIT_OK_C) == 1
+    step.write_text(step.read_text().replace(_LIMIT_OK_C, "return (isfinite(v) && (v > 0.0));"))
+    trapped = _run(["make", "-C", str(bad), f"CC={cc}", f"CFLAGS={STRICT} -DDRSC_FPE_TRAP", "test"])
+    assert trapped.returncode != 0 and "Floating point exception" in trapped.stderr, trapped.stdout
+    flags = _run(["make", "-C", str(bad), "BUILD=build-flags", f"CC={cc}", f"CFLAGS={STRICT}", "test"])
+    assert flags.returncode != 0
+    assert "golden: tick 260: the step raised FE_INVALID" in flags.stdout, flags.stdout[-2000:]
+    assert "golden: tick 950: the step raised FE_OVERFLOW" in flags.stdout, flags.stdout[-2000:]
 
 
 def _target(name: str) -> T.Target:
@@ -173,6 +205,29 @@ def test_negative_control_the_old_st_isfinite_stops_the_fb(st_export, tmp_path):
     start = text.index("    DRSC_ISFINITE := FALSE;")
     end = text.index("END_FUNCTION", start)
     fb.write_text(text[:start] + "    DRSC_ISFINITE := (x - x) = 0.0;\n" + text[end:])  # the code before issue 23
+    r = _run(["bash", str(TOOLS), "golden", str(bad)])
+    assert r.returncode == 136, r.stdout + r.stderr
+    assert "SIGFPE: a call of the FB raised a trapped floating-point exception" in r.stderr
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="feenableexcept is glibc's")
+def test_negative_control_the_old_st_limit_check_stops_the_fb(st_export, tmp_path):
+    """The same through the FB's command inputs under MATIEC: a limit only checked finite and > 0 lets the
+    trace's subnormal velocity into the planner, and the trapped harness stops at it."""
+    _iec2c()
+    bad = tmp_path / "st"
+    shutil.copytree(st_export, bad)
+    fb = bad / "DRSC_PATH1.st"
+    text = fb.read_text()
+    old = re.compile(
+        r"DRSC_MV_LIMIT_OK := \(v >= [0-9.E+-]+\);\n(\s+)IF DRSC_MV_LIMIT_OK THEN\n"
+        r"\s+DRSC_MV_LIMIT_OK := \(v <= [0-9.E+-]+\);"
+    )
+    new, n = old.subn(
+        r"DRSC_MV_LIMIT_OK := (v > 0.0);\n\1IF DRSC_MV_LIMIT_OK THEN\n\1    DRSC_MV_LIMIT_OK := TRUE;", text
+    )
+    assert n == 1
+    fb.write_text(new)
     r = _run(["bash", str(TOOLS), "golden", str(bad)])
     assert r.returncode == 136, r.stdout + r.stderr
     assert "SIGFPE: a call of the FB raised a trapped floating-point exception" in r.stderr
