@@ -229,8 +229,19 @@ def commission(master_bus_kwargs: dict, drive_cmd: list[str], tmp_path: Path, sl
         # ---------------------------------------------------------------- reset node: the axis stays where it is
         node.nmt.state = "PRE-OPERATIONAL"
         where = node.sdo[0x6601][1].raw
+        # the boot-up caught by a subscription armed before the command: python-canopen's wait_for_bootup, called
+        # after it, misses a boot-up that arrived before it waits, or that a heartbeat overwrote before it read it
+        # (it reads outside its lock); with `drsc hil drive` answering faster (1c0410f) 4 of 8 runs timed out
+        booted = threading.Event()
+
+        def on_boot(can_id, data, timestamp):
+            if len(data) == 1 and data[0] == 0:
+                booted.set()
+
+        network.subscribe(0x700 + NODE, on_boot)
         node.nmt.state = "RESET"
-        node.nmt.wait_for_bootup(WAIT_S * scale)
+        assert booted.wait(WAIT_S * scale), "no boot-up after NMT reset node"
+        network.unsubscribe(0x700 + NODE, on_boot)
         print(f"the axis at the end of the walk: {where * 1e-4:.2f} mm")  # pytest -s
         assert node.sdo[0x6601][1].raw == where
         assert node.sdo[0x6041].raw & 0xF == 0b1000  # INIT
