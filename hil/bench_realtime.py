@@ -451,6 +451,7 @@ def measure_processes(
     tpdo_timeout_s: float | None = None,
     max_misses: int = 3,
     max_lateness_ms: float = 100.0,
+    jump_margin: float = 2.0,
 ) -> dict:
     """One configuration with the drives and the controller in separate processes over udp_multicast.
 
@@ -462,7 +463,8 @@ def measure_processes(
     drive process put under SCHED_FIFO of the same priority (no mlockall).
     The controller's figures are its summary's; the drive process's its
     stderr line (CPU time from one SYNC to the next, ``drive_cpu_us``).
-    ``max_lateness_ms``: the controller's overrun limit (0: off). Not RT-safe.
+    ``max_lateness_ms``: the controller's overrun limit (0: off); ``jump_margin``: its position-jump check
+    (0: off). Not RT-safe.
     """
     sc = resolved["scenario"]
     dt_s, duration_s = sc["dt_s"], sc["duration_s"]
@@ -504,6 +506,7 @@ def measure_processes(
     ctl_cmd = [
         "--mode", "realtime", "--json", "--wait-nodes", "60", "--rpdo-timeout-ms", str(rpdo_timeout_ms),
         "--max-misses", str(max_misses), "--max-lateness-ms", f"{max_lateness_ms:g}",
+        "--jump-margin", f"{jump_margin:g}",
     ]  # fmt: skip
     if tpdo_timeout_s is not None:
         ctl_cmd += ["--tpdo-timeout-ms", f"{tpdo_timeout_s * 1e3:g}"]
@@ -894,6 +897,12 @@ def main(argv=None) -> int:
         help="instead: one run per rate and priority with a timer around each function of the cycle",
     )
     ap.add_argument(
+        "--jump-margin",
+        type=float,
+        default=2.0,
+        help="--processes: the controller's position-jump check, x the no-load velocity; 0 = off (default 2)",
+    )
+    ap.add_argument(
         "--max-lateness-ms",
         type=float,
         default=100.0,
@@ -960,6 +969,7 @@ def main(argv=None) -> int:
                         None if args.tpdo_timeout_us is None else args.tpdo_timeout_us * 1e-6,
                         args.max_misses,
                         args.max_lateness_ms,
+                        args.jump_margin,
                     )
                     if exe is None:
                         row["bare_error"] = bare_reason

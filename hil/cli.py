@@ -13,7 +13,7 @@
               -b BITRATE --fd --data-bitrate B --timing K=V ... --bus-kwargs K=V ...;
               --bus SPEC is their deprecated alias (hil.bus.parse_bus_spec)
     timeouts  --heartbeat-ms --rpdo-timeout-ms --tpdo-timeout-ms --state-timeout-ms --max-misses --wait-nodes
-              --stop-timeout-ms --nmt-broadcast --readback-ms
+              --stop-timeout-ms --nmt-broadcast --readback-ms --jump-margin
     limits    --max-lateness-ms --start-tolerance-mm
 
 The bus and the exit status are described in ``HIL_EPILOG`` (the commands'
@@ -286,6 +286,15 @@ def _controller_args(p) -> None:
         metavar="MS",
         help="during the run, one configured object of a drive is read back by SDO this often, in the background "
         "of the cycle (a value the master did not write is a fault), ms; 0 = off (default: %(default)g)",
+    )
+    p.add_argument(
+        "--jump-margin",
+        type=number(0.0, 1000.0),
+        default=2.0,
+        metavar="X",
+        help="a measured position moving faster than X times the axis's no-load velocity is a position jump "
+        "fault; 0 = off (realtime on a loaded host: a drive that integrates a stalled period moves that far "
+        "at once) (default: %(default)g)",
     )
     p.add_argument(
         "--nmt-broadcast",
@@ -759,6 +768,7 @@ def _run_options(args) -> dict:
         state_timeout_s=args.state_timeout_ms * 1e-3,
         stop_timeout_s=args.stop_timeout_ms * 1e-3,
         readback_period_s=args.readback_ms * 1e-3,
+        jump_margin=args.jump_margin,
         nmt_broadcast=args.nmt_broadcast,
     )
     return {

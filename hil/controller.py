@@ -338,7 +338,9 @@ class ControllerNode:
             0,
         )
         # plausibility: a measured move faster than jump_margin x the axis's no-load velocity is not physics
-        max_step = [settings.jump_margin * v * ctrl.dt_s for v in max_velocity_mm_s] if max_velocity_mm_s else None
+        max_step = None  # the jump check off: no velocities given, or jump_margin 0
+        if max_velocity_mm_s and settings.jump_margin > 0:
+            max_step = [settings.jump_margin * v * ctrl.dt_s for v in max_velocity_mm_s]
         self.supervisor = Supervisor(self.node_ids, self.dt_s, self._x, self.counters, settings, max_step)
 
     @property

@@ -156,7 +156,7 @@ class SupervisionSettings:
     this is an overrun (None: off); ``start_tolerance_mm``: configure refuses axes further from the
     path's start (None: off); ``start_from_measured``: the path starts at the mean of the measured
     positions (the tolerance then bounds their spread); ``jump_margin``: a position moving faster
-    than this x the axis's no-load velocity is a position jump; ``stop_timeout_s``: the safe stop's
+    than this x the axis's no-load velocity is a position jump (0: off); ``stop_timeout_s``: the safe stop's
     confirmation, STOP_ATTEMPTS attempts of HOLD + SYNC, each waiting for the TPDOs and then asking the
     unconfirmed drives' status word over SDO, within about this time per drive; ``nmt_broadcast``: NMT
     commands to all nodes (node id 0) instead of one per drive; ``readback_period_s``: during the run one
@@ -198,6 +198,10 @@ class SupervisionSettings:
                 raise NodeError(f"{name} = {value!r}: must be an integer in [{lo}, {hi}] (0x1017/0x1400:05 are U16 ms)")
         if self.consumer_heartbeat_ms is not None and not 1 <= int(self.consumer_heartbeat_ms) <= 65535:
             raise NodeError(f"consumer_heartbeat_ms = {self.consumer_heartbeat_ms!r}: must be in [1, 65535] ms")
+        if not (isinstance(self.jump_margin, (int, float)) and math.isfinite(self.jump_margin)) or not (
+            0.0 <= self.jump_margin <= 1000.0
+        ):
+            raise NodeError(f"jump_margin = {self.jump_margin!r}: must be a finite number in [0, 1000] (0: off)")
 
     def tpdo_deadline_s(self, mode: str, dt_s: float) -> float:
         """The TPDO deadline after the SYNC, s: the setting, or 1 s in lockstep and dt/2 in realtime."""

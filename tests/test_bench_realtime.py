@@ -29,13 +29,15 @@ def test_fewer_axes_than_the_scenario_has_is_one_line_naming_the_allowed(capsys)
 def test_the_separate_process_bench_runs_every_cycle_over_udp_multicast_with_no_fault(capsys):
     """--processes: `drsc hil drive` and `drsc hil controller` over a private udp_multicast bus, 0.5 s at 1 kHz.
 
-    Counts, not times: the limits that act on time (overrun, TPDO misses, the drives' RPDO event timer) are
-    off, so a slow host cannot fault it; what is checked is that both processes ran every cycle and reported.
+    Counts, not times: the limits that act on time (overrun, TPDO misses, the drives' RPDO event timer, and
+    the position-jump check: a drive process that integrates a stalled period moves that far at once; with
+    it on, 3 CPU hogs on this 2-core machine faulted 6 of 6 runs) are off, so a slow host cannot fault it;
+    what is checked is that both processes ran every cycle and reported.
     """
     import json
 
-    B.main(["--processes", "--duration", "0.5", "--priority", "0", "--no-bare", "--json"]
-           + ["--max-lateness-ms", "0", "--max-misses", "1000000", "--rpdo-timeout-ms", "0"])  # fmt: skip
+    off = ["--max-lateness-ms", "0", "--max-misses", "1000000", "--rpdo-timeout-ms", "0", "--jump-margin", "0"]
+    B.main(["--processes", "--duration", "0.5", "--priority", "0", "--no-bare", "--json", *off])
     (row,) = json.loads(capsys.readouterr().out)["runs"]
     assert row["processes"] and row["interface"] == "udp_multicast" and row["bus"].startswith("-i udp_multicast")
     assert row["hil_error"] is None and row["drive_error"] is None, row

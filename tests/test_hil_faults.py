@@ -392,6 +392,16 @@ def test_a_position_jump_is_not_physics(short):
     _held_after_stop(res)
 
 
+def test_jump_margin_0_turns_the_jump_check_off(short):
+    # 2 mm at once: a jump at the default margin (0.5 mm a cycle), plausible with the check off (--jump-margin 0,
+    # for a realtime drive on a loaded host that integrates a stalled period at once)
+    jump = {0: DriveFaults(offset_at=40, offset_mm=2.0)}
+    assert run_hil(short, drive_faults=jump, **FAST).fault.kind == "position-jump"
+    off = SupervisionSettings(tpdo_timeout_s=0.02, jump_margin=0.0)
+    res = run_hil(short, drive_faults=jump, settings=off)
+    assert res.fault is None and len(res.sim.x_mm) == 400
+
+
 def test_a_step_within_one_cycle_of_motion_is_not_refused(short):
     # 0.4 mm at once is within the 0.5 mm one cycle allows: the jump check must not refuse plausible motion
     res = run_hil(short, drive_faults={0: DriveFaults(offset_at=40, offset_mm=0.4)}, **FAST)

@@ -139,6 +139,8 @@ def test_lateness_and_stop_requests():
         ("max_misses", -1),
         ("stop_timeout_s", 0.0),
         ("stop_timeout_s", float("inf")),
+        ("jump_margin", -1.0),
+        ("jump_margin", float("nan")),
     ],
 )
 def test_settings_are_checked_once_when_built(key, value):
