@@ -955,7 +955,8 @@ def _drive(args) -> int:
         ended = serve(bus, drives, idle_timeout_s=args.idle_timeout, meter=meter)
     finally:
         close_bus(bus)
-        print(meter.line(), file=sys.stderr)  # the process's CPU time per cycle (hil.bench_realtime --processes)
+        if meter.stats_us() is not None:  # the process's CPU time per cycle (hil.bench_realtime --processes),
+            print(meter.line(), file=sys.stderr)  # once SYNCs came: never on a configuration error's one line
         for d in drives:  # also on a signal: what each drive was doing when it ended
             print(d.describe(), file=sys.stderr)
     if ended == "idle":
