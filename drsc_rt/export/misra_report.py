@@ -145,12 +145,9 @@ def main(argv: list[str] | None = None) -> int:
         "dir", nargs="?", default=str(EXPORT_DIR), help="a folder with drsc_step.c (default: the package's)"
     )
     ap.add_argument("--json", action="store_true", help="print the counts as one JSON object")
-    ap.add_argument("--markdown", action="store_true", help="print the counts as docs/misra.md's table")
-    ap.add_argument("--into", metavar="DOC", help="with --markdown: write the table into DOC's --block")
-    ap.add_argument("--block", metavar="NAME", help="the block: <!-- BEGIN misra NAME --> ... <!-- END misra NAME -->")
+    docblock.add_arguments(ap, "misra", "print the counts as docs/misra.md's table")
     a = ap.parse_args(argv)
-    if a.into and not (a.markdown and a.block):
-        ap.error("--into needs --markdown and --block")
+    docblock.check_arguments(ap, a)
     try:
         found = run(a.dir)
     except FileNotFoundError as exc:
@@ -159,13 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     summary, problems = check(found)
     summary["problems"] = problems
     if a.markdown:
-        shown = ["python -m drsc_rt.export.misra_report", *(argv if argv is not None else sys.argv[1:])]
-        text = markdown(summary, " ".join(shown))
-        if a.into:
-            docblock.into(Path(a.into), "misra", a.block, text)
-            print(f"wrote the {a.block} block of {a.into}")
-        else:
-            sys.stdout.write(text)
+        docblock.write(a, "misra", "python -m drsc_rt.export.misra_report", argv, lambda cmd: markdown(summary, cmd))
         for p in problems:
             print(f"misra: NOT in the record: {p}", file=sys.stderr)
     elif a.json:

@@ -97,12 +97,9 @@ def markdown(report: dict, command: str) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m drsc_rt.export.st_check", description=__doc__.splitlines()[0])
     ap.add_argument("dirs", nargs="+", metavar="DIR", help="a folder of drsc export st ... --out DIR")
-    ap.add_argument("--markdown", action="store_true", help="the verdicts as a markdown table")
-    ap.add_argument("--into", metavar="DOC", help="with --markdown: write the table into DOC's --block")
-    ap.add_argument("--block", metavar="NAME", help="the block: <!-- BEGIN st NAME --> ... <!-- END st NAME -->")
+    docblock.add_arguments(ap, "st", "the verdicts as a markdown table")
     a = ap.parse_args(argv)
-    if a.into and not (a.markdown and a.block):
-        ap.error("--into needs --markdown and --block")
+    docblock.check_arguments(ap, a)
     report, status = {}, 0
     for d in a.dirs:
         folder = Path(d)
@@ -123,13 +120,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{d}: {'PASS' if rc == 0 else 'FAIL'} (exit {rc}): {out.splitlines()[0] if out else ''}")
             print(f"{d}: {what}")
     if a.markdown:
-        shown = ["python -m drsc_rt.export.st_check", *(argv if argv is not None else sys.argv[1:])]
-        text = markdown(report, " ".join(shown))
-        if a.into:
-            docblock.into(Path(a.into), "st", a.block, text)
-            print(f"wrote the {a.block} block of {a.into}")
-        else:
-            sys.stdout.write(text)
+        docblock.write(a, "st", "python -m drsc_rt.export.st_check", argv, lambda cmd: markdown(report, cmd))
     return status
 
 

@@ -110,9 +110,7 @@ def main(argv: list[str] | None = None) -> int:
                          "files: the export's own test/test_golden.c reading the CSVs")  # fmt: skip
     ap.add_argument("--figures", action="store_true", help="sizes, stack, instructions per step")
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--markdown", action="store_true", help="the verdicts (and --figures) as a markdown table")
-    ap.add_argument("--into", metavar="DOC", help="with --markdown: write the table into DOC's --block")
-    ap.add_argument("--block", metavar="NAME", help="the block: <!-- BEGIN targets NAME --> ... <!-- END ... -->")
+    docblock.add_arguments(ap, "targets", "the verdicts (and --figures) as a markdown table")
     ap.add_argument("--standin", metavar="SCENARIO", help="write a stand-in export of SCENARIO into --out first")
     ap.add_argument("--out", help="with --standin: the folder to write")
     ap.add_argument("--work", help="build folder (default: a temporary one)")
@@ -126,8 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     if not Path(a.dir).is_dir():
         print(f"error: {a.dir} is not a folder", file=sys.stderr)
         return 2
-    if a.into and not (a.markdown and a.block):
-        ap.error("--into needs --markdown and --block")
+    docblock.check_arguments(ap, a)
     work = Path(a.work or tempfile.mkdtemp(prefix="drsc_targets_")).resolve()
     report, failed = {}, False
     for name in a.target or list(TARGETS):
@@ -155,13 +152,9 @@ def main(argv: list[str] | None = None) -> int:
             if not (a.json or a.markdown):
                 print(f"{name}: {_line(fig)}")
     if a.markdown:
-        shown = ["python -m drsc_rt.export.targets", *(argv if argv is not None else sys.argv[1:])]
-        text = markdown(report, Path(a.dir), " ".join(shown))
-        if a.into:
-            into(Path(a.into), a.block, text)
-            print(f"wrote the {a.block} block of {a.into}")
-        else:
-            sys.stdout.write(text)
+        docblock.write(
+            a, "targets", "python -m drsc_rt.export.targets", argv, lambda cmd: markdown(report, Path(a.dir), cmd)
+        )
     elif a.json:
         json.dump(report, sys.stdout, indent=1, default=str)
         print()
