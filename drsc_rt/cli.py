@@ -176,7 +176,14 @@ def _subparsers(parser: argparse.ArgumentParser):
                 yield from _subparsers(sub)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _command_of(argv: list[str]) -> str | None:
+    """The command word of ``argv`` (its first word not an option), None when there is none."""
+    return next((a for a in argv if not a.startswith("-")), None)
+
+
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The whole ``drsc`` parser; given ``argv``, ``drsc hil``'s subcommands only when argv's command is hil
+    (their bus options are python-can's, whose import is most of a ``--help``'s time)."""
     fmt = HelpFormatter
     parser = _Parser(
         prog="drsc",
@@ -300,7 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
     register_identify(sub)
     from hil.cli import register  # `drsc hil run|drive|controller|busload|files` (hil/cli.py)
 
-    register(sub)
+    register(sub, commands=argv is None or _command_of(argv) == "hil")
     for p in _subparsers(parser):  # one help policy for every command, hil's included
         p.formatter_class = HelpFormatter
         if p.epilog is None:
@@ -1154,7 +1161,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line ``argv`` (default: sys.argv[1:]); return the exit status."""
-    parser = build_parser()
+    parser = build_parser(sys.argv[1:] if argv is None else argv)
     args = None
     try:
         args = parser.parse_args(argv)

@@ -344,8 +344,9 @@ def _controller_args(p) -> None:
     )
 
 
-def register(sub) -> None:
-    """Add ``drsc hil run|drive|controller|busload|files`` to the ``drsc`` subparsers ``sub``."""
+def register(sub, commands: bool = True) -> None:
+    """Add ``drsc hil run|drive|controller|busload|files`` to the ``drsc`` subparsers ``sub``; with
+    ``commands=False`` only ``drsc hil`` itself (its line in ``drsc --help``), without python-can's import."""
     fmt = argparse.RawDescriptionHelpFormatter
     hil = sub.add_parser(
         "hil",
@@ -353,6 +354,8 @@ def register(sub) -> None:
         epilog=HIL_EPILOG,
         formatter_class=fmt,
     )
+    if not commands:
+        return
     hsub = hil.add_subparsers(dest="hil_command", required=True, metavar="HIL_COMMAND")
 
     run = hsub.add_parser(

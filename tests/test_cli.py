@@ -377,3 +377,18 @@ def test_scenario_list_json_and_busload_short_bitrate(capsys):
     a = json.loads(capsys.readouterr().out)
     assert main(["hil", "busload", "--bitrate", "500000", "--json"]) == 0
     assert json.loads(capsys.readouterr().out) == a and a["bitrate_bit_s"] == 500000 and a["percent"] > 0
+
+
+@pytest.mark.parametrize(
+    "argv,imports_can",
+    [(["simulate", "--help"], False), (["--help"], False), (["hil", "run", "--help"], True)],
+)
+def test_only_drsc_hil_imports_python_can_for_its_parser(argv, imports_can):
+    """python-can's import is most of a ``--help``'s time; only ``drsc hil``'s bus options need it."""
+    code = (
+        "import contextlib, io, sys\nfrom drsc_rt.cli import main\n"
+        f"with contextlib.redirect_stdout(io.StringIO()) as out:\n    rc = main({argv!r})\n"
+        "print(rc, 'can' in sys.modules, len(out.getvalue()) > 200)"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.split() == ["0", str(imports_can), "True"]
