@@ -131,3 +131,48 @@ def test_a_foreign_master_commissions_the_drive_process_on_vcan(tmp_path):
         tmp_path,
         slow=SLOW,
     )
+
+
+def test_the_exported_controller_steps_the_loop_on_vcan_as_numba_does(tmp_path):
+    """issue 23 item 8 on a real SocketCAN bus: `drsc hil controller --backend c:DIR` (and st:DIR where iec2c is
+    at hand) against a drive process, lockstep, --check: every sample equals the numba reference simulation."""
+    export = (
+        "import sys\nfrom drsc_rt import cli\nfrom drsc_rt.export import backend\n"
+        f"for kind in ('c', 'st'):\n"
+        "    if f'{kind}:DIR' in backend.BACKENDS:\n"
+        f"        assert cli.main(['export', kind, 'path1', '--out', {str(tmp_path)!r} + '/' + kind]) == 0\n"
+        "        print(kind)\n"
+    )
+    kinds = subprocess.run([sys.executable, "-c", export], capture_output=True, text=True, timeout=TIMEOUT_S)
+    assert kinds.returncode == 0, kinds.stderr
+    drsc = [sys.executable, "-m", "drsc_rt.cli", "hil"]
+    bus = ["-i", "socketcan", "-c", CHANNEL, "--duration", DURATION_S, "--heartbeat-ms", "500" if SLOW else "100"]
+    drive = subprocess.Popen(
+        [*drsc, "drive", "path1", *bus, "--node", "1", "--node", "2"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    summaries = {}
+    try:
+        for kind in kinds.stdout.split():
+            controller = [*drsc, "controller", "path1", *bus, "--json", "--check", "--wait-nodes", str(TIMEOUT_S)]
+            controller += ["--tpdo-timeout-ms", "10000" if SLOW else "1000", "--backend", f"{kind}:{tmp_path / kind}"]
+            controller += ["--rpdo-timeout-ms", "20000" if SLOW else "1000"]
+            ctl = subprocess.run(controller, capture_output=True, text=True, timeout=TIMEOUT_S)
+            assert ctl.returncode == 0, (kind, ctl.stderr)
+            summaries[kind] = json.loads(ctl.stdout)
+    finally:
+        drive.send_signal(signal.SIGTERM)
+        try:
+            drive.communicate(timeout=120)
+        finally:
+            if drive.poll() is None:
+                drive.kill()
+                drive.communicate()
+    assert "c" in summaries, kinds.stdout
+    for kind, s in summaries.items():
+        assert s["cycles"] == 200 and s["fault"] is None and s["frames_lost"] == 0, (kind, s["fault"])
+        # bit for bit: the reference is the numba kernel's closed loop with the frames' rounding
+        assert s["reference_samples"] == 200 and s["max_deviation_mm"] == 0.0, (kind, s["max_deviation_mm"])
+        assert s["drives_after_stop"] == {"1": "HOLD", "2": "HOLD"}, kind
