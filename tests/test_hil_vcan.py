@@ -136,15 +136,17 @@ def test_a_foreign_master_commissions_the_drive_process_on_vcan(tmp_path):
 def test_the_exported_controller_steps_the_loop_on_vcan_as_numba_does(tmp_path):
     """issue 23 item 8 on a real SocketCAN bus: `drsc hil controller --backend c:DIR` (and st:DIR where iec2c is
     at hand) against a drive process, lockstep, --check: every sample equals the numba reference simulation."""
-    export = (
-        "import sys\nfrom drsc_rt import cli\nfrom drsc_rt.export import backend\n"
-        f"for kind in ('c', 'st'):\n"
+    export = (  # one process (one numba import in the slow VM); the kinds it exported, in a file
+        "from drsc_rt import cli\nfrom drsc_rt.export import backend\nkinds = []\n"
+        "for kind in ('c', 'st'):\n"
         "    if f'{kind}:DIR' in backend.BACKENDS:\n"
         f"        assert cli.main(['export', kind, 'path1', '--out', {str(tmp_path)!r} + '/' + kind]) == 0\n"
-        "        print(kind)\n"
+        "        kinds.append(kind)\n"
+        f"open({str(tmp_path / 'kinds')!r}, 'w').write(' '.join(kinds))\n"
     )
-    kinds = subprocess.run([sys.executable, "-c", export], capture_output=True, text=True, timeout=TIMEOUT_S)
-    assert kinds.returncode == 0, kinds.stderr
+    done = subprocess.run([sys.executable, "-c", export], capture_output=True, text=True, timeout=TIMEOUT_S)
+    assert done.returncode == 0, done.stderr
+    kinds = (tmp_path / "kinds").read_text().split()
     drsc = [sys.executable, "-m", "drsc_rt.cli", "hil"]
     bus = ["-i", "socketcan", "-c", CHANNEL, "--duration", DURATION_S, "--heartbeat-ms", "500" if SLOW else "100"]
     drive = subprocess.Popen(
@@ -155,7 +157,7 @@ def test_the_exported_controller_steps_the_loop_on_vcan_as_numba_does(tmp_path):
     )
     summaries = {}
     try:
-        for kind in kinds.stdout.split():
+        for kind in kinds:
             controller = [*drsc, "controller", "path1", *bus, "--json", "--check", "--wait-nodes", str(TIMEOUT_S)]
             controller += ["--tpdo-timeout-ms", "10000" if SLOW else "1000", "--backend", f"{kind}:{tmp_path / kind}"]
             controller += ["--rpdo-timeout-ms", "20000" if SLOW else "1000"]
@@ -170,7 +172,7 @@ def test_the_exported_controller_steps_the_loop_on_vcan_as_numba_does(tmp_path):
             if drive.poll() is None:
                 drive.kill()
                 drive.communicate()
-    assert "c" in summaries, kinds.stdout
+    assert "c" in summaries, kinds
     for kind, s in summaries.items():
         assert s["cycles"] == 200 and s["fault"] is None and s["frames_lost"] == 0, (kind, s["fault"])
         # bit for bit: the reference is the numba kernel's closed loop with the frames' rounding
