@@ -214,12 +214,12 @@ def _controller_args(p) -> None:
     p.add_argument("--controller", choices=list(CONTROLLER_MODES), help="controller mode (default: scenario's)")
     p.add_argument(
         "--backend",
-        metavar="numba|c:DIR",
+        metavar="numba|c:DIR|st:DIR",
         default="numba",
         type=text("--backend"),
-        help="what steps the controller: the numba kernel, or c:DIR the C library of `drsc export c SCENARIO "
-        "--out DIR` (its drsc_step.c compiled and called through ctypes on the scenario's arrays; "
-        "default: %(default)s)",
+        help="what steps the controller: the numba kernel, c:DIR the C library of `drsc export c SCENARIO "
+        "--out DIR` (its drsc_step.c compiled and called through ctypes on the scenario's arrays), or st:DIR "
+        "the DRSC_STEP of `drsc export st SCENARIO --out DIR` compiled by MATIEC's iec2c (default: %(default)s)",
     )
     p.add_argument(
         "--k",

@@ -227,7 +227,8 @@ def run_controller(
 
     ``settings``: the supervision (None: SupervisionSettings()'s defaults). ``tx_faults`` and
     ``controller_faults``: test hooks on the master's sent frames (hil.bus.FaultyTx, ControllerFaultTx).
-    ``backend`` (drsc_rt.export.backend): "numba" steps the kernel, "c:DIR" the C library of an export.
+    ``backend`` (drsc_rt.export.backend): "numba" steps the kernel, "c:DIR" the C library of an export,
+    "st:DIR" iec2c's C of an ST export's DRSC_STEP.
 
     Raises NodeError when a drive cannot be configured (after NMT
     pre-operational to all); everything during the run is a fault in the
@@ -238,7 +239,7 @@ def run_controller(
     settings = settings if settings is not None else SupervisionSettings()
     ids = check_node_ids(resolved, node_ids)
     ctrl, _plant = S.build(resolved)  # the plant only gives the bumpless start command y_rest
-    ctrl.kernel = kernel(backend)
+    ctrl.kernel = kernel(backend, ctrl.arrays)
     info = bus_info(bus_config)
     capture = Capture(capture_path, channel=info["channel"]) if capture_path else None
     tx = FaultyTx(bus, tx_faults) if tx_faults is not None and tx_faults.active else bus
