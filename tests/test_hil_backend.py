@@ -1,14 +1,18 @@
-"""The exported C library in the HIL loop (``drsc hil run|controller --backend c:DIR``): a lockstep run
-over the in-process CAN bus stepped by DIR's drsc_step.c (compiled, called through ctypes) gives the
-numba backend's run bit for bit, with commanded motion too; a C library that computes otherwise differs
-(so the run did step it); bad --backend values and an export of another layout are refused in one line.
+"""The exported artifacts in the HIL loop (``drsc hil run|controller --backend c:DIR|st:DIR``): a lockstep
+run over the in-process CAN bus stepped by DIR's drsc_step.c (compiled, called through ctypes), or by
+iec2c's C of an ST export's DRSC_STEP, gives the numba backend's run bit for bit, with commanded motion
+too; a C library or an ST source that computes otherwise differs (so the run did step it); bad --backend
+values, an export of another layout and an ST export of other axes are refused in one line. The st tests
+skip where iec2c cannot be had (st_tools.sh iec2c; .ci/toolchains.sh builds it).
 """
 
 from __future__ import annotations
 
 import contextlib
 import io
+import re
 import shutil
+import subprocess
 
 import numpy as np
 import pytest
@@ -30,9 +34,18 @@ def _need_cc():
         pytest.skip("no C compiler here (.ci/toolchains.sh installs gcc)")
 
 
-def _export(name, folder):
+def _need_iec2c():
+    _need_cc()
+    from drsc_rt.export.st_lib import ST_TOOLS
+
+    r = subprocess.run(["bash", str(ST_TOOLS), "iec2c"], capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.skip(f"iec2c cannot be had here: {r.stderr.strip().splitlines()[-1:] or r.returncode}")
+
+
+def _export(name, folder, kind="c"):
     with contextlib.redirect_stdout(io.StringIO()):
-        assert cli.main(["export", "c", name, "--out", str(folder)]) == 0
+        assert cli.main(["export", kind, name, "--out", str(folder)]) == 0
     return folder
 
 
@@ -79,17 +92,105 @@ def test_a_c_library_that_computes_otherwise_differs(tmp_path):
     assert diff.max() > 5e-4, diff.max()
 
 
+#: MATIEC's iec2c runs a FOR loop whose start is its end zero times (IEC 61131-3: once; its
+#: generate_c_st.cc tests ``i < end`` before the first body), so the ST step's synchronisation check
+#: ``FOR i := 1 TO n - 1`` sees axis 0 only with two axes: sync_error_mm stays 0 (and FAULT_SYNC_ERROR
+#: cannot trip) in iec2c's C; every other logged value is the numba run's bit for bit
+MATIEC_FOR_DEFECT = ("sync_error_mm",)
+
+
+def _st_runs(name, tmp_path):
+    _need_iec2c()
+    folder = _export(name, tmp_path / "st", "st")
+    resolved = prepare(S.resolve(S.load(name)))
+    a, s = run_hil(resolved), run_hil(resolved, backend=f"st:{folder}")
+    assert a.fault is None and s.fault is None
+    assert len(s.log.x_mm) == int(round(resolved["scenario"]["duration_s"] / resolved["scenario"]["dt_s"]))
+    return a, s
+
+
+@pytest.mark.parametrize("name", ["path1", "path1_commands"])
+def test_the_st_backend_gives_the_numba_run_bit_for_bit(name, tmp_path):
+    a, s = _st_runs(name, tmp_path)
+    for f in FIELDS:
+        if f not in MATIEC_FOR_DEFECT:
+            np.testing.assert_array_equal(_bits(getattr(a.log, f)), _bits(getattr(s.log, f)), err_msg=f)
+    if name == "path1_commands":
+        assert np.ptp(a.log.x_ref_mm[:, 0]) > 10.0
+
+
+@pytest.mark.xfail(strict=True, reason="MATIEC iec2c: FOR i := 1 TO 1 runs zero times (MATIEC_FOR_DEFECT)")
+def test_the_st_backend_gives_numba_s_sync_error(tmp_path):
+    a, s = _st_runs("path1", tmp_path)
+    np.testing.assert_array_equal(_bits(a.log.sync_error_mm), _bits(s.log.sync_error_mm))
+
+
+def test_an_st_source_that_computes_otherwise_differs(tmp_path):
+    """The negative control: DRSC_STEP's last write of the first axis's command 1 mV off; the run follows it."""
+    _need_iec2c()
+    folder = _export("path1", tmp_path / "st", "st")
+    src = next(folder.glob("DRSC_*.st"))
+    text = src.read_text()
+    step = text.index("FUNCTION DRSC_STEP : LINT")
+    end = text.index("END_FUNCTION", step)
+    body = text[step:end]
+    assert body.count("DRSC_STEP := ") >= 1
+    last = body.rindex("DRSC_STEP := ")
+    body = body[:last] + "y_cmd[0] := y_cmd[0] + 1.0E-3;\n    " + body[last:]
+    src.write_text(text[:step] + body + text[end:])
+    resolved = prepare(S.resolve(S.apply_overrides(S.load("path1"), duration_s=0.5)))
+    a, s = run_hil(resolved), run_hil(resolved, backend=f"st:{folder}")
+    diff = np.abs(a.log.command_v[:, 0] - s.log.command_v[:, 0])
+    assert diff.max() > 5e-4, diff.max()
+
+
+def test_an_st_export_of_other_axes_is_refused(tmp_path):
+    _need_iec2c()
+    from drsc_rt import layout
+
+    folder = _export("path1", tmp_path / "st", "st")
+    ctrl, _ = S.build(prepare(S.resolve(S.load("path1"))))
+    backend.kernel(f"st:{folder}", ctrl.arrays)  # its own scenario's arrays: taken
+    params, ap, seg, state, ax = ctrl.arrays
+    three = (params, np.zeros(3, dtype=layout.AXIS_PARAMS), seg, state, np.zeros(3, dtype=layout.AXIS_STATE))
+    with pytest.raises(ConfigError, match="the export has 2 axes and 2 path segments, the scenario 3 and 2") as info:
+        backend.kernel(f"st:{folder}", three)
+    assert "\n" not in str(info.value)
+
+
+def test_an_st_export_of_another_layout_is_refused(tmp_path):
+    _need_iec2c()
+    folder = _export("path1", tmp_path / "st", "st")
+    src = next(folder.glob("DRSC_*.st"))
+    text = src.read_text()
+    fields = "        n_axes : LINT;\n        mode : LINT;\n"
+    assert text.count(fields) == 1
+    src.write_text(text.replace(fields, "        mode : LINT;\n        n_axes : LINT;\n"))
+    with pytest.raises(ConfigError, match="iec2c's structs of this ST are not this drsc_rt's layout"):
+        backend.kernel(f"st:{folder}")
+
+
+def test_no_iec2c_is_one_line_naming_st_tools(tmp_path, monkeypatch, capsys):
+    folder = _export("path1", tmp_path / "st", "st")
+    monkeypatch.setenv("IEC2C", str(tmp_path / "no-iec2c"))
+    assert cli.main(["hil", "run", "path1", "--backend", f"st:{folder}"]) == 2
+    err = capsys.readouterr().err
+    assert "no iec2c" in err and "st_tools.sh iec2c" in err and err.count("\n") == 1, err
+
+
 @pytest.mark.parametrize(
     "spec,needle",
     [
-        ("st:out/st", "the ST backend is not available yet; allowed: numba, c:DIR"),
         ("cuda", "allowed: numba, c:DIR"),
         ("c:", "allowed: numba, c:DIR"),
+        ("st:", "st:DIR"),
         ("c:/nonexistent/folder", "is not a folder"),
+        ("st:/nonexistent/folder", "is not a folder"),
+        ("st:tests", "has no DRSC_*.st"),
     ],
 )
 def test_bad_backends_are_refused_in_one_line(spec, needle, capsys):
-    with pytest.raises(ConfigError, match=needle) as info:
+    with pytest.raises(ConfigError, match=re.escape(needle)) as info:
         backend.parse(spec)
     assert "\n" not in str(info.value)
     assert cli.main(["hil", "run", "path1", "--backend", spec]) == 2
