@@ -70,6 +70,7 @@ RULES = (
     Rule(r"drsc_rt\.export\.targets", needs=("aarch64-linux-gnu-gcc", "arm-none-eabi-gcc", "qemu-aarch64")),
     Rule(r"drsc_rt\.export\.misra_report", needs=("cppcheck",)),
     Rule(r"drsc_rt\.export\.st_check", needs=("gcc",), env=(("NEEDS_IEC2C", "1"),)),
+    Rule(r"--backend st:|hil\.compare_backends .*st:", needs=("gcc",), env=(("NEEDS_IEC2C", "1"),)),
     Rule(r"cmake|ctest", needs=("cmake", "ctest", "gcc")),
     Rule(r"^make ", needs=("make", "gcc")),
 )
@@ -260,7 +261,7 @@ def test_documented_command_runs_as_written(cmd, scratch):
         )
 
 
-#: `python -m drsc_rt.export.targets|misra_report|st_check ... --into DOC --block NAME`: writes a table into DOC
+#: `python -m drsc_rt.export.targets|misra_report|st_check|hil.compare_backends ... --into DOC --block NAME`: writes a table into DOC
 INTO = re.compile(r"--into (\S+) --block (\S+)")
 
 

@@ -18,7 +18,10 @@ arrays: its structs are checked to be drsc_rt.layout's bytes before the run, and
 number of axes or path segments than the scenario is refused. Commands, resets and state stay in the
 Python controller exactly as for c:, so the three backends' figures compare. What st: does not step is
 the FB's own body around DRSC_STEP (its enable, reset, start and move/halt inputs, DRSC_MV_COMMAND and
-DRSC_RESET): that part is proven by the ST golden (st_harness/st_tools.sh golden DIR).
+DRSC_RESET): that part is proven by the ST golden (st_harness/st_tools.sh golden DIR). MATIEC's iec2c
+runs a FOR loop whose start equals its end zero times (IEC: once), so with two axes the st: step's
+sync_error_mm stays 0 (``FOR i := 1 TO n - 1``); positions, commands, tau, l and faults are numba's
+bit for bit (tests/test_hil_backend.py, python -m hil.compare_backends).
 """
 
 from __future__ import annotations
