@@ -261,7 +261,8 @@ def test_documented_command_runs_as_written(cmd, scratch):
         )
 
 
-#: `python -m drsc_rt.export.targets|misra_report|st_check|hil.compare_backends ... --into DOC --block NAME`: writes a table into DOC
+#: `python -m drsc_rt.export.targets|misra_report|st_check ... --into DOC --block NAME` (or hil.compare_backends):
+#: writes a table into DOC
 INTO = re.compile(r"--into (\S+) --block (\S+)")
 
 
