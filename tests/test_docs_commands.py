@@ -67,6 +67,7 @@ RULES = (
     ),
     Rule(r"st_tools\.sh iec2c", needs=("make", "gcc")),
     Rule(r"st_tools\.sh golden", needs=("gcc",), env=(("NEEDS_IEC2C", "1"),)),
+    Rule(r"drsc_rt\.export\.targets\.fma", needs=("gcc",)),
     Rule(r"drsc_rt\.export\.targets", needs=("aarch64-linux-gnu-gcc", "arm-none-eabi-gcc", "qemu-aarch64")),
     Rule(r"drsc_rt\.export\.misra_report", needs=("cppcheck",)),
     Rule(r"drsc_rt\.export\.st_check", needs=("gcc",), env=(("NEEDS_IEC2C", "1"),)),
@@ -278,8 +279,12 @@ def _block(doc: Path, name: str) -> str:
 
 def _tools_line(block: str) -> str:
     """The compilers' and qemu's versions: the line that names them after the golden's size
-    (drsc_rt.export.targets.__main__.markdown) or the machine (drsc_rt.export.st_check.markdown)."""
-    line = next((line for line in block.splitlines() if "QEMU emulator version" in line or "iec2c: " in line), "")
+    (drsc_rt.export.targets.__main__.markdown), the machine (drsc_rt.export.st_check.markdown) or the
+    counts (drsc_rt.export.targets.fma.markdown)."""
+    line = next(
+        (ln for ln in block.splitlines() if any(k in ln for k in ("QEMU emulator version", "iec2c: ", "compilers: "))),
+        "",
+    )
     return line.split("; ", 1)[-1]
 
 
