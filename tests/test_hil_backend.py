@@ -13,6 +13,7 @@ import io
 import re
 import shutil
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -144,7 +145,7 @@ def test_an_st_source_that_computes_otherwise_differs(tmp_path):
     assert diff.max() > 5e-4, diff.max()
 
 
-def test_an_st_export_of_other_axes_is_refused(tmp_path):
+def test_an_st_export_of_other_axes_is_refused(tmp_path, capsys):
     _need_iec2c()
     from drsc_rt import layout
 
@@ -156,6 +157,14 @@ def test_an_st_export_of_other_axes_is_refused(tmp_path):
     with pytest.raises(ConfigError, match="the export has 2 axes and 2 path segments, the scenario 3 and 2") as info:
         backend.kernel(f"st:{folder}", three)
     assert "\n" not in str(info.value)
+    more = tmp_path / "path1_three_moves.toml"  # the CLI: a scenario of three path segments
+    more.write_text(
+        (Path(S.__file__).parent / "scenarios" / "path1.toml").read_text()
+        + "\n[[path.move]]\nto_mm = -20.0\nduration_s = 0.4\n"
+    )
+    assert cli.main(["hil", "run", str(more), "--backend", f"st:{folder}"]) == 2
+    err = capsys.readouterr().err
+    assert "the export has 2 axes and 2 path segments, the scenario 2 and 3" in err and err.count("\n") == 1, err
 
 
 def test_an_st_export_of_another_layout_is_refused(tmp_path):
