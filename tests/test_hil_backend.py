@@ -93,11 +93,6 @@ def test_a_c_library_that_computes_otherwise_differs(tmp_path):
     assert diff.max() > 5e-4, diff.max()
 
 
-#: MATIEC's iec2c runs a FOR loop whose start is its end zero times (IEC 61131-3: once; its
-#: generate_c_st.cc tests ``i < end`` before the first body), so the ST step's synchronisation check
-#: ``FOR i := 1 TO n - 1`` sees axis 0 only with two axes: sync_error_mm stays 0 (and FAULT_SYNC_ERROR
-#: cannot trip) in iec2c's C; every other logged value is the numba run's bit for bit
-MATIEC_FOR_DEFECT = ("sync_error_mm",)
 
 
 def _st_runs(name, tmp_path):
@@ -113,17 +108,47 @@ def _st_runs(name, tmp_path):
 @pytest.mark.parametrize("name", ["path1", "path1_commands"])
 def test_the_st_backend_gives_the_numba_run_bit_for_bit(name, tmp_path):
     a, s = _st_runs(name, tmp_path)
-    for f in FIELDS:
-        if f not in MATIEC_FOR_DEFECT:
-            np.testing.assert_array_equal(_bits(getattr(a.log, f)), _bits(getattr(s.log, f)), err_msg=f)
+    for f in FIELDS:  # sync_error_mm too: a FOR loop in the ST would leave it 0 (MATIEC: test below)
+        np.testing.assert_array_equal(_bits(getattr(a.log, f)), _bits(getattr(s.log, f)), err_msg=f)
     if name == "path1_commands":
         assert np.ptp(a.log.x_ref_mm[:, 0]) > 10.0
 
 
-@pytest.mark.xfail(strict=True, reason="MATIEC iec2c: FOR i := 1 TO 1 runs zero times (MATIEC_FOR_DEFECT)")
-def test_the_st_backend_gives_numba_s_sync_error(tmp_path):
-    a, s = _st_runs("path1", tmp_path)
-    np.testing.assert_array_equal(_bits(a.log.sync_error_mm), _bits(s.log.sync_error_mm))
+def test_the_st_has_no_for_loop_which_matiec_runs_zero_times_from_start_equal_to_end(tmp_path):
+    """iec2c's C of ``FOR i := 1 TO 1`` tests ``i < 1`` before the first body (IEC 61131-3: one pass), so the
+    export uses WHILE loops: with FOR, the sync check ``1 TO n - 1`` saw axis 0 only (sync_error_mm 0 with two
+    axes) and a one-axis FB none of its axes."""
+    _need_iec2c()
+    folder = _export("path1", tmp_path / "st", "st")
+    text = next(folder.glob("DRSC_*.st")).read_text()
+    code = "\n".join(line.split("(*")[0] for line in text.splitlines())
+    assert " FOR " not in code and "END_FOR" not in code and code.count("END_WHILE") >= 20
+    assert _passes_of_matiec_for(tmp_path) == {(1, 1): 0, (0, 0): 0, (0, 1): 2, (0, 3): 4}  # the defect
+
+
+def _passes_of_matiec_for(tmp_path) -> dict:
+    """How many times iec2c's C runs ``FOR i := A TO B``, (A, B) -> passes: compiled and run here."""
+    import subprocess
+
+    from drsc_rt.export import st_lib
+    from drsc_rt.export.build import find_compiler
+
+    exe = st_lib.iec2c("test")
+    st = tmp_path / "for.st"
+    st.write_text("FUNCTION FOR_PASSES : DINT\nVAR_INPUT\n    A : DINT;\n    B : DINT;\nEND_VAR\nVAR\n    i : DINT;\n"
+                  "    n : DINT;\nEND_VAR\n    n := 0;\n    FOR i := A TO B DO\n        n := n + 1;\n    END_FOR;\n"
+                  "    FOR_PASSES := n;\nEND_FUNCTION\n")  # fmt: skip
+    (tmp_path / "c").mkdir()
+    subprocess.run([str(exe), "-I", str(exe.parent / "lib"), "-T", str(tmp_path / "c"), str(st)], check=True)
+    cases = ((1, 1), (0, 0), (0, 1), (0, 3))
+    calls = " ".join(f'printf("%d ", (int)FOR_PASSES(1, NULL, {a}, {b}));' for a, b in cases)
+    main = tmp_path / "main.c"
+    main.write_text('#include <stdio.h>\n#include "POUS.h"\n#include "POUS.c"\nTIME __CURRENT_TIME;\nBOOL __DEBUG;\n'
+                    f"int main(void) {{ {calls} return 0; }}\n")  # fmt: skip
+    cc = [find_compiler(), "-I", str(exe.parent / "lib" / "C"), "-I", str(tmp_path / "c"), str(main), "-lm"]
+    subprocess.run([*cc, "-o", str(tmp_path / "for")], check=True)
+    out = subprocess.run([str(tmp_path / "for")], check=True, capture_output=True, text=True).stdout.split()
+    return dict(zip(cases, map(int, out), strict=True))
 
 
 def test_an_st_source_that_computes_otherwise_differs(tmp_path):

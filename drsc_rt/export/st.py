@@ -353,11 +353,13 @@ END_VAR
             y_start := start_y_v;
         END_IF;
         started := TRUE;  (* a start value that is not finite: no start, DRSC_FAULT_BAD_ARGUMENT (as C) *)
-        FOR i := 0 TO {n - 1} DO
+        i := 0;  (* WHILE, not FOR: MATIEC runs a FOR whose start is its end zero times (translate.py) *)
+        WHILE i < {n} DO
             IF NOT (DRSC_ISFINITE(x_start[i]) AND DRSC_ISFINITE(y_start[i])) THEN
                 started := FALSE;
             END_IF;
-        END_FOR;
+            i := i + 1;
+        END_WHILE;
         IF started THEN
             done := DRSC_RESET(params := params, ap := ap, state := state, ax := ax, x_meas := x_start, y0 := y_start);
         END_IF;
@@ -403,9 +405,11 @@ END_VAR
         fault := DRSC_STEP(params := params, ap := ap, seg := seg, state := state, ax := ax,
                            x_meas := x_in, y_cmd := y_v);
     ELSE
-        FOR i := 0 TO {n - 1} DO
+        i := 0;
+        WHILE i < {n} DO
             y_v[i] := ap[i].safe_command_v;
-        END_FOR;
+            i := i + 1;
+        END_WHILE;
         IF enable THEN
             fault := {FAULT_BAD_ARGUMENT};  (* DRSC_FAULT_BAD_ARGUMENT: the start was refused; a new edge retries *)
         END_IF;

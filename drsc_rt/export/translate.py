@@ -1030,10 +1030,12 @@ class _StFunction(_Function):
             if not (isinstance(call, ast.Call) and self._call_name(call) == "range") or st.orelse:
                 self._err(st, "a for loop not over range()")
             lo, hi = ("0", call.args[0]) if len(call.args) == 1 else (self.expr(call.args[0]), call.args[1])
+            # a WHILE, not FOR i := lo TO hi - 1: MATIEC's iec2c runs a FOR whose start equals its end zero
+            # times (IEC 61131-3: once), so one axis, or the sync check's 1 TO n - 1 with two, would not run
             i = _st_name(st.target.id)
-            out = [f"{pad}FOR {i} := {lo} TO {self.expr(hi)} - 1 DO{self._trailing(st)}"]
+            out = [f"{pad}{i} := {lo};", f"{pad}WHILE {i} < {self.expr(hi)} DO{self._trailing(st)}"]
             out += self.stmts(st.body, indent + 1, st.lineno)
-            return out + [f"{pad}END_FOR;"]
+            return out + [f"{pad}    {i} := {i} + 1;", f"{pad}END_WHILE;"]
         if isinstance(st, ast.While):
             out = [f"{pad}WHILE {self.expr(st.test)} DO{self._trailing(st)}"]
             out += self.stmts(st.body, indent + 1, st.lineno)
