@@ -5,7 +5,7 @@
                                   [--max-misses 3] [--bare-work-us 0] [--no-bare] [--json]
                                   [--interface drsc_inproc|virtual]
     python3 -m hil.bench_realtime --profile [--rate-khz 1] [--duration 20] [--priority 0] [--interface ...]
-    python3 -m hil.bench_realtime --processes [--rate-khz 1] [--axes N] [--max-lateness-ms 100] [...]
+    python3 -m hil.bench_realtime --processes [--rate-khz 1] [--axes N] [--max-lateness-ms 100] [--profile] [...]
 
 For each rate and each priority (0: SCHED_OTHER; N > 0: SCHED_FIFO N +
 mlockall, through ``run_hil(..., rt_priority=N)``), it first runs
@@ -45,7 +45,13 @@ first numba calls and the safe stop excluded), with the timers' own cost.
 (``drsc hil controller --mode realtime``) in separate processes over a
 private udp_multicast bus instead (``measure_processes``): the
 controller's figures from its JSON summary, the drive process's CPU time
-per SYNC cycle from its stderr line, each next to the bare loop's.
+per SYNC cycle from its stderr line, each next to the bare loop's. The
+controller's cycle work is wall time from its SYNC to its last RPDO: it
+*includes* the round trip to the drive process (the wait for its TPDOs);
+the controller's own CPU time in the same span is reported beside it.
+With ``--profile`` both processes run under cProfile
+(``DRSC_HIL_PROFILE``, ``hil.rt.CyclicProfile``) and each one's functions
+of most own time per cycle are printed under the row.
 
 Changing the rate sets the scenario's ``dt_s``. Everything the controller
 derives from it (filters, integrators, the path's sample times) follows
@@ -82,6 +88,7 @@ from drsc_rt import scenario as S
 from hil.bus import DEFAULT_INTERFACE, IN_PROCESS_INTERFACES, parse_bus_spec
 from hil.controller import ControllerNode
 from hil.errors import HilError, RealtimeError
+from hil.rt import CyclicProfile
 from hil.run import hil_summary, prepare, run_hil
 from hil.supervisor import SupervisionSettings
 
@@ -416,6 +423,7 @@ def _concurrent(bare: dict, hil_lateness_s, t_first_s: float, dt_s: float) -> di
 
 
 # ------------------------------------------------------------ separate processes (--processes)
+PROFILE_TOP = 25  # --processes --profile: functions shown per process
 PROCESS_TIMEOUT_S = 120.0  # beyond the run's duration: the processes' start (imports, numba cache) and stop
 _DRIVE_CPU = re.compile(
     r"CPU time per SYNC cycle \(this process, SYNC to next SYNC, (\d+) cycles\): "
@@ -452,6 +460,7 @@ def measure_processes(
     max_misses: int = 3,
     max_lateness_ms: float = 100.0,
     jump_margin: float = 2.0,
+    profile_top: int = 0,
 ) -> dict:
     """One configuration with the drives and the controller in separate processes over udp_multicast.
 
@@ -464,7 +473,9 @@ def measure_processes(
     The controller's figures are its summary's; the drive process's its
     stderr line (CPU time from one SYNC to the next, ``drive_cpu_us``).
     ``max_lateness_ms``: the controller's overrun limit (0: off); ``jump_margin``: its position-jump check
-    (0: off). Not RT-safe.
+    (0: off). ``profile_top`` > 0: both processes run under cProfile (``hil.rt.CyclicProfile``: the
+    controller's cyclic loop, the drive process from its first SYNC) and the row gets each one's
+    ``profile_top`` functions of most own time per cycle (``process_profile``). Not RT-safe.
     """
     sc = resolved["scenario"]
     dt_s, duration_s = sc["dt_s"], sc["duration_s"]
@@ -515,11 +526,14 @@ def measure_processes(
     with tempfile.TemporaryDirectory(prefix="drsc_bench_proc_") as tmp:
         toml = str(Path(tmp) / f"{sc['name']}.toml")
         Path(toml).write_text(S.dumps(resolved), encoding="utf-8")
+        prof = {who: str(Path(tmp) / f"{who}.prof") for who in ("controller", "drive")} if profile_top else {}
+        env = {who: dict(os.environ, **({CyclicProfile.ENV: path} if path else {})) for who, path in prof.items()}
         drive = subprocess.Popen(
             _drsc("drive", toml, *bus, "--idle-timeout", "30"),
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
             text=True,
+            env=env.get("drive"),
         )
         try:
             if priority:
@@ -532,6 +546,7 @@ def measure_processes(
                 capture_output=True,
                 text=True,
                 timeout=duration_s + PROCESS_TIMEOUT_S,
+                env=env.get("controller"),
             )
         finally:
             if drive.poll() is None:
@@ -541,6 +556,8 @@ def measure_processes(
             except subprocess.TimeoutExpired:
                 drive.kill()
                 _, drive_err = drive.communicate()
+        if profile_top:
+            row["profile"] = {who: process_profile(path, profile_top) for who, path in prof.items()}
     row["load_after"] = _load()
     row["steal_ms"] = {"bare": _delta_ms(steal0, steal1), "hil": _delta_ms(steal1, _steal_s())}
     try:
@@ -558,6 +575,7 @@ def measure_processes(
             "tpdo_stale": s["tpdo_stale"],
             "lateness_us": s["lateness_us"],
             "cycle_time_us": s["cycle_time_us"],
+            "cycle_cpu_us": s.get("cycle_cpu_us"),
             "bus_load_percent": s["bus_load_percent"],
             "bitrate_nominal": s["bitrate_nominal"],
             "fault": s["fault"],
@@ -570,6 +588,52 @@ def measure_processes(
     if row["drive"] is None and row["drive_error"] is None:
         row["drive_error"] = f"no CPU time line on the drive process's stderr (exit {drive.returncode})"
     return row
+
+
+def process_profile(path: str, top: int) -> dict | None:
+    """One process's cProfile file (``hil.rt.CyclicProfile``) as per-cycle figures, or None if it has none.
+
+    Cycles = the calls of the cyclic function that runs once a cycle (``wait_until`` in the controller,
+    ``CpuPerCycle.mark`` in the drive process). Rows: the ``top`` functions of most own time
+    (tottime) per cycle, each with its calls and its inclusive time (cumtime) per cycle, us. Not RT-safe.
+    """
+    import pstats
+
+    if not os.path.exists(path):
+        return None
+    stats = pstats.Stats(path).stats
+    per = max((nc for (_f, _l, name), (_cc, nc, _tt, _ct, _c) in stats.items() if name in ("wait_until", "mark")),
+              default=0)  # fmt: skip
+    if not per:
+        return None
+    rows = sorted(stats.items(), key=lambda kv: -kv[1][2])[:top]
+    total = sum(v[2] for v in stats.values())
+    return {
+        "cycles": per,
+        "own_us_per_cycle": total / per * 1e6,
+        "rows": [
+            {
+                "function": f"{Path(f).name}:{line}({name})" if line else name,
+                "calls_per_cycle": nc / per,
+                "own_us": tt / per * 1e6,
+                "inclusive_us": ct / per * 1e6,
+            }
+            for (f, line, name), (_cc, nc, tt, ct, _callers) in rows
+        ],
+    }
+
+
+def format_process_profile(p: dict | None, who: str) -> str:
+    if p is None:
+        return f"  {who} process: no profile"
+    out = [
+        f"  {who} process under cProfile: {p['cycles']} cycles, {p['own_us_per_cycle']:.1f} us of profiled time "
+        "per cycle (cProfile's cost included: read as shares)",
+        f"    {'own us':>8} {'incl us':>8} {'calls':>6}  function (per cycle)",
+    ]
+    for r in p["rows"]:
+        out.append(f"    {r['own_us']:8.2f} {r['inclusive_us']:8.2f} {r['calls_per_cycle']:6.2f}  {r['function']}")
+    return "\n".join(out)
 
 
 def _ratio(v: dict | None, period_us: float) -> str:
@@ -587,10 +651,19 @@ def format_process_row(r: dict) -> str:
         note = f"{d['cycles']} cycles" + (f"; {r['drive_error']}" if r["drive_error"] else "")
         out.append(f"  {'drive process CPU/cycle':22} {d['p50']:9.1f} {d['p99']:9.1f} {'':>9} {d['max']:9.1f}  {note}")
     work = r["hil"]["cycle_time_us"] if r["hil"] else None
+    cpu = r["hil"].get("cycle_cpu_us") if r["hil"] else None
+    if cpu is not None:
+        out.append(
+            f"  {'controller CPU/cycle':22} {cpu['p50']:9.1f} {cpu['p99']:9.1f} {cpu['p99.9']:9.1f} {cpu['max']:9.1f}"
+            "  its own CPU in the cycle work's span (the wait for the drive process not in it)"
+        )
     out.append(
-        f"  over the period {period:g} us, p50 / p99: controller process work {_ratio(work, period)}, "
+        f"  over the period {period:g} us, p50 / p99: controller process work (SYNC to last RPDO, the round trip "
+        f"to the drive process included) {_ratio(work, period)}, controller CPU {_ratio(cpu, period)}, "
         f"drive process CPU {_ratio(d, period)}; bus {r['bus']}"
     )
+    for who, p in (r.get("profile") or {}).items():
+        out.append(format_process_profile(p, who))
     return "\n".join(out)
 
 
@@ -894,7 +967,8 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--profile",
         action="store_true",
-        help="instead: one run per rate and priority with a timer around each function of the cycle",
+        help="instead: one run per rate and priority with a timer around each function of the cycle "
+        "(with --processes: both processes under cProfile, their top functions per cycle)",
     )
     ap.add_argument(
         "--jump-margin",
@@ -916,8 +990,8 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--json", action="store_true", help="machine-readable output")
     args = ap.parse_args(argv)
-    if args.processes and (args.profile or args.concurrent or args.bare_work_us or args.interface != DEFAULT_INTERFACE):
-        ap.error("--processes: not with --profile, --concurrent, --bare-work-us or --interface (udp_multicast)")
+    if args.processes and (args.concurrent or args.bare_work_us or args.interface != DEFAULT_INTERFACE):
+        ap.error("--processes: not with --concurrent, --bare-work-us or --interface (udp_multicast)")
     if any(p < 0 for p in args.priority):
         ap.error("--priority: 0 (SCHED_OTHER) or a SCHED_FIFO priority")
     rates = args.rate_khz or [None]
@@ -926,7 +1000,7 @@ def main(argv=None) -> int:
             with_axes(S.load(args.scenario), args.axes)
         except HilError as exc:
             ap.error(str(exc))
-    if args.profile:
+    if args.profile and not args.processes:
         profiles = []
         for rate in rates:
             resolved = scenario_at_rate(args.scenario, rate, args.duration, args.axes)
@@ -970,6 +1044,7 @@ def main(argv=None) -> int:
                         args.max_misses,
                         args.max_lateness_ms,
                         args.jump_margin,
+                        PROFILE_TOP if args.profile else 0,
                     )
                     if exe is None:
                         row["bare_error"] = bare_reason

@@ -107,7 +107,7 @@ from drsc_rt.controller import Controller
 from hil import codec as C
 from hil import od as OD
 from hil.errors import NodeError
-from hil.rt import wait_until
+from hil.rt import PROFILE, wait_until
 from hil.supervisor import STOP_ATTEMPTS, HilFault, StopRecord, SupervisionSettings, Supervisor
 
 __all__ = ["ControllerNode", "HilFault", "HilLog", "BusClock", "SupervisionSettings"]
@@ -182,6 +182,8 @@ class HilLog:
     status_word: np.ndarray  # (n, N) the drives' status words as received (0 where missing)
     lateness_s: np.ndarray  # realtime: SYNC sent after its deadline by this much; lockstep: empty
     cycle_time_s: np.ndarray  # wall time of each cycle's work
+    # this process's CPU time in the same span (the waits for other processes' frames are not in it)
+    cycle_cpu_s: np.ndarray
     counters: dict = field(default_factory=dict)
 
 
@@ -818,6 +820,7 @@ class ControllerNode:
             status_word=np.zeros((n_cycles, N), dtype=np.int64),
             lateness_s=np.zeros(n_cycles if self.mode == "realtime" else 0),
             cycle_time_s=np.zeros(n_cycles),
+            cycle_cpu_s=np.zeros(n_cycles),
         )
         self._flush_pre_run()
         if self.capture_error is not None:  # a capture that failed during configure (whose faults it clears)
@@ -829,7 +832,11 @@ class ControllerNode:
             gc.collect()
             gc.disable()
         try:
-            k = self._loop(log, n_cycles)
+            PROFILE.start()  # DRSC_HIL_PROFILE: the cyclic loop only
+            try:
+                k = self._loop(log, n_cycles)
+            finally:
+                PROFILE.stop()
         except Exception as exc:  # never escape the loop with the valves moving: latch, then the safe stop
             reason = f"internal error in the cyclic loop: {type(exc).__name__}: {exc}"
             self.supervisor.latch("internal-error", None, reason)
@@ -850,6 +857,7 @@ class ControllerNode:
             "held",
             "status_word",
             "cycle_time_s",
+            "cycle_cpu_s",
         ):
             setattr(log, name, getattr(log, name)[:k])
         if self.mode == "realtime":
@@ -869,6 +877,7 @@ class ControllerNode:
         sup = self.supervisor
         x, y = self._x, self._y
         clock = self.clock
+        cpu_ns = time.process_time_ns
         node_clock = self.node_clock
         bus_clock = node_clock if isinstance(node_clock, BusClock) else None
         c = self.counters
@@ -899,6 +908,7 @@ class ControllerNode:
                 if sup.check_lateness(late):
                     return k
                 t_start = now  # cycle time: the work after the deadline, not the wait
+            cpu_start = cpu_ns()
             # frames of the previous period that came after its deadline
             sup.collecting = False
             while self._recv(0.0) is not None:
@@ -953,6 +963,7 @@ class ControllerNode:
                 self._readback_step(k)
             t_end = clock()
             log.cycle_time_s[k] = t_end - t_start
+            log.cycle_cpu_s[k] = (cpu_ns() - cpu_start) * 1e-9
             if progress is not None and t_end >= next_progress:
                 next_progress = t_end + self.progress_every_s
                 progress(

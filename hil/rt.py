@@ -16,7 +16,7 @@ import numpy as np
 
 from hil.errors import RealtimeError
 
-__all__ = ["wait_until", "RealtimeScope", "lateness_stats", "CpuPerCycle"]
+__all__ = ["wait_until", "RealtimeScope", "lateness_stats", "CpuPerCycle", "CyclicProfile", "PROFILE"]
 
 MCL_CURRENT = 1
 MCL_FUTURE = 2
@@ -156,3 +156,47 @@ class CpuPerCycle:
             f"drsc: hil drive: CPU time per SYNC cycle (this process, SYNC to next SYNC, {s['cycles']} cycles): "
             f"p50 {s['p50']:.1f} us, p99 {s['p99']:.1f} us, max {s['max']:.1f} us"
         )
+
+
+class CyclicProfile:
+    """cProfile of a process's cyclic part, off unless the environment names a file (``DRSC_HIL_PROFILE``).
+
+    ``start()`` enables it (the controller before its cyclic loop, ``drsc hil
+    drive`` at its first SYNC), ``stop()`` disables it (the controller after
+    the loop: the safe stop is not in it); the statistics are written to the
+    file at the process's exit (pstats format, ``hil.bench_realtime
+    --processes --profile`` reads them). The profiler's clock is this
+    process's CPU time, so a wait (select, sleep) counts only what the call
+    itself burns. With it on, every Python call costs more: read the profile
+    as shares, the un-profiled run for the totals.
+    Both are no-ops when off. Not RT-safe (the first start imports cProfile).
+    """
+
+    ENV = "DRSC_HIL_PROFILE"
+
+    def __init__(self, path: str | None):
+        self.path = path or None
+        self._prof = None
+
+    def start(self) -> None:
+        if self.path is None:
+            return
+        if self._prof is None:
+            import atexit
+            import cProfile
+
+            self._prof = cProfile.Profile(time.process_time_ns, 1e-9)  # CPU time: a wait costs only its call
+            atexit.register(self._dump)
+        self._prof.enable()
+
+    def stop(self) -> None:
+        if self._prof is not None:
+            self._prof.disable()
+
+    def _dump(self) -> None:
+        self._prof.disable()
+        self._prof.dump_stats(self.path)
+
+
+#: this process's profile of its cyclic part (``CyclicProfile``), on when ``DRSC_HIL_PROFILE`` names a file
+PROFILE = CyclicProfile(os.environ.get(CyclicProfile.ENV))

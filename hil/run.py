@@ -46,7 +46,7 @@ from hil.bus import (
 from hil.controller import BusClock, ControllerNode, HilFault, HilLog, StopRequested
 from hil.drive import DriveFaults, DriveNode
 from hil.errors import HilError
-from hil.rt import RealtimeScope, lateness_stats
+from hil.rt import PROFILE, RealtimeScope, lateness_stats
 from hil.supervisor import StopRecord, SupervisionSettings
 from plant.model import axis_params
 
@@ -425,6 +425,7 @@ def serve(bus, drives: list[DriveNode], *, idle_timeout_s: float | None = None, 
     for d in drives:
         d.start()
     own, route = _routes(drives)
+    profile = PROFILE if PROFILE.path is not None else None
     last = time.monotonic()
     while True:
         msg = bus.recv(0.005)
@@ -434,6 +435,9 @@ def serve(bus, drives: list[DriveNode], *, idle_timeout_s: float | None = None, 
             cob = msg.arbitration_id
             if meter is not None and cob == C.COB_SYNC:
                 meter.mark()
+            if profile is not None and cob == C.COB_SYNC:
+                profile.start()  # DRSC_HIL_PROFILE: from the first SYNC on
+                profile = None
             if not msg.is_extended_id:  # handle ignores 29-bit frames
                 for d in route.get(cob, ()):  # the drives that act on it (consumed_cob_ids); the others ignore it
                     d.handle(msg)
@@ -522,6 +526,7 @@ def hil_summary(result: HilResult) -> dict:
             "deadline_misses": c["deadline_misses"],
             "lateness_us": lateness_stats(log.lateness_s, dt_s) if result.mode == "realtime" else None,
             "cycle_time_us": lateness_stats(log.cycle_time_s, dt_s),
+            "cycle_cpu_us": lateness_stats(log.cycle_cpu_s, dt_s),
             "bitrate_bit_s": bitrate_bit_s,
             "bitrate_nominal": not result.bus.get("bitrate"),
             "bus_load_percent": 100.0 * c["bits"] / (bus_time_s * bitrate_bit_s),

@@ -38,7 +38,7 @@ from hil.supervisor import SupervisionSettings  # noqa: E402
 
 PATH = Path(__file__).with_name("lockstep_wire.json.gz")
 #: keys of the summary that are not the run's behaviour (wall times, where it ran)
-NOT_COMPARED = ("channel", "wall_time_s", "capture", "cycle_time_us")
+NOT_COMPARED = ("channel", "wall_time_s", "capture", "cycle_time_us", "cycle_cpu_us")
 
 #: name -> (scenario, duration s, drive faults by 0-based axis, the master's TPDO deadline s (None: run_hil's))
 #: A TPDO missing in lockstep costs the master its whole deadline of wall time (1 s by default), and its
