@@ -37,7 +37,7 @@ with the reason.
 
 ``--profile`` runs the HIL instead with a timer around each function of the
 cyclic path (the in-process bus's send and recv, the drives' ``_on_sync``, the
-master's ``_on_frame``, the numba step, ...) and prints the mean time per
+master's ``_on_frame``, the controller's step, ...) and prints the mean time per
 cycle of each (inclusive) over the cyclic loop only (configure, the drives'
 first numba calls and the safe stop excluded), with the timers' own cost.
 
@@ -669,13 +669,11 @@ def format_process_row(r: dict) -> str:
 
 # ------------------------------------------------------------ where the cycle's work goes (--profile)
 # (owner, attribute, label): wrapped with a perf_counter_ns timer during one run, restored after.
-# Inclusive times: a wrapped function's time contains the wrapped functions it calls. The numba
-# step is wrapped as the module attribute drsc_rt._kernels.step, which Controller reads when it is
-# built (inside run_hil); compiled callers keep the original, and nothing compiles during a run.
+# Inclusive times: a wrapped function's time contains the wrapped functions it calls. The
+# controller's step is ControllerNode._step (the kernel's @cfunc bound by Controller.bind).
 def _profile_targets():
     import can.interfaces.virtual as virtual
 
-    from drsc_rt import _kernels
     from hil import codec
     from hil import controller as hc
     from hil.drive import DriveNode
@@ -702,7 +700,7 @@ def _profile_targets():
         (virtual.VirtualBus, "send", "python-can VirtualBus.send (all nodes, -i virtual)"),
         (virtual, "deepcopy", "  deepcopy(Message) per receiver"),
         (can.BusABC, "recv", "python-can BusABC.recv (all nodes with -i virtual; drsc_inproc's waits)"),
-        (_kernels, "step", "numba step (drsc_rt kernel)"),
+        (ControllerNode, "_step", "controller step (drsc_rt kernel through Controller.bind)"),
         (codec, "encode_rpdo1", "codec.encode_rpdo1"),
         (codec, "setpoint_counts", "codec.setpoint_counts"),
         (codec, "decode_tpdo1", "codec.decode_tpdo1"),

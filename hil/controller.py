@@ -107,7 +107,7 @@ from drsc_rt.controller import Controller
 from hil import codec as C
 from hil import od as OD
 from hil.errors import NodeError
-from hil.rt import PROFILE, wait_until
+from hil.rt import PROFILE, frame_waiting, wait_until
 from hil.supervisor import STOP_ATTEMPTS, HilFault, StopRecord, SupervisionSettings, Supervisor
 
 __all__ = ["ControllerNode", "HilFault", "HilLog", "BusClock", "SupervisionSettings"]
@@ -263,6 +263,9 @@ class ControllerNode:
         # each axis's own; start_tolerance_mm then bounds the axes' spread instead of their distance to start_mm
         self.start_from_measured = bool(settings.start_from_measured)
         self.echoes_own_frames = echoes_own_frames  # the bus hands our own frames back (udp_multicast)
+        # udp_multicast: a poll of its socket tells whether a recv(0) would find a frame (the drain at each
+        # cycle's start then costs no python-can recv when nothing is queued); None: ask the bus
+        self._readable = frame_waiting(bus) if echoes_own_frames and not local_drives else None
         self._sync_echoes = 0  # own SYNCs whose echo is still due
         self.stop_request: str | None = None  # "sigint" | "sigterm": set from a signal handler
         self.stop_request_cycle: int | None = None  # the cycle running when it was set
@@ -305,6 +308,9 @@ class ControllerNode:
         self._nmt = can.Message(arbitration_id=C.COB_NMT, data=bytearray(C.NMT_DLC), is_extended_id=False)
         self._x = np.array(ctrl.axis_state["x_mm"], dtype=np.float64)
         self._y = np.zeros(self.n)
+        # the kernel bound to them without numba's dispatch (drsc_rt._bound); here, before configure: the first
+        # call in a process compiles the @cfunc, which must not delay the cyclic loop
+        self._bound = ctrl.bind(self._x, self._y)
         # COB-IDs this node listens to: a 29-bit frame with one of these ids is a frame-format fault
         self._watched = {C.COB_SYNC, *self._axis_of_tpdo, *self._axis_of_emcy, *self._axis_of_hb, *self._sdo_reply}
         self._next_master_hb: float | None = None  # None: the master's heartbeat is not produced yet
@@ -415,6 +421,10 @@ class ControllerNode:
         self.counters["frames_tx"] += 1
         self._account(msg, False)
 
+    def _step(self) -> int:
+        """The controller's step on ``self._x`` into ``self._y`` (Controller.bind's, bound at construction). RT-safe."""
+        return self._bound()
+
     def _service_local(self) -> None:
         for d in self.local_drives:
             d.poll(0.0)
@@ -441,6 +451,8 @@ class ControllerNode:
             msg = self.bus.recv(0.0)
             if msg is None and timeout > 0.0:
                 msg = self.bus.recv(min(timeout, 2e-4))
+        elif timeout <= 0.0 and self._readable is not None and not self._readable():
+            return None  # nothing queued: not worth python-can's recv
         else:
             msg = self.bus.recv(max(timeout, 0.0))
         if msg is not None:
@@ -869,13 +881,16 @@ class ControllerNode:
         """The cyclic part; returns the number of cycles whose samples were logged. RT-safe."""
         N = self.n
         ctrl = self.ctrl
-        kernel = ctrl.kernel
-        arrays = ctrl.arrays
         script = self.script
-        ax = ctrl.axis_state
-        cs = ctrl.state
         sup = self.supervisor
         x, y = self._x, self._y
+        step = self._step
+        # the logged fields as views (no record object per access) and the log's rows as arrays
+        ax, cs = ctrl.axis_state, ctrl.state
+        x_ref, delta_x = ax["x_ref_mm"], ax["delta_x_mm"]
+        tau, l_s, sync_error = cs["tau_s"], cs["l_s"], cs["sync_error_mm"]
+        log_x, log_y, log_x_ref, log_delta = log.x_mm, log.command_v, log.x_ref_mm, log.delta_x_mm
+        log_tau, log_l, log_sync = log.tau_s, log.l_s, log.sync_error_mm
         clock = self.clock
         cpu_ns = time.process_time_ns
         node_clock = self.node_clock
@@ -941,15 +956,14 @@ class ControllerNode:
                 return k
             if script is not None:  # a command script (drsc_rt.motion): its commands due now, before the step
                 script.give(ctrl, k)
-            code = kernel(*arrays, x, y)
-            for i in range(N):
-                log.x_mm[k, i] = x[i]
-                log.command_v[k, i] = y[i]
-                log.x_ref_mm[k, i] = ax[i]["x_ref_mm"]
-                log.delta_x_mm[k, i] = ax[i]["delta_x_mm"]
-            log.tau_s[k] = cs[0]["tau_s"]
-            log.l_s[k] = cs[0]["l_s"]
-            log.sync_error_mm[k] = cs[0]["sync_error_mm"]
+            code = step()
+            log_x[k] = x
+            log_y[k] = y
+            log_x_ref[k] = x_ref
+            log_delta[k] = delta_x
+            log_tau[k] = tau[0]
+            log_l[k] = l_s[0]
+            log_sync[k] = sync_error[0]
             log.fault[k] = code
             if code:
                 axis = int(cs[0]["fault_axis"])

@@ -10,13 +10,14 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import os
+import select
 import time
 
 import numpy as np
 
 from hil.errors import RealtimeError
 
-__all__ = ["wait_until", "RealtimeScope", "lateness_stats", "CpuPerCycle", "CyclicProfile", "PROFILE"]
+__all__ = ["wait_until", "RealtimeScope", "lateness_stats", "CpuPerCycle", "CyclicProfile", "PROFILE", "frame_waiting"]
 
 MCL_CURRENT = 1
 MCL_FUTURE = 2
@@ -200,3 +201,18 @@ class CyclicProfile:
 
 #: this process's profile of its cyclic part (``CyclicProfile``), on when ``DRSC_HIL_PROFILE`` names a file
 PROFILE = CyclicProfile(os.environ.get(CyclicProfile.ENV))
+
+
+def frame_waiting(bus):
+    """A call telling whether ``bus``'s socket has a datagram queued (a zero-timeout poll), or None when the bus
+    has no file descriptor to poll. Not RT-safe (RT-safe to call)."""
+    try:
+        fd = bus.fileno()
+    except (NotImplementedError, AttributeError, OSError):
+        return None
+    if not isinstance(fd, int) or fd < 0:
+        return None
+    poller = select.poll()
+    poller.register(fd, select.POLLIN)
+    poll = poller.poll
+    return lambda: bool(poll(0))
