@@ -46,7 +46,7 @@ from hil.bus import (
 from hil.controller import BusClock, ControllerNode, HilFault, HilLog, StopRequested
 from hil.drive import DriveFaults, DriveNode
 from hil.errors import HilError
-from hil.rt import PROFILE, RealtimeScope, lateness_stats
+from hil.rt import PROFILE, RealtimeScope, frame_waiting, lateness_stats
 from hil.supervisor import StopRecord, SupervisionSettings
 from plant.model import axis_params
 
@@ -420,30 +420,35 @@ def serve(bus, drives: list[DriveNode], *, idle_timeout_s: float | None = None, 
     that long ("idle"). Frames the drives send themselves (a bus that hands
     them back, udp_multicast) do not count as activity. Signals end it by
     their exception (KeyboardInterrupt, the CLI's SIGTERM). ``meter``: its
-    ``mark()`` is called at each SYNC received (hil.rt.CpuPerCycle). Not RT-safe.
+    ``mark()`` is called at each SYNC received (hil.rt.CpuPerCycle). The
+    drives' timers (``tick``) run once after the frames queued are handled,
+    not after each frame. Not RT-safe.
     """
     for d in drives:
         d.start()
     own, route = _routes(drives)
     profile = PROFILE if PROFILE.path is not None else None
+    readable = frame_waiting(bus)  # udp_multicast, socketcan: a poll says whether a recv(0) would find a frame
     last = time.monotonic()
     while True:
         msg = bus.recv(0.005)
         now = time.monotonic()
-        if msg is not None and msg.arbitration_id not in own:
-            last = now
+        while msg is not None:  # every frame queued, then the drives' timers once (not once per frame)
             cob = msg.arbitration_id
-            if meter is not None and cob == C.COB_SYNC:
-                meter.mark()
-            if profile is not None and cob == C.COB_SYNC:
-                profile.start()  # DRSC_HIL_PROFILE: from the first SYNC on
-                profile = None
-            if not msg.is_extended_id:  # handle ignores 29-bit frames
-                for d in route.get(cob, ()):  # the drives that act on it (consumed_cob_ids); the others ignore it
-                    d.handle(msg)
-            if cob == C.COB_NMT or C.COB_SDO_RX < cob <= C.COB_SDO_RX + 0x7F:  # a reset or an SDO write remaps
-                own, route = _routes(drives)
-        elif idle_timeout_s is not None and now - last > idle_timeout_s:
+            if cob not in own:
+                last = now
+                if meter is not None and cob == C.COB_SYNC:
+                    meter.mark()
+                if profile is not None and cob == C.COB_SYNC:
+                    profile.start()  # DRSC_HIL_PROFILE: from the first SYNC on
+                    profile = None
+                if not msg.is_extended_id:  # handle ignores 29-bit frames
+                    for d in route.get(cob, ()):  # the drives that act on it (consumed_cob_ids); others ignore it
+                        d.handle(msg)
+                if cob == C.COB_NMT or C.COB_SDO_RX < cob <= C.COB_SDO_RX + 0x7F:  # a reset or an SDO write remaps
+                    own, route = _routes(drives)
+            msg = bus.recv(0.0) if readable is None or readable() else None
+        if idle_timeout_s is not None and now - last > idle_timeout_s:
             return "idle"
         for d in drives:
             d.tick()
