@@ -440,10 +440,12 @@ class ControllerNode:
             nxt += period
             self._next_master_hb = nxt if nxt > now else now + period
 
-    def _recv(self, timeout: float):
+    def _recv(self, timeout: float, heartbeat: bool = True):
         """One frame (or None). Local drives run first when something was sent since they last ran (they answer
-        at once, so their frames are then in the queue); with local drives the wait is cut into short slices."""
-        self._master_heartbeat()
+        at once, so their frames are then in the queue); with local drives the wait is cut into short slices.
+        ``heartbeat``: the master's heartbeat first, when due (the cyclic loop sends it once a cycle instead)."""
+        if heartbeat:
+            self._master_heartbeat()
         if self.local_drives:
             if self._dirty:
                 self._dirty = False
@@ -926,7 +928,7 @@ class ControllerNode:
             cpu_start = cpu_ns()
             # frames of the previous period that came after its deadline
             sup.collecting = False
-            while self._recv(0.0) is not None:
+            while self._recv(0.0, False) is not None:
                 pass
             if sup.fault is not None:
                 return k
@@ -939,13 +941,14 @@ class ControllerNode:
             sup.begin_collection()
             self._send(sync)
             deadline = clock() + self.tpdo_timeout_s  # from the SYNC as sent (its lateness is logged above)
+            self._master_heartbeat()  # when due: once a cycle, right after the SYNC
             while sup.n_fresh < N and sup.fault is None:
                 remaining = deadline - clock()
                 if remaining <= 0.0:  # at the deadline: what is in the receive queue still counts
-                    while sup.n_fresh < N and self._recv(0.0) is not None:
+                    while sup.n_fresh < N and self._recv(0.0, False) is not None:
                         pass
                     break
-                self._recv(min(remaining, 0.05))
+                self._recv(min(remaining, 0.05), False)
                 # a long deadline never outlives a silent drive: its heartbeat's age in wall time (in lockstep
                 # the bus time stands still while the master waits)
                 sup.check_silent_drives(clock())
