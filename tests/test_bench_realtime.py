@@ -48,3 +48,26 @@ def test_the_separate_process_bench_runs_every_cycle_over_udp_multicast_with_no_
     assert row["drive"]["cycles"] == 500, row["drive"]
     assert [ln.split(",")[0] for ln in row["drive_lines"]] == [f"drive node {k}: 501 SYNC cycles" for k in (1, 2)]
     assert hil["cycle_time_us"]["p50"] > 0 and row["drive"]["p50"] > 0
+    assert hil["cycle_cpu_us"]["p50"] > 0  # the controller's own CPU, beside its wall-time work
+    assert "profile" not in row
+
+
+def test_the_separate_process_profile_counts_each_process_cyclic_part(capsys):
+    """--processes --profile: both processes under cProfile (DRSC_HIL_PROFILE), per-cycle figures of each.
+
+    The controller's profile spans its cyclic loop only (one wait_until per cycle: exactly the run's
+    cycles), the drive process's from its first SYNC (one CpuPerCycle.mark per SYNC after it); both
+    spend time in python-can's recv.
+    """
+    import json
+
+    off = ["--max-lateness-ms", "0", "--max-misses", "1000000", "--rpdo-timeout-ms", "0", "--jump-margin", "0"]
+    B.main(["--processes", "--profile", "--duration", "0.3", "--priority", "0", "--no-bare", "--json", *off])
+    (row,) = json.loads(capsys.readouterr().out)["runs"]
+    assert row["hil"]["cycles"] == 300, row["hil"]
+    ctl, drv = row["profile"]["controller"], row["profile"]["drive"]
+    assert ctl["cycles"] == 300 and drv["cycles"] == 300, (ctl["cycles"], drv["cycles"])
+    for p in (ctl, drv):
+        assert len(p["rows"]) == B.PROFILE_TOP and p["own_us_per_cycle"] > 0
+        assert any("(recv)" in r["function"] for r in p["rows"]), p["rows"]
+    assert "controller process under cProfile: 300 cycles" in B.format_process_profile(ctl, "controller")
