@@ -103,6 +103,7 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
+from drsc_rt import _kernels
 from drsc_rt.controller import Controller
 from hil import codec as C
 from hil import od as OD
@@ -308,9 +309,14 @@ class ControllerNode:
         self._nmt = can.Message(arbitration_id=C.COB_NMT, data=bytearray(C.NMT_DLC), is_extended_id=False)
         self._x = np.array(ctrl.axis_state["x_mm"], dtype=np.float64)
         self._y = np.zeros(self.n)
-        # the kernel bound to them without numba's dispatch (drsc_rt._bound); here, before configure: the first
-        # call in a process compiles the @cfunc, which must not delay the cyclic loop
-        self._bound = ctrl.bind(self._x, self._y)
+        # the numba kernel bound to them without numba's dispatch (drsc_rt._bound); here, before configure: the
+        # first call in a process compiles the @cfunc, which must not delay the cyclic loop. Another backend
+        # (ctrl.kernel set to an exported C library's step, drsc_rt.export.backend) is called as the kernel is.
+        if ctrl.kernel is _kernels.step:
+            self._bound = ctrl.bind(self._x, self._y)
+        else:
+            kernel, arrays, x, y = ctrl.kernel, ctrl.arrays, self._x, self._y
+            self._bound = lambda: kernel(*arrays, x, y)
         # COB-IDs this node listens to: a 29-bit frame with one of these ids is a frame-format fault
         self._watched = {C.COB_SYNC, *self._axis_of_tpdo, *self._axis_of_emcy, *self._axis_of_hb, *self._sdo_reply}
         self._next_master_hb: float | None = None  # None: the master's heartbeat is not produced yet
