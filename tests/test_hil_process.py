@@ -283,3 +283,29 @@ def test_one_drive_process_serves_two_controller_runs(tmp_path):
     for s in runs:
         assert s["cycles"] == 300 and s["fault"] is None, s
     assert "drive node 1: 602 SYNC cycles" in drive_err, drive_err  # 2 x (300 + the safe stop's SYNC)
+
+
+def test_frame_waiting_polls_the_udp_multicast_socket_and_is_none_without_one():
+    """hil.rt.frame_waiting: True exactly while a datagram is queued (the cyclic loops skip python-can's recv(0)
+    on False); a bus with no file descriptor (virtual) gets None, and the loops ask the bus itself."""
+    from hil.rt import frame_waiting
+
+    opts = _bus()
+    bus = can.Bus(interface="udp_multicast", channel=opts[3], port=int(opts[5].split("=")[1]))
+    try:
+        waiting = frame_waiting(bus)
+        assert waiting is not None and not waiting()
+        bus.send(can.Message(arbitration_id=0x80, data=b"\x01", is_extended_id=False))  # handed back to us
+        deadline = time.monotonic() + 2.0
+        while not waiting() and time.monotonic() < deadline:
+            time.sleep(1e-3)
+        assert waiting()
+        assert bus.recv(0.0).arbitration_id == 0x80
+        assert not waiting()
+    finally:
+        bus.shutdown()
+    virtual = can.Bus(interface="virtual", channel="frame_waiting_test")
+    try:
+        assert frame_waiting(virtual) is None
+    finally:
+        virtual.shutdown()
