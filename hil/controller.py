@@ -103,11 +103,12 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
+from drsc_rt import _kernels
 from drsc_rt.controller import Controller
 from hil import codec as C
 from hil import od as OD
 from hil.errors import NodeError
-from hil.rt import wait_until
+from hil.rt import PROFILE, frame_waiting, wait_until
 from hil.supervisor import STOP_ATTEMPTS, HilFault, StopRecord, SupervisionSettings, Supervisor
 
 __all__ = ["ControllerNode", "HilFault", "HilLog", "BusClock", "SupervisionSettings"]
@@ -182,6 +183,8 @@ class HilLog:
     status_word: np.ndarray  # (n, N) the drives' status words as received (0 where missing)
     lateness_s: np.ndarray  # realtime: SYNC sent after its deadline by this much; lockstep: empty
     cycle_time_s: np.ndarray  # wall time of each cycle's work
+    # this process's CPU time in the same span (the waits for other processes' frames are not in it)
+    cycle_cpu_s: np.ndarray
     counters: dict = field(default_factory=dict)
 
 
@@ -261,6 +264,9 @@ class ControllerNode:
         # each axis's own; start_tolerance_mm then bounds the axes' spread instead of their distance to start_mm
         self.start_from_measured = bool(settings.start_from_measured)
         self.echoes_own_frames = echoes_own_frames  # the bus hands our own frames back (udp_multicast)
+        # udp_multicast: a poll of its socket tells whether a recv(0) would find a frame (the drain at each
+        # cycle's start then costs no python-can recv when nothing is queued); None: ask the bus
+        self._readable = frame_waiting(bus) if echoes_own_frames and not local_drives else None
         self._sync_echoes = 0  # own SYNCs whose echo is still due
         self.stop_request: str | None = None  # "sigint" | "sigterm": set from a signal handler
         self.stop_request_cycle: int | None = None  # the cycle running when it was set
@@ -303,6 +309,14 @@ class ControllerNode:
         self._nmt = can.Message(arbitration_id=C.COB_NMT, data=bytearray(C.NMT_DLC), is_extended_id=False)
         self._x = np.array(ctrl.axis_state["x_mm"], dtype=np.float64)
         self._y = np.zeros(self.n)
+        # the numba kernel bound to them without numba's dispatch (drsc_rt._bound); here, before configure: the
+        # first call in a process compiles the @cfunc, which must not delay the cyclic loop. Another backend
+        # (ctrl.kernel set to an exported C library's step, drsc_rt.export.backend) is called as the kernel is.
+        if ctrl.kernel is _kernels.step:
+            self._bound = ctrl.bind(self._x, self._y)
+        else:
+            kernel, arrays, x, y = ctrl.kernel, ctrl.arrays, self._x, self._y
+            self._bound = lambda: kernel(*arrays, x, y)
         # COB-IDs this node listens to: a 29-bit frame with one of these ids is a frame-format fault
         self._watched = {C.COB_SYNC, *self._axis_of_tpdo, *self._axis_of_emcy, *self._axis_of_hb, *self._sdo_reply}
         self._next_master_hb: float | None = None  # None: the master's heartbeat is not produced yet
@@ -413,6 +427,10 @@ class ControllerNode:
         self.counters["frames_tx"] += 1
         self._account(msg, False)
 
+    def _step(self) -> int:
+        """The controller's step on ``self._x`` into ``self._y`` (Controller.bind's, bound at construction). RT-safe."""
+        return self._bound()
+
     def _service_local(self) -> None:
         for d in self.local_drives:
             d.poll(0.0)
@@ -428,10 +446,12 @@ class ControllerNode:
             nxt += period
             self._next_master_hb = nxt if nxt > now else now + period
 
-    def _recv(self, timeout: float):
+    def _recv(self, timeout: float, heartbeat: bool = True):
         """One frame (or None). Local drives run first when something was sent since they last ran (they answer
-        at once, so their frames are then in the queue); with local drives the wait is cut into short slices."""
-        self._master_heartbeat()
+        at once, so their frames are then in the queue); with local drives the wait is cut into short slices.
+        ``heartbeat``: the master's heartbeat first, when due (the cyclic loop sends it once a cycle instead)."""
+        if heartbeat:
+            self._master_heartbeat()
         if self.local_drives:
             if self._dirty:
                 self._dirty = False
@@ -439,6 +459,8 @@ class ControllerNode:
             msg = self.bus.recv(0.0)
             if msg is None and timeout > 0.0:
                 msg = self.bus.recv(min(timeout, 2e-4))
+        elif timeout <= 0.0 and self._readable is not None and not self._readable():
+            return None  # nothing queued: not worth python-can's recv
         else:
             msg = self.bus.recv(max(timeout, 0.0))
         if msg is not None:
@@ -818,6 +840,7 @@ class ControllerNode:
             status_word=np.zeros((n_cycles, N), dtype=np.int64),
             lateness_s=np.zeros(n_cycles if self.mode == "realtime" else 0),
             cycle_time_s=np.zeros(n_cycles),
+            cycle_cpu_s=np.zeros(n_cycles),
         )
         self._flush_pre_run()
         if self.capture_error is not None:  # a capture that failed during configure (whose faults it clears)
@@ -829,7 +852,11 @@ class ControllerNode:
             gc.collect()
             gc.disable()
         try:
-            k = self._loop(log, n_cycles)
+            PROFILE.start()  # DRSC_HIL_PROFILE: the cyclic loop only
+            try:
+                k = self._loop(log, n_cycles)
+            finally:
+                PROFILE.stop()
         except Exception as exc:  # never escape the loop with the valves moving: latch, then the safe stop
             reason = f"internal error in the cyclic loop: {type(exc).__name__}: {exc}"
             self.supervisor.latch("internal-error", None, reason)
@@ -850,6 +877,7 @@ class ControllerNode:
             "held",
             "status_word",
             "cycle_time_s",
+            "cycle_cpu_s",
         ):
             setattr(log, name, getattr(log, name)[:k])
         if self.mode == "realtime":
@@ -861,14 +889,18 @@ class ControllerNode:
         """The cyclic part; returns the number of cycles whose samples were logged. RT-safe."""
         N = self.n
         ctrl = self.ctrl
-        kernel = ctrl.kernel
-        arrays = ctrl.arrays
         script = self.script
-        ax = ctrl.axis_state
-        cs = ctrl.state
         sup = self.supervisor
         x, y = self._x, self._y
+        step = self._step
+        # the logged fields as views (no record object per access) and the log's rows as arrays
+        ax, cs = ctrl.axis_state, ctrl.state
+        x_ref, delta_x = ax["x_ref_mm"], ax["delta_x_mm"]
+        tau, l_s, sync_error = cs["tau_s"], cs["l_s"], cs["sync_error_mm"]
+        log_x, log_y, log_x_ref, log_delta = log.x_mm, log.command_v, log.x_ref_mm, log.delta_x_mm
+        log_tau, log_l, log_sync = log.tau_s, log.l_s, log.sync_error_mm
         clock = self.clock
+        cpu_ns = time.process_time_ns
         node_clock = self.node_clock
         bus_clock = node_clock if isinstance(node_clock, BusClock) else None
         c = self.counters
@@ -899,9 +931,10 @@ class ControllerNode:
                 if sup.check_lateness(late):
                     return k
                 t_start = now  # cycle time: the work after the deadline, not the wait
+            cpu_start = cpu_ns()
             # frames of the previous period that came after its deadline
             sup.collecting = False
-            while self._recv(0.0) is not None:
+            while self._recv(0.0, False) is not None:
                 pass
             if sup.fault is not None:
                 return k
@@ -914,13 +947,14 @@ class ControllerNode:
             sup.begin_collection()
             self._send(sync)
             deadline = clock() + self.tpdo_timeout_s  # from the SYNC as sent (its lateness is logged above)
+            self._master_heartbeat()  # when due: once a cycle, right after the SYNC
             while sup.n_fresh < N and sup.fault is None:
                 remaining = deadline - clock()
                 if remaining <= 0.0:  # at the deadline: what is in the receive queue still counts
-                    while sup.n_fresh < N and self._recv(0.0) is not None:
+                    while sup.n_fresh < N and self._recv(0.0, False) is not None:
                         pass
                     break
-                self._recv(min(remaining, 0.05))
+                self._recv(min(remaining, 0.05), False)
                 # a long deadline never outlives a silent drive: its heartbeat's age in wall time (in lockstep
                 # the bus time stands still while the master waits)
                 sup.check_silent_drives(clock())
@@ -931,15 +965,14 @@ class ControllerNode:
                 return k
             if script is not None:  # a command script (drsc_rt.motion): its commands due now, before the step
                 script.give(ctrl, k)
-            code = kernel(*arrays, x, y)
-            for i in range(N):
-                log.x_mm[k, i] = x[i]
-                log.command_v[k, i] = y[i]
-                log.x_ref_mm[k, i] = ax[i]["x_ref_mm"]
-                log.delta_x_mm[k, i] = ax[i]["delta_x_mm"]
-            log.tau_s[k] = cs[0]["tau_s"]
-            log.l_s[k] = cs[0]["l_s"]
-            log.sync_error_mm[k] = cs[0]["sync_error_mm"]
+            code = step()
+            log_x[k] = x
+            log_y[k] = y
+            log_x_ref[k] = x_ref
+            log_delta[k] = delta_x
+            log_tau[k] = tau[0]
+            log_l[k] = l_s[0]
+            log_sync[k] = sync_error[0]
             log.fault[k] = code
             if code:
                 axis = int(cs[0]["fault_axis"])
@@ -953,6 +986,7 @@ class ControllerNode:
                 self._readback_step(k)
             t_end = clock()
             log.cycle_time_s[k] = t_end - t_start
+            log.cycle_cpu_s[k] = (cpu_ns() - cpu_start) * 1e-9
             if progress is not None and t_end >= next_progress:
                 next_progress = t_end + self.progress_every_s
                 progress(
