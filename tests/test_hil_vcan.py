@@ -135,11 +135,15 @@ def test_a_foreign_master_commissions_the_drive_process_on_vcan(tmp_path):
 
 def test_the_exported_controller_steps_the_loop_on_vcan_as_numba_does(tmp_path):
     """issue 23 item 8 on a real SocketCAN bus: `drsc hil controller --backend c:DIR` (and st:DIR where iec2c is
-    at hand) against a drive process, lockstep, --check: every sample equals the numba reference simulation."""
+    at hand: in the VM, `VM_PASS_ENV=DRSC_MATIEC_HOME` with the folder st_tools.sh built it in) against a drive
+    process each, lockstep, --check: every sample equals the numba reference simulation."""
     export = (  # one process (one numba import in the slow VM); the kinds it exported, in a file
         "from drsc_rt import cli\nfrom drsc_rt.export import backend\nkinds = []\n"
+        "from drsc_rt.errors import ConfigError\nfrom drsc_rt.export import st_lib\n"
+        "def have(kind):\n    try:\n        return kind == 'c' or bool(st_lib.iec2c('vcan test'))\n"
+        "    except ConfigError:\n        return False\n"
         "for kind in ('c', 'st'):\n"
-        "    if f'{kind}:DIR' in backend.BACKENDS:\n"
+        "    if f'{kind}:DIR' in backend.BACKENDS and have(kind):\n"
         f"        assert cli.main(['export', kind, 'path1', '--out', {str(tmp_path)!r} + '/' + kind]) == 0\n"
         "        kinds.append(kind)\n"
         f"open({str(tmp_path / 'kinds')!r}, 'w').write(' '.join(kinds))\n"
@@ -149,29 +153,29 @@ def test_the_exported_controller_steps_the_loop_on_vcan_as_numba_does(tmp_path):
     kinds = (tmp_path / "kinds").read_text().split()
     drsc = [sys.executable, "-m", "drsc_rt.cli", "hil"]
     bus = ["-i", "socketcan", "-c", CHANNEL, "--duration", DURATION_S, "--heartbeat-ms", "500" if SLOW else "100"]
-    drive = subprocess.Popen(
-        [*drsc, "drive", "path1", *bus, "--node", "1", "--node", "2"],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
     summaries = {}
-    try:
-        for kind in kinds:
+    for kind in kinds:  # a drive process each: after a run its axes are where the path left them
+        drive = subprocess.Popen(
+            [*drsc, "drive", "path1", *bus, "--node", "1", "--node", "2"],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        try:
             controller = [*drsc, "controller", "path1", *bus, "--json", "--check", "--wait-nodes", str(TIMEOUT_S)]
             controller += ["--tpdo-timeout-ms", "10000" if SLOW else "1000", "--backend", f"{kind}:{tmp_path / kind}"]
             controller += ["--rpdo-timeout-ms", "20000" if SLOW else "1000"]
             ctl = subprocess.run(controller, capture_output=True, text=True, timeout=TIMEOUT_S)
             assert ctl.returncode == 0, (kind, ctl.stderr)
             summaries[kind] = json.loads(ctl.stdout)
-    finally:
-        drive.send_signal(signal.SIGTERM)
-        try:
-            drive.communicate(timeout=120)
         finally:
-            if drive.poll() is None:
-                drive.kill()
-                drive.communicate()
+            drive.send_signal(signal.SIGTERM)
+            try:
+                drive.communicate(timeout=120)
+            finally:
+                if drive.poll() is None:
+                    drive.kill()
+                    drive.communicate()
     assert "c" in summaries, kinds
     for kind, s in summaries.items():
         assert s["cycles"] == 200 and s["fault"] is None and s["frames_lost"] == 0, (kind, s["fault"])
