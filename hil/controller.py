@@ -186,13 +186,23 @@ class HilLog:
 
 
 class BusClock:
-    """Simulated bus time of a lockstep run, s: ``k * dt`` during cycle k (set by the master). RT-safe."""
+    """Simulated bus time of a lockstep run, s: ``origin + k * dt`` during cycle k (``t``, set by the master). RT-safe.
+
+    ``origin`` is 0 for the first run on the clock; ``pause`` moves it on for the next run on the same nodes,
+    so their clock never runs backwards (a watchdog that compares with an earlier instant stays right).
+    """
 
     def __init__(self):
         self.t = 0.0
+        self.origin = 0.0
 
     def __call__(self) -> float:
-        return self.t
+        return self.origin + self.t
+
+    def pause(self, gap_s: float) -> None:
+        """``gap_s`` of bus time pass with no master (between two runs): the next run's cycle 0 is then."""
+        self.origin += self.t + gap_s
+        self.t = 0.0
 
 
 class StopRequested(Exception):

@@ -53,6 +53,8 @@ from plant.model import axis_params
 __all__ = [
     "prepare",
     "run_hil",
+    "local_rig",
+    "LocalRig",
     "run_controller",
     "serve_drives",
     "serve",
@@ -333,8 +335,61 @@ def run_hil(
     simulated bus time (``BusClock``), so watchdogs fire after exact numbers
     of cycles; in realtime on the wall clock. Not RT-safe.
     """
+    with local_rig(
+        resolved, bus_config, node_ids=node_ids, mode=mode, drive_faults=drive_faults, drive_tx_faults=drive_tx_faults
+    ) as rig:
+        return run_controller(
+            rig.cbus,
+            resolved,
+            settings=settings,
+            node_ids=rig.node_ids,
+            mode=mode,
+            local_drives=rig.drives,
+            capture_path=capture_path,
+            rt_priority=rt_priority,
+            bus_config=rig.bus_config,
+            tx_faults=controller_tx_faults,
+            controller_faults=controller_faults,
+            node_clock=rig.clock,
+            progress=progress,
+            backend=backend,
+        )
+
+
+@dataclass
+class LocalRig:
+    """The bus handles, drives and clock of a one-process run (``local_rig``); they outlive a run on them."""
+
+    bus_config: dict
+    node_ids: list[int]
+    cbus: object  # the controller's handle
+    drives: list
+    clock: object  # the drives' clock: a BusClock in lockstep, else the wall clock
+    buses: list = field(default_factory=list)  # every handle opened, closed by local_rig
+
+    def open_bus(self):
+        """One more handle on the rig's bus (a third node), closed with the rig. Not RT-safe."""
+        bus = open_bus(self.bus_config)
+        self.buses.append(bus)
+        return bus
+
+
+@contextmanager
+def local_rig(
+    resolved: dict,
+    bus_config: dict | str | None = None,
+    *,
+    node_ids=None,
+    mode: str = "lockstep",
+    drive_faults: dict | None = None,
+    drive_tx_faults: dict | None = None,
+):
+    """run_hil's buses and drives (its arguments of the same names), booted, as a LocalRig; closed at the end.
+
+    Several runs may use one rig in turn (``run_controller(rig.cbus, ..., local_drives=rig.drives,
+    node_clock=rig.clock)``): the drives keep their state between them, as powered devices do. Not RT-safe.
+    """
     ids = check_node_ids(resolved, node_ids)
-    n = len(ids)
     if bus_config is None:
         bus_config = parse_bus_spec(DEFAULT_INTERFACE)  # one private in-process channel shared by the nodes of this run
     elif bus_config == "virtual":
@@ -343,39 +398,21 @@ def run_hil(
         bus_config = parse_bus_spec(bus_config)
     clock = BusClock() if mode == "lockstep" else time.perf_counter
     inproc = bus_config.get("interface") == "drsc_inproc"
-    buses = []
+    rig = LocalRig(bus_config, ids, None, [], clock)
     try:
-        cbus = open_bus(bus_config)
-        buses.append(cbus)
-        drives = []
-        for a in range(n):
-            dbus = open_bus(bus_config)
-            buses.append(dbus)
+        rig.cbus = rig.open_bus()
+        for a in range(len(ids)):
+            dbus = rig.open_bus()
             f = (drive_tx_faults or {}).get(a)
             tx = FaultyTx(dbus, f) if f is not None and f.active else dbus
             # on drsc_inproc each drive's handle filters what it consumes on arrival (a CAN controller's acceptance
             # filters); python-can's filters in recv would end a recv(0) at the first frame they drop
-            drives += make_drives(tx, resolved, ids, [a], 0, drive_faults, clock=clock, filter_bus=inproc)
-        for d in drives:
+            rig.drives += make_drives(tx, resolved, ids, [a], 0, drive_faults, clock=clock, filter_bus=inproc)
+        for d in rig.drives:
             d.start()
-        return run_controller(
-            cbus,
-            resolved,
-            settings=settings,
-            node_ids=ids,
-            mode=mode,
-            local_drives=drives,
-            capture_path=capture_path,
-            rt_priority=rt_priority,
-            bus_config=bus_config,
-            tx_faults=controller_tx_faults,
-            controller_faults=controller_faults,
-            node_clock=clock,
-            progress=progress,
-            backend=backend,
-        )
+        yield rig
     finally:
-        for b in buses:
+        for b in rig.buses:
             close_bus(b)
 
 

@@ -25,6 +25,7 @@ tests/test_hostile_args.py.
 from __future__ import annotations
 
 import json
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -33,14 +34,12 @@ import pytest
 
 from drsc_rt import scenario as S
 from hil import codec as C
-from hil.bus import ControllerFaults, TxFaults, close_bus, open_bus, parse_bus_spec
+from hil.bus import ControllerFaults, TxFaults, close_bus
 from hil.drive import DriveFaults
 from hil.output import write_hil_run
-from hil.run import hil_summary, make_drives, prepare, run_controller, run_hil
+from hil.run import LocalRig, hil_summary, local_rig, prepare, run_controller
 from hil.supervisor import SupervisionSettings
 from hil.testing import Forger, SdoPoisoner, no_bus_leak  # noqa: F401  (autouse)
-
-FAST = {"settings": SupervisionSettings(tpdo_timeout_s=0.02)}
 
 
 @dataclass(frozen=True)
@@ -111,34 +110,52 @@ ROWS = (
 # fmt: on
 
 
-def resolved_for(row: Row) -> dict:
-    data = S.apply_overrides(S.load("path1"), controller=row.mode, duration_s=row.duration_s)
-    data["controller"].update(row.controller)
+def resolved_for(row: Row, duration_s: float | None = None, faults: bool = True) -> dict:
+    """The row's scenario; ``faults`` False: without the row's [controller] changes (its fault limits)."""
+    data = S.apply_overrides(S.load("path1"), controller=row.mode, duration_s=duration_s or row.duration_s)
+    if faults:
+        data["controller"].update(row.controller)
     return prepare(S.resolve(data))
+
+
+@contextmanager
+def row_rig(row: Row):
+    """The row's drives (its drive faults in them) on one in-process bus, open across runs: (resolved, LocalRig)."""
+    resolved = resolved_for(row)
+    faults = {k: row.run.get(k) for k in ("drive_faults", "drive_tx_faults")}
+    with local_rig(resolved, mode=row.run.get("mode", "lockstep"), **faults) as rig:
+        yield resolved, rig
+
+
+def first_run(row: Row, resolved: dict, rig: LocalRig, capture: Path):
+    """The row's run on ``rig``: its settings, the master's faults, a third node if it has one."""
+    third = []
+    if row.poison is not None:
+        third = [SdoPoisoner(rig.open_bus(), 2, *row.poison)]
+    elif row.forger is not None:
+        third = [Forger(rig.open_bus(), 2, start=row.at + 1, what=row.forger)]
+    try:
+        return run_controller(
+            rig.cbus,
+            resolved,
+            settings=SupervisionSettings(**{"tpdo_timeout_s": 0.02, **row.settings}),
+            node_ids=rig.node_ids,
+            mode=row.run.get("mode", "lockstep"),
+            local_drives=[*rig.drives, *third],
+            capture_path=str(capture),
+            bus_config=rig.bus_config,
+            controller_faults=row.run.get("controller_faults"),
+            node_clock=rig.clock,
+        )
+    finally:
+        for node in third:  # the third node leaves the bus with the run
+            close_bus(node.bus)
 
 
 def run_row(row: Row, capture: Path):
     """Run one row; return the HilResult and the drives that were on the bus."""
-    resolved = resolved_for(row)
-    if row.forger is None and row.poison is None:
-        settings = SupervisionSettings(**{"tpdo_timeout_s": 0.02, **row.settings})
-        res = run_hil(resolved, capture_path=str(capture), settings=settings, **row.run)
-        return res, res.drive_nodes
-    spec = parse_bus_spec("virtual")
-    buses = [open_bus(spec) for _ in range(4)]
-    try:
-        drives = make_drives(buses[1], resolved, [1, 2], [0]) + make_drives(buses[2], resolved, [1, 2], [1])
-        for d in drives:
-            d.start()
-        if row.poison is not None:
-            forger = SdoPoisoner(buses[3], 2, *row.poison)
-        else:
-            forger = Forger(buses[3], 2, start=row.at + 1, what=row.forger)
-        res = run_controller(buses[0], resolved, local_drives=[*drives, forger], capture_path=str(capture), **FAST)
-    finally:
-        for b in buses:
-            close_bus(b)
-    return res, drives
+    with row_rig(row) as (resolved, rig):
+        return first_run(row, resolved, rig, capture), rig.drives
 
 
 @pytest.mark.parametrize("row", ROWS, ids=[r.id for r in ROWS])
