@@ -25,6 +25,7 @@ tests/test_hostile_args.py.
 from __future__ import annotations
 
 import json
+import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,7 +36,9 @@ import pytest
 from drsc_rt import scenario as S
 from hil import codec as C
 from hil.bus import ControllerFaults, TxFaults, close_bus
+from hil.controller import BusClock
 from hil.drive import DriveFaults
+from hil.errors import NodeError
 from hil.output import write_hil_run
 from hil.run import LocalRig, hil_summary, local_rig, prepare, run_controller
 from hil.supervisor import SupervisionSettings
@@ -58,6 +61,8 @@ class Row:
     forger: str | None = None  # a third node forging frames (hil.testing.Forger) at SYNC at + 1
     poison: tuple | None = None  # (index, sub, value): a third node's SDO write to drive 2 (hil.testing.SdoPoisoner)
     duration_s: float = 0.5
+    # a second run after the fault (issue 22 item 5): "" it recovers; else what its one-line refusal says
+    second_run: str = ""
 
 
 # fmt: off
@@ -94,10 +99,10 @@ ROWS = (
         run={"mode": "realtime"}, settings={"max_lateness_s": 0.0}, duration_s=0.05),
     Row("stuck-sensor", "drive 2's position freezes, its axis moves on (DRSC waits for it)", 150,
         "controller-fault", 450, 2, "standstill", run={"drive_faults": {1: DriveFaults(freeze_at=150)}},
-        controller={"standstill_time_s": 0.2}, duration_s=1.0),
+        controller={"standstill_time_s": 0.2}, duration_s=1.0, second_run="22.165 mm apart"),
     Row("following-error", "drive 2's position freezes; independent axes, limit 5 mm for 50 ms", 150,
         "controller-fault", 200, 2, "following error", run={"drive_faults": {1: DriveFaults(freeze_at=150)}},
-        mode="independent", controller={"following_error_limit_mm": 5.0}),
+        mode="independent", controller={"following_error_limit_mm": 5.0}, second_run="8.694 mm apart"),
     Row("sync-error", "drive 2's position freezes; independent axes, sync limit 2 mm", 150, "controller-fault", 200,
         None, "synchronisation error", run={"drive_faults": {1: DriveFaults(freeze_at=150)}}, mode="independent",
         controller={"sync_error_limit_mm": 2.0}),
@@ -201,6 +206,59 @@ def test_fault_matrix(row, tmp_path):
     live = {d.node_id for d in drives if not d.dead}
     assert set(res.stop.confirmed) == live and set(res.stop.unconfirmed) == {1, 2} - live, res.stop
     assert summary["drives_after_stop"] == {str(n): res.stop.confirmed[n]["state"] for n in sorted(live)}
+
+
+#: bus time between the two runs with no master on the bus: every drive's consumer heartbeat (300 ms) expires
+GAP_S = 1.0
+SECOND_RUN_S = 0.2
+
+
+def second_run(row: Row, rig: LocalRig):
+    """After the row's fault: the cause gone (the third node left with its run, the drive's injected fault
+    repaired, a dead drive's link back), ``GAP_S`` with no master, then a short healthy run of a new master on
+    the same drives and bus, from where the axes are (--start-from-measured: within 1 mm of each other)."""
+    for d in rig.drives:
+        d.faults = DriveFaults()
+        d.dead = False
+        d._update_position()  # the repaired sensor's reading (0x6601 is sampled at SYNC: none came since)
+    if isinstance(rig.clock, BusClock):
+        rig.clock.pause(GAP_S)
+    else:  # a realtime row: its drives are on the wall clock
+        time.sleep(GAP_S)
+    for d in rig.drives:  # the gap: the drives' watchdogs see it
+        d.poll(0.0)
+    return run_controller(
+        rig.cbus,
+        resolved_for(row, SECOND_RUN_S, faults=False),
+        settings=SupervisionSettings(tpdo_timeout_s=0.02, start_from_measured=True),
+        node_ids=rig.node_ids,
+        local_drives=rig.drives,
+        bus_config=rig.bus_config,
+        node_clock=rig.clock,
+    )
+
+
+@pytest.mark.parametrize("row", ROWS, ids=[r.id + ("-revived" if r.id == "drive-dead" else "") for r in ROWS])
+def test_a_second_run_after_the_fault_recovers(row, tmp_path):
+    """Issue 22 item 5: after any row's fault a second run re-configures the same drives (no power cycle)."""
+    with row_rig(row) as (resolved, rig):
+        first = first_run(row, resolved, rig, tmp_path / "capture.log")
+        assert first.fault is not None and first.fault.kind == row.kind, first.fault
+        try:
+            res = second_run(row, rig)
+        except NodeError as exc:
+            # the axes the fault left apart cannot start one path: one line, and the drives were reset
+            assert row.second_run and row.second_run in str(exc) and "\n" not in str(exc), exc
+            assert all(d.state == C.HOLD and d.valve_counts() == 0 for d in rig.drives)
+            return
+        drives = rig.drives
+    assert not row.second_run, "the second run started"
+    assert res.fault is None, res.fault
+    assert len(res.sim.x_mm) == round(SECOND_RUN_S / res.sim.controller.dt_s)
+    assert res.stop.unconfirmed == [] and set(res.stop.confirmed) == {1, 2}, res.stop
+    for d in drives:
+        assert d.state == C.HOLD and d.valve_counts() == d.hold_setpoint == 0, d.describe()
+        assert d.nmt_state == C.STATE_PRE_OPERATIONAL, d.describe()
 
 
 def main() -> int:  # pragma: no cover - prints the matrix for the notes
