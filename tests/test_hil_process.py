@@ -27,6 +27,7 @@ import json
 import os
 import random
 import signal
+import struct
 import subprocess
 import sys
 import threading
@@ -163,8 +164,12 @@ class _Listener:
     def _run(self) -> None:
         while not self._stop.is_set():
             msg = self.bus.recv(0.05)
-            if msg is not None and 0x81 <= msg.arbitration_id <= 0xFF and len(msg.data) == C.EMCY_DLC:
-                self.emcy.append((msg.arbitration_id - C.COB_EMCY, C.decode_emcy(msg.data)[0]))
+            if msg is not None:
+                self._on(msg)
+
+    def _on(self, msg) -> None:
+        if 0x81 <= msg.arbitration_id <= 0xFF and len(msg.data) == C.EMCY_DLC:
+            self.emcy.append((msg.arbitration_id - C.COB_EMCY, C.decode_emcy(msg.data)[0]))
 
     def wait_for_emcy(self, code: int, nodes: set[int], timeout_s: float = TIMEOUT_S) -> None:
         """Until each of ``nodes`` has sent EMCY ``code`` (since the listener started)."""
@@ -283,3 +288,118 @@ def test_one_drive_process_serves_two_controller_runs(tmp_path):
     for s in runs:
         assert s["cycles"] == 300 and s["fault"] is None, s
     assert "drive node 1: 602 SYNC cycles" in drive_err, drive_err  # 2 x (300 + the safe stop's SYNC)
+
+
+class _ThirdNode(_Listener):
+    """A third node on the private bus (issue 22's red team): a _Listener whose thread also counts the SYNCs, keeps
+    every SDO answer of the drives and calls ``act(self, msg)`` on each frame (it sends from there)."""
+
+    def __init__(self, bus: list[str], act=None):
+        self.act = act
+        self.syncs = 0
+        self.struck = False
+        self.sdo_answers: list[tuple[int, bytes]] = []  # (node, data) of every SDO answer on the bus
+        super().__init__(bus)
+
+    def _on(self, msg) -> None:
+        super()._on(msg)
+        cob = msg.arbitration_id
+        if cob == C.COB_SYNC:
+            self.syncs += 1
+        elif C.COB_SDO_TX < cob <= C.COB_SDO_TX + 0x7F and len(msg.data) == 8:
+            self.sdo_answers.append((cob - C.COB_SDO_TX, bytes(msg.data)))
+        if self.act is not None:
+            self.act(self, msg)
+
+    def send(self, cob: int, data: bytes) -> None:
+        self.bus.send(can.Message(arbitration_id=cob, data=data, is_extended_id=False))
+
+    def sdo_answer(self, node: int, index: int, sub: int, after: int = 0, timeout_s: float = TIMEOUT_S) -> bytes:
+        """The first SDO answer of ``node`` for ``index``:``sub`` among the answers from number ``after`` on."""
+        mux = struct.pack("<HB", index, sub)
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            for n, data in self.sdo_answers[after:]:
+                if n == node and data[1:4] == mux:
+                    return data
+            time.sleep(0.01)
+        pytest.fail(f"no SDO answer of node {node} for 0x{index:04X}:{sub} within {timeout_s} s")
+
+    def sdo_read(self, node: int, index: int, sub: int = 0) -> int:
+        """Expedited upload of an integer object of ``node`` (this node as an SDO client)."""
+        after = len(self.sdo_answers)
+        self.send(C.COB_SDO_RX + node, struct.pack("<BHB4x", 0x40, index, sub))
+        data = self.sdo_answer(node, index, sub, after)
+        assert data[0] & 0xE0 == 0x40, f"SDO read 0x{index:04X}:{sub} of node {node}: {data.hex()}"
+        size = 4 - ((data[0] >> 2) & 0x3) if data[0] & 0x01 else 4
+        return int.from_bytes(data[4 : 4 + size], "little", signed=True)
+
+
+def _controller_against_a_third_node(tmp_path, act, extra: list[str] = ()):
+    """`hil drive` and `hil controller` processes and a third node ``act`` on one private bus: the controller runs
+    to its end; then each drive's status word (the third node's SDO read) and its last line (SIGTERM).
+
+    Returns (controller's JSON summary, its exit code, {node: status word}, {node: the drive's line}, third node).
+    """
+    bus = _bus()
+    cap = tmp_path / "cap.log"
+    third = _ThirdNode(bus, act)
+    drive = _start(["drive", "path1", *bus])
+    ctl = _start(
+        ["controller", "path1", *bus, "--duration", "60", "--json", "--log", str(cap), "--wait-nodes", "60", *extra]
+    )
+    try:
+        out, err = ctl.communicate(timeout=TIMEOUT_S)
+        assert "Traceback" not in err, err
+        status = {node: third.sdo_read(node, 0x6041) & 0xFFFF for node in (1, 2)}
+        assert drive.poll() is None, "the drive process left the bus"
+        drive.send_signal(signal.SIGTERM)
+        _, drive_err = drive.communicate(timeout=TIMEOUT_S)
+    finally:
+        third.shutdown()
+        _reap(drive, ctl)
+    lines = {}
+    for node in (1, 2):
+        lines[node] = next((ln for ln in drive_err.splitlines() if ln.startswith(f"drive node {node}:")), drive_err)
+    return json.loads(out), ctl.returncode, status, lines, third
+
+
+def _assert_held(status: dict, lines: dict) -> None:
+    """Every drive, from its own side: HOLD or FAULT_HOLD (status word 0x6041 and its last line), spool demand 0,
+    NMT pre-operational, not OPERATIONAL."""
+    for node in (1, 2):
+        assert status[node] & C.SW_STATE_MASK in (C.HOLD, C.FAULT_HOLD), (node, hex(status[node]))
+        line = lines[node]
+        assert ("HOLD" in line or "FAULT_HOLD" in line) and "ACTIVE" not in line, line
+        assert "spool demand 0 counts" in line and "NMT pre-operational" in line, line
+
+
+FORGED_NMT = {"stop": C.NMT_STOP, "pre-op": C.NMT_PRE_OPERATIONAL, "reset-comm": C.NMT_RESET_COMMUNICATION}
+
+
+@pytest.mark.parametrize("what", FORGED_NMT)
+def test_a_forged_nmt_command_from_a_third_process_holds_the_drives(tmp_path, what):
+    """Issue 22 item 7: a third node sends NMT stop / pre-operational / reset communication to drive 2 while
+    `hil controller` runs against a `hil drive` process: nmt-forged, exit 1, both drives held, not OPERATIONAL."""
+
+    def act(node, msg):
+        if msg.arbitration_id == C.COB_SYNC and node.syncs == 300 and not node.struck:
+            node.struck = True
+            node.send(C.COB_NMT, bytes([FORGED_NMT[what], 2]))
+
+    summary, code, status, lines, third = _controller_against_a_third_node(tmp_path, act)
+    fault = summary["hil_fault"]
+    assert code == 1 and fault["kind"] == "nmt-forged" and fault["node"] == 2, summary["fault"]
+    assert third.struck
+    assert f"NMT 0x{FORGED_NMT[what]:02X}" in fault["reason"], fault
+    # detection: in the cycle the forged frame came in (the SYNCs before it in the capture, minus one) or the next
+    frames = _frames(tmp_path / "cap.log")
+    sent = bytes([FORGED_NMT[what], 2])
+    first_sync = next(i for i, m in enumerate(frames) if m.arbitration_id == C.COB_SYNC)
+    forged = next(
+        i for i, m in enumerate(frames) if i > first_sync and m.arbitration_id == C.COB_NMT and bytes(m.data) == sent
+    )
+    came_in = sum(m.arbitration_id == C.COB_SYNC for m in frames[:forged]) - 1
+    assert came_in >= 299 and 0 <= fault["cycle"] - came_in <= 1, (fault, came_in)
+    assert summary["stop"]["unconfirmed"] == [], summary["stop"]
+    _assert_held(status, lines)
