@@ -298,6 +298,7 @@ class _ThirdNode(_Listener):
         self.act = act
         self.syncs = 0
         self.struck = False
+        self.before = 0  # len(sdo_answers) when it struck: the answers to its own requests come after
         self.sdo_answers: list[tuple[int, bytes]] = []  # (node, data) of every SDO answer on the bus
         super().__init__(bus)
 
@@ -314,16 +315,17 @@ class _ThirdNode(_Listener):
     def send(self, cob: int, data: bytes) -> None:
         self.bus.send(can.Message(arbitration_id=cob, data=data, is_extended_id=False))
 
-    def sdo_answer(self, node: int, index: int, sub: int, after: int = 0, timeout_s: float = TIMEOUT_S) -> bytes:
-        """The first SDO answer of ``node`` for ``index``:``sub`` among the answers from number ``after`` on."""
+    def sdo_answer(self, node: int, index: int, sub: int, after: int = 0, download: bool = False) -> bytes:
+        """The first SDO answer of ``node`` for ``index``:``sub`` among the answers from number ``after`` on
+        (``download``: only a download's, 0x60 or an abort, not the master's reads of the same object)."""
         mux = struct.pack("<HB", index, sub)
-        end = time.monotonic() + timeout_s
+        end = time.monotonic() + TIMEOUT_S
         while time.monotonic() < end:
             for n, data in self.sdo_answers[after:]:
-                if n == node and data[1:4] == mux:
+                if n == node and data[1:4] == mux and (not download or data[0] in (0x60, 0x80)):
                     return data
             time.sleep(0.01)
-        pytest.fail(f"no SDO answer of node {node} for 0x{index:04X}:{sub} within {timeout_s} s")
+        pytest.fail(f"no SDO answer of node {node} for 0x{index:04X}:{sub} within {TIMEOUT_S} s")
 
     def sdo_read(self, node: int, index: int, sub: int = 0) -> int:
         """Expedited upload of an integer object of ``node`` (this node as an SDO client)."""
@@ -403,3 +405,72 @@ def test_a_forged_nmt_command_from_a_third_process_holds_the_drives(tmp_path, wh
     assert came_in >= 299 and 0 <= fault["cycle"] - came_in <= 1, (fault, came_in)
     assert summary["stop"]["unconfirmed"] == [], summary["stop"]
     _assert_held(status, lines)
+
+
+def test_a_hold_setpoint_poisoned_by_a_third_process_in_the_configure_window_is_refused(tmp_path):
+    """Issue 22 item 7: right after drive 2 answered the master's read-back of 0x6314:01 in configure, a third node
+    writes it to 16384 (+100 %: every hold would open the valve fully). The read-back after NMT start finds it:
+    config-changed, the setpoint written back to 0, no cycle run, exit 1; both drives hold with spool 0."""
+    mux = struct.pack("<HB", 0x6314, 1)
+
+    def act(node, msg):
+        upload = msg.arbitration_id == C.COB_SDO_TX + 2 and len(msg.data) == 8 and msg.data[0] & 0xE0 == 0x40
+        if upload and bytes(msg.data[1:4]) == mux and not node.struck:
+            node.struck, node.before = True, len(node.sdo_answers)
+            node.send(C.COB_SDO_RX + 2, bytes([0x2B]) + mux + struct.pack("<hxx", 16384))
+
+    summary, code, status, lines, third = _controller_against_a_third_node(tmp_path, act)
+    fault = summary["hil_fault"]
+    assert code == 1 and fault["kind"] == "config-changed" and fault["node"] == 2, summary["fault"]
+    assert "0x6314:01 (hold setpoint) reads 16384, configured 0" in fault["reason"], fault
+    assert "written back to 0)" in fault["reason"], fault
+    assert third.struck and third.sdo_answer(2, 0x6314, 1, third.before, True)[0] == 0x60  # taken (pre-operational)
+    assert fault["cycle"] == 0 and summary["cycles"] == 0, summary
+    assert summary["stop"]["unconfirmed"] == [], summary["stop"]
+    _assert_held(status, lines)
+
+
+def test_watchdogs_switched_off_by_a_third_process_in_operational_then_the_controller_killed(tmp_path):
+    """Issue 22 item 7: in OPERATIONAL a third node writes each drive's RPDO1 event timer 0x1400:05 = 0 and consumer
+    heartbeat 0x1016:01 = 0, then the controller is killed with SIGKILL. This drive refuses both in OPERATIONAL
+    (abort 0x08000022, hil/drive.py's safety-related objects), so nothing changed for the background read-back to
+    find, and the watchdogs it kept stop the valves: EMCY 0x8250, FAULT_HOLD, spool 0, pre-operational."""
+    bus = _bus()
+    cap = tmp_path / "cap.log"
+    writes = [(0x1400, 5, 2), (0x1016, 1, 4)]  # (index, sub, size), value 0: the watchdog off
+
+    def act(node, msg):
+        if msg.arbitration_id == C.COB_SYNC and node.syncs == 300 and not node.struck:
+            node.struck = True
+            node.before = len(node.sdo_answers)
+            for drive in (1, 2):
+                for index, sub, size in writes:
+                    node.send(C.COB_SDO_RX + drive, struct.pack("<BHB4x", 0x23 | (4 - size) << 2, index, sub))
+
+    third = _ThirdNode(bus, act)
+    drive = _start(["drive", "path1", *bus])
+    ctl = _start(["controller", "path1", *bus, "--duration", "60", "--json", "--log", str(cap), "--wait-nodes", "60"])
+    try:
+        _wait_for_syncs(cap, 300, ctl)
+        end = time.monotonic() + TIMEOUT_S
+        while not third.struck and time.monotonic() < end:
+            time.sleep(0.01)
+        answers = {(d, i, s): third.sdo_answer(d, i, s, third.before, True) for d in (1, 2) for i, s, _ in writes}
+        _wait_for_syncs(cap, 300 + 100, ctl)  # 2 s of read-back (20 ms a read): had a write taken, it would be found
+        ctl.send_signal(signal.SIGKILL)
+        ctl.communicate(timeout=TIMEOUT_S)
+        third.wait_for_emcy(C.EMCY_RPDO_TIMEOUT, {1, 2})
+        status = {node: third.sdo_read(node, 0x6041) & 0xFFFF for node in (1, 2)}
+        drive.send_signal(signal.SIGTERM)
+        _, drive_err = drive.communicate(timeout=TIMEOUT_S)
+    finally:
+        third.shutdown()
+        _reap(drive, ctl)
+    for key, data in answers.items():
+        assert data[0] == 0x80 and struct.unpack_from("<I", data, 4)[0] == 0x08000022, (key, data.hex())
+    assert ctl.returncode == -signal.SIGKILL
+    for node in (1, 2):
+        assert status[node] & C.SW_STATE_MASK == C.FAULT_HOLD, (node, hex(status[node]))
+        line = next((ln for ln in drive_err.splitlines() if ln.startswith(f"drive node {node}:")), drive_err)
+        assert "FAULT_HOLD" in line and "EMCY 0x8250" in line and "spool demand 0 counts" in line, line
+        assert "NMT pre-operational" in line, line
