@@ -456,7 +456,9 @@ def test_watchdogs_switched_off_by_a_third_process_in_operational_then_the_contr
         while not third.struck and time.monotonic() < end:
             time.sleep(0.01)
         answers = {(d, i, s): third.sdo_answer(d, i, s, third.before, True) for d in (1, 2) for i, s, _ in writes}
-        _wait_for_syncs(cap, 300 + 100, ctl)  # 2 s of read-back (20 ms a read): had a write taken, it would be found
+        # more than one round of the background read-back (46 objects, one every 20 cycles: 920 cycles): had a
+        # write been taken, the controller would have held on it (config-changed) and exited before this
+        _wait_for_syncs(cap, 300 + 1000, ctl)
         ctl.send_signal(signal.SIGKILL)
         ctl.communicate(timeout=TIMEOUT_S)
         third.wait_for_emcy(C.EMCY_RPDO_TIMEOUT, {1, 2})
