@@ -44,7 +44,8 @@ class Forger:
 
     "tpdo" (a TPDO1 of node ``node``, 3 mm off), "sync" (a second SYNC), "rpdo" (an RPDO1 for drive
     ``node``, full opening), "extended" (that TPDO1 with a 29-bit identifier), "nmt-stop", "nmt-pre-op",
-    "nmt-reset-comm" (that NMT command to drive ``node``). Polled like a drive.
+    "nmt-reset-comm" (that NMT command to drive ``node``), "watchdogs-off" (SDO writes of drive ``node``'s
+    RPDO1 event timer 0x1400:05 = 0 and consumer heartbeat 0x1016:01 = 0). Polled like a drive.
     """
 
     def __init__(self, bus, node: int, start: int, what: str):
@@ -73,6 +74,10 @@ class Forger:
         elif self.what in NMT_FORGERIES:  # an NMT command to drive ``node`` from a second master
             data = bytes([NMT_FORGERIES[self.what], self.node])
             self.bus.send(can.Message(arbitration_id=C.COB_NMT, data=data, is_extended_id=False))
+        elif self.what == "watchdogs-off":  # expedited downloads, value 0: 2 bytes (0x2B), 4 bytes (0x23)
+            for cmd, index, sub in ((0x2B, 0x1400, 5), (0x23, 0x1016, 1)):
+                data = struct.pack("<BHB4x", cmd, index, sub)
+                self.bus.send(can.Message(arbitration_id=C.COB_SDO_RX + self.node, data=data, is_extended_id=False))
         elif self.what == "extended":
             data = bytearray(8)
             C.encode_tpdo1(data, C.ACTIVE, C.position_counts(-50.0), 0)

@@ -26,13 +26,15 @@ from __future__ import annotations
 
 import json
 import time
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from unittest import mock
 
 import can
 import pytest
 
+import hil.drive
 from drsc_rt import scenario as S
 from hil import codec as C
 from hil.bus import ControllerFaults, TxFaults, close_bus
@@ -63,6 +65,8 @@ class Row:
     duration_s: float = 0.5
     # a second run after the fault (issue 22 item 5): "" it recovers; else what its one-line refusal says
     second_run: str = ""
+    # objects the drives take in OPERATIONAL too (a drive that does not refuse them, as CiA 301 lets a device do)
+    writable_in_operation: tuple = ()
 
 
 # fmt: off
@@ -109,6 +113,10 @@ ROWS = (
     Row("poisoned-hold", "a third node writes drive 2's hold setpoint 0x6314:01 = 16384 (+100 %) right after the "
         "master's read-back in configure", 0, "config-changed", 0, 2, "0x6314:01 (hold setpoint) reads 16384, "
         "configured 0", poison=(0x6314, 1, 16384)),
+    Row("watchdogs-off", "a third node writes drive 2's RPDO1 event timer 0x1400:05 = 0 and consumer heartbeat "
+        "0x1016:01 = 0 in OPERATIONAL (a drive that takes them there)", 149, "config-changed", 940, 2,
+        "another node changed it after configure (in the run)", forger="watchdogs-off", duration_s=1.5,
+        writable_in_operation=(0x1016, 0x1400)),
     Row("tau-limit", "the delay tau passes tau_limit_s = 0.05 s", 0, "controller-fault", 450, None, "tau",
         controller={"tau_limit_s": 0.05}),
 )
@@ -128,7 +136,12 @@ def row_rig(row: Row):
     """The row's drives (its drive faults in them) on one in-process bus, open across runs: (resolved, LocalRig)."""
     resolved = resolved_for(row)
     faults = {k: row.run.get(k) for k in ("drive_faults", "drive_tx_faults")}
-    with local_rig(resolved, mode=row.run.get("mode", "lockstep"), **faults) as rig:
+    with ExitStack() as stack:
+        if row.writable_in_operation:  # hil.drive's check of what OPERATIONAL refuses, less these objects
+            refused = hil.drive._pre_operational_only
+            lenient = lambda index: index not in row.writable_in_operation and refused(index)  # noqa: E731
+            stack.enter_context(mock.patch.object(hil.drive, "_pre_operational_only", lenient))
+        rig = stack.enter_context(local_rig(resolved, mode=row.run.get("mode", "lockstep"), **faults))
         yield resolved, rig
 
 
