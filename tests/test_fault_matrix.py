@@ -277,16 +277,27 @@ def test_a_second_run_after_the_fault_recovers(row, tmp_path):
 def main() -> int:  # pragma: no cover - prints the matrix for the notes
     import tempfile
 
-    print("| row | fault injected | at cycle | detected as | after cycles | node | reaction |")
-    print("|-----|----------------|---------:|-------------|-------------:|-----:|----------|")
+    def state(d) -> str:
+        return "dead" if d.dead else C.DEVICE_STATE_NAMES.get(d.state)
+
+    print("| row | fault injected | at cycle | detected as | after cycles | node | drives after | second run |")
+    print("|-----|----------------|---------:|-------------|-------------:|-----:|--------------|------------|")
     for row in ROWS:
-        with tempfile.TemporaryDirectory() as tmp:
-            res, drives = run_row(row, Path(tmp) / "capture.log")
+        with row_rig(row) as (resolved, rig), tempfile.TemporaryDirectory() as tmp:
+            res = first_run(row, resolved, rig, Path(tmp) / "capture.log")
+            states = ", ".join(state(d) for d in rig.drives)
+            try:
+                again = second_run(row, rig)
+            except NodeError as exc:
+                second = f"refused: {exc}"
+            else:
+                cycles, f2 = len(again.sim.x_mm), again.fault
+                second = f"{cycles} cycles, " + (f"fault {f2.kind}" if f2 else "fault none, stop confirmed")
+                second += " (" + ", ".join(state(d) for d in rig.drives) + ")"
         f = res.fault
-        states = ", ".join("dead" if d.dead else C.DEVICE_STATE_NAMES.get(d.state) for d in drives)
         print(
             f"| {row.id} | {row.fault} | {row.at} | {f.kind if f else 'NOT DETECTED'} | "
-            f"{f.cycle - row.at if f else '-'} | {f.node if f and f.node else '-'} | {states} |"
+            f"{f.cycle - row.at if f else '-'} | {f.node if f and f.node else '-'} | {states} | {second} |"
         )
     return 0
 
