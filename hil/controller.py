@@ -583,11 +583,17 @@ class ControllerNode:
                 self._nmt_command(command, nid)
 
     def _wait_for_node(self, nid: int, end: float) -> int:
-        """Device type 0x1000 of ``nid``, asked until it answers or ``end`` (clock) passes."""
+        """Device type 0x1000 of ``nid``, asked until it answers or ``end`` (clock) passes.
+
+        A request left unanswered is followed by NMT enter pre-operational to that node: a node left in STOPPED
+        (by another master, or its 0x1029 reaction) answers no SDO but hears NMT (CiA 301), and pre-operational
+        is where configure puts it anyway; to a node not there yet it is one frame nobody takes.
+        """
         while True:
             try:
                 return self.sdo_read(nid, 0x1000, timeout_s=max(0.05, min(0.5, end - self.clock())))
             except NodeError:
+                self._nmt_command(C.NMT_PRE_OPERATIONAL, nid)
                 if self.clock() >= end:
                     raise NodeError(
                         f"node {nid} did not answer (SDO 0x1000) in time: is `drsc hil drive` running on the "

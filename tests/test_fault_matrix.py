@@ -274,6 +274,28 @@ def test_a_second_run_after_the_fault_recovers(row, tmp_path):
         assert d.nmt_state == C.STATE_PRE_OPERATIONAL, d.describe()
 
 
+def test_a_drive_left_in_nmt_stopped_between_runs_is_configured_again(tmp_path):
+    """After a run, a third node sends drive 2 NMT stop: in STOPPED a drive answers no SDO (CiA 301), so the next
+    master's first request (0x1000) goes unanswered. NMT is still heard there: enter pre-operational to that node
+    brings it back, and the second run configures both drives and runs."""
+    row = ROWS[0]
+    with row_rig(row) as (resolved, rig):
+        first_run(row, resolved, rig, tmp_path / "capture.log")
+        third = rig.open_bus()
+        third.send(can.Message(arbitration_id=C.COB_NMT, data=bytes([C.NMT_STOP, 2]), is_extended_id=False))
+        for d in rig.drives:
+            d.poll(0.0)
+        assert [d.nmt_state for d in rig.drives] == [C.STATE_PRE_OPERATIONAL, C.STATE_STOPPED]
+        close_bus(third)
+        try:
+            res = second_run(row, rig)
+        except NodeError as exc:
+            pytest.fail(f"the second run cannot configure the drives: {exc}", pytrace=False)
+        drives = rig.drives
+    assert res.fault is None and res.stop.unconfirmed == [], (res.fault, res.stop)
+    assert all(d.state == C.HOLD and d.nmt_state == C.STATE_PRE_OPERATIONAL for d in drives)
+
+
 def main() -> int:  # pragma: no cover - prints the matrix for the notes
     import tempfile
 
