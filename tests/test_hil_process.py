@@ -476,3 +476,40 @@ def test_watchdogs_switched_off_by_a_third_process_in_operational_then_the_contr
         line = next((ln for ln in drive_err.splitlines() if ln.startswith(f"drive node {node}:")), drive_err)
         assert "FAULT_HOLD" in line and "EMCY 0x8250" in line and "spool demand 0 counts" in line, line
         assert "NMT pre-operational" in line, line
+
+
+def test_a_second_controller_run_after_an_rpdo_timeout_fault_recovers_the_drives(tmp_path):
+    """The controller killed (SIGKILL) mid-run: the drives' RPDO timers fault them (EMCY 0x8250, FAULT_HOLD,
+    pre-operational). A second `hil controller` on the same drive process, without a power cycle, resets the
+    fault at configure (0x6040 0x3 then 0xB) and runs from where the axes are: exit 0, no fault, stop confirmed."""
+    bus = _bus()
+    cap = tmp_path / "cap.log"
+    listener = _Listener(bus)
+    drive = _start(["drive", "path1", *bus])
+    ctl = _start(["controller", "path1", *bus, "--duration", "60", "--log", str(cap), "--wait-nodes", "60"])
+    try:
+        _wait_for_syncs(cap, 500, ctl)
+        ctl.send_signal(signal.SIGKILL)
+        ctl.communicate(timeout=TIMEOUT_S)
+        listener.wait_for_emcy(C.EMCY_RPDO_TIMEOUT, {1, 2})
+        again = subprocess.run(
+            [*DRSC, "controller", "path1", *bus, "--duration", "0.3", "--json", "--wait-nodes", "60"]
+            + ["--start-from-measured"],
+            capture_output=True,
+            text=True,
+            timeout=TIMEOUT_S,
+        )
+        assert drive.poll() is None
+        drive.send_signal(signal.SIGTERM)
+        _, drive_err = drive.communicate(timeout=TIMEOUT_S)
+    finally:
+        listener.shutdown()
+        _reap(drive, ctl)
+    assert again.returncode == 0, again.stderr
+    summary = json.loads(again.stdout)
+    assert summary["fault"] is None and summary["cycles"] == 300, summary
+    assert summary["stop"]["unconfirmed"] == [] and summary["drives_after_stop"] == {"1": "HOLD", "2": "HOLD"}
+    for node in (1, 2):
+        line = next((ln for ln in drive_err.splitlines() if ln.startswith(f"drive node {node}:")), drive_err)
+        assert "EMCY 0x8250" in line and "spool demand 0 counts" in line and "NMT pre-operational" in line, line
+        assert "HOLD" in line and "ACTIVE" not in line, line
