@@ -274,6 +274,17 @@ def test_a_second_run_after_the_fault_recovers(row, tmp_path):
         assert d.nmt_state == C.STATE_PRE_OPERATIONAL, d.describe()
 
 
+def test_the_bus_clock_goes_on_across_runs():
+    """A second run's cycle k is ``gap`` after the first run's last instant, never back at 0 (a drive's watchdog
+    compares with instants of the first run)."""
+    clock = BusClock()
+    clock.t = 0.5  # the first run's last cycle
+    clock.pause(GAP_S)
+    assert clock() == 0.5 + GAP_S
+    clock.t = 0.25  # the second run's cycle 250 (dt 1 ms)
+    assert clock() == 0.5 + GAP_S + 0.25
+
+
 def test_a_drive_left_in_nmt_stopped_between_runs_is_configured_again(tmp_path):
     """After a run, a third node sends drive 2 NMT stop: in STOPPED a drive answers no SDO (CiA 301), so the next
     master's first request (0x1000) goes unanswered. NMT is still heard there: enter pre-operational to that node
