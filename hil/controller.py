@@ -463,6 +463,8 @@ class ControllerNode:
         if cob == C.COB_SYNC and self._sync_echoes and not msg.is_extended_id:
             self._sync_echoes -= 1  # our own SYNC, handed back by the bus
             return
+        if cob == C.COB_NMT and self._nmt_sent and not msg.is_extended_id and self._own_nmt_echo(msg):
+            return
         c = self.counters
         c["frames_rx"] += 1
         self._account(msg, True)
@@ -491,9 +493,7 @@ class ControllerNode:
             return
         if cob == C.COB_NMT:
             data = bytes(msg.data)
-            if data in self._nmt_sent:  # our own, handed back by the bus
-                self._nmt_sent.remove(data)
-            elif dlc == C.NMT_DLC:
+            if dlc == C.NMT_DLC:
                 command, target = data[0], data[1]
                 if command != C.NMT_START:
                     self.left_operational |= {target} if target else set(self.node_ids)
@@ -522,6 +522,15 @@ class ControllerNode:
                 self._rb_pending = None
                 self._readback_answer(p[2], bytes(msg.data))
         # (another one is the late answer to a request given up on: ignored)
+
+    def _own_nmt_echo(self, msg) -> bool:
+        """True for one of this master's NMT frames handed back by the bus (udp_multicast), taken off the list:
+        not news, and in the capture once (as sent), as its own SYNCs are. RT-safe."""
+        data = bytes(msg.data)
+        if data in self._nmt_sent:
+            self._nmt_sent.remove(data)
+            return True
+        return False
 
     # ------------------------------------------------------------ configuration (not RT-safe)
     def _sdo(self, node_id: int, request: bytes, what: str, timeout_s: float) -> bytes:

@@ -403,6 +403,10 @@ def test_a_forged_nmt_command_from_a_third_process_holds_the_drives(tmp_path, wh
     )
     came_in = sum(m.arbitration_id == C.COB_SYNC for m in frames[:forged]) - 1
     assert came_in >= 299 and 0 <= fault["cycle"] - came_in <= 1, (fault, came_in)
+    # the capture: the forged frame the only NMT frame received; the master's own, handed back by udp_multicast,
+    # are in it once, as sent (as its own SYNCs are)
+    received = [(i, bytes(m.data)) for i, m in enumerate(frames) if m.arbitration_id == C.COB_NMT and m.is_rx]
+    assert received == [(forged, sent)], received
     assert summary["stop"]["unconfirmed"] == [], summary["stop"]
     _assert_held(status, lines)
 
