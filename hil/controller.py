@@ -189,13 +189,23 @@ class HilLog:
 
 
 class BusClock:
-    """Simulated bus time of a lockstep run, s: ``k * dt`` during cycle k (set by the master). RT-safe."""
+    """Simulated bus time of a lockstep run, s: ``origin + k * dt`` during cycle k (``t``, set by the master). RT-safe.
+
+    ``origin`` is 0 for the first run on the clock; ``pause`` moves it on for the next run on the same nodes,
+    so their clock never runs backwards (a watchdog that compares with an earlier instant stays right).
+    """
 
     def __init__(self):
         self.t = 0.0
+        self.origin = 0.0
 
     def __call__(self) -> float:
-        return self.t
+        return self.origin + self.t
+
+    def pause(self, gap_s: float) -> None:
+        """``gap_s`` of bus time pass with no master (between two runs): the next run's cycle 0 is then."""
+        self.origin += self.t + gap_s
+        self.t = 0.0
 
 
 class StopRequested(Exception):
@@ -475,6 +485,8 @@ class ControllerNode:
         if cob == C.COB_SYNC and self._sync_echoes and not msg.is_extended_id:
             self._sync_echoes -= 1  # our own SYNC, handed back by the bus
             return
+        if cob == C.COB_NMT and self._nmt_sent and not msg.is_extended_id and self._own_nmt_echo(msg):
+            return
         c = self.counters
         c["frames_rx"] += 1
         self._account(msg, True)
@@ -503,9 +515,7 @@ class ControllerNode:
             return
         if cob == C.COB_NMT:
             data = bytes(msg.data)
-            if data in self._nmt_sent:  # our own, handed back by the bus
-                self._nmt_sent.remove(data)
-            elif dlc == C.NMT_DLC:
+            if dlc == C.NMT_DLC:
                 command, target = data[0], data[1]
                 if command != C.NMT_START:
                     self.left_operational |= {target} if target else set(self.node_ids)
@@ -534,6 +544,15 @@ class ControllerNode:
                 self._rb_pending = None
                 self._readback_answer(p[2], bytes(msg.data))
         # (another one is the late answer to a request given up on: ignored)
+
+    def _own_nmt_echo(self, msg) -> bool:
+        """True for one of this master's NMT frames handed back by the bus (udp_multicast), taken off the list:
+        not news, and in the capture once (as sent), as its own SYNCs are. RT-safe."""
+        data = bytes(msg.data)
+        if data in self._nmt_sent:
+            self._nmt_sent.remove(data)
+            return True
+        return False
 
     # ------------------------------------------------------------ configuration (not RT-safe)
     def _sdo(self, node_id: int, request: bytes, what: str, timeout_s: float) -> bytes:
@@ -595,11 +614,17 @@ class ControllerNode:
                 self._nmt_command(command, nid)
 
     def _wait_for_node(self, nid: int, end: float) -> int:
-        """Device type 0x1000 of ``nid``, asked until it answers or ``end`` (clock) passes."""
+        """Device type 0x1000 of ``nid``, asked until it answers or ``end`` (clock) passes.
+
+        A request left unanswered is followed by NMT enter pre-operational to that node: a node left in STOPPED
+        (by another master, or its 0x1029 reaction) answers no SDO but hears NMT (CiA 301), and pre-operational
+        is where configure puts it anyway; to a node not there yet it is one frame nobody takes.
+        """
         while True:
             try:
                 return self.sdo_read(nid, 0x1000, timeout_s=max(0.05, min(0.5, end - self.clock())))
             except NodeError:
+                self._nmt_command(C.NMT_PRE_OPERATIONAL, nid)
                 if self.clock() >= end:
                     raise NodeError(
                         f"node {nid} did not answer (SDO 0x1000) in time: is `drsc hil drive` running on the "

@@ -25,22 +25,26 @@ tests/test_hostile_args.py.
 from __future__ import annotations
 
 import json
+import time
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from unittest import mock
 
 import can
 import pytest
 
+import hil.drive
 from drsc_rt import scenario as S
 from hil import codec as C
-from hil.bus import ControllerFaults, TxFaults, close_bus, open_bus, parse_bus_spec
+from hil.bus import ControllerFaults, TxFaults, close_bus
+from hil.controller import BusClock
 from hil.drive import DriveFaults
+from hil.errors import NodeError
 from hil.output import write_hil_run
-from hil.run import hil_summary, make_drives, prepare, run_controller, run_hil
+from hil.run import LocalRig, hil_summary, local_rig, prepare, run_controller
 from hil.supervisor import SupervisionSettings
 from hil.testing import Forger, SdoPoisoner, no_bus_leak  # noqa: F401  (autouse)
-
-FAST = {"settings": SupervisionSettings(tpdo_timeout_s=0.02)}
 
 
 @dataclass(frozen=True)
@@ -59,6 +63,10 @@ class Row:
     forger: str | None = None  # a third node forging frames (hil.testing.Forger) at SYNC at + 1
     poison: tuple | None = None  # (index, sub, value): a third node's SDO write to drive 2 (hil.testing.SdoPoisoner)
     duration_s: float = 0.5
+    # a second run after the fault (issue 22 item 5): "" it recovers; else what its one-line refusal says
+    second_run: str = ""
+    # objects the drives take in OPERATIONAL too (a drive that does not refuse them, as CiA 301 lets a device do)
+    writable_in_operation: tuple = ()
 
 
 # fmt: off
@@ -95,50 +103,77 @@ ROWS = (
         run={"mode": "realtime"}, settings={"max_lateness_s": 0.0}, duration_s=0.05),
     Row("stuck-sensor", "drive 2's position freezes, its axis moves on (DRSC waits for it)", 150,
         "controller-fault", 450, 2, "standstill", run={"drive_faults": {1: DriveFaults(freeze_at=150)}},
-        controller={"standstill_time_s": 0.2}, duration_s=1.0),
+        controller={"standstill_time_s": 0.2}, duration_s=1.0, second_run="22.165 mm apart"),
     Row("following-error", "drive 2's position freezes; independent axes, limit 5 mm for 50 ms", 150,
         "controller-fault", 200, 2, "following error", run={"drive_faults": {1: DriveFaults(freeze_at=150)}},
-        mode="independent", controller={"following_error_limit_mm": 5.0}),
+        mode="independent", controller={"following_error_limit_mm": 5.0}, second_run="8.694 mm apart"),
     Row("sync-error", "drive 2's position freezes; independent axes, sync limit 2 mm", 150, "controller-fault", 200,
         None, "synchronisation error", run={"drive_faults": {1: DriveFaults(freeze_at=150)}}, mode="independent",
         controller={"sync_error_limit_mm": 2.0}),
     Row("poisoned-hold", "a third node writes drive 2's hold setpoint 0x6314:01 = 16384 (+100 %) right after the "
         "master's read-back in configure", 0, "config-changed", 0, 2, "0x6314:01 (hold setpoint) reads 16384, "
         "configured 0", poison=(0x6314, 1, 16384)),
+    Row("watchdogs-off", "a third node writes drive 2's RPDO1 event timer 0x1400:05 = 0 and consumer heartbeat "
+        "0x1016:01 = 0 in OPERATIONAL (a drive that takes them there)", 149, "config-changed", 940, 2,
+        "another node changed it after configure (in the run)", forger="watchdogs-off", duration_s=1.5,
+        writable_in_operation=(0x1016, 0x1400)),
     Row("tau-limit", "the delay tau passes tau_limit_s = 0.05 s", 0, "controller-fault", 450, None, "tau",
         controller={"tau_limit_s": 0.05}),
 )
 # fmt: on
 
 
-def resolved_for(row: Row) -> dict:
-    data = S.apply_overrides(S.load("path1"), controller=row.mode, duration_s=row.duration_s)
-    data["controller"].update(row.controller)
+def resolved_for(row: Row, duration_s: float | None = None, faults: bool = True) -> dict:
+    """The row's scenario; ``faults`` False: without the row's [controller] changes (its fault limits)."""
+    data = S.apply_overrides(S.load("path1"), controller=row.mode, duration_s=duration_s or row.duration_s)
+    if faults:
+        data["controller"].update(row.controller)
     return prepare(S.resolve(data))
+
+
+@contextmanager
+def row_rig(row: Row):
+    """The row's drives (its drive faults in them) on one in-process bus, open across runs: (resolved, LocalRig)."""
+    resolved = resolved_for(row)
+    faults = {k: row.run.get(k) for k in ("drive_faults", "drive_tx_faults")}
+    with ExitStack() as stack:
+        if row.writable_in_operation:  # hil.drive's check of what OPERATIONAL refuses, less these objects
+            refused = hil.drive._pre_operational_only
+            lenient = lambda index: index not in row.writable_in_operation and refused(index)  # noqa: E731
+            stack.enter_context(mock.patch.object(hil.drive, "_pre_operational_only", lenient))
+        rig = stack.enter_context(local_rig(resolved, mode=row.run.get("mode", "lockstep"), **faults))
+        yield resolved, rig
+
+
+def first_run(row: Row, resolved: dict, rig: LocalRig, capture: Path):
+    """The row's run on ``rig``: its settings, the master's faults, a third node if it has one."""
+    third = []
+    if row.poison is not None:
+        third = [SdoPoisoner(rig.open_bus(), 2, *row.poison)]
+    elif row.forger is not None:
+        third = [Forger(rig.open_bus(), 2, start=row.at + 1, what=row.forger)]
+    try:
+        return run_controller(
+            rig.cbus,
+            resolved,
+            settings=SupervisionSettings(**{"tpdo_timeout_s": 0.02, **row.settings}),
+            node_ids=rig.node_ids,
+            mode=row.run.get("mode", "lockstep"),
+            local_drives=[*rig.drives, *third],
+            capture_path=str(capture),
+            bus_config=rig.bus_config,
+            controller_faults=row.run.get("controller_faults"),
+            node_clock=rig.clock,
+        )
+    finally:
+        for node in third:  # the third node leaves the bus with the run
+            close_bus(node.bus)
 
 
 def run_row(row: Row, capture: Path):
     """Run one row; return the HilResult and the drives that were on the bus."""
-    resolved = resolved_for(row)
-    if row.forger is None and row.poison is None:
-        settings = SupervisionSettings(**{"tpdo_timeout_s": 0.02, **row.settings})
-        res = run_hil(resolved, capture_path=str(capture), settings=settings, **row.run)
-        return res, res.drive_nodes
-    spec = parse_bus_spec("virtual")
-    buses = [open_bus(spec) for _ in range(4)]
-    try:
-        drives = make_drives(buses[1], resolved, [1, 2], [0]) + make_drives(buses[2], resolved, [1, 2], [1])
-        for d in drives:
-            d.start()
-        if row.poison is not None:
-            forger = SdoPoisoner(buses[3], 2, *row.poison)
-        else:
-            forger = Forger(buses[3], 2, start=row.at + 1, what=row.forger)
-        res = run_controller(buses[0], resolved, local_drives=[*drives, forger], capture_path=str(capture), **FAST)
-    finally:
-        for b in buses:
-            close_bus(b)
-    return res, drives
+    with row_rig(row) as (resolved, rig):
+        return first_run(row, resolved, rig, capture), rig.drives
 
 
 @pytest.mark.parametrize("row", ROWS, ids=[r.id for r in ROWS])
@@ -186,19 +221,116 @@ def test_fault_matrix(row, tmp_path):
     assert summary["drives_after_stop"] == {str(n): res.stop.confirmed[n]["state"] for n in sorted(live)}
 
 
+#: bus time between the two runs with no master on the bus: every drive's consumer heartbeat (300 ms) expires
+GAP_S = 1.0
+SECOND_RUN_S = 0.2
+
+
+def second_run(row: Row, rig: LocalRig):
+    """After the row's fault: the cause gone (the third node left with its run, the drive's injected fault
+    repaired, a dead drive's link back), ``GAP_S`` with no master, then a short healthy run of a new master on
+    the same drives and bus, from where the axes are (--start-from-measured: within 1 mm of each other)."""
+    for d in rig.drives:
+        d.faults = DriveFaults()
+        d.dead = False
+        d._update_position()  # the repaired sensor's reading (0x6601 is sampled at SYNC: none came since)
+    if isinstance(rig.clock, BusClock):
+        rig.clock.pause(GAP_S)
+    else:  # a realtime row: its drives are on the wall clock
+        time.sleep(GAP_S)
+    for d in rig.drives:  # the gap: the drives' watchdogs see it
+        d.poll(0.0)
+    return run_controller(
+        rig.cbus,
+        resolved_for(row, SECOND_RUN_S, faults=False),
+        settings=SupervisionSettings(tpdo_timeout_s=0.02, start_from_measured=True),
+        node_ids=rig.node_ids,
+        local_drives=rig.drives,
+        bus_config=rig.bus_config,
+        node_clock=rig.clock,
+    )
+
+
+@pytest.mark.parametrize("row", ROWS, ids=[r.id + ("-revived" if r.id == "drive-dead" else "") for r in ROWS])
+def test_a_second_run_after_the_fault_recovers(row, tmp_path):
+    """Issue 22 item 5: after any row's fault a second run re-configures the same drives (no power cycle)."""
+    with row_rig(row) as (resolved, rig):
+        first = first_run(row, resolved, rig, tmp_path / "capture.log")
+        assert first.fault is not None and first.fault.kind == row.kind, first.fault
+        try:
+            res = second_run(row, rig)
+        except NodeError as exc:
+            # the axes the fault left apart cannot start one path: one line, and the drives were reset
+            assert row.second_run and row.second_run in str(exc) and "\n" not in str(exc), exc
+            assert all(d.state == C.HOLD and d.valve_counts() == 0 for d in rig.drives)
+            return
+        drives = rig.drives
+    assert not row.second_run, "the second run started"
+    assert res.fault is None, res.fault
+    assert len(res.sim.x_mm) == round(SECOND_RUN_S / res.sim.controller.dt_s)
+    assert res.stop.unconfirmed == [] and set(res.stop.confirmed) == {1, 2}, res.stop
+    for d in drives:
+        assert d.state == C.HOLD and d.valve_counts() == d.hold_setpoint == 0, d.describe()
+        assert d.nmt_state == C.STATE_PRE_OPERATIONAL, d.describe()
+
+
+def test_the_bus_clock_goes_on_across_runs():
+    """A second run's cycle k is ``gap`` after the first run's last instant, never back at 0 (a drive's watchdog
+    compares with instants of the first run)."""
+    clock = BusClock()
+    clock.t = 0.5  # the first run's last cycle
+    clock.pause(GAP_S)
+    assert clock() == 0.5 + GAP_S
+    clock.t = 0.25  # the second run's cycle 250 (dt 1 ms)
+    assert clock() == 0.5 + GAP_S + 0.25
+
+
+def test_a_drive_left_in_nmt_stopped_between_runs_is_configured_again(tmp_path):
+    """After a run, a third node sends drive 2 NMT stop: in STOPPED a drive answers no SDO (CiA 301), so the next
+    master's first request (0x1000) goes unanswered. NMT is still heard there: enter pre-operational to that node
+    brings it back, and the second run configures both drives and runs."""
+    row = ROWS[0]
+    with row_rig(row) as (resolved, rig):
+        first_run(row, resolved, rig, tmp_path / "capture.log")
+        third = rig.open_bus()
+        third.send(can.Message(arbitration_id=C.COB_NMT, data=bytes([C.NMT_STOP, 2]), is_extended_id=False))
+        for d in rig.drives:
+            d.poll(0.0)
+        assert [d.nmt_state for d in rig.drives] == [C.STATE_PRE_OPERATIONAL, C.STATE_STOPPED]
+        close_bus(third)
+        try:
+            res = second_run(row, rig)
+        except NodeError as exc:
+            pytest.fail(f"the second run cannot configure the drives: {exc}", pytrace=False)
+        drives = rig.drives
+    assert res.fault is None and res.stop.unconfirmed == [], (res.fault, res.stop)
+    assert all(d.state == C.HOLD and d.nmt_state == C.STATE_PRE_OPERATIONAL for d in drives)
+
+
 def main() -> int:  # pragma: no cover - prints the matrix for the notes
     import tempfile
 
-    print("| row | fault injected | at cycle | detected as | after cycles | node | reaction |")
-    print("|-----|----------------|---------:|-------------|-------------:|-----:|----------|")
+    def state(d) -> str:
+        return "dead" if d.dead else C.DEVICE_STATE_NAMES.get(d.state)
+
+    print("| row | fault injected | at cycle | detected as | after cycles | node | drives after | second run |")
+    print("|-----|----------------|---------:|-------------|-------------:|-----:|--------------|------------|")
     for row in ROWS:
-        with tempfile.TemporaryDirectory() as tmp:
-            res, drives = run_row(row, Path(tmp) / "capture.log")
+        with row_rig(row) as (resolved, rig), tempfile.TemporaryDirectory() as tmp:
+            res = first_run(row, resolved, rig, Path(tmp) / "capture.log")
+            states = ", ".join(state(d) for d in rig.drives)
+            try:
+                again = second_run(row, rig)
+            except NodeError as exc:
+                second = f"refused: {exc}"
+            else:
+                cycles, f2 = len(again.sim.x_mm), again.fault
+                second = f"{cycles} cycles, " + (f"fault {f2.kind}" if f2 else "fault none, stop confirmed")
+                second += " (" + ", ".join(state(d) for d in rig.drives) + ")"
         f = res.fault
-        states = ", ".join("dead" if d.dead else C.DEVICE_STATE_NAMES.get(d.state) for d in drives)
         print(
             f"| {row.id} | {row.fault} | {row.at} | {f.kind if f else 'NOT DETECTED'} | "
-            f"{f.cycle - row.at if f else '-'} | {f.node if f and f.node else '-'} | {states} |"
+            f"{f.cycle - row.at if f else '-'} | {f.node if f and f.node else '-'} | {states} | {second} |"
         )
     return 0
 
