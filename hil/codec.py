@@ -160,6 +160,60 @@ EMCY_TEXT = {
     EMCY_PDO_LENGTH: "PDO not processed due to length error",
     EMCY_RPDO_TIMEOUT: "RPDO timeout",
 }
+#: CiA 301's error code classes (table 21): (code, mask, label), the first match names a code not in EMCY_TEXT;
+#: the same classes as canopen.emcy.EmcyError.DESCRIPTIONS, with CiA 301's sub-classes where it has them
+EMCY_CLASSES = (
+    (0x0000, 0xFF00, "error reset / no error"),
+    (0x1000, 0xFF00, "generic error"),
+    (0x2100, 0xFF00, "current, device input side"),
+    (0x2200, 0xFF00, "current inside the device"),
+    (0x2300, 0xFF00, "current, device output side"),
+    (0x2000, 0xF000, "current"),
+    (0x3100, 0xFF00, "voltage: mains voltage"),
+    (0x3200, 0xFF00, "voltage inside the device"),
+    (0x3300, 0xFF00, "voltage: output voltage"),
+    (0x3000, 0xF000, "voltage"),
+    (0x4100, 0xFF00, "temperature: ambient"),
+    (0x4200, 0xFF00, "temperature: device"),
+    (0x4000, 0xF000, "temperature"),
+    (0x5000, 0xFF00, "device hardware"),
+    (0x6100, 0xFF00, "device software: internal software"),
+    (0x6200, 0xFF00, "device software: user software"),
+    (0x6300, 0xFF00, "device software: data set"),
+    (0x6000, 0xF000, "device software"),
+    (0x7000, 0xFF00, "additional modules"),
+    (0x8100, 0xFF00, "monitoring: communication"),
+    (0x8200, 0xFF00, "monitoring: protocol error"),
+    (0x8000, 0xF000, "monitoring"),
+    (0x9000, 0xFF00, "external error"),
+    (0xF000, 0xFF00, "additional functions"),
+    (0xFF00, 0xFF00, "device specific"),
+)
+#: CiA 301's other communication codes by name (EMCY_TEXT has the ones the emulated drive sends, as its DBC)
+_EMCY_COMMUNICATION_TEXT = {
+    0x8100: "communication: generic",
+    0x8110: "CAN overrun (objects lost)",
+    0x8120: "CAN in error passive mode",
+    0x8140: "recovered from bus off",
+    0x8200: "protocol error: generic",
+    0x8220: "PDO length exceeded",
+    0x8230: "DAM MPDO not processed, destination object not available",
+    0x8240: "unexpected SYNC data length",
+}
+
+
+def emcy_text(code: int) -> str:
+    """What an EMCY error code means (CiA 301): its own name, else its class ("voltage: mains voltage"),
+    else "reserved error code" (no CiA 301 class has it). Not RT-safe (a table walk; used for messages)."""
+    text = EMCY_TEXT.get(code) or _EMCY_COMMUNICATION_TEXT.get(code)
+    if text is not None:
+        return text
+    for value, mask, label in EMCY_CLASSES:
+        if code & mask == value:
+            return label
+    return "reserved error code"
+
+
 ERROR_REGISTER_GENERIC = 0x01
 ERROR_REGISTER_COMMUNICATION = 0x10
 

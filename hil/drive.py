@@ -553,7 +553,7 @@ class DriveNode:
 
     def describe(self) -> str:
         """One line: cycles, commands, state, spool demand, NMT state and the EMCYs sent. Not RT-safe."""
-        emcy = ", ".join(f"EMCY 0x{c:04X} ({C.EMCY_TEXT.get(c, 'manufacturer-specific')})" for c in self.emcy_tx)
+        emcy = ", ".join(f"EMCY 0x{c:04X} ({C.emcy_text(c)})" for c in self.emcy_tx)
         return (
             f"drive node {self.node_id}: {self.cycles} SYNC cycles, {self.rpdo_rx} commands, {self.rpdo_bad} refused; "
             f"{C.DEVICE_STATE_NAMES.get(self.state, hex(self.state))}, spool demand {self.valve_counts()} counts, "

@@ -341,7 +341,7 @@ class Supervisor:
     def on_emcy(self, i: int, code: int, register: int) -> None:
         self.counters["emcy"] += 1
         if code != C.EMCY_NO_ERROR:
-            text = C.EMCY_TEXT.get(code, "manufacturer-specific error")
+            text = C.emcy_text(code)
             self.latch("emcy", i, f"EMCY 0x{code:04X} ({text}), error register 0x{register:02X}")
 
     def on_foreign_sync(self) -> None:
