@@ -97,6 +97,7 @@ from __future__ import annotations
 
 import gc
 import struct
+import sys
 import time
 from dataclasses import dataclass, field
 
@@ -105,6 +106,7 @@ import numpy as np
 
 from drsc_rt.controller import Controller
 from hil import codec as C
+from hil import drive_objects as DO
 from hil import od as OD
 from hil.errors import NodeError
 from hil.rt import wait_until
@@ -195,6 +197,14 @@ class BusClock:
         return self.t
 
 
+class SdoAbort(NodeError):
+    """An SDO request the drive aborted: ``code`` is CiA 301's abort code."""
+
+    def __init__(self, message: str, code: int):
+        super().__init__(message)
+        self.code = code
+
+
 class StopRequested(Exception):
     """Raised inside ``configure`` when a stop was requested before the run began."""
 
@@ -223,6 +233,8 @@ class ControllerNode:
         max_velocity_mm_s: list[float] | None = None,
         start_mm: float | None = None,
         echoes_own_frames: bool = False,
+        position_units: list[str | None] | None = None,
+        drive_eds: dict | None = None,
     ):
         if mode not in ("lockstep", "realtime"):
             raise ValueError(f"mode {mode!r}: lockstep or realtime")
@@ -261,6 +273,14 @@ class ControllerNode:
         # each axis's own; start_tolerance_mm then bounds the axes' spread instead of their distance to start_mm
         self.start_from_measured = bool(settings.start_from_measured)
         self.echoes_own_frames = echoes_own_frames  # the bus hands our own frames back (udp_multicast)
+        # per axis: the --position-unit given (None: the drive's 0x6601:02/03, else DO.DEFAULT_POSITION_UNIT)
+        self.position_units = list(position_units) if position_units is not None else [None] * len(node_ids)
+        if len(self.position_units) != len(node_ids):
+            raise NodeError(f"need one position unit per axis ({len(node_ids)}), got {len(self.position_units)}")
+        self.drive_eds = dict(drive_eds or {})  # node -> the (index, sub) its EDS/DCF lists (no probing then)
+        # node -> {"missing": optional objects it lacks, "position_unit", "position_unit_from"} (configure)
+        self.drive_objects: dict[int, dict] = {}
+        self.no_hold_setpoint: set[int] = set()  # drives without 0x6314: the safe stop disables them
         self._sync_echoes = 0  # own SYNCs whose echo is still due
         self.stop_request: str | None = None  # "sigint" | "sigterm": set from a signal handler
         self.stop_request_cycle: int | None = None  # the cycle running when it was set
@@ -532,7 +552,7 @@ class ControllerNode:
         if reply[0] == 0x80:
             (abort,) = struct.unpack_from("<I", reply, 4)
             text = SDO_ABORT_TEXT.get(abort, "aborted")
-            raise NodeError(f"node {node_id}: SDO {what} aborted with 0x{abort:08X} ({text})")
+            raise SdoAbort(f"node {node_id}: SDO {what} aborted with 0x{abort:08X} ({text})", abort)
         return reply
 
     def sdo_read(self, node_id: int, index: int, sub: int = 0, timeout_s: float = 2.0, signed: bool = False) -> int:
@@ -647,22 +667,34 @@ class ControllerNode:
             self._set_state(nid, C.CW_DISABLED, C.DISABLED)
             self.sdo_write(nid, 0x6042, 0, 1, 1)  # device mode: setpoint via bus
             self.sdo_write(nid, 0x6043, 0, 2, 1)  # control mode: spool position closed loop
-            self.sdo_write(nid, 0x6314, 1, 0, 2)  # hold setpoint: spool centred
-            if self.sdo_read(nid, 0x6314, 1, signed=True) != 0:
-                raise NodeError(f"node {nid}: the hold setpoint 0x6314:01 does not read back as 0")
+            missing: list[str] = []
+            # hold setpoint: spool centred
+            if self._optional(nid, "0x6314", missing, lambda: self.sdo_write(nid, 0x6314, 1, 0, 2)):
+                if self.sdo_read(nid, 0x6314, 1, signed=True) != 0:
+                    raise NodeError(f"node {nid}: the hold setpoint 0x6314:01 does not read back as 0")
+            else:
+                self.no_hold_setpoint.add(nid)
             self._map_pdo(nid, 0x1400, 0x1600, C.COB_RPDO1 + nid, OD.DEFAULT_RPDO1_MAP, self.rpdo_timeout_ms)
             self._map_pdo(nid, 0x1800, 0x1A00, C.COB_TPDO1 + nid, OD.DEFAULT_TPDO1_MAP, None)
-            for comm, cob in ((0x1401, C.COB_RPDO2), (0x1801, C.COB_TPDO2)):
-                self.sdo_write(nid, comm, 1, OD.PDO_DISABLED | (cob + nid), 4)
-            # RPDO2's deadline is not the master's to set (RPDO2 is off): the value found is the one kept
-            self.configured[nid][(0x1401, 5)] = (self.sdo_read(nid, 0x1401, 5), 2)
+            for key, comm, cob in (("0x1401", 0x1401, C.COB_RPDO2), ("0x1801", 0x1801, C.COB_TPDO2)):
+                off = OD.PDO_DISABLED | (cob + nid)
+                self._optional(nid, key, missing, lambda c=comm, v=off: self.sdo_write(nid, c, 1, v, 4))
+            if "0x1401" not in missing:
+                # RPDO2's deadline is not the master's to set (RPDO2 is off): the value found is the one kept
+                self.configured[nid][(0x1401, 5)] = (self.sdo_read(nid, 0x1401, 5), 2)
             self.sdo_write(nid, 0x1005, 0, C.COB_SYNC, 4)
             self.sdo_write(nid, 0x1006, 0, int(round(self.dt_s * 1e6)), 4)
             self.sdo_write(nid, 0x1017, 0, self.heartbeat_ms, 2)
-            self.sdo_write(nid, 0x1029, 1, 0, 1)  # communication error: to pre-operational
+            # communication error: to pre-operational
+            self._optional(nid, "0x1029", missing, lambda: self.sdo_write(nid, 0x1029, 1, 0, 1))
             status = self._set_state(nid, C.CW_HOLD, C.HOLD)
+            unit, lsb_mm, source = self._position_unit(nid)
+            self.supervisor.lsb_mm[self.node_ids.index(nid)] = lsb_mm
+            self.drive_objects[nid] = {"missing": missing, "position_unit": unit, "position_unit_from": source}
+            if missing:
+                print(self._missing_warning(nid, missing), file=sys.stderr)
             pos = self.sdo_read(nid, 0x6601, 1, signed=True)
-            x_mm = C.position_mm(pos)
+            x_mm = pos * lsb_mm
             info[nid] = {"device_type": device_type, "status_word": status, "position_mm": x_mm}
             tol, start = self.start_tolerance_mm, self.start_mm
             if not self.start_from_measured and tol is not None and start is not None and abs(x_mm - start) > tol:
@@ -692,6 +724,54 @@ class ControllerNode:
         self.drive_info = info
         self.check_configuration()
         return info
+
+    def _optional(self, nid: int, key: str, missing: list, write) -> bool:
+        """Write optional object ``key`` (drive_objects.OPTIONAL) with ``write()``: True when the drive has it.
+
+        Absent (its EDS/DCF does not list it, or the write aborts with "object" / "sub-index does not
+        exist"): ``key`` is added to ``missing``, False. Any other abort is an error, as for every object.
+        """
+        listed = self.drive_eds.get(nid)
+        if listed is not None and DO.OPTIONAL[key][0] not in listed:
+            missing.append(key)
+            return False
+        try:
+            write()
+        except SdoAbort as exc:
+            if exc.code not in DO.ABSENT:
+                raise
+            missing.append(key)
+            return False
+        return True
+
+    def _position_unit(self, nid: int) -> tuple[str, float, str]:
+        """The unit of 0x6601:01: (name, mm per count, where from). The drive's 0x6601:02/03 where it has
+        them (a --position-unit that disagrees is refused), else --position-unit, else the default 0.1um."""
+        given = self.position_units[self.node_ids.index(nid)]
+        listed = self.drive_eds.get(nid)
+        unit = None
+        if listed is None or (0x6601, 2) in listed:
+            try:
+                unit = self.sdo_read(nid, 0x6601, 2)
+            except SdoAbort as exc:
+                if exc.code not in DO.ABSENT:
+                    raise
+        if unit is None:
+            name, lsb = DO.position_unit(given or DO.DEFAULT_POSITION_UNIT)
+            return name, lsb, "--position-unit" if given else "default"
+        name, lsb = DO.unit_of_prefix(nid, unit, self.sdo_read(nid, 0x6601, 3, signed=True))
+        if given is not None and DO.position_unit(given)[0] != name:
+            raise NodeError(
+                f"node {nid}: --position-unit {given} but the drive counts 0x6601:01 in {name} (0x6601:02/03)"
+            )
+        return name, lsb, "drive 0x6601:02/03"
+
+    @staticmethod
+    def _missing_warning(nid: int, missing: list[str]) -> str:
+        """The one warning line of a drive without some optional objects: what is missing, what is done instead."""
+        names = ", ".join(f"{key} ({DO.OPTIONAL[key][1]})" for key in missing)
+        instead = "; ".join(DO.OPTIONAL[key][2] for key in missing)
+        return f"drsc: warning: node {nid} has no {names}: {instead}"
 
     def check_configuration(self) -> bool:
         """Read back every object configure wrote (``configured``); True when each reads as written. Not RT-safe.
@@ -1001,7 +1081,8 @@ class ControllerNode:
                 if nid in pending:
                     m = self._rpdo[i]
                     # a hold setpoint changed in the run would open the valve in HOLD: DISABLED (fail-safe) instead
-                    C.encode_rpdo1(m.data, C.CW_DISABLED if nid in self.hold_changed else C.CW_HOLD, 0)
+                    unsafe_hold = nid in self.hold_changed or nid in self.no_hold_setpoint
+                    C.encode_rpdo1(m.data, C.CW_DISABLED if unsafe_hold else C.CW_HOLD, 0)
                     self._stop_send(m)
             self.counter = C.next_sync_counter(self.counter)
             C.encode_sync(self._sync.data, self.counter)

@@ -152,6 +152,7 @@ class HilResult:
     final_status: dict = field(default_factory=dict)  # node -> status word that confirmed the safe stop
     stop: StopRecord = field(default_factory=StopRecord)  # what the safe stop confirmed, how, when
     capture_error: str | None = None  # why the capture stopped before the end, if it did
+    drive_objects: dict = field(default_factory=dict)  # node -> optional objects missing, position unit (configure)
 
 
 def _sim_result(resolved: dict, ctrl, log: HilLog) -> SimResult:
@@ -222,12 +223,16 @@ def run_controller(
     node_clock=None,
     progress=None,
     backend: str = "numba",
+    position_units: list[str | None] | None = None,
+    drive_eds: dict | None = None,
 ) -> HilResult:
     """Configure the drives, run the scenario over CAN from the controller's side, safe stop. Not RT-safe.
 
     ``settings``: the supervision (None: SupervisionSettings()'s defaults). ``tx_faults`` and
     ``controller_faults``: test hooks on the master's sent frames (hil.bus.FaultyTx, ControllerFaultTx).
     ``backend`` (drsc_rt.export.backend): "numba" steps the kernel, "c:DIR" the C library of an export.
+    ``position_units``: per axis the unit of 0x6601:01 (``--position-unit``, None: the drive's, else 0.1um);
+    ``drive_eds``: node -> the (index, sub) its EDS/DCF lists (hil.drive_objects.eds_objects; no probing then).
 
     Raises NodeError when a drive cannot be configured (after NMT
     pre-operational to all); everything during the run is a fault in the
@@ -261,6 +266,8 @@ def run_controller(
         max_velocity_mm_s=[t["max_velocity_mm_s"] for t in resolved["plant"].values()],
         start_mm=resolved["path"]["start_mm"],
         echoes_own_frames=info["interface"] == "udp_multicast",
+        position_units=position_units,
+        drive_eds=drive_eds,
     )
     if resolved.get("commands"):  # the scenario's (or --commands FILE's) command script, given cycle by cycle
         from drsc_rt.motion import CommandScript
@@ -304,6 +311,7 @@ def run_controller(
         drive_nodes=list(local_drives),
         stop=node.stop,
         capture_error=node.capture_error,
+        drive_objects=node.drive_objects,
     )
 
 
@@ -534,6 +542,7 @@ def hil_summary(result: HilResult) -> dict:
             "drives_after_stop": {str(k): C.device_state_name(v) for k, v in sorted(result.final_status.items())},
             "stop": result.stop.as_dict(),
             "capture_error": result.capture_error,
+            "drive_objects": {str(k): v for k, v in sorted(result.drive_objects.items())},
         }
     )
     return out

@@ -245,6 +245,7 @@ class Supervisor:
         self.max_step_mm = max_step_mm  # per axis, mm per cycle (None: the jump check is off)
         self.counters = counters
         self.x = x_mm  # float64 array, the step's measured positions (written in place)
+        self.lsb_mm = [C.POSITION_LSB_MM] * len(node_ids)  # mm per count of 0x6601:01, per axis (configure sets it)
         self.fresh = [False] * n
         self.n_fresh = 0  # TPDOs fresh in this cycle
         self.collecting = False  # between SYNC and the TPDO deadline
@@ -316,20 +317,20 @@ class Supervisor:
                 c["tpdo_stale"] += 1
                 self.status[i] = status
                 self.pos[i] = pos
-                self.x[i] = C.position_mm(pos)
+                self.x[i] = pos * self.lsb_mm[i]
             else:  # two different answers to one SYNC, none owed: one of them is not the drive's
                 self.latch(
                     "tpdo-conflict",
                     i,
-                    f"a second, different TPDO in one cycle (position {C.position_mm(self.pos[i]):.4f} then "
-                    f"{C.position_mm(pos):.4f} mm, status 0x{self.status[i]:04X} then 0x{status:04X})",
+                    f"a second, different TPDO in one cycle (position {self.pos[i] * self.lsb_mm[i]:.4f} then "
+                    f"{pos * self.lsb_mm[i]:.4f} mm, status 0x{self.status[i]:04X} then 0x{status:04X})",
                 )
         else:
             self.fresh[i] = True
             self.n_fresh += 1
             self.status[i] = status
             self.pos[i] = pos
-            self.x[i] = C.position_mm(pos)
+            self.x[i] = pos * self.lsb_mm[i]
             c["tpdo_fresh"] += 1
 
     def on_heartbeat(self, i: int, state: int, t_node: float, t_wall: float) -> None:
