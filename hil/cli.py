@@ -170,6 +170,43 @@ class _NodeIds(argparse.Action):
         setattr(namespace, self.dest, ids + list(values))
 
 
+class _PerNode(argparse.Action):
+    """A per-node option: ``NODE=VALUE`` (repeat the option for more nodes) or one ``VALUE`` for every node;
+    a node given twice, or VALUE for all next to a NODE=VALUE, is refused in one line."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        given = dict(getattr(namespace, self.dest, None) or {})
+        node, sep, value = values.partition("=")
+        if sep:
+            if not node.strip().isdigit() or not NODE_ID_MIN <= int(node) <= NODE_ID_MAX:
+                raise argparse.ArgumentError(self, f"{values!r}: NODE=VALUE with NODE {NODE_ID_MIN}..{NODE_ID_MAX}")
+            key = int(node)
+        else:
+            key, value = None, values
+        if not value.strip():
+            raise argparse.ArgumentError(self, f"{values!r}: NODE=VALUE or VALUE (for every node), VALUE not empty")
+        if key in given or (given and (key is None or None in given)):
+            raise argparse.ArgumentError(
+                self, f"{values!r}: each node once (NODE=VALUE, repeated), or one VALUE for every node"
+            )
+        given[key] = value.strip()
+        setattr(namespace, self.dest, given)
+
+
+def _per_node(given: dict | None, ids: list[int], option: str) -> dict:
+    """A _PerNode option's values for the run's node ids (a NODE not among them is refused in one line)."""
+    from hil.errors import HilError
+
+    if not given:
+        return {}
+    if None in given:
+        return dict.fromkeys(ids, given[None])
+    unknown = sorted(set(given) - set(ids))
+    if unknown:
+        raise HilError(f"{option} {unknown[0]}=...: node {unknown[0]} is not one of the run's node ids {ids}")
+    return dict(given)
+
+
 def _common(p, *, controller_side: bool) -> None:
     p.add_argument(
         "scenario", metavar="SCENARIO", type=text("scenario"), help="built-in scenario name or path of a TOML file"
@@ -431,6 +468,20 @@ def register(sub) -> None:
     )
     _common(ctl, controller_side=False)
     _controller_args(ctl)
+    ctl.add_argument(
+        "--position-unit",
+        action=_PerNode,
+        metavar="[NODE=]UNIT",
+        help="unit of the drive's axis position 0x6601:01 where it has no 0x6601:02/03 to say it: nm, 0.01um, "
+        "0.1um, um, 0.01mm, 0.1mm, mm (NODE=UNIT, repeat for more nodes, or one UNIT for all; default: 0.1um)",
+    )
+    ctl.add_argument(
+        "--drive-eds",
+        action=_PerNode,
+        metavar="[NODE=]FILE",
+        help="the drive's EDS/DCF: its object list replaces probing which optional objects it has (NODE=FILE, "
+        "repeat for more nodes, or one FILE for all)",
+    )
     ctl.set_defaults(func=_controller)
 
     bl = hsub.add_parser("busload", help="bus load per control period of SYNC + TPDO1 + RPDO1 per drive")
@@ -874,12 +925,25 @@ def _run(args) -> int:
     return _finish(args, resolved, result, out_dir)
 
 
+def _drive_options(args, ids: list[int]) -> dict:
+    """run_controller's position_units and drive_eds from --position-unit and --drive-eds (checked first, in
+    one line each: a unit not in the list, an EDS/DCF not readable or without a mandatory object)."""
+    from hil.drive_objects import eds_objects, position_unit
+
+    units = _per_node(args.position_unit, ids, "--position-unit")
+    for unit in units.values():
+        position_unit(unit)
+    eds = {nid: eds_objects(path, nid) for nid, path in _per_node(args.drive_eds, ids, "--drive-eds").items()}
+    return {"position_units": [units.get(nid) for nid in ids], "drive_eds": eds}
+
+
 def _controller(args) -> int:
     from hil.bus import close_bus, open_bus
-    from hil.run import run_controller
+    from hil.run import check_node_ids, run_controller
 
     resolved = _resolved(args)
     ids = _node_ids(args, len(resolved["plant"]))
+    drive_options = _drive_options(args, check_node_ids(resolved, ids))
     out_dir = _before_run(args, resolved)
     config = _bus_config(args, allow_virtual_default=False)
     progress = _progress(args, resolved)
@@ -889,6 +953,7 @@ def _controller(args) -> int:
             bus,
             resolved,
             node_ids=ids,
+            **drive_options,
             wait_nodes_s=args.wait_nodes,
             bus_config=config,
             progress=progress,
