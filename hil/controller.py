@@ -690,6 +690,7 @@ class ControllerNode:
             status = self._set_state(nid, C.CW_HOLD, C.HOLD)
             unit, lsb_mm, source = self._position_unit(nid)
             self.supervisor.lsb_mm[self.node_ids.index(nid)] = lsb_mm
+            missing.sort()
             self.drive_objects[nid] = {"missing": missing, "position_unit": unit, "position_unit_from": source}
             if missing:
                 print(self._missing_warning(nid, missing), file=sys.stderr)

@@ -6,9 +6,340 @@ canopen's own Network thread on a private virtual channel; nothing of hil/drive.
 
 from __future__ import annotations
 
+import struct
+import threading
+import time
+
 import pytest
 
-from hil import codec as C
+canopen = pytest.importorskip("canopen")
+from canopen import objectdictionary as cod  # noqa: E402
+
+
+from hil import codec as C  # noqa: E402
+from hil.bus import close_bus, open_bus, parse_bus_spec  # noqa: E402
+from hil.errors import NodeError  # noqa: E402
+from hil.run import hil_summary, prepare, run_controller  # noqa: E402
+from hil.supervisor import SupervisionSettings  # noqa: E402
+from hil.testing import no_bus_leak  # noqa: E402, F401 - autouse
+
+START_MM = -55.0  # path1's start: where every foreign axis stands
+OPTIONAL = ("0x1029", "0x1401", "0x1801", "0x6314")
+#: mm per count of each unit a foreign drive may count in, and its CiA 408 prefix (0x6601:03)
+UNITS = {"0.1um": (1e-4, -7), "um": (1e-3, -6)}
+OWN_HOLD = 4000  # a foreign drive's own hold setpoint (16384 = 100 %): where 0x6314 is missing, HOLD opens it
+
+
+def _var(index, sub, name, dtype, access="rw", default=0):
+    v = cod.ODVariable(name, index, sub)
+    v.data_type, v.access_type, v.default = dtype, access, default
+    return v
+
+
+def _record(index, name, *members, entries="ro"):
+    r = cod.ODRecord(name, index)
+    r.add_member(_var(index, 0, "Highest sub-index supported", cod.UNSIGNED8, entries, max(m.subindex for m in members)))
+    for m in members:
+        r.add_member(m)
+    return r
+
+
+def standard_od(lacking=(), scaling=None) -> cod.ObjectDictionary:
+    """CiA 301 + CiA 408 objects only, none of hil/od.py: ``lacking`` leaves out optional objects (keys of
+    OPTIONAL), ``scaling`` = (unit, prefix) adds CiA 408's 0x6601:02/03."""
+    U8, U16, U32, I8, I16, I32 = cod.UNSIGNED8, cod.UNSIGNED16, cod.UNSIGNED32, cod.INTEGER8, cod.INTEGER16, cod.INTEGER32
+    od = cod.ObjectDictionary()
+    od.add_object(_var(0x1000, 0, "Device type", U32, "ro", 408))
+    od.add_object(_var(0x1001, 0, "Error register", U8, "ro"))
+    od.add_object(_var(0x1005, 0, "COB-ID SYNC", U32, "rw", 0x80))
+    od.add_object(_var(0x1006, 0, "Communication cycle period", U32))
+    od.add_object(_record(0x1016, "Consumer heartbeat time", _var(0x1016, 1, "Consumer 1", U32)))
+    od.add_object(_var(0x1017, 0, "Producer heartbeat time", U16))
+    od.add_object(
+        _record(0x1018, "Identity", *(_var(0x1018, k, f"sub {k}", U32, "ro", 0x1234 if k == 1 else 0) for k in (1, 2, 3, 4)))
+    )
+    if "0x1029" not in lacking:
+        od.add_object(_record(0x1029, "Error behaviour", _var(0x1029, 1, "Communication error", U8)))
+    pdos = [(0x1400, 0x1600, 0x200), (0x1800, 0x1A00, 0x180)]
+    if "0x1401" not in lacking:
+        pdos.append((0x1401, 0x1601, 0x300))
+    if "0x1801" not in lacking:
+        pdos.append((0x1801, 0x1A01, 0x280))
+    for comm, mapping, cob in pdos:
+        od.add_object(
+            _record(
+                comm,
+                f"PDO communication 0x{comm:04X}",
+                _var(comm, 1, "COB-ID", U32, "rw", 0x80000000 | cob),
+                _var(comm, 2, "Transmission type", U8, "rw", 1),
+                _var(comm, 5, "Event timer", U16),
+            )
+        )
+        od.add_object(_record(mapping, f"PDO mapping 0x{mapping:04X}", *(_var(mapping, k, f"entry {k}", U32) for k in range(1, 9)), entries="rw"))
+    od.add_object(_var(0x6040, 0, "Control word", U16))
+    od.add_object(_var(0x6041, 0, "Status word", U16, "ro"))
+    od.add_object(_var(0x6042, 0, "Device mode", I8, "rw", 1))
+    od.add_object(_var(0x6043, 0, "Control mode", I8, "rw", 2))
+    od.add_object(_record(0x6300, "Spool setpoint", _var(0x6300, 1, "Setpoint", I16)))
+    od.add_object(_record(0x6301, "Spool actual", _var(0x6301, 1, "Actual", I16, "ro")))
+    if "0x6314" not in lacking:
+        od.add_object(_record(0x6314, "Hold setpoint", _var(0x6314, 1, "Hold setpoint", I16)))
+    position = [_var(0x6601, 1, "Axis position actual", I32, "ro")]
+    if scaling is not None:
+        position += [_var(0x6601, 2, "Unit", U8, "ro", scaling[0]), _var(0x6601, 3, "Prefix", I8, "ro", scaling[1])]
+    od.add_object(_record(0x6601, "Axis position actual", *position))
+    return od
+
+
+class ForeignDrive:
+    """A CiA 408 drive built from python-canopen's LocalNode (SDO server, NMT slave, heartbeat) and standard
+    objects only; canopen's Network thread serves it. Synchronous RPDO1 (0x6040, 0x6300:01) acts at the next
+    SYNC, TPDO1 (0x6041, 0x6601:01, 0x6301:01) answers every SYNC, in OPERATIONAL only (CiA 301). Spool by
+    state: ACTIVE the setpoint, HOLD the hold setpoint (0x6314:01 where it has one, else OWN_HOLD), else 0
+    (fail-safe). ``switch_s``: a control word written by SDO shows in the status word only this much later (a
+    valve's transition time); by RPDO at once. ``unit_mm``: mm per count of 0x6601:01."""
+
+    def __init__(self, network, node_id, od, *, unit_mm=1e-4, switch_s=0.0):
+        self.node = network.create_node(node_id, od)
+        self.node_id, self.network, self.unit_mm, self.switch_s = node_id, network, unit_mm, switch_s
+        self.has_hold = 0x6314 in od
+        self.state, self.target, self.switch_at = C.INIT, C.INIT, 0.0
+        self.x_mm, self.spool, self.setpoint = START_MM, 0, 0
+        self.rpdo, self.lock = None, threading.Lock()
+        self.sdo_requests: list[tuple[int, int]] = []  # (index, sub) of every SDO request it got
+        self.node.add_read_callback(self._read)
+        self.node.add_write_callback(self._write)
+        network.subscribe(0x80, self._on_sync)
+        network.subscribe(0x200 + node_id, self._on_rpdo)
+        network.subscribe(0x600 + node_id, self._on_sdo_request)
+        self.node.nmt.state = "PRE-OPERATIONAL"
+
+    @property
+    def operational(self) -> bool:
+        return self.node.nmt.state == "OPERATIONAL"
+
+    def stored(self, index: int, sub: int) -> int:
+        """An object's value as last written (its default before), past the read callback."""
+        var = self.node.object_dictionary[index]
+        var = var[sub] if not isinstance(var, cod.ODVariable) else var
+        data = self.node.data_store.get(index, {}).get(sub)
+        return var.decode_raw(data) if data is not None else var.default
+
+    def hold_setpoint(self) -> int:
+        return self.stored(0x6314, 1) if self.has_hold else OWN_HOLD
+
+    def _settle(self) -> None:
+        if self.state != self.target and time.monotonic() >= self.switch_at:
+            self.state = self.target
+        self.spool = {C.ACTIVE: self.setpoint, C.HOLD: self.hold_setpoint()}.get(self.state, 0)
+
+    @staticmethod
+    def _target(cw: int) -> int:
+        d, h, m = cw & C.CW_D, cw & C.CW_H, cw & C.CW_M
+        return C.ACTIVE if d and h and m else C.HOLD if d and h else C.DISABLED if d else C.INIT
+
+    def _read(self, index, subindex, od):
+        with self.lock:
+            self._settle()
+            if index == 0x6041:
+                return self.state
+            if (index, subindex) == (0x6601, 1):
+                return int(round(self.x_mm / self.unit_mm))
+            if (index, subindex) == (0x6301, 1):
+                return self.spool
+        return None
+
+    def _write(self, index, subindex, od, data):
+        if index == 0x6040:
+            (cw,) = struct.unpack("<H", data)
+            with self.lock:
+                self.target, self.switch_at = self._target(cw), time.monotonic() + self.switch_s
+                self._settle()
+
+    def _on_sdo_request(self, can_id, data, timestamp):
+        self.sdo_requests.append(struct.unpack_from("<HB", data, 1))
+
+    def _on_rpdo(self, can_id, data, timestamp):
+        if self.operational and len(data) == 4:
+            self.rpdo = struct.unpack("<Hh", data)
+
+    def _on_sync(self, can_id, data, timestamp):
+        if not self.operational:
+            return
+        with self.lock:
+            if self.rpdo is not None:
+                cw, self.setpoint = self.rpdo
+                self.rpdo = None
+                self.target = self.state = self._target(cw)
+            self._settle()
+            period_s = (self.stored(0x1006, 0) or 1000) * 1e-6
+            self.x_mm += self.spool / C.SETPOINT_FULL_SCALE * 10.0 * period_s  # 10 mm/s at full opening
+            frame = struct.pack("<HiH", self.state, int(round(self.x_mm / self.unit_mm)), self.spool & 0xFFFF)
+        self.network.send_message(0x180 + self.node_id, frame)
+
+
+@pytest.fixture(scope="module")
+def short(scenarios):
+    return prepare(scenarios.resolved("path1", duration_s=0.1))
+
+
+def run_foreign(resolved, drives_spec, **kw):
+    """Two ForeignDrives (nodes 1, 2; ``drives_spec`` = one dict of ForeignDrive/standard_od keywords per
+    drive) on a private virtual channel, the controller on its own handle: (result or the NodeError, drives)."""
+    spec = parse_bus_spec("virtual")
+    net = canopen.Network()
+    net.connect(interface="virtual", channel=spec["channel"])
+    bus = open_bus(spec)
+    try:
+        drives = []
+        for nid, d in enumerate(drives_spec, start=1):
+            od = standard_od(d.get("lacking", ()), d.get("scaling"))
+            drives.append(ForeignDrive(net, nid, od, unit_mm=d.get("unit_mm", 1e-4), switch_s=d.get("switch_s", 0.0)))
+        settings = SupervisionSettings(state_timeout_s=kw.pop("state_timeout_s", 1.0))
+        try:
+            result = run_controller(bus, resolved, node_ids=[1, 2], settings=settings, bus_config=spec, **kw)
+        except NodeError as exc:
+            result = exc
+        time.sleep(0.05)  # canopen's thread takes in the last frames (the NMT pre-operational)
+        return result, drives
+    finally:
+        close_bus(bus)
+        net.disconnect()
+
+
+def _stopped_safe(res, drives, disabled=()) -> None:
+    """Every drive, from its own side: the safe state the stop commanded, spool 0, out of OPERATIONAL."""
+    assert res.fault is None, res.fault.message()
+    assert res.stop.unconfirmed == [] and sorted(res.stop.confirmed) == [1, 2]
+    for d in drives:
+        want = C.DISABLED if d.node_id in disabled else C.HOLD
+        assert d.state == want, (d.node_id, C.DEVICE_STATE_NAMES.get(d.state))
+        assert d.spool == 0
+        assert d.node.nmt.state == "PRE-OPERATIONAL"
+
+
+def test_a_foreign_drive_with_every_object_runs_without_warning(short, capsys):
+    res, drives = run_foreign(short, [{}, {}])
+    _stopped_safe(res, drives)
+    assert "warning" not in capsys.readouterr().err
+    objects = hil_summary(res)["drive_objects"]
+    assert objects == {str(n): {"missing": [], "position_unit": "0.1um", "position_unit_from": "default"} for n in (1, 2)}
+    assert res.sim.x_mm[0, 0] == pytest.approx(START_MM)
+
+
+@pytest.mark.parametrize("lacking", OPTIONAL)
+def test_a_foreign_drive_lacking_an_optional_object_is_run_and_stopped_safe(short, capsys, lacking):
+    res, drives = run_foreign(short, [{"lacking": (lacking,)}, {}])
+    disabled = (1,) if lacking == "0x6314" else ()
+    _stopped_safe(res, drives, disabled)
+    err = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
+    assert len(err) == 1 and err[0].startswith(f"drsc: warning: node 1 has no {lacking} ("), err
+    if lacking == "0x6314":
+        assert "the safe stop commands DISABLED" in err[0]
+        assert drives[0].hold_setpoint() == OWN_HOLD  # its HOLD would have opened the valve: DISABLED closed it
+    summary = hil_summary(res)
+    assert summary["drive_objects"]["1"]["missing"] == [lacking]
+    assert summary["drive_objects"]["2"]["missing"] == []
+    assert summary["drives_after_stop"] == {"1": "DISABLED" if disabled else "HOLD", "2": "HOLD"}
+
+
+def test_a_foreign_drive_lacking_every_optional_object(short, capsys):
+    res, drives = run_foreign(short, [{"lacking": OPTIONAL}, {"lacking": OPTIONAL}])
+    _stopped_safe(res, drives, disabled=(1, 2))
+    err = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
+    assert [line.split(" has no ")[0] for line in err] == ["drsc: warning: node 1", "drsc: warning: node 2"]
+    assert hil_summary(res)["drive_objects"]["2"]["missing"] == list(OPTIONAL)
+
+
+def test_a_mandatory_object_missing_is_refused_in_one_line(short):
+    """A drive without the axis position 0x6601 (its scaling probe finds nothing either): exit 2's one line."""
+    spec = parse_bus_spec("virtual")
+    net = canopen.Network()
+    net.connect(interface="virtual", channel=spec["channel"])
+    bus = open_bus(spec)
+    try:
+        od = standard_od()
+        del od[0x6601]
+        ForeignDrive(net, 1, od)
+        ForeignDrive(net, 2, standard_od())
+        with pytest.raises(NodeError) as exc:
+            run_controller(bus, short, node_ids=[1, 2], bus_config=spec)
+        assert str(exc.value) == "node 1: SDO read 0x6601:1 aborted with 0x06020000 (object does not exist)"
+    finally:
+        close_bus(bus)
+        net.disconnect()
+
+
+def test_a_drive_in_um_with_cia408_scaling_reads_the_right_mm(short):
+    res, drives = run_foreign(short, [{"unit_mm": 1e-3, "scaling": (0x01, -6)}, {}])
+    _stopped_safe(res, drives)
+    assert res.sim.x_mm[0, 0] == pytest.approx(START_MM) and res.drives[1]["position_mm"] == pytest.approx(START_MM)
+    assert hil_summary(res)["drive_objects"]["1"] == {
+        "missing": [],
+        "position_unit": "um",
+        "position_unit_from": "drive 0x6601:02/03",
+    }
+
+
+def test_a_drive_in_um_without_scaling_objects_needs_position_unit(short):
+    res, drives = run_foreign(short, [{"unit_mm": 1e-3}, {}])
+    assert isinstance(res, NodeError)  # read as 0.1 um: -5.5 mm, 49.5 mm from the start, refused
+    assert str(res).startswith("node 1: the axis is at -5.500 mm")
+    res, drives = run_foreign(short, [{"unit_mm": 1e-3}, {}], position_units=["um", None])
+    _stopped_safe(res, drives)
+    assert res.drives[1]["position_mm"] == pytest.approx(START_MM)
+    assert hil_summary(res)["drive_objects"]["1"]["position_unit_from"] == "--position-unit"
+
+
+def test_a_position_unit_that_contradicts_the_drive_is_refused(short):
+    res, _ = run_foreign(short, [{"unit_mm": 1e-3, "scaling": (0x01, -6)}, {}], position_units=["mm", None])
+    assert isinstance(res, NodeError)
+    assert str(res) == "node 1: --position-unit mm but the drive counts 0x6601:01 in um (0x6601:02/03)"
+
+
+def test_a_slow_drive_is_waited_for(short):
+    """Its status word follows a control word written by SDO 20 ms later: configure waits (--state-timeout-ms)."""
+    res, drives = run_foreign(short, [{"switch_s": 0.02}, {"switch_s": 0.02}])
+    _stopped_safe(res, drives)
+    res, _ = run_foreign(short, [{"switch_s": 0.02}, {}], state_timeout_s=0.005)
+    assert isinstance(res, NodeError) and "within --state-timeout-ms 5" in str(res)
+
+
+def test_with_its_eds_the_controller_does_not_probe(short, tmp_path, capsys):
+    """--drive-eds: the object list from the drive's EDS (canopen's parser); no SDO to an object it lacks."""
+    from hil.drive_objects import eds_objects
+
+    path = tmp_path / "foreign.eds"
+    cod.export_od(standard_od(("0x1029", "0x6314"), (0x01, -6)), str(path), doc_type="eds")
+    listed = eds_objects(str(path), 1)
+    res, drives = run_foreign(
+        short,
+        [{"lacking": ("0x1029", "0x6314"), "unit_mm": 1e-3, "scaling": (0x01, -6)}, {}],
+        drive_eds={1: listed},
+    )
+    _stopped_safe(res, drives, disabled=(1,))
+    asked = {index for index, _sub in drives[0].sdo_requests}
+    assert 0x1029 not in asked and 0x6314 not in asked and 0x1401 in asked
+    assert hil_summary(res)["drive_objects"]["1"] == {
+        "missing": ["0x1029", "0x6314"],
+        "position_unit": "um",
+        "position_unit_from": "drive 0x6601:02/03",
+    }
+    assert len([ln for ln in capsys.readouterr().err.splitlines() if "warning" in ln]) == 1
+
+
+def test_an_eds_without_a_mandatory_object_is_refused(tmp_path):
+    from hil.drive_objects import eds_objects
+    from hil.errors import HilError
+
+    od = standard_od()
+    del od[0x6301]
+    path = tmp_path / "bad.eds"
+    cod.export_od(od, str(path), doc_type="eds")
+    with pytest.raises(HilError, match=r"lacks mandatory object\(s\) 0x6301:01 \(spool position actual\)$"):
+        eds_objects(str(path), 1)
+
+
 
 
 @pytest.mark.parametrize(
