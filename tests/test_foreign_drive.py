@@ -376,3 +376,36 @@ def test_emcy_classes_agree_with_canopen():
         theirs = EmcyError(code, 0, b"", 0.0).get_desc().lower()
         ours = next((label for value, mask, label in C.EMCY_CLASSES if code & mask == value), "")
         assert ours.startswith(theirs) if theirs else ours == "", (hex(code), ours, theirs)
+def test_drsc_hil_controller_runs_a_foreign_drive_in_um(capsys, tmp_path):
+    """The command line: --position-unit 1=um and --drive-eds 2=FILE (a drive without 0x1029), exit 0."""
+    import json
+
+    from drsc_rt import cli
+
+    eds = tmp_path / "node2.eds"
+    cod.export_od(standard_od(("0x1029",)), str(eds), doc_type="eds")
+    spec = parse_bus_spec("virtual")
+    net = canopen.Network()
+    net.connect(interface="virtual", channel=spec["channel"])
+    try:
+        drives = [
+            ForeignDrive(net, 1, standard_od(), unit_mm=1e-3),
+            ForeignDrive(net, 2, standard_od(("0x1029",))),
+        ]
+        argv = ["hil", "controller", "path1", "-i", "virtual", "-c", spec["channel"], "--duration", "0.1"]
+        code = cli.main([*argv, "--position-unit", "1=um", "--drive-eds", f"2={eds}", "--json"])
+        out, err = capsys.readouterr()
+        time.sleep(0.05)
+    finally:
+        net.disconnect()
+    assert code == 0, err
+    summary = json.loads(out)
+    assert summary["drive_objects"] == {
+        "1": {"missing": [], "position_unit": "um", "position_unit_from": "--position-unit"},
+        "2": {"missing": ["0x1029"], "position_unit": "0.1um", "position_unit_from": "default"},
+    }
+    assert summary["drives"]["1"]["position_mm"] == pytest.approx(START_MM)
+    assert summary["drives_after_stop"] == {"1": "HOLD", "2": "HOLD"}
+    assert [ln for ln in err.splitlines() if "warning" in ln][0].startswith("drsc: warning: node 2 has no 0x1029")
+    assert all(d.state == C.HOLD and d.spool == 0 and d.node.nmt.state == "PRE-OPERATIONAL" for d in drives)
+    assert 0x1029 not in {index for index, _ in drives[1].sdo_requests}  # the EDS said so: not even probed
