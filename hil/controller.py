@@ -669,16 +669,15 @@ class ControllerNode:
             self.sdo_write(nid, 0x6043, 0, 2, 1)  # control mode: spool position closed loop
             missing: list[str] = []
             # hold setpoint: spool centred
-            if self._optional(nid, "0x6314", missing, lambda: self.sdo_write(nid, 0x6314, 1, 0, 2)):
+            if self._optional(nid, "0x6314", missing, 0, 2):
                 if self.sdo_read(nid, 0x6314, 1, signed=True) != 0:
                     raise NodeError(f"node {nid}: the hold setpoint 0x6314:01 does not read back as 0")
             else:
                 self.no_hold_setpoint.add(nid)
             self._map_pdo(nid, 0x1400, 0x1600, C.COB_RPDO1 + nid, OD.DEFAULT_RPDO1_MAP, self.rpdo_timeout_ms)
             self._map_pdo(nid, 0x1800, 0x1A00, C.COB_TPDO1 + nid, OD.DEFAULT_TPDO1_MAP, None)
-            for key, comm, cob in (("0x1401", 0x1401, C.COB_RPDO2), ("0x1801", 0x1801, C.COB_TPDO2)):
-                off = OD.PDO_DISABLED | (cob + nid)
-                self._optional(nid, key, missing, lambda c=comm, v=off: self.sdo_write(nid, c, 1, v, 4))
+            for key, cob in (("0x1401", C.COB_RPDO2), ("0x1801", C.COB_TPDO2)):
+                self._optional(nid, key, missing, OD.PDO_DISABLED | (cob + nid), 4)  # RPDO2/TPDO2 off
             if "0x1401" not in missing:
                 # RPDO2's deadline is not the master's to set (RPDO2 is off): the value found is the one kept
                 self.configured[nid][(0x1401, 5)] = (self.sdo_read(nid, 0x1401, 5), 2)
@@ -686,7 +685,7 @@ class ControllerNode:
             self.sdo_write(nid, 0x1006, 0, int(round(self.dt_s * 1e6)), 4)
             self.sdo_write(nid, 0x1017, 0, self.heartbeat_ms, 2)
             # communication error: to pre-operational
-            self._optional(nid, "0x1029", missing, lambda: self.sdo_write(nid, 0x1029, 1, 0, 1))
+            self._optional(nid, "0x1029", missing, 0, 1)
             status = self._set_state(nid, C.CW_HOLD, C.HOLD)
             unit, lsb_mm, source = self._position_unit(nid)
             self.supervisor.lsb_mm[self.node_ids.index(nid)] = lsb_mm
@@ -726,18 +725,20 @@ class ControllerNode:
         self.check_configuration()
         return info
 
-    def _optional(self, nid: int, key: str, missing: list, write) -> bool:
-        """Write optional object ``key`` (drive_objects.OPTIONAL) with ``write()``: True when the drive has it.
+    def _optional(self, nid: int, key: str, missing: list, value: int, size: int) -> bool:
+        """Write ``value`` (``size`` bytes) into optional object ``key`` (drive_objects.OPTIONAL's index and
+        sub-index): True when the drive has it.
 
         Absent (its EDS/DCF does not list it, or the write aborts with "object" / "sub-index does not
         exist"): ``key`` is added to ``missing``, False. Any other abort is an error, as for every object.
         """
+        index, sub = DO.OPTIONAL[key][0]
         listed = self.drive_eds.get(nid)
-        if listed is not None and DO.OPTIONAL[key][0] not in listed:
+        if listed is not None and (index, sub) not in listed:
             missing.append(key)
             return False
         try:
-            write()
+            self.sdo_write(nid, index, sub, value, size)
         except SdoAbort as exc:
             if exc.code not in DO.ABSENT:
                 raise

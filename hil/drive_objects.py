@@ -110,8 +110,7 @@ def unit_of_prefix(node_id: int, unit: int, prefix: int) -> tuple[str, float]:
         if p == prefix:
             return name, lsb
     raise NodeError(
-        f"node {node_id}: 0x6601:03 (position prefix) is {prefix}, not one of -9..-3 "
-        f"({', '.join(POSITION_UNITS)})"
+        f"node {node_id}: 0x6601:03 (position prefix) is {prefix}, not one of -9..-3 ({', '.join(POSITION_UNITS)})"
     )
 
 

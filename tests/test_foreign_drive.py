@@ -15,7 +15,6 @@ import pytest
 canopen = pytest.importorskip("canopen")
 from canopen import objectdictionary as cod  # noqa: E402
 
-
 from hil import codec as C  # noqa: E402
 from hil.bus import close_bus, open_bus, parse_bus_spec  # noqa: E402
 from hil.errors import NodeError  # noqa: E402
@@ -38,7 +37,9 @@ def _var(index, sub, name, dtype, access="rw", default=0):
 
 def _record(index, name, *members, entries="ro"):
     r = cod.ODRecord(name, index)
-    r.add_member(_var(index, 0, "Highest sub-index supported", cod.UNSIGNED8, entries, max(m.subindex for m in members)))
+    r.add_member(
+        _var(index, 0, "Highest sub-index supported", cod.UNSIGNED8, entries, max(m.subindex for m in members))
+    )
     for m in members:
         r.add_member(m)
     return r
@@ -47,7 +48,14 @@ def _record(index, name, *members, entries="ro"):
 def standard_od(lacking=(), scaling=None) -> cod.ObjectDictionary:
     """CiA 301 + CiA 408 objects only, none of hil/od.py: ``lacking`` leaves out optional objects (keys of
     OPTIONAL), ``scaling`` = (unit, prefix) adds CiA 408's 0x6601:02/03."""
-    U8, U16, U32, I8, I16, I32 = cod.UNSIGNED8, cod.UNSIGNED16, cod.UNSIGNED32, cod.INTEGER8, cod.INTEGER16, cod.INTEGER32
+    U8, U16, U32, I8, I16, I32 = (
+        cod.UNSIGNED8,
+        cod.UNSIGNED16,
+        cod.UNSIGNED32,
+        cod.INTEGER8,
+        cod.INTEGER16,
+        cod.INTEGER32,
+    )
     od = cod.ObjectDictionary()
     od.add_object(_var(0x1000, 0, "Device type", U32, "ro", 408))
     od.add_object(_var(0x1001, 0, "Error register", U8, "ro"))
@@ -56,7 +64,9 @@ def standard_od(lacking=(), scaling=None) -> cod.ObjectDictionary:
     od.add_object(_record(0x1016, "Consumer heartbeat time", _var(0x1016, 1, "Consumer 1", U32)))
     od.add_object(_var(0x1017, 0, "Producer heartbeat time", U16))
     od.add_object(
-        _record(0x1018, "Identity", *(_var(0x1018, k, f"sub {k}", U32, "ro", 0x1234 if k == 1 else 0) for k in (1, 2, 3, 4)))
+        _record(
+            0x1018, "Identity", *(_var(0x1018, k, f"sub {k}", U32, "ro", 0x1234 if k == 1 else 0) for k in (1, 2, 3, 4))
+        )
     )
     if "0x1029" not in lacking:
         od.add_object(_record(0x1029, "Error behaviour", _var(0x1029, 1, "Communication error", U8)))
@@ -75,7 +85,14 @@ def standard_od(lacking=(), scaling=None) -> cod.ObjectDictionary:
                 _var(comm, 5, "Event timer", U16),
             )
         )
-        od.add_object(_record(mapping, f"PDO mapping 0x{mapping:04X}", *(_var(mapping, k, f"entry {k}", U32) for k in range(1, 9)), entries="rw"))
+        od.add_object(
+            _record(
+                mapping,
+                f"PDO mapping 0x{mapping:04X}",
+                *(_var(mapping, k, f"entry {k}", U32) for k in range(1, 9)),
+                entries="rw",
+            )
+        )
     od.add_object(_var(0x6040, 0, "Control word", U16))
     od.add_object(_var(0x6041, 0, "Status word", U16, "ro"))
     od.add_object(_var(0x6042, 0, "Device mode", I8, "rw", 1))
@@ -223,7 +240,9 @@ def test_a_foreign_drive_with_every_object_runs_without_warning(short, capsys):
     _stopped_safe(res, drives)
     assert "warning" not in capsys.readouterr().err
     objects = hil_summary(res)["drive_objects"]
-    assert objects == {str(n): {"missing": [], "position_unit": "0.1um", "position_unit_from": "default"} for n in (1, 2)}
+    assert objects == {
+        str(n): {"missing": [], "position_unit": "0.1um", "position_unit_from": "default"} for n in (1, 2)
+    }
     assert res.sim.x_mm[0, 0] == pytest.approx(START_MM)
 
 
@@ -340,8 +359,6 @@ def test_an_eds_without_a_mandatory_object_is_refused(tmp_path):
         eds_objects(str(path), 1)
 
 
-
-
 @pytest.mark.parametrize(
     ("code", "text"),
     [
@@ -376,6 +393,8 @@ def test_emcy_classes_agree_with_canopen():
         theirs = EmcyError(code, 0, b"", 0.0).get_desc().lower()
         ours = next((label for value, mask, label in C.EMCY_CLASSES if code & mask == value), "")
         assert ours.startswith(theirs) if theirs else ours == "", (hex(code), ours, theirs)
+
+
 def test_drsc_hil_controller_runs_a_foreign_drive_in_um(capsys, tmp_path):
     """The command line: --position-unit 1=um and --drive-eds 2=FILE (a drive without 0x1029), exit 0."""
     import json
