@@ -19,6 +19,13 @@ the status word 0x6041 until it shows the state asked for, at most
 ``state_timeout_s`` (a real valve takes time for a transition; a fault state
 ends the wait at once). The master produces its own heartbeat (0x700 +
 ``master_node_id``) once every drive is configured, before NMT start.
+Of these objects 0x1029, RPDO2/TPDO2 (0x1401/0x1801) and 0x6314 are
+optional (hil/drive_objects.py): a write aborted "object / sub-index does
+not exist", or an EDS/DCF (``drive_eds``) without them, marks them missing
+(``drive_objects``, one warning line per node on stderr), and a drive
+without 0x6314 is stopped in DISABLED instead of HOLD. The unit of
+0x6601:01 is the drive's 0x6601:02/03 where it has them, else
+``position_units`` (default 0.1 um).
 
 Per control period k (one thread does all of it: CAN I/O and the tick):
 
