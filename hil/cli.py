@@ -302,6 +302,14 @@ def _controller_args(p) -> None:
         "until it shows the state), ms (default: %(default)g)",
     )
     p.add_argument(
+        "--start-hold-ms",
+        type=number(0.0, 3_600_000.0),
+        default=0.0,
+        metavar="MS",
+        help="at the run's start a drive may still report HOLD for 10 cycles or this long, whichever is longer "
+        "(a valve slow to switch HOLD -> ACTIVE), ms (default: %(default)g: the 10 cycles)",
+    )
+    p.add_argument(
         "--tpdo-timeout-ms",
         type=number(1e-3, 60000.0),
         metavar="MS",
@@ -821,6 +829,7 @@ def _run_options(args) -> dict:
         readback_period_s=args.readback_ms * 1e-3,
         jump_margin=args.jump_margin,
         nmt_broadcast=args.nmt_broadcast,
+        start_hold_s=args.start_hold_ms * 1e-3,
     )
     return {
         "mode": args.mode,

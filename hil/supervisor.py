@@ -160,7 +160,10 @@ class SupervisionSettings:
     confirmation, STOP_ATTEMPTS attempts of HOLD + SYNC, each waiting for the TPDOs and then asking the
     unconfirmed drives' status word over SDO, within about this time per drive; ``nmt_broadcast``: NMT
     commands to all nodes (node id 0) instead of one per drive; ``readback_period_s``: during the run one
-    SDO read of a configured object every this long, in the background of the cycle (0: off).
+    SDO read of a configured object every this long, in the background of the cycle (0: off);
+    ``start_hold_s``: at the run's start a drive may still show HOLD (not yet ACTIVE) for START_HOLD_CYCLES
+    cycles or this long (cycles x dt), whichever is longer: a valve slow to switch HOLD -> ACTIVE (0: the
+    cycles only).
     """
 
     tpdo_timeout_s: float | None = None
@@ -177,6 +180,7 @@ class SupervisionSettings:
     stop_timeout_s: float = 0.3
     nmt_broadcast: bool = False
     readback_period_s: float = 0.02
+    start_hold_s: float = 0.0
 
     def __post_init__(self):
         for name, value, lo, hi in (
@@ -186,6 +190,7 @@ class SupervisionSettings:
             ("max_lateness_s", self.max_lateness_s, 0.0, 3600.0),
             ("stop_timeout_s", self.stop_timeout_s, 0.02, 60.0),
             ("readback_period_s", self.readback_period_s, 0.0, 60.0),
+            ("start_hold_s", self.start_hold_s, 0.0, 3600.0),
         ):
             if value is not None and not (math.isfinite(value) and lo <= value <= hi):
                 raise NodeError(f"{name} = {value!r}: must be a finite number in [{lo:g}, {hi:g}] s")
@@ -254,6 +259,8 @@ class Supervisor:
         self.pos = [0] * n  # position counts of this cycle's TPDO per axis (to tell a duplicate from a conflict)
         self.misses = [0] * n
         self.seen_active = [False] * n  # the drive's status word has shown ACTIVE in this run
+        # cycles at the start in which HOLD is still accepted (a drive not yet seen ACTIVE)
+        self.start_hold_cycles = max(START_HOLD_CYCLES, math.ceil(settings.start_hold_s / dt_s - 1e-9))
         self.owed = [0] * n  # SYNCs a drive missed whose late TPDO has not come yet ...
         self.owed_until = [0] * n  # ... up to this cycle (a drive later than max_misses has faulted)
         self.x_prev = [None] * n  # the last measured position, mm, and ...
@@ -391,7 +398,7 @@ class Supervisor:
         # HOLD is what a drive reports until the first RPDO (cycle 0's) takes effect at the next SYNC; a drive
         # that answers late answers those SYNCs late too, so HOLD is accepted until it has been seen ACTIVE,
         # in the first START_HOLD_CYCLES cycles only (a drive that does not leave HOLD is a fault)
-        start_window = k < START_HOLD_CYCLES
+        start_window = k < self.start_hold_cycles
         max_step = self.max_step_mm
         x = self.x
         for i in range(n):

@@ -114,13 +114,17 @@ class ForeignDrive:
     SYNC, TPDO1 (0x6041, 0x6601:01, 0x6301:01) answers every SYNC, in OPERATIONAL only (CiA 301). Spool by
     state: ACTIVE the setpoint, HOLD the hold setpoint (0x6314:01 where it has one, else OWN_HOLD), else 0
     (fail-safe). ``switch_s``: a control word written by SDO shows in the status word only this much later (a
-    valve's transition time); by RPDO at once. ``unit_mm``: mm per count of 0x6601:01."""
+    valve's transition time); ``switch_syncs``: ACTIVE commanded by RPDO this many SYNCs later (the bus time of
+    a lockstep run; HOLD at once: a lockstep stop sends one SYNC per attempt, 3 in all, so a drive counting
+    its way back to HOLD in SYNCs would not get there in the stop; in realtime its windows are wall time).
+    ``unit_mm``: mm per count of 0x6601:01."""
 
-    def __init__(self, network, node_id, od, *, unit_mm=1e-4, switch_s=0.0):
+    def __init__(self, network, node_id, od, *, unit_mm=1e-4, switch_s=0.0, switch_syncs=0):
         self.node = network.create_node(node_id, od)
         self.node_id, self.network, self.unit_mm, self.switch_s = node_id, network, unit_mm, switch_s
         self.has_hold = 0x6314 in od
-        self.state, self.target, self.switch_at = C.INIT, C.INIT, 0.0
+        self.state, self.target, self.switch_at = C.INIT, C.INIT, None
+        self.switch_syncs, self.syncs_left = switch_syncs, 0
         self.x_mm, self.spool, self.setpoint = START_MM, 0, 0
         self.rpdo, self.lock = None, threading.Lock()
         self.sdo_requests: list[tuple[int, int]] = []  # (index, sub) of every SDO request it got
@@ -146,8 +150,8 @@ class ForeignDrive:
         return self.stored(0x6314, 1) if self.has_hold else OWN_HOLD
 
     def _settle(self) -> None:
-        if self.state != self.target and time.monotonic() >= self.switch_at:
-            self.state = self.target
+        if self.switch_at is not None and time.monotonic() >= self.switch_at:
+            self.state, self.switch_at = self.target, None
         self.spool = {C.ACTIVE: self.setpoint, C.HOLD: self.hold_setpoint()}.get(self.state, 0)
 
     @staticmethod
@@ -187,7 +191,14 @@ class ForeignDrive:
             if self.rpdo is not None:
                 cw, self.setpoint = self.rpdo
                 self.rpdo = None
-                self.target = self.state = self._target(cw)
+                target = self._target(cw)
+                if target != self.target:  # slow to open only: the way back to a safe state is at once
+                    slow = self.switch_syncs if target == C.ACTIVE else 0
+                    self.target, self.syncs_left, self.switch_at = target, slow, None
+            if self.state != self.target and self.switch_at is None:
+                if self.syncs_left <= 0:
+                    self.state = self.target
+                self.syncs_left -= 1
             self._settle()
             period_s = (self.stored(0x1006, 0) or 1000) * 1e-6
             self.x_mm += self.spool / C.SETPOINT_FULL_SCALE * 10.0 * period_s  # 10 mm/s at full opening
@@ -211,8 +222,11 @@ def run_foreign(resolved, drives_spec, **kw):
         drives = []
         for nid, d in enumerate(drives_spec, start=1):
             od = standard_od(d.get("lacking", ()), d.get("scaling"))
-            drives.append(ForeignDrive(net, nid, od, unit_mm=d.get("unit_mm", 1e-4), switch_s=d.get("switch_s", 0.0)))
-        settings = SupervisionSettings(state_timeout_s=kw.pop("state_timeout_s", 1.0))
+            keys = {k: d[k] for k in ("unit_mm", "switch_s", "switch_syncs") if k in d}
+            drives.append(ForeignDrive(net, nid, od, **keys))
+        settings = SupervisionSettings(
+            state_timeout_s=kw.pop("state_timeout_s", 1.0), start_hold_s=kw.pop("start_hold_s", 0.0)
+        )
         try:
             result = run_controller(bus, resolved, node_ids=[1, 2], settings=settings, bus_config=spec, **kw)
         except NodeError as exc:
@@ -322,6 +336,18 @@ def test_a_slow_drive_is_waited_for(short):
     _stopped_safe(res, drives)
     res, _ = run_foreign(short, [{"switch_s": 0.02}, {}], state_timeout_s=0.005)
     assert isinstance(res, NodeError) and "within --state-timeout-ms 5" in str(res)
+
+
+def test_a_drive_slow_to_go_active_needs_start_hold(short):
+    """HOLD -> ACTIVE by RPDO takes it 20 SYNCs (20 ms at path1's 1 ms): past the 10 cycles in which HOLD is
+    accepted at the start a fault (the stop still confirmed, HOLD, spool 0); with --start-hold-ms 30 a run."""
+    res, drives = run_foreign(short, [{"switch_syncs": 20}, {}])
+    assert res.fault is not None and res.fault.kind == "drive-state" and res.fault.node == 1
+    assert res.fault.cycle == 10
+    assert res.stop.unconfirmed == [] and all(d.state == C.HOLD and d.spool == 0 for d in drives)
+    res, drives = run_foreign(short, [{"switch_syncs": 20}, {}], start_hold_s=0.03)
+    _stopped_safe(res, drives)
+    assert res.log.status_word[25, 0] & C.SW_STATE_MASK == C.ACTIVE
 
 
 def test_with_its_eds_the_controller_does_not_probe(short, tmp_path, capsys):
