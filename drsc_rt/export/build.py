@@ -28,7 +28,9 @@ from drsc_rt.errors import DrscError
 __all__ = [
     "CFLAGS",
     "SOURCE_PATH",
+    "STEP_ARGTYPES",
     "STEP_PROTOTYPE",
+    "default_cache_dir",
     "ExportBuildError",
     "find_compiler",
     "build",
@@ -67,7 +69,8 @@ def find_compiler() -> str | None:
     return None
 
 
-def _cache_dir() -> Path:
+def default_cache_dir() -> Path:
+    """The folder compiled libraries are cached in: $DRSC_EXPORT_CACHE, else drsc_export_UID in the temp folder."""
     d = os.environ.get("DRSC_EXPORT_CACHE")
     if d:
         return Path(d)
@@ -93,7 +96,7 @@ def build(cache_dir: str | os.PathLike | None = None, source_dir: str | os.PathL
     step_h = source.with_suffix(".h").read_bytes()
     for part in (source.read_bytes(), step_h, layout_h.read_bytes(), cc.encode(), " ".join(CFLAGS).encode()):
         digest.update(part)
-    out_dir = Path(cache_dir) if cache_dir is not None else _cache_dir()
+    out_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     out_dir.mkdir(parents=True, exist_ok=True)
     suffix = ".dll" if sys.platform == "win32" else (".dylib" if sys.platform == "darwin" else ".so")
     lib = out_dir / f"libdrsc_step_{digest.hexdigest()[:16]}{suffix}"
@@ -110,17 +113,17 @@ def build(cache_dir: str | os.PathLike | None = None, source_dir: str | os.PathL
 
 _P = ctypes.c_void_p
 _I = ctypes.c_int64
-_STEP_ARGTYPES = [_P, _P, _I, _P, _I, _P, _P, _I, _P, _I, _P, _I]
+STEP_ARGTYPES = [_P, _P, _I, _P, _I, _P, _P, _I, _P, _I, _P, _I]
 
 #: ctypes prototype of the shared step signature (C reference and numba @cfunc):
 #: ``STEP_PROTOTYPE(address)`` is a callable taking the integers of ``step_args``
-STEP_PROTOTYPE = ctypes.CFUNCTYPE(_I, *_STEP_ARGTYPES)
+STEP_PROTOTYPE = ctypes.CFUNCTYPE(_I, *STEP_ARGTYPES)
 
 
 def load(cache_dir: str | os.PathLike | None = None, source_dir: str | os.PathLike | None = None) -> ctypes.CDLL:
     """The compiled C reference (or ``source_dir``'s drsc_step.c: see build) with its argument types set."""
     lib = ctypes.CDLL(str(build(cache_dir, source_dir)))
-    lib.drsc_step.argtypes = _STEP_ARGTYPES
+    lib.drsc_step.argtypes = STEP_ARGTYPES
     lib.drsc_step.restype = _I
     lib.drsc_run.argtypes = [_P, _P, _I, _P, _I, _P, _P, _I, _P, _P, _I, _I]
     lib.drsc_run.restype = _I

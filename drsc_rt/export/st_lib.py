@@ -164,7 +164,7 @@ def build(folder: str | os.PathLike, what: str = "st_lib", cache_dir: str | os.P
     digest = hashlib.sha256()
     for part in (text.encode(), c_shim.encode(), str(exe).encode(), cc.encode(), " ".join(CFLAGS).encode()):
         digest.update(part)
-    out_dir = Path(cache_dir) if cache_dir is not None else cbuild._cache_dir()
+    out_dir = Path(cache_dir) if cache_dir is not None else cbuild.default_cache_dir()
     tag = digest.hexdigest()[:16]
     suffix = ".dylib" if sys.platform == "darwin" else ".so"
     lib = out_dir / f"libdrsc_st_{tag}{suffix}"
@@ -202,7 +202,7 @@ def check_layout(lib: ctypes.CDLL, what: str) -> tuple[int, int]:
 def load(folder: str | os.PathLike, what: str = "st_lib", cache_dir: str | os.PathLike | None = None) -> ctypes.CDLL:
     """The library of ``folder`` with drsc_st_step's argument types set, its layout checked; ``lib.dims``."""
     lib = ctypes.CDLL(str(build(folder, what, cache_dir)))
-    lib.drsc_st_step.argtypes = cbuild._STEP_ARGTYPES
+    lib.drsc_st_step.argtypes = cbuild.STEP_ARGTYPES
     lib.drsc_st_step.restype = ctypes.c_int64
     lib.drsc_st_layout.argtypes = [ctypes.c_void_p]
     lib.drsc_st_layout.restype = ctypes.c_int64
