@@ -280,6 +280,24 @@ def _delta_ms(a, b):
     return None if a is None or b is None else 1e3 * (b - a)
 
 
+def _row_head(resolved: dict, interface: str, priority: int, rpdo_timeout_ms, tpdo_timeout_s, max_misses) -> dict:
+    """The keys every row starts with: the bus, the scenario's rate and size, the scheduling and the limits."""
+    sc = resolved["scenario"]
+    return {
+        "interface": interface,
+        "axes": len(resolved["plant"]),
+        "rate_khz": 1e-3 / sc["dt_s"],
+        "period_us": sc["dt_s"] * 1e6,
+        "duration_s": sc["duration_s"],
+        "substeps": sc["substeps"],
+        "priority": priority,
+        "spin_us": hil_spin_s() * 1e6,
+        "rpdo_timeout_ms": rpdo_timeout_ms,
+        "tpdo_timeout_us": None if tpdo_timeout_s is None else tpdo_timeout_s * 1e6,
+        "max_misses": max_misses,
+    }
+
+
 def measure(
     resolved: dict,
     priority: int,
@@ -305,26 +323,9 @@ def measure(
     sc = resolved["scenario"]
     dt_s, duration_s = sc["dt_s"], sc["duration_s"]
     spin_s = hil_spin_s()
-    row = {
-        "interface": interface,
-        "axes": len(resolved["plant"]),
-        "rate_khz": 1e-3 / dt_s,
-        "period_us": dt_s * 1e6,
-        "duration_s": duration_s,
-        "substeps": sc["substeps"],
-        "priority": priority,
-        "spin_us": spin_s * 1e6,
-        "rpdo_timeout_ms": rpdo_timeout_ms,
-        "tpdo_timeout_us": None if tpdo_timeout_s is None else tpdo_timeout_s * 1e6,
-        "max_misses": max_misses,
-        "bare_work_us": bare_work_s * 1e6,
-        "load_before": _load(),
-        "bare": None,
-        "bare_error": None,
-        "hil": None,
-        "hil_error": None,
-        "concurrent": None,
-    }
+    row = _row_head(resolved, interface, priority, rpdo_timeout_ms, tpdo_timeout_s, max_misses)
+    row.update(bare_work_us=bare_work_s * 1e6, load_before=_load(), bare=None, bare_error=None, hil=None,
+               hil_error=None, concurrent=None)  # fmt: skip
     steal0 = _steal_s()
     proc = cmd = None
     if bare_exe is not None and concurrent:
@@ -480,30 +481,9 @@ def measure_processes(
     sc = resolved["scenario"]
     dt_s, duration_s = sc["dt_s"], sc["duration_s"]
     spin_s = hil_spin_s()
-    row = {
-        "interface": "udp_multicast",
-        "processes": True,
-        "axes": len(resolved["plant"]),
-        "rate_khz": 1e-3 / dt_s,
-        "period_us": dt_s * 1e6,
-        "duration_s": duration_s,
-        "substeps": sc["substeps"],
-        "priority": priority,
-        "spin_us": spin_s * 1e6,
-        "rpdo_timeout_ms": rpdo_timeout_ms,
-        "tpdo_timeout_us": None if tpdo_timeout_s is None else tpdo_timeout_s * 1e6,
-        "max_misses": max_misses,
-        "max_lateness_ms": max_lateness_ms,
-        "bare_work_us": 0.0,
-        "load_before": _load(),
-        "bare": None,
-        "bare_error": None,
-        "hil": None,
-        "hil_error": None,
-        "drive": None,
-        "drive_error": None,
-        "concurrent": None,
-    }
+    row = _row_head(resolved, "udp_multicast", priority, rpdo_timeout_ms, tpdo_timeout_s, max_misses)
+    row.update(processes=True, max_lateness_ms=max_lateness_ms, bare_work_us=0.0, load_before=_load(), bare=None,
+               bare_error=None, hil=None, hil_error=None, drive=None, drive_error=None, concurrent=None)  # fmt: skip
     steal0 = _steal_s()
     if bare_exe is not None:
         try:
