@@ -1,4 +1,5 @@
-"""Test helpers of hil/: a fixture that fails a test leaking a CAN bus, and a third node that forges frames.
+"""Test helpers of hil/: a fixture that fails a test leaking a CAN bus, a third node that forges frames, a master's
+bus whose sends fail and a capture whose writes fail.
 
 Import the fixture into a test module (``from hil.testing import no_bus_leak``)
 to make it autouse there; tests/conftest.py already fails leaked threads.
@@ -6,6 +7,7 @@ to make it autouse there; tests/conftest.py already fails leaked threads.
 
 from __future__ import annotations
 
+import errno
 import struct
 
 import can
@@ -13,7 +15,7 @@ import pytest
 from can.interfaces import virtual
 
 from hil import codec as C
-from hil.bus import open_buses
+from hil.bus import Capture, open_buses
 
 
 @pytest.fixture(autouse=True)
@@ -102,3 +104,39 @@ class SdoPoisoner:
                 data = bytes([0x2B]) + self.mux + struct.pack("<hxx", self.value)
                 self.bus.send(can.Message(arbitration_id=C.COB_SDO_RX + self.node, data=data, is_extended_id=False))
             msg = self.bus.recv(0.0)
+
+
+class SendFails:
+    """The master's bus, whose ``send`` raises from the SYNC of cycle ``at`` on: once (a full transmit buffer),
+    or for ever (bus-off); ``failures`` counts the sends refused. The rest passes through."""
+
+    def __init__(self, bus, at: int, forever: bool):
+        self._bus, self.at, self.forever = bus, at, forever
+        self.syncs = self.failures = 0
+
+    def __getattr__(self, name):
+        return getattr(self._bus, name)
+
+    def send(self, msg, timeout=None):
+        self.syncs += msg.arbitration_id == C.COB_SYNC
+        if self.syncs > self.at and (self.forever or not self.failures):
+            self.failures += 1
+            raise can.CanOperationError("Failed to transmit: bus-off" if self.forever else "transmit buffer full")
+        self._bus.send(msg, timeout)
+
+
+def failing_capture(syncs: int) -> type:
+    """A hil.bus.Capture whose writer raises EFBIG (a file past the size limit) at the SYNC after the first
+    ``syncs`` SYNCs: the capture holds those and what came before."""
+
+    class FailingCapture(Capture):
+        written = 0
+
+        def write(self, msg, timestamp, is_rx):
+            if msg.arbitration_id == C.COB_SYNC:
+                if self.written >= syncs:
+                    raise OSError(errno.EFBIG, "File too large")
+                self.written += 1
+            super().write(msg, timestamp, is_rx)
+
+    return FailingCapture

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,6 +37,7 @@ import pytest
 
 import hil.drive
 from drsc_rt import scenario as S
+from hil import cli as hil_cli
 from hil import codec as C
 from hil.bus import ControllerFaults, TxFaults, close_bus
 from hil.controller import BusClock
@@ -43,8 +45,47 @@ from hil.drive import DriveFaults
 from hil.errors import NodeError
 from hil.output import write_hil_run
 from hil.run import LocalRig, hil_summary, local_rig, prepare, run_controller
-from hil.supervisor import SupervisionSettings
-from hil.testing import Forger, SdoPoisoner, no_bus_leak  # noqa: F401  (autouse)
+from hil.supervisor import STOP_ATTEMPTS, SupervisionSettings
+from hil.testing import Forger, SdoPoisoner, SendFails, failing_capture, no_bus_leak  # noqa: F401  (autouse)
+
+
+def _stop_frames(frames: list, run_syncs: int) -> list:
+    """The capture's frames from the safe stop's first HOLD RPDOs (two frames before its first SYNC) on."""
+    syncs = [i for i, m in enumerate(frames) if m.arbitration_id == C.COB_SYNC]
+    return frames[syncs[run_syncs] - 2 :]
+
+
+def _hold_sent_again(res, summary, frames) -> None:
+    """hold-lost: drive 1 stayed ACTIVE at the stop's first SYNC (its TPDO, then its status word over SDO, say
+    so); the second attempt's HOLD confirms it. Before issue 22 the run exited 0 with drives_after_stop ACTIVE."""
+    stop = res.stop
+    assert stop.attempts == 2 and stop.errors == []
+    assert {n: (v["state"], v["via"]) for n, v in stop.confirmed.items()} == {1: ("HOLD", "TPDO"), 2: ("HOLD", "TPDO")}
+    assert stop.last_unsafe[1]["state"] == "ACTIVE" and stop.last_unsafe[1]["via"] == "SDO"
+    tail = _stop_frames(frames, len(res.sim.x_mm))
+    sent = [(m.arbitration_id, C.decode_rpdo1(m.data)) for m in tail if m.arbitration_id in (0x201, 0x202)]
+    assert sent == [(0x201, (C.CW_HOLD, 0)), (0x202, (C.CW_HOLD, 0)), (0x201, (C.CW_HOLD, 0))]  # as sent (1 lost)
+    sdo = [m for m in tail if m.arbitration_id in (C.COB_SDO_RX + 1, C.COB_SDO_RX + 2)]
+    assert [m.arbitration_id for m in sdo] == [C.COB_SDO_RX + 1]  # only drive 1's status word was asked
+    assert sum(m.arbitration_id == C.COB_SYNC for m in tail) == 2
+    assert summary["stop"]["attempts"] == 2 and summary["stop"]["last_unsafe"] == {}
+
+
+def _stop_after_one_send_error(res, summary, frames) -> None:
+    """send-error: the bus works again after the one refused SYNC: the stop reaches both drives at once."""
+    assert res.stop.attempts == 1 and res.stop.errors == []
+
+
+def _stop_on_every_path_left(res, summary, frames) -> None:
+    """bus-off: every attempt tried and each failure noted; nothing confirmed, so nothing is claimed."""
+    assert res.stop.attempts == STOP_ATTEMPTS and any("bus-off" in e for e in summary["stop"]["errors"])
+    assert summary["drives_after_stop"] == {}
+
+
+def _capture_closed_off(res, summary, frames) -> None:
+    """capture-efbig: the capture stopped, not the stop: both drives confirmed at the first attempt."""
+    assert res.capture_error == summary["capture_error"] == "OSError: [Errno 27] File too large"
+    assert res.stop.attempts == 1 and summary["drives_after_stop"] == {"1": "HOLD", "2": "HOLD"}
 
 
 @dataclass(frozen=True)
@@ -52,7 +93,7 @@ class Row:
     id: str
     fault: str  # what is injected, for the table
     at: int  # the cycle it is injected at (0-based)
-    kind: str  # the HilFault kind expected
+    kind: str | None  # the HilFault kind expected (None: no fault, the trigger is the stop at the run's end)
     within: int  # detected at most this many cycles after ``at``
     node: int | None = None  # the node the fault names (None: the whole bus / the controller)
     reason: str = ""  # a text the fault's reason contains
@@ -67,6 +108,13 @@ class Row:
     second_run: str = ""
     # objects the drives take in OPERATIONAL too (a drive that does not refuse them, as CiA 301 lets a device do)
     writable_in_operation: tuple = ()
+    send_fails: tuple | None = None  # (cycle, forever): the master's sends raise from that SYNC on (SendFails)
+    capture_fails_at: int | None = None  # the capture's writer raises EFBIG after this many SYNCs (failing_capture)
+    # the capture ends at an error: this many SYNCs, no frame of the safe stop in it (None: the stop is in it)
+    capture_ends: int | None = None
+    stop_reaches: bool = True  # False: no frame of the stop reaches the bus; the drives' own watchdogs stop them
+    exit_status: int = 1  # drsc hil's exit status of the run (hil.cli._exit_status)
+    check: Callable | None = None  # the row's own checks: check(res, summary, capture frames)
 
 
 # fmt: off
@@ -119,6 +167,18 @@ ROWS = (
         writable_in_operation=(0x1016, 0x1400)),
     Row("tau-limit", "the delay tau passes tau_limit_s = 0.05 s", 0, "controller-fault", 450, None, "tau",
         controller={"tau_limit_s": 0.05}),
+    Row("hold-lost", "the safe stop's first HOLD RPDO to drive 1 is lost (the stop at the end of a healthy run)",
+        500, None, 0, run={"controller_faults": ControllerFaults(lose_holds=1)}, exit_status=0,
+        check=_hold_sent_again),
+    Row("send-error", "one send of the master fails (transmit buffer full) at the SYNC of cycle 200", 200,
+        "internal-error", 0, None, "CanOperationError: transmit buffer full", send_fails=(200, False), exit_status=3,
+        check=_stop_after_one_send_error),
+    Row("bus-off", "the master's bus goes bus-off at the SYNC of cycle 200 (every send fails from then on)", 200,
+        "internal-error", 0, None, "CanOperationError: Failed to transmit: bus-off", send_fails=(200, True),
+        capture_ends=200, stop_reaches=False, exit_status=3, check=_stop_on_every_path_left),
+    Row("capture-efbig", "the capture's writer raises EFBIG at the 151st SYNC (a file past the size limit)", 150,
+        "internal-error", 1, None, "the capture cannot be written: OSError: [Errno 27] File too large",
+        capture_fails_at=150, capture_ends=150, exit_status=3, check=_capture_closed_off),
 )
 # fmt: on
 
@@ -145,29 +205,43 @@ def row_rig(row: Row):
         yield resolved, rig
 
 
+#: bus time after a run whose stop reached no drive: their watchdogs (RPDO timer, consumer heartbeat) expire
+WATCHDOG_S = 0.5
+
+
 def first_run(row: Row, resolved: dict, rig: LocalRig, capture: Path):
-    """The row's run on ``rig``: its settings, the master's faults, a third node if it has one."""
+    """The row's run on ``rig``: its settings, the master's faults, a third node if it has one; after a stop
+    that reached no drive, ``WATCHDOG_S`` of bus time for the drives' own timers."""
     third = []
     if row.poison is not None:
         third = [SdoPoisoner(rig.open_bus(), 2, *row.poison)]
     elif row.forger is not None:
         third = [Forger(rig.open_bus(), 2, start=row.at + 1, what=row.forger)]
+    bus = SendFails(rig.cbus, *row.send_fails) if row.send_fails else rig.cbus
     try:
-        return run_controller(
-            rig.cbus,
-            resolved,
-            settings=SupervisionSettings(**{"tpdo_timeout_s": 0.02, **row.settings}),
-            node_ids=rig.node_ids,
-            mode=row.run.get("mode", "lockstep"),
-            local_drives=[*rig.drives, *third],
-            capture_path=str(capture),
-            bus_config=rig.bus_config,
-            controller_faults=row.run.get("controller_faults"),
-            node_clock=rig.clock,
-        )
+        with ExitStack() as stack:
+            if row.capture_fails_at is not None:
+                stack.enter_context(mock.patch("hil.run.Capture", failing_capture(row.capture_fails_at)))
+            res = run_controller(
+                bus,
+                resolved,
+                settings=SupervisionSettings(**{"tpdo_timeout_s": 0.02, **row.settings}),
+                node_ids=rig.node_ids,
+                mode=row.run.get("mode", "lockstep"),
+                local_drives=[*rig.drives, *third],
+                capture_path=str(capture),
+                bus_config=rig.bus_config,
+                controller_faults=row.run.get("controller_faults"),
+                node_clock=rig.clock,
+            )
     finally:
         for node in third:  # the third node leaves the bus with the run
             close_bus(node.bus)
+    if not row.stop_reaches:
+        rig.clock.pause(WATCHDOG_S)
+        for d in rig.drives:
+            d.poll(0.0)
+    return res
 
 
 def run_row(row: Row, capture: Path):
@@ -181,17 +255,23 @@ def test_fault_matrix(row, tmp_path):
     capture = tmp_path / "capture.log"
     res, drives = run_row(row, capture)
     f = res.fault
-    # detection
-    assert f is not None, "not detected"
-    assert f.kind == row.kind, f
-    assert row.at <= f.cycle <= row.at + row.within, f
-    if row.node is not None:
-        assert f.node == row.node, f
-    assert row.reason in f.reason, f
-    # reaction: every live drive held, spool at the hold setpoint, NMT pre-operational; the faulted cycle did
-    # not step (a controller fault is found by the step itself: that cycle stepped, its command never went out)
-    stepped = f.cycle + 1 if f.kind == "controller-fault" else f.cycle
+    # detection (a row without a fault: every cycle ran, the trigger is the stop at the end)
+    if row.kind is None:
+        assert f is None, f
+        stepped = row.at
+    else:
+        assert f is not None, "not detected"
+        assert f.kind == row.kind, f
+        assert row.at <= f.cycle <= row.at + row.within, f
+        if row.node is not None:
+            assert f.node == row.node, f
+        assert row.reason in f.reason, f
+        # the faulted cycle did not step (a controller fault is found by the step itself: that cycle stepped,
+        # its command never went out)
+        stepped = f.cycle + 1 if f.kind == "controller-fault" else f.cycle
     assert len(res.sim.x_mm) == stepped
+    # reaction, from each live drive's own side: held, spool at the hold setpoint, NMT pre-operational (by the
+    # stop, or where it reached no drive by the drive's own watchdogs)
     for d in drives:
         if d.dead:
             continue
@@ -200,25 +280,39 @@ def test_fault_matrix(row, tmp_path):
         assert d.nmt_state == C.STATE_PRE_OPERATIONAL
     # records: the summary, summary.json, the capture up to the safe stop
     summary = hil_summary(res)
-    assert summary["hil_fault"]["kind"] == row.kind and summary["fault"]
+    if row.kind is None:
+        assert summary["hil_fault"] is None and summary["fault"] is None
+    else:
+        assert summary["hil_fault"]["kind"] == row.kind and summary["fault"]
+    assert hil_cli._exit_status(res, summary) == row.exit_status
     (tmp_path / "out").mkdir()
     write_hil_run(res, summary, tmp_path / "out")
     written = json.loads((tmp_path / "out" / "summary.json").read_text())
-    assert written["hil_fault"] == summary["hil_fault"]
+    assert written["hil_fault"] == summary["hil_fault"] and written["stop"] == summary["stop"]
     frames = list(can.LogReader(str(capture)))
     syncs = [m for m in frames if m.arbitration_id == C.COB_SYNC and not m.is_extended_id]
-    assert len(syncs) >= f.cycle + 1  # every cycle's SYNC up to the fault is in the capture
-    # the safe stop: each drive's last RPDO before the last SYNC commands HOLD, and NMT pre-operational follows
-    last_sync = max(i for i, m in enumerate(frames) if m.arbitration_id == C.COB_SYNC)
-    for node in (1, 2):
-        rpdos = [m for m in frames[:last_sync] if m.arbitration_id == C.COB_RPDO1 + node]
-        assert rpdos and C.decode_rpdo1(rpdos[-1].data) == (C.CW_HOLD, 0), node
-    nmt = [bytes(m.data) for m in frames[last_sync:] if m.arbitration_id == C.COB_NMT]
-    assert nmt == [bytes([C.NMT_PRE_OPERATIONAL, node]) for node in (1, 2)]  # one per drive, after the HOLD
-    # the stop confirmed from each live drive's own status word (TPDO or SDO), a dead one named
-    live = {d.node_id for d in drives if not d.dead}
+    if row.capture_ends is not None:  # the capture ends at the error: every SYNC before it, nothing of the stop
+        assert len(syncs) == row.capture_ends
+        rpdos = [m for m in frames if m.arbitration_id in (C.COB_RPDO1 + 1, C.COB_RPDO1 + 2)]
+        assert rpdos and all(C.decode_rpdo1(m.data)[0] == C.CW_ACTIVE for m in rpdos)
+        first_sync = frames.index(syncs[0])
+        assert not [m for m in frames[first_sync:] if m.arbitration_id == C.COB_NMT]
+    else:
+        assert len(syncs) >= stepped + 1  # every cycle's SYNC up to the fault is in the capture
+        # the safe stop: each drive's last RPDO before the last SYNC commands HOLD, and NMT pre-operational follows
+        last_sync = max(i for i, m in enumerate(frames) if m.arbitration_id == C.COB_SYNC)
+        for node in (1, 2):
+            rpdos = [m for m in frames[:last_sync] if m.arbitration_id == C.COB_RPDO1 + node]
+            assert rpdos and C.decode_rpdo1(rpdos[-1].data) == (C.CW_HOLD, 0), node
+        nmt = [bytes(m.data) for m in frames[last_sync:] if m.arbitration_id == C.COB_NMT]
+        assert nmt == [bytes([C.NMT_PRE_OPERATIONAL, node]) for node in (1, 2)]  # one per drive, after the HOLD
+    # the stop confirmed from each live drive's own status word (TPDO or SDO), a dead one named; a stop that
+    # reached no drive confirms none, and claims none
+    live = {d.node_id for d in drives if not d.dead} if row.stop_reaches else set()
     assert set(res.stop.confirmed) == live and set(res.stop.unconfirmed) == {1, 2} - live, res.stop
     assert summary["drives_after_stop"] == {str(n): res.stop.confirmed[n]["state"] for n in sorted(live)}
+    if row.check is not None:
+        row.check(res, summary, frames)
 
 
 #: bus time between the two runs with no master on the bus: every drive's consumer heartbeat (300 ms) expires
@@ -256,7 +350,7 @@ def test_a_second_run_after_the_fault_recovers(row, tmp_path):
     """Issue 22 item 5: after any row's fault a second run re-configures the same drives (no power cycle)."""
     with row_rig(row) as (resolved, rig):
         first = first_run(row, resolved, rig, tmp_path / "capture.log")
-        assert first.fault is not None and first.fault.kind == row.kind, first.fault
+        assert (first.fault.kind if first.fault else None) == row.kind, first.fault
         try:
             res = second_run(row, rig)
         except NodeError as exc:
@@ -313,8 +407,8 @@ def main() -> int:  # pragma: no cover - prints the matrix for the notes
     def state(d) -> str:
         return "dead" if d.dead else C.DEVICE_STATE_NAMES.get(d.state)
 
-    print("| row | fault injected | at cycle | detected as | after cycles | node | drives after | second run |")
-    print("|-----|----------------|---------:|-------------|-------------:|-----:|--------------|------------|")
+    print("| row | fault injected | at cycle | detected as | after cycles | node | stop | drives after | second run |")
+    print("|-----|----------------|---------:|-------------|-------------:|-----:|------|--------------|------------|")
     for row in ROWS:
         with row_rig(row) as (resolved, rig), tempfile.TemporaryDirectory() as tmp:
             res = first_run(row, resolved, rig, Path(tmp) / "capture.log")
@@ -327,10 +421,14 @@ def main() -> int:  # pragma: no cover - prints the matrix for the notes
                 cycles, f2 = len(again.sim.x_mm), again.fault
                 second = f"{cycles} cycles, " + (f"fault {f2.kind}" if f2 else "fault none, stop confirmed")
                 second += " (" + ", ".join(state(d) for d in rig.drives) + ")"
-        f = res.fault
+        f, stop = res.fault, res.stop
+        stopped = f"{stop.attempts} attempt(s), confirmed {','.join(map(str, sorted(stop.confirmed))) or 'none'}"
+        if stop.unconfirmed:
+            stopped += f", unconfirmed {','.join(map(str, stop.unconfirmed))}"
+        detected = f.kind if f else ("none (the run's end)" if row.kind is None else "NOT DETECTED")
         print(
-            f"| {row.id} | {row.fault} | {row.at} | {f.kind if f else 'NOT DETECTED'} | "
-            f"{f.cycle - row.at if f else '-'} | {f.node if f and f.node else '-'} | {states} | {second} |"
+            f"| {row.id} | {row.fault} | {row.at} | {detected} | "
+            f"{f.cycle - row.at if f else '-'} | {f.node if f and f.node else '-'} | {stopped} | {states} | {second} |"
         )
     return 0
 

@@ -184,36 +184,6 @@ def test_a_drive_that_stops(short, tmp_path):
     assert s["hil_fault"]["kind"] == f.kind
 
 
-def _stop_frames(log, first_stop_sync: int) -> list:
-    """The capture's frames from the safe stop's first HOLD RPDOs (two frames before its first SYNC) on."""
-    frames = list(can.LogReader(str(log)))
-    syncs = [i for i, m in enumerate(frames) if m.arbitration_id == C.COB_SYNC]
-    return frames[syncs[first_stop_sync] - 2 :]
-
-
-def test_a_lost_hold_is_sent_again_and_confirmed(short, tmp_path):
-    # drive 1's first HOLD RPDO never reaches the bus: the drive stays ACTIVE at the stop's SYNC, its TPDO and
-    # then its status word over SDO say so; the second attempt's HOLD confirms it (the old stop said ACTIVE, exit 0)
-    log = tmp_path / "cap.log"
-    res = run_hil(short, controller_faults=ControllerFaults(lose_holds=1), capture_path=str(log), **FAST)
-    assert res.fault is None and len(res.sim.x_mm) == 400
-    _held_after_stop(res)
-    stop = res.stop
-    assert stop.attempts == 2 and stop.unconfirmed == [] and stop.errors == []
-    assert {n: (v["state"], v["via"]) for n, v in stop.confirmed.items()} == {1: ("HOLD", "TPDO"), 2: ("HOLD", "TPDO")}
-    assert stop.last_unsafe[1]["state"] == "ACTIVE" and stop.last_unsafe[1]["via"] == "SDO"
-    frames = _stop_frames(log, 400)  # SYNCs 0..399 of the run, then the stop's
-    sent = [(m.arbitration_id, C.decode_rpdo1(m.data)) for m in frames if m.arbitration_id in (0x201, 0x202)]
-    assert sent == [(0x201, (C.CW_HOLD, 0)), (0x202, (C.CW_HOLD, 0)), (0x201, (C.CW_HOLD, 0))]  # as sent (1 lost)
-    sdo = [m for m in frames if m.arbitration_id in (C.COB_SDO_RX + 1, C.COB_SDO_RX + 2)]
-    assert [m.arbitration_id for m in sdo] == [C.COB_SDO_RX + 1]  # only drive 1's status word was asked
-    assert sum(m.arbitration_id == C.COB_SYNC for m in frames) == 2
-    s = hil_summary(res)
-    assert s["drives_after_stop"] == {"1": "HOLD", "2": "HOLD"} and s["fault"] is None
-    assert s["stop"]["attempts"] == 2 and s["stop"]["unconfirmed"] == [] and s["stop"]["last_unsafe"] == {}
-    assert hil_cli._exit_status(res, s) == 0
-
-
 def test_a_stop_never_confirmed_is_a_fault_naming_the_drive(short, capsys):
     # every HOLD to drive 1 lost: no attempt confirms it; the run does not end as a success
     res = run_hil(short, controller_faults=ControllerFaults(lose_holds=STOP_ATTEMPTS), **FAST)
@@ -240,93 +210,6 @@ def test_an_unconfirmed_stop_outranks_a_signal_in_the_exit_status(short, capsys)
     res = dataclasses.replace(res, fault=fault, stop=StopRecord(unconfirmed=[2]))
     assert hil_cli._exit_status(res, hil_summary(res)) == 1
     assert "the safe stop not confirmed by node(s) 2" in capsys.readouterr().err
-
-
-def test_a_capture_that_fails_mid_run_stops_the_capture_not_the_stop(short, tmp_path, monkeypatch):
-    # the capture's writer raises EFBIG at the 150th SYNC (a file past the size limit): the run ends with an
-    # internal-error fault, the safe stop still holds and confirms both drives, the summary is written
-    import errno
-
-    import hil.run
-    from hil.bus import Capture
-    from hil.output import write_hil_run
-
-    class FailingCapture(Capture):
-        syncs = 0
-
-        def write(self, msg, timestamp, is_rx):
-            if msg.arbitration_id == C.COB_SYNC:
-                FailingCapture.syncs += 1
-                if FailingCapture.syncs > 150:
-                    raise OSError(errno.EFBIG, "File too large")
-            super().write(msg, timestamp, is_rx)
-
-    monkeypatch.setattr(hil.run, "Capture", FailingCapture)
-    log = tmp_path / "cap.log"
-    res = run_hil(short, capture_path=str(log), **FAST)
-    f = res.fault
-    assert f is not None and f.kind == "internal-error" and "File too large" in f.reason and f.cycle in (150, 151), f
-    assert res.capture_error == "OSError: [Errno 27] File too large"
-    # the drives held, from their own side, and the stop confirmed by each one's status word
-    _held_after_stop(res)
-    assert set(res.stop.confirmed) == {1, 2} and res.stop.unconfirmed == [] and res.stop.attempts == 1
-    out = tmp_path / "out"
-    out.mkdir()
-    s = hil_summary(res)
-    write_hil_run(res, s, out)
-    written = json.loads((out / "summary.json").read_text())
-    assert written["capture_error"] == res.capture_error and written["hil_fault"]["kind"] == "internal-error"
-    assert written["drives_after_stop"] == {"1": "HOLD", "2": "HOLD"}
-    frames = list(can.LogReader(str(log)))  # what was written before the failure is still a readable capture
-    assert sum(m.arbitration_id == C.COB_SYNC for m in frames) == 150
-
-
-class _SendFails:
-    """The master's bus, whose ``send`` raises from the SYNC of cycle ``at`` on: once, or for ever (bus-off)."""
-
-    def __init__(self, bus, at: int, forever: bool):
-        self._bus, self.at, self.forever = bus, at, forever
-        self.syncs = self.failures = 0
-
-    def __getattr__(self, name):
-        return getattr(self._bus, name)
-
-    def send(self, msg, timeout=None):
-        self.syncs += msg.arbitration_id == C.COB_SYNC
-        if self.syncs > self.at and (self.forever or not self.failures):
-            self.failures += 1
-            raise can.CanOperationError("Failed to transmit: bus-off" if self.forever else "transmit buffer full")
-        self._bus.send(msg, timeout)
-
-
-@pytest.mark.parametrize("forever", [False, True], ids=["one-send-error", "bus-off"])
-def test_a_send_error_ends_the_run_but_not_the_stop(short, forever):
-    from hil.bus import close_bus, open_bus, parse_bus_spec
-    from hil.run import make_drives, run_controller
-
-    spec = parse_bus_spec("virtual")
-    buses = [open_bus(spec) for _ in range(3)]
-    try:
-        drives = make_drives(buses[1], short, [1, 2], [0]) + make_drives(buses[2], short, [1, 2], [1])
-        for d in drives:
-            d.start()
-        tx = _SendFails(buses[0], 200, forever)
-        res = run_controller(tx, short, local_drives=drives, **FAST)  # returns: no exception escapes the stop
-    finally:
-        for b in buses:
-            close_bus(b)
-    f = res.fault
-    assert f.kind == "internal-error" and f.cycle == 200 and "CanOperationError" in f.reason, f
-    s = hil_summary(res)
-    assert hil_cli._exit_status(res, s) == 3
-    if not forever:  # the bus works again: the stop reaches both drives and they confirm it at once
-        assert set(res.stop.confirmed) == {1, 2} and res.stop.attempts == 1 and res.stop.errors == []
-        for d in drives:
-            assert d.state == C.HOLD and d.valve_counts() == 0 and d.nmt_state == C.STATE_PRE_OPERATIONAL
-    else:  # every path tried and each failure noted; nothing confirmed, so nothing is claimed
-        assert res.stop.attempts == STOP_ATTEMPTS and res.stop.unconfirmed == [1, 2] and res.stop.confirmed == {}
-        assert s["drives_after_stop"] == {} and any("bus-off" in e for e in s["stop"]["errors"])
-        assert tx.failures > 2 * STOP_ATTEMPTS  # HOLDs, SYNCs, SDO requests and the NMT commands each tried
 
 
 class _Babbling:
