@@ -12,15 +12,16 @@ selects DISABLED, device mode 0x6042 = 1 (setpoint via bus) and control mode
 0x6601:01, 0x6301:01) the CiA 301 way (disable, sub 0 = 0, entries,
 sub 0 = n, enable), both synchronous (type 1), sets the RPDO1 event timer
 0x1400:05 (the drive's receive deadline), the SYNC COB-ID 0x1005 and
-period 0x1006, the drive's heartbeat 0x1017 and 0x1029 (communication
-error: pre-operational); then HOLD (0x6040 = 0x3), reads the axis position
+period 0x1006, the drive's heartbeat 0x1017, reads the EMCY COB-ID 0x1014
+(EMCY on at 0x80 + node id, written so where it is not) and sets 0x1029
+(communication error: pre-operational); then HOLD (0x6040 = 0x3), reads the axis position
 0x6601:01 and starts the nodes (NMT start). After each control word it reads
 the status word 0x6041 until it shows the state asked for, at most
 ``state_timeout_s`` (a real valve takes time for a transition; a fault state
 ends the wait at once). The master produces its own heartbeat (0x700 +
 ``master_node_id``) once every drive is configured, before NMT start.
-Of these objects 0x1029, RPDO2/TPDO2 (0x1401/0x1801) and 0x6314 are
-optional (hil/drive_objects.py): a write aborted "object / sub-index does
+Of these objects 0x1014, 0x1029, RPDO2/TPDO2 (0x1401/0x1801) and 0x6314 are
+optional (hil/drive_objects.py): an SDO aborted "object / sub-index does
 not exist", or an EDS/DCF (``drive_eds``) without them, marks them missing
 (``drive_objects``, one warning line per node on stderr), and a drive
 without 0x6314 is stopped in DISABLED instead of HOLD. The unit of
@@ -140,6 +141,7 @@ _OBJECT_NAMES = {
     0x1005: "SYNC COB-ID",
     0x1006: "communication cycle period",
     0x1016: "consumer heartbeat",
+    0x1014: "EMCY COB-ID",
     0x1017: "producer heartbeat",
     0x1029: "error behaviour",
     0x6042: "device mode",
@@ -723,7 +725,7 @@ class ControllerNode:
             self.sdo_write(nid, 0x6043, 0, 2, 1)  # control mode: spool position closed loop
             missing: list[str] = []
             # hold setpoint: spool centred
-            if self._optional(nid, "0x6314", missing, 0, 2):
+            if self._optional(nid, "0x6314", missing, 0, 2) is not None:
                 if self.sdo_read(nid, 0x6314, 1, signed=True) != 0:
                     raise NodeError(f"node {nid}: the hold setpoint 0x6314:01 does not read back as 0")
             else:
@@ -738,6 +740,7 @@ class ControllerNode:
             self.sdo_write(nid, 0x1005, 0, C.COB_SYNC, 4)
             self.sdo_write(nid, 0x1006, 0, int(round(self.dt_s * 1e6)), 4)
             self.sdo_write(nid, 0x1017, 0, self.heartbeat_ms, 2)
+            self._emcy_on(nid, missing)
             # communication error: to pre-operational
             self._optional(nid, "0x1029", missing, 0, 1)
             status = self._set_state(nid, C.CW_HOLD, C.HOLD)
@@ -779,26 +782,42 @@ class ControllerNode:
         self.check_configuration()
         return info
 
-    def _optional(self, nid: int, key: str, missing: list, value: int, size: int) -> bool:
+    def _optional(self, nid: int, key: str, missing: list, value: int | None, size: int) -> int | None:
         """Write ``value`` (``size`` bytes) into optional object ``key`` (drive_objects.OPTIONAL's index and
-        sub-index): True when the drive has it.
+        sub-index), or with ``value`` None read it: the value written or read, None when the drive lacks it.
 
-        Absent (its EDS/DCF does not list it, or the write aborts with "object" / "sub-index does not
-        exist"): ``key`` is added to ``missing``, False. Any other abort is an error, as for every object.
+        Absent (its EDS/DCF does not list it, or the SDO aborts with "object" / "sub-index does not
+        exist"): ``key`` is added to ``missing``, None. Any other abort is an error, as for every object.
         """
         index, sub = DO.OPTIONAL[key][0]
         listed = self.drive_eds.get(nid)
         if listed is not None and (index, sub) not in listed:
             missing.append(key)
-            return False
+            return None
         try:
+            if value is None:
+                return self.sdo_read(nid, index, sub)
             self.sdo_write(nid, index, sub, value, size)
         except SdoAbort as exc:
             if exc.code not in DO.ABSENT:
                 raise
             missing.append(key)
-            return False
-        return True
+            return None
+        return value
+
+    def _emcy_on(self, nid: int, missing: list) -> None:
+        """The EMCY COB-ID 0x1014 (where the drive has it): EMCY on at 0x80 + ``nid``, where this master listens;
+        written so where it reads otherwise (switched off, bit 31; at another id: off first, CiA 301 lets the
+        id change only then), and kept in ``configured`` for the read-backs either way."""
+        found = self._optional(nid, "0x1014", missing, None, 4)
+        want = C.COB_EMCY + nid
+        if found is None:
+            return
+        if found != want:
+            if not found & OD.PDO_DISABLED:
+                self.sdo_write(nid, 0x1014, 0, OD.PDO_DISABLED | found, 4)
+            self.sdo_write(nid, 0x1014, 0, want, 4)
+        self.configured[nid][(0x1014, 0)] = (want, 4)
 
     def _position_unit(self, nid: int) -> tuple[str, float, str]:
         """The unit of 0x6601:01: (name, mm per count, where from). The drive's 0x6601:02/03 where it has

@@ -1,7 +1,7 @@
 """What a CiA 408 drive that is not ours has: its objects (probed, or from its EDS/DCF) and its position unit.
 
-``configure`` (hil/controller.py) writes only standard objects. Of those, the
-mandatory ones (``MANDATORY``) must be there; the optional ones
+``configure`` (hil/controller.py) writes (or, the EMCY COB-ID 0x1014, reads)
+only standard objects. Of those, the mandatory ones (``MANDATORY``) must be there; the optional ones
 (``OPTIONAL``) may be missing: a write aborted with CiA 301's "object does
 not exist" (0x06020000) or "sub-index does not exist" (0x06090011), or an
 EDS/DCF (``--drive-eds``) that does not list them, and the controller does
@@ -49,8 +49,14 @@ MANDATORY = {
     (0x6601, 1): "axis position actual",
 }
 
-#: the optional objects: key -> ((index, sub) configure writes, name, what the controller does without it)
+#: the optional objects: key -> ((index, sub) configure writes or reads, name, what the controller does without it)
 OPTIONAL = {
+    "0x1014": (
+        (0x1014, 0),
+        "EMCY COB-ID",
+        "the drive's EMCY (listened for at 0x80 + node id, CiA 301's default) cannot be verified nor read back: "
+        "an EMCY switched off is not noticed; its status word in each TPDO still is",
+    ),
     "0x1029": (
         (0x1029, 1),
         "error behaviour",

@@ -47,7 +47,8 @@ class Forger:
     "tpdo" (a TPDO1 of node ``node``, 3 mm off), "sync" (a second SYNC), "rpdo" (an RPDO1 for drive
     ``node``, full opening), "extended" (that TPDO1 with a 29-bit identifier), "nmt-stop", "nmt-pre-op",
     "nmt-reset-comm" (that NMT command to drive ``node``), "watchdogs-off" (SDO writes of drive ``node``'s
-    RPDO1 event timer 0x1400:05 = 0 and consumer heartbeat 0x1016:01 = 0). Polled like a drive.
+    RPDO1 event timer 0x1400:05 = 0 and consumer heartbeat 0x1016:01 = 0), "emcy-off" (an SDO write of its EMCY
+    COB-ID 0x1014 with bit 31 set: EMCY switched off). Polled like a drive.
     """
 
     def __init__(self, bus, node: int, start: int, what: str):
@@ -80,6 +81,9 @@ class Forger:
             for cmd, index, sub in ((0x2B, 0x1400, 5), (0x23, 0x1016, 1)):
                 data = struct.pack("<BHB4x", cmd, index, sub)
                 self.bus.send(can.Message(arbitration_id=C.COB_SDO_RX + self.node, data=data, is_extended_id=False))
+        elif self.what == "emcy-off":  # the EMCY COB-ID 0x1014 with bit 31 set: the drive's EMCY switched off
+            data = struct.pack("<BHBI", 0x23, 0x1014, 0, 0x80000000 | (C.COB_EMCY + self.node))
+            self.bus.send(can.Message(arbitration_id=C.COB_SDO_RX + self.node, data=data, is_extended_id=False))
         elif self.what == "extended":
             data = bytearray(8)
             C.encode_tpdo1(data, C.ACTIVE, C.position_counts(-50.0), 0)

@@ -23,7 +23,7 @@ from hil.supervisor import SupervisionSettings  # noqa: E402
 from hil.testing import no_bus_leak  # noqa: E402, F401 - autouse
 
 START_MM = -55.0  # path1's start: where every foreign axis stands
-OPTIONAL = ("0x1029", "0x1401", "0x1801", "0x6314")
+OPTIONAL = ("0x1014", "0x1029", "0x1401", "0x1801", "0x6314")
 #: mm per count of each unit a foreign drive may count in, and its CiA 408 prefix (0x6601:03)
 UNITS = {"0.1um": (1e-4, -7), "um": (1e-3, -6)}
 OWN_HOLD = 4000  # a foreign drive's own hold setpoint (16384 = 100 %): where 0x6314 is missing, HOLD opens it
@@ -61,6 +61,8 @@ def standard_od(lacking=(), scaling=None) -> cod.ObjectDictionary:
     od.add_object(_var(0x1001, 0, "Error register", U8, "ro"))
     od.add_object(_var(0x1005, 0, "COB-ID SYNC", U32, "rw", 0x80))
     od.add_object(_var(0x1006, 0, "Communication cycle period", U32))
+    if "0x1014" not in lacking:  # its value 0x80 + node id: ForeignDrive sets it
+        od.add_object(_var(0x1014, 0, "COB-ID EMCY", U32, "rw", 0x80))
     od.add_object(_record(0x1016, "Consumer heartbeat time", _var(0x1016, 1, "Consumer 1", U32)))
     od.add_object(_var(0x1017, 0, "Producer heartbeat time", U16))
     od.add_object(
@@ -117,10 +119,13 @@ class ForeignDrive:
     valve's transition time); ``switch_syncs``: ACTIVE commanded by RPDO this many SYNCs later (the bus time of
     a lockstep run; HOLD at once: a lockstep stop sends one SYNC per attempt, 3 in all, so a drive counting
     its way back to HOLD in SYNCs would not get there in the stop; in realtime its windows are wall time).
-    ``unit_mm``: mm per count of 0x6601:01."""
+    ``unit_mm``: mm per count of 0x6601:01. ``emcy_cob_id``: 0x1014 at power-on (None: 0x80 + node id)."""
 
-    def __init__(self, network, node_id, od, *, unit_mm=1e-4, switch_s=0.0, switch_syncs=0):
+    def __init__(self, network, node_id, od, *, unit_mm=1e-4, switch_s=0.0, switch_syncs=0, emcy_cob_id=None):
         self.node = network.create_node(node_id, od)
+        if 0x1014 in od:
+            cob_id = emcy_cob_id if emcy_cob_id is not None else 0x80 + node_id
+            self.node.data_store[0x1014] = {0: struct.pack("<I", cob_id)}
         self.node_id, self.network, self.unit_mm, self.switch_s = node_id, network, unit_mm, switch_s
         self.has_hold = 0x6314 in od
         self.state, self.target, self.switch_at = C.INIT, C.INIT, None
@@ -222,7 +227,7 @@ def run_foreign(resolved, drives_spec, **kw):
         drives = []
         for nid, d in enumerate(drives_spec, start=1):
             od = standard_od(d.get("lacking", ()), d.get("scaling"))
-            keys = {k: d[k] for k in ("unit_mm", "switch_s", "switch_syncs") if k in d}
+            keys = {k: d[k] for k in ("unit_mm", "switch_s", "switch_syncs", "emcy_cob_id") if k in d}
             drives.append(ForeignDrive(net, nid, od, **keys))
         settings = SupervisionSettings(
             state_timeout_s=kw.pop("state_timeout_s", 1.0), start_hold_s=kw.pop("start_hold_s", 0.0)
@@ -258,6 +263,15 @@ def test_a_foreign_drive_with_every_object_runs_without_warning(short, capsys):
         str(n): {"missing": [], "position_unit": "0.1um", "position_unit_from": "default"} for n in (1, 2)
     }
     assert res.sim.x_mm[0, 0] == pytest.approx(START_MM)
+
+
+def test_an_emcy_cob_id_not_where_the_master_listens_is_written_at_configure(short, capsys):
+    """0x1014 read at configure: EMCY switched off (bit 31) is switched on; EMCY on at another id is switched
+    off, then on at 0x80 + node id (CiA 301 lets the id change only while off)."""
+    res, drives = run_foreign(short, [{"emcy_cob_id": 0x80000081}, {"emcy_cob_id": 0x85}])
+    _stopped_safe(res, drives)
+    assert [d.stored(0x1014, 0) for d in drives] == [0x81, 0x82]
+    assert "warning" not in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("lacking", OPTIONAL)
@@ -454,3 +468,49 @@ def test_drsc_hil_controller_runs_a_foreign_drive_in_um(capsys, tmp_path):
     assert [ln for ln in err.splitlines() if "warning" in ln][0].startswith("drsc: warning: node 2 has no 0x1029")
     assert all(d.state == C.HOLD and d.spool == 0 and d.node.nmt.state == "PRE-OPERATIONAL" for d in drives)
     assert 0x1029 not in {index for index, _ in drives[1].sdo_requests}  # the EDS said so: not even probed
+
+
+#: main()'s cases: (what the drive does, drive 1's ForeignDrive/standard_od keywords, run_foreign's keywords)
+CASES = (
+    *((f"no {key}", {"lacking": (key,)}, {}) for key in OPTIONAL),
+    ("none of the optional objects", {"lacking": OPTIONAL}, {}),
+    ("EMCY switched off at power-on (0x1014 = 0x80000081)", {"emcy_cob_id": 0x80000081}, {}),
+    ("counts 0x6601:01 in um, says so in 0x6601:02/03", {"unit_mm": 1e-3, "scaling": (0x01, -6)}, {}),
+    ("counts in um, no 0x6601:02/03", {"unit_mm": 1e-3}, {}),
+    ("counts in um, no 0x6601:02/03, --position-unit 1=um", {"unit_mm": 1e-3}, {"position_units": ["um", None]}),
+    ("its status word follows a control word 20 ms late", {"switch_s": 0.02}, {}),
+    ("HOLD -> ACTIVE by RPDO 20 SYNCs late", {"switch_syncs": 20}, {}),
+    ("HOLD -> ACTIVE 20 SYNCs late, --start-hold-ms 30", {"switch_syncs": 20}, {"start_hold_s": 0.03}),
+)
+
+
+def main() -> int:  # pragma: no cover - prints the foreign-drive table for docs/supervision.md
+    import contextlib
+    import io
+
+    from drsc_rt import scenario as S
+
+    resolved = prepare(S.resolve(S.apply_overrides(S.load("path1"), duration_s=0.1)))
+    print("| drive 1 (a python-canopen LocalNode) | missing | warning line | the run | drive 1 after the stop |")
+    print("|-----|---------|--------------|---------|----------|")
+    for what, spec, kw in CASES:
+        err = io.StringIO()
+        with contextlib.redirect_stderr(err):
+            res, drives = run_foreign(resolved, [spec, {}], **kw)
+        warning = next((ln for ln in err.getvalue().splitlines() if "warning" in ln), "-")
+        if isinstance(res, NodeError):
+            print(f"| {what} | - | {warning} | refused (exit 2): {res} | never started |")
+            continue
+        f = res.fault
+        run = f"{len(res.sim.x_mm)} cycles, " + (f"fault {f.kind} at cycle {f.cycle}" if f else "no fault")
+        stop = res.stop.confirmed.get(1)
+        run += f"; stop confirmed by {stop['via']} ({stop['state']})" if stop else "; stop NOT confirmed"
+        d = drives[0]
+        after = f"{C.DEVICE_STATE_NAMES.get(d.state)}, spool {d.spool}, {d.node.nmt.state}"
+        missing = ", ".join(res.drive_objects[1]["missing"]) or "-"
+        print(f"| {what} | {missing} | {warning} | {run} | {after} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -2,7 +2,11 @@
 
 tests/data/lockstep_wire.json.gz was written by tests/data/make_lockstep_wire.py
 from the code before issue 25's rewrite of the drive's and the master's cyclic
-paths (2026-12-19); its docstring says when to regenerate it.
+paths (2026-12-19); its docstring says when to regenerate it. Regenerated 2026-12-24 for the EMCY COB-ID
+0x1014 that configure now reads (and the read-back after NMT start too): compared first with the old file,
+every frame from SYNC 0 on (its time relative to SYNC 0 included) is the same; before it are 8 frames more
+(0x1014's read and read-back, request and answer, per drive) and the two drives' pre-operational heartbeats one frame
+earlier among configure's SDO frames.
 """
 
 from __future__ import annotations
