@@ -491,15 +491,20 @@ def main() -> int:  # pragma: no cover - prints the foreign-drive table for docs
     from drsc_rt import scenario as S
 
     resolved = prepare(S.resolve(S.apply_overrides(S.load("path1"), duration_s=0.1)))
-    print("| drive 1 (a python-canopen LocalNode) | missing | warning line | the run | drive 1 after the stop |")
-    print("|-----|---------|--------------|---------|----------|")
+    print(
+        "| drive 1 (a python-canopen LocalNode) | missing | warning line (stderr) | what the controller does instead "
+        "| the run | drive 1 after the stop, from its side |"
+    )
+    print("|-----|---------|--------------|---------|---------|----------|")
     for what, spec, kw in CASES:
         err = io.StringIO()
         with contextlib.redirect_stderr(err):
             res, drives = run_foreign(resolved, [spec, {}], **kw)
         warning = next((ln for ln in err.getvalue().splitlines() if "warning" in ln), "-")
+        warning, _, instead = warning.partition("): ")  # "...has no KEY (name): what it does instead"
+        warning += ")" if instead else ""
         if isinstance(res, NodeError):
-            print(f"| {what} | - | {warning} | refused (exit 2): {res} | never started |")
+            print(f"| {what} | - | {warning} | - | refused (exit 2): {res} | never started |")
             continue
         f = res.fault
         run = f"{len(res.sim.x_mm)} cycles, " + (f"fault {f.kind} at cycle {f.cycle}" if f else "no fault")
@@ -507,8 +512,13 @@ def main() -> int:  # pragma: no cover - prints the foreign-drive table for docs
         run += f"; stop confirmed by {stop['via']} ({stop['state']})" if stop else "; stop NOT confirmed"
         d = drives[0]
         after = f"{C.DEVICE_STATE_NAMES.get(d.state)}, spool {d.spool}, {d.node.nmt.state}"
-        missing = ", ".join(res.drive_objects[1]["missing"]) or "-"
-        print(f"| {what} | {missing} | {warning} | {run} | {after} |")
+        missing = res.drive_objects[1]["missing"]
+        if len(missing) > 1:  # one line for them all: each one's text, as in the rows above
+            warning, instead = (
+                f"drsc: warning: node 1 has no {', '.join(missing)} (...)",
+                "each of the above, in one line",
+            )
+        print(f"| {what} | {', '.join(missing) or '-'} | {warning} | {instead or '-'} | {run} | {after} |")
     return 0
 
 
