@@ -55,7 +55,7 @@ def _stop_frames(frames: list, run_syncs: int) -> list:
     return frames[syncs[run_syncs] - 2 :]
 
 
-def _hold_sent_again(res, summary, frames) -> None:
+def _hold_sent_again(res, summary, frames, bus) -> None:
     """hold-lost: drive 1 stayed ACTIVE at the stop's first SYNC (its TPDO, then its status word over SDO, say
     so); the second attempt's HOLD confirms it. Before issue 22 the run exited 0 with drives_after_stop ACTIVE."""
     stop = res.stop
@@ -71,18 +71,19 @@ def _hold_sent_again(res, summary, frames) -> None:
     assert summary["stop"]["attempts"] == 2 and summary["stop"]["last_unsafe"] == {}
 
 
-def _stop_after_one_send_error(res, summary, frames) -> None:
+def _stop_after_one_send_error(res, summary, frames, bus) -> None:
     """send-error: the bus works again after the one refused SYNC: the stop reaches both drives at once."""
     assert res.stop.attempts == 1 and res.stop.errors == []
 
 
-def _stop_on_every_path_left(res, summary, frames) -> None:
-    """bus-off: every attempt tried and each failure noted; nothing confirmed, so nothing is claimed."""
+def _stop_on_every_path_left(res, summary, frames, bus) -> None:
+    """bus-off: every attempt tried and the failure noted; nothing confirmed, so nothing is claimed."""
     assert res.stop.attempts == STOP_ATTEMPTS and any("bus-off" in e for e in summary["stop"]["errors"])
+    assert bus.failures > 2 * STOP_ATTEMPTS  # HOLDs, SYNCs, SDO requests and the NMT commands each tried
     assert summary["drives_after_stop"] == {}
 
 
-def _capture_closed_off(res, summary, frames) -> None:
+def _capture_closed_off(res, summary, frames, bus) -> None:
     """capture-efbig: the capture stopped, not the stop: both drives confirmed at the first attempt."""
     assert res.capture_error == summary["capture_error"] == "OSError: [Errno 27] File too large"
     assert res.stop.attempts == 1 and summary["drives_after_stop"] == {"1": "HOLD", "2": "HOLD"}
@@ -114,7 +115,7 @@ class Row:
     capture_ends: int | None = None
     stop_reaches: bool = True  # False: no frame of the stop reaches the bus; the drives' own watchdogs stop them
     exit_status: int = 1  # drsc hil's exit status of the run (hil.cli._exit_status)
-    check: Callable | None = None  # the row's own checks: check(res, summary, capture frames)
+    check: Callable | None = None  # the row's own checks: check(res, summary, capture frames, the master's bus)
 
 
 # fmt: off
@@ -212,15 +213,18 @@ def row_rig(row: Row):
 WATCHDOG_S = 0.5
 
 
-def first_run(row: Row, resolved: dict, rig: LocalRig, capture: Path):
+def first_run(row: Row, resolved: dict, rig: LocalRig, capture: Path, sent: list | None = None):
     """The row's run on ``rig``: its settings, the master's faults, a third node if it has one; after a stop
-    that reached no drive, ``WATCHDOG_S`` of bus time for the drives' own timers."""
+    that reached no drive, ``WATCHDOG_S`` of bus time for the drives' own timers. ``sent``: the master's
+    bus (a SendFails where the row has one) is appended to it."""
     third = []
     if row.poison is not None:
         third = [SdoPoisoner(rig.open_bus(), 2, *row.poison)]
     elif row.forger is not None:
         third = [Forger(rig.open_bus(), 2, start=row.at + 1, what=row.forger)]
     bus = SendFails(rig.cbus, *row.send_fails) if row.send_fails else rig.cbus
+    if sent is not None:
+        sent.append(bus)
     try:
         with ExitStack() as stack:
             if row.capture_fails_at is not None:
@@ -248,15 +252,16 @@ def first_run(row: Row, resolved: dict, rig: LocalRig, capture: Path):
 
 
 def run_row(row: Row, capture: Path):
-    """Run one row; return the HilResult and the drives that were on the bus."""
+    """Run one row; return the HilResult, the drives that were on the bus and the master's bus."""
+    sent = []
     with row_rig(row) as (resolved, rig):
-        return first_run(row, resolved, rig, capture), rig.drives
+        return first_run(row, resolved, rig, capture, sent), rig.drives, sent[0]
 
 
 @pytest.mark.parametrize("row", ROWS, ids=[r.id for r in ROWS])
 def test_fault_matrix(row, tmp_path):
     capture = tmp_path / "capture.log"
-    res, drives = run_row(row, capture)
+    res, drives, bus = run_row(row, capture)
     f = res.fault
     # detection (a row without a fault: every cycle ran, the trigger is the stop at the end)
     if row.kind is None:
@@ -315,7 +320,7 @@ def test_fault_matrix(row, tmp_path):
     assert set(res.stop.confirmed) == live and set(res.stop.unconfirmed) == {1, 2} - live, res.stop
     assert summary["drives_after_stop"] == {str(n): res.stop.confirmed[n]["state"] for n in sorted(live)}
     if row.check is not None:
-        row.check(res, summary, frames)
+        row.check(res, summary, frames, bus)
 
 
 #: bus time between the two runs with no master on the bus: every drive's consumer heartbeat (300 ms) expires
