@@ -56,13 +56,14 @@ def _stop_frames(frames: list, run_syncs: int) -> list:
 
 
 def _hold_sent_again(res, summary, frames, bus) -> None:
-    """hold-lost: drive 1 stayed ACTIVE at the stop's first SYNC (its TPDO, then its status word over SDO, say
-    so); the second attempt's HOLD confirms it. Before issue 22 the run exited 0 with drives_after_stop ACTIVE."""
+    """hold-lost, hold-lost-in-fault-stop: drive 1 stayed ACTIVE at the stop's first SYNC (its TPDO, then its
+    status word over SDO, say so); the second attempt's HOLD confirms it. Before issue 22 the run exited 0 with
+    drives_after_stop ACTIVE."""
     stop = res.stop
     assert stop.attempts == 2 and stop.errors == []
     assert {n: (v["state"], v["via"]) for n, v in stop.confirmed.items()} == {1: ("HOLD", "TPDO"), 2: ("HOLD", "TPDO")}
     assert stop.last_unsafe[1]["state"] == "ACTIVE" and stop.last_unsafe[1]["via"] == "SDO"
-    tail = _stop_frames(frames, len(res.sim.x_mm))
+    tail = _stop_frames(frames, res.fault.cycle + 1 if res.fault else len(res.sim.x_mm))  # the run's SYNCs
     sent = [(m.arbitration_id, C.decode_rpdo1(m.data)) for m in tail if m.arbitration_id in (0x201, 0x202)]
     assert sent == [(0x201, (C.CW_HOLD, 0)), (0x202, (C.CW_HOLD, 0)), (0x201, (C.CW_HOLD, 0))]  # as sent (1 lost)
     sdo = [m for m in tail if m.arbitration_id in (C.COB_SDO_RX + 1, C.COB_SDO_RX + 2)]
@@ -174,6 +175,9 @@ ROWS = (
     Row("hold-lost", "the safe stop's first HOLD RPDO to drive 1 is lost (the stop at the end of a healthy run)",
         500, None, 0, run={"controller_faults": ControllerFaults(lose_holds=1)}, exit_status=0,
         check=_hold_sent_again),
+    Row("hold-lost-in-fault-stop", "drive 2 sends no TPDO for 4 cycles, and the safe stop's first HOLD RPDO to "
+        "drive 1 is lost", 100, "tpdo-timeout", 3, 2, run={"drive_faults": {1: DriveFaults(mute_at=100, mute_cycles=4)},
+        "controller_faults": ControllerFaults(lose_holds=1)}, check=_hold_sent_again),
     Row("send-error", "one send of the master fails (transmit buffer full) at the SYNC of cycle 200", 200,
         "internal-error", 0, None, "CanOperationError: transmit buffer full", send_fails=(200, False), exit_status=3,
         check=_stop_after_one_send_error),
