@@ -177,6 +177,8 @@ def test_the_exported_controller_steps_the_loop_on_vcan_as_numba_does(tmp_path):
                     drive.kill()
                     drive.communicate()
     assert "c" in summaries, kinds
+    if os.environ.get("DRSC_MATIEC_HOME"):  # iec2c was meant to be there (hil/vm: VM_PASS_ENV=DRSC_MATIEC_HOME)
+        assert "st" in summaries, kinds
     for kind, s in summaries.items():
         assert s["cycles"] == 200 and s["fault"] is None and s["frames_lost"] == 0, (kind, s["fault"])
         # bit for bit: the reference is the numba kernel's closed loop with the frames' rounding

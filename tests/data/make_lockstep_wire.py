@@ -1,6 +1,7 @@
 """Regenerate tests/data/lockstep_wire.json.gz, the wire of a few lockstep HIL runs, frame by frame.
 
-    NUMBA_CACHE_DIR=/tmp/nbcache_tests python tests/data/make_lockstep_wire.py
+    NUMBA_CACHE_DIR=/tmp/nbcache_tests python tests/data/make_lockstep_wire.py            # writes the file
+    NUMBA_CACHE_DIR=/tmp/nbcache_tests python tests/data/make_lockstep_wire.py --compare  # says what changed
 
 What is in the file: for each case of ``CASES`` (path1 for 0.3 s; the same
 with drive faults that take the late-TPDO, lag, mute, short-frame and EMCY
@@ -13,8 +14,12 @@ speed (issue 25) and must not change one byte on the wire.
 
 When to regenerate: only after an *intended* change of what goes on the
 wire or of the figures (the codec, the drive's or the master's behaviour,
-the controller's numerics). Commit the new file with the change that
-explains it.
+the controller's numerics), and after ``--compare`` shows the change is
+only the intended one: per case, whether the frames from the first SYNC on
+(times relative to it) are the stored ones, SDO and other frames apart, the
+frames before it (configure) as a diff, and the summary keys that differ.
+It writes nothing and exits 1 when a non-SDO frame from the first SYNC on
+differs. Commit the new file with the change that explains it.
 """
 
 from __future__ import annotations
@@ -79,7 +84,48 @@ def run_case(name: str, directory: str) -> dict:
     }
 
 
+def _is_sdo(cob: int) -> bool:
+    return 0x580 < cob <= 0x5FF or 0x600 < cob <= 0x67F
+
+
+def _split(frames: list) -> tuple[list, list]:
+    """(the frames before the first SYNC without their times, the rest with times relative to that SYNC)."""
+    s0 = next((i for i, f in enumerate(frames) if f[0] == 0x80), len(frames))
+    t0 = frames[s0][3] if s0 < len(frames) else 0
+    return [f[:3] for f in frames[:s0]], [[*f[:3], f[3] - t0] for f in frames[s0:]]
+
+
+def compare() -> int:
+    """Print what today's run changes against the stored file, per case; 1 when a cyclic non-SDO frame differs."""
+    import difflib
+
+    with gzip.open(PATH, "rt", encoding="utf-8") as f:
+        stored = json.load(f)
+    status = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in CASES:
+            old, new = stored.get(name, {"frames": [], "summary": {}}), run_case(name, tmp)
+            (opre, orun), (npre, nrun) = _split(old["frames"]), _split(new["frames"])
+            same = {kind: [f for f in orun if _is_sdo(f[0]) == sdo] == [f for f in nrun if _is_sdo(f[0]) == sdo]
+                    for kind, sdo in (("other", False), ("SDO", True))}  # fmt: skip
+            status |= not same["other"]
+            print(f"{name}: {len(old['frames'])} -> {len(new['frames'])} frames; from the first SYNC on "
+                  f"({len(orun)} -> {len(nrun)}): other frames {'the same' if same['other'] else 'DIFFER'}, "
+                  f"SDO frames {'the same' if same['SDO'] else 'differ'}")  # fmt: skip
+            line = lambda f: f"  {f[0]:03X} {f[1]:<16} {'rx' if f[2] else 'tx'}"  # noqa: E731
+            diff = list(difflib.unified_diff([line(f) for f in opre], [line(f) for f in npre], lineterm="", n=1))
+            print(f"  before it ({len(opre)} -> {len(npre)} frames):", "the same" if not diff else "")
+            for d in diff[2:]:
+                print("   ", d)
+            a, b = old["summary"], new["summary"]
+            keys = sorted(k for k in {*a, *b} if a.get(k) != b.get(k))
+            print("  summary keys that differ:", ", ".join(keys) or "none")
+    return status
+
+
 def main() -> None:
+    if "--compare" in sys.argv[1:]:
+        raise SystemExit(compare())
     with tempfile.TemporaryDirectory() as tmp:
         data = {name: run_case(name, tmp) for name in CASES}
     with gzip.open(PATH, "wt", encoding="utf-8") as f:
