@@ -135,13 +135,13 @@ def test_a_foreign_master_commissions_the_drive_process_on_vcan(tmp_path):
 
 def test_the_exported_controller_steps_the_loop_on_vcan_as_numba_does(tmp_path):
     """issue 23 item 8 on a real SocketCAN bus: `drsc hil controller --backend c:DIR` (and st:DIR where iec2c is
-    at hand: in the VM, `VM_PASS_ENV=DRSC_MATIEC_HOME` with the folder st_tools.sh built it in) against a drive
+    built: in the VM, `VM_PASS_ENV=DRSC_MATIEC_HOME` with the folder st_tools.sh built it in) against a drive
     process each, lockstep, --check: every sample equals the numba reference simulation."""
     export = (  # one process (one numba import in the slow VM); the kinds it exported, in a file
         "from drsc_rt import cli\nfrom drsc_rt.export import backend\nkinds = []\n"
-        "from drsc_rt.errors import ConfigError\nfrom drsc_rt.export import st_lib\n"
-        "def have(kind):\n    try:\n        return kind == 'c' or bool(st_lib.iec2c('vcan test'))\n"
-        "    except ConfigError:\n        return False\n"
+        "import os\nfrom pathlib import Path\nhome = os.environ.get('DRSC_MATIEC_HOME')\n"
+        "def have(kind):  # an iec2c already built (in the slow VM, never build it)\n"
+        "    return kind == 'c' or bool(home) and Path(home, 'matiec', 'iec2c').exists()\n"
         "for kind in ('c', 'st'):\n"
         "    if f'{kind}:DIR' in backend.BACKENDS and have(kind):\n"
         f"        assert cli.main(['export', kind, 'path1', '--out', {str(tmp_path)!r} + '/' + kind]) == 0\n"
@@ -177,7 +177,8 @@ def test_the_exported_controller_steps_the_loop_on_vcan_as_numba_does(tmp_path):
                     drive.kill()
                     drive.communicate()
     assert "c" in summaries, kinds
-    if os.environ.get("DRSC_MATIEC_HOME"):  # iec2c was meant to be there (hil/vm: VM_PASS_ENV=DRSC_MATIEC_HOME)
+    matiec = os.environ.get("DRSC_MATIEC_HOME")  # hil/vm: VM_PASS_ENV=DRSC_MATIEC_HOME, as .ci/run does
+    if matiec and os.path.exists(os.path.join(matiec, "matiec", "iec2c")):
         assert "st" in summaries, kinds
     for kind, s in summaries.items():
         assert s["cycles"] == 200 and s["fault"] is None and s["frames_lost"] == 0, (kind, s["fault"])
