@@ -29,6 +29,15 @@ UNITS = {"0.1um": (1e-4, -7), "um": (1e-3, -6)}
 OWN_HOLD = 4000  # a foreign drive's own hold setpoint (16384 = 100 %): where 0x6314 is missing, HOLD opens it
 
 
+def write_eds(od, path) -> None:
+    """``od`` as an EDS file, by canopen's writer with a dict of our own: export_od passes none, and canopen
+    then fills its shared default ``file_info`` (tests/test_hil_files.py checks that default stays empty)."""
+    from canopen.objectdictionary import eds
+
+    with open(path, "w", encoding="utf-8") as f:
+        eds.export_eds(od, f, file_info={})
+
+
 def _var(index, sub, name, dtype, access="rw", default=0):
     v = cod.ODVariable(name, index, sub)
     v.data_type, v.access_type, v.default = dtype, access, default
@@ -369,7 +378,7 @@ def test_with_its_eds_the_controller_does_not_probe(short, tmp_path, capsys):
     from hil.drive_objects import eds_objects
 
     path = tmp_path / "foreign.eds"
-    cod.export_od(standard_od(("0x1029", "0x6314"), (0x01, -6)), str(path), doc_type="eds")
+    write_eds(standard_od(("0x1029", "0x6314"), (0x01, -6)), path)
     listed = eds_objects(str(path), 1)
     res, drives = run_foreign(
         short,
@@ -394,7 +403,7 @@ def test_an_eds_without_a_mandatory_object_is_refused(tmp_path):
     od = standard_od()
     del od[0x6301]
     path = tmp_path / "bad.eds"
-    cod.export_od(od, str(path), doc_type="eds")
+    write_eds(od, path)
     with pytest.raises(HilError, match=r"lacks mandatory object\(s\) 0x6301:01 \(spool position actual\)$"):
         eds_objects(str(path), 1)
 
@@ -442,7 +451,7 @@ def test_drsc_hil_controller_runs_a_foreign_drive_in_um(capsys, tmp_path):
     from drsc_rt import cli
 
     eds = tmp_path / "node2.eds"
-    cod.export_od(standard_od(("0x1029",)), str(eds), doc_type="eds")
+    write_eds(standard_od(("0x1029",)), eds)
     spec = parse_bus_spec("virtual")
     net = canopen.Network()
     net.connect(interface="virtual", channel=spec["channel"])
