@@ -700,6 +700,9 @@ class ControllerNode:
 
         Returns what was read per node (device type, status word, axis position).
         """
+        if self.mode == "realtime":  # the loop runs with the collector off (run): collect here, before this
+            gc.collect()  # master's heartbeat arms the drives' watchdogs (a big process's full collection can
+            # outlast their consumer heartbeat: EMCY 0x8130 at cycle 0, seen late in the test suite)
         end = self.clock() + timeout_s
         info = {}
         self._next_master_hb = None  # no heartbeat of this master until every drive watches it (below)
@@ -981,9 +984,8 @@ class ControllerNode:
         self.counters["bits"] = self.counters["bits_worst"] = 0  # the bus load is the cyclic traffic's
         k = 0
         gc_enabled = gc.isenabled()
-        if self.mode == "realtime":  # no collector pauses inside the loop (its garbage is small ints and frames)
-            gc.collect()
-            gc.disable()
+        if self.mode == "realtime":  # no collector pauses inside the loop (its garbage is small ints and frames;
+            gc.disable()  # configure collected before the drives' watchdogs were armed)
         try:
             PROFILE.start()  # DRSC_HIL_PROFILE: the cyclic loop only
             try:

@@ -133,6 +133,25 @@ def test_cli_realtime_short_run(capsys):
     assert set(out["cycle_time_us"]) == set(out["lateness_us"])
 
 
+def test_a_slow_garbage_collection_before_a_realtime_run_trips_no_watchdog(capsys, monkeypatch):
+    """A realtime run collects before configure, where no drive watches this master yet: a full collection of a
+    big process (0.4 s here, longer than the drives' 300 ms consumer heartbeat) after NMT start faulted every run
+    late in the test suite (EMCY 0x8130 at cycle 0)."""
+    import gc
+    import time
+
+    collect = gc.collect
+
+    def slow_collect(*args):
+        time.sleep(0.4)
+        return collect(*args)
+
+    monkeypatch.setattr(gc, "collect", slow_collect)
+    code = cli.main(["hil", "run", "path1", "--duration", "0.05", "--mode", "realtime", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0 and out["cycles"] == 50, out["hil_fault"]
+
+
 def test_lateness_counts_are_in_periods_not_a_fixed_millisecond():
     from hil.rt import lateness_stats
 
