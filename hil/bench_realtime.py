@@ -5,7 +5,8 @@
                                   [--max-misses 3] [--bare-work-us 0] [--no-bare] [--json]
                                   [--interface drsc_inproc|virtual]
     python3 -m hil.bench_realtime --profile [--rate-khz 1] [--duration 20] [--priority 0] [--interface ...]
-    python3 -m hil.bench_realtime --processes [--rate-khz 1] [--axes N] [--max-lateness-ms 100] [--profile] [...]
+    python3 -m hil.bench_realtime --processes [--rate-khz 1] [--axes N] [--max-lateness-ms 100] [--route lo|host]
+                                  [--profile] [...]
 
 For each rate and each priority (0: SCHED_OTHER; N > 0: SCHED_FIFO N +
 mlockall, through ``run_hil(..., rt_priority=N)``), it first runs
@@ -45,7 +46,11 @@ first numba calls and the safe stop excluded), with the timers' own cost.
 (``drsc hil controller --mode realtime``) in separate processes over a
 private udp_multicast bus instead (``measure_processes``): the
 controller's figures from its JSON summary, the drive process's CPU time
-per SYNC cycle from its stderr line, each next to the bare loop's. The
+per SYNC cycle from its stderr line, each next to the bare loop's. Both
+processes run in a private network namespace with the multicast over
+``lo`` (``--route lo``, the default, ``hil.netns``; root), so that no frame
+goes out on the host's NIC (there, in a VM, each send is an exit to the
+hypervisor); ``--route host`` uses the host's routing instead. The
 controller's cycle work is wall time from its SYNC to its last RPDO: it
 *includes* the round trip to the drive process (the wait for its TPDOs);
 the controller's own CPU time in the same span is reported beside it.
@@ -65,6 +70,7 @@ dt/2 and its miss limit counts cycles, both per period.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import inspect
 import json
@@ -88,6 +94,7 @@ from drsc_rt import scenario as S
 from hil.bus import DEFAULT_INTERFACE, IN_PROCESS_INTERFACES, parse_bus_spec
 from hil.controller import ControllerNode
 from hil.errors import HilError, RealtimeError
+from hil.netns import loopback_multicast
 from hil.rt import CyclicProfile
 from hil.run import hil_summary, prepare, run_hil
 from hil.supervisor import SupervisionSettings
@@ -425,6 +432,7 @@ def _concurrent(bare: dict, hil_lateness_s, t_first_s: float, dt_s: float) -> di
 
 # ------------------------------------------------------------ separate processes (--processes)
 PROFILE_TOP = 25  # --processes --profile: functions shown per process
+ROUTES = ("lo", "host")  # --route: measure_processes's multicast
 PROCESS_TIMEOUT_S = 120.0  # beyond the run's duration: the processes' start (imports, numba cache) and stop
 _DRIVE_CPU = re.compile(
     r"CPU time per SYNC cycle \(this process, SYNC to next SYNC, (\d+) cycles\): "
@@ -441,6 +449,16 @@ def udp_bus_args() -> list[str]:
     ("", port), so a port shared with another run on the host would hear it)."""
     group = f"239.74.{random.randint(1, 250)}.{random.randint(1, 250)}"
     return ["-i", "udp_multicast", "-c", group, "--bus-kwargs", f"port={random.randint(20000, 60000)}"]
+
+
+def _route_dev(group: str) -> str | None:
+    """The interface the host's routing sends ``group`` on (``ip route get``), e.g. "dev eth0"; None unknown."""
+    ip = shutil.which("ip")
+    if ip is None:
+        return None
+    r = subprocess.run([ip, "route", "get", group], capture_output=True, text=True)
+    m = re.search(r"\bdev \S+", r.stdout)
+    return m.group(0) if m else None
 
 
 def drive_cpu_us(stderr: str) -> dict | None:
@@ -462,6 +480,7 @@ def measure_processes(
     max_lateness_ms: float = 100.0,
     jump_margin: float = 2.0,
     profile_top: int = 0,
+    route: str = "lo",
 ) -> dict:
     """One configuration with the drives and the controller in separate processes over udp_multicast.
 
@@ -476,14 +495,20 @@ def measure_processes(
     ``max_lateness_ms``: the controller's overrun limit (0: off); ``jump_margin``: its position-jump check
     (0: off). ``profile_top`` > 0: both processes run under cProfile (``hil.rt.CyclicProfile``: the
     controller's cyclic loop, the drive process from its first SYNC) and the row gets each one's
-    ``profile_top`` functions of most own time per cycle (``process_profile``). Not RT-safe.
+    ``profile_top`` functions of most own time per cycle (``process_profile``). ``route`` "lo": both
+    processes in a private network namespace with multicast over the loopback interface
+    (``hil.netns.loopback_multicast``); where that is not permitted, the host's routing, with the reason in
+    ``route_error``; "host": the host's routing (the group's route, the NIC on most hosts). Not RT-safe.
     """
+    if route not in ROUTES:
+        raise HilError(f"route {route!r} is not one of {', '.join(ROUTES)}")
     sc = resolved["scenario"]
     dt_s, duration_s = sc["dt_s"], sc["duration_s"]
     spin_s = hil_spin_s()
     row = _row_head(resolved, "udp_multicast", priority, rpdo_timeout_ms, tpdo_timeout_s, max_misses)
     row.update(processes=True, max_lateness_ms=max_lateness_ms, bare_work_us=0.0, load_before=_load(), bare=None,
-               bare_error=None, hil=None, hil_error=None, drive=None, drive_error=None, concurrent=None)  # fmt: skip
+               bare_error=None, hil=None, hil_error=None, drive=None, drive_error=None, concurrent=None,
+               route=route, route_error=None)  # fmt: skip
     steal0 = _steal_s()
     if bare_exe is not None:
         try:
@@ -494,6 +519,7 @@ def measure_processes(
     steal1 = _steal_s()
     bus = udp_bus_args()
     row["bus"] = " ".join(bus)
+    row["route_dev"] = None if row["route"] == "lo" else _route_dev(bus[bus.index("-c") + 1])
     ctl_cmd = [
         "--mode", "realtime", "--json", "--wait-nodes", "60", "--rpdo-timeout-ms", str(rpdo_timeout_ms),
         "--max-misses", str(max_misses), "--max-lateness-ms", f"{max_lateness_ms:g}",
@@ -503,7 +529,13 @@ def measure_processes(
         ctl_cmd += ["--tpdo-timeout-ms", f"{tpdo_timeout_s * 1e3:g}"]
     if priority:
         ctl_cmd += ["--rt-priority", str(priority)]
-    with tempfile.TemporaryDirectory(prefix="drsc_bench_proc_") as tmp:
+    netns = contextlib.ExitStack()  # route lo: the processes below start in the private namespace
+    if route == "lo":
+        try:
+            netns.enter_context(loopback_multicast())
+        except HilError as exc:
+            row["route"], row["route_error"] = "host", str(exc)
+    with netns, tempfile.TemporaryDirectory(prefix="drsc_bench_proc_") as tmp:
         toml = str(Path(tmp) / f"{sc['name']}.toml")
         Path(toml).write_text(S.dumps(resolved), encoding="utf-8")
         prof = {who: str(Path(tmp) / f"{who}.prof") for who in ("controller", "drive")} if profile_top else {}
@@ -642,6 +674,11 @@ def format_process_row(r: dict) -> str:
         f"to the drive process included) {_ratio(work, period)}, controller CPU {_ratio(cpu, period)}, "
         f"drive process CPU {_ratio(d, period)}; bus {r['bus']}"
     )
+    if r["route"] == "lo":
+        out.append("  multicast over lo, both processes in a private network namespace (hil.netns)")
+    else:
+        why = f" (--route lo: {r['route_error']})" if r["route_error"] else ""
+        out.append(f"  multicast on the host's route{why}: {r.get('route_dev') or 'its interface unknown'}")
     for who, p in (r.get("profile") or {}).items():
         out.append(format_process_profile(p, who))
     return "\n".join(out)
@@ -966,6 +1003,14 @@ def main(argv=None) -> int:
         help="instead of in-process: the drives (`drsc hil drive`) and the controller (`drsc hil controller`) "
         "in separate processes over udp_multicast, a private group and port per run",
     )
+    ap.add_argument(
+        "--route",
+        choices=ROUTES,
+        default="lo",
+        help="--processes: the multicast's way; lo: both processes in a private network namespace, multicast over "
+        "the loopback interface (needs root; else the host's, with the reason); host: the host's routing (its NIC "
+        "on most hosts, every frame also sent on the LAN) (default lo)",
+    )
     ap.add_argument("--json", action="store_true", help="machine-readable output")
     args = ap.parse_args(argv)
     if args.processes and (args.concurrent or args.bare_work_us or args.interface != DEFAULT_INTERFACE):
@@ -1023,6 +1068,7 @@ def main(argv=None) -> int:
                         args.max_lateness_ms,
                         args.jump_margin,
                         PROFILE_TOP if args.profile else 0,
+                        args.route,
                     )
                     if exe is None:
                         row["bare_error"] = bare_reason

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 from drsc_rt import scenario as S
@@ -50,6 +52,21 @@ def test_the_separate_process_bench_runs_every_cycle_over_udp_multicast_with_no_
     assert hil["cycle_time_us"]["p50"] > 0 and row["drive"]["p50"] > 0
     assert hil["cycle_cpu_us"]["p50"] > 0  # the controller's own CPU, beside its wall-time work
     assert "profile" not in row
+    if os.geteuid() == 0:  # CI's: both processes in a private namespace, multicast over lo (hil.netns)
+        assert row["route"] == "lo" and row["route_error"] is None and row["route_dev"] is None, row
+
+
+def test_the_separate_process_bench_on_the_host_route_prints_every_figure_and_the_route(capsys):
+    """The default (text) output of --processes --route host: the rows, the shares of the period, the route."""
+    off = ["--max-lateness-ms", "0", "--max-misses", "1000000", "--rpdo-timeout-ms", "0", "--jump-margin", "0"]
+    B.main(["--processes", "--route", "host", "--duration", "0.3", "--priority", "0", "--no-bare", *off])
+    out = capsys.readouterr().out
+    for head in ("HIL SYNC lateness", "HIL cycle work", "drive process CPU/cycle", "controller CPU/cycle"):
+        assert f"  {head} " in out, out
+    assert "over the period 1000 us, p50 / p99: controller process work" in out, out
+    (route,) = [ln for ln in out.splitlines() if "multicast" in ln and "route" in ln]
+    assert route.startswith("  multicast on the host's route: "), route
+    assert "300/300 cycles" in out, out
 
 
 def test_the_separate_process_profile_counts_each_process_cyclic_part(capsys):
