@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 #: how an unlabelled or indented code line must start to be taken as a command
 COMMAND_START = re.compile(
-    r"^(?:[A-Z][A-Z0-9_]*=(?:\$\([^)]*\)|\S*)\s+)*(drsc|python3?|bash|make|cmake|ctest|sudo|export|perf|out/\S+|hil/\S+)(\s|$)"
+    r"^(?:[A-Z][A-Z0-9_]*=(?:\$\([^)]*\)|\S*)\s+)*(drsc|python3?|bash|make|cmake|ctest|sudo|export|perf|unshare|out/\S+|hil/\S+)(\s|$)"
 )
 #: a synopsis, not a command: optional parts in brackets
 SYNOPSIS = re.compile(r"\[--")
