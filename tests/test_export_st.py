@@ -96,6 +96,29 @@ def test_iec2c_compiles_and_runs_the_golden_bit_for_bit(exported):
     assert f"{summary['golden_ticks']} ticks x 2 axes" in r.stdout
 
 
+def test_the_golden_catches_a_sync_check_that_sees_one_axis(tmp_path):
+    """The sync check's loop run zero times (what MATIEC's FOR did with 2 axes, docs/matiec.md item 9):
+    commands, tau, l and fault bits stay the same on path1 (no trip), so only the golden's
+    sync_error_mm column tells; it must, and name it."""
+    import shutil
+
+    _iec2c()
+    out = tmp_path / "st"
+    st.export_st(S.resolve(S.apply_overrides(S.load("path1"), duration_s=0.5)), out, "p1")
+    (src,) = out.glob("DRSC_*.st")
+    loop = "    i := 1;\n    WHILE i < n DO\n        x_hi := SEL("
+    text = src.read_text()
+    assert text.count(loop) == 1
+    good = tmp_path / "good"
+    shutil.copytree(out, good)
+    src.write_text(text.replace(loop, "    i := n;\n    WHILE i < n DO\n        x_hi := SEL("))
+    r = _golden(out)
+    assert r.returncode == 1 and "values differ" in r.stdout, r.stdout + r.stderr
+    shown = [ln.split()[2] for ln in r.stderr.splitlines() if ln.startswith("tick ")]
+    assert shown and set(shown) == {"sync_error_mm"}, r.stderr
+    assert _golden(good).returncode == 0  # the same export with the loop as generated: bit for bit
+
+
 @pytest.mark.parametrize(
     "mode,options",
     [
@@ -197,8 +220,9 @@ def test_a_start_that_is_not_finite_is_refused_with_safe_commands(tmp_path):
     st.export_st(resolved, out, "p1")
     g0 = st.make_golden(resolved)
     safe = [float(resolved["controller"][f"axis{i}"].get("safe_command_v", 0.0)) for i in (1, 2)]
-    rows = ["tick,y1_v,y2_v,tau_s,l_s,fault"]
-    rows += [f"{k},{safe[0].hex()},{safe[1].hex()},{(0.0).hex()},{(0.0).hex()},16" for k in range(g0["x"].shape[0])]
+    rows = ["tick,y1_v,y2_v,tau_s,l_s,fault,sync_error_mm"]
+    zero = (0.0).hex()
+    rows += [f"{k},{safe[0].hex()},{safe[1].hex()},{zero},{zero},16,{zero}" for k in range(g0["x"].shape[0])]
     (out / "test" / "golden_out.csv").write_text("\n".join(rows) + "\n")
     (out / "test" / "golden_start.csv").write_text(_start_csv(g0["x0"], [float("nan"), 0.0]))
     r = subprocess.run(["bash", str(TOOLS), "golden", str(out)], capture_output=True, text=True, timeout=600)

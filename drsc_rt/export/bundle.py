@@ -277,11 +277,13 @@ def replay(ctrl, x_mm: np.ndarray, script=None, events=None) -> dict[str, np.nda
     Before the step of tick k: the ``events`` at k in order (``(k, "reset", (x0, y0))``,
     ``(k, "reset_fault", None)`` or ``(k, "command", dict)``), then the commands ``script`` (a
     drsc_rt.motion.CommandScript) gives at k. Returns ``x_mm``, ``y_v``, ``tau_s``, ``l_s``, ``fault``
-    (what the C library must give bit for bit) and ``commands``: a GivenCommand of every one given.
+    (what the C library must give bit for bit), ``sync_error_mm`` (the sync check's largest pairwise
+    difference, which the ST golden also compares) and ``commands``: a GivenCommand of every one given.
     """
     x_mm = np.ascontiguousarray(x_mm, dtype=np.float64)
     ticks, n = x_mm.shape
     out = {"x_mm": x_mm, "y_v": np.zeros((ticks, n)), "tau_s": np.zeros(ticks), "l_s": np.zeros(ticks)}
+    out["sync_error_mm"] = np.zeros(ticks)
     out["fault"] = np.zeros(ticks, dtype=np.int64)
     commands: list[GivenCommand] = []
     by_tick: dict[int, list] = {}
@@ -316,6 +318,7 @@ def replay(ctrl, x_mm: np.ndarray, script=None, events=None) -> dict[str, np.nda
         out["y_v"][k] = y
         out["tau_s"][k] = state[0]["tau_s"]
         out["l_s"][k] = state[0]["l_s"]
+        out["sync_error_mm"][k] = state[0]["sync_error_mm"]
     out["commands"] = commands
     return out
 

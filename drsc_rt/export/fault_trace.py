@@ -169,7 +169,8 @@ def write_st_golden(folder, g: dict, x0: np.ndarray, y0: np.ndarray) -> None:
     from drsc_rt.export.st import golden_csvs
 
     files = golden_csvs({"x": g["x_mm"], "y": g["y_v"], "tau": g["tau_s"], "l": g["l_s"], "fault": g["fault"],
-                         "x0": x0, "y0": y0, "commands": g.get("commands", [])})  # fmt: skip
+                         "sync_error": g["sync_error_mm"], "x0": x0, "y0": y0,
+                         "commands": g.get("commands", [])})  # fmt: skip
     for name, text in files.items():
         (Path(folder) / "test" / name).write_text(text)
 

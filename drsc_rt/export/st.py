@@ -9,7 +9,7 @@ What DIR gets:
 
       inputs   x_mm : DRSC_LREAL_N (measured positions, mm), enable : BOOL, reset : BOOL
       outputs  y_v : DRSC_LREAL_N (valve commands, V), fault : LINT (latched fault bits),
-               tau_s : LREAL, l_s : LREAL, active : BOOL, error : BOOL
+               tau_s : LREAL, l_s : LREAL, sync_error_mm : LREAL, active : BOOL, error : BOOL
 
   ``enable`` rising edge: the controller is reset at the scenario's rest state (x0_mm, y0_v, set
   by DRSC_<NAME>_LOAD on the first call), or with ``start_here`` where the axes are (``start_x_mm``,
@@ -19,7 +19,8 @@ What DIR gets:
   acknowledged (DRSC_RESET_FAULT: resume from the last good state).
 * ``README.md``: how to import it into CODESYS, TwinCAT 3 and OpenPLC, PLCopen style.
 * ``test/``: the golden run (``golden_in.csv``, ``golden_out.csv``, ``golden_reset.csv``: hex
-  floats, the same files as ``drsc export c`` writes) and ``iec2c_main.st``, the PROGRAM and
+  floats, the same files as ``drsc export c`` writes, golden_out.csv with one column more: the sync
+  check's ``sync_error_mm``) and ``iec2c_main.st``, the PROGRAM and
   CONFIGURATION that MATIEC's iec2c needs to compile the FB; ``drsc_rt/export/st_harness/`` has the
   C harness and the script that compiles and runs it (tests/test_export_st.py).
 
@@ -294,6 +295,7 @@ VAR_OUTPUT
     fault : LINT;  (* latched fault bits, 0 = none (drsc_rt.faults) *)
     tau_s : LREAL;  (* DRSC time delay tau, s *)
     l_s : LREAL;  (* action reference parameter l = t - tau - hold, s *)
+    sync_error_mm : LREAL;  (* the sync check's largest |x_i - x_j| of this cycle, mm *)
     active : BOOL;  (* enabled and no reaction (hold or fault) latched *)
     error : BOOL;  (* fault <> 0 *)
     move_done : BOOL;  (* the move's PLCopen outputs (DRSC_MoveAbsolute) *)
@@ -416,6 +418,7 @@ END_VAR
     END_IF;
     tau_s := state.tau_s;
     l_s := state.l_s;
+    sync_error_mm := state.sync_error_mm;
     active := enable AND started AND (state.reaction = 0);
     error := fault <> 0;
 END_FUNCTION_BLOCK
@@ -494,6 +497,7 @@ def make_golden(resolved: dict, learned=None) -> dict:
     r = replay(ctrl, result.x_mm, script)
     g = {"x0": x0, "y0": np.array(plant.y_rest, dtype=np.float64), "x": r["x_mm"], "y": r["y_v"]}
     g.update({"tau": r["tau_s"], "l": r["l_s"], "fault": r["fault"], "commands": r["commands"]})
+    g["sync_error"] = r["sync_error_mm"]
     g["arrays"] = (params, ap, seg)
     return g
 
@@ -507,13 +511,13 @@ def golden_csvs(g: dict) -> dict[str, str]:
     as text (hex floats, as `drsc export c`)."""
     n = g["x"].shape[1]
     rows_in = ["tick," + ",".join(f"x{i + 1}_mm" for i in range(n))]
-    rows_out = ["tick," + ",".join(f"y{i + 1}_v" for i in range(n)) + ",tau_s,l_s,fault"]
+    rows_out = ["tick," + ",".join(f"y{i + 1}_v" for i in range(n)) + ",tau_s,l_s,fault,sync_error_mm"]
     for k in range(g["x"].shape[0]):
         rows_in.append(f"{k}," + ",".join(_hex(v) for v in g["x"][k]))
         rows_out.append(
             f"{k},"
             + ",".join(_hex(v) for v in g["y"][k])
-            + f",{_hex(g['tau'][k])},{_hex(g['l'][k])},{int(g['fault'][k])}"
+            + f",{_hex(g['tau'][k])},{_hex(g['l'][k])},{int(g['fault'][k])},{_hex(g['sync_error'][k])}"
         )
     rows_reset = ["axis,x0_mm,y0_v"] + [f"{i + 1},{_hex(g['x0'][i])},{_hex(g['y0'][i])}" for i in range(n)]
     out = {
@@ -684,6 +688,7 @@ with its data types and functions, no global variables, no pointers, no dynamic 
 | OUT | `y_v` | `{N_TYPE}` | valve commands, V |
 | OUT | `fault` | LINT | latched fault bits (0 = none; the bits of drsc_rt.faults, listed in docs/supervision.md) |
 | OUT | `tau_s`, `l_s` | LREAL | the DRSC delay tau and the path parameter l, s |
+| OUT | `sync_error_mm` | LREAL | the sync check's largest difference between two axes this cycle, mm |
 | OUT | `active`, `error` | BOOL | enabled with no hold/fault reaction; fault <> 0 |
 
 Call the FB **once per cycle of a cyclic task whose interval is the scenario's period, {dt_s!r} s**
@@ -717,8 +722,8 @@ IF ctrl.error THEN (* ctrl.fault names the cause *) END_IF;
 
 ## Proof that it executes
 
-`test/` holds the golden run of this scenario (positions in, commands, tau, l and fault bits out,
-every tick, hex floats) and `iec2c_main.st`. The package's harness compiles the ST with MATIEC's
+`test/` holds the golden run of this scenario (positions in, commands, tau, l, fault bits and the sync
+error out, every tick, hex floats) and `iec2c_main.st`. The package's harness compiles the ST with MATIEC's
 `iec2c`, the generated C with `-ffp-contract=off -fno-fast-math`, runs the FB once per tick and
 compares every output bit for bit:
 

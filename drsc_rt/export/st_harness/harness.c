@@ -12,7 +12,7 @@
  * The optional files are told apart by name (a path containing "golden_start" is the start).
  *
  * Per tick: the positions of golden_in.csv into x_mm, enable TRUE, one call of the FB body, then
- * y_v, tau_s, l_s and fault compared with golden_out.csv as bit patterns (a NaN only equals the
+ * y_v, tau_s, l_s, fault and sync_error_mm compared with golden_out.csv as bit patterns (a NaN only equals the
  * same NaN). Prints one verdict line; exit 0 when every value matched, 1 on a mismatch, 2 on bad
  * input. Every call of the FB is also checked for the floating-point exceptions invalid, division by
  * zero and overflow (drsc_fpe.h, from drsc_rt/export/templates/test): with -DDRSC_FPE_TRAP on x86
@@ -46,7 +46,7 @@ BOOL __DEBUG;
 #error "define DRSC_N_AXES"
 #endif
 #define N DRSC_N_AXES
-#define NCOL_OUT (N + 3) /* y_1..y_N, tau_s, l_s, fault */
+#define NCOL_OUT (N + 4) /* y_1..y_N, tau_s, l_s, fault, sync_error_mm */
 #define LINE_MAX_CHARS 8192
 #define N_CMD 20 /* golden_commands.csv: values after the tick (drsc_rt.export.st.COMMAND_COLUMNS) */
 
@@ -197,12 +197,13 @@ int main(int argc, char **argv)
         }
         {
             double got[NCOL_OUT];
-            static const char *what[3] = {"tau_s", "l_s", "fault"};
+            static const char *what[4] = {"tau_s", "l_s", "fault", "sync_error_mm"};
             for (i = 0; i < N; i++)
                 got[i] = fb.Y_V.value.table[i];
             got[N] = fb.TAU_S.value;
             got[N + 1] = fb.L_S.value;
             got[N + 2] = (double)fb.FAULT.value; /* fault bits < 2^53: exact */
+            got[N + 3] = fb.SYNC_ERROR_MM.value;
             for (i = 0; i < NCOL_OUT; i++) {
                 if (bits(got[i]) != bits(ref[i])) {
                     double d = got[i] - ref[i];
@@ -229,7 +230,7 @@ int main(int argc, char **argv)
                "floating-point exception\n", STR(DRSC_FB), ticks, N, mismatches - fpe_ticks, max_abs, fpe_ticks);
         return 1;
     }
-    printf("golden: %s, %ld ticks x %d axes: bit for bit (commands, tau, l, fault bits)\n", STR(DRSC_FB), ticks, N);
+    printf("golden: %s, %ld ticks x %d axes: bit for bit (commands, tau, l, fault bits, sync error)\n", STR(DRSC_FB), ticks, N);
     if (DRSC_FPE_HOW[0] != '\0')
         printf("golden: no call raised FE_INVALID, FE_DIVBYZERO or FE_OVERFLOW (%s%s)\n", DRSC_FPE_HOW,
                trapped ? ", trapped" : "");
