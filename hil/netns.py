@@ -12,9 +12,8 @@ into a new network namespace with ``lo`` up, multicast on it and
 224.0.0.0/4 routed over it, and moves back when the block ends: the
 host's network and its routing are not touched, and no frame leaves the
 namespace. The same from a shell, for ``drsc hil drive`` and ``drsc hil
-controller`` started by hand (both inside, one namespace)::
-
-    unshare -n sh -c 'ip link set lo up multicast on && ip route add 224.0.0.0/4 dev lo && drsc hil drive ... & drsc hil controller ...'
+controller`` started by hand (both inside one namespace): docs/hil.md,
+"Drives and controller in separate processes on a host without vcan".
 
 Linux only; needs CAP_SYS_ADMIN (root) and iproute2's ``ip``.
 """
@@ -47,7 +46,7 @@ def _libc():
 
 @contextmanager
 def loopback_multicast():
-    """``with loopback_multicast():`` the block (and the processes it starts) in a new network namespace, multicast over lo.
+    """``with loopback_multicast():`` the block and the processes it starts in a new network namespace, multicast on lo.
 
     Raises HilError naming what is missing (not Linux, no CAP_SYS_ADMIN, no
     ``ip``, a setup command that failed); this thread is then back in its

@@ -53,7 +53,7 @@ def test_the_separate_process_bench_runs_every_cycle_over_udp_multicast_with_no_
     assert hil["cycle_time_us"]["p50"] > 0 and row["drive"]["p50"] > 0
     assert hil["cycle_cpu_us"]["p50"] > 0  # the controller's own CPU, beside its wall-time work
     assert "profile" not in row
-    if os.geteuid() == 0 and shutil.which("ip"):  # CI's: both processes in a private namespace, multicast over lo (hil.netns)
+    if os.geteuid() == 0 and shutil.which("ip"):  # CI's: a private namespace, multicast over lo (hil.netns)
         assert row["route"] == "lo" and row["route_error"] is None and row["route_dev"] is None, row
 
 

@@ -46,9 +46,10 @@ def test_inside_multicast_goes_over_lo_and_stays_there_and_afterwards_nothing_of
             assert _ns() != ns0
             assert " dev lo " in _ip("route", "get", GROUP)
             child = subprocess.run(["readlink", "/proc/self/ns/net"], capture_output=True, text=True).stdout
-            with can.Bus(interface="udp_multicast", channel=GROUP, port=PORT) as a, can.Bus(
-                interface="udp_multicast", channel=GROUP, port=PORT
-            ) as b:
+            with (
+                can.Bus(interface="udp_multicast", channel=GROUP, port=PORT) as a,
+                can.Bus(interface="udp_multicast", channel=GROUP, port=PORT) as b,
+            ):
                 a.send(_frame())
                 got = b.recv(2.0)
         heard = outside.recv(0.3)
@@ -81,6 +82,5 @@ def test_a_user_without_the_right_gets_one_line_saying_it_needs_root_and_stays_w
         cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
     )
     assert r.stdout.strip() == (
-        "HilError unshare(CLONE_NEWNET) failed (Operation not permitted): "
-        "a private network namespace needs root True"
+        "HilError unshare(CLONE_NEWNET) failed (Operation not permitted): a private network namespace needs root True"
     ), (r.stdout, r.stderr)
