@@ -1,6 +1,6 @@
 """What a CiA 408 drive that is not ours has: its objects (probed, or from its EDS/DCF) and its position unit.
 
-``configure`` (hil/controller.py) writes (or, the EMCY COB-ID 0x1014, reads)
+``configure`` (hil/commissioning.py) writes (or, the EMCY COB-ID 0x1014, reads)
 only standard objects. Of those, the mandatory ones (``MANDATORY``) must be there; the optional ones
 (``OPTIONAL``) may be missing: a write aborted with CiA 301's "object does
 not exist" (0x06020000) or "sub-index does not exist" (0x06090011), or an

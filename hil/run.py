@@ -43,7 +43,8 @@ from hil.bus import (
     open_bus,
     parse_bus_spec,
 )
-from hil.controller import BusClock, ControllerNode, HilFault, HilLog, StopRequested
+from hil.commissioning import StopRequested
+from hil.controller import BusClock, ControllerNode, HilFault, HilLog
 from hil.drive import DriveFaults, DriveNode
 from hil.errors import HilError
 from hil.rt import PROFILE, RealtimeScope, frame_waiting, lateness_stats
