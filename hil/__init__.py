@@ -6,6 +6,7 @@
     hil.identity     --identity / --eds: the identity and defaults of the device to emulate
     hil.controller   ControllerNode: SYNC producer, TPDO collection, drsc_rt step, RPDOs
     hil.commissioning ControllerNode.configure: the drives set up over SDO and NMT, the read-back of what it wrote
+    hil.safe_stop    ControllerNode's safe stop: HOLD, confirmed by TPDO or SDO, retries, NMT pre-operational
     hil.run          run_hil (one process), run_controller / serve / serve_drives (separate processes),
                      simulate_reference (the simulation a lockstep run equals), hil_summary
     hil.bus          --bus specs, fault injection on send, capture logs

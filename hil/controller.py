@@ -41,29 +41,13 @@ Per control period k (one thread does all of it: CAN I/O and the tick):
    the frame's integer setpoint (hil.codec.setpoint_counts, 16384 = 100 %).
 
 Safe stop, on a fault, a stop request, an internal error and at the end of
-a healthy run alike, a sequence with acknowledgements (``_safe_stop``):
-
-1. the frames already waiting are taken in (a late TPDO of the last cycle
-   confirms nothing);
-2. every drive not yet confirmed gets RPDO1 with control word 0x3 (HOLD:
-   spool on the hold setpoint written at configure) and setpoint 0, then
-   one SYNC so the synchronous RPDO takes effect;
-3. its TPDO after that SYNC confirms the stop when its status word shows a
-   safe state (``SAFE_STATES``: HOLD, FAULT_HOLD, or the fail-safe DISABLED,
-   FAULT_DISABLED, INIT, NOT_READY);
-   a drive in another process gets one window for it
-   (``SupervisionSettings.stop_window_s``: ``stop_timeout_s`` / (2 x
-   STOP_ATTEMPTS), 50 ms by default); a drive still unconfirmed is asked
-   its status word 0x6041 by SDO (one window);
-4. steps 2-3 again, STOP_ATTEMPTS (3) times in all, for the drives still
-   unconfirmed: at most STOP_ATTEMPTS x (1 + unconfirmed drives) windows;
-5. NMT pre-operational to each drive (to all at once with ``nmt_broadcast``).
+a healthy run alike: ``_safe_stop``, hil/safe_stop.py (HOLD to every drive,
+confirmed by TPDO or SDO, retries, NMT pre-operational; its docstring has
+the sequence).
 
 ``stop`` (a StopRecord) says which drive confirmed, how (TPDO or SDO) and
-when; a drive nothing confirmed latches ``stop-unconfirmed`` (unless a fault
-latched before: the first stays the one named) and is in
-``stop.unconfirmed``. A send, receive or SDO error during the stop is noted
-in ``stop.errors`` and the stop goes on. A capture that cannot be written
+when, which drives nothing confirmed (``stop.unconfirmed``, then
+``stop-unconfirmed`` latches) and the errors the stop met. A capture that cannot be written
 (ENOSPC, EFBIG, ...) is closed off (``capture_error``) and latches
 ``internal-error``: the run stops, the stop sequence runs without it.
 ``fault`` says which node, when (cycle, t) and why.
@@ -91,9 +75,10 @@ from drsc_rt import _kernels
 from drsc_rt.controller import Controller
 from hil import codec as C
 from hil import commissioning as CM
+from hil import safe_stop as SS
 from hil.errors import NodeError
 from hil.rt import PROFILE, frame_waiting, wait_until
-from hil.supervisor import STOP_ATTEMPTS, HilFault, StopRecord, SupervisionSettings, Supervisor
+from hil.supervisor import HilFault, StopRecord, SupervisionSettings, Supervisor
 
 __all__ = ["ControllerNode", "HilFault", "HilLog", "BusClock", "SupervisionSettings"]
 
@@ -714,115 +699,9 @@ class ControllerNode:
         return n_cycles
 
     def _safe_stop(self) -> None:
-        """The confirmed safe stop (module docstring): HOLD, confirmation by TPDO or SDO, retries, NMT. Not RT-safe.
-
-        Never raises: a send, receive or SDO error is recorded in ``stop.errors`` and the stop goes on with
-        what is left; a drive no answer confirmed is in ``stop.unconfirmed`` and latches ``stop-unconfirmed``
-        (when no fault had latched before; the first fault stays the one named).
-        """
-        sup = self.supervisor
-        sup.collecting = False
-        sup.stopping = True
-        rec = self.stop
-        window = self.settings.stop_window_s()
-        self._stop_drain(window)  # what came before the stop (late TPDOs of the last cycle) confirms nothing
-        self._stop_confirming = True
-        self._stop_t0 = self.clock()
-        pending = list(self.node_ids)
-        # a drive out of OPERATIONAL (a foreign NMT command, or its heartbeat says so) takes no RPDO: NMT start
-        # to it first, so the HOLD reaches it and its TPDO can confirm
-        restart = set(self.left_operational)
-        if sup.fault is not None and sup.fault.kind == "nmt-state":
-            states = zip(self.node_ids, sup.hb_state, strict=True)
-            restart |= {nid for nid, st in states if st not in (None, C.STATE_OPERATIONAL)}
-        for nid in self.node_ids:
-            if nid in restart:
-                try:
-                    CM.nmt_command(self, C.NMT_START, nid)
-                except Exception as exc:  # noqa: BLE001
-                    self._stop_error(exc)
-        self._stop_service()
-        for _attempt in range(STOP_ATTEMPTS):
-            rec.attempts += 1
-            for i, nid in enumerate(self.node_ids):
-                if nid in pending:
-                    m = self._rpdo[i]
-                    # a hold setpoint changed in the run would open the valve in HOLD: DISABLED (fail-safe) instead
-                    unsafe_hold = nid in self.hold_changed or nid in self.no_hold_setpoint
-                    C.encode_rpdo1(m.data, C.CW_DISABLED if unsafe_hold else C.CW_HOLD, 0)
-                    self._stop_send(m)
-            self.counter = C.next_sync_counter(self.counter)
-            C.encode_sync(self._sync.data, self.counter)
-            self._stop_send(self._sync)
-            self._stop_service()
-            # their TPDOs after this SYNC (a drive in another process: up to one window; local drives answer at
-            # once, their frames are read until none is left); never longer than one window, whatever else
-            # keeps the bus busy
-            now = self.clock()
-            end, hard_end = now + (0.0 if self.local_drives else window), now + window
-            while any(nid not in rec.confirmed for nid in pending):
-                msg = self._stop_recv(max(0.0, min(end - self.clock(), 0.01)))
-                now = self.clock()
-                if (msg is None and now >= end) or now >= hard_end:
-                    break
-            pending = [nid for nid in pending if nid not in rec.confirmed]
-            for nid in pending:  # no TPDO said so (lost, or the drive left OPERATIONAL): ask its status word
-                try:
-                    status = self.sdo_read(nid, 0x6041, timeout_s=window)
-                except Exception as exc:  # noqa: BLE001 - an SDO abort, no answer, a dead bus: not confirmed
-                    self._stop_error(exc)
-                    continue
-                rec.confirm(nid, status, "SDO", self.clock() - self._stop_t0)
-            pending = [nid for nid in pending if nid not in rec.confirmed]
-            if not pending:
-                break
-        self._stop_confirming = False
-        CM.nmt_all(self, C.NMT_PRE_OPERATIONAL, on_error=self._stop_error)
-        self._stop_service()
-        self._stop_drain(window)  # what the drives still had to say (EMCY, heartbeats) goes to the capture
-        rec.unconfirmed = pending
-        self.final_status = {nid: v["status_word"] for nid, v in sorted(rec.confirmed.items())}
-        if pending:
-            names = ", ".join(map(str, pending))
-            sup.latch(
-                "stop-unconfirmed",
-                self.node_ids.index(pending[0]) if len(pending) == 1 else None,
-                f"the safe stop was not confirmed by node(s) {names}: no safe state (HOLD, FAULT_HOLD or a fail-safe "
-                f"state) in a TPDO or an SDO read of 0x6041 after {rec.attempts} attempt(s)",
-            )
-
-    def _stop_drain(self, limit_s: float) -> None:
-        """Take in the frames waiting (to the capture, and the supervisor's counters), for at most ``limit_s``."""
-        end = self.clock() + limit_s
-        while self._stop_recv(0.0) is not None and self.clock() < end:
-            pass
-
-    def _stop_send(self, msg) -> bool:
-        try:
-            self._send(msg)
-            return True
-        except Exception as exc:  # noqa: BLE001 - the stop goes on on every path left
-            self._stop_error(exc)
-            return False
-
-    def _stop_recv(self, timeout: float):
-        try:
-            return self._recv(timeout)
-        except Exception as exc:  # noqa: BLE001 - a bus that fails while the stop listens: nothing more to hear
-            self._stop_error(exc)
-            return None
-
-    def _stop_service(self) -> None:
-        try:
-            self._service_local()
-        except Exception as exc:  # noqa: BLE001
-            self._stop_error(exc)
-
-    def _stop_error(self, exc: BaseException) -> None:
-        errors = self.stop.errors
-        text = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
-        if len(errors) < 8 and text not in errors:
-            errors.append(text)
+        """The confirmed safe stop (hil.safe_stop.safe_stop): HOLD, confirmation by TPDO or SDO, retries, NMT.
+        Never raises. Not RT-safe."""
+        SS.safe_stop(self)
 
 
 def _fields(msg) -> dict:
