@@ -522,7 +522,7 @@ class ControllerNode:
     def run(self, n_cycles: int) -> HilLog:
         """Run ``n_cycles`` control periods (fewer if a fault latches or a stop is requested). RT-safe inside the loop.
 
-        Always ends with the safe stop (module docstring); an exception inside
+        Always ends with the safe stop (hil/safe_stop.py); an exception inside
         the loop becomes an ``internal-error`` fault, never an escape.
         """
         N = self.n
