@@ -1006,7 +1006,6 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--route",
         choices=ROUTES,
-        default="lo",
         help="--processes: the multicast's way; lo: both processes in a private network namespace, multicast over "
         "the loopback interface (needs root; else the host's, with the reason); host: the host's routing (its NIC "
         "on most hosts, every frame also sent on the LAN) (default lo)",
@@ -1015,6 +1014,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.processes and (args.concurrent or args.bare_work_us or args.interface != DEFAULT_INTERFACE):
         ap.error("--processes: not with --concurrent, --bare-work-us or --interface (udp_multicast)")
+    if args.route is not None and not args.processes:
+        ap.error("--route: only with --processes (the in-process bus has no route)")
     if any(p < 0 for p in args.priority):
         ap.error("--priority: 0 (SCHED_OTHER) or a SCHED_FIFO priority")
     rates = args.rate_khz or [None]
@@ -1068,7 +1069,7 @@ def main(argv=None) -> int:
                         args.max_lateness_ms,
                         args.jump_margin,
                         PROFILE_TOP if args.profile else 0,
-                        args.route,
+                        args.route or "lo",
                     )
                     if exe is None:
                         row["bare_error"] = bare_reason

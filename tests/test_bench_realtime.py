@@ -29,6 +29,13 @@ def test_fewer_axes_than_the_scenario_has_is_one_line_naming_the_allowed(capsys)
     assert "--axes 1" in err and "give 2 or more" in err
 
 
+def test_a_route_without_processes_is_one_line_naming_where_it_belongs(capsys):
+    with pytest.raises(SystemExit):
+        B.main(["--route", "host", "--no-bare"])
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.endswith("error: --route: only with --processes (the in-process bus has no route)"), err
+
+
 def test_the_separate_process_bench_runs_every_cycle_over_udp_multicast_with_no_fault(capsys):
     """--processes: `drsc hil drive` and `drsc hil controller` over a private udp_multicast bus, 0.5 s at 1 kHz.
 
