@@ -11,7 +11,6 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
-import sys
 
 import can
 import pytest
@@ -68,19 +67,30 @@ def test_without_ip_it_is_one_line_naming_the_package(monkeypatch):
     assert _ns() == ns0
 
 
-@pytest.mark.skipif(os.geteuid() != 0 or shutil.which("setpriv") is None, reason="needs root to drop it (setpriv)")
+@pytest.mark.skipif(os.geteuid() != 0, reason="needs root to drop it")
 def test_a_user_without_the_right_gets_one_line_saying_it_needs_root_and_stays_where_it_was():
-    code = (
-        "import os; from hil import netns; n = os.stat('/proc/thread-self/ns/net').st_ino\n"
-        "try:\n    netns.loopback_multicast().__enter__()\n"
-        "except Exception as e:\n    print(type(e).__name__, e, os.stat('/proc/thread-self/ns/net').st_ino == n)\n"
-    )
-    r = subprocess.run(
-        ["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups", sys.executable, "-c", code],
-        capture_output=True,
-        text=True,
-        cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
-    )
-    assert r.stdout.strip() == (
+    """A forked child drops to nobody (uid/gid 65534) and tries: the module is already loaded, so the child
+    needs no access to the checkout (CI's clone may be in a folder only root can read)."""
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: never returns into pytest
+        try:
+            os.setgroups([])
+            os.setgid(65534)
+            os.setuid(65534)
+            n = _ns()
+            try:
+                netns.loopback_multicast().__enter__()
+                said = "entered"
+            except HilError as exc:
+                said = f"HilError {exc} {_ns() == n}"
+            os.write(write, said.encode())
+        finally:
+            os._exit(0)
+    os.close(write)
+    with os.fdopen(read) as f:
+        said = f.read()
+    os.waitpid(pid, 0)
+    assert said == (
         "HilError unshare(CLONE_NEWNET) failed (Operation not permitted): a private network namespace needs root True"
-    ), (r.stdout, r.stderr)
+    ), said
