@@ -58,6 +58,11 @@ RULES = (
     Rule(r"socketcan|vcan0|CAN_INTERFACE=socketcan", skip="SocketCAN vcan0: run in the VM (tests/test_hil_vcan.py)"),
     Rule(r"-i pcan", skip="a real PCAN-USB adapter"),
     Rule(r"perf (record|report)", skip="perf (linux-perf) and the machine's PMU"),
+    Rule(
+        r"^unshare -n ",
+        skip=None if os.geteuid() == 0 else "a network namespace of its own needs root (CI runs as root)",
+        needs=("unshare", "ip"),
+    ),
     Rule(r"^python3 -m benchmarks( --short)?\s*$", skip="CI runs python3 -m benchmarks --short as its own step"),
     Rule(r"^python3 -m benchmarks --plot", skip="the full benchmark run that made the page (CI runs --short)"),
     Rule(
