@@ -10,6 +10,7 @@
     hil.run          run_hil (one process), run_controller / serve / serve_drives (separate processes),
                      simulate_reference (the simulation a lockstep run equals), hil_summary
     hil.bus          --bus specs, fault injection on send, capture logs
+    hil.netns        loopback_multicast: a private network namespace, multicast on lo (bench --processes)
     hil.rt           absolute-deadline waits, SCHED_FIFO + mlockall
     hil.cli          the `drsc hil ...` subcommands
     drsc_drive.dbc   frame layout (cantools, SavvyCAN)
