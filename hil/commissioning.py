@@ -161,13 +161,22 @@ def _sdo(node, node_id: int, request: bytes, what: str, timeout_s: float) -> byt
     return reply
 
 
+def _expedited_upload(reply: bytes, signed: bool = False) -> int | None:
+    """The integer an expedited SDO upload answer carries (little endian, its size from the command byte when
+    indicated, else 4 bytes); None when ``reply`` is not one (an abort, a segmented answer). RT-safe."""
+    if reply[0] & 0xE2 != 0x42:
+        return None
+    size = 4 - ((reply[0] >> 2) & 0x3) if reply[0] & 0x01 else 4
+    return int.from_bytes(reply[4 : 4 + size], "little", signed=signed)
+
+
 def sdo_read(node, node_id: int, index: int, sub: int = 0, timeout_s: float = 2.0, signed: bool = False) -> int:
     """Expedited SDO upload of an integer object (little endian, size from the reply). Not RT-safe."""
     reply = _sdo(node, node_id, struct.pack("<BHB4x", 0x40, index, sub), f"read 0x{index:04X}:{sub}", timeout_s)
-    if reply[0] & 0xE0 != 0x40 or not reply[0] & 0x02:
+    value = _expedited_upload(reply, signed)
+    if value is None:
         raise NodeError(f"node {node_id}: SDO read 0x{index:04X}:{sub}: not an expedited answer")
-    size = 4 - ((reply[0] >> 2) & 0x3) if reply[0] & 0x01 else 4
-    return int.from_bytes(reply[4 : 4 + size], "little", signed=signed)
+    return value
 
 
 def sdo_write(node, node_id: int, index: int, sub: int, value: int, size: int, timeout_s: float = 2.0) -> None:
@@ -479,11 +488,10 @@ def readback_answer(node, j: int, reply: bytes) -> None:
     i, nid, index, sub, want, size = node._readback[j]
     if node.supervisor.stopping or node.supervisor.fault is not None:
         return
+    got = _expedited_upload(reply)
     if reply[0] == 0x80:
         found = f"aborts 0x{struct.unpack_from('<I', reply, 4)[0]:08X}"
-    elif reply[0] & 0xE2 == 0x42:
-        n = 4 - ((reply[0] >> 2) & 0x3) if reply[0] & 0x01 else 4
-        got = int.from_bytes(reply[4 : 4 + n], "little")
+    elif got is not None:
         if got == want:
             return
         found = f"reads {_shown(got, index, size)}"

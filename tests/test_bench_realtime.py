@@ -10,6 +10,9 @@ import pytest
 from drsc_rt import scenario as S
 from hil import bench_realtime as B
 
+#: --processes runs whose limits that act on time are off, so that a slow host cannot fault them: counts, not times
+LIMITS_OFF = ["--max-lateness-ms", "0", "--max-misses", "1000000", "--rpdo-timeout-ms", "0", "--jump-margin", "0"]
+
 
 def test_with_axes_copies_axes_one_and_two_in_turn_into_both_tables():
     data = S.load("path1")
@@ -46,8 +49,7 @@ def test_the_separate_process_bench_runs_every_cycle_over_udp_multicast_with_no_
     """
     import json
 
-    off = ["--max-lateness-ms", "0", "--max-misses", "1000000", "--rpdo-timeout-ms", "0", "--jump-margin", "0"]
-    B.main(["--processes", "--duration", "0.5", "--priority", "0", "--no-bare", "--json", *off])
+    B.main(["--processes", "--duration", "0.5", "--priority", "0", "--no-bare", "--json", *LIMITS_OFF])
     (row,) = json.loads(capsys.readouterr().out)["runs"]
     assert row["processes"] and row["interface"] == "udp_multicast" and row["bus"].startswith("-i udp_multicast")
     assert row["hil_error"] is None and row["drive_error"] is None, row
@@ -66,8 +68,7 @@ def test_the_separate_process_bench_runs_every_cycle_over_udp_multicast_with_no_
 
 def test_the_separate_process_bench_on_the_host_route_prints_every_figure_and_the_route(capsys):
     """The default (text) output of --processes --route host: the rows, the shares of the period, the route."""
-    off = ["--max-lateness-ms", "0", "--max-misses", "1000000", "--rpdo-timeout-ms", "0", "--jump-margin", "0"]
-    B.main(["--processes", "--route", "host", "--duration", "0.3", "--priority", "0", "--no-bare", *off])
+    B.main(["--processes", "--route", "host", "--duration", "0.3", "--priority", "0", "--no-bare", *LIMITS_OFF])
     out = capsys.readouterr().out
     for head in ("HIL SYNC lateness", "HIL cycle work", "drive process CPU/cycle", "controller CPU/cycle"):
         assert f"  {head} " in out, out
@@ -86,8 +87,7 @@ def test_the_separate_process_profile_counts_each_process_cyclic_part(capsys):
     """
     import json
 
-    off = ["--max-lateness-ms", "0", "--max-misses", "1000000", "--rpdo-timeout-ms", "0", "--jump-margin", "0"]
-    B.main(["--processes", "--profile", "--duration", "0.3", "--priority", "0", "--no-bare", "--json", *off])
+    B.main(["--processes", "--profile", "--duration", "0.3", "--priority", "0", "--no-bare", "--json", *LIMITS_OFF])
     (row,) = json.loads(capsys.readouterr().out)["runs"]
     assert row["hil"]["cycles"] == 300, row["hil"]
     ctl, drv = row["profile"]["controller"], row["profile"]["drive"]
