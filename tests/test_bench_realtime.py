@@ -96,3 +96,18 @@ def test_the_separate_process_profile_counts_each_process_cyclic_part(capsys):
         assert len(p["rows"]) == B.PROFILE_TOP and p["own_us_per_cycle"] > 0
         assert any("(recv)" in r["function"] for r in p["rows"]), p["rows"]
     assert "controller process under cProfile: 300 cycles" in B.format_process_profile(ctl, "controller")
+
+
+def test_where_lo_is_not_possible_the_bench_runs_on_the_host_route_and_says_why(capsys, monkeypatch):
+    """--route lo (the default) without a namespace (here: ip said to be missing): the host's route, the reason
+    in the row and in the text."""
+
+    def refused():
+        raise B.HilError("no namespace here")
+
+    monkeypatch.setattr(B, "loopback_multicast", refused)
+    B.main(["--processes", "--duration", "0.3", "--priority", "0", "--no-bare", *LIMITS_OFF])
+    out = capsys.readouterr().out
+    (route,) = [ln for ln in out.splitlines() if "multicast" in ln and "route" in ln]
+    assert route.startswith("  multicast on the host's route (--route lo: no namespace here): "), route
+    assert "300/300 cycles" in out, out

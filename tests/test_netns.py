@@ -94,3 +94,16 @@ def test_a_user_without_the_right_gets_one_line_saying_it_needs_root_and_stays_w
     assert said == (
         "HilError unshare(CLONE_NEWNET) failed (Operation not permitted): a private network namespace needs root True"
     ), said
+
+
+@needs_root
+def test_a_setup_command_that_fails_is_one_line_and_this_thread_is_back_in_its_own_namespace(monkeypatch):
+    monkeypatch.setattr(netns, "LO_SETUP", (("link", "set", "drsc-no-such-dev", "up"),))
+    ns0 = _ns()
+    with pytest.raises(HilError) as exc:
+        with netns.loopback_multicast():
+            pass
+    msg = str(exc.value)
+    assert msg.startswith("`ip link set drsc-no-such-dev up` failed in the private network namespace: "), msg
+    assert "\n" not in msg
+    assert _ns() == ns0
